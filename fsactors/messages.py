@@ -1,0 +1,485 @@
+"""The typed messages exchanged between nodes: the only vocabulary of the dataflow.
+
+Conventions for every message:
+
+* ``stamp``: seconds on the run's clock (simulated time in lockstep, monotonic time since the
+  run started in wall mode) at which the content is valid.
+* ``trace``: the sensor samples the message descends from, as ``((sensor, stamp), ...)``.
+  A node that derives a message from inputs passes ``merge_traces(*inputs)``; end-to-end latency
+  of a path is ``now - oldest stamp in the trace``.
+* SI units, angles in radians unless the field name says ``_deg``.
+* Frames: ``map`` is a local ENU plane (x east, y north, metres) fixed at the first GNSS fix;
+  yaw is measured counter-clockwise from +x. ``base_link`` is the car: origin at the rear-axle
+  centre, x forward, y left. Steering angle is the bicycle-model front wheel angle, + left.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+Trace = tuple[tuple[str, float], ...]
+
+
+def merge_traces(*msgs: Any) -> Trace:
+    """Union of the traces of ``msgs``, keeping the oldest stamp per sensor, sorted by sensor."""
+    oldest: dict[str, float] = {}
+    for m in msgs:
+        if m is None:
+            continue
+        for sensor, stamp in getattr(m, "trace", ()):
+            if sensor not in oldest or stamp < oldest[sensor]:
+                oldest[sensor] = stamp
+    return tuple(sorted(oldest.items()))
+
+
+def oldest_stamp(trace: Trace) -> float | None:
+    """Earliest sensor stamp in a trace, or None for an empty trace."""
+    return min((s for _, s in trace), default=None)
+
+
+class ConeColor(enum.IntEnum):
+    """FSOCO cone classes; blue marks the left boundary, yellow the right."""
+
+    BLUE = 0
+    YELLOW = 1
+    ORANGE = 2
+    LARGE_ORANGE = 3
+    UNKNOWN = 4
+
+
+class AsState(enum.IntEnum):
+    """AS states, numbered as the ADS-DV VCU2AI_Status.AS_STATE signal."""
+
+    OFF = 1
+    READY = 2
+    DRIVING = 3
+    EMERGENCY = 4
+    FINISHED = 5
+
+
+class MissionStatusCode(enum.IntEnum):
+    """AI2VCU_Status.MISSION_STATUS values."""
+
+    NOT_SELECTED = 0
+    SELECTED = 1
+    RUNNING = 2
+    FINISHED = 3
+
+
+class Ami(enum.IntEnum):
+    """ADS-DV AMI_STATE (mission chosen on the car's touchscreen)."""
+
+    NOT_SELECTED = 0
+    ACCELERATION = 1
+    SKIDPAD = 2
+    AUTOCROSS = 3
+    TRACKDRIVE = 4
+    STATIC_INSPECTION_A = 5
+    STATIC_INSPECTION_B = 6
+    AUTONOMOUS_DEMO = 7
+
+
+class FixType(enum.IntEnum):
+    """GNSS solution quality, worst to best."""
+
+    NONE = 0
+    STANDALONE = 1
+    DGPS = 2
+    RTK_FLOAT = 3
+    RTK_FIXED = 4
+
+
+class Lifecycle(enum.Enum):
+    """Managed-node lifecycle (after ROS 2): created → configured → inactive ⇄ active → shut down."""
+
+    CREATED = "created"
+    INACTIVE = "inactive"
+    ACTIVE = "active"
+    SHUTDOWN = "shutdown"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class Message:
+    """Base of every message."""
+
+    stamp: float
+    trace: Trace = ()
+
+
+# --- sensors -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StereoFrame(Message):
+    """A rectified stereo pair (uint8 HxWx3, BGR). ``depth_m`` (HxW float32) when a camera SDK
+    supplies it. Large arrays travel by shared memory, never copied per hop."""
+
+    left: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3), np.uint8))
+    right: np.ndarray | None = None
+    depth_m: np.ndarray | None = None
+    frame_id: str = "camera_left"
+
+
+@dataclass(frozen=True)
+class GroundTruthBoxes(Message):
+    """Simulator ground truth for a rendered frame: boxes (N,4: x1,y1,x2,y2 px), classes (N,),
+    and cone positions (N,2) in base_link, for training and evaluating the vision pipeline."""
+
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    xy_base: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class ImuSample(Message):
+    """Body-frame (x fwd, y left, z up) angular rate in rad/s and specific force in m/s²."""
+
+    gyro: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class MagHeading(Message):
+    """Magnetometer heading: yaw in the map frame (rad, CCW from east) and its 1-sigma."""
+
+    yaw: float = 0.0
+    sigma: float = 0.0
+
+
+@dataclass(frozen=True)
+class SerialChunk(Message):
+    """Raw bytes from (or for) a serial device, e.g. a GNSS receiver's UBX/NMEA stream."""
+
+    data: bytes = b""
+    port: str = ""
+
+
+@dataclass(frozen=True)
+class GnssFix(Message):
+    """A GNSS position. ``east``/``north``/``up`` in the map frame (metres from the first fix)."""
+
+    lat_deg: float = 0.0
+    lon_deg: float = 0.0
+    alt_m: float = 0.0
+    east: float = 0.0
+    north: float = 0.0
+    up: float = 0.0
+    fix: FixType = FixType.NONE
+    h_acc_m: float = float("inf")
+    num_sv: int = 0
+    speed_mps: float = 0.0
+    course_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class WheelSpeeds(Message):
+    """Wheel speeds in rpm (front-left, front-right, rear-left, rear-right) and the measured
+    steering angle (rad, + left), as the VCU reports them."""
+
+    fl_rpm: float = 0.0
+    fr_rpm: float = 0.0
+    rl_rpm: float = 0.0
+    rr_rpm: float = 0.0
+    steer_rad: float = 0.0
+
+
+# --- CAN -----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CanFrame:
+    """One classic CAN frame. ``timestamp`` in run-clock seconds."""
+
+    arbitration_id: int
+    data: bytes
+    timestamp: float = 0.0
+    is_error_frame: bool = False
+
+
+@dataclass(frozen=True)
+class CanFrames(Message):
+    """CAN frames that crossed the bus during one step (lockstep transport of the bus)."""
+
+    frames: tuple[CanFrame, ...] = ()
+
+
+@dataclass(frozen=True)
+class VcuStatus(Message):
+    """Decoded VCU2AI state."""
+
+    as_state: AsState = AsState.OFF
+    ami: Ami = Ami.NOT_SELECTED
+    go: bool = False
+    asms_on: bool = False
+    tsms_on: bool = False
+    handshake: bool = False
+    ebs_armed: bool = False
+    estop_seen: bool = False
+    steer_angle_max_rad: float = np.deg2rad(21.0)
+    faults: frozenset[str] = frozenset()
+    bus_ok: bool = True
+
+
+# --- perception ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Detections(Message):
+    """Cone detections in an image: boxes (N,4: x1,y1,x2,y2 px), classes (N,) ConeColor,
+    scores (N,). ``image_size`` is (width, height)."""
+
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    image_size: tuple[int, int] = (0, 0)
+
+
+@dataclass(frozen=True)
+class TrackedDetections(Detections):
+    """Detections with stable track identities (N,) and per-box depth in metres (N,, NaN if
+    unknown)."""
+
+    track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    depth_m: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ConeObservations(Message):
+    """Cones seen in one frame, in base_link: xy (N,2) m, color (N,) ConeColor, cov (N,2,2) m²."""
+
+    xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    color: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
+
+
+@dataclass(frozen=True)
+class ConeMap(Message):
+    """The cone map in the map frame: xy (N,2), color (N,), ids (N,), observation counts (N,),
+    and which cones were seen in the latest frame (N, bool)."""
+
+    xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    color: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    n_obs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    visible: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+
+@dataclass(frozen=True)
+class TrackBoundaries(Message):
+    """Ordered left (blue) and right (yellow) boundary cones in the map frame, (N,2) each,
+    starting at the start line; ``loop_closed`` once the circuit is known end to end."""
+
+    left: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    right: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    loop_closed: bool = False
+
+
+# --- estimation, awareness -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class VehicleState(Message):
+    """Estimated pose of base_link in the map frame, speed (m/s), yaw rate (rad/s), and the
+    covariance of (x, y, yaw, v)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+    v: float = 0.0
+    yaw_rate: float = 0.0
+    cov: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+@dataclass(frozen=True)
+class MapAwareness(Message):
+    """Where the car is in the mission: laps, lap kind, finish, track limits, skidpad circle."""
+
+    laps_completed: int = 0
+    lap_kind: str = "recon"  # "recon" | "timed"
+    finish_reached: bool = False
+    near_finish: bool = False
+    out_of_track: bool = False
+    skidpad_circle: str = ""  # "", "right", "left", "exit"
+    central_crossings: int = 0
+    distance_m: float = 0.0
+
+
+# --- planning, control ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Path(Message):
+    """Waypoints in the map frame (N,2), target speed (N,) m/s, curvature (N,) 1/m."""
+
+    xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    speed: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    curvature: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mode: str = "local"  # "local" | "global"
+    closed: bool = False
+
+
+@dataclass(frozen=True)
+class ControlCommand(Message):
+    """Steering (rad, + left), longitudinal acceleration demand (m/s²) and target speed (m/s)."""
+
+    steer: float = 0.0
+    accel: float = 0.0
+    target_speed: float = 0.0
+
+
+# --- AS, health ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AsStatus(Message):
+    """The AS state machine's state, its mission sub-state and the mission."""
+
+    state: AsState = AsState.OFF
+    substate: str = ""
+    mission: str = ""
+
+
+@dataclass(frozen=True)
+class MissionStatus(Message):
+    """Mission progress, as reported to the CAN gateway and the operator."""
+
+    mission: str = ""
+    status: MissionStatusCode = MissionStatusCode.NOT_SELECTED
+    lap: int = 0
+    lap_times_s: tuple[float, ...] = ()
+    complete: bool = False
+
+
+@dataclass(frozen=True)
+class LifecycleCommand(Message):
+    """Ask the runtime to activate or deactivate the receiving node (handled by the host)."""
+
+    active: bool = False
+
+
+@dataclass(frozen=True)
+class ParamUpdate(Message):
+    """Initial-state parameters for the receiving node (e.g. the EKF's reference pose)."""
+
+    values: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass(frozen=True)
+class Heartbeat(Message):
+    """A node's health, published by its host every step (lockstep) or every period (wall)."""
+
+    node: str = ""
+    seq: int = 0
+    lifecycle: Lifecycle = Lifecycle.CREATED
+    ok: bool = True
+    proc_p50_ms: float = 0.0
+    proc_p99_ms: float = 0.0
+    drops: int = 0
+    errors: int = 0
+    nan_outputs: int = 0
+    last_error: str = ""
+    input_age_s: tuple[tuple[str, float], ...] = ()
+    stale_inputs: tuple[str, ...] = ()
+    extra: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass(frozen=True)
+class HealthReport(Message):
+    """The supervisor's view: per node 'ok' | 'warn' | 'fail', and whether a critical failure
+    is present (with reasons)."""
+
+    nodes: tuple[tuple[str, str], ...] = ()
+    all_ready: bool = False
+    critical: bool = False
+    reasons: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class EmergencyRequest(Message):
+    """Request the E-stop (EBS) through the CAN gateway."""
+
+    reason: str = ""
+    source: str = ""
+
+
+# --- simulation ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class VehicleTruth(Message):
+    """Simulator ground truth of base_link in the map frame, with speed and steering."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+    v: float = 0.0
+    yaw_rate: float = 0.0
+    ax: float = 0.0
+    steer: float = 0.0
+
+
+@dataclass(frozen=True)
+class RefereeStatus(Message):
+    """Competition logic: lap times, penalties and outcome."""
+
+    laps: tuple[tuple[float, bool], ...] = ()  # (time_s, timed)
+    cones_hit: int = 0
+    off_course: int = 0
+    dnf: bool = False
+    dnf_reason: str = ""
+    finished: bool = False
+    stopped: bool = False
+    distance_m: float = 0.0
+
+
+# --- helpers -------------------------------------------------------------------------------------
+
+
+def _canonical(value: Any, h: "hashlib._Hash") -> None:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        h.update(type(value).__name__.encode())
+        for f in dataclasses.fields(value):
+            h.update(f.name.encode())
+            _canonical(getattr(value, f.name), h)
+    elif isinstance(value, np.ndarray):
+        h.update(str(value.dtype).encode() + str(value.shape).encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    elif isinstance(value, (tuple, list)):
+        h.update(b"(%d" % len(value))
+        for v in value:
+            _canonical(v, h)
+    elif isinstance(value, (frozenset, set)):
+        h.update(repr(sorted(map(repr, value))).encode())
+    elif isinstance(value, dict):
+        for k in sorted(value, key=repr):
+            h.update(repr(k).encode())
+            _canonical(value[k], h)
+    elif isinstance(value, float):
+        h.update(np.float64(value).tobytes())
+    else:
+        h.update(repr(value).encode())
+
+
+def digest(msg: Any) -> str:
+    """A content hash of a message (arrays by bytes, floats by bits): equal iff identical."""
+    h = hashlib.blake2b(digest_size=12)
+    _canonical(msg, h)
+    return h.hexdigest()
+
+
+def has_nan(msg: Any) -> bool:
+    """True if any float field or float array of ``msg`` holds NaN (uint8 images never do)."""
+    for f in dataclasses.fields(msg):
+        v = getattr(msg, f.name)
+        if isinstance(v, float) and v != v:
+            return True
+        if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size and np.isnan(v).any():
+            return True
+    return False
