@@ -1,0 +1,96 @@
+"""Small nodes for tests and benchmarks of the runtime (not part of a mission)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydantic import Field
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.messages import ControlCommand, Message, StereoFrame, merge_traces
+
+
+class SourceParams(Params):
+    rate_hz: float = Field(100.0, gt=0, le=10_000)
+    frame_shape: tuple[int, int, int] | None = None  # emit a StereoFrame of this shape instead
+    noise: bool = False  # add seeded noise (to check seeds change the trace)
+
+
+class SourceNode(Node):
+    """Emits a counter (ControlCommand.steer = n) or a frame on its timer."""
+
+    kind = "source"
+    Params = SourceParams
+    outputs = {"out": Message}
+
+    def on_configure(self) -> None:
+        self.n = 0
+        self.rng = self.ctx.rng(self.name)
+        if self.params.frame_shape:
+            self.frame = np.zeros(self.params.frame_shape, np.uint8)
+
+    def on_timer(self, now: float) -> None:
+        self.n += 1
+        trace = ((self.name, now),)
+        if self.params.frame_shape:
+            self.frame[0, 0, 0] = self.n % 256
+            self.emit("out", StereoFrame(stamp=now, trace=trace, left=self.frame))
+            return
+        value = float(self.n) + (float(self.rng.normal()) if self.params.noise else 0.0)
+        self.emit("out", ControlCommand(stamp=now, trace=trace, steer=value, target_speed=time.time()))
+
+
+class RelayParams(Params):
+    work_ms: float = Field(0.0, ge=0, le=1000)  # busy time per message (simulated processing)
+
+
+class RelayNode(Node):
+    """Forwards every message it gets (same object: frames keep their shared memory)."""
+
+    kind = "relay"
+    Params = RelayParams
+    inputs = {"in": Input(Message)}
+    outputs = {"out": Message}
+
+    def on_input(self, port: str, msg: Message, now: float) -> None:
+        if self.params.work_ms:
+            end = time.perf_counter() + self.params.work_ms / 1e3
+            while time.perf_counter() < end:
+                pass
+        self.emit("out", msg)
+
+
+class MergeNode(Node):
+    """Two inputs; emits the sum of the latest counters when ``a`` arrives (checks ordering)."""
+
+    kind = "merge"
+    inputs = {"a": Input(ControlCommand), "b": Input(ControlCommand, required=False)}
+    outputs = {"out": ControlCommand}
+
+    def on_configure(self) -> None:
+        self.b = 0.0
+
+    def on_input(self, port: str, msg: Message, now: float) -> None:
+        if port == "b":
+            self.b = msg.steer
+            return
+        self.emit("out", ControlCommand(stamp=now, trace=merge_traces(msg), steer=msg.steer + self.b))
+
+
+class SinkNode(Node):
+    """Counts what arrives and reports it in its health."""
+
+    kind = "sink"
+    inputs = {"in": Input(Message)}
+    outputs = {"seen": ControlCommand}
+
+    def on_configure(self) -> None:
+        self.count = 0
+
+    def on_input(self, port: str, msg: Message, now: float) -> None:
+        self.count += 1
+        self.emit("seen", ControlCommand(stamp=now, trace=merge_traces(msg), steer=float(self.count)))
+
+    def health(self) -> dict:
+        return {"count": self.count}

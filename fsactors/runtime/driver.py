@@ -1,0 +1,322 @@
+"""The driver: places the hosts as Ray actors, runs the clock, supervises the actors.
+
+Ray does placement (custom resources ``onboard``/``incar``), lifecycle calls, death detection
+and restarts; messages never travel through Ray (see :mod:`fsactors.runtime.transport`).
+
+In lockstep the driver sends ``TICK(k)`` to every live host and waits for each ``DONE(k)``. A host
+whose actor died (noticed through its pending ``serve`` call) or that stays silent past
+``hang_timeout_s`` of wall time (then killed) is declared dead to the others, so the step
+completes and simulated time goes on without it: the AS then sees the failure the way the car
+would, through missed heartbeats and stale inputs. Whether a dead host is restarted is decided by
+``restart_policy`` (the AS state: restart before AS Driving, never while driving).
+"""
+
+from __future__ import annotations
+
+import logging
+import pickle
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import ray
+import zmq
+
+from fsactors.messages import Message
+from fsactors.runtime import transport as tp
+from fsactors.runtime.config import Graph
+from fsactors.runtime.host import DRIVER, Fault, RunInfo
+from fsactors.runtime.ray_host import HostActor, init_ray
+
+log = logging.getLogger("fsactors.driver")
+RESOURCE_SCALE = 0.01  # a config's {incar: 1} means "on the incar computer": request 1 % of it
+
+
+@dataclass
+class HostHandle:
+    group: str
+    actor: Any
+    serve_ref: Any
+    info: dict[str, Any]
+    alive: bool = True
+    restarts: int = 0
+
+
+@dataclass
+class Event:
+    """Something the driver saw happen to a host, on the run clock."""
+
+    t: float
+    step: int
+    group: str
+    what: str  # died | hung | restarted | gave_up
+    detail: str = ""
+
+
+@dataclass
+class DriverStats:
+    steps: int = 0
+    wall_s: float = 0.0
+    events: list[Event] = field(default_factory=list)
+
+
+class Driver:
+    """Runs one graph on Ray."""
+
+    def __init__(self, graph: Graph, graph_data: dict[str, Any], run: RunInfo,
+                 hang_timeout_s: float = 5.0,
+                 restart_policy: Callable[[str, float], bool] | None = None,
+                 on_message: Callable[[str, int, Message], None] | None = None):
+        self.graph = graph
+        self.graph_data = graph_data
+        self.run = run
+        self.hang_timeout_s = hang_timeout_s
+        self.restart_policy = restart_policy or (lambda group, t: False)
+        self.on_message = on_message
+        self.hosts: dict[str, HostHandle] = {}
+        self.latest: dict[str, Message] = {}
+        self.counts: dict[str, int] = {}
+        self.trace: list[tuple[int, str, str, float, str]] = []
+        self.stats = DriverStats()
+        self.step = 0
+        self.t = 0.0
+        self._fired: set[Fault] = set()
+        self.zctx = zmq.Context.instance()
+        self.inbox = tp.Inbox(self.zctx, run.ipc_dir, DRIVER)
+        self.out = tp.Outlets(self.zctx, run.ipc_dir)
+        self.codec = tp.Codec()
+        self._done: set[str] = set()
+
+    # --- setup ---------------------------------------------------------------------------------
+
+    def _actor(self, group: str, run: RunInfo) -> Any:
+        res = {k: v * RESOURCE_SCALE for k, v in self.graph.resources(group).items()}
+        return HostActor.options(
+            name=f"{run.run_id}:{group}:{uuid.uuid4().hex[:4]}", resources=res or None, num_cpus=0,
+        ).remote(self.graph_data, str(self.graph.path), group, run)
+
+    def _spawn(self, group: str, first_step: int = 0) -> HostHandle:
+        """A new incarnation of ``group`` (faults that already fired are not injected again)."""
+        run = RunInfo(**{**self.run.__dict__,
+                         "faults": tuple(f for f in self.run.faults if f not in self._fired)})
+        actor = self._actor(group, run)
+        info = ray.get(actor.configure.remote(first_step), timeout=120)
+        ray.get(actor.start.remote(), timeout=60)
+        return HostHandle(group, actor, actor.serve.remote(), info)
+
+    def start(self) -> None:
+        """Create, configure and start every host (in parallel)."""
+        init_ray()
+        t0 = time.perf_counter()
+        res = {group: self._actor(group, self.run) for group in self.graph.groups}
+        infos = ray.get([a.configure.remote() for a in res.values()], timeout=300)
+        ray.get([a.start.remote() for a in res.values()], timeout=60)
+        for (group, actor), info in zip(res.items(), infos):
+            self.hosts[group] = HostHandle(group, actor, actor.serve.remote(), info)
+        log.info("started %d hosts in %.1f s", len(self.hosts), time.perf_counter() - t0)
+
+    def placement(self) -> dict[str, str]:
+        """Group → Ray node id it runs on."""
+        return {g: h.info.get("node_id", "") for g, h in self.hosts.items()}
+
+    # --- messages ------------------------------------------------------------------------------
+
+    def _broadcast(self, parts: list[bytes]) -> None:
+        for g, h in self.hosts.items():
+            if h.alive:
+                self.out.send(g, parts)
+
+    def _control(self, op: dict[str, Any]) -> None:
+        self._broadcast([b"C", pickle.dumps(op)])
+
+    def _dispatch(self, parts: list[bytes]) -> None:
+        kind = parts[0]
+        if kind == b"D":
+            topic = parts[1].decode()
+            step = tp.unpack_step(parts[2])
+            msg = self.codec.loads(parts[3])
+            self.latest[topic] = msg
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            if self.on_message is not None:
+                self.on_message(topic, step, msg)
+        elif kind == b"K":
+            group = parts[1].decode()
+            step = tp.unpack_step(parts[2])
+            info = pickle.loads(parts[3])
+            if step == self.step:
+                self._done.add(group)
+                for topic, stamp, dig in info.get("trace", ()):
+                    self.trace.append((step, group, topic, stamp, dig))
+
+    def pump(self, timeout_ms: float) -> None:
+        parts = self.inbox.recv(timeout_ms)
+        while parts is not None:
+            self._dispatch(parts)
+            parts = self.inbox.recv(0)
+
+    # --- supervision ---------------------------------------------------------------------------
+
+    def _dead_hosts(self) -> list[str]:
+        live = {h.serve_ref: g for g, h in self.hosts.items() if h.alive}
+        if not live:
+            return []
+        ready, _ = ray.wait(list(live), num_returns=len(live), timeout=0)
+        return [live[r] for r in ready]
+
+    def _declare_dead(self, group: str, what: str, detail: str = "") -> None:
+        h = self.hosts[group]
+        h.alive = False
+        self.stats.events.append(Event(self.t, self.step, group, what, detail))
+        log.warning("host %s %s at t=%.3f %s", group, what, self.t, detail)
+        for f in self.run.faults:
+            if f.node in self.graph.groups[group] and f.at_s <= self.t + 1e-9:
+                self._fired.add(f)
+        self._control({"op": "dead", "group": group})
+
+    def _reason(self, group: str) -> str:
+        try:
+            err = ray.get(self.hosts[group].serve_ref, timeout=0)
+            return f"loop ended: {err}" if err else "loop ended"
+        except Exception as e:  # noqa: BLE001 - ActorDiedError and friends
+            return type(e).__name__
+
+    def _restart_dead(self) -> None:
+        for g, h in list(self.hosts.items()):
+            if h.alive or h.restarts < 0:
+                continue
+            max_r = self.graph.spec.groups.get(g).max_restarts if g in self.graph.spec.groups else 3
+            if not self.restart_policy(g, self.t):
+                continue
+            if h.restarts >= max_r:
+                self.stats.events.append(Event(self.t, self.step, g, "gave_up", f"{h.restarts} restarts"))
+                h.restarts = -1  # never again
+                continue
+            time.sleep(min(2.0, 0.1 * 2**h.restarts))  # backoff (simulated time is paused)
+            try:
+                ray.kill(h.actor, no_restart=True)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+            new = self._spawn(g, first_step=self.step + 1)
+            new.restarts = h.restarts + 1
+            self.hosts[g] = new
+            self._control({"op": "alive", "group": g, "step": self.step + 1})
+            self.stats.events.append(Event(self.t, self.step, g, "restarted", f"#{new.restarts}"))
+
+    # --- lockstep ------------------------------------------------------------------------------
+
+    def step_once(self) -> None:
+        """Run one lockstep step on every live host."""
+        k, t = self.step, self.step * self.run.step_s
+        self.t = t
+        self._done = set()
+        self._broadcast([b"T", tp.pack_tick(k, t)])
+        started = time.monotonic()
+        last_check = started
+        while True:
+            live = {g for g, h in self.hosts.items() if h.alive}
+            if live <= self._done:
+                break
+            self.pump(20)
+            now = time.monotonic()
+            if now - last_check > 0.05:
+                last_check = now
+                for g in self._dead_hosts():
+                    self._declare_dead(g, "died", self._reason(g))
+                if now - started > self.hang_timeout_s:
+                    for g in live - self._done:
+                        try:
+                            ray.kill(self.hosts[g].actor, no_restart=True)
+                        except Exception:  # noqa: BLE001
+                            pass
+                        self._declare_dead(g, "hung", f"no DONE for {self.hang_timeout_s:.1f} s")
+        self.pump(0)
+        self.stats.steps += 1
+        self._restart_dead()
+        self.step += 1
+
+    def run_lockstep(self, until: Callable[["Driver"], bool], max_sim_time_s: float,
+                     progress: Callable[["Driver"], None] | None = None) -> None:
+        t0 = time.perf_counter()
+        while self.step * self.run.step_s <= max_sim_time_s + 1e-9:
+            self.step_once()
+            if progress is not None and self.step % 25 == 0:
+                progress(self)
+            if until(self):
+                break
+        self.stats.wall_s += time.perf_counter() - t0
+
+    # --- wall clock ----------------------------------------------------------------------------
+
+    def run_wall(self, until: Callable[["Driver"], bool], max_time_s: float,
+                 progress: Callable[["Driver"], None] | None = None) -> None:
+        t0 = time.perf_counter()
+        last = 0.0
+        while True:
+            self.t = time.time() - self.run.wall_t0
+            if self.t > max_time_s or until(self):
+                break
+            self.pump(20)
+            for g in self._dead_hosts():
+                self._declare_dead(g, "died", self._reason(g))
+            self._restart_dead()
+            if progress is not None and self.t - last > 0.25:
+                last = self.t
+                progress(self)
+        self.stats.wall_s += time.perf_counter() - t0
+
+    # --- lifecycle and teardown ----------------------------------------------------------------
+
+    def lifecycle(self, node: str, action: str) -> None:
+        """activate / deactivate a node (applied at the host's next step boundary)."""
+        h = self.hosts[self.graph.group_of(node)]
+        ray.get(h.actor.lifecycle.remote(node, action), timeout=30)
+
+    def host_stats(self) -> dict[str, Any]:
+        out = {}
+        for g, h in self.hosts.items():
+            if h.alive:
+                try:
+                    out.update(ray.get(h.actor.stats.remote(), timeout=10))
+                except Exception:  # noqa: BLE001 - a host died meanwhile
+                    pass
+        return out
+
+    def shutdown(self) -> None:
+        self._control({"op": "stop"})
+        refs = [h.actor.stop.remote() for h in self.hosts.values() if h.alive]
+        try:
+            ray.get(refs, timeout=20)
+        except Exception:  # noqa: BLE001 - stop what can be stopped
+            pass
+        for h in self.hosts.values():
+            try:
+                ray.kill(h.actor, no_restart=True)
+            except Exception:  # noqa: BLE001
+                pass
+        self.out.close()
+        self.inbox.close()
+        self.codec.close()
+
+
+def new_run_id() -> str:
+    return time.strftime("%Y%m%d%H%M%S") + "-" + uuid.uuid4().hex[:6]
+
+
+def make_run(graph: Graph, run_id: str | None = None, **kw: Any) -> RunInfo:
+    """A RunInfo for ``graph`` with its ipc directory created."""
+    run_id = run_id or new_run_id()
+    ipc = tp.ipc_dir_for(run_id)
+    return RunInfo(run_id=run_id, ipc_dir=str(ipc), clock=graph.spec.clock.mode,
+                   step_s=graph.spec.clock.step_s, mission=graph.spec.mission, **kw)
+
+
+def cleanup_run(run: RunInfo) -> None:
+    d = Path(run.ipc_dir)
+    for p in d.glob("*.sock"):
+        p.unlink(missing_ok=True)
+    try:
+        d.rmdir()
+    except OSError:
+        pass

@@ -1,0 +1,554 @@
+"""NodeHost: runs a group of co-located nodes in one process (a Ray actor, or a test).
+
+The host owns the group's inbox, delivers inputs by their policy, fires timers, publishes outputs
+on the data plane, publishes heartbeats and applies injected faults. It has no Ray import: the
+Ray actor in :mod:`fsactors.runtime.ray_host` only wraps it.
+
+Lockstep protocol (deterministic). The driver sends ``TICK(k, t)``; the host runs its nodes in the
+graph's topological order. Before a node runs step ``k`` the host waits for ``END(k, u)`` from every
+remote upstream ``u`` (forward edges) and ``END(k-1, u)`` for feedback edges; every data message
+carries the producer's step, so a node consumes exactly the messages of steps ``≤ k`` (forward) or
+``≤ k-1`` (feedback), in per-producer FIFO order. After each node the host sends ``END(k, node)`` to
+the hosts that consume it; after all, its heartbeats and ``DONE(k)`` to the driver. No message is
+delivered "whenever it happens to arrive", so the same seed gives the same trace.
+
+Wall mode: messages are delivered as they arrive, timers follow the wall clock.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import os
+import pickle
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zmq
+
+from fsactors.actors.base import Node, NodeContext
+from fsactors.messages import (
+    Heartbeat,
+    LifecycleCommand,
+    Lifecycle,
+    Message,
+    ParamUpdate,
+    digest,
+    has_nan,
+)
+from fsactors.runtime import transport as tp
+from fsactors.runtime.config import HEARTBEAT_INPUT, Graph, InputSpec
+
+DRIVER = "_driver"
+HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
+CONTROL_INPUTS: dict[str, type] = {"lifecycle": LifecycleCommand, "params": ParamUpdate}
+
+
+@dataclass(frozen=True)
+class Fault:
+    """An injected fault: ``kind`` in crash | hang | nan, at run time ``at_s``."""
+
+    node: str
+    kind: str
+    at_s: float
+
+    @classmethod
+    def parse(cls, text: str) -> "Fault":
+        """Parse ``NODE:KIND@SECONDS``."""
+        try:
+            node, rest = text.split(":", 1)
+            kind, at = rest.split("@", 1)
+            fault = cls(node.strip(), kind.strip(), float(at))
+        except ValueError:
+            raise ValueError(f"bad fault {text!r}: expected NODE:KIND@SECONDS, e.g. ekf:crash@12") from None
+        if fault.kind not in ("crash", "hang", "nan"):
+            raise ValueError(f"bad fault {text!r}: kind must be crash, hang or nan")
+        if fault.at_s < 0:
+            raise ValueError(f"bad fault {text!r}: time must be >= 0")
+        return fault
+
+
+@dataclass
+class RunInfo:
+    """What every host of a run needs to know."""
+
+    run_id: str
+    ipc_dir: str
+    clock: str = "lockstep"
+    step_s: float = 0.01
+    seed: int = 0
+    mission: str = ""
+    run_dir: str | None = None
+    faults: tuple[Fault, ...] = ()
+    record: tuple[str, ...] | str = ()  # topics sent to the driver; "all" for every topic
+    trace: bool = False  # send a digest of every message with DONE
+    wall_t0: float = 0.0  # time.time() at run start (wall mode)
+    heartbeat_period_s: float = 0.02  # wall mode
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class _InputState:
+    __slots__ = ("name", "spec", "buf", "last_rx", "count", "control", "pending", "feedback")
+
+    def __init__(self, name: str, spec: InputSpec | None, control: bool = False,
+                 feedback: bool | None = None):
+        self.name = name
+        self.feedback = bool(spec and spec.feedback) if feedback is None else feedback
+        self.spec = spec
+        self.buf: collections.deque[tuple[int, Message]] = collections.deque()
+        self.last_rx: float | None = None
+        self.count = 0
+        self.control = control
+        self.pending: Message | None = None  # latest message kept while the node is inactive
+
+
+class _Slot:
+    """One hosted node with its buffers and statistics."""
+
+    def __init__(self, name: str, node: Node, period: float | None, critical: bool):
+        self.name = name
+        self.node = node
+        self.period = period
+        self.next_timer = 0.0
+        self.critical = critical
+        self.inputs: dict[str, _InputState] = {}
+        self.proc_ms: collections.deque[float] = collections.deque(maxlen=256)
+        self.drops = 0
+        self.errors = 0
+        self.nan_outputs = 0
+        self.last_error = ""
+        self.hb_seq = 0
+        self.faults_seen = (0, 0)  # (errors, nan) at the last heartbeat
+        self.fault: Fault | None = None
+        self.nan_mode = False
+        self.activated_at: float | None = None
+        self.fwd_remote: set[str] = set()
+        self.fb_remote: set[str] = set()
+        self.pct_cache = (0.0, 0.0)
+
+
+def _nanify(msg: Message) -> Message:
+    """The same message with every float field and float array set to NaN (fault injection)."""
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(msg):
+        if f.name == "stamp":
+            continue
+        v = getattr(msg, f.name)
+        if isinstance(v, float):
+            changes[f.name] = float("nan")
+        elif isinstance(v, np.ndarray) and v.dtype.kind == "f":
+            changes[f.name] = np.full_like(v, np.nan)
+    return dataclasses.replace(msg, **changes) if changes else msg
+
+
+class NodeHost:
+    """Hosts the nodes of one group of a validated graph."""
+
+    def __init__(self, graph: Graph, group: str, run: RunInfo):
+        self.graph = graph
+        self.group = group
+        self.run = run
+        self.names = list(graph.groups[group])
+        self.local = set(self.names)
+        self.slots: list[_Slot] = []
+        self.zctx = zmq.Context.instance()
+        self.codec = tp.Codec(shm_prefix=f"fsa{run.run_id[-8:]}{group[:12]}")
+        self.inbox: tp.Inbox | None = None
+        self.out: tp.Outlets | None = None
+        self.stopped = False
+        self.tick: tuple[int, float] | None = None
+        self.ended: dict[str, int] = {}
+        self.dead_groups: set[str] = set()
+        self.joined_step: dict[str, int] = {}  # group -> first step of its current incarnation
+        self.first_step = 0
+        self.step = -1
+        self.now = 0.0
+        self._pending_ops: list[tuple[str, str]] = []
+        self._trace: list[tuple[str, float, str]] = []
+        # topic -> remote hosts (groups, or the driver) that want it
+        self.remote_hosts: dict[str, set[str]] = {}
+        # topic -> local (slot, input) pairs
+        self.local_subs: dict[str, list[tuple[_Slot, str]]] = {}
+        self.end_targets: dict[str, set[str]] = {}  # local node -> remote hosts to send END to
+        self.hb_targets: set[str] = set()  # remote hosts collecting heartbeats
+        self.hb_local: list[_Slot] = []
+        self.group_nodes = {g: set(ns) for g, ns in graph.groups.items()}
+
+    # --- setup ---------------------------------------------------------------------------------
+
+    def configure(self) -> dict[str, Any]:
+        """Create and configure the nodes, bind the inbox. Returns info for the driver."""
+        g, spec = self.graph, self.graph.spec
+        ctx_base = dict(seed=self.run.seed, mission=self.run.mission,
+                        run_dir=Path(self.run.run_dir) if self.run.run_dir else None,
+                        clock=self.run.clock, extra=dict(self.run.extra))
+        faults = {f.node: f for f in self.run.faults}
+        collectors = [n for n in g.order if HEARTBEAT_INPUT in g.node_class(n).inputs]
+        for name in self.names:
+            ns = spec.nodes[name]
+            cls = g.node_class(name)
+            node = cls(name, g.params[name])
+            node.configure(NodeContext(**ctx_base))
+            slot = _Slot(name, node, cls.period_s(g.params[name]), ns.critical)
+            slot.fault = faults.get(name)
+            for inp, ispec in ns.inputs.items():
+                slot.inputs[inp] = _InputState(inp, ispec)
+                if ispec.node in self.local:
+                    continue
+                (slot.fb_remote if ispec.feedback else slot.fwd_remote).add(ispec.node)
+            for inp in CONTROL_INPUTS:
+                slot.inputs.setdefault(inp, _InputState(inp, None, control=True))
+            if name in collectors:
+                slot.inputs[HEARTBEAT_INPUT] = _InputState(HEARTBEAT_INPUT, None, feedback=True)
+                self.hb_local.append(slot)
+                for other in g.groups:
+                    if other != self.group:
+                        slot.fb_remote.add(HB_PREFIX + other)
+            autostart = ns.autostart if ns.autostart is not None else cls.autostart
+            if autostart:
+                node.activate()
+                slot.activated_at = 0.0
+            self.slots.append(slot)
+        by_name = {s.name: s for s in self.slots}
+        for topic, subs in g.subscribers.items():
+            producer = topic.partition("/")[0]
+            for (sub_node, inp) in subs:
+                if sub_node in self.local:
+                    self.local_subs.setdefault(topic, []).append((by_name[sub_node], inp))
+                if producer in self.local and sub_node not in self.local:
+                    self.remote_hosts.setdefault(topic, set()).add(g.group_of(sub_node))
+                    self.end_targets.setdefault(producer, set()).add(g.group_of(sub_node))
+        for c in collectors:
+            if c not in self.local:
+                self.hb_targets.add(g.group_of(c))
+        record = self.run.record
+        for name in self.names:
+            for port in g.node_class(name).outputs:
+                topic = f"{name}/{port}"
+                if record == "all" or topic in record:
+                    self.remote_hosts.setdefault(topic, set()).add(DRIVER)
+        self.inbox = tp.Inbox(self.zctx, self.run.ipc_dir, self.group)
+        self.out = tp.Outlets(self.zctx, self.run.ipc_dir)
+        return {"group": self.group, "nodes": self.names, "pid": os.getpid()}
+
+    def rejoin(self, step: int) -> None:
+        """This incarnation starts at ``step`` (after a restart)."""
+        self.first_step = step
+        for s in self.slots:
+            s.next_timer = step * self.run.step_s
+
+    # --- data plane ----------------------------------------------------------------------------
+
+    def _publish(self, topic: str, msg: Message, step: int) -> None:
+        if self.run.trace:
+            self._trace.append((topic, msg.stamp, digest(msg)))
+        for slot, inp in self.local_subs.get(topic, ()):
+            slot.inputs[inp].buf.append((step, msg))
+        hosts = self.remote_hosts.get(topic)
+        if hosts:
+            payload = self.codec.dumps(msg)
+            parts = [b"D", topic.encode(), tp.pack_step(step), payload]
+            for h in hosts:
+                if h not in self.dead_groups:
+                    self.out.send(h, parts)
+
+    def _send_end(self, node: str, step: int, targets: set[str]) -> None:
+        parts = [b"E", node.encode(), tp.pack_step(step)]
+        for h in targets:
+            if h not in self.dead_groups:
+                self.out.send(h, parts)
+
+    def _dispatch(self, parts: list[bytes]) -> None:
+        kind = parts[0]
+        if kind == b"D":
+            topic = parts[1].decode()
+            step = tp.unpack_step(parts[2])
+            msg = self.codec.loads(parts[3])
+            if topic.startswith(HB_PREFIX):
+                for slot in self.hb_local:
+                    for hb in msg:
+                        slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
+                return
+            for slot, inp in self.local_subs.get(topic, ()):
+                slot.inputs[inp].buf.append((step, msg))
+        elif kind == b"E":
+            node = parts[1].decode()
+            step = tp.unpack_step(parts[2])
+            if step > self.ended.get(node, -10**9):
+                self.ended[node] = step
+        elif kind == b"T":
+            self.tick = tp.unpack_tick(parts[1])
+        elif kind == b"C":
+            self._control(pickle.loads(parts[1]))
+
+    def _control(self, op: dict[str, Any]) -> None:
+        what = op["op"]
+        if what == "dead":
+            self.dead_groups.add(op["group"])
+        elif what == "alive":
+            self.dead_groups.discard(op["group"])
+            self.joined_step[op["group"]] = op["step"]
+            for n in self.group_nodes.get(op["group"], ()):
+                self.ended.pop(n, None)
+            self.ended.pop(HB_PREFIX + op["group"], None)
+        elif what == "stop":
+            self.stopped = True
+        elif what == "lifecycle":
+            self._pending_ops.append((op["node"], op["action"]))
+
+    def pump(self, timeout_ms: float | None) -> bool:
+        """Receive and dispatch one message (then everything already queued). False on timeout."""
+        parts = self.inbox.recv(timeout_ms)
+        if parts is None:
+            return False
+        self._dispatch(parts)
+        while True:
+            parts = self.inbox.recv(0)
+            if parts is None:
+                return True
+            self._dispatch(parts)
+
+    # --- lockstep ------------------------------------------------------------------------------
+
+    def _group_of_dep(self, dep: str) -> str:
+        return dep[len(HB_PREFIX):] if dep.startswith(HB_PREFIX) else self.graph.group_of(dep)
+
+    def _satisfied(self, dep: str, step: int) -> bool:
+        g = self._group_of_dep(dep)
+        if g in self.dead_groups:
+            return True
+        if step < self.joined_step.get(g, 0) or step < self.first_step:
+            return True  # the producer (or this host) was not running then
+        return self.ended.get(dep, -10**9) >= step
+
+    def _ready(self, slot: _Slot, step: int) -> bool:
+        return all(self._satisfied(u, step) for u in slot.fwd_remote) and all(
+            self._satisfied(u, step - 1) for u in slot.fb_remote
+        )
+
+    def run_lockstep(self) -> None:
+        """The host's loop in lockstep mode; returns when the driver says stop."""
+        while not self.stopped:
+            if self.tick is None:
+                self.pump(200)
+                continue
+            step, t = self.tick
+            self.tick = None
+            self.do_step(step, t)
+
+    def do_step(self, step: int, t: float) -> None:
+        self.step, self.now = step, t
+        self._apply_ops(t)
+        for slot in self.slots:
+            while not self._ready(slot, step) and not self.stopped:
+                self.pump(100)
+            if self.stopped:
+                return
+            self._run_slot(slot, step, t)
+            targets = self.end_targets.get(slot.name)
+            if targets:
+                self._send_end(slot.name, step, targets)
+        self._publish_heartbeats(step, t)
+        info = {"trace": self._trace} if self.run.trace else {}
+        self._trace = []
+        self.out.send(DRIVER, [b"K", self.group.encode(), tp.pack_step(step), pickle.dumps(info)])
+
+    # --- node execution ------------------------------------------------------------------------
+
+    def _apply_ops(self, t: float) -> None:
+        ops, self._pending_ops = self._pending_ops, []
+        by_name = {s.name: s for s in self.slots}
+        for node, action in ops:
+            slot = by_name.get(node)
+            if slot is not None:
+                self._set_active(slot, action == "activate", t)
+
+    def _set_active(self, slot: _Slot, active: bool, t: float) -> None:
+        was = slot.node.active
+        if active:
+            slot.node.activate()
+            if not was:
+                slot.activated_at = t
+                slot.next_timer = t
+                for st in slot.inputs.values():
+                    if st.pending is not None:  # hand over the latest message kept while inactive
+                        self._call(slot, slot.node.on_input, st.name, st.pending, t)
+                        st.pending = None
+        else:
+            slot.node.deactivate()
+
+    def _call(self, slot: _Slot, fn, *args) -> None:
+        t0 = time.perf_counter()
+        try:
+            fn(*args)
+        except Exception as e:  # a node's bug must not take the host down: count and report
+            slot.errors += 1
+            slot.last_error = f"{type(e).__name__}: {e}"
+            slot.node.drain()
+            if os.environ.get("FSACTORS_DEBUG"):
+                traceback.print_exc()
+        slot.proc_ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _inject(self, slot: _Slot, t: float) -> None:
+        f = slot.fault
+        if f is None or t + 1e-9 < f.at_s:
+            return
+        slot.fault = None
+        if f.kind == "crash":
+            os._exit(17)
+        elif f.kind == "hang":
+            while True:
+                time.sleep(3600)
+        elif f.kind == "nan":
+            slot.nan_mode = True
+
+    def _take(self, st: _InputState, limit: int | None, slot: _Slot) -> list[Message]:
+        buf = st.buf
+        if not buf:
+            return []
+        if limit is None:
+            taken = [m for _, m in buf]
+            buf.clear()
+        else:
+            taken = []
+            while buf and buf[0][0] <= limit:
+                taken.append(buf.popleft()[1])
+        if not taken or st.control or st.spec is None:
+            return taken
+        if st.spec.policy == "latest" and len(taken) > 1:
+            slot.drops += len(taken) - 1
+            taken = taken[-1:]
+        elif st.spec.policy == "queue" and len(taken) > st.spec.depth:
+            slot.drops += len(taken) - st.spec.depth
+            taken = taken[-st.spec.depth:]
+        return taken
+
+    def _run_slot(self, slot: _Slot, step: int | None, t: float) -> None:
+        if slot.fault is not None:
+            self._inject(slot, t)
+        node = slot.node
+        for st in slot.inputs.values():
+            limit = None if step is None else (step - 1 if st.feedback else step)
+            for msg in self._take(st, limit, slot):
+                st.count += 1
+                st.last_rx = t
+                if st.name == "lifecycle" and isinstance(msg, LifecycleCommand):
+                    self._set_active(slot, msg.active, t)
+                elif st.name == "params" and isinstance(msg, ParamUpdate):
+                    self._call(slot, node.on_params, dict(msg.values))
+                elif node.active:
+                    self._call(slot, node.on_input, st.name, msg, t)
+                elif st.spec is not None:
+                    st.pending = msg
+        if node.active and slot.period and t + 1e-9 >= slot.next_timer:
+            self._call(slot, node.on_timer, t)
+            slot.next_timer += slot.period
+            if slot.next_timer <= t + 1e-9:
+                slot.next_timer = t + slot.period
+        for port, msg in node.drain():
+            if slot.nan_mode:
+                msg = _nanify(msg)
+            if has_nan(msg):
+                slot.nan_outputs += 1
+                slot.last_error = f"NaN in output {port!r}"
+                continue  # never forward a NaN: the supervisor sees it in the heartbeat
+            self._publish(f"{slot.name}/{port}", msg, -1 if step is None else step)
+
+    # --- heartbeats ----------------------------------------------------------------------------
+
+    def heartbeat(self, slot: _Slot, t: float) -> Heartbeat:
+        slot.hb_seq += 1
+        if slot.proc_ms and (slot.hb_seq % 10 == 1):
+            p50, p99 = np.percentile(np.fromiter(slot.proc_ms, float), [50, 99])
+            slot.pct_cache = (float(p50), float(p99))
+        ages, stale = [], []
+        for st in slot.inputs.values():
+            if st.spec is None:
+                continue
+            ref = st.last_rx if st.last_rx is not None else slot.activated_at
+            age = (t - ref) if ref is not None else float("inf")
+            ages.append((st.name, round(age, 6)))
+            if st.spec.deadline_s and slot.node.active and ref is not None and age > st.spec.deadline_s:
+                stale.append(st.name)
+        new_faults = (slot.errors, slot.nan_outputs) != slot.faults_seen
+        slot.faults_seen = (slot.errors, slot.nan_outputs)
+        try:
+            extra = tuple(sorted(slot.node.health().items()))
+        except Exception as e:  # noqa: BLE001 - health must never crash the host
+            extra = (("health_error", repr(e)),)
+        return Heartbeat(
+            stamp=t, node=slot.name, seq=slot.hb_seq, lifecycle=slot.node.lifecycle,
+            ok=not new_faults and not stale and slot.node.lifecycle is not Lifecycle.FAILED,
+            proc_p50_ms=slot.pct_cache[0], proc_p99_ms=slot.pct_cache[1], drops=slot.drops,
+            errors=slot.errors, nan_outputs=slot.nan_outputs, last_error=slot.last_error,
+            input_age_s=tuple(ages), stale_inputs=tuple(stale), extra=extra,
+        )
+
+    def _publish_heartbeats(self, step: int, t: float) -> None:
+        hbs = tuple(self.heartbeat(s, t) for s in self.slots)
+        for slot in self.hb_local:
+            for hb in hbs:
+                slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
+        targets = self.hb_targets - self.dead_groups
+        if targets:
+            parts = [b"D", (HB_PREFIX + self.group).encode(), tp.pack_step(step), self.codec.dumps(hbs)]
+            end = [b"E", (HB_PREFIX + self.group).encode(), tp.pack_step(step)]
+            for h in targets:
+                self.out.send(h, parts)
+                self.out.send(h, end)
+        self.last_heartbeats = hbs
+
+    # --- wall clock ----------------------------------------------------------------------------
+
+    def wall_now(self) -> float:
+        return time.time() - self.run.wall_t0
+
+    def run_wall(self) -> None:
+        """The host's loop in wall-clock mode: deliver on arrival, timers on the wall clock."""
+        next_hb = self.wall_now()
+        for s in self.slots:
+            s.next_timer = next_hb
+        while not self.stopped:
+            now = self.wall_now()
+            due = [s.next_timer for s in self.slots if s.period and s.node.active] + [next_hb]
+            wait_ms = max(0.0, (min(due) - now) * 1e3)
+            self.pump(wait_ms)
+            now = self.wall_now()
+            self.now = now
+            self._apply_ops(now)
+            for slot in self.slots:
+                self._run_slot(slot, None, now)
+            if now >= next_hb:
+                self._publish_heartbeats(-1, now)
+                next_hb += self.run.heartbeat_period_s
+                if next_hb <= now:
+                    next_hb = now + self.run.heartbeat_period_s
+
+    # --- teardown ------------------------------------------------------------------------------
+
+    def shutdown(self) -> None:
+        for s in self.slots:
+            try:
+                s.node.shutdown()
+            except Exception:  # noqa: BLE001 - keep shutting the others down
+                traceback.print_exc()
+        if self.out:
+            self.out.close()
+        if self.inbox:
+            self.inbox.close()
+        self.codec.close()
+
+    def stats(self) -> dict[str, Any]:
+        """Per-node counters for the driver and the dashboard."""
+        return {
+            s.name: {
+                "lifecycle": s.node.lifecycle.value, "errors": s.errors, "drops": s.drops,
+                "nan_outputs": s.nan_outputs, "last_error": s.last_error,
+                "inputs": {n: st.count for n, st in s.inputs.items() if not st.control},
+            }
+            for s in self.slots
+        }

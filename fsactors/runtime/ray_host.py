@@ -1,0 +1,126 @@
+"""The generic Ray actor that hosts a group of nodes, and the Ray cluster helpers.
+
+This module and :mod:`fsactors.runtime.driver` are the only places that import Ray.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import tempfile
+import threading
+from pathlib import Path
+from typing import Any
+
+import ray
+
+from fsactors.runtime.config import Graph, validate_graph
+from fsactors.runtime.host import NodeHost, RunInfo
+
+LOCAL_RESOURCES = {"onboard": 1000.0, "incar": 1000.0}
+# Loss of a node is noticed in ~1 s instead of ~15-65 s (measured.md).
+FAST_HEALTH = {
+    "health_check_period_ms": 200,
+    "health_check_timeout_ms": 200,
+    "health_check_failure_threshold": 5,
+    "health_check_initial_delay_ms": 0,
+}
+
+
+def prepare_ray_env(tmpdir: str | None = None) -> str:
+    """Environment for Ray: token auth (Ray enables it for a new local cluster; the token lives in
+    the run's temp dir), its own temp dir, loopback only. Returns RAY_TMPDIR."""
+    tmp = tmpdir or os.environ.get("RAY_TMPDIR") or tempfile.mkdtemp(prefix="fsa-ray-")
+    Path(tmp).mkdir(parents=True, exist_ok=True)
+    os.environ["RAY_TMPDIR"] = tmp
+    token = Path(os.environ.setdefault("RAY_AUTH_TOKEN_PATH", str(Path(tmp) / "auth_token")))
+    if not token.is_file() or not token.read_text().strip():
+        token.parent.mkdir(parents=True, exist_ok=True)
+        token.write_text(secrets.token_hex(32))
+        token.chmod(0o600)
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+    return tmp
+
+
+def init_ray(address: str | None = None, num_cpus: int | None = None,
+             resources: dict[str, float] | None = None, namespace: str = "fsactors") -> None:
+    """Start a local single-node Ray (with both ``onboard`` and ``incar`` resources, so one machine
+    plays both computers) or join a cluster at ``address`` (HOST:PORT)."""
+    if ray.is_initialized():
+        return
+    prepare_ray_env()
+    if address:
+        ray.init(address=address, namespace=namespace, log_to_driver=False)
+        return
+    ray.init(
+        address="local",
+        num_cpus=num_cpus or os.cpu_count() or 2,
+        resources=resources or LOCAL_RESOURCES,
+        include_dashboard=False,
+        namespace=namespace,
+        _node_ip_address="127.0.0.1",
+        _system_config=FAST_HEALTH,
+        log_to_driver=bool(os.environ.get("FSACTORS_DEBUG")),
+    )
+
+
+@ray.remote(num_cpus=0, max_concurrency=4, max_restarts=0)
+class HostActor:
+    """A Ray actor running one :class:`NodeHost` on a background thread."""
+
+    def __init__(self, graph_data: dict[str, Any], graph_path: str, group: str, run: RunInfo):
+        graph: Graph = validate_graph(graph_data, Path(graph_path))
+        self.host = NodeHost(graph, group, run)
+        self.run = run
+        self._thread: threading.Thread | None = None
+        self._done = threading.Event()
+        self._error: str | None = None
+
+    def configure(self, first_step: int = 0) -> dict[str, Any]:
+        info = self.host.configure()
+        if first_step:
+            self.host.rejoin(first_step)
+        info["node_id"] = ray.get_runtime_context().get_node_id()
+        return info
+
+    def start(self) -> bool:
+        def loop() -> None:
+            try:
+                if self.run.clock == "wall":
+                    self.host.run_wall()
+                else:
+                    self.host.run_lockstep()
+            except Exception as e:  # noqa: BLE001 - reported through serve()
+                self._error = f"{type(e).__name__}: {e}"
+            finally:
+                self._done.set()
+
+        self._thread = threading.Thread(target=loop, name=f"host-{self.host.group}", daemon=True)
+        self._thread.start()
+        return True
+
+    def serve(self) -> str | None:
+        """Returns when the loop ends (None, or its error); raises ActorDiedError if the process
+        dies, which is how the driver notices a crash."""
+        self._done.wait()
+        return self._error
+
+    def ping(self) -> int:
+        return os.getpid()
+
+    def stats(self) -> dict[str, Any]:
+        return self.host.stats()
+
+    def lifecycle(self, node: str, action: str) -> None:
+        """Queue activate/deactivate for ``node``; applied at the next step boundary."""
+        self.host._pending_ops.append((node, action))  # noqa: SLF001
+
+    def heartbeats(self) -> list[Any]:
+        return list(getattr(self.host, "last_heartbeats", ()))
+
+    def stop(self) -> None:
+        self.host.stopped = True
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        self.host.shutdown()

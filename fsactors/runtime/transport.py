@@ -1,0 +1,234 @@
+"""The data plane: brokerless pub/sub between hosts over ZeroMQ ``ipc`` sockets.
+
+Every host (one Ray actor, or the driver process) binds one PULL *inbox* at an endpoint derived
+from its name, so a restarted actor rebinds the same endpoint and its peers reconnect by
+themselves. A publisher holds one PUSH socket per remote host that subscribes to any of its
+topics: a connect-side PUSH queues messages until the peer is up, so nothing is lost to a slow
+joiner, and ordering is FIFO per (sender, receiver) pair, which the lockstep protocol relies on.
+
+Why ZeroMQ: measured here at 60-80 µs per hop between processes (iceoryx2 ~50 µs, zenoh
+~100 µs), wheels for every platform a team uses (Jetson aarch64 included), no router or
+discovery to run, tcp across machines with the same API. iceoryx2 has no aarch64 wheel and is
+single-host; zenoh costs ~1.5x per message.
+
+Large arrays (≥ ``SHM_THRESHOLD`` bytes, e.g. camera frames) are not copied into the socket: the
+publisher writes them once into a shared-memory ring and sends a handle; receivers map the segment
+and get a read-only view. Re-publishing a received view sends the same handle again, so a frame
+crosses any number of hops with one copy in total.
+
+Wire frames (multipart): ``[kind, a, b, payload]`` with kind ``D`` data (topic, step, message),
+``E`` end of a node's step (node, step), ``T`` tick (step, t), ``K`` step done (host, step, info),
+``C`` control (pickled dict).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import struct
+import threading
+import weakref
+from multiprocessing import resource_tracker, shared_memory
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zmq
+
+SHM_THRESHOLD = 256 * 1024
+SHM_RING = 8
+_STEP = struct.Struct("<q")
+_TICK = struct.Struct("<qd")
+
+
+def endpoint(ipc_dir: str | Path, host: str) -> str:
+    """The inbox endpoint of ``host`` (short: ipc paths are limited to ~100 bytes)."""
+    return f"ipc://{Path(ipc_dir) / host}.sock"
+
+
+class ShmRing:
+    """Shared-memory slots for large arrays published by one host."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        self._slots: dict[int, list[shared_memory.SharedMemory]] = {}
+        self._next: dict[int, int] = {}
+        self._lock = threading.Lock()
+
+    def put(self, arr: np.ndarray) -> tuple[str, tuple[int, ...], str]:
+        size = arr.nbytes
+        with self._lock:
+            slots = self._slots.setdefault(size, [])
+            i = self._next.get(size, 0)
+            if i >= len(slots):
+                name = f"{self.prefix}_{size}_{i}"
+                try:
+                    shared_memory.SharedMemory(name=name).unlink()
+                except FileNotFoundError:
+                    pass
+                slots.append(shared_memory.SharedMemory(name=name, create=True, size=size))
+            shm = slots[i]
+            self._next[size] = (i + 1) % SHM_RING
+        np.ndarray(arr.shape, arr.dtype, buffer=shm.buf)[...] = arr
+        return shm.name, arr.shape, arr.dtype.str
+
+    def close(self) -> None:
+        with self._lock:
+            for slots in self._slots.values():
+                for shm in slots:
+                    shm.close()
+                    try:
+                        shm.unlink()
+                    except FileNotFoundError:
+                        pass
+            self._slots.clear()
+
+
+class ShmViews:
+    """Receiver side: maps segments by name and remembers which arrays are views of them."""
+
+    def __init__(self) -> None:
+        self._segments: dict[str, shared_memory.SharedMemory] = {}
+        self._handles: weakref.WeakValueDictionary[int, Any] = weakref.WeakValueDictionary()
+        self._handle_of: dict[int, tuple[str, tuple[int, ...], str]] = {}
+
+    def view(self, name: str, shape: tuple[int, ...], dtype: str) -> np.ndarray:
+        shm = self._segments.get(name)
+        if shm is None:
+            shm = shared_memory.SharedMemory(name=name)
+            # The publisher owns the segment: keep this process's tracker from unlinking it.
+            resource_tracker.unregister(shm._name, "shared_memory")  # noqa: SLF001
+            self._segments[name] = shm
+        arr = np.ndarray(shape, np.dtype(dtype), buffer=shm.buf)
+        arr.flags.writeable = False
+        key = id(arr)
+        self._handle_of[key] = (name, tuple(shape), dtype)
+        weakref.finalize(arr, self._handle_of.pop, key, None)
+        return arr
+
+    def handle(self, arr: np.ndarray) -> tuple[str, tuple[int, ...], str] | None:
+        return self._handle_of.get(id(arr))
+
+    def close(self) -> None:
+        for shm in self._segments.values():
+            try:
+                shm.close()
+            except BufferError:
+                pass  # a view is still alive; the mapping goes with the process
+        self._segments.clear()
+
+
+class _Pickler(pickle.Pickler):
+    def __init__(self, f: io.BytesIO, ring: ShmRing | None, views: ShmViews | None):
+        super().__init__(f, protocol=5)
+        self._ring, self._views = ring, views
+
+    def persistent_id(self, obj: Any) -> Any:
+        if type(obj) is np.ndarray and obj.nbytes >= SHM_THRESHOLD and self._ring is not None:
+            handle = self._views.handle(obj) if self._views is not None else None
+            return handle or self._ring.put(obj)
+        return None
+
+
+class _Unpickler(pickle.Unpickler):
+    def __init__(self, f: io.BytesIO, views: ShmViews):
+        super().__init__(f)
+        self._views = views
+
+    def persistent_load(self, pid: Any) -> Any:
+        name, shape, dtype = pid
+        return self._views.view(name, shape, dtype)
+
+
+class Codec:
+    """Message (de)serialisation for one host: pickle protocol 5 plus shared memory."""
+
+    def __init__(self, shm_prefix: str | None = None):
+        self.ring = ShmRing(shm_prefix) if shm_prefix else None
+        self.views = ShmViews()
+
+    def dumps(self, msg: Any) -> bytes:
+        f = io.BytesIO()
+        _Pickler(f, self.ring, self.views).dump(msg)
+        return f.getvalue()
+
+    def loads(self, data: bytes) -> Any:
+        return _Unpickler(io.BytesIO(data), self.views).load()
+
+    def close(self) -> None:
+        self.views.close()
+        if self.ring is not None:
+            self.ring.close()
+
+
+class Inbox:
+    """The PULL socket a host receives everything on."""
+
+    def __init__(self, ctx: zmq.Context, ipc_dir: str | Path, host: str):
+        path = Path(ipc_dir) / f"{host}.sock"
+        if path.exists():
+            path.unlink()  # a previous incarnation of this host
+        self.sock = ctx.socket(zmq.PULL)
+        self.sock.setsockopt(zmq.RCVHWM, 0)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        self.sock.bind(endpoint(ipc_dir, host))
+        self.poller = zmq.Poller()
+        self.poller.register(self.sock, zmq.POLLIN)
+
+    def recv(self, timeout_ms: float | None) -> list[bytes] | None:
+        """One multipart message, or None after ``timeout_ms`` (None: block)."""
+        if timeout_ms is not None and not self.poller.poll(max(0, int(timeout_ms))):
+            return None
+        return self.sock.recv_multipart(copy=True)
+
+    def close(self) -> None:
+        self.sock.close(0)
+
+
+class Outlets:
+    """PUSH sockets to remote hosts, created on first use."""
+
+    def __init__(self, ctx: zmq.Context, ipc_dir: str | Path):
+        self.ctx, self.ipc_dir = ctx, ipc_dir
+        self._socks: dict[str, zmq.Socket] = {}
+
+    def send(self, host: str, parts: list[bytes]) -> None:
+        sock = self._socks.get(host)
+        if sock is None:
+            sock = self.ctx.socket(zmq.PUSH)
+            sock.setsockopt(zmq.SNDHWM, 0)
+            sock.setsockopt(zmq.LINGER, 500)
+            sock.setsockopt(zmq.IMMEDIATE, 0)
+            sock.connect(endpoint(self.ipc_dir, host))
+            self._socks[host] = sock
+        sock.send_multipart(parts, copy=False)
+
+    def close(self) -> None:
+        for s in self._socks.values():
+            s.close()
+        self._socks.clear()
+
+
+def pack_step(step: int) -> bytes:
+    return _STEP.pack(step)
+
+
+def unpack_step(b: bytes) -> int:
+    return _STEP.unpack(b)[0]
+
+
+def pack_tick(step: int, t: float) -> bytes:
+    return _TICK.pack(step, t)
+
+
+def unpack_tick(b: bytes) -> tuple[int, float]:
+    return _TICK.unpack(b)
+
+
+def ipc_dir_for(run_id: str, base: str | None = None) -> Path:
+    """A short directory for the run's ipc sockets."""
+    root = Path(base or os.environ.get("FSACTORS_IPC_DIR", "/tmp"))
+    d = root / f"fsa-{run_id}"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
