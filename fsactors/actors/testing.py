@@ -15,10 +15,11 @@ class SourceParams(Params):
     rate_hz: float = Field(100.0, gt=0, le=10_000)
     frame_shape: tuple[int, int, int] | None = None  # emit a StereoFrame of this shape instead
     noise: bool = False  # add seeded noise (to check seeds change the trace)
+    burst: int = Field(1, ge=1, le=1000)  # messages per timer tick
 
 
 class SourceNode(Node):
-    """Emits a counter (ControlCommand.steer = n) or a frame on its timer."""
+    """Emits a counter (ControlCommand.steer = n, plus seeded noise) or a frame on its timer."""
 
     kind = "source"
     Params = SourceParams
@@ -31,14 +32,15 @@ class SourceNode(Node):
             self.frame = np.zeros(self.params.frame_shape, np.uint8)
 
     def on_timer(self, now: float) -> None:
-        self.n += 1
         trace = ((self.name, now),)
-        if self.params.frame_shape:
-            self.frame[0, 0, 0] = self.n % 256
-            self.emit("out", StereoFrame(stamp=now, trace=trace, left=self.frame))
-            return
-        value = float(self.n) + (float(self.rng.normal()) if self.params.noise else 0.0)
-        self.emit("out", ControlCommand(stamp=now, trace=trace, steer=value, target_speed=time.time()))
+        for _ in range(self.params.burst):
+            self.n += 1
+            if self.params.frame_shape:
+                self.frame[0, 0, 0] = self.n % 256
+                self.emit("out", StereoFrame(stamp=now, trace=trace, left=self.frame))
+                continue
+            value = float(self.n) + (float(self.rng.normal()) if self.params.noise else 0.0)
+            self.emit("out", ControlCommand(stamp=now, trace=trace, steer=value))
 
 
 class RelayParams(Params):

@@ -88,6 +88,7 @@ class Driver:
         self.out = tp.Outlets(self.zctx, run.ipc_dir)
         self.codec = tp.Codec()
         self._done: set[str] = set()
+        self._step_trace: dict[str, Any] = {}
 
     # --- setup ---------------------------------------------------------------------------------
 
@@ -147,8 +148,7 @@ class Driver:
             info = pickle.loads(parts[3])
             if step == self.step:
                 self._done.add(group)
-                for topic, stamp, dig in info.get("trace", ()):
-                    self.trace.append((step, group, topic, stamp, dig))
+                self._step_trace[group] = info.get("trace", ())
 
     def pump(self, timeout_ms: float) -> None:
         parts = self.inbox.recv(timeout_ms)
@@ -182,6 +182,24 @@ class Driver:
         except Exception as e:  # noqa: BLE001 - ActorDiedError and friends
             return type(e).__name__
 
+    def _kill_hung(self, silent: set[str]) -> None:
+        """Of the hosts that have not finished the step, kill those stuck inside a node callback
+        for longer than ``hang_timeout_s`` (the others are waiting for them)."""
+        for g in sorted(silent):
+            h = self.hosts[g]
+            if not h.alive:
+                continue
+            try:
+                busy = ray.get(h.actor.busy_s.remote(), timeout=max(1.0, self.hang_timeout_s))
+            except Exception:  # noqa: BLE001 - unresponsive or dead: treat as hung
+                busy = ("?", float("inf"))
+            if busy is not None and busy[1] > self.hang_timeout_s:
+                try:
+                    ray.kill(h.actor, no_restart=True)
+                except Exception:  # noqa: BLE001 - already gone
+                    pass
+                self._declare_dead(g, "hung", f"node {busy[0]} stuck for {busy[1]:.1f} s")
+
     def _restart_dead(self) -> None:
         for g, h in list(self.hosts.items()):
             if h.alive or h.restarts < 0:
@@ -211,6 +229,7 @@ class Driver:
         k, t = self.step, self.step * self.run.step_s
         self.t = t
         self._done = set()
+        self._step_trace = {}
         self._broadcast([b"T", tp.pack_tick(k, t)])
         started = time.monotonic()
         last_check = started
@@ -225,13 +244,11 @@ class Driver:
                 for g in self._dead_hosts():
                     self._declare_dead(g, "died", self._reason(g))
                 if now - started > self.hang_timeout_s:
-                    for g in live - self._done:
-                        try:
-                            ray.kill(self.hosts[g].actor, no_restart=True)
-                        except Exception:  # noqa: BLE001
-                            pass
-                        self._declare_dead(g, "hung", f"no DONE for {self.hang_timeout_s:.1f} s")
+                    self._kill_hung(live - self._done)
+                    started = now
         self.pump(0)
+        for group in sorted(self._step_trace):  # hosts answer in any order: canonical order
+            self.trace.extend((k, group, *entry) for entry in self._step_trace[group])
         self.stats.steps += 1
         self._restart_dead()
         self.step += 1
@@ -308,6 +325,7 @@ def make_run(graph: Graph, run_id: str | None = None, **kw: Any) -> RunInfo:
     """A RunInfo for ``graph`` with its ipc directory created."""
     run_id = run_id or new_run_id()
     ipc = tp.ipc_dir_for(run_id)
+    kw.setdefault("wall_t0", time.time())
     return RunInfo(run_id=run_id, ipc_dir=str(ipc), clock=graph.spec.clock.mode,
                    step_s=graph.spec.clock.step_s, mission=graph.spec.mission, **kw)
 
@@ -320,3 +338,38 @@ def cleanup_run(run: RunInfo) -> None:
         d.rmdir()
     except OSError:
         pass
+
+
+@dataclass
+class RunResult:
+    """What a finished run left: the latest message per recorded topic, counts, trace, events."""
+
+    latest: dict[str, Message]
+    counts: dict[str, int]
+    trace: list[tuple[int, str, str, float, str]]
+    stats: DriverStats
+    placement: dict[str, str]
+    node_stats: dict[str, Any]
+    host_info: dict[str, dict[str, Any]]
+
+
+def run_graph(graph: Graph, graph_data: dict[str, Any], sim_time_s: float,
+              until: Callable[[Driver], bool] | None = None,
+              setup: Callable[[Driver], None] | None = None, **run_kw: Any) -> RunResult:
+    """Start ``graph`` on Ray, run it for ``sim_time_s`` (lockstep) or until ``until``, stop it."""
+    run = make_run(graph, **run_kw)
+    driver = Driver(graph, graph_data, run)
+    try:
+        driver.start()
+        if setup is not None:
+            setup(driver)
+        if run.clock == "wall":
+            driver.run_wall(until or (lambda d: False), sim_time_s)
+        else:
+            driver.run_lockstep(until or (lambda d: False), sim_time_s)
+        return RunResult(dict(driver.latest), dict(driver.counts), list(driver.trace),
+                         driver.stats, driver.placement(), driver.host_stats(),
+                         {g: h.info for g, h in driver.hosts.items()})
+    finally:
+        driver.shutdown()
+        cleanup_run(run)

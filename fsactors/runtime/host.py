@@ -168,6 +168,7 @@ class NodeHost:
         self.step = -1
         self.now = 0.0
         self._pending_ops: list[tuple[str, str]] = []
+        self.in_callback: tuple[str, float] | None = None  # (node, monotonic start) while busy
         self._trace: list[tuple[str, float, str]] = []
         # topic -> remote hosts (groups, or the driver) that want it
         self.remote_hosts: dict[str, set[str]] = {}
@@ -383,6 +384,7 @@ class NodeHost:
 
     def _call(self, slot: _Slot, fn, *args) -> None:
         t0 = time.perf_counter()
+        self.in_callback = (slot.name, time.monotonic())
         try:
             fn(*args)
         except Exception as e:  # a node's bug must not take the host down: count and report
@@ -391,6 +393,7 @@ class NodeHost:
             slot.node.drain()
             if os.environ.get("FSACTORS_DEBUG"):
                 traceback.print_exc()
+        self.in_callback = None
         slot.proc_ms.append((time.perf_counter() - t0) * 1e3)
 
     def _inject(self, slot: _Slot, t: float) -> None:
@@ -401,6 +404,7 @@ class NodeHost:
         if f.kind == "crash":
             os._exit(17)
         elif f.kind == "hang":
+            self.in_callback = (slot.name, time.monotonic())
             while True:
                 time.sleep(3600)
         elif f.kind == "nan":

@@ -9,10 +9,17 @@ import os
 import secrets
 import tempfile
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
-import ray
+# Ray turns 127.0.0.1 into the machine's routable address unless it believes clusters are off;
+# a laptop, a test run or two nodes on one computer stay on loopback. Set FSACTORS_RAY_CLUSTER=1
+# on a real multi-computer car (before anything imports Ray) to bind the car's network instead.
+if os.environ.get("FSACTORS_RAY_CLUSTER") != "1":
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
+import ray  # noqa: E402
 
 from fsactors.runtime.config import Graph, validate_graph
 from fsactors.runtime.host import NodeHost, RunInfo
@@ -108,6 +115,11 @@ class HostActor:
 
     def ping(self) -> int:
         return os.getpid()
+
+    def busy_s(self) -> tuple[str, float] | None:
+        """(node, seconds) if the host is inside a node callback, else None (waiting or idle)."""
+        cb = self.host.in_callback
+        return (cb[0], time.monotonic() - cb[1]) if cb else None
 
     def stats(self) -> dict[str, Any]:
         return self.host.stats()

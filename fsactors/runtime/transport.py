@@ -92,6 +92,7 @@ class ShmViews:
         self._segments: dict[str, shared_memory.SharedMemory] = {}
         self._handles: weakref.WeakValueDictionary[int, Any] = weakref.WeakValueDictionary()
         self._handle_of: dict[int, tuple[str, tuple[int, ...], str]] = {}
+        self._live: dict[str, int] = {}  # segment -> number of views alive
 
     def view(self, name: str, shape: tuple[int, ...], dtype: str) -> np.ndarray:
         shm = self._segments.get(name)
@@ -104,19 +105,21 @@ class ShmViews:
         arr.flags.writeable = False
         key = id(arr)
         self._handle_of[key] = (name, tuple(shape), dtype)
-        weakref.finalize(arr, self._handle_of.pop, key, None)
+        self._live[name] = self._live.get(name, 0) + 1
+        weakref.finalize(arr, self._release, key, name)
         return arr
+
+    def _release(self, key: int, name: str) -> None:
+        self._handle_of.pop(key, None)
+        self._live[name] -= 1
 
     def handle(self, arr: np.ndarray) -> tuple[str, tuple[int, ...], str] | None:
         return self._handle_of.get(id(arr))
 
     def close(self) -> None:
-        for shm in self._segments.values():
-            try:
-                shm.close()
-            except BufferError:
-                pass  # a view is still alive; the mapping goes with the process
-        self._segments.clear()
+        """Unmap the segments no view refers to any more (the others go with the process)."""
+        for name in [n for n in self._segments if self._live.get(n, 0) == 0]:
+            self._segments.pop(name).close()
 
 
 class _Pickler(pickle.Pickler):

@@ -1,0 +1,152 @@
+"""The runtime on a real local Ray cluster: wiring, input policies, co-location, lifecycle,
+lockstep determinism, faults seen by the driver."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from fsactors.runtime.config import load_graph, load_merged, validate_graph
+from fsactors.runtime.driver import run_graph
+from fsactors.runtime.host import Fault
+
+pytestmark = pytest.mark.usefixtures("ray_cluster")
+
+
+def graph(tmp_path: Path, text: str):
+    p = tmp_path / "g.yaml"
+    p.write_text(textwrap.dedent(text))
+    data, origin = load_merged(p)
+    return validate_graph(data, p.resolve(), origin), data
+
+
+CHAIN = """
+clock: {mode: lockstep, step_s: 0.01}
+nodes:
+  src: {kind: source, group: a, params: {rate_hz: 100, noise: true}}
+  r1: {kind: relay, group: a, inputs: {in: src/out}}
+  r2: {kind: relay, group: b, inputs: {in: r1/out}}
+  m: {kind: merge, group: c, inputs: {a: r2/out, b: {from: m/out, feedback: true}}}
+  sink: {kind: sink, group: b, inputs: {in: {from: m/out, policy: queue, depth: 8}}}
+"""
+
+
+def test_chain_delivers_every_message_in_order(tmp_path):
+    g, data = graph(tmp_path, CHAIN)
+    res = run_graph(g, data, sim_time_s=1.0, record=("m/out", "sink/seen"), seed=3)
+    assert res.counts["m/out"] == 101 and res.counts["sink/seen"] == 101
+    assert res.node_stats["r2"]["inputs"]["in"] == 101
+    assert res.node_stats["m"]["inputs"]["b"] == 100  # feedback: last step's output not yet seen
+    assert all(s["errors"] == 0 and s["drops"] == 0 for s in res.node_stats.values())
+    # co-location: src and r1 share a process, r2 and sink another, m a third
+    pids = {gr: info["pid"] for gr, info in res.host_info.items()}
+    assert len(set(pids.values())) == 3
+    assert res.host_info["a"]["nodes"] == ["src", "r1"]
+
+
+def test_lockstep_is_deterministic_and_seed_changes_noise(tmp_path):
+    g, data = graph(tmp_path, CHAIN)
+    runs = [run_graph(g, data, sim_time_s=0.5, trace=True, seed=s) for s in (7, 7, 8)]
+    t1, t2, t3 = ([(step, topic, stamp, dig) for step, _, topic, stamp, dig in r.trace] for r in runs)
+    assert len(t1) > 200
+    assert t1 == t2
+    assert t1 != t3
+    assert {x[1] for x in t1 if x[0] == 0} == {"src/out", "r1/out", "r2/out", "m/out", "sink/seen"}
+
+
+def test_latest_policy_drops_and_queue_depth(tmp_path):
+    g, data = graph(tmp_path, """
+    nodes:
+      src: {kind: source, group: a, params: {rate_hz: 100, burst: 5}}
+      latest: {kind: sink, group: b, inputs: {in: src/out}}
+      queued: {kind: sink, group: b, inputs: {in: {from: src/out, policy: queue, depth: 3}}}
+      wide: {kind: sink, group: a, inputs: {in: {from: src/out, policy: queue, depth: 100}}}
+    """)
+    res = run_graph(g, data, sim_time_s=0.2)
+    steps = 21
+    s = res.node_stats
+    assert s["latest"]["inputs"]["in"] == steps and s["latest"]["drops"] == steps * 4
+    assert s["queued"]["inputs"]["in"] == steps * 3 and s["queued"]["drops"] == steps * 2
+    assert s["wide"]["inputs"]["in"] == steps * 5 and s["wide"]["drops"] == 0
+
+
+def test_lifecycle_activate_deactivate(tmp_path):
+    g, data = graph(tmp_path, """
+    nodes:
+      src: {kind: source, group: a}
+      sink: {kind: sink, group: b, autostart: false, inputs: {in: src/out}}
+    """)
+    seen = []
+
+    def setup(driver):
+        driver.run_lockstep(lambda d: False, 0.1)  # inactive: nothing delivered
+        seen.append(driver.counts.get("sink/seen", 0))
+        driver.lifecycle("sink", "activate")
+        driver.run_lockstep(lambda d: False, 0.2)
+        seen.append(driver.counts.get("sink/seen", 0))
+        driver.lifecycle("sink", "deactivate")
+
+    res = run_graph(g, data, sim_time_s=0.3, setup=setup, record=("sink/seen",))
+    assert seen[0] == 0
+    # activation hands over the latest message kept while inactive, then one per step
+    assert seen[1] == 11
+    assert res.counts["sink/seen"] == seen[1]
+    assert res.node_stats["sink"]["lifecycle"] == "inactive"
+
+
+def test_large_frames_travel_by_shared_memory(tmp_path):
+    g, data = graph(tmp_path, """
+    nodes:
+      cam: {kind: source, group: a, params: {rate_hz: 30, frame_shape: [720, 1280, 3]}}
+      r1: {kind: relay, group: b, inputs: {in: cam/out}}
+      r2: {kind: relay, group: c, inputs: {in: r1/out}}
+    """)
+    res = run_graph(g, data, sim_time_s=0.5, record=("r2/out",))
+    frame = res.latest["r2/out"].left
+    assert frame.shape == (720, 1280, 3)
+    assert not frame.flags.writeable  # a view of the publisher's shared memory, not a copy
+    assert res.counts["r2/out"] == 16
+    assert int(frame[0, 0, 0]) == 16
+
+
+def test_crash_is_detected_and_others_continue(tmp_path):
+    g, data = graph(tmp_path, CHAIN)
+    res = run_graph(g, data, sim_time_s=0.5, faults=(Fault("r2", "crash", 0.2),),
+                    record=("m/out",))
+    events = [(e.group, e.what) for e in res.stats.events]
+    assert ("b", "died") in events
+    assert res.stats.steps == 51  # simulated time went on without the dead host
+    assert res.counts["m/out"] == 20  # steps 0..19; then m's trigger input falls silent
+
+
+def test_hang_is_detected_by_timeout(tmp_path):
+    g, data = graph(tmp_path, CHAIN)
+    from fsactors.runtime import driver as drv
+
+    run = drv.make_run(g, faults=(Fault("m", "hang", 0.1),))
+    d = drv.Driver(g, data, run, hang_timeout_s=1.0)
+    try:
+        d.start()
+        d.run_lockstep(lambda _: False, 0.3)
+    finally:
+        d.shutdown()
+        drv.cleanup_run(run)
+    assert [(e.group, e.what) for e in d.stats.events] == [("c", "hung")]
+    assert d.stats.steps == 31
+
+
+def test_placement_on_two_node_cluster(tmp_path):
+    """A head with {onboard} and a second node with {incar}: the gateway group lands on incar."""
+    script = Path(__file__).parent / "helpers" / "two_node_placement.py"
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["incar_node"] != out["onboard_node"]
+    assert out["placement"]["gateway"] == out["incar_node"]
+    assert out["placement"]["core"] == out["onboard_node"]
+    assert out["count"] > 10
