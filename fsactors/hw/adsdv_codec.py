@@ -1,0 +1,350 @@
+"""ADS-DV AI<->VCU CAN codec: typed messages over the project DBC (``ads_dv.dbc``, cantools).
+
+Every message of the interface (AI2VCU 0x510-0x514, VCU2AI 0x520-0x526) has a frozen dataclass
+whose fields are the DBC signals in their physical units (N·m, rpm, %, deg, km/h as the field
+names say; flags as ``bool``). An :class:`AdsDvCodec` is built for one side of the bus
+(``role="AI"`` or ``"VCU"``) and only encodes what that side sends; the AI side never encodes a
+reserved ID. Decoding raises :class:`UnknownFrameError` for IDs outside the interface and
+:class:`MalformedFrameError` for a wrong DLC or a value outside its signal's range; the caller
+counts them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import cantools
+
+from fsactors.messages import Ami, CanFrame, MissionStatusCode
+
+DBC_PATH = Path(__file__).with_name("ads_dv.dbc")
+
+# IDs the AI must never transmit (ADS-DV Software Interface Specification), inclusive ranges.
+RESERVED_ID_RANGES: tuple[tuple[int, int], ...] = (
+    (0x000, 0x000), (0x080, 0x084), (0x120, 0x124), (0x181, 0x184), (0x284, 0x284),
+    (0x301, 0x301), (0x410, 0x41F), (0x450, 0x470), (0x4E2, 0x4E2), (0x4FD, 0x4FF),
+    (0x550, 0x550), (0x581, 0x584), (0x600, 0x640), (0x650, 0x660), (0x700, 0x705),
+)
+
+
+class CodecError(ValueError):
+    """Base of the codec's errors."""
+
+
+class UnknownFrameError(CodecError):
+    """The frame ID is not part of the AI<->VCU interface."""
+
+
+class MalformedFrameError(CodecError):
+    """Known ID but wrong DLC, or a signal value outside its declared range or enumeration."""
+
+
+class EncodeError(CodecError):
+    """A value cannot be encoded (NaN, out of range)."""
+
+
+class ForbiddenIdError(EncodeError):
+    """This side may not transmit the ID (reserved, or sent by the other side)."""
+
+
+def is_reserved(frame_id: int) -> bool:
+    """True if ``frame_id`` is in the ADS-DV reserved ranges (never sent by the AI)."""
+    return any(lo <= frame_id <= hi for lo, hi in RESERVED_ID_RANGES)
+
+
+class Direction(enum.IntEnum):
+    """AI2VCU_Status.DIRECTION_REQUEST."""
+
+    NEUTRAL = 0
+    FORWARD = 1
+    REVERSE = 2
+
+
+class EbsStatus(enum.IntEnum):
+    """VCU2AI_Brake.STATUS_EBS values (0 = not reported yet)."""
+
+    UNKNOWN = 0
+    UNAVAILABLE = 1
+    ARMED = 2
+    TRIGGERED = 3
+
+
+def _sig(name: str, default: Any = 0.0) -> Any:
+    """A dataclass field mapped to the DBC signal ``name``."""
+    return field(default=default, metadata={"signal": name})
+
+
+# --- AI -> VCU ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Ai2VcuStatus:
+    NAME: ClassVar[str] = "AI2VCU_Status"
+    handshake: bool = _sig("HANDSHAKE", False)
+    estop_request: bool = _sig("ESTOP_REQUEST", False)
+    mission_status: MissionStatusCode = _sig("MISSION_STATUS", MissionStatusCode.NOT_SELECTED)
+    direction_request: Direction = _sig("DIRECTION_REQUEST", Direction.NEUTRAL)
+    lap_counter: int = _sig("LAP_COUNTER", 0)
+    cones_count_actual: int = _sig("CONES_COUNT_ACTUAL", 0)
+    cones_count_all: int = _sig("CONES_COUNT_ALL", 0)
+    veh_speed_actual_kmh: int = _sig("VEH_SPEED_ACTUAL", 0)
+    veh_speed_demand_kmh: int = _sig("VEH_SPEED_DEMAND", 0)
+
+
+@dataclass(frozen=True)
+class Ai2VcuDriveF:
+    NAME: ClassVar[str] = "AI2VCU_Drive_F"
+    axle_trq_request_nm: float = _sig("FRONT_AXLE_TRQ_REQUEST")
+    motor_speed_max_rpm: float = _sig("FRONT_MOTOR_SPEED_MAX")
+
+
+@dataclass(frozen=True)
+class Ai2VcuDriveR:
+    NAME: ClassVar[str] = "AI2VCU_Drive_R"
+    axle_trq_request_nm: float = _sig("REAR_AXLE_TRQ_REQUEST")
+    motor_speed_max_rpm: float = _sig("REAR_MOTOR_SPEED_MAX")
+
+
+@dataclass(frozen=True)
+class Ai2VcuSteer:
+    NAME: ClassVar[str] = "AI2VCU_Steer"
+    steer_request_deg: float = _sig("STEER_REQUEST")  # bicycle-model angle, + left
+
+
+@dataclass(frozen=True)
+class Ai2VcuBrake:
+    NAME: ClassVar[str] = "AI2VCU_Brake"
+    hyd_press_f_req_pct: float = _sig("HYD_PRESS_F_REQ_pct")
+    hyd_press_r_req_pct: float = _sig("HYD_PRESS_R_REQ_pct")
+
+
+# --- VCU -> AI ---------------------------------------------------------------------------------
+
+# VCU2AI_Status fault flags, in bit order, with their SHUTDOWN_CAUSE codes.
+FAULT_FLAGS: tuple[tuple[str, int], ...] = (
+    ("AI_ESTOP_REQUEST", 1), ("HVIL_OPEN_FAULT", 2), ("HVIL_SHORT_FAULT", 3), ("EBS_FAULT", 4),
+    ("OFFBOARD_CHARGER_FAULT", 5), ("AI_COMMS_LOST", 6), ("AUTONOMOUS_BRAKING_FAULT", 7),
+    ("MISSION_STATUS_FAULT", 8), ("CHARGE_PROCEDURE_FAULT", 9), ("BMS_FAULT", 10),
+    ("BRAKE_PLAUSIBILITY_FAULT", 11),
+)
+
+
+@dataclass(frozen=True)
+class Vcu2AiStatus:
+    NAME: ClassVar[str] = "VCU2AI_Status"
+    handshake: bool = _sig("HANDSHAKE", False)
+    op_state: int = _sig("OP_STATE", 0)  # 2026 vehicles only
+    shutdown_request: bool = _sig("SHUTDOWN_REQUEST", False)
+    as_switch_status: bool = _sig("AS_SWITCH_STATUS", False)
+    ts_switch_status: bool = _sig("TS_SWITCH_STATUS", False)
+    go_signal: bool = _sig("GO_SIGNAL", False)
+    steering_status: int = _sig("STEERING_STATUS", 0)
+    as_state: int = _sig("AS_STATE", 1)  # AsState numbering; 0 = AS_INIT (2026)
+    ami_state: Ami = _sig("AMI_STATE", Ami.NOT_SELECTED)
+    fault_status: bool = _sig("FAULT_STATUS", False)
+    warning_status: bool = _sig("WARNING_STATUS", False)
+    ts_state: int = _sig("TS_STATE", 0)  # 2026 vehicles only
+    warn_batt_temp_high: bool = _sig("WARN_BATT_TEMP_HIGH", False)
+    warn_batt_soc_low: bool = _sig("WARN_BATT_SOC_LOW", False)
+    ebs_state: int = _sig("EBS_STATE", 0)  # 2026 vehicles only
+    ai_estop_request: bool = _sig("AI_ESTOP_REQUEST", False)
+    hvil_open_fault: bool = _sig("HVIL_OPEN_FAULT", False)
+    hvil_short_fault: bool = _sig("HVIL_SHORT_FAULT", False)
+    ebs_fault: bool = _sig("EBS_FAULT", False)
+    offboard_charger_fault: bool = _sig("OFFBOARD_CHARGER_FAULT", False)
+    ai_comms_lost: bool = _sig("AI_COMMS_LOST", False)
+    autonomous_braking_fault: bool = _sig("AUTONOMOUS_BRAKING_FAULT", False)
+    mission_status_fault: bool = _sig("MISSION_STATUS_FAULT", False)
+    charge_procedure_fault: bool = _sig("CHARGE_PROCEDURE_FAULT", False)
+    bms_fault: bool = _sig("BMS_FAULT", False)
+    brake_plausibility_fault: bool = _sig("BRAKE_PLAUSIBILITY_FAULT", False)
+    shutdown_cause: int = _sig("SHUTDOWN_CAUSE", 0)
+
+    def faults(self) -> frozenset[str]:
+        """Names (DBC spelling) of the fault flags that are set."""
+        return frozenset(name for name, _ in FAULT_FLAGS if getattr(self, name.lower()))
+
+
+@dataclass(frozen=True)
+class Vcu2AiDriveF:
+    NAME: ClassVar[str] = "VCU2AI_Drive_F"
+    axle_trq_nm: float = _sig("FRONT_AXLE_TRQ")
+    axle_trq_request_nm: float = _sig("FRONT_AXLE_TRQ_REQUEST")
+    axle_trq_max_nm: float = _sig("FRONT_AXLE_TRQ_MAX")
+
+
+@dataclass(frozen=True)
+class Vcu2AiDriveR:
+    NAME: ClassVar[str] = "VCU2AI_Drive_R"
+    axle_trq_nm: float = _sig("REAR_AXLE_TRQ")
+    axle_trq_request_nm: float = _sig("REAR_AXLE_TRQ_REQUEST")
+    axle_trq_max_nm: float = _sig("REAR_AXLE_TRQ_MAX")
+
+
+@dataclass(frozen=True)
+class Vcu2AiSteer:
+    NAME: ClassVar[str] = "VCU2AI_Steer"
+    angle_deg: float = _sig("ANGLE")  # measured, bicycle model, + left
+    angle_max_deg: float = _sig("ANGLE_MAX")
+    angle_request_deg: float = _sig("ANGLE_REQUEST")
+
+
+@dataclass(frozen=True)
+class Vcu2AiBrake:
+    NAME: ClassVar[str] = "VCU2AI_Brake"
+    hyd_press_f_pct: float = _sig("HYD_PRESS_F_pct")
+    hyd_press_f_req_pct: float = _sig("HYD_PRESS_F_REQ_pct")
+    hyd_press_r_pct: float = _sig("HYD_PRESS_R_pct")
+    hyd_press_r_req_pct: float = _sig("HYD_PRESS_R_REQ_pct")
+    status_brk: int = _sig("STATUS_BRK", 0)
+    status_ebs: EbsStatus = _sig("STATUS_EBS", EbsStatus.UNKNOWN)
+
+
+@dataclass(frozen=True)
+class Vcu2AiSpeeds:
+    NAME: ClassVar[str] = "VCU2AI_Speeds"
+    fl_rpm: float = _sig("FL_WHEEL_SPEED")  # wheel rpm
+    fr_rpm: float = _sig("FR_WHEEL_SPEED")
+    rl_rpm: float = _sig("RL_WHEEL_SPEED")
+    rr_rpm: float = _sig("RR_WHEEL_SPEED")
+
+
+@dataclass(frozen=True)
+class Vcu2AiWheelCounts:
+    NAME: ClassVar[str] = "VCU2AI_Wheel_counts"
+    fl_pulses: int = _sig("FL_PULSE_COUNT", 0)  # raw encoder pulses, roll over at 65536
+    fr_pulses: int = _sig("FR_PULSE_COUNT", 0)
+    rl_pulses: int = _sig("RL_PULSE_COUNT", 0)
+    rr_pulses: int = _sig("RR_PULSE_COUNT", 0)
+
+
+AI2VCU_TYPES = (Ai2VcuStatus, Ai2VcuDriveF, Ai2VcuDriveR, Ai2VcuSteer, Ai2VcuBrake)
+VCU2AI_TYPES = (
+    Vcu2AiStatus, Vcu2AiDriveF, Vcu2AiDriveR, Vcu2AiSteer, Vcu2AiBrake, Vcu2AiSpeeds,
+    Vcu2AiWheelCounts,
+)
+AdsDvMessage = (
+    Ai2VcuStatus | Ai2VcuDriveF | Ai2VcuDriveR | Ai2VcuSteer | Ai2VcuBrake | Vcu2AiStatus
+    | Vcu2AiDriveF | Vcu2AiDriveR | Vcu2AiSteer | Vcu2AiBrake | Vcu2AiSpeeds | Vcu2AiWheelCounts
+)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """How one message class maps to its signals: (field, signal, python type) per field."""
+
+    cls: type
+    fields: tuple[tuple[str, str, type], ...]
+
+
+def _layout(cls: type) -> _Layout:
+    hints = typing.get_type_hints(cls)
+    return _Layout(cls, tuple(
+        (f.name, f.metadata["signal"], hints[f.name]) for f in dataclasses.fields(cls)
+    ))
+
+
+_LAYOUTS = {cls.NAME: _layout(cls) for cls in AI2VCU_TYPES + VCU2AI_TYPES}
+
+
+def load_dbc(path: str | Path = DBC_PATH, *, unsigned_flags: bool = False) -> cantools.db.Database:
+    """Load a DBC (latin-1, as the official files need). ``unsigned_flags`` rewrites the signed
+    1-bit flags of the 2025/2026 official files (``1@1-``) as unsigned."""
+    text = Path(path).read_text(encoding="latin-1")
+    if unsigned_flags:
+        text = text.replace("|1@1-", "|1@1+")
+    return cantools.database.load_string(text, database_format="dbc")
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_dbc(path: str) -> cantools.db.Database:
+    return load_dbc(path)
+
+
+class AdsDvCodec:
+    """Encode the messages one side sends, decode the ones it receives (both directions decode).
+
+    ``role`` is the DBC transmitter node, ``"AI"`` (the gateway) or ``"VCU"`` (the simulated VCU).
+    """
+
+    def __init__(self, role: Literal["AI", "VCU"] = "AI", dbc_path: str | Path = DBC_PATH):
+        if role not in ("AI", "VCU"):
+            raise ValueError(f"role must be 'AI' or 'VCU', got {role!r}")
+        self.role = role
+        self.db = _cached_dbc(str(Path(dbc_path).resolve()))
+        self._by_id = {m.frame_id: m for m in self.db.messages if m.name in _LAYOUTS}
+        self._by_name = {m.name: m for m in self._by_id.values()}
+        # per ID: the class and (field, signal, type, min, max) with a tolerance for scaling
+        self._checks = {}
+        for fid, m in self._by_id.items():
+            layout = _LAYOUTS[m.name]
+            checks = []
+            for f, sig_name, tp in layout.fields:
+                sig = m.get_signal_by_name(sig_name)
+                tol = 1e-6 * sig.scale
+                lo = -math.inf if sig.minimum is None else sig.minimum - tol
+                hi = math.inf if sig.maximum is None else sig.maximum + tol
+                checks.append((f, sig_name, tp, lo, hi))
+            self._checks[fid] = (layout.cls, tuple(checks))
+
+    def may_send(self, frame_id: int) -> bool:
+        """True if this side may transmit ``frame_id``."""
+        m = self._by_id.get(frame_id)
+        if m is None or self.role not in m.senders:
+            return False
+        return not (self.role == "AI" and is_reserved(frame_id))
+
+    def encode_signals(self, name: str, signals: dict[str, float], stamp: float = 0.0) -> CanFrame:
+        """Encode raw DBC signal values (physical units) of message ``name`` into a frame."""
+        m = self._by_name.get(name)
+        if m is None:
+            raise ForbiddenIdError(f"{name!r} is not a message of the AI/VCU interface")
+        if not self.may_send(m.frame_id):
+            raise ForbiddenIdError(f"{self.role} may not transmit {name} (0x{m.frame_id:03X})")
+        for k, v in signals.items():
+            if not math.isfinite(v):
+                raise EncodeError(f"{name}.{k} is not finite: {v!r}")
+        try:
+            data = m.encode(signals, strict=True)
+        except (cantools.database.EncodeError, ValueError, KeyError, OverflowError) as e:
+            raise EncodeError(f"cannot encode {name}: {e}") from e
+        return CanFrame(arbitration_id=m.frame_id, data=bytes(data), timestamp=stamp)
+
+    def encode(self, msg: AdsDvMessage, stamp: float = 0.0) -> CanFrame:
+        """Encode a typed message (physical units) into a frame stamped ``stamp`` (run clock)."""
+        layout = _LAYOUTS[type(msg).NAME]
+        try:
+            signals = {sig: float(getattr(msg, f)) if tp is float else int(getattr(msg, f))
+                       for f, sig, tp in layout.fields}
+        except (TypeError, ValueError, OverflowError) as e:
+            raise EncodeError(f"cannot encode {type(msg).NAME}: {e}") from e
+        return self.encode_signals(type(msg).NAME, signals, stamp)
+
+    def decode(self, frame: CanFrame) -> AdsDvMessage:
+        """Decode a frame of the interface into its typed message."""
+        m = self._by_id.get(frame.arbitration_id)
+        if m is None:
+            raise UnknownFrameError(f"ID 0x{frame.arbitration_id:03X} is not an AI/VCU message")
+        if frame.is_error_frame or len(frame.data) != m.length:
+            raise MalformedFrameError(
+                f"{m.name}: DLC {len(frame.data)} (expected {m.length})"
+                + (", error frame" if frame.is_error_frame else ""))
+        raw = m.decode(bytes(frame.data), decode_choices=False, scaling=True)
+        cls, checks = self._checks[m.frame_id]
+        values: dict[str, Any] = {}
+        for f, sig_name, tp, lo, hi in checks:
+            v = raw[sig_name]
+            if not lo <= v <= hi:
+                raise MalformedFrameError(f"{m.name}.{sig_name} = {v} outside [{lo}, {hi}]")
+            try:
+                values[f] = tp(v) if tp is float or tp is bool else tp(int(v))
+            except ValueError as e:
+                raise MalformedFrameError(f"{m.name}.{sig_name} = {v}: {e}") from e
+        return cls(**values)

@@ -1,0 +1,177 @@
+"""python-can bus adapter for :class:`~fsactors.hw.can_gateway.GatewayCore`.
+
+Opens a bus (``virtual``, ``udp_multicast``, ``socketcan``, ``slcan``, ``pcan``), feeds every
+received frame to ``core.on_frame`` from a :class:`can.Notifier` thread, and runs its own TX
+thread that calls ``core.tick`` every ``period_s`` (10 ms, on absolute deadlines) and sends the
+frames, never waiting on the dataflow. Send errors are counted and reported to the core; after
+``down_after`` consecutive failed periods the bus is reported down (``core.bus_error(down=True)``)
+until a send succeeds again. All times given to the core come from ``clock`` (seconds).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from typing import Any, Callable
+
+import can
+
+from fsactors.hw.adsdv_codec import is_reserved
+from fsactors.hw.can_gateway import GatewayCore
+from fsactors.messages import CanFrame
+
+INTERFACES = ("virtual", "udp_multicast", "socketcan", "slcan", "pcan")
+
+
+def open_bus(interface: str, channel: str, bitrate: int = 500_000, **kwargs: Any) -> can.BusABC:
+    """Open a python-can bus for one of :data:`INTERFACES` (classic CAN, 11-bit IDs)."""
+    if interface not in INTERFACES:
+        raise ValueError(f"unsupported CAN interface {interface!r}; use one of {INTERFACES}")
+    if interface in ("slcan", "pcan"):
+        kwargs["bitrate"] = bitrate
+    return can.Bus(interface=interface, channel=channel, **kwargs)
+
+
+def to_can_message(frame: CanFrame) -> can.Message:
+    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                       is_extended_id=False, timestamp=frame.timestamp)
+
+
+def from_can_message(msg: can.Message, now: float) -> CanFrame:
+    return CanFrame(arbitration_id=msg.arbitration_id, data=bytes(msg.data), timestamp=now,
+                    is_error_frame=bool(msg.is_error_frame))
+
+
+class _CoreListener(can.Listener):
+    def __init__(self, adapter: "CanBusAdapter"):
+        self._adapter = adapter
+
+    def on_message_received(self, msg: can.Message) -> None:
+        a = self._adapter
+        if msg.is_extended_id:  # the ADS-DV bus uses 11-bit IDs only
+            a._count("foreign_rx")
+            return
+        now = a.clock()
+        a.core.on_frame(from_can_message(msg, now), now)
+
+    def on_error(self, exc: Exception) -> None:
+        self._adapter._record_error(f"receive failed: {exc!r}", down=True)
+        time.sleep(self._adapter.period_s)  # a dead bus raises at once: do not spin
+
+
+class CanBusAdapter:
+    """Connects a :class:`GatewayCore` to a python-can bus with a real-time TX thread."""
+
+    def __init__(
+        self,
+        core: GatewayCore,
+        interface: str,
+        channel: str,
+        bitrate: int = 500_000,
+        *,
+        period_s: float = 0.01,
+        clock: Callable[[], float] = time.monotonic,
+        down_after: int = 3,
+        bus: can.BusABC | None = None,
+        **bus_kwargs: Any,
+    ):
+        self.core = core
+        self.clock = clock
+        self.period_s = period_s
+        self.down_after = down_after
+        self.bus = bus if bus is not None else open_bus(interface, channel, bitrate, **bus_kwargs)
+        self._stop = threading.Event()
+        self._tx_thread: threading.Thread | None = None
+        self._notifier: can.Notifier | None = None
+        self._lock = threading.Lock()
+        self.tx_times: deque[float] = deque(maxlen=20_000)  # clock() at each period's send
+        self._n = dict(tx_frames=0, send_errors=0, overruns=0, refused=0, foreign_rx=0)
+        self._fail_streak = 0
+        self._down = False
+        self._last_error = ""
+
+    def start(self) -> None:
+        """Start RX (Notifier) and TX threads."""
+        if self._tx_thread is not None:
+            return
+        self._notifier = can.Notifier(self.bus, [_CoreListener(self)], timeout=0.05)
+        self._tx_thread = threading.Thread(target=self._tx_loop, name="can-gateway-tx",
+                                           daemon=True)
+        self._tx_thread.start()
+
+    def close(self) -> None:
+        """Stop both threads and shut the bus down."""
+        self._stop.set()
+        if self._tx_thread is not None:
+            self._tx_thread.join(timeout=1.0)
+        if self._notifier is not None:
+            self._notifier.stop(timeout=1.0)
+        self.bus.shutdown()
+
+    def thread_ids(self) -> dict[str, int]:
+        """Native thread ids of the TX thread and the Notifier's reader threads."""
+        ids = {}
+        if self._tx_thread is not None and self._tx_thread.ident is not None:
+            ids["tx"] = self._tx_thread.ident
+        readers = getattr(self._notifier, "_readers", []) if self._notifier else []
+        for i, r in enumerate(readers):
+            if isinstance(r, threading.Thread) and r.ident is not None:
+                ids[f"rx{i}"] = r.ident
+        return ids
+
+    def health(self) -> dict[str, Any]:
+        with self._lock:
+            return dict(self._n, bus_down=self._down, last_bus_error=self._last_error)
+
+    # --- internals -------------------------------------------------------------------------------
+
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self._n[key] += n
+
+    def _record_error(self, reason: str, *, down: bool = False) -> None:
+        with self._lock:
+            self._last_error = reason
+            self._down = self._down or down
+        self.core.bus_error(reason, self.clock(), down=down)
+
+    def _tx_loop(self) -> None:
+        deadline = self.clock()
+        while not self._stop.is_set():
+            now = self.clock()
+            if now < deadline:
+                self._stop.wait(deadline - now)
+                continue
+            if now - deadline > self.period_s:  # stalled: skip missed periods, do not burst
+                with self._lock:
+                    self._n["overruns"] += 1
+                deadline = now
+            deadline += self.period_s
+            self._send_period(now)
+
+    def _send_period(self, now: float) -> None:
+        sent = failed = 0
+        for frame in self.core.tick(now):
+            if is_reserved(frame.arbitration_id):
+                self._count("refused")
+                continue
+            try:
+                self.bus.send(to_can_message(frame), timeout=self.period_s / 2)
+                sent += 1
+            except (can.CanError, OSError) as e:
+                failed += 1
+                with self._lock:
+                    self._last_error = f"send failed: {e!r}"
+        with self._lock:
+            self.tx_times.append(now)
+            self._n["tx_frames"] += sent
+            self._n["send_errors"] += failed
+            self._fail_streak = self._fail_streak + 1 if failed else 0
+            down = self._fail_streak >= self.down_after
+            restored = self._down and not failed
+            self._down = down or (self._down and bool(failed))
+        if failed:
+            self.core.bus_error(self._last_error, now, down=down)
+        elif restored:
+            self.core.bus_restored(now)
