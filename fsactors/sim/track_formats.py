@@ -1,0 +1,436 @@
+"""Track files teams already use: EUFS/FSDS CSV, FSSIM YAML and PacSim YAML.
+
+``load_track(path)`` detects the format (``.csv`` → EUFS; YAML with ``track:`` → PacSim, with
+``cones_left`` → FSSIM) and returns a :class:`~fsactors.sim.tracks.Track`; ``save_track(track,
+path, fmt)`` writes one (``fmt`` in ``"eufs" | "fssim" | "pacsim"``). All positions are map-frame
+metres; yaw in radians, CCW from +x. A malformed file raises :class:`TrackFormatError` naming the
+file and the line (CSV) or key (YAML).
+
+Derived geometry: boundaries are ordered by a nearest-neighbour chain from the start pose;
+closed circuits get a centre line from the midpoints of the paired boundaries; gates come from
+time-keeping posts when the file has them, else from clusters of big orange cones. A file whose
+name says ``skidpad`` or ``acceleration`` and whose cones match that FS rule layout (placed at
+the file's start pose) takes its centre line, gates and stop zone from the rule layout.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.spatial import cKDTree
+
+from fsactors.messages import ConeColor
+from fsactors.sim import tracks as T
+from fsactors.sim.tracks import Track
+
+FORMATS = ("eufs", "fssim", "pacsim")
+EUFS_HEADER = ["tag", "x", "y", "direction", "x_variance", "y_variance", "xy_covariance"]
+EUFS_TAGS = {"blue": ConeColor.BLUE, "yellow": ConeColor.YELLOW, "orange": ConeColor.ORANGE,
+             "big_orange": ConeColor.LARGE_ORANGE, "unknown": ConeColor.UNKNOWN}
+PACSIM_CLASSES = {"blue": ConeColor.BLUE, "yellow": ConeColor.YELLOW, "small-orange": ConeColor.ORANGE,
+                  "big-orange": ConeColor.LARGE_ORANGE, "unknown": ConeColor.UNKNOWN}
+PACSIM_NONCONES = ("timekeeping", "invisible")
+# FSSIM's starting pose is the front wing: base_link (rear axle) lies wheelbase + overhang behind it
+FSSIM_WHEELBASE_M = 1.53
+GATE_CLUSTER_M = 7.0  # big orange cones closer than this belong to one gate
+RULE_MATCH_M = 0.3  # median cone offset accepted as "the file is the FS rule layout"
+
+
+class TrackFormatError(ValueError):
+    """A track file that cannot be read; the message names the file and the line or key."""
+
+
+# --- loading -------------------------------------------------------------------------------------
+
+
+def load_track(path: str | Path, kind: str | None = None) -> Track:
+    """Read a track file (format auto-detected). ``kind`` overrides the kind guessed from the
+    file name (``skidpad``, ``acceleration``/``accel``, ``autocross``, ``trackdrive``, else
+    ``custom``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise TrackFormatError(f"{p}: no such file")
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise TrackFormatError(f"{p}: unreadable ({e})") from e
+    kind = kind or _guess_kind(p.stem)
+    if p.suffix.lower() == ".csv":
+        return _load_eufs(p, text, kind)
+    if p.suffix.lower() in (".yaml", ".yml"):
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            where = f"line {mark.line + 1}" if mark else "?"
+            raise TrackFormatError(f"{p}: {where}: invalid YAML ({getattr(e, 'problem', e)})") from e
+        if not isinstance(doc, dict):
+            raise TrackFormatError(f"{p}: top level must be a mapping")
+        if "track" in doc:
+            return _load_pacsim(p, doc, kind)
+        if "cones_left" in doc or "cones_right" in doc:
+            return _load_fssim(p, doc, kind)
+        raise TrackFormatError(f"{p}: neither a PacSim ('track') nor an FSSIM ('cones_left') file; "
+                               f"keys: {sorted(doc)[:8]}")
+    raise TrackFormatError(f"{p}: unknown extension {p.suffix!r} (expected .csv, .yaml, .yml)")
+
+
+def _guess_kind(stem: str) -> str:
+    s = stem.lower()
+    for key, kind in (("skidpad", "skidpad"), ("accel", "acceleration"), ("autocross", "autocross"),
+                      ("trackdrive", "trackdrive")):
+        if key in s:
+            return kind
+    return "custom"
+
+
+def _float(value, where: str) -> float:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise TrackFormatError(f"{where}: not a number: {value!r}") from None
+    if not math.isfinite(f):
+        raise TrackFormatError(f"{where}: not finite: {value!r}")
+    return f
+
+
+def _load_eufs(p: Path, text: str, kind: str) -> Track:
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or [c.strip() for c in rows[0]][:3] != EUFS_HEADER[:3]:
+        raise TrackFormatError(f"{p}: line 1: expected header {','.join(EUFS_HEADER)}")
+    ncol = len(rows[0])
+    xy, col, start, ignored = [], [], None, {}
+    for n, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != ncol:
+            raise TrackFormatError(f"{p}: line {n}: {len(row)} fields, header has {ncol}")
+        tag = row[0].strip()
+        vals = [_float(v, f"{p}: line {n}: {h}") for v, h in zip(row[1:], EUFS_HEADER[1:] + ["?"] * ncol)]
+        x, y = vals[0], vals[1]
+        if tag == "car_start":
+            start = (x, y, vals[2] if ncol > 3 else 0.0)
+        elif tag in EUFS_TAGS:
+            xy.append((x, y))
+            col.append(int(EUFS_TAGS[tag]))
+        elif tag and tag.replace("_", "").isalnum():
+            ignored[tag] = ignored.get(tag, 0) + 1  # helper rows (midpoint, ...), not cones
+        else:
+            raise TrackFormatError(f"{p}: line {n}: bad tag {tag!r}")
+    meta = {"source": str(p), "format": "eufs", "ignored_rows": sum(ignored.values()), "ignored_tags": ignored}
+    if start is None:
+        start = (0.0, 0.0, 0.0)
+        meta["no_start_pose"] = True
+    cones, colors = _cones_array(xy, p, "rows"), np.asarray(col, np.int64)
+    blue, yellow = cones[colors == ConeColor.BLUE], cones[colors == ConeColor.YELLOW]
+    return _assemble(p, kind, cones, colors, start, blue, yellow, None, [], meta)
+
+
+def _numbers(val, n: int, where: str) -> list[float] | None:
+    """The first ``n`` numbers of a YAML list (None if ``val`` is None)."""
+    if val is None:
+        return None
+    if not isinstance(val, (list, tuple)) or len(val) < n:
+        raise TrackFormatError(f"{where}: expected a list of {n} numbers, got {val!r}")
+    return [_float(v, where) for v in val[:n]]
+
+
+def _xy_list(doc: dict, key: str, p: Path, required: bool = False, dims: int = 2) -> np.ndarray:
+    if key not in doc or doc[key] is None:
+        if required:
+            raise TrackFormatError(f"{p}: key '{key}': missing")
+        return np.zeros((0, dims))
+    val = doc[key]
+    if not isinstance(val, list):
+        raise TrackFormatError(f"{p}: key '{key}': expected a list of [x, y], got {type(val).__name__}")
+    out = []
+    for i, item in enumerate(val):
+        if not isinstance(item, (list, tuple)) or len(item) < dims:
+            raise TrackFormatError(f"{p}: key '{key}[{i}]': expected a list of {dims} numbers, got {item!r}")
+        out.append([_float(v, f"{p}: key '{key}[{i}]'") for v in item[:dims]])
+    return np.asarray(out, float).reshape(-1, dims)
+
+
+def _load_fssim(p: Path, doc: dict, kind: str) -> Track:
+    left = _xy_list(doc, "cones_left", p, required=True)
+    right = _xy_list(doc, "cones_right", p, required=True)
+    orange = _xy_list(doc, "cones_orange", p)
+    big = _xy_list(doc, "cones_orange_big", p)
+    tk = _xy_list(doc, "tk_device", p)
+    if len(tk) % 2:
+        raise TrackFormatError(f"{p}: key 'tk_device': {len(tk)} posts, expected pairs")
+    fw = _numbers(doc.get("starting_pose_front_wing"), 3, f"{p}: key 'starting_pose_front_wing'")
+    meta = {"source": str(p), "format": "fssim"}
+    if fw is not None:
+        x, y, yaw = fw
+        off = FSSIM_WHEELBASE_M + T.FRONT_OVERHANG_M
+        start = (x - off * math.cos(yaw), y - off * math.sin(yaw), yaw)
+    else:
+        start, meta["no_start_pose"] = (0.0, 0.0, 0.0), True
+    cones = np.vstack([left, right, orange, big])
+    colors = np.r_[np.full(len(left), ConeColor.BLUE), np.full(len(right), ConeColor.YELLOW),
+                   np.full(len(orange), ConeColor.ORANGE), np.full(len(big), ConeColor.LARGE_ORANGE)]
+    posts = [(tk[i], tk[i + 1]) for i in range(0, len(tk), 2)]
+    return _assemble(p, kind, cones, colors.astype(np.int64), start, left, right, None, posts, meta)
+
+
+def _pacsim_lane(track: dict, key: str, p: Path):
+    """(positions (N,2), classes) of a PacSim lane list."""
+    val = track.get(key)
+    if val is None:
+        return np.zeros((0, 2)), []
+    if not isinstance(val, list):
+        raise TrackFormatError(f"{p}: key 'track.{key}': expected a list, got {type(val).__name__}")
+    xy, cls = [], []
+    for i, item in enumerate(val):
+        where = f"{p}: key 'track.{key}[{i}]"
+        if not isinstance(item, dict) or "position" not in item:
+            raise TrackFormatError(f"{where}': expected {{position: [x, y, z], class: ...}}, got {item!r}")
+        pos = item["position"]
+        if not isinstance(pos, (list, tuple)) or len(pos) < 2:
+            raise TrackFormatError(f"{where}.position': expected [x, y, z], got {pos!r}")
+        c = str(item.get("class", "unknown"))
+        if c not in PACSIM_CLASSES and c not in PACSIM_NONCONES:
+            raise TrackFormatError(f"{where}.class': unknown class {c!r}")
+        xy.append([_float(pos[0], f"{where}.position'"), _float(pos[1], f"{where}.position'")])
+        cls.append(c)
+    return np.asarray(xy, float).reshape(-1, 2), cls
+
+
+def _load_pacsim(p: Path, doc: dict, kind: str) -> Track:
+    track = doc["track"]
+    if not isinstance(track, dict):
+        raise TrackFormatError(f"{p}: key 'track': expected a mapping")
+    lanes = {k: _pacsim_lane(track, k, p) for k in ("left", "right", "unknown", "time_keeping")}
+    closed = track.get("lanesFirstWithLastConnected")
+    if closed is not None and not isinstance(closed, bool):
+        raise TrackFormatError(f"{p}: key 'track.lanesFirstWithLastConnected': expected true/false")
+    start_doc = track.get("start", doc.get("start"))
+    meta = {"source": str(p), "format": "pacsim", "ignored_rows": 0}
+    if start_doc is None:
+        start, meta["no_start_pose"] = (0.0, 0.0, 0.0), True
+    else:
+        if not isinstance(start_doc, dict):
+            raise TrackFormatError(f"{p}: key 'track.start': expected {{position, orientation}}")
+        if start_doc.get("position") is None:
+            raise TrackFormatError(f"{p}: key 'track.start.position': missing")
+        pos = _numbers(start_doc["position"], 2, f"{p}: key 'track.start.position'")
+        ori = _numbers(start_doc.get("orientation", [0, 0, 0]), 3, f"{p}: key 'track.start.orientation'")
+        start = (pos[0], pos[1], ori[2])
+    xy, col, bounds = [], [], {}
+    posts = []
+    for lane, (pts, cls) in lanes.items():
+        keep = []
+        for q, c in zip(pts, cls):
+            if c == "timekeeping":
+                posts.append(q)
+                continue
+            if lane != "unknown":
+                keep.append(q)  # invisible helpers still shape the boundary
+            if c == "invisible":
+                meta["ignored_rows"] += 1
+                continue
+            xy.append(q)
+            col.append(int(PACSIM_CLASSES[c]))
+        bounds[lane] = np.asarray(keep, float).reshape(-1, 2)
+    if len(posts) % 2:
+        raise TrackFormatError(f"{p}: key 'track.time_keeping': {len(posts)} posts, expected pairs")
+    gates = [(posts[i], posts[i + 1]) for i in range(0, len(posts), 2)]
+    cones = np.asarray(xy, float).reshape(-1, 2)
+    return _assemble(p, kind, cones, np.asarray(col, np.int64), start, bounds["left"], bounds["right"],
+                     closed, gates, meta)
+
+
+def _cones_array(xy, p: Path, what: str) -> np.ndarray:
+    arr = np.asarray(xy, float).reshape(-1, 2)
+    if len(arr) == 0:
+        raise TrackFormatError(f"{p}: no cones in {what}")
+    return arr
+
+
+# --- derived geometry ----------------------------------------------------------------------------
+
+
+def _assemble(p: Path, kind: str, cones, colors, start, left, right, closed, posts, meta) -> Track:
+    """Order boundaries, decide closed, build gates and centre line, then the Track."""
+    if len(cones) == 0:
+        raise TrackFormatError(f"{p}: no cones")
+    name = p.stem
+    rule = _match_rule_layout(kind, cones, start)
+    if rule is not None:
+        order_l = _order_like(left, rule.left)
+        order_r = _order_like(right, rule.right)
+        gates = [T.orient_gate(a, b, _forward_at(rule.centerline, (a + b) / 2)) for a, b in posts] or rule.gates
+        return Track(name, kind, cones, colors, start, gates, False, rule.centerline, order_l, order_r,
+                     rule.stop_zone, {**meta, "rule_layout": True})
+    sx, sy, syaw = start
+    left = T.order_boundary(left, (sx, sy), syaw) if len(left) else left
+    right = T.order_boundary(right, (sx, sy), syaw) if len(right) else right
+    if closed is None:
+        closed = _looks_closed(left) and _looks_closed(right)
+    if len(left) < 2 or len(right) < 2:
+        raise TrackFormatError(f"{p}: need at least two cones on each boundary "
+                               f"(left {len(left)}, right {len(right)})")
+    centerline = T.midline(left, right, closed)
+    if not closed:  # an open line starts at the car
+        d = np.linalg.norm(centerline - [sx, sy], axis=1)
+        centerline = np.vstack([[sx, sy], centerline[int(np.argmin(d)):]])
+    if posts:
+        gates = [T.orient_gate(a, b, _forward_at(centerline, (a + b) / 2)) for a, b in posts]
+    else:
+        gates = _gates_from_big_orange(cones[colors == ConeColor.LARGE_ORANGE], centerline)
+    gates = _sort_gates(gates, centerline)
+    if closed and gates:  # the lap and the boundaries start at the start/finish gate
+        g, fwd = (gates[0][0] + gates[0][1]) / 2, T.gate_forward(gates[0])
+        centerline = np.roll(centerline, -int(np.argmin(np.linalg.norm(centerline - g, axis=1))), axis=0)
+        left, right = _start_after(left, g, fwd), _start_after(right, g, fwd)
+    kind = kind if closed or kind in ("skidpad", "acceleration", "custom") else "custom"
+    return Track(name, kind, cones, colors, start, gates, bool(closed), centerline, left, right, None, meta)
+
+
+def _match_rule_layout(kind: str, cones: np.ndarray, start) -> Track | None:
+    if kind not in ("skidpad", "acceleration"):
+        return None
+    ref = T.skidpad() if kind == "skidpad" else T.acceleration()
+    rx, ry, ryaw = ref.start_pose
+    moved = T.transform(T.transform(ref, -rx, -ry, 0.0), 0.0, 0.0, -ryaw)
+    moved = T.transform(moved, start[0], start[1], start[2])
+    d, _ = cKDTree(moved.cones_xy).query(cones)
+    return moved if np.median(d) < RULE_MATCH_M else None
+
+
+def _order_like(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    if len(points) == 0:
+        return points
+    _, idx = cKDTree(ref).query(points)
+    return points[np.argsort(idx, kind="stable")]
+
+
+def _start_after(b: np.ndarray, g: np.ndarray, fwd: np.ndarray) -> np.ndarray:
+    """A closed boundary rolled to start at the cone nearest the gate, ahead of it."""
+    d = np.linalg.norm(b - g, axis=1) + np.where((b - g) @ fwd > 0, 0.0, 1e6)
+    return np.roll(b, -int(np.argmin(d)), axis=0)
+
+
+def _looks_closed(b: np.ndarray) -> bool:
+    if len(b) < 6:
+        return False
+    gaps = np.linalg.norm(np.diff(b, axis=0), axis=1)
+    return bool(np.linalg.norm(b[-1] - b[0]) < max(3.0 * np.median(gaps), 6.0))
+
+
+def _forward_at(centerline: np.ndarray, q) -> np.ndarray:
+    i = int(np.argmin(np.linalg.norm(centerline - q, axis=1)))
+    j0, j1 = max(0, i - 1), min(len(centerline) - 1, i + 1)
+    d = centerline[j1] - centerline[j0]
+    return d / max(np.linalg.norm(d), 1e-9)
+
+
+def _gates_from_big_orange(big: np.ndarray, centerline: np.ndarray) -> list:
+    """One gate per cluster of big orange cones: posts = mean of the cones on each side."""
+    if len(big) < 2:
+        return []
+    labels = fcluster(linkage(big, "single"), GATE_CLUSTER_M, criterion="distance")
+    gates = []
+    for lab in np.unique(labels):
+        pts = big[labels == lab]
+        c = pts.mean(axis=0)
+        fwd = _forward_at(centerline, c)
+        lat = (pts - c) @ T.rot90(fwd)
+        if (lat > 0).any() and (lat < 0).any():
+            gates.append((pts[lat > 0].mean(axis=0), pts[lat < 0].mean(axis=0)))
+    return gates
+
+
+def _sort_gates(gates: list, centerline: np.ndarray) -> list:
+    """Gates in driving order along the centre line."""
+    if len(gates) < 2:
+        return gates
+    tree = cKDTree(centerline)
+    idx = [tree.query((a + b) / 2)[1] for a, b in gates]
+    return [gates[i] for i in np.argsort(idx, kind="stable")]
+
+
+# --- saving --------------------------------------------------------------------------------------
+
+
+def save_track(track: Track, path: str | Path, fmt: str | None = None) -> Path:
+    """Write ``track`` as ``fmt`` (``"eufs"``, ``"fssim"``, ``"pacsim"``; default: ``eufs`` for
+    .csv, else required). Floats are written with full precision (exact round trip)."""
+    p = Path(path)
+    fmt = fmt or ("eufs" if p.suffix.lower() == ".csv" else None)
+    if fmt not in FORMATS:
+        raise ValueError(f"save_track: fmt must be one of {FORMATS}, got {fmt!r}")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if fmt == "eufs":
+        p.write_text(_eufs_text(track))
+    elif fmt == "fssim":
+        p.write_text(yaml.safe_dump(_fssim_doc(track), sort_keys=False, default_flow_style=None))
+    else:
+        p.write_text(yaml.safe_dump(_pacsim_doc(track), sort_keys=False, default_flow_style=None))
+    return p
+
+
+def _eufs_text(track: Track) -> str:
+    tag_of = {int(v): k for k, v in EUFS_TAGS.items()}
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(EUFS_HEADER)
+    for (x, y), c in zip(track.cones_xy, track.cones_color):
+        w.writerow([tag_of[int(c)], repr(float(x)), repr(float(y)), 0.0, 0.01, 0.01, 0.0])
+    sx, sy, syaw = track.start_pose
+    w.writerow(["car_start", repr(sx), repr(sy), repr(syaw), 0.0, 0.0, 0.0])
+    return buf.getvalue()
+
+
+def _fl(a) -> list:
+    return [[float(v) for v in row] for row in np.asarray(a, float).reshape(-1, 2)]
+
+
+def _fssim_doc(track: Track) -> dict:
+    col = track.cones_color
+    sx, sy, syaw = track.start_pose
+    off = FSSIM_WHEELBASE_M + T.FRONT_OVERHANG_M
+    return {
+        "cones_left": _fl(track.cones_xy[col == ConeColor.BLUE]),
+        "cones_right": _fl(track.cones_xy[col == ConeColor.YELLOW]),
+        "cones_orange": _fl(track.cones_xy[col == ConeColor.ORANGE]),
+        "cones_orange_big": _fl(track.cones_xy[col == ConeColor.LARGE_ORANGE]),
+        "tk_device": [p for g in track.gates for p in _fl(np.vstack(g))],
+        "starting_pose_front_wing": [sx + off * math.cos(syaw), sy + off * math.sin(syaw), syaw],
+    }
+
+
+def _pacsim_doc(track: Track) -> dict:
+    cls_of = {int(v): k for k, v in PACSIM_CLASSES.items()}
+    tree = cKDTree(track.cones_xy)
+    used = np.zeros(len(track.cones_xy), bool)
+
+    def lane(points):
+        out = []
+        for q in points:
+            d, i = tree.query(q)
+            c = "invisible" if d > 1e-9 else cls_of[int(track.cones_color[i])]
+            if d <= 1e-9:
+                used[i] = True
+            out.append({"position": [float(q[0]), float(q[1]), 0.0], "class": c})
+        return out
+
+    left, right = lane(track.left), lane(track.right)
+    unknown = [{"position": [float(q[0]), float(q[1]), 0.0], "class": cls_of[int(c)]}
+               for q, c, u in zip(track.cones_xy, track.cones_color, used) if not u]
+    tk = [{"position": [float(q[0]), float(q[1]), 0.0], "class": "timekeeping"}
+          for g in track.gates for q in g]
+    sx, sy, syaw = track.start_pose
+    return {"track": {
+        "version": 1.0,
+        "lanesFirstWithLastConnected": bool(track.closed),
+        "start": {"position": [sx, sy, 0.0], "orientation": [0.0, 0.0, syaw]},
+        "left": left, "right": right, "time_keeping": tk, "unknown": unknown,
+    }}

@@ -1,0 +1,197 @@
+"""Kinematic bicycle model of the car for the simulator, driven by ADS-DV style actuator requests.
+
+State of ``base_link`` (rear-axle centre) in the map frame: ``x``, ``y`` (m), ``yaw`` (rad, CCW
+from +x), ``v`` (m/s, ≥ 0: the car never reverses) and the front-wheel ``steer`` angle (rad,
++ left). Kinematics on the rear axle: ``ẋ = v cos ψ``, ``ẏ = v sin ψ``, ``ψ̇ = v tan δ / L``, so a
+constant steer angle drives the rear axle on a circle of radius ``L / tan δ``.
+
+Longitudinal force (N): speed-limited axle torque (ADS-DV semantics, see
+``reference/ads-dv/README.md`` §2.6: each axle's motor works as a speed controller saturated at
+the requested absolute torque, so the torque drives while the motor rpm is below the limit and
+brakes (regen) above it; zero torque coasts) minus drag ``c_d v²`` and rolling resistance
+``c_rr m g``, plus the hydraulic brake (``brake_pct`` / 100 · ``brake_decel_max``) and the EBS
+(``ebs_decel``, which also cuts the drive torque).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fsactors.messages import VehicleTruth
+from fsactors.vehicle import VehicleParams
+
+G = 9.81  # m/s²
+INTERNAL_HZ = 400.0  # minimum integration rate (Hz)
+SPEED_LIMIT_BAND_RPM = 20.0  # motor rpm below the limit where the torque tapers to 0 (and above: regen)
+BODY_LENGTH_M = 2.0  # footprint used for contact with cones, centred on the wheelbase midpoint
+BODY_WIDTH_M = 1.4
+
+
+@dataclass
+class BicycleState:
+    """base_link pose in the map frame (m, rad), speed (m/s) and front-wheel angle (rad, + left)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+    v: float = 0.0
+    steer: float = 0.0
+
+
+def footprint_corners(
+    x: float,
+    y: float,
+    yaw: float,
+    wheelbase: float,
+    length: float = BODY_LENGTH_M,
+    width: float = BODY_WIDTH_M,
+) -> np.ndarray:
+    """Corners (4,2) of the body rectangle in the map frame, counter-clockwise from front-left.
+
+    The rectangle (``length`` x ``width`` m) is centred on the wheelbase midpoint of the car whose
+    base_link (rear axle) is at ``(x, y)`` with heading ``yaw``."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    cx, cy = x + 0.5 * wheelbase * c, y + 0.5 * wheelbase * s
+    local = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float) * [0.5 * length, 0.5 * width]
+    rot = np.array([[c, -s], [s, c]])
+    return local @ rot.T + [cx, cy]
+
+
+class BicycleModel:
+    """The simulated car. Call :meth:`step` once per simulation step with the actuator requests."""
+
+    def __init__(
+        self,
+        params: VehicleParams | None = None,
+        state: BicycleState | None = None,
+        internal_hz: float = INTERNAL_HZ,
+    ):
+        if internal_hz < 200.0:
+            raise ValueError(f"internal_hz must be >= 200 Hz, got {internal_hz}")
+        self.p = params or VehicleParams()
+        self.state = state or BicycleState()
+        self.internal_hz = internal_hz
+        self._ax = 0.0
+
+    def reset(self, x: float, y: float, yaw: float, v: float = 0.0, steer: float = 0.0) -> None:
+        """Place the car (base_link pose in the map frame, m / rad)."""
+        self.state = BicycleState(x, y, yaw, max(0.0, v), steer)
+        self._ax = 0.0
+
+    # --- dynamics ---------------------------------------------------------------------------
+
+    def _axle_force(self, torque_nm: float, motor_limit_rpm: float, motor_rpm: float) -> float:
+        """Force (N) at the contact patch of one axle under speed-limited torque control."""
+        torque = min(max(torque_nm, 0.0), self.p.axle_torque_max)
+        limit = min(max(motor_limit_rpm, 0.0), self.p.motor_rpm_max)
+        gain = max(-1.0, min(1.0, (limit - motor_rpm) / SPEED_LIMIT_BAND_RPM))
+        return torque * gain / self.p.wheel_radius
+
+    def step(
+        self,
+        dt: float,
+        front_torque_nm: float,
+        rear_torque_nm: float,
+        motor_speed_max_rpm: float,
+        brake_pct: float,
+        steer_request_rad: float,
+        ebs_active: bool,
+    ) -> BicycleState:
+        """Advance ``dt`` seconds holding the requests, in substeps of at most 1/``internal_hz``.
+
+        Torques are absolute axle torques (N·m, clamped to [0, axle_torque_max]); the front one
+        acts only if ``"front"`` is in ``driven_axles``. ``motor_speed_max_rpm`` is the motor-speed
+        limit of both axles. ``brake_pct`` in [0, 100]. Non-finite requests raise ValueError."""
+        req = (dt, front_torque_nm, rear_torque_nm, motor_speed_max_rpm, brake_pct, steer_request_rad)
+        if not all(math.isfinite(r) for r in req):
+            raise ValueError(f"non-finite vehicle request: {req}")
+        if dt < 0:
+            raise ValueError(f"dt must be >= 0, got {dt}")
+        if dt == 0:
+            return self.state
+        n = max(1, math.ceil(dt * self.internal_hz - 1e-9))
+        h = dt / n
+        p, s = self.p, self.state
+        steer_target = min(max(steer_request_rad, -p.steer_max), p.steer_max)
+        brake_decel = min(max(brake_pct, 0.0), 100.0) / 100.0 * p.brake_decel_max
+        v0 = s.v
+        for _ in range(n):
+            # steering actuator: rate-limited towards the clamped request
+            ds = steer_target - s.steer
+            max_ds = p.steer_rate_max * h
+            s.steer += min(max(ds, -max_ds), max_ds)
+            # longitudinal
+            motor_rpm = s.v / (2 * math.pi * p.wheel_radius) * 60.0 * p.motor_ratio
+            force = 0.0
+            if not ebs_active:
+                if "rear" in p.driven_axles:
+                    force += self._axle_force(rear_torque_nm, motor_speed_max_rpm, motor_rpm)
+                if "front" in p.driven_axles:
+                    force += self._axle_force(front_torque_nm, motor_speed_max_rpm, motor_rpm)
+            decel = brake_decel + (p.ebs_decel if ebs_active else 0.0)
+            resist = p.drag_coeff * s.v * s.v / p.mass + p.rolling_coeff * G
+            a_drive = force / p.mass
+            if s.v <= 0.0 and a_drive <= resist + decel:
+                a, v_new = 0.0, 0.0  # at rest: brakes and resistances hold, nothing reverses
+            else:
+                a = a_drive - resist - decel
+                v_new = max(0.0, s.v + a * h)
+            v_mid = 0.5 * (s.v + v_new)
+            yaw_rate = v_mid * math.tan(s.steer) / p.wheelbase
+            yaw_mid = s.yaw + 0.5 * yaw_rate * h
+            s.x += v_mid * math.cos(yaw_mid) * h
+            s.y += v_mid * math.sin(yaw_mid) * h
+            s.yaw = math.remainder(s.yaw + yaw_rate * h, 2 * math.pi)
+            s.v = v_new
+        self._ax = (s.v - v0) / dt
+        return s
+
+    # --- accessors --------------------------------------------------------------------------
+
+    @property
+    def yaw_rate(self) -> float:
+        """Yaw rate (rad/s, CCW +)."""
+        return self.state.v * math.tan(self.state.steer) / self.p.wheelbase
+
+    @property
+    def ax(self) -> float:
+        """Longitudinal acceleration (m/s²) over the last step."""
+        return self._ax
+
+    @property
+    def ay(self) -> float:
+        """Lateral (centripetal) acceleration at base_link (m/s², + left)."""
+        return self.state.v * self.yaw_rate
+
+    def wheel_rpm(self) -> tuple[float, float, float, float]:
+        """Wheel speeds (rpm) fl, fr, rl, rr from the rigid-body velocity at each wheel centre."""
+        p, v, w = self.p, self.state.v, self.yaw_rate
+        half = 0.5 * p.track
+        k = 60.0 / (2 * math.pi * p.wheel_radius)
+        rl, rr = (v - w * half) * k, (v + w * half) * k
+        fl = math.hypot(v - w * half, w * p.wheelbase) * k
+        fr = math.hypot(v + w * half, w * p.wheelbase) * k
+        return fl, fr, max(rl, 0.0), max(rr, 0.0)
+
+    def footprint(self, length: float = BODY_LENGTH_M, width: float = BODY_WIDTH_M) -> np.ndarray:
+        """Body rectangle corners (4,2) in the map frame (see :func:`footprint_corners`)."""
+        s = self.state
+        return footprint_corners(s.x, s.y, s.yaw, self.p.wheelbase, length, width)
+
+    def truth(self, stamp: float) -> VehicleTruth:
+        """The ground-truth message at run-clock time ``stamp`` (trace starts at the simulator)."""
+        s = self.state
+        return VehicleTruth(
+            stamp=stamp,
+            trace=(("sim_vehicle", stamp),),
+            x=s.x,
+            y=s.y,
+            yaw=s.yaw,
+            v=s.v,
+            yaw_rate=self.yaw_rate,
+            ax=self._ax,
+            steer=s.steer,
+        )

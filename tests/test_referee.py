@@ -1,0 +1,216 @@
+"""Referee: laps on scripted drives (skidpad, acceleration, generated circuit), cones hit once,
+off-course, DNF and the stop zone. The car is the simulator's bicycle model following the track's
+centre line with pure pursuit; all timing is on the simulated clock."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fsactors.sim.referee import Referee
+from fsactors.sim.tracks import acceleration, arc_length, generate, skidpad, transform
+from fsactors.sim.vehicle import BicycleModel
+from fsactors.vehicle import VehicleParams
+
+P = VehicleParams()
+DT = 0.02
+
+
+def drive(track, line, v_ref, stop_s, t_max=200.0, look=4.0, laps=None, mission=None, offset=0.0):
+    """Follow ``line`` (shifted ``offset`` m to the left) at ``v_ref`` m/s, brake to stop at arc
+    length ``stop_s`` along it; returns (referee, trajectory (N,3) x, y, v)."""
+    if offset:
+        d = np.gradient(line, axis=0)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        line = line + offset * np.c_[-d[:, 1], d[:, 0]]
+    s_line = arc_length(line)
+    car = BicycleModel(P)
+    car.reset(*track.start_pose)
+    ref = Referee(track, mission, laps=laps)
+    k, t, traj = 0, 0.0, []
+    rpm = v_ref / (2 * math.pi * P.wheel_radius) * 60 * P.motor_ratio
+    while t < t_max and not (ref.finished or ref.dnf_reason):
+        s = car.state
+        w = line[k:k + 12]  # progress only forward (the skidpad line overlaps itself)
+        k += int(np.argmin(np.linalg.norm(w - [s.x, s.y], axis=1)))
+        j = min(int(np.searchsorted(s_line, s_line[k] + look)), len(line) - 1)
+        tx, ty = line[j]
+        alpha = math.atan2(ty - s.y, tx - s.x) - s.yaw
+        steer = math.atan2(2 * P.wheelbase * math.sin(alpha), max(math.hypot(tx - s.x, ty - s.y), 0.5))
+        to_go = stop_s - s_line[k]
+        if to_go <= s.v**2 / (2 * 4.0) + 0.2:
+            car.step(DT, 0.0, 0.0, 0.0, 60.0, steer, False)  # 4.8 m/s²
+        else:
+            car.step(DT, 0.0, 195.0, rpm, 0.0, steer, False)
+        t += DT
+        ref.update(t, s.x, s.y, s.yaw, s.v)
+        traj.append((s.x, s.y, s.v))
+    return ref, np.array(traj)
+
+
+def test_skidpad_four_laps_in_order_and_stop_in_zone():
+    tr = transform(skidpad(), 40.0, -12.0, 0.8)  # not at the origin, not along +x
+    line = tr.centerline
+    stop_s = arc_length(line)[-1] - 6.0
+    ref, traj = drive(tr, line, 5.0, stop_s)
+    s = ref.summary()
+    assert s["finished"], s
+    assert [lap["circle"] for lap in s["laps"]] == ["right", "right", "left", "left"]
+    assert [lap["timed"] for lap in s["laps"]] == [False, True, False, True]
+    # each lap is one circle of radius ~9.125 m at ~5 m/s: 57.3 m / 5 m/s ≈ 11.5 s
+    for lap in s["laps"][1:]:
+        assert lap["time_s"] == pytest.approx(2 * math.pi * 9.125 / 5.0, rel=0.04)
+    assert s["cones_hit"] == 0 and s["off_course"] == 0 and not s["dnf"]
+    assert s["stopped_in_zone"] and s["penalties_s"] == 0.0
+    st = ref.status()
+    assert st.finished and st.stopped and len(st.laps) == 4 and st.distance_m > 4 * 55
+
+
+def test_skidpad_wrong_circle_is_dnf():
+    tr = skidpad()
+    # drive the left circle first: entry, then the left loop
+    n_entry = int(np.argmin(np.linalg.norm(tr.centerline - [0.0, 0.0], axis=1)))
+    loop = tr.centerline[n_entry:]
+    n_loop = int(round(2 * math.pi * 9.125 / 0.5))  # centre-line points per circle
+    left_loop = loop[2 * n_loop:3 * n_loop]
+    line = np.vstack([tr.centerline[:n_entry], left_loop, left_loop])
+    ref, _ = drive(tr, line, 5.0, arc_length(line)[-1])
+    assert ref.summary()["dnf"]
+    assert "lap 1 on the left circle" in ref.dnf_reason
+
+
+def test_acceleration_run_time_and_stop_zone():
+    tr = acceleration()
+    stop_s = arc_length(tr.centerline)[-1] - 40.0
+    ref, traj = drive(tr, tr.centerline, 14.0, stop_s, look=6.0)
+    s = ref.summary()
+    assert s["finished"] and s["stopped_in_zone"], s
+    assert len(s["laps"]) == 1
+    # start to finish from a standing start: v(t) from the model, time where x crosses 0 and 75
+    x = traj[:, 0] + 0.5 * P.wheelbase
+    t = (np.arange(len(traj)) + 1) * DT
+    expected = np.interp(75.0, x, t) - np.interp(0.0, x, t)
+    assert s["laps"][0]["time_s"] == pytest.approx(expected, abs=0.03)
+    assert 5.5 < s["laps"][0]["time_s"] < 8.0
+
+
+def test_circuit_laps_counted_and_timed():
+    tr = transform(generate(7), -300.0, 120.0, -2.0)
+    back = int(round(6.0 / 0.5))
+    line = np.vstack([tr.centerline[-back:], tr.centerline, tr.centerline, tr.centerline[:60]])
+    lap_len = arc_length(tr.centerline, closed=True)[-1]
+    stop_s = back * 0.5 + 2 * lap_len + 15.0
+    ref, traj = drive(tr, line, 8.0, stop_s, laps=2, mission="trackdrive", t_max=150)
+    s = ref.summary()
+    assert s["finished"] and not s["dnf"], s
+    assert [lap["index"] for lap in s["laps"]] == [0, 1]
+    # a flying lap at ~8 m/s (the model's speed limit) on a lap of known length
+    assert s["laps"][1]["time_s"] == pytest.approx(lap_len / 8.0, rel=0.05)
+    assert s["cones_hit"] == 0 and s["off_course"] == 0
+
+
+def test_driving_through_a_cone_counts_it_once_and_penalises():
+    tr = acceleration()
+    # drive 1.4 m left of the centre line: the body (half-width 0.7) sweeps over the blue cones
+    # at y = +1.75 (every 5 m from x = 5 to 70) but stays within the off-course tolerance
+    stop_s = arc_length(tr.centerline)[-1] - 40.0
+    ref, _ = drive(tr, tr.centerline, 10.0, stop_s, look=6.0, offset=1.4)
+    s = ref.summary()
+    blue = np.flatnonzero((tr.cones_color == 0) & (tr.cones_xy[:, 0] > 8.0) & (tr.cones_xy[:, 0] < 71.0))
+    assert len(blue) == 13  # x = 10..70 (the car is still moving over at x = 5)
+    assert set(blue) <= set(s["cones_hit_idx"])
+    assert s["off_course"] == 0
+    assert s["cones_hit"] == len(set(s["cones_hit_idx"]))
+    assert s["penalties_s"] == pytest.approx(2.0 * s["cones_hit"] + 10.0 * s["off_course"])
+
+
+def test_single_cone_hit_counted_once_while_in_contact():
+    tr = acceleration()
+    ref = Referee(tr)
+    cone = tr.cones_xy[0]  # blue at (5, 1.75)
+    # park the body on the cone for 50 updates, then move away
+    yaw = 0.0
+    for i in range(50):
+        ref.update(0.01 * i, cone[0] - 0.5 * P.wheelbase, cone[1] - 0.3, yaw, 0.0)
+    assert ref.cones_hit == 1
+    assert ref.summary()["cones_hit_idx"] == [0]
+    # a cone 0.7 + 0.11 + 0.05 m to the side is clear
+    ref2 = Referee(tr)
+    ref2.update(0.0, cone[0] - 0.5 * P.wheelbase, cone[1] - 0.86, yaw, 0.0)
+    assert ref2.cones_hit == 0
+
+
+def test_off_course_flagged_per_excursion_and_dnf_when_gone():
+    tr = generate(3)
+    ref = Referee(tr)
+    c = tr.centerline
+    d = np.gradient(c, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    nrm = np.c_[-d[:, 1], d[:, 0]]
+    w = tr.meta["width_m"]
+    t = 0.0
+    for i in range(40, 140):  # along the line, with two excursions to the left
+        lat = w / 2 + 1.2 if (60 <= i < 70 or 100 <= i < 110) else 0.0
+        p = c[i] + lat * nrm[i]
+        yaw = math.atan2(d[i, 1], d[i, 0])
+        t += 0.05
+        ref.update(t, p[0] - 0.765 * d[i, 0], p[1] - 0.765 * d[i, 1], yaw, 10.0)
+    assert ref.off_course == 2
+    assert not ref.dnf_reason
+    assert ref.summary()["penalties_s"] == pytest.approx(20.0 + 2.0 * ref.cones_hit)
+    # then 20 m away: DNF, left the track
+    p = c[140] + 20.0 * nrm[140]
+    ref.update(t + 0.05, p[0], p[1], 0.0, 5.0)
+    assert ref.status().dnf and ref.dnf_reason == "left the track"
+
+
+def test_timeout_is_dnf_and_bad_input_rejected():
+    tr = skidpad()
+    ref = Referee(tr, timeout_s=10.0)
+    x, y, yaw = tr.start_pose
+    ref.update(0.0, x, y, yaw, 0.0)
+    ref.update(10.5, x, y, yaw, 0.0)
+    assert ref.status().dnf and "timeout" in ref.dnf_reason
+    with pytest.raises(ValueError):
+        Referee(tr).update(0.0, float("nan"), 0.0, 0.0, 0.0)
+    with pytest.raises(ValueError):
+        Referee(tr, "rallycross")
+    r = Referee(tr)
+    r.update(1.0, x, y, yaw, 0.0)
+    with pytest.raises(ValueError):
+        r.update(0.5, x, y, yaw, 0.0)
+
+
+def test_crossing_backwards_does_not_count():
+    tr = generate(5)
+    ref = Referee(tr, laps=1)
+    (p1, p2) = tr.gates[0]
+    mid = (p1 + p2) / 2
+    fwd = np.array([-(p2 - p1)[1], (p2 - p1)[0]])
+    fwd /= np.linalg.norm(fwd)
+    yaw = math.atan2(fwd[1], fwd[0])
+    rear = -0.5 * P.wheelbase * fwd
+    # drive backwards across the line (car pointing forward, moving back): no lap start
+    for i, s in enumerate(np.linspace(2.0, -2.0, 9)):
+        q = mid + s * fwd + rear
+        ref.update(0.1 * i, q[0], q[1], yaw, 1.0)
+    assert ref._crossings == []
+    # forwards: crossing at s = 0 interpolated between updates at s = -0.25 and s = +0.25
+    ref2 = Referee(tr, laps=1)
+    for i, s in enumerate(np.arange(-2.0, 2.01, 0.5)):
+        q = mid + s * fwd + rear
+        ref2.update(0.1 * i, q[0], q[1], yaw, 5.0)
+    assert ref2._crossings == [pytest.approx(0.4)]
+
+
+def test_plot_run_writes_a_png(tmp_path):
+    import matplotlib.image as mpimg
+
+    from fsactors.sim.plot import plot_run
+
+    tr = skidpad()
+    traj = np.c_[tr.centerline, np.linspace(0, 5, len(tr.centerline))]
+    out = plot_run(tr, tr.centerline, traj[:, :2], traj[:, 2], tmp_path / "run.png")
+    img = mpimg.imread(out)
+    assert img.ndim == 3 and img.shape[0] > 300 and img.shape[1] > 300
+    assert img[..., :3].std() > 0.05  # not a blank canvas
