@@ -1,0 +1,234 @@
+"""Planner node: the racing line (local or global) or the mission's fixed path, with its speed
+profile, published as a :class:`Path` at ``rate_hz``.
+
+Phases (see :func:`fsactors.planning.missions.driving_phase`): autocross and the trackdrive
+discovery lap use the local line from the cones around the car; after loop closure the trackdrive
+uses the global line, computed once. Skidpad and acceleration follow fixed paths built from the
+layout: circle centres / lane start given by ``on_params`` (``skidpad_centers`` =
+((xr, yr), (xl, yl)) and ``entry_yaw``, or ``start_pose`` = (x, y, yaw)), or a layout file
+(loaded with ``fsactors.sim.track_formats.load_track``; ``layout_transform`` = 2x3 [R | t] maps
+it into the map frame), or else the car's pose when planning starts. When the mission says stop,
+a stop point ``v² / (2 stop_decel)`` ahead is fixed in the map and the profile ends there.
+Inspection publishes nothing (the controller generates its commands).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState, merge_traces
+from fsactors.planning.geometry import arc_length, project
+from fsactors.planning.missions import (
+    MissionPath,
+    acceleration_path,
+    driving_phase,
+    skidpad_from_start,
+    skidpad_path,
+    stop_s_in_zone,
+)
+from fsactors.planning.racing_line import LineParams, local_racing_line, racing_line
+from fsactors.planning.speed_profile import SpeedLimits, speed_profile
+from fsactors.vehicle import VehicleParams
+
+_V = VehicleParams()
+
+
+class PlannerParams(Params):
+    mission: Literal["skidpad", "acceleration", "autocross", "trackdrive", "inspection"] = (
+        "trackdrive"
+    )
+    v_max: float = Field(15.0, gt=0.0, le=40.0)  # m/s
+    a_lat_max: float = Field(_V.lat_accel_max, gt=0.0, le=30.0)  # m/s²
+    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
+    a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
+    stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s², finishing stops
+    wheelbase: float = Field(_V.wheelbase, gt=0.5, lt=5.0)  # m
+    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))  # rad
+    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)  # rad/s
+    spacing: float = Field(0.5, ge=0.1, le=2.0)  # m between waypoints
+    track_width: float = Field(3.0, ge=1.0, le=10.0)  # m
+    horizon: float = Field(20.0, ge=3.0, le=100.0)  # m, local line reach
+    local_end_speed: float = Field(0.0, ge=0.0, le=40.0)  # m/s at the end of a local line
+    total_laps: int = Field(10, ge=1, le=100)
+    skidpad_entry: float = Field(15.0, ge=1.0, le=50.0)  # m from start to the centre point
+    accel_length: float = Field(75.0, ge=10.0, le=200.0)  # m start to finish line
+    accel_stop: float = Field(125.0, ge=10.0, le=400.0)  # m from start to the stop point
+    layout_file: str | None = None
+    rate_hz: float = Field(10.0, gt=0.0, le=100.0)
+
+
+class PlannerNode(Node):
+    kind = "planner"
+    Params = PlannerParams
+    inputs = {
+        "state": Input(VehicleState, doc="pose of base_link in the map frame"),
+        "boundaries": Input(TrackBoundaries, required=False, doc="ordered cone boundaries"),
+        "awareness": Input(MapAwareness, required=False, doc="laps, finish"),
+    }
+    outputs = {"path": Path}
+    autostart = False
+
+    def on_configure(self) -> None:
+        p = self.params
+        self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, p.wheelbase,
+                                  p.steer_max, p.steer_rate_max)
+        self.line_params = LineParams(spacing=p.spacing, track_width=p.track_width)
+        self.state: VehicleState | None = None
+        self.boundaries: TrackBoundaries | None = None
+        self.awareness: MapAwareness | None = None
+        self.layout: dict[str, Any] = {}
+        self.fixed: Path | None = None
+        self.global_path: Path | None = None
+        self.stop_xy: np.ndarray | None = None
+        self.rejected = 0
+        self.empty = 0
+        self.last_ms = 0.0
+        self.track = None
+        if p.layout_file:
+            from fsactors.sim.track_formats import load_track  # noqa: PLC0415 (optional, sim)
+
+            self.track = load_track(p.layout_file)
+
+    def on_params(self, values: dict[str, Any]) -> None:
+        self.layout.update(values)
+        self.fixed = None
+
+    def on_input(self, port: str, msg, now: float) -> None:
+        if port == "state":
+            if not all(np.isfinite([msg.x, msg.y, msg.yaw, msg.v])):
+                self.rejected += 1
+                return
+            self.state = msg
+        elif port == "boundaries":
+            if not (np.isfinite(msg.left).all() and np.isfinite(msg.right).all()):
+                self.rejected += 1
+                return
+            self.boundaries = msg
+        elif port == "awareness":
+            self.awareness = msg
+
+    # --- fixed paths (skidpad, acceleration) --------------------------------------------------
+
+    def _start_pose(self) -> tuple[float, float, float]:
+        if "start_pose" in self.layout:
+            return tuple(float(v) for v in self.layout["start_pose"])
+        if self.track is not None:
+            x, y, yaw = self.track.start_pose
+            t = np.asarray(self.layout.get("layout_transform", [[1, 0, 0], [0, 1, 0]]), float)
+            xy = t[:, :2] @ [x, y] + t[:, 2]
+            return float(xy[0]), float(xy[1]), yaw + math.atan2(t[1, 0], t[0, 0])
+        return self.state.x, self.state.y, self.state.yaw
+
+    def _fixed_path(self) -> MissionPath:
+        p = self.params
+        if p.mission == "skidpad":
+            if "skidpad_centers" in self.layout:
+                cr, cl = (np.asarray(c, float) for c in self.layout["skidpad_centers"])
+                yaw = float(self.layout["entry_yaw"])
+                d = np.array([math.cos(yaw), math.sin(yaw)])
+                start = 0.5 * (cr + cl) - d * p.skidpad_entry
+                entry = float(np.hypot(*(np.array([self.state.x, self.state.y]) - start)))
+                return skidpad_path(cr, cl, d, entry_length=max(p.skidpad_entry, entry))
+            cr, cl, d = skidpad_from_start(self._start_pose(), p.skidpad_entry)
+            return skidpad_path(cr, cl, d, entry_length=p.skidpad_entry)
+        x, y, yaw = self._start_pose()
+        path = acceleration_path((x, y), (math.cos(yaw), math.sin(yaw)), p.accel_length,
+                                 p.accel_stop, exit_length=max(100.0, p.accel_stop - p.accel_length),
+                                 spacing=p.spacing)
+        zone = getattr(self.track, "stop_zone", None)
+        if zone is not None and "layout_transform" not in self.layout:
+            return MissionPath(path.xy, path.curvature, stop_s_in_zone(path.xy, zone), path.sections)
+        return path
+
+    # --- planning ------------------------------------------------------------------------------
+
+    def _stop_s(self, xy: np.ndarray, stop: bool) -> float | None:
+        if not stop:
+            self.stop_xy = None
+            return None
+        st = self.state
+        s = arc_length(xy)
+        s_car, _, _ = project(xy, s, np.array([st.x, st.y]), 0, len(xy), False)
+        if self.stop_xy is None:
+            s_stop = s_car + st.v**2 / (2 * self.params.stop_decel) + 0.5
+            k = int(np.searchsorted(s, min(s_stop, s[-1])))
+            self.stop_xy = xy[min(k, len(xy) - 1)].copy()
+        return float(s[int(np.argmin(np.hypot(*(xy - self.stop_xy).T)))])
+
+    def _plan(self) -> Path | None:
+        p, st = self.params, self.state
+        aw = self.awareness or MapAwareness(stamp=0.0)
+        closed_loop = bool(self.boundaries is not None and self.boundaries.loop_closed)
+        phase = driving_phase(p.mission, aw.laps_completed, aw.finish_reached, closed_loop,
+                              p.total_laps)
+        if phase.mode == "inspection":
+            return None
+        if phase.mode == "fixed":
+            if self.fixed is None:
+                f = self._fixed_path()
+                prof = speed_profile(f.xy, self.limits, kappa=f.curvature, stop_s=f.stop_s)
+                self.fixed = Path(stamp=0.0, xy=f.xy, speed=prof.speed, curvature=f.curvature,
+                                  mode="global", closed=False)
+            return self.fixed
+        if self.boundaries is None:
+            return None
+        b = self.boundaries
+        if phase.mode == "global":
+            if self.global_path is None:
+                line = racing_line(b.left, b.right, closed=True, params=self.line_params)
+                if len(line.xy) < 3:
+                    return None
+                prof = speed_profile(line.xy, self.limits, closed=line.closed,
+                                     kappa=line.curvature)
+                self.global_path = Path(stamp=0.0, xy=line.xy, speed=prof.speed,
+                                        curvature=line.curvature, mode="global",
+                                        closed=line.closed)
+            g = self.global_path
+            if not phase.stop:
+                return g
+            xy, kappa = _unroll(g.xy, g.curvature, st)
+            return Path(stamp=0.0, xy=xy, curvature=kappa, mode="global", closed=False,
+                        speed=speed_profile(xy, self.limits, kappa=kappa,
+                                            stop_s=self._stop_s(xy, True)).speed)
+        line = local_racing_line(b.left, b.right, (st.x, st.y, st.yaw), p.horizon,
+                                 params=self.line_params, wrap=b.loop_closed)
+        if len(line.xy) < 2:
+            return None
+        stop_s = self._stop_s(line.xy, phase.stop)
+        prof = speed_profile(line.xy, self.limits, kappa=line.curvature, stop_s=stop_s,
+                             v_end=None if stop_s is not None else p.local_end_speed)
+        return Path(stamp=0.0, xy=line.xy, speed=prof.speed, curvature=line.curvature,
+                    mode="local", closed=False)
+
+    def on_timer(self, now: float) -> None:
+        if not self.active or self.state is None:
+            return
+        t0 = time.perf_counter()
+        path = self._plan()
+        self.last_ms = 1e3 * (time.perf_counter() - t0)
+        if path is None:
+            self.empty += 1
+            return
+        trace = merge_traces(self.state, self.boundaries, self.awareness)
+        self.emit("path", Path(stamp=now, trace=trace, xy=path.xy, speed=path.speed,
+                               curvature=path.curvature, mode=path.mode, closed=path.closed))
+
+    def health(self) -> dict[str, Any]:
+        return {"rejected_inputs": self.rejected, "no_path": self.empty,
+                "plan_ms": round(self.last_ms, 3),
+                "global_ready": self.global_path is not None}
+
+
+def _unroll(xy: np.ndarray, kappa: np.ndarray, st: VehicleState):
+    """A closed loop as an open path starting at the waypoint nearest the car, once around."""
+    k = int(np.argmin(np.hypot(*(xy - [st.x, st.y]).T)))
+    order = np.roll(np.arange(len(xy)), -k)
+    return np.vstack([xy[order], xy[order][:1]]), np.append(kappa[order], kappa[order][0])
+
+

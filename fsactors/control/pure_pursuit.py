@@ -1,0 +1,162 @@
+"""Regulated pure pursuit: steering towards a target point a lookahead ahead on the path.
+
+The closest point is searched forward only from the previous one (so a self-crossing path, the
+skidpad figure-eight, keeps its progress), within ``search_m`` metres. The target point lies the
+lookahead ``l`` further along the path (interpolated; an open path is extended along its last
+segment). With ``α`` the bearing of the target in base_link (rear axle) and ``d`` its distance,
+``δ = atan2(2 W sin α, d)`` (the paper's formula; ``d`` equals ``l`` on the path, and using the
+true distance makes a circle an exact fixed point), clamped to the steer limit.
+
+Lookahead modes:
+
+* ``"speed"`` (Nav2's regulated pure pursuit): ``l = clip(v · t_lookahead, l_min, l_max)``;
+* ``"speed_error"`` (the paper, read as a clamp, DESIGN.md §7): ``l = clip(k_error · |v_t − v|,
+  l_low, l_high)``. The paper gives no values for L_l, L_h; the defaults here are ours.
+
+Default ``"speed_error"``, by measured tracking error: on bench/driving.py (two seeded
+circuits, discovery + flying lap, kinematic car with a 60 °/s steering-rate limit and 30 ms
+steering lag) the cross-track RMSE was 0.009 m for ``"speed_error"`` (l = 2.5 m whenever the
+speed is on target) against 0.028 m for ``"speed"`` (t = 0.35 s, 2–8 m); skidpad RMSE
+0.018 m against 0.026 m; lap times equal within 0.3 %. Under state-estimate noise a longer
+lookahead may be the better choice: re-measure with the estimator in the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fsactors.planning.geometry import arc_length, project
+
+
+@dataclass(frozen=True)
+class PursuitParams:
+    """Geometry (m, rad), lookahead settings (m, s, m per m/s)."""
+
+    wheelbase: float = 1.53
+    steer_max: float = 0.3665
+    mode: str = "speed_error"  # "speed_error" | "speed"
+    t_lookahead: float = 0.35
+    l_min: float = 2.0
+    l_max: float = 8.0
+    k_error: float = 1.0
+    l_low: float = 2.5
+    l_high: float = 6.0
+    search_m: float = 6.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("speed", "speed_error"):
+            raise ValueError(f"lookahead mode must be 'speed' or 'speed_error', got {self.mode!r}")
+
+
+@dataclass(frozen=True)
+class PursuitOutput:
+    """Steering (rad, + left, clamped), arc length (m) of and path speed (m/s) at the closest
+    point, lookahead (m), target point (map, m), signed cross-track error (m, + = car left of
+    the path) and whether the end of an open path has been passed."""
+
+    steer: float
+    s: float
+    target_speed: float
+    lookahead: float
+    target_xy: tuple[float, float]
+    cross_track: float
+    at_end: bool
+
+
+class PurePursuit:
+    """Stateful tracker of one path at a time (remembers progress along it)."""
+
+    def __init__(self, params: PursuitParams = PursuitParams()):
+        self.p = params
+        self._xy: np.ndarray | None = None
+        self._s = np.zeros(0)
+        self._total = 0.0
+        self._closed = False
+        self._seg = 0
+
+    def set_path(self, xy: np.ndarray, closed: bool) -> None:
+        """Use a new path (N,2, N ≥ 2). The same waypoints again keep the progress."""
+        xy = np.asarray(xy, float)
+        if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 2 or not np.isfinite(xy).all():
+            raise ValueError(f"path must be a finite (N≥2, 2) array, got shape {xy.shape}")
+        if self._xy is not None and self._xy.shape == xy.shape and self._closed == closed and (
+            np.array_equal(self._xy, xy)
+        ):
+            return
+        self._xy, self._closed = xy, closed
+        self._s = arc_length(xy)
+        self._total = self._s[-1] + (float(np.hypot(*(xy[0] - xy[-1]))) if closed else 0.0)
+        self._seg = -1  # search the whole path once
+
+    def lookahead(self, v: float, v_target: float) -> float:
+        p = self.p
+        if p.mode == "speed":
+            return float(np.clip(v * p.t_lookahead, p.l_min, p.l_max))
+        return float(np.clip(p.k_error * abs(v_target - v), p.l_low, p.l_high))
+
+    def _point_at(self, s: float) -> np.ndarray:
+        xy, ss = self._xy, self._s
+        if self._closed:
+            s = s % self._total
+            pts = np.vstack([xy, xy[:1]])
+            sp = np.append(ss, self._total)
+        else:
+            pts, sp = xy, ss
+            if s > sp[-1]:
+                d = pts[-1] - pts[-2]
+                return pts[-1] + d / max(np.hypot(*d), 1e-12) * (s - sp[-1])
+        return np.array([np.interp(s, sp, pts[:, 0]), np.interp(s, sp, pts[:, 1])])
+
+    def speed_at(self, speed: np.ndarray, s: float) -> float:
+        """Path speed (m/s) at arc length ``s`` (m); an open path keeps its last value beyond
+        its end."""
+        return self._interp(np.asarray(speed, float), s)
+
+    def _interp(self, values: np.ndarray, s: float) -> float:
+        if self._closed:
+            return float(np.interp(s % self._total, np.append(self._s, self._total),
+                                   np.append(values, values[0])))
+        return float(np.interp(s, self._s, values))
+
+    def _closest(self, p: np.ndarray) -> float:
+        n = len(self._xy)
+        if self._seg < 0:
+            lo, hi = 0, n if self._closed else n - 1
+        else:
+            step = max(float(np.median(np.diff(self._s))), 1e-3)
+            lo, hi = self._seg, self._seg + int(self.p.search_m / step) + 2
+            if not self._closed:
+                hi = min(hi, n - 1)
+        s, _, seg = project(self._xy, self._s, p, lo, hi, self._closed)
+        self._seg = seg
+        return s
+
+    def compute(
+        self, x: float, y: float, yaw: float, v: float, speed: np.ndarray
+    ) -> PursuitOutput:
+        """Steering for base_link at (x, y, yaw) (map, m, rad) moving at ``v`` m/s on the current
+        path, whose target speeds are ``speed`` (N,) m/s."""
+        if self._xy is None:
+            raise RuntimeError("PurePursuit.compute before set_path")
+        p = np.array([x, y])
+        s0 = self._closest(p)
+        v_t = self._interp(speed, s0)
+        l = self.lookahead(v, v_t)
+        target = self._point_at(s0 + l)
+        foot = self._point_at(s0)
+        tangent = self._point_at(s0 + 0.1) - foot
+        offset = p - foot
+        cross_track = float((tangent[0] * offset[1] - tangent[1] * offset[0])
+                            / max(np.hypot(*tangent), 1e-12))
+        dx, dy = target - p
+        alpha = math.atan2(dy, dx) - yaw
+        alpha = math.atan2(math.sin(alpha), math.cos(alpha))
+        d = max(math.hypot(dx, dy), 1e-6)
+        steer = math.atan2(2.0 * self.p.wheelbase * math.sin(alpha), d)
+        steer = float(np.clip(steer, -self.p.steer_max, self.p.steer_max))
+        at_end = (not self._closed) and s0 >= self._s[-1] - 1e-6
+        return PursuitOutput(steer, s0, v_t, l, (float(target[0]), float(target[1])),
+                             cross_track, at_end)

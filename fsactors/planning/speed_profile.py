@@ -1,0 +1,161 @@
+"""Speed profile on a waypoint path, and the lap-time integral (the oracle).
+
+Per waypoint the target speed is the smallest of
+
+* ``v_max``;
+* the lateral-acceleration limit ``sqrt(a_lat_max / |κ|)``;
+* the steering-rate limit: with the kinematic front-wheel angle ``δ(s) = atan(L κ(s))`` (clipped
+  to the steer limit), ``dδ/dt = dδ/ds · v ≤ steer_rate_max`` gives ``v ≤ steer_rate_max /
+  |dδ/ds|``. ``dδ/ds`` is taken over ``rate_window`` metres: a tracking controller spreads a
+  curvature step (skidpad circle to circle) over about its lookahead, not over one waypoint;
+
+then a forward pass (``v² ≤ v_prev² + 2 a_accel ds``) and a backward pass (``v² ≤ v_next² +
+2 a_brake ds``). A closed path is solved as a loop (the passes start at the slowest point, which
+no pass can change). An optional stop: speed 0 from arc length ``stop_s`` on (stop zones, end of
+a local horizon). Speeds in m/s, accelerations m/s², lengths m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fsactors.planning.geometry import arc_length, as_points, curvature
+
+
+@dataclass(frozen=True)
+class SpeedLimits:
+    """Vehicle and comfort limits for the profile (ADS-DV defaults)."""
+
+    v_max: float = 15.0
+    a_lat_max: float = 9.81
+    a_accel: float = 4.0
+    a_brake: float = 6.0
+    wheelbase: float = 1.53
+    steer_max: float = 0.3665
+    steer_rate_max: float = 1.0472
+    rate_window: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("v_max", "a_lat_max", "a_accel", "a_brake", "wheelbase", "steer_max",
+                     "steer_rate_max", "rate_window"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"SpeedLimits.{name} must be finite and > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Arc length (N,), speed (N,), and the pointwise limit (N,) before the passes."""
+
+    s: np.ndarray
+    speed: np.ndarray
+    limit: np.ndarray
+
+
+def _steer_rate_limit(s, kappa, lim: SpeedLimits, closed: bool, total: float) -> np.ndarray:
+    delta = np.clip(np.arctan(lim.wheelbase * kappa), -lim.steer_max, lim.steer_max)
+    h = 0.5 * lim.rate_window
+    if closed:
+        ss = np.concatenate([s - total, s, s + total])
+        dd = np.tile(delta, 3)
+        ahead, behind = np.interp(s + h, ss, dd), np.interp(s - h, ss, dd)
+        span = np.full_like(s, 2 * h)
+    else:
+        ahead, behind = np.interp(s + h, s, delta), np.interp(s - h, s, delta)
+        span = np.minimum(s + h, s[-1]) - np.maximum(s - h, s[0])
+    rate = np.abs(ahead - behind) / np.maximum(span, 1e-9)
+    return np.where(rate > 1e-9, lim.steer_rate_max / np.maximum(rate, 1e-9), np.inf)
+
+
+def _forward(v: np.ndarray, ds: np.ndarray, a: float) -> None:
+    for i in range(1, len(v)):
+        cap = np.sqrt(v[i - 1] ** 2 + 2.0 * a * ds[i - 1])
+        if v[i] > cap:
+            v[i] = cap
+
+
+def speed_profile(
+    xy: np.ndarray,
+    limits: SpeedLimits = SpeedLimits(),
+    closed: bool = False,
+    kappa: np.ndarray | None = None,
+    v_start: float | None = None,
+    stop_s: float | None = None,
+    v_end: float | None = None,
+) -> Profile:
+    """Target speeds on the waypoints ``xy`` (N,2). ``kappa`` (N,) defaults to the polyline's
+    curvature. ``v_start`` pins the first speed (open paths: standing start = 0); ``stop_s``
+    makes the speed 0 from that arc length on; ``v_end`` caps the last speed of an open path
+    (the end of a local horizon)."""
+    xy = as_points(xy, "path")
+    n = len(xy)
+    if n == 0:
+        return Profile(np.zeros(0), np.zeros(0), np.zeros(0))
+    kappa = curvature(xy, closed) if kappa is None else np.asarray(kappa, float)
+    if kappa.shape != (n,) or not np.isfinite(kappa).all():
+        raise ValueError(f"curvature must be finite with shape ({n},), got {kappa.shape}")
+    s = arc_length(xy)
+    ds = np.diff(s)
+    total = s[-1] + (float(np.hypot(*(xy[0] - xy[-1]))) if closed else 0.0)
+    with np.errstate(divide="ignore"):
+        v_lat = np.sqrt(limits.a_lat_max / np.abs(kappa))
+    limit = np.minimum(limits.v_max, v_lat)
+    if n >= 2:
+        limit = np.minimum(limit, _steer_rate_limit(s, kappa, limits, closed, total))
+    if stop_s is not None:
+        limit[s >= stop_s] = 0.0
+    if v_end is not None and not closed:
+        limit[-1] = min(limit[-1], max(v_end, 0.0))
+    v = limit.copy()
+    if v_start is not None:
+        v[0] = min(v[0], max(v_start, 0.0))
+    if closed and n >= 2:
+        k = int(np.argmin(v))
+        ds_loop = np.append(ds, total - s[-1])  # ds_loop[i] = distance from i to i+1 (mod n)
+        order = np.roll(np.arange(n), -k)
+        vv = np.append(v[order], v[k])
+        step = np.append(ds_loop[order], 0.0)
+        _forward(vv, step, limits.a_accel)
+        vb = vv[::-1].copy()
+        _forward(vb, step[:-1][::-1], limits.a_brake)
+        v[order] = vb[::-1][:-1]
+    else:
+        _forward(v, ds, limits.a_accel)
+        vb = v[::-1].copy()
+        _forward(vb, ds[::-1], limits.a_brake)
+        v = vb[::-1]
+    return Profile(s, v, limit)
+
+
+def lap_time(s: np.ndarray, v: np.ndarray, closed: bool = False, total: float | None = None) -> float:
+    """Time (s) to drive the profile: ``Σ 2 ds / (v_i + v_{i+1})`` (exact for constant
+    acceleration between waypoints). ``total`` is the loop length of a closed path (needed for
+    the closing segment). Infinite if the profile stops before its end."""
+    s, v = np.asarray(s, float), np.asarray(v, float)
+    ds = np.diff(s)
+    vs = v[:-1] + v[1:]
+    if closed:
+        if total is None:
+            raise ValueError("lap_time: a closed profile needs its loop length")
+        ds = np.append(ds, total - s[-1])
+        vs = np.append(vs, v[-1] + v[0])
+    if np.any((vs <= 0) & (ds > 0)):
+        return float("inf")
+    return float(np.sum(np.where(ds > 0, 2.0 * ds / np.maximum(vs, 1e-12), 0.0)))
+
+
+def oracle_lap_time(
+    centerline: np.ndarray, limits: SpeedLimits = SpeedLimits(), closed: bool = True,
+    v_start: float | None = None,
+) -> float:
+    """The oracle: the same solver on a given centre line (N,2), its lap time in seconds.
+    ``v_start=0`` for a standing start on an open or closed line."""
+    xy = as_points(centerline, "centerline")
+    if closed and v_start is not None:
+        xy = np.vstack([xy, xy[:1]])  # a standing-start lap: open path once around
+        closed = False
+    prof = speed_profile(xy, limits, closed=closed, v_start=v_start)
+    total = float(prof.s[-1] + np.hypot(*(xy[0] - xy[-1]))) if closed else None
+    return lap_time(prof.s, prof.speed, closed, total)

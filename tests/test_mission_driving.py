@@ -1,0 +1,181 @@
+"""Mission paths and the planner/controller nodes, closed loop on a kinematic bicycle."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fsactors.actors.base import NodeContext
+from fsactors.actors.controller import ControllerNode
+from fsactors.actors.planner import PlannerNode
+from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState
+from fsactors.planning.missions import (
+    InspectionSequence,
+    acceleration_path,
+    driving_phase,
+    skidpad_from_start,
+    skidpad_path,
+)
+
+DT = 0.01
+
+
+def _nodes(mission, **pp):
+    planner = PlannerNode("planner", {"mission": mission, **pp})
+    ctrl = ControllerNode("controller", {"mission": mission})
+    for n in (planner, ctrl):
+        n.configure(NodeContext(seed=3))
+    return planner, ctrl
+
+
+def _closed_loop(planner, ctrl, x, y, yaw, seconds, boundaries=None):
+    """Kinematic bicycle (rear axle, 60 °/s steering rate) driven by the nodes."""
+    v, steer, t, traj = 0.0, 0.0, 0.0, []
+    for i in range(int(seconds / DT)):
+        st = VehicleState(stamp=t, trace=(("gnss", t),), x=x, y=y, yaw=yaw, v=v)
+        if i % 10 == 0:
+            planner.on_input("state", st, t)
+            if boundaries is not None:
+                planner.on_input("boundaries", boundaries, t)
+            planner.on_timer(t)
+            for _, p in planner.drain():
+                ctrl.on_input("path", p, t)
+        ctrl.on_input("state", st, t)
+        ctrl.on_timer(t)
+        (_, cmd), = ctrl.drain()
+        steer += float(np.clip(cmd.steer - steer, -math.radians(60) * DT, math.radians(60) * DT))
+        v = max(0.0, v + cmd.accel * DT)
+        yaw += v * math.tan(steer) / 1.53 * DT
+        x, y = x + v * math.cos(yaw) * DT, y + v * math.sin(yaw) * DT
+        t += DT
+        traj.append((t, x, y, v))
+    return np.array(traj)
+
+
+def test_skidpad_sequence_geometry():
+    cr, cl, d = skidpad_from_start((5.0, -2.0, math.radians(30)), entry_length=15.0)
+    mp = skidpad_path(cr, cl, d, stop_after=12.0)
+    c = 0.5 * (cr + cl)
+    assert np.allclose(c, [5 + 15 * math.cos(math.radians(30)), -2 + 15 * math.sin(math.radians(30))])
+    names = [n for n, _ in mp.sections]
+    assert names == ["entry", "right_1", "right_2", "left_1", "left_2", "exit"]
+    s = dict(mp.sections)
+    circ = 2 * math.pi * 9.125
+    assert s["right_1"] == pytest.approx(15.0)
+    for a, b in (("right_1", "right_2"), ("right_2", "left_1"), ("left_1", "left_2"),
+                 ("left_2", "exit")):
+        assert s[b] - s[a] == pytest.approx(circ, rel=1e-4)
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(mp.xy, axis=0).T))))
+    on_right = (arc > s["right_1"] + 0.1) & (arc < s["left_1"] - 0.1)
+    on_left = (arc > s["left_1"] + 0.1) & (arc < s["exit"] - 0.1)
+    assert np.allclose(np.hypot(*(mp.xy[on_right] - cr).T), 9.125, atol=1e-6)
+    assert np.allclose(np.hypot(*(mp.xy[on_left] - cl).T), 9.125, atol=1e-6)
+    assert np.all(mp.curvature[on_right] < 0) and np.all(mp.curvature[on_left] > 0)
+    assert d[0] * (cr - c)[1] - d[1] * (cr - c)[0] < 0  # the right circle is on the right of the entry
+    assert np.allclose(mp.xy[-1], c + 25.0 * d)  # exit along the entry direction
+    assert mp.stop_s == pytest.approx(s["exit"] + 12.0)
+    with pytest.raises(ValueError, match="apart"):
+        skidpad_path(cr, cr + [1.0, 0.0], d)
+    with pytest.raises(ValueError, match="right"):
+        skidpad_path(cl, cr, d)
+
+
+def test_skidpad_closed_loop_times():
+    planner, ctrl = _nodes("skidpad")
+    planner.activate(), ctrl.activate()
+    traj = _closed_loop(planner, ctrl, 0.0, 0.0, math.pi / 2, 55.0)
+    t, x, y = traj[:, 0], traj[:, 1], traj[:, 2]
+    up = np.flatnonzero((y[:-1] < 15.0) & (y[1:] >= 15.0) & (np.abs(x[1:]) < 3.0))
+    assert len(up) == 5  # entry, 2 right, 2 left, exit through the centre line
+    timed = [t[up[2]] - t[up[1]], t[up[4]] - t[up[3]]]
+    assert 6.0 < np.mean(timed) < 6.5  # lateral limit 1 g: 6.06 s ideal
+    r_err = np.hypot(x[up[1]:up[2]] - 9.125, y[up[1]:up[2]] - 15.0) - 9.125
+    assert np.abs(r_err).max() < 0.3
+    assert traj[-1, 3] < 0.05  # stopped
+
+
+def test_acceleration_stops_inside_zone():
+    planner, ctrl = _nodes("acceleration", accel_length=75.0, accel_stop=125.0)
+    planner.activate(), ctrl.activate()
+    traj = _closed_loop(planner, ctrl, 0.0, 0.0, 0.0, 30.0)
+    x_end, v_end = traj[-1, 1], traj[-1, 3]
+    assert v_end < 0.05
+    assert 110.0 < x_end < 140.0  # exit zone 75 + [35, 65] m: stopped near its middle
+    assert np.abs(traj[:, 2]).max() < 0.05
+    finish = np.argmax(traj[:, 1] >= 75.0)
+    assert 6.5 < traj[finish, 0] < 8.5  # 75 m standing start at <= 4 m/s² (6.1 s ideal)
+    with pytest.raises(ValueError):
+        acceleration_path((0, 0), (1, 0), length=75.0, stop_s=60.0)
+
+
+def test_inspection_sweep_within_limits_and_no_motion():
+    seq = InspectionSequence(steer_max=0.3665, steer_rate_max=1.0472)
+    ts = np.arange(0.0, seq.duration + 1.0, 0.01)
+    cmds = np.array([seq.command(t)[:3] for t in ts])
+    sweep = ts < seq.sweep_s
+    steer = cmds[:, 0]
+    assert np.abs(steer).max() <= 0.3665 and np.abs(steer).max() > 0.3
+    assert np.abs(np.diff(steer)).max() / 0.01 <= 1.0472
+    assert np.all(cmds[sweep, 1:] == 0.0)  # zero motion command during the sweep
+    spin = (ts >= seq.sweep_s) & (ts < seq.sweep_s + seq.spin_s)
+    assert np.all(cmds[spin, 2] <= 1.0) and np.all(cmds[spin, 0] == 0.0)
+    assert seq.command(seq.duration + 0.5) == (0.0, 0.0, 0.0, True)
+    # the controller node produces it without a path
+    _, ctrl = _nodes("inspection")
+    ctrl.activate()
+    out = []
+    for k in range(300):
+        ctrl.on_timer(10.0 + k * 0.01)
+        out += [m for _, m in ctrl.drain()]
+    assert len(out) == 300 and max(abs(m.steer) for m in out) > 0.2
+    assert all(m.accel == 0.0 and m.target_speed == 0.0 for m in out)
+
+
+def test_driving_phase_per_mission():
+    assert driving_phase("autocross", 0, False, False) .mode == "local"
+    assert driving_phase("autocross", 1, True, True).stop
+    assert driving_phase("trackdrive", 0, False, True).mode == "local"
+    assert driving_phase("trackdrive", 1, False, True) == driving_phase("trackdrive", 9, False, True)
+    assert driving_phase("trackdrive", 1, False, True).mode == "global"
+    assert not driving_phase("trackdrive", 9, False, True).stop
+    assert driving_phase("trackdrive", 10, True, True).stop
+    with pytest.raises(ValueError):
+        driving_phase("drag_race", 0, False, False)
+
+
+def test_nodes_contract_and_bad_input():
+    planner, ctrl = _nodes("trackdrive")
+    assert not PlannerNode.autostart and not ControllerNode.autostart
+    assert ControllerNode.period_s(ctrl.params) == pytest.approx(0.01)
+    assert PlannerNode.period_s(planner.params) == pytest.approx(0.1)
+    # inactive: nothing
+    planner.on_timer(0.0)
+    assert planner.drain() == []
+    planner.activate()
+    xs = np.arange(0.0, 40.0, 4.0)
+    tb = TrackBoundaries(stamp=1.0, trace=(("camera", 0.9),),
+                         left=np.column_stack([xs, np.full(len(xs), 1.5)]),
+                         right=np.column_stack([xs, np.full(len(xs), -1.5)]))
+    planner.on_input("state", VehicleState(stamp=1.0, trace=(("gnss", 0.95),), x=2.0), 1.0)
+    planner.on_input("state", VehicleState(stamp=1.0, x=float("nan")), 1.0)  # rejected
+    planner.on_input("boundaries", tb, 1.0)
+    planner.on_input("awareness", MapAwareness(stamp=1.0), 1.0)
+    planner.on_timer(1.05)
+    (port, path), = planner.drain()
+    assert port == "path" and path.mode == "local" and path.stamp == 1.05
+    assert path.trace == (("camera", 0.9), ("gnss", 0.95))
+    assert np.allclose(path.xy[0], [2.0, 0.0]) and np.abs(path.xy[:, 1]).max() < 0.05
+    assert path.speed[-1] == 0.0 and path.speed.max() > 5.0
+    assert planner.health()["rejected_inputs"] == 1
+    ctrl.activate()
+    ctrl.on_timer(2.0)  # no state, no path: a stop command
+    (_, cmd), = ctrl.drain()
+    assert cmd.target_speed == 0.0 and cmd.steer == 0.0
+    ctrl.on_input("path", Path(stamp=2.0, xy=np.array([[0.0, 0.0], [np.nan, 1.0]]),
+                               speed=np.zeros(2)), 2.0)
+    ctrl.on_input("state", VehicleState(stamp=2.0, x=2.0, y=0.3, v=3.0), 2.0)
+    ctrl.on_input("path", path, 2.0)
+    ctrl.on_timer(2.01)
+    (_, cmd), = ctrl.drain()
+    assert ctrl.health()["rejected_inputs"] == 1
+    assert cmd.steer < 0 and cmd.accel > 0  # car left of the line: steer right, speed up

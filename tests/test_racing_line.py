@@ -1,0 +1,107 @@
+"""Racing line: inside the cones on circles, generated circuits, one-sided and hairpin tracks."""
+
+import numpy as np
+import pytest
+
+from fsactors.planning.geometry import crossings, resample, segments
+from fsactors.planning.racing_line import local_racing_line, racing_line
+
+
+def _offset(centre, width=3.0, spacing=4.0, closed=True):
+    if closed:
+        t = np.roll(centre, -1, 0) - np.roll(centre, 1, 0)
+    else:
+        t = np.gradient(centre, axis=0)
+    t /= np.hypot(*t.T)[:, None]
+    n = np.column_stack([-t[:, 1], t[:, 0]])
+    return (resample(centre + 0.5 * width * n, spacing, closed),
+            resample(centre - 0.5 * width * n, spacing, closed))
+
+
+def _circuit(seed):
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, 2 * np.pi, 1500, endpoint=False)
+    r = 30 * (1 + sum(rng.uniform(0, 0.1) * np.cos(k * th + rng.uniform(0, 6)) for k in (2, 3)))
+    return resample(np.column_stack([r * np.cos(th), r * np.sin(th)]), 0.25, closed=True)
+
+
+def _dist_to(points, line):
+    return np.array([np.hypot(*(line - p).T).min() for p in points])
+
+
+def _crosses(path, cones, closed):
+    a, b = segments(path, closed)
+    c, d = segments(cones, closed)
+    return crossings(a, b, c, d).any()
+
+
+def test_circle_line_is_the_centre_circle():
+    th = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    left = np.column_stack([18.5 * np.cos(th), 18.5 * np.sin(th)])
+    right = np.column_stack([21.5 * np.cos(th), 21.5 * np.sin(th)])
+    line = racing_line(left, right, closed=True)
+    r = np.hypot(*line.xy.T)
+    assert np.abs(r - 20.0).max() < 0.03
+    assert np.abs(line.curvature - 0.05).max() < 0.005  # CCW: + curvature
+    assert abs(line.length - 2 * np.pi * 20) < 0.5
+    assert np.allclose(np.diff(line.s), 0.5, atol=0.02)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_generated_circuits_inside(seed):
+    centre = _circuit(seed)
+    left, right = _offset(centre)
+    line = racing_line(left, right, closed=True)
+    assert line.closed and len(line.xy) > 300
+    assert _dist_to(line.xy[::4], centre).max() < 0.3
+    assert not _crosses(line.xy, left, True) and not _crosses(line.xy, right, True)
+
+
+def test_one_sided_stretch_offsets_by_half_width():
+    centre = _circuit(4)
+    left, right = _offset(centre)
+    keep = ~((right[:, 0] > 0) & (right[:, 1] > 0))  # drop the right cones of one quadrant
+    line = racing_line(left, right[keep], closed=True)
+    assert line.n_offset > 10
+    assert _dist_to(line.xy[::2], centre).max() < 0.5
+    assert not _crosses(line.xy, left, True)
+
+
+def test_hairpin_does_not_pair_across():
+    # Up the x=0 leg, a tight 180° left turn (centre radius 3 m), back down x=-6.
+    up = np.column_stack([np.zeros(60), np.linspace(-30, 0, 60)])
+    a = np.linspace(0, np.pi, 40)
+    turn = np.column_stack([-3 + 3 * np.cos(a), 3 * np.sin(a)])
+    down = np.column_stack([np.full(60, -6.0), np.linspace(0, -30, 60)])
+    centre = resample(np.vstack([up, turn[1:], down[1:]]), 0.25)
+    left, right = _offset(centre, width=3.0, spacing=3.0, closed=False)
+    line = racing_line(left, right, closed=False)
+    assert line.length > 60
+    assert _dist_to(line.xy, centre).max() < 0.6
+    assert not _crosses(line.xy, left, False) and not _crosses(line.xy, right, False)
+    # Local line from the entry of the hairpin, with the down leg's right cones missing.
+    r_missing = right[right[:, 0] > -4.0]
+    loc = local_racing_line(left, r_missing, (0.0, -8.0, np.pi / 2), horizon=20.0)
+    assert np.allclose(loc.xy[0], [0.0, -8.0])
+    assert _dist_to(loc.xy, centre).max() < 0.8
+    assert not _crosses(loc.xy, left, False)
+
+
+def test_start_with_few_cones():
+    left = np.array([[0.0, 1.5], [4.0, 1.5]])
+    right = np.array([[0.0, -1.5], [4.0, -1.5], [8.0, -1.5]])
+    loc = local_racing_line(left, right, (-1.0, 0.2, 0.0), horizon=15.0)
+    assert np.allclose(loc.xy[0], [-1.0, 0.2])
+    assert loc.xy[-1, 0] > 4.0
+    assert np.abs(loc.xy[2:, 1]).max() < 0.3  # on the centre line after the join
+    only_one = racing_line(left[:1], right[:1], closed=False)
+    assert np.allclose(only_one.xy, [[0.0, 0.0]])
+    assert len(racing_line(np.zeros((0, 2)), np.zeros((0, 2)), closed=False).xy) == 0
+
+
+def test_bad_input_is_rejected():
+    good = np.array([[0.0, 1.5], [4.0, 1.5], [8.0, 1.5]])
+    with pytest.raises(ValueError, match="NaN"):
+        racing_line(np.array([[0.0, np.nan], [1.0, 1.0]]), good, closed=False)
+    with pytest.raises(ValueError, match="shape"):
+        racing_line(np.zeros((3, 3)), good, closed=False)
