@@ -1,0 +1,159 @@
+"""Camera node: stereo frames from the simulator's renderer or from a real camera.
+
+``source="sim"``: the node holds the track's cones (map frame; from the ``track`` file, or a
+:class:`ParamUpdate` with ``cones_xy``/``cones_color``) and on each timer tick renders the scene
+seen from the latest ``truth`` pose; ``gt`` carries the ground-truth boxes. Frames are stamped
+with the truth's stamp. Otherwise ``source`` is a device index, a video file/URL (``layout``
+side_by_side for a ZED over UVC) or ``"zed"`` (the ZED SDK, with its depth); a capture thread
+keeps the latest frame and the timer emits it, stamped with its capture time on the run clock.
+``depth="sgbm"`` adds an SGBM depth image (``depth_m``); ``"sdk"`` takes the ZED SDK's.
+Every frame starts the trace ``((node name, stamp),)``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.hw.camera import CameraDriver, OpenCvGrabber, ZedGrabber
+from fsactors.hw.stereo import StereoDepth, load_camera_config
+from fsactors.messages import GroundTruthBoxes, StereoFrame, VehicleTruth
+from fsactors.sim.camera import RenderParams, StereoRenderer
+
+
+class CameraParams(Params):
+    source: str = "sim"  # "sim" | "zed" | device index ("0") | video file or URL
+    layout: Literal["side_by_side", "mono"] = "side_by_side"  # OpenCV sources
+    camera: str = "zed2i"  # camera config: name under configs/cameras or a YAML path
+    depth: Literal["sgbm", "sdk", "none"] = "sgbm"
+    track: str | None = None  # sim: track file (any format fsactors.sim.track_formats reads)
+    rate_hz: float = Field(30.0, gt=0.0, le=120.0)
+    loop: bool = False  # video files: restart at the end
+    reconnect_s: float = Field(0.5, gt=0.0, le=30.0)
+    render: RenderParams = RenderParams()
+
+
+class CameraNode(Node):
+    kind = "camera"
+    Params = CameraParams
+    inputs = {"truth": Input(VehicleTruth, required=False, doc="sim: pose to render from")}
+    outputs = {"frame": StereoFrame, "gt": GroundTruthBoxes}
+
+    def on_configure(self) -> None:
+        p = self.params
+        cfg = load_camera_config(p.camera)
+        self.calib, self.mount = cfg.calibration, cfg.mount
+        self.sim = p.source == "sim"
+        if p.depth == "sdk" and p.source != "zed":
+            raise ValueError(f"camera {self.name!r}: depth 'sdk' needs source 'zed', "
+                             f"not {p.source!r}")
+        self.stereo = StereoDepth(self.calib, cfg.sgbm) if p.depth == "sgbm" else None
+        self.counts = {"frames": 0, "rejected_truth": 0, "depth_ms": 0.0}
+        self.driver: CameraDriver | None = None
+        self.renderer: StereoRenderer | None = None
+        self.cones_xy = np.zeros((0, 2))
+        self.cones_color = np.zeros(0, np.int64)
+        self.truth: VehicleTruth | None = None
+        self._rendered_stamp: float | None = None
+        if self.sim:
+            if p.track:
+                from fsactors.sim.track_formats import load_track
+
+                track = load_track(p.track)
+                self.set_cones(track.cones_xy, track.cones_color)
+            else:
+                self._make_renderer()
+        else:
+            grabber = ZedGrabber() if p.source == "zed" else OpenCvGrabber(p.source, p.layout)
+            # ZED SDK frames come rectified at the SDK's resolution: not checked against the file
+            calib = None if p.source == "zed" else self.calib
+            self.driver = CameraDriver(grabber, calib, loop=p.loop, reconnect_delay_s=p.reconnect_s)
+
+    def set_cones(self, xy: np.ndarray, color: np.ndarray) -> None:
+        """The track's cones in the map frame (N,2 m) and their ConeColor (N,)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        color = np.asarray(color, np.int64).reshape(-1)
+        if len(xy) != len(color) or not np.isfinite(xy).all():
+            raise ValueError(f"camera {self.name!r}: cones need N finite (x, y) and N colours")
+        self.cones_xy, self.cones_color = xy, color
+        self._make_renderer()
+
+    def _make_renderer(self) -> None:
+        if len(self.cones_xy):
+            lo, hi = self.cones_xy.min(axis=0), self.cones_xy.max(axis=0)
+            centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2 + 30.0
+        else:
+            centre, radius = np.zeros(2), 60.0
+        self.renderer = StereoRenderer(self.calib, self.ctx.rng(self.name), self.mount,
+                                       self.params.render, tuple(centre), radius)
+
+    def on_params(self, values: dict[str, Any]) -> None:
+        if self.sim and "cones_xy" in values:
+            self.set_cones(values["cones_xy"], values.get("cones_color", ()))
+
+    def on_activate(self) -> None:
+        if self.driver is not None:
+            self.driver.start()
+
+    def on_shutdown(self) -> None:
+        if self.driver is not None:
+            self.driver.stop()
+
+    def on_input(self, port: str, msg: VehicleTruth, now: float) -> None:
+        if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.yaw)):
+            self.counts["rejected_truth"] += 1
+            return
+        self.truth = msg
+
+    def on_timer(self, now: float) -> None:
+        if not self.active:
+            return
+        if self.sim:
+            self._render()
+        else:
+            self._capture(now)
+
+    def _render(self) -> None:
+        t = self.truth
+        if t is None or t.stamp == self._rendered_stamp:
+            return
+        self._rendered_stamp = t.stamp
+        c, s = math.cos(t.yaw), math.sin(t.yaw)
+        d = self.cones_xy - [t.x, t.y]
+        xy_base = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+        left, right, gt = self.renderer.render(xy_base, self.cones_color,
+                                               car_pose_map=(t.x, t.y, t.yaw))
+        trace = ((self.name, t.stamp),)
+        self._emit_frame(t.stamp, trace, left, right, None)
+        self.emit("gt", GroundTruthBoxes(stamp=t.stamp, trace=trace, boxes=gt.boxes,
+                                         classes=gt.classes, xy_base=gt.xy_base))
+
+    def _capture(self, now: float) -> None:
+        f = self.driver.latest()
+        if f is None:
+            return
+        # lockstep (replaying a file): the tick's time; wall: the capture time on the run clock
+        stamp = now if self.ctx.clock == "lockstep" else now - (self.driver.clock() - f.t_capture)
+        self._emit_frame(stamp, ((self.name, stamp),), f.left, f.right, f.depth_m)
+
+    def _emit_frame(self, stamp, trace, left, right, depth) -> None:
+        if self.stereo is not None and right is not None:
+            t0 = time.perf_counter()
+            depth = self.stereo.depth(left, right)
+            self.counts["depth_ms"] = 1e3 * (time.perf_counter() - t0)
+        self.counts["frames"] += 1
+        self.emit("frame", StereoFrame(stamp=stamp, trace=trace, left=left, right=right,
+                                       depth_m=depth, frame_id="camera_left"))
+
+    def health(self) -> dict[str, Any]:
+        out = {"source": self.params.source, "frames": self.counts["frames"],
+               "rejected_truth": self.counts["rejected_truth"],
+               "depth_ms": round(self.counts["depth_ms"], 1)}
+        if self.driver is not None:
+            out.update(self.driver.stats())
+        return out
