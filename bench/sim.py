@@ -1,0 +1,161 @@
+"""Simulator benchmark: simulated seconds per wall second of the vehicle model with every
+simulated sensor and modelled perception, and the rendering rate of a 1280x720 camera frame.
+
+The car follows the centre line of a generated trackdrive circuit (a small pure-pursuit law in
+this file) at ~8 m/s, stepped at ``--step-hz`` (lockstep), with the default ``configs/sensors.yaml``
+(GNSS as UBX bytes, IMU 400 Hz, magnetometer, wheel speeds, modelled cone perception 30 Hz).
+Real-time factors are the best of ``--repeats`` runs (the machine is shared and noisy).
+
+    .venv/bin/python bench/sim.py [--json PATH] [--seconds S] [--repeats N] [--step-hz HZ]
+                                  [--frames N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from fsactors.sim.sensors import SensorSuite, Truth, load_sensors_config
+
+
+def load_track():
+    """A generated trackdrive circuit, or a 60 m ring of cones if tracks.py is missing."""
+    try:
+        from fsactors.sim.tracks import generate
+    except ImportError:
+        ang = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+        ring = lambda r: np.column_stack([r * np.cos(ang), r * np.sin(ang)])  # noqa: E731
+        xy = np.vstack([ring(18.0), ring(22.0)])
+        color = np.r_[np.zeros(60, int), np.ones(60, int)]
+        return "ring (tracks.py missing)", xy, color, ring(20.0), (20.0, 0.0, math.pi / 2)
+    tr = generate(1, "trackdrive")
+    return tr.name, tr.cones_xy, tr.cones_color, tr.centerline, tr.start_pose
+
+
+class Follower:
+    """Pure pursuit on a closed polyline with a 5 m lookahead (steer in rad, + left)."""
+
+    def __init__(self, line: np.ndarray, wheelbase: float, lookahead_m: float = 5.0):
+        self.line, self.wheelbase, self.ld = line, wheelbase, lookahead_m
+        seg = np.hypot(*np.diff(np.vstack([line, line[:1]]), axis=0).T)
+        self.ahead = int(math.ceil(lookahead_m / max(float(np.median(seg)), 1e-3)))
+
+    def steer(self, x: float, y: float, yaw: float) -> float:
+        i = int(np.argmin((self.line[:, 0] - x) ** 2 + (self.line[:, 1] - y) ** 2))
+        tx, ty = self.line[(i + self.ahead) % len(self.line)]
+        alpha = math.atan2(ty - y, tx - x) - yaw
+        return math.atan2(2 * self.wheelbase * math.sin(alpha), self.ld)
+
+
+def bench_vehicle(seconds: float, step_hz: float, with_sensors: bool) -> dict[str, float]:
+    from fsactors.sim.vehicle import BicycleModel
+
+    name, cones_xy, cones_color, line, start = load_track()
+    car = BicycleModel()
+    car.reset(*start)
+    suite = SensorSuite(load_sensors_config(), np.random.default_rng(0),
+                        cones=(cones_xy, cones_color))
+    follow = Follower(line, car.p.wheelbase)
+    dt = 1.0 / step_hz
+    n = round(seconds * step_hz)
+    counts: dict[str, int] = {}
+    t0 = time.perf_counter()
+    for k in range(1, n + 1):
+        s = car.state
+        steer = follow.steer(s.x, s.y, s.yaw)
+        motor_rpm = 8.0 / (2 * math.pi * car.p.wheel_radius) * 60 * car.p.motor_ratio
+        car.step(dt, 0.0, 150.0, motor_rpm, 0.0, steer, False)
+        if with_sensors:
+            s = car.state
+            truth = Truth(s.x, s.y, s.yaw, s.v, car.yaw_rate, car.ax, car.ay, s.steer,
+                          car.wheel_rpm())
+            for m in suite.sample(k * dt, truth):
+                counts[type(m).__name__] = counts.get(type(m).__name__, 0) + 1
+    wall = time.perf_counter() - t0
+    out = {"rtf": seconds / wall, "final_speed_mps": car.state.v, "track": name}
+    out.update({f"msgs_{k}": float(v) for k, v in sorted(counts.items())})
+    return out
+
+
+def bench_sensors_alone(seconds: float, step_hz: float) -> dict[str, float]:
+    """Sensors and perception on a synthetic circular drive (no vehicle model)."""
+    name, cones_xy, cones_color, line, _ = load_track()
+    suite = SensorSuite(load_sensors_config(), np.random.default_rng(0),
+                        cones=(cones_xy, cones_color))
+    dt, n = 1.0 / step_hz, round(seconds * step_hz)
+    t0 = time.perf_counter()
+    for k in range(1, n + 1):
+        x, y = line[k % len(line)]
+        suite.sample(k * dt, Truth(float(x), float(y), 0.1 * k * dt, 8.0, 0.1, 0.0, 0.8, 0.05,
+                                   (400.0, 400.0, 400.0, 400.0)))
+    return {"rtf": seconds / (time.perf_counter() - t0)}
+
+
+def bench_camera(frames: int) -> dict[str, float | str]:
+    try:
+        from fsactors.hw.stereo import load_camera_config
+        from fsactors.sim.camera import StereoRenderer
+    except ImportError as err:
+        return {"camera_error": f"fsactors.sim.camera.StereoRenderer missing: {err}"}
+    cfg = load_camera_config("zed2i")
+    cal = cfg.calibration
+    if (cal.width, cal.height) != (1280, 720):
+        return {"camera_error": f"zed2i calibration is {cal.width}x{cal.height}, not 1280x720"}
+    _, cones_xy, cones_color, _, start = load_track()
+    x, y, yaw = start
+    c, s = math.cos(yaw), math.sin(yaw)
+    d = cones_xy - [x, y]
+    base = np.column_stack([d @ [c, s], d @ [-s, c]])
+    ahead = (base[:, 0] > 0.5) & (np.hypot(*base.T) < 30.0)
+    r = StereoRenderer(cal, np.random.default_rng(0), cfg.mount)
+    r.render(base[ahead], cones_color[ahead], car_pose_map=start)  # warm caches
+    out: dict[str, float | str] = {}
+    for key, stereo in (("camera_fps", True), ("camera_fps_left_only", False)):
+        t0 = time.perf_counter()
+        for _ in range(frames):
+            r.render(base[ahead], cones_color[ahead], car_pose_map=start, stereo=stereo)
+        out[key] = frames / (time.perf_counter() - t0)
+    out["camera_cones_in_view"] = float(ahead.sum())
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", help="write the figures to this JSON file")
+    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per figure (best is kept)")
+    ap.add_argument("--step-hz", type=float, default=100.0, help="lockstep rate")
+    ap.add_argument("--frames", type=int, default=20, help="rendered camera frames")
+    args = ap.parse_args()
+    res: dict[str, float | str] = {"step_hz": args.step_hz, "sim_seconds": args.seconds}
+    best = lambda fn: max((fn() for _ in range(args.repeats)), key=lambda r: r["rtf"])  # noqa: E731
+    res["sensors_alone_rtf"] = best(lambda: bench_sensors_alone(args.seconds, args.step_hz))["rtf"]
+    try:
+        bare = best(lambda: bench_vehicle(args.seconds, args.step_hz, with_sensors=False))
+        full = best(lambda: bench_vehicle(args.seconds, args.step_hz, with_sensors=True))
+        res["vehicle_only_rtf"] = bare["rtf"]
+        res["vehicle_rtf"] = full["rtf"]
+        res.update({k: v for k, v in full.items() if k.startswith("msgs_") or k == "track"})
+        res["final_speed_mps"] = full["final_speed_mps"]
+    except ImportError as err:
+        res["vehicle_error"] = f"fsactors.sim.vehicle missing: {err}"
+    res.update(bench_camera(args.frames))
+    width = max(map(len, res))
+    for k, v in res.items():
+        print(f"{k:<{width}}  {v:.1f}" if isinstance(v, float) else f"{k:<{width}}  {v}")
+    if "vehicle_rtf" in res:
+        print(f"{'target vehicle_rtf >= 100x':<{width}}  "
+              f"{'met' if res['vehicle_rtf'] >= 100 else 'NOT met'}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

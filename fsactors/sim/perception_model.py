@@ -1,0 +1,160 @@
+"""Modelled cone perception: what the camera → detector → positioning chain would report, drawn
+from the error distribution the reference system measured on its stereo camera (paper, "Depth
+calculation"): range error growing roughly exponentially with distance (median |error| 0.5 m at
+7 m), mostly short (underestimated range), blue cones placed nearer than yellow around 3 m,
+detections thinning out with distance, occasional colour confusion, and nearer cones hiding those
+right behind them.
+
+Range error model for a cone at true range d (m) from the camera::
+
+    e(d) = s(d)·u + c(d, colour),   s(d) = a·(exp(d/λ) − 1),   u ~ N(μ, σ²)
+
+σ and μ are fixed so that P(u < 0) = ``underestimate_prob`` and median |u| = 1; ``a`` so that
+s(7 m) = ``median_abs_error_at_7m_m``. c is the blue-only extra shortening
+−``blue_extra_short_m``·exp(−((d − ``blue_bias_center_m``)/``blue_bias_width_m``)²). Bearing has
+white noise of ``bearing_noise_deg``. Covariances are the second moment of this error
+(bias included), rotated into base_link.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.optimize import brentq
+from scipy.stats import norm
+
+from fsactors.messages import ConeColor, ConeObservations
+
+_SWAP = {ConeColor.BLUE: ConeColor.YELLOW, ConeColor.YELLOW: ConeColor.BLUE,
+         ConeColor.ORANGE: ConeColor.LARGE_ORANGE, ConeColor.LARGE_ORANGE: ConeColor.ORANGE,
+         ConeColor.UNKNOWN: ConeColor.UNKNOWN}
+_SWAP_LUT = np.array([_SWAP[ConeColor(i)] for i in range(len(ConeColor))], np.int64)
+
+
+class PerceptionParams(BaseModel):
+    """Modelled-perception parameters (metres, degrees where named, probabilities in [0, 1])."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    enabled: bool = True
+    rate_hz: float = Field(30.0, gt=0.0, le=200.0)
+    latency_s: float = Field(0.1, ge=0.0, le=1.0)
+    camera_xy: tuple[float, float] = (0.75, 0.0)  # camera position in base_link, m
+    fov_deg: float = Field(120.0, gt=0.0, le=360.0)
+    range_min_m: float = Field(0.5, ge=0.0)
+    range_max_m: float = Field(15.0, gt=0.0, le=100.0)
+    median_abs_error_at_7m_m: float = Field(0.5, gt=0.0, le=5.0)
+    error_growth_m: float = Field(5.0, gt=0.1, le=100.0)  # λ, e-folding distance of the error
+    underestimate_prob: float = Field(0.8, ge=0.5, lt=0.999)
+    blue_extra_short_m: float = Field(0.15, ge=0.0, le=2.0)
+    blue_bias_center_m: float = Field(3.0, ge=0.0)
+    blue_bias_width_m: float = Field(1.5, gt=0.0)
+    bearing_noise_deg: float = Field(0.3, ge=0.0, le=10.0)
+    detect_prob_near: float = Field(0.98, ge=0.0, le=1.0)
+    detect_range_50_m: float = Field(12.0, gt=0.0)  # detection probability halves here
+    detect_falloff_m: float = Field(1.5, gt=0.0)  # logistic width of the fall-off
+    p_unknown: float = Field(0.03, ge=0.0, le=1.0)  # colour reported UNKNOWN
+    p_swap: float = Field(0.01, ge=0.0, le=1.0)  # blue↔yellow, orange↔large orange
+    occlusion: bool = True
+    cone_radius_m: float = Field(0.114, gt=0.0, le=1.0)
+
+
+class ConePerceptionModel:
+    """Draws :class:`ConeObservations` (base_link) of a map-frame cone set for a given pose."""
+
+    def __init__(self, params: PerceptionParams, cones_xy: np.ndarray, cones_color: np.ndarray,
+                 rng: np.random.Generator, sensor: str = "camera"):
+        xy = np.asarray(cones_xy, dtype=float).reshape(-1, 2)
+        color = np.asarray(cones_color, dtype=np.int64).reshape(-1)
+        if len(xy) != len(color):
+            raise ValueError(f"cones_xy has {len(xy)} rows but cones_color {len(color)}")
+        if not np.isfinite(xy).all():
+            raise ValueError("cones_xy holds NaN or inf")
+        if len(color) and (color.min() < 0 or color.max() >= len(ConeColor)):
+            raise ValueError(f"cones_color outside ConeColor: {sorted(set(color.tolist()))}")
+        if params.range_min_m >= params.range_max_m:
+            raise ValueError("range_min_m must be below range_max_m")
+        self.params, self.cones_xy, self.cones_color = params, xy, color
+        self.rng, self.sensor = rng, sensor
+        k = norm.ppf(params.underestimate_prob)
+        # σ with median|N(−kσ, σ²)| = 1 (P(|u| < 1) falls monotonically with σ)
+        self.u_sigma = brentq(lambda s: norm.cdf(1 / s + k) - norm.cdf(-1 / s + k) - 0.5,
+                              1e-3, 1e3)
+        self.u_mean = -k * self.u_sigma
+        self._a = params.median_abs_error_at_7m_m / math.expm1(7.0 / params.error_growth_m)
+
+    def range_scale(self, d: np.ndarray) -> np.ndarray:
+        """s(d), the range-error scale (m) at true camera range d (m)."""
+        return self._a * np.expm1(np.asarray(d) / self.params.error_growth_m)
+
+    def colour_bias(self, d: np.ndarray, color: np.ndarray) -> np.ndarray:
+        """c(d, colour): the extra range offset (m) of blue cones; 0 for the others."""
+        p = self.params
+        bump = -p.blue_extra_short_m * np.exp(-((np.asarray(d) - p.blue_bias_center_m)
+                                                / p.blue_bias_width_m) ** 2)
+        return np.where(np.asarray(color) == ConeColor.BLUE, bump, 0.0)
+
+    def detect_prob(self, d: np.ndarray) -> np.ndarray:
+        """Probability (0..1) that a visible, unoccluded cone at range d (m) is detected."""
+        p = self.params
+        return p.detect_prob_near / (1.0 + np.exp((np.asarray(d) - p.detect_range_50_m)
+                                                  / p.detect_falloff_m))
+
+    def visible(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices of cones in the field of view and range, with their camera range (m) and
+        bearing (rad, CCW from base_link x), occluded ones removed if enabled."""
+        p = self.params
+        c, s = math.cos(yaw), math.sin(yaw)
+        cam = np.array([x + c * p.camera_xy[0] - s * p.camera_xy[1],
+                        y + s * p.camera_xy[0] + c * p.camera_xy[1]])
+        d_map = self.cones_xy - cam
+        fwd = d_map @ np.array([c, s])
+        left = d_map @ np.array([-s, c])
+        rng_ = np.hypot(fwd, left)
+        brg = np.arctan2(left, fwd)
+        keep = ((rng_ >= p.range_min_m) & (rng_ <= p.range_max_m)
+                & (np.abs(brg) <= math.radians(p.fov_deg) / 2))
+        idx = np.flatnonzero(keep)
+        idx = idx[np.argsort(rng_[idx], kind="stable")]  # nearest first
+        rng_, brg = rng_[idx], brg[idx]
+        if p.occlusion and len(idx) > 1:
+            half = np.arctan2(p.cone_radius_m, rng_)  # angular half-width of each cone
+            sep = np.abs(np.remainder(brg[None, :] - brg[:, None] + np.pi, 2 * np.pi) - np.pi)
+            nearer = np.arange(len(idx))[:, None] < np.arange(len(idx))[None, :]
+            hidden = (nearer & (sep < half[:, None])).any(axis=0)  # [i, j]: i hides j
+            idx, rng_, brg = idx[~hidden], rng_[~hidden], brg[~hidden]
+        return idx, rng_, brg
+
+    def observe(self, x: float, y: float, yaw: float, stamp: float) -> ConeObservations:
+        """One frame seen from base_link pose (x, y, yaw) in the map frame at ``stamp`` (s)."""
+        if not all(math.isfinite(v) for v in (x, y, yaw, stamp)):
+            raise ValueError(f"non-finite pose or stamp: {(x, y, yaw, stamp)}")
+        p, g = self.params, self.rng
+        idx, d, brg = self.visible(x, y, yaw)
+        u = g.random((2, len(idx)))  # detection, colour confusion
+        z = g.standard_normal((2, len(idx)))  # range, bearing
+        hit = u[0] < self.detect_prob(d)
+        idx, d, brg, u, z = idx[hit], d[hit], brg[hit], u[1, hit], z[:, hit]
+        true_color = self.cones_color[idx]
+        s = self.range_scale(d)
+        bias = self.colour_bias(d, true_color)
+        err = s * (self.u_mean + self.u_sigma * z[0]) + bias
+        d_est = d + np.maximum(err, -0.9 * d)
+        sig_b = math.radians(p.bearing_noise_deg)
+        b_est = brg + sig_b * z[1]
+        xy = np.column_stack([p.camera_xy[0] + d_est * np.cos(b_est),
+                              p.camera_xy[1] + d_est * np.sin(b_est)])
+        color = np.where(u < p.p_swap + p.p_unknown, _SWAP_LUT[true_color], true_color)
+        color[u < p.p_unknown] = ConeColor.UNKNOWN
+        # second moment of the error: radial E[e²] = (s·μ + c)² + s²σ², tangential
+        # E[(d + e)²]·σ_b² (the bearing error acts at the estimated range)
+        var_r = (s * self.u_mean + bias) ** 2 + (s * self.u_sigma) ** 2
+        var_t = ((d + s * self.u_mean + bias) ** 2 + (s * self.u_sigma) ** 2) * sig_b**2 + 1e-6
+        cb, sb = np.cos(brg), np.sin(brg)  # R·diag(var_r, var_t)·Rᵀ, R the ray rotation
+        cxy = (var_r - var_t) * cb * sb
+        cov = np.stack([var_r * cb**2 + var_t * sb**2, cxy,
+                        cxy, var_r * sb**2 + var_t * cb**2], axis=1).reshape(-1, 2, 2)
+        return ConeObservations(stamp=stamp, trace=((self.sensor, stamp),), xy=xy,
+                                color=color, cov=cov)
