@@ -1,0 +1,118 @@
+"""EKF node: fuses IMU, GNSS, wheel speeds (+ magnetometer, + commanded acceleration) into a
+:class:`VehicleState` of base_link in the map frame (core: :class:`BicycleEkf`)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.estimation.ekf import BicycleEkf, EkfNoise
+from fsactors.estimation.enu import EnuFrame
+from fsactors.messages import (ControlCommand, FixType, GnssFix, ImuSample, MagHeading, Message,
+                               VehicleState, WheelSpeeds, merge_traces)
+
+
+class EkfParams(Params):
+    rate_hz: float = Field(100.0, gt=0.0, le=1000.0)
+    wheelbase: float = Field(1.53, gt=0.5, lt=5.0)  # m
+    wheel_radius: float = Field(0.2575, gt=0.1, lt=0.5)  # m
+    noise: Literal["tuned", "paper"] = "tuned"
+    gate_prob: float = Field(0.9999, gt=0.5, lt=1.0)
+    dropout_after_s: float = Field(0.5, gt=0.0, le=10.0)
+    min_fix: FixType = FixType.STANDALONE
+    accel_source: Literal["command", "imu"] = "command"  # imu: body-x specific force
+    position_source: Literal["enu", "latlon"] = "enu"  # latlon: ENU from the first fix
+    publish_on_wheels: bool = False
+
+
+class EkfNode(Node):
+    """Inputs ``imu``, ``gnss``, ``wheels``, ``heading`` (optional), ``command`` (optional);
+    output ``state`` at ``rate_hz`` (and after each wheel update if ``publish_on_wheels``).
+    ``on_params`` takes an initial reference ``{"x0", "y0", "yaw0", "v0"}`` (m, rad, m/s)."""
+
+    kind = "ekf"
+    Params = EkfParams
+    inputs = {
+        "imu": Input(ImuSample, doc="yaw rate measurement; accel x if accel_source=imu"),
+        "gnss": Input(GnssFix),
+        "wheels": Input(WheelSpeeds, doc="rear wheel rpm → speed; measured steering"),
+        "heading": Input(MagHeading, required=False),
+        "command": Input(ControlCommand, required=False, doc="acceleration for the prediction"),
+    }
+    outputs = {"state": VehicleState}
+
+    def on_configure(self) -> None:
+        p = self.params
+        noise = EkfNoise.paper() if p.noise == "paper" else EkfNoise.tuned()
+        self.ekf = BicycleEkf(p.wheelbase, p.wheel_radius, noise, gate_prob=p.gate_prob,
+                              dropout_after_s=p.dropout_after_s)
+        self._latest: dict[str, Message] = {}
+        self._enu: EnuFrame | None = None
+        self._gyro_z: float | None = None
+        self._t_seen = 0.0
+        self.rejected_fixes = 0
+
+    def on_input(self, port: str, msg: Message, now: float) -> None:
+        self._latest[port] = msg
+        self._t_seen = max(self._t_seen, msg.stamp)
+        ekf, t = self.ekf, msg.stamp
+        if port == "imu":
+            self._gyro_z = float(msg.gyro[2])
+            if self.params.accel_source == "imu" or "command" not in self._latest:
+                ekf.set_inputs(accel=float(msg.accel[0]))
+            ekf.update_yaw_rate(t, self._gyro_z)
+        elif port == "command" and self.params.accel_source == "command":
+            ekf.set_inputs(accel=msg.accel)
+        elif port == "heading":
+            ekf.update_heading(t, msg.yaw, msg.sigma)
+        elif port == "wheels":
+            ekf.update_wheels(t, msg.rl_rpm, msg.rr_rpm, msg.steer_rad)
+            if self.params.publish_on_wheels:
+                self._publish(t)
+        elif port == "gnss":
+            self._on_fix(msg)
+
+    def _on_fix(self, fix: GnssFix) -> None:
+        if fix.fix < self.params.min_fix:
+            self.rejected_fixes += 1
+            return
+        if self.params.position_source == "latlon":
+            if self._enu is None:
+                try:
+                    self._enu = EnuFrame(fix.lat_deg, fix.lon_deg, fix.alt_m)
+                except ValueError:
+                    self.rejected_fixes += 1
+                    return
+            east, north, _ = self._enu.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m)
+        else:
+            east, north = fix.east, fix.north
+        self.ekf.update_gnss(fix.stamp, east, north, fix.h_acc_m)
+
+    def on_timer(self, now: float) -> None:
+        self._publish(now)
+
+    def _publish(self, t: float) -> None:
+        if not self.ekf.initialized:
+            return
+        x, P = self.ekf.predicted(t)
+        yaw_rate = self._gyro_z if self._gyro_z is not None else self.ekf.yaw_rate
+        self.emit("state", VehicleState(
+            stamp=max(t, self.ekf.t), trace=merge_traces(*self._latest.values()),
+            x=float(x[0]), y=float(x[1]), yaw=float(x[2]), v=float(x[3]),
+            yaw_rate=float(yaw_rate), cov=P))
+
+    def on_params(self, values: dict[str, Any]) -> None:
+        if {"x0", "y0"} <= values.keys():
+            vals = [float(values.get(k, 0.0)) for k in ("x0", "y0", "yaw0", "v0")]
+            if not all(math.isfinite(v) for v in vals):
+                raise ValueError(f"ekf reference must be finite, got {values}")
+            yaw0 = vals[2] if "yaw0" in values else None
+            self.ekf.initialize(self._t_seen, vals[0], vals[1], yaw0, vals[3],
+                                pos_sigma=0.05, yaw_sigma=np.radians(2.0))
+
+    def health(self) -> dict[str, Any]:
+        return {**self.ekf.health(), "rejected_fixes": self.rejected_fixes}

@@ -1,0 +1,123 @@
+"""Mapper node: builds the cone map from cone observations and the vehicle state, and orders it
+into track boundaries (cores: :class:`ConeMapper`, :func:`order_cones`)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.mapping.alignment import Alignment, align_layout
+from fsactors.mapping.cone_map import ConeMapper
+from fsactors.mapping.ordering import SEARCH_AREAS, SearchArea, order_cones
+from fsactors.messages import (ConeMap, ConeObservations, TrackBoundaries, VehicleState,
+                               merge_traces)
+
+
+class MapperParams(Params):
+    mission: Literal["acceleration", "skidpad", "autocross", "trackdrive", "custom"] = "trackdrive"
+    max_range: float = Field(8.0, gt=0.5, le=50.0)  # m, farther observations are not mapped
+    radial0: float = Field(0.4, gt=0.0, le=3.0)  # m, gate semi-axis along the ray at 0 m
+    radial_per_m: float = Field(0.1, ge=0.0, le=1.0)
+    lateral0: float = Field(0.3, gt=0.0, le=3.0)
+    lateral_per_m: float = Field(0.03, ge=0.0, le=1.0)
+    near_window_m: float = Field(1.5, gt=0.0, le=50.0)
+    use_cov: bool = False
+    min_obs: int = Field(2, ge=1, le=100)
+    # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
+    layout_path: str | None = None
+    align_method: Literal["kabsch", "paper"] = "kabsch"
+    realign_every: int = Field(10, ge=1, le=10000)  # frames between alignments
+
+
+class MapperNode(Node):
+    """Inputs ``cones`` (base_link observations) and ``state``; outputs ``map`` (whole map, the
+    latest frame's cones marked visible) and ``boundaries`` (ordered blue = left, yellow =
+    right, from the first state's pose), both after each observation frame. With a known layout
+    (``layout_path`` or :meth:`set_layout`) the boundaries are the layout's, placed by global map
+    alignment once two orange cones are mapped (re-aligned every ``realign_every`` frames)."""
+
+    kind = "mapper"
+    Params = MapperParams
+    inputs = {"cones": Input(ConeObservations), "state": Input(VehicleState)}
+    outputs = {"map": ConeMap, "boundaries": TrackBoundaries}
+
+    def on_configure(self) -> None:
+        p = self.params
+        self.mapper = ConeMapper(p.radial0, p.radial_per_m, p.lateral0, p.lateral_per_m,
+                                 max_range=p.max_range, use_cov=p.use_cov,
+                                 near_window_m=p.near_window_m, min_obs=p.min_obs)
+        self.area: SearchArea = SEARCH_AREAS.get(p.mission, SearchArea())
+        self._state: VehicleState | None = None
+        self._loop_closed = False
+        self.frames_without_state = 0
+        self.bad_frames = 0
+        self.alignment: Alignment | None = None
+        self._layout: tuple[np.ndarray, ...] | None = None
+        self._frames = 0
+        self.failed_alignments = 0
+        if p.layout_path:
+            try:
+                from fsactors.sim.track_formats import load_track
+            except ImportError as e:
+                raise RuntimeError(f"mapper {self.name!r}: layout_path needs "
+                                   f"fsactors.sim.track_formats.load_track ({e})") from e
+            tr = load_track(p.layout_path)
+            self.set_layout(tr.cones_xy, tr.cones_color, tr.left, tr.right)
+
+    def set_layout(self, xy: np.ndarray, color: np.ndarray, left: np.ndarray,
+                   right: np.ndarray) -> None:
+        """A known layout (its own frame): boundaries then come from the aligned layout."""
+        self._layout = tuple(np.asarray(a) for a in (xy, color, left, right))
+
+    def on_input(self, port: str, msg: Any, now: float) -> None:
+        if port == "state":
+            self._state = msg
+            return
+        st = self._state
+        if st is None:
+            self.frames_without_state += 1
+            return
+        try:
+            self.mapper.insert(msg.xy, msg.color, (st.x, st.y, st.yaw),
+                               msg.cov if len(msg.cov) == len(msg.xy) else None)
+        except ValueError:
+            self.bad_frames += 1
+            return
+        snap = self.mapper.snapshot()
+        trace = merge_traces(msg, st)
+        self.emit("map", ConeMap(stamp=msg.stamp, trace=trace, xy=snap.xy, color=snap.color,
+                                 ids=snap.ids, n_obs=snap.n_obs, visible=snap.visible))
+        self._frames += 1
+        if self._layout is not None:
+            self._align(snap)
+        if self.alignment is not None:
+            _, _, left, right = self._layout
+            self.emit("boundaries", TrackBoundaries(
+                stamp=msg.stamp, trace=trace, left=self.alignment.to_map(left),
+                right=self.alignment.to_map(right), loop_closed=True))
+            return
+        order = order_cones(snap.xy, snap.color, self.mapper.reference, self.area)
+        self._loop_closed |= order.loop_closed
+        self.emit("boundaries", TrackBoundaries(
+            stamp=msg.stamp, trace=trace, left=snap.xy[order.left], right=snap.xy[order.right],
+            loop_closed=self._loop_closed))
+
+    def _align(self, snap) -> None:
+        if self.alignment is not None and self._frames % self.params.realign_every:
+            return
+        xy, color, _, _ = self._layout
+        try:
+            self.alignment = align_layout(snap.xy, snap.color, xy, color,
+                                          method=self.params.align_method, seed=self.ctx.seed)
+        except ValueError:
+            self.failed_alignments += 1
+
+    def health(self) -> dict[str, Any]:
+        return {"cones": int((self.mapper.snapshot().n_obs >= 1).sum()),
+                "rejected_obs": self.mapper.rejected, "merged": self.mapper.merged,
+                "frames_without_state": self.frames_without_state, "bad_frames": self.bad_frames,
+                "loop_closed": self._loop_closed, "aligned": self.alignment is not None,
+                "failed_alignments": self.failed_alignments}

@@ -1,0 +1,341 @@
+"""Extended Kalman filter on the kinematic bicycle model (the paper's "Extended Kalman Filter").
+
+State ``x = (x, y, yaw, v)``: base_link position in the map frame (local ENU, m), yaw CCW from +x
+(east, rad) and speed (m/s). Inputs ``u = (a, δ)``: longitudinal acceleration (m/s²) and the
+bicycle front-wheel steering angle (rad, + left).
+
+Propagation over a step ``t`` (s). The paper measures heading from the y axis
+(``x − t·v·sinθ, y + t·v·cosθ``); this project measures yaw CCW from +x, so::
+
+    x   += t·v·cos(yaw)        y += t·v·sin(yaw)
+    yaw += t·v·tan(δ)/l        v += t·a
+
+and ``F`` is the true Jacobian of that map (the paper's printed A lacks the yaw-column terms
+``−t·v·sin(yaw)`` and ``t·v·cos(yaw)``).
+
+Measurements, each applied at its own stamp (``predict_to(t)`` then ``update_*``): GNSS x, y;
+magnetometer yaw; speed ``v`` (median of the rear wheel speeds); IMU yaw rate
+``ω = v·tan(δ)/l`` (nonlinear in the state and the current steering).
+
+Noise defaults are the paper's: its Q is the per-step covariance at ``t_s = 0.1 s``
+``diag(0.2², 0.2², (3°)², (0.5 km/h)²)``, here scaled by ``dt/0.1`` for other step lengths;
+R is ``diag(0.2², 0.2², (10°)², (0.5 km/h)², (5°/60 per s)²)``. Measured on the simulated lap of
+``tests/test_ekf.py`` (see ``bench/estimation.py``), the paper's 0.2 m position process noise
+makes the filter copy every fix (no gain over raw RTK), so :meth:`EkfNoise.tuned` is what the
+node uses by default; :meth:`EkfNoise.paper` keeps the printed values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.stats import chi2
+
+PAPER_STEP_S = 0.1
+KMH = 1000.0 / 3600.0
+SENSORS = ("gnss", "heading", "speed", "yaw_rate")
+
+
+def wrap_angle(a):
+    """Wrap an angle (rad, float or array) to [-π, π)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class EkfNoise:
+    """Process noise (1-sigma per 0.1 s step) and measurement noise (1-sigma) of the EKF."""
+
+    q_pos: float = 0.2  # m per 0.1 s
+    q_yaw: float = math.radians(3.0)  # rad per 0.1 s
+    q_v: float = 0.5 * KMH  # m/s per 0.1 s
+    r_pos: float = 0.2  # m, when a fix reports no accuracy
+    r_yaw: float = math.radians(10.0)  # rad, when a heading reports no sigma
+    r_v: float = 0.5 * KMH  # m/s
+    r_yaw_rate: float = math.radians(5.0) / 60.0  # rad/s
+    r_steer: float = math.radians(0.5)  # rad, steering input noise, folded into the ω update
+
+    @classmethod
+    def paper(cls) -> "EkfNoise":
+        """The paper's Q and R, as printed."""
+        return cls()
+
+    @classmethod
+    def tuned(cls) -> "EkfNoise":
+        """Process noise for the kinematic model driven by measured steering and acceleration:
+        position driven only through v and yaw (1 cm per step for unmodelled slip)."""
+        return cls(q_pos=0.01, q_yaw=math.radians(0.3), q_v=0.05)
+
+
+@dataclass
+class EkfCounters:
+    """Per-sensor counts: accepted updates, gated outliers, out-of-order and invalid samples."""
+
+    accepted: Counter = field(default_factory=Counter)
+    gated: Counter = field(default_factory=Counter)
+    stale: Counter = field(default_factory=Counter)
+    invalid: Counter = field(default_factory=Counter)
+
+
+def propagate(state: np.ndarray, dt: float, accel: float, steer: float,
+              wheelbase: float) -> np.ndarray:
+    """The bicycle propagation over ``dt`` s (yaw CCW from +x), yaw wrapped."""
+    x, y, yaw, v = state
+    return np.array([x + dt * v * math.cos(yaw), y + dt * v * math.sin(yaw),
+                     wrap_angle(yaw + dt * v * math.tan(steer) / wheelbase), v + dt * accel])
+
+
+def jacobian(state: np.ndarray, dt: float, steer: float, wheelbase: float) -> np.ndarray:
+    """∂propagate/∂state, including the yaw column the paper's A omits."""
+    _, _, yaw, v = state
+    return np.array([[1.0, 0.0, -dt * v * math.sin(yaw), dt * math.cos(yaw)],
+                     [0.0, 1.0, dt * v * math.cos(yaw), dt * math.sin(yaw)],
+                     [0.0, 0.0, 1.0, dt * math.tan(steer) / wheelbase],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+class _BicycleEkf(ExtendedKalmanFilter):
+    """filterpy's EKF with the bicycle propagation as its state transition."""
+
+    def __init__(self, wheelbase: float):
+        super().__init__(dim_x=4, dim_z=2)
+        self.wheelbase = wheelbase
+
+    def predict_x(self, u=(0.0, 0.0, 0.0)):
+        dt, accel, steer = u
+        self.x = propagate(self.x, dt, accel, steer, self.wheelbase)
+
+
+class BicycleEkf:
+    """Multi-rate EKF of (x, y, yaw, v). Call ``predict_to(t)`` implicitly through the
+    ``update_*`` methods (each takes the sample stamp, s); samples older than the filter time are
+    rejected and counted. Angles and angle innovations are wrapped; updates outside the
+    Mahalanobis gate (chi² probability ``gate_prob``) are rejected and counted per sensor, except
+    that GNSS is re-accepted after ``gnss_regate_n`` consecutive rejections (filter divergence)."""
+
+    def __init__(self, wheelbase: float = 1.53, wheel_radius: float = 0.2575,
+                 noise: EkfNoise | None = None, gate_prob: float = 0.9999,
+                 max_step_s: float = 0.02, dropout_after_s: float = 0.5,
+                 gnss_regate_n: int = 10, p_floor: float = 1e-9):
+        self.noise = noise or EkfNoise.tuned()
+        self.wheel_radius = wheel_radius
+        self.max_step_s = max_step_s
+        self.dropout_after_s = dropout_after_s
+        self.gnss_regate_n = gnss_regate_n
+        self.p_floor = p_floor
+        self._gate = {m: chi2.ppf(gate_prob, m) for m in (1, 2)}
+        self._kf = _BicycleEkf(wheelbase)
+        self.counters = EkfCounters()
+        self.t: float | None = None  # filter time (s); None until initialised
+        self.accel = 0.0  # m/s², held input
+        self.steer = 0.0  # rad, held input
+        self.last_gnss_t: float | None = None
+        self._gnss_rejects = 0
+        self._yaw_hint: float | None = None
+        self._v_hint: float | None = None
+
+    # --- state ---------------------------------------------------------------------------------
+
+    @property
+    def initialized(self) -> bool:
+        return self.t is not None
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._kf.x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        return self._kf.P.copy()
+
+    @property
+    def wheelbase(self) -> float:
+        return self._kf.wheelbase
+
+    @property
+    def yaw_rate(self) -> float:
+        """Model yaw rate v·tan(δ)/l (rad/s) at the current state and steering."""
+        return float(self._kf.x[3] * math.tan(self.steer) / self.wheelbase)
+
+    def gnss_age_s(self, now: float | None = None) -> float:
+        """Seconds since the last accepted GNSS fix (inf before the first)."""
+        if self.last_gnss_t is None:
+            return math.inf
+        return (self.t if now is None else now) - self.last_gnss_t
+
+    def dropout(self, now: float | None = None) -> bool:
+        """True when no GNSS fix was accepted for ``dropout_after_s``."""
+        return self.gnss_age_s(now) > self.dropout_after_s
+
+    def initialize(self, t: float, x: float, y: float, yaw: float | None = None, v: float = 0.0,
+                   pos_sigma: float = 0.1, yaw_sigma: float = math.radians(5.0),
+                   v_sigma: float = 0.5) -> None:
+        """Set the state at time ``t``; an unknown yaw gets a ±π prior."""
+        if yaw is None:
+            yaw, yaw_sigma = 0.0, math.pi
+        self._kf.x = np.array([x, y, wrap_angle(yaw), v], float)
+        self._kf.P = np.diag([pos_sigma**2, pos_sigma**2, yaw_sigma**2, v_sigma**2])
+        self.t = float(t)
+
+    def set_inputs(self, accel: float | None = None, steer: float | None = None) -> None:
+        """Hold new inputs (m/s², rad) for the prediction; NaN inputs are ignored."""
+        if accel is not None and math.isfinite(accel):
+            self.accel = float(accel)
+        if steer is not None and math.isfinite(steer):
+            self.steer = float(steer)
+
+    def predict_to(self, t: float) -> bool:
+        """Propagate to time ``t`` (s) in steps of at most ``max_step_s``. False if ``t`` is
+        older than the filter time (nothing changes)."""
+        if self.t is None:
+            return True
+        if t < self.t:
+            return False
+        kf, n = self._kf, self.noise
+        while t - self.t > 1e-12:
+            dt = min(self.max_step_s, t - self.t)
+            kf.F = jacobian(kf.x, dt, self.steer, self.wheelbase)
+            kf.Q = np.diag([n.q_pos**2, n.q_pos**2, n.q_yaw**2, n.q_v**2]) * (dt / PAPER_STEP_S)
+            kf.predict(u=(dt, self.accel, self.steer))
+            kf.P = 0.5 * (kf.P + kf.P.T)  # F P Fᵀ + Q stays PD; only symmetrise
+            self.t += dt
+        self.t = float(t)
+        return True
+
+    def predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """State and covariance propagated to ``t`` without changing the filter."""
+        saved = (self._kf.x.copy(), self._kf.P.copy(), self.t)
+        try:
+            self.predict_to(max(t, self.t if self.t is not None else t))
+            return self._kf.x.copy(), self._kf.P.copy()
+        finally:
+            self._kf.x, self._kf.P, self.t = saved
+
+    # --- measurements --------------------------------------------------------------------------
+
+    def update_gnss(self, t: float, east: float, north: float, h_acc: float | None = None) -> bool:
+        """GNSS position in the map frame (m); ``h_acc`` (1-sigma horizontal accuracy, m) sets R.
+        The first valid fix initialises the filter."""
+        if not (math.isfinite(east) and math.isfinite(north)):
+            self.counters.invalid["gnss"] += 1
+            return False
+        given = h_acc is not None and math.isfinite(h_acc) and h_acc > 0
+        sigma = h_acc if given else self.noise.r_pos
+        if self.t is None:
+            v_known = self._v_hint is not None
+            self.initialize(t, east, north, self._yaw_hint, self._v_hint or 0.0, pos_sigma=sigma,
+                            yaw_sigma=self.noise.r_yaw, v_sigma=1.0 if v_known else 10.0)
+            self.last_gnss_t = float(t)
+            self.counters.accepted["gnss"] += 1
+            return True
+        gated_before = self.counters.gated["gnss"]
+        ok = self._update("gnss", t, np.array([east, north]), np.eye(2, 4), lambda s: s[:2],
+                          np.eye(2) * sigma**2, force=self._gnss_rejects >= self.gnss_regate_n)
+        if ok:
+            self.last_gnss_t = float(t)
+            self._gnss_rejects = 0
+        elif self.counters.gated["gnss"] > gated_before:
+            self._gnss_rejects += 1
+        return ok
+
+    def update_heading(self, t: float, yaw: float, sigma: float | None = None) -> bool:
+        """Magnetometer yaw in the map frame (rad, CCW from east) with its 1-sigma."""
+        if not math.isfinite(yaw):
+            self.counters.invalid["heading"] += 1
+            return False
+        if self.t is None:
+            self._yaw_hint = float(yaw)
+            return True
+        s = sigma if sigma is not None and math.isfinite(sigma) and sigma > 0 else self.noise.r_yaw
+        H = np.array([[0.0, 0.0, 1.0, 0.0]])
+        return self._update("heading", t, np.array([yaw]), H, lambda s_: s_[2:3],
+                            np.array([[s * s]]), angle=True)
+
+    def update_wheels(self, t: float, rl_rpm: float, rr_rpm: float,
+                      steer: float | None = None) -> bool:
+        """Speed from the rear wheels: median of the rear wheel speeds (rpm) times the wheel radius
+        (for two wheels, their mean). ``steer`` (rad) becomes the held steering input."""
+        rpm = np.array([rl_rpm, rr_rpm], float)
+        if not np.isfinite(rpm).all():
+            self.counters.invalid["speed"] += 1
+            return False
+        v = float(np.median(rpm)) * 2 * math.pi / 60 * self.wheel_radius
+        if self.t is None:
+            self._v_hint = v
+            self.set_inputs(steer=steer)
+            return True
+        if t < self.t:
+            self.counters.stale["speed"] += 1
+            return False
+        self.predict_to(t)
+        self.set_inputs(steer=steer)
+        H = np.array([[0.0, 0.0, 0.0, 1.0]])
+        return self._update("speed", t, np.array([v]), H, lambda s: s[3:4],
+                            np.array([[self.noise.r_v**2]]))
+
+    def update_yaw_rate(self, t: float, omega: float) -> bool:
+        """IMU yaw rate (rad/s) against ``h(x) = v·tan(δ)/l`` with the held steering δ; R adds
+        the steering noise propagated through h."""
+        if not math.isfinite(omega):
+            self.counters.invalid["yaw_rate"] += 1
+            return False
+        if self.t is None:
+            return True
+        l, d = self.wheelbase, self.steer
+        k = math.tan(d) / l
+        v = self._kf.x[3]
+        r = self.noise.r_yaw_rate**2 + (v / (l * math.cos(d) ** 2) * self.noise.r_steer) ** 2
+        H = np.array([[0.0, 0.0, 0.0, k]])
+        return self._update("yaw_rate", t, np.array([omega]), H, lambda s: np.array([s[3] * k]),
+                            np.array([[r]]))
+
+    # --- machinery -----------------------------------------------------------------------------
+
+    def _update(self, sensor: str, t: float, z: np.ndarray, H: np.ndarray, hx,
+                R: np.ndarray, angle: bool = False, force: bool = False) -> bool:
+        if t < self.t:
+            self.counters.stale[sensor] += 1
+            return False
+        self.predict_to(t)
+        kf = self._kf
+        y = z - hx(kf.x)
+        if angle:
+            y = wrap_angle(y)
+        S = H @ kf.P @ H.T + R
+        d2 = float(y[0] ** 2 / S[0, 0]) if len(z) == 1 else float(y @ np.linalg.solve(S, y))
+        if not math.isfinite(d2):
+            self.counters.invalid[sensor] += 1
+            return False
+        if d2 > self._gate[len(z)] and not force:
+            self.counters.gated[sensor] += 1
+            return False
+        residual = (lambda a, b: wrap_angle(a - b)) if angle else np.subtract
+        kf.update(z, lambda _x: H, hx, R=R, residual=residual)
+        kf.x[2] = wrap_angle(kf.x[2])
+        self._condition()
+        self.counters.accepted[sensor] += 1
+        return True
+
+    def _condition(self) -> None:
+        """Keep P symmetric positive definite (symmetrise; eigenvalue floor if Cholesky fails)."""
+        P = 0.5 * (self._kf.P + self._kf.P.T)
+        try:
+            np.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            w, V = np.linalg.eigh(P)
+            P = (V * np.maximum(w, self.p_floor)) @ V.T
+        self._kf.P = P
+
+    def health(self, now: float | None = None) -> dict:
+        """Counters and GNSS status, JSON-able."""
+        c = self.counters
+        return {
+            "gated": {s: c.gated[s] for s in SENSORS},
+            "stale": {s: c.stale[s] for s in SENSORS},
+            "invalid": {s: c.invalid[s] for s in SENSORS},
+            "gnss_age_s": round(age, 3) if math.isfinite(age := self.gnss_age_s(now)) else None,
+            "dropout": self.dropout(now),
+        }

@@ -1,0 +1,140 @@
+"""Map awareness: laps, lap kind, finish, track limits, skidpad circles."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fsactors.actors.awareness import AwarenessNode
+from fsactors.actors.base import NodeContext
+from fsactors.mapping.awareness import MapAwarenessTracker, gates_from_cones
+from fsactors.mapping.synthetic import acceleration_layout, random_circuit, skidpad_layout
+from fsactors.messages import ConeColor, ConeMap, MapAwareness, TrackBoundaries, VehicleState
+
+
+def drive(tracker, pts):
+    out = []
+    for a, b in zip(pts, np.roll(pts, -1, axis=0)):
+        yaw = math.atan2(b[1] - a[1], b[0] - a[0])
+        s = tracker.update(float(a[0]), float(a[1]), yaw)
+        out.append((s.laps_completed, s.lap_kind, s.finish_reached, s.near_finish,
+                    s.out_of_track, s.skidpad_circle, s.central_crossings))
+    return out
+
+
+def test_trackdrive_laps_recon_timed_finish():
+    circ = random_circuit(7)
+    c = circ.centerline[::4]  # 1 m steps
+    x0, y0, yaw = circ.start_pose
+    approach = np.array([(x0 + k * math.cos(yaw), y0 + k * math.sin(yaw)) for k in range(6)])
+    tr = MapAwarenessTracker("trackdrive")
+    tr.update(x0, y0, yaw)
+    cones = np.vstack([circ.left, circ.right, circ.orange])
+    col = np.r_[np.zeros(len(circ.left)), np.ones(len(circ.right)), [3, 3]].astype(int)
+    tr.set_cones(cones, col)
+    tr.set_boundaries(circ.left, circ.right, True)
+    states = drive(tr, np.vstack([approach] + [c] * 10 + [c[:5]]))[:-1]
+    laps = [s[0] for s in states]
+    assert laps[5] == 0 and states[10][1] == "recon"  # lap 1 started, recon
+    assert max(laps) == 10 and laps[-1] == 10
+    n = len(c)
+    assert laps[6 + n + 3] == 1 and states[6 + n + 3][1] == "timed"
+    assert not any(s[2] for s in states[: 6 + 10 * n]) and states[6 + 10 * n][2]  # after lap 10
+    near = [i for i, s in enumerate(states) if s[3]]
+    assert near and 6 + 10 * n - 12 < near[0] < 6 + 10 * n  # the last ~10 m of lap 10
+    assert not any(s[4] for s in states)  # on the centre line: inside the track
+    lap_m = np.sum(np.hypot(*np.diff(np.vstack([c, c[:1]]), axis=0).T))
+    gap = np.hypot(*(c[0] - approach[-1]))
+    assert tr.state.distance_m == pytest.approx(5 + 10 * lap_m + 4 + gap, rel=0.01)
+
+
+def test_reverse_crossing_does_not_count_and_out_of_track():
+    circ = random_circuit(8)
+    tr = MapAwarenessTracker("trackdrive")
+    x0, y0, yaw = circ.start_pose
+    tr.update(x0, y0, yaw)
+    tr.set_cones(circ.orange, np.full(2, ConeColor.LARGE_ORANGE))
+    g = tr.start_gate
+    mid = 0.5 * (g.p1 + g.p2)
+    f = g.forward
+    tr.update(*(mid + 1.0 * f), yaw)  # over the line: lap 1 starts
+    tr.update(*(mid - 1.0 * f), yaw + math.pi)  # reversing back over it does not count
+    assert tr._crossings == 1
+    tr.update(*(mid + 1.0 * f), yaw)
+    assert tr._crossings == 2 and tr.state.laps_completed == 1
+    tr.set_boundaries(circ.left, circ.right, True)
+    left = np.array([-f[1], f[0]])
+    assert not tr.update(*(mid - 1.0 * f + 1.0 * left), yaw).out_of_track  # 1 m left: inside
+    assert tr.update(*(mid - 1.0 * f + 2.3 * left), yaw).out_of_track  # 0.8 m past blue
+    assert tr.update(*(mid - 1.0 * f - 2.3 * left), yaw).out_of_track  # past yellow
+
+
+@pytest.mark.parametrize("finish_mapped", [True, False])
+def test_acceleration_finish(finish_mapped):
+    lay = acceleration_layout()
+    tr = MapAwarenessTracker("acceleration")
+    tr.update(*lay.start_pose)
+    big = lay.color == ConeColor.LARGE_ORANGE
+    xy = lay.xy[big] if finish_mapped else lay.xy[big & (lay.xy[:, 0] < 10)]
+    tr.set_cones(xy, np.full(len(xy), ConeColor.LARGE_ORANGE))
+    xs = np.arange(-0.4, 100.0, 0.5)
+    states = drive(tr, np.column_stack([xs, np.zeros_like(xs)]))
+    at = {round(x, 1): s for x, s in zip(xs, states)}
+    assert at[60.1][3] is False and at[66.1][3] is True  # near finish within 10 m
+    assert at[74.6][2] is False and at[75.1][2] is True and at[75.1][0] == 1
+    assert len(gates_from_cones(lay.xy, lay.color, lay.start_pose)) == 2
+
+
+def skidpad_path(step=0.5):
+    lay = skidpad_layout()
+    rc, lc, r = lay.right_center, lay.left_center, 9.125
+    pts = [(0.0, y) for y in np.arange(-18.0, 0.0, step)]
+    a = np.arange(0, 4 * np.pi, step / r)
+    pts += list(zip(rc[0] + r * np.cos(np.pi - a), r * np.sin(np.pi - a)))  # clockwise x2
+    pts += list(zip(lc[0] + r * np.cos(a), r * np.sin(a)))  # counter-clockwise x2
+    pts += [(0.0, y) for y in np.arange(0.0, 20.0, step)]
+    return lay, np.array(pts)
+
+
+def test_skidpad_circles_crossings_and_timed_laps():
+    lay, pts = skidpad_path()
+    tr = MapAwarenessTracker("skidpad")
+    tr.set_skidpad(lay.right_center, lay.left_center)
+    states = drive(tr, pts[:-1])
+    circles = [s[5] for s in states]
+    n_entry, n_circle = 36, len(np.arange(0, 4 * np.pi, 0.5 / 9.125))
+    assert circles[n_entry - 2] == ""
+    assert circles[n_entry + n_circle // 4] == "right"  # right, right
+    assert circles[n_entry + n_circle + n_circle // 4] == "left"  # left, left
+    assert circles[-1] == "exit" and states[-1][6] == 5 and states[-1][2]
+    kinds = [s[1] for s in states]
+    assert kinds[n_entry + 3 * n_circle // 4] == "timed"  # second right lap
+    assert kinds[n_entry + n_circle // 4] == "recon"
+    assert kinds[n_entry + n_circle + 3 * n_circle // 4] == "timed"  # second left lap
+    assert not any(s[4] for s in states)
+    tr2 = MapAwarenessTracker("skidpad")
+    tr2.set_skidpad(lay.right_center, lay.left_center)
+    drive(tr2, pts[: n_entry + 10])
+    assert tr2.state.skidpad_circle == "right"
+    assert tr2.update(9.125, 4.0, 0.0).out_of_track  # 4 m from the centre: inside the inner ring
+
+
+def test_node_emits_awareness_with_trace():
+    circ = random_circuit(9)
+    node = AwarenessNode("aw", {"mission": "autocross"})
+    node.configure(NodeContext())
+    x0, y0, yaw = circ.start_pose
+    node.on_input("state", VehicleState(stamp=0.0, trace=(("gnss", 0.0),), x=x0, y=y0, yaw=yaw), 0)
+    node.on_input("map", ConeMap(stamp=0.1, trace=(("camera", 0.1),), xy=circ.orange,
+                                 color=np.full(2, ConeColor.LARGE_ORANGE)), 0.1)
+    node.on_input("boundaries", TrackBoundaries(stamp=0.1, left=circ.left, right=circ.right,
+                                                loop_closed=True), 0.1)
+    c = circ.centerline[::4]
+    for k, p in enumerate(np.vstack([c, c[:3]])):
+        node.on_input("state", VehicleState(stamp=0.2 + k * 0.1, trace=(("gnss", 0.2 + k * 0.1),),
+                                            x=p[0], y=p[1], yaw=yaw), 0.2 + k * 0.1)
+    msgs = [m for _, m in node.drain()]
+    assert all(isinstance(m, MapAwareness) for m in msgs)
+    assert msgs[-1].laps_completed == 1 and msgs[-1].finish_reached  # autocross: one lap
+    assert dict(msgs[-1].trace)["camera"] == pytest.approx(0.1)
+    assert node.health()["gate_known"]

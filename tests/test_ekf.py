@@ -1,0 +1,180 @@
+"""EKF on a simulated lap (bicycle ground truth, IMU 400 Hz, wheels 100 Hz, GNSS 10 Hz)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fsactors.actors.base import NodeContext
+from fsactors.actors.ekf import EkfNode
+from fsactors.estimation.ekf import BicycleEkf, jacobian, propagate, wrap_angle
+from fsactors.estimation.enu import EnuFrame
+from fsactors.estimation.synthetic import GNSS_SIGMA_M, bicycle_lap, sensor_events
+from fsactors.messages import (FixType, GnssFix, ImuSample, MagHeading, VehicleState,
+                               WheelSpeeds)
+
+LAP = bicycle_lap(duration_s=30.0)
+
+
+def rms(a) -> float:
+    return float(np.sqrt(np.mean(np.square(a))))
+
+
+def run(events, ekf: BicycleEkf, skip_s: float = 3.0, on_gnss=None):
+    """Feed the events; at every GNSS epoch after ``skip_s`` record filter and raw errors."""
+    est, raw, hdg, spd = [], [], [], []
+    for t, sensor, val in events:
+        if sensor == "imu":
+            ekf.set_inputs(accel=val[1])
+            ekf.update_yaw_rate(t, val[0])
+        elif sensor == "wheels":
+            ekf.update_wheels(t, *val)
+        elif sensor == "heading":
+            ekf.update_heading(t, *val)
+        else:
+            ekf.update_gnss(t, *val)
+            if t < skip_s:
+                continue
+            x, y, yaw, _ = LAP.at(t)
+            est.append(math.hypot(ekf.x[0] - x, ekf.x[1] - y))
+            raw.append(math.hypot(val[0] - x, val[1] - y))
+            hdg.append(math.degrees(wrap_angle(ekf.x[2] - yaw)))
+            spd.append(np.linalg.eigvalsh(ekf.P).min())
+            if on_gnss:
+                on_gnss(t, ekf)
+    return rms(est), rms(raw), rms(hdg), min(spd)
+
+
+@pytest.mark.parametrize("mode", ["rtk", "float", "standalone"])
+def test_lap_beats_raw_fixes(mode):
+    ekf_rmse, raw_rmse, hdg_rmse, min_eig = run(sensor_events(LAP, GNSS_SIGMA_M[mode], seed=3),
+                                                BicycleEkf())
+    assert ekf_rmse <= 0.7 * raw_rmse, (ekf_rmse, raw_rmse)
+    assert hdg_rmse <= 1.0
+    assert min_eig > 0.0
+    if mode == "rtk":
+        assert ekf_rmse <= 0.03
+
+
+def test_jacobian_matches_finite_differences():
+    s, dt, a, d, l = np.array([3.0, -2.0, 2.5, 7.0]), 0.05, 1.2, 0.15, 1.53
+    J = jacobian(s, dt, d, l)
+    num = np.column_stack([(propagate(s + e, dt, a, d, l) - propagate(s - e, dt, a, d, l)) / 2e-6
+                           for e in np.eye(4) * 1e-6])
+    np.testing.assert_allclose(J, num, atol=1e-6)
+    assert J[0, 2] == pytest.approx(-dt * 7.0 * math.sin(2.5))  # the term the paper omits
+    # yaw CCW from +x: heading 90° moves north
+    assert propagate(np.array([0, 0, math.pi / 2, 10.0]), 0.1, 0, 0, l)[:2] == pytest.approx([0, 1])
+
+
+def test_gnss_dropout_bridged_with_growing_covariance():
+    events = [e for e in sensor_events(LAP, GNSS_SIGMA_M["rtk"], seed=4)
+              if not (e[1] == "gnss" and 15.0 < e[0] < 17.05)]
+    ekf, seen = BicycleEkf(), {}
+    for t, sensor, val in events:
+        if sensor == "imu":
+            ekf.set_inputs(accel=val[1])
+            ekf.update_yaw_rate(t, val[0])
+        elif sensor == "wheels":
+            ekf.update_wheels(t, *val)
+        elif sensor == "heading":
+            ekf.update_heading(t, *val)
+        else:
+            ekf.update_gnss(t, *val)
+        for mark in (15.6, 16.0, 16.99, 17.2):
+            if mark not in seen and t >= mark:
+                x, y, _, _ = LAP.at(t)
+                seen[mark] = (ekf.dropout(), ekf.gnss_age_s(), np.trace(ekf.P[:2, :2]),
+                              math.hypot(ekf.x[0] - x, ekf.x[1] - y))
+    assert seen[15.6][0] and seen[16.99][0] and not seen[17.2][0]
+    assert seen[16.99][1] == pytest.approx(1.99, abs=0.02)
+    assert seen[15.6][2] < seen[16.0][2] < seen[16.99][2]  # covariance grows while bridging
+    assert max(seen[m][3] for m in (15.6, 16.0, 16.99)) < 0.25  # dead reckoning holds the pose
+    assert seen[17.2][3] < 0.05  # and the first fixes pull it back
+
+
+def test_outliers_are_gated_and_counted():
+    events, bad = [], 0
+    for e in sensor_events(LAP, GNSS_SIGMA_M["rtk"], seed=5):
+        if e[1] == "gnss" and 10.0 < e[0] < 20.5 and round(e[0] * 10) % 10 == 0:
+            e = (e[0], "gnss", (e[2][0] + 4.0, e[2][1] - 3.0, 0.02))  # 5 m jump, claims RTK
+            bad += 1
+        elif e[1] == "heading" and 12.05 < e[0] < 12.45:
+            e = (e[0], "heading", (e[2][0] + 2.5, e[2][1]))
+        events.append(e)
+    ekf = BicycleEkf()
+    ekf_rmse, _, hdg_rmse, _ = run(events, ekf)
+    assert bad == 10
+    assert ekf.counters.gated["gnss"] == 10
+    assert ekf.counters.gated["heading"] == 4
+    assert ekf_rmse < 0.6  # the outlier fixes themselves are in the raw metric; the estimate is not
+    assert hdg_rmse < 1.0
+
+
+def test_stale_and_invalid_samples_rejected():
+    ekf = BicycleEkf()
+    assert ekf.update_gnss(1.0, 10.0, 5.0, 0.02)
+    assert ekf.update_wheels(1.1, 300.0, 300.0, 0.0)
+    before = ekf.x
+    assert not ekf.update_gnss(1.05, 11.0, 5.0, 0.02)
+    assert not ekf.update_yaw_rate(1.2, float("nan"))
+    assert not ekf.update_gnss(1.2, float("nan"), 5.0)
+    assert ekf.counters.stale["gnss"] == 1
+    assert ekf.counters.invalid["yaw_rate"] == 1 and ekf.counters.invalid["gnss"] == 1
+    np.testing.assert_array_equal(ekf.x, before)
+
+
+def test_heading_innovation_wraps_across_pi():
+    ekf = BicycleEkf()
+    ekf.initialize(0.0, 0.0, 0.0, math.pi - 0.02, 0.0, yaw_sigma=0.1)
+    assert ekf.update_heading(0.1, -math.pi + 0.02, 0.05)  # 0.04 rad away, not 2π
+    assert abs(abs(ekf.x[2]) - math.pi) < 0.02
+    assert ekf.counters.gated["heading"] == 0
+
+
+def test_node_publishes_state_with_trace_and_health():
+    node = EkfNode("ekf", {"accel_source": "imu"})
+    node.configure(NodeContext(seed=1))
+    node.activate()
+    node.on_timer(0.0)
+    assert node.drain() == []  # nothing before the first fix
+    for k in range(50):
+        t = k * 0.01
+        node.on_input("imu", ImuSample(stamp=t, trace=(("imu", t),), gyro=(0, 0, 0)), t)
+        node.on_input("wheels", WheelSpeeds(stamp=t, trace=(("wheels", t),), rl_rpm=185.4,
+                                            rr_rpm=185.4), t)
+        if k % 10 == 0:
+            node.on_input("heading", MagHeading(stamp=t, yaw=0.0, sigma=0.05), t)
+            node.on_input("gnss", GnssFix(stamp=t, trace=(("gnss", t),), east=5.0 * t,
+                                          north=0.0, fix=FixType.RTK_FIXED, h_acc_m=0.02), t)
+        node.on_timer(t)
+    node.on_input("gnss", GnssFix(stamp=0.5, east=1.0, fix=FixType.NONE), 0.5)
+    out = node.drain()
+    port, st = out[-1]
+    assert port == "state" and isinstance(st, VehicleState)
+    assert st.v == pytest.approx(185.4 * 2 * math.pi / 60 * 0.2575, abs=0.02)  # 5.0 m/s
+    assert st.x == pytest.approx(5.0 * 0.49, abs=0.05) and abs(st.y) < 0.02
+    assert dict(st.trace)["imu"] == pytest.approx(0.49) and "gnss" in dict(st.trace)
+    h = node.health()
+    assert h["rejected_fixes"] == 1 and h["dropout"] is False and h["gnss_age_s"] < 0.2
+    node.on_params({"x0": 100.0, "y0": -3.0, "yaw0": 1.0})
+    node.on_timer(0.5)
+    st = node.drain()[-1][1]
+    assert (st.x, st.y, st.yaw) == pytest.approx((100.0, -3.0, 1.0), abs=1e-6)
+
+
+def test_node_latlon_fixes_become_local_enu():
+    node = EkfNode("ekf", {"position_source": "latlon"})
+    node.configure(NodeContext())
+    lat0, lon0 = 48.0, 11.0
+    dlat = 0.3 / 111_200  # ~0.3 m north
+    # a standing car cannot jump 0.3 m: gated 10 times, then re-accepted (divergence guard)
+    for k, lat in enumerate([lat0] + [lat0 + dlat] * 11):
+        node.on_input("gnss", GnssFix(stamp=k * 0.1, lat_deg=lat, lon_deg=lon0,
+                                      fix=FixType.RTK_FIXED, h_acc_m=0.01), k * 0.1)
+    x = node.ekf.x
+    assert node.ekf.counters.gated["gnss"] == 10
+    assert x[1] == pytest.approx(EnuFrame(lat0, lon0).to_enu(lat0 + dlat, lon0)[1], abs=0.05)
+    assert x[1] == pytest.approx(0.3, abs=0.05) and abs(x[0]) < 0.01
+    with pytest.raises(ValueError):
+        EnuFrame(float("nan"), 0.0)

@@ -1,0 +1,132 @@
+"""Cone map over one lap with the paper's perception error model."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from fsactors.actors.base import NodeContext
+from fsactors.actors.mapper import MapperNode
+from fsactors.mapping.cone_map import ConeMapper
+from fsactors.mapping.perception_model import PerceptionErrorModel
+from fsactors.mapping.synthetic import random_circuit
+from fsactors.messages import ConeColor, ConeMap, ConeObservations, TrackBoundaries, VehicleState
+
+
+def circuit_cones(circ):
+    xy = np.vstack([circ.left, circ.right, circ.orange])
+    col = np.r_[np.full(len(circ.left), ConeColor.BLUE), np.full(len(circ.right), ConeColor.YELLOW),
+                np.full(len(circ.orange), ConeColor.LARGE_ORANGE)].astype(np.int64)
+    return xy, col
+
+
+def lap_poses(circ, step=1):
+    c = circ.centerline
+    for i in range(0, len(c), step):
+        t = c[(i + 1) % len(c)] - c[i - 1]
+        yield float(c[i, 0]), float(c[i, 1]), math.atan2(t[1], t[0])
+
+
+def test_error_model_matches_the_paper():
+    m = PerceptionErrorModel()
+    blue, yellow = np.array([ConeColor.BLUE]), np.array([ConeColor.YELLOW])
+    assert m.bias(np.array([7.0]), yellow)[0] == pytest.approx(-0.5)  # median 0.5 m at 7 m, short
+    assert abs(m.bias(np.array([2.0]), yellow)[0]) < 0.1
+    assert m.bias(np.array([3.0]), blue)[0] < m.bias(np.array([3.0]), yellow)[0]  # blue closer
+    d = np.array([2.0, 4.0, 6.0, 8.0])
+    assert np.all(np.diff(np.abs(m.bias(d, yellow))) > 0)  # grows with distance
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_one_lap_map_accuracy_duplicates_colours(seed):
+    circ = random_circuit(seed)
+    cones, col = circuit_cones(circ)
+    model, rng, mapper = PerceptionErrorModel(), np.random.default_rng(seed), ConeMapper()
+    seen = np.zeros(len(cones), int)
+    for pose in lap_poses(circ):  # 0.25 m per frame: 30 fps at 7.5 m/s
+        xy, c, cov, idx = model.observe(cones, col, pose, rng)
+        mapper.insert(xy, c, pose, cov)
+        seen[idx] += 1
+    snap = mapper.snapshot()
+    d, nearest_map = cKDTree(snap.xy).query(cones[seen >= 3])
+    assert math.sqrt(np.mean(d**2)) <= 0.15
+    assert d.max() < 0.4
+    _, nearest_true = cKDTree(cones).query(snap.xy)
+    assert len(set(nearest_true)) == len(snap.xy)  # no two mapped cones for one true cone
+    assert len(snap.xy) <= int((seen > 0).sum())
+    assert np.array_equal(snap.color[nearest_map], col[seen >= 3])
+    assert snap.visible.sum() <= len(snap.xy) and snap.n_obs.min() >= 2
+
+
+def test_oval_gate_is_elongated_along_the_ray():
+    m = ConeMapper(merge_m=0.0, cone_per_m=0.0)
+    m.insert(np.array([[6.0, 0.0]]), [ConeColor.BLUE], (0.0, 0.0, 0.0))
+    m.insert(np.array([[6.0 + 0.9, 0.0]]), [ConeColor.BLUE], (0.0, 0.0, 0.0))  # along: same cone
+    assert len(m) == 1
+    m.insert(np.array([[6.0, 0.9]]), [ConeColor.BLUE], (0.0, 0.0, 0.0))  # across: a new cone
+    assert len(m) == 2
+    near = ConeMapper(merge_m=0.0, cone_per_m=0.0)
+    near.insert(np.array([[1.5, 0.0]]), [ConeColor.BLUE], (0.0, 0.0, 0.0))
+    near.insert(np.array([[1.5 + 0.9, 0.0]]), [ConeColor.BLUE], (0.0, 0.0, 0.0))
+    assert len(near) == 2  # the gate is smaller near the car
+
+
+def test_weighted_mean_favours_near_looks_and_map_frame_transform():
+    m = ConeMapper(near_window_m=None, min_obs=1)
+    # car at (10, 5) facing north: base_link (x fwd, y left) (2, 0) is map (10, 7)
+    m.insert(np.array([[2.0, 0.0]]), [ConeColor.YELLOW], (10.0, 5.0, math.pi / 2))
+    m.insert(np.array([[4.3, 0.0]]), [ConeColor.YELLOW], (10.0, 3.0, math.pi / 2))  # 0.3 m off
+    xy = m.snapshot().xy[0]
+    # weights 1/2 and 1/4.3: (7·0.5 + 7.3·0.2326)/(0.7326) = 7.095
+    assert xy == pytest.approx([10.0, 7.0 + 0.3 * (1 / 4.3) / (1 / 2 + 1 / 4.3)], abs=1e-9)
+    assert m.reference == (10.0, 5.0, math.pi / 2)
+
+
+def test_bad_observations_rejected_and_counted():
+    m = ConeMapper(min_obs=1)
+    out = m.insert(np.array([[np.nan, 1.0], [3.0, 1.0], [30.0, 0.0]]), [0, 1, 0], (0, 0, 0))
+    assert list(out) == [-1, 0, -1] and m.rejected == 2 and len(m) == 1
+    with pytest.raises(ValueError):
+        m.insert(np.zeros((2, 2)), [0], (0, 0, 0))
+    with pytest.raises(ValueError):
+        m.insert(np.zeros((1, 2)), [0], (0, float("nan"), 0))
+
+
+def test_map_of_hundreds_of_cones_stays_local():
+    """Inserting into a 400-cone map only looks at the few grid cells around each observation."""
+    m = ConeMapper(min_obs=1)
+    grid = np.array([(x, y) for x in range(0, 100, 5) for y in range(0, 100, 5)], float)
+    for p in grid:
+        m.insert(np.array([[3.0, 0.0]]), [0], (p[0] - 3.0, p[1], 0.0))
+    assert len(m) == 400
+    assert len(m._near(np.array([50.0, 50.0]), 1.5)) <= 4
+    x, y = grid[57]
+    assert list(m.insert(np.array([[3.05, 0.02]]), [0], (x - 3.0, y, 0.0))) == [57]
+
+
+def test_mapper_node_publishes_map_and_boundaries():
+    circ = random_circuit(2)
+    cones, col = circuit_cones(circ)
+    model, rng = PerceptionErrorModel(p_detect=1.0, p_color_swap=0.0), np.random.default_rng(2)
+    node = MapperNode("mapper", {"mission": "trackdrive"})
+    node.configure(NodeContext(seed=2))
+    node.activate()
+    x0, y0, yaw0 = circ.start_pose
+    poses = [(x0 + k * 0.25 * math.cos(yaw0), y0 + k * 0.25 * math.sin(yaw0), yaw0)
+             for k in range(0, 24, 2)] + list(lap_poses(circ, 2)) + list(lap_poses(circ, 2))[:20]
+    for k, pose in enumerate(poses):
+        t = k / 30.0
+        node.on_input("state", VehicleState(stamp=t, trace=(("gnss", t),), x=pose[0], y=pose[1],
+                                            yaw=pose[2]), t)
+        xy, c, cov, _ = model.observe(cones, col, pose, rng)
+        node.on_input("cones", ConeObservations(stamp=t, trace=(("camera", t),), xy=xy, color=c,
+                                                cov=cov), t)
+    out = dict(node.drain()[-2:])
+    cmap, bnd = out["map"], out["boundaries"]
+    assert isinstance(cmap, ConeMap) and isinstance(bnd, TrackBoundaries)
+    assert dict(bnd.trace).keys() == {"camera", "gnss"}
+    assert bnd.loop_closed
+    assert len(bnd.left) >= len(circ.left) - 1 and len(bnd.right) >= len(circ.right) - 1
+    assert np.hypot(*(bnd.left[0] - circ.left[0])) < 0.4  # starts at the start line
+    assert node.health()["cones"] == len(cmap.xy)

@@ -1,0 +1,94 @@
+"""Cone ordering on synthetic circuits with missing cones, noise, hairpins, one-sided views."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from fsactors.mapping.ordering import SEARCH_AREAS, order_cones
+from fsactors.mapping.synthetic import hairpin_oval, random_circuit
+from fsactors.mapping.synthetic import observe_boundaries as observed
+from fsactors.mapping.synthetic import ordering_score as score
+from fsactors.messages import ConeColor
+
+
+@pytest.mark.parametrize("kind", ["random", "hairpin"])
+def test_ordering_with_missing_cones_and_noise(kind):
+    good = total = closed = 0
+    for s in range(10):
+        circ = random_circuit(s) if kind == "random" else hairpin_oval(30 + 2 * s, 5.0 + s % 3)
+        xy, col, tid = observed(circ, s)
+        res = order_cones(xy, col, circ.start_pose)
+        g, t = score(res, tid)
+        good, total, closed = good + g, total + t, closed + res.loop_closed
+    assert good / total >= 0.99, good / total
+    assert closed >= 8  # loop closure detected on (nearly) every circuit
+
+
+def test_clean_circuit_is_ordered_exactly_and_closes():
+    circ = random_circuit(3)
+    xy, col, tid = observed(circ, 3, drop=0.0, noise=0.0)
+    res = order_cones(xy, col, circ.start_pose)
+    assert [tid[i][1] for i in res.left] == list(range(len(circ.left)))
+    assert [tid[i][1] for i in res.right] == list(range(len(circ.right)))
+    assert res.left_closed and res.right_closed and res.loop_closed
+
+
+def test_partial_map_does_not_close_and_ignores_far_cones():
+    circ = random_circuit(4)
+    xy, col, tid = observed(circ, 4, drop=0.0, noise=0.05)
+    seen = np.hypot(*(xy - circ.start_pose[:2]).T) < 30.0  # what the car has mapped so far
+    stray = np.array([[circ.start_pose[0] + 30.0, circ.start_pose[1] + 30.0]])  # far off track
+    xy2 = np.vstack([xy[seen], stray])
+    col2 = np.r_[col[seen], ConeColor.BLUE]
+    res = order_cones(xy2, col2, circ.start_pose)
+    assert not res.loop_closed
+    assert len(xy2) - 1 not in res.left  # a cone in no search area is ignored
+    tid2 = [t for t, k in zip(tid, seen) if k]
+    got = [tid2[i][1] for i in res.left]
+    assert got == sorted(got) and len(got) >= 5  # in driving order from the start line
+
+
+def test_one_sided_visibility_and_no_orange_start():
+    circ = random_circuit(5)
+    xy, col, tid = observed(circ, 5, orange=False, sides=(1,))
+    res = order_cones(xy, col, circ.start_pose)
+    assert len(res.left) == 0
+    got = [tid[i][1] for i in res.right]
+    present = sorted(k for (c, k) in tid if c == 1)
+    assert len(got) >= 0.95 * len(present)
+    assert sum(b == present[(present.index(a) + 1) % len(present)]
+               for a, b in zip(got, got[1:])) >= 0.97 * (len(got) - 1)
+
+
+def test_acceleration_straight_with_search_area_per_mission():
+    x = np.arange(0.0, 80.0, 5.0)
+    left, right = np.column_stack([x, np.full_like(x, 1.5)]), np.column_stack([x, -1.5 + 0 * x])
+    xy = np.vstack([left, right])
+    col = np.r_[np.zeros(len(x), int), np.ones(len(x), int)]
+    res = order_cones(xy, col, (-1.0, 0.0, 0.0), SEARCH_AREAS["acceleration"])
+    np.testing.assert_array_equal(res.left, np.arange(len(x)))
+    np.testing.assert_array_equal(res.right, np.arange(len(x), 2 * len(x)))
+    assert not res.loop_closed
+
+
+def test_bad_input_and_nan_cones():
+    with pytest.raises(ValueError):
+        order_cones(np.zeros((3, 2)), np.zeros(2), (0, 0, 0))
+    xy = np.array([[2.0, 1.5], [np.nan, 1.5], [6.0, 1.5]])
+    res = order_cones(xy, np.zeros(3, int), (0.0, 0.0, 0.0))
+    assert list(res.left) == [0, 2]
+
+
+def test_ordering_time_grows_no_worse_than_n_log_n():
+    times = {}
+    for n_per_side in (100, 400):
+        circ = random_circuit(1, radius=n_per_side * 4.0 / (2 * math.pi))
+        xy, col, _ = observed(circ, 1, drop=0.0, noise=0.05)
+        t0 = time.process_time()
+        for _ in range(5):
+            order_cones(xy, col, circ.start_pose)
+        times[n_per_side] = (time.process_time() - t0) / 5
+    # 4x the cones: O(n log n) is ~4.8x, O(n²) would be 16x
+    assert times[400] / times[100] < 9.0, times
