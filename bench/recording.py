@@ -1,0 +1,117 @@
+"""Recording benchmark: what the MCAP recorder costs.
+
+1. µs per ``Recorder.write`` for each message kind (Foxglove conversion + JSON + raw pickle +
+   flush), median of repeated writes.
+2. CPU seconds to record a synthetic pipeline stream (100 Hz VehicleState, 30 Hz ConeMap of
+   150 cones, 10 Hz GnssFix, 30 Hz 1280x720 StereoFrame → JPEG), as a fraction of the stream's
+   duration (1.0 would mean one core spent entirely on recording), and the file size.
+
+    .venv/bin/python bench/recording.py [--json PATH] [--seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from fsactors import messages as m
+from fsactors.runtime.recorder import Recorder
+
+
+def camera_image(rng: np.random.Generator, w: int = 1280, h: int = 720) -> np.ndarray:
+    """A road-like BGR frame: sky gradient, textured asphalt, a few coloured cones."""
+    img = np.empty((h, w, 3), np.uint8)
+    img[: h // 2] = np.linspace(230, 160, h // 2)[:, None, None].astype(np.uint8)
+    asphalt = cv2.GaussianBlur(rng.integers(60, 120, (h - h // 2, w), dtype=np.uint8), (5, 5), 0)
+    img[h // 2:] = asphalt[..., None]
+    for _ in range(12):
+        x, y, s = int(rng.integers(0, w)), int(rng.integers(h // 2, h)), int(rng.integers(10, 60))
+        col = (255, 80, 20) if rng.random() < 0.5 else (0, 215, 255)
+        cv2.fillConvexPoly(img, np.array([[x, y - 2 * s], [x - s, y], [x + s, y]]), col)
+    return img
+
+
+def messages(rng: np.random.Generator) -> dict[str, tuple[str, m.Message]]:
+    n = 150
+    return {
+        "VehicleState": ("ekf/state", m.VehicleState(stamp=1.0, trace=(("imu", 0.99),), x=10.0,
+                                                     y=5.0, yaw=0.3, v=8.0)),
+        "ConeMap(150)": ("mapper/map", m.ConeMap(stamp=1.0, xy=rng.normal(0, 30, (n, 2)),
+                                                 color=rng.integers(0, 4, n), ids=np.arange(n),
+                                                 n_obs=np.ones(n, int), visible=np.ones(n, bool))),
+        "Path(100)": ("planner/path", m.Path(stamp=1.0, xy=rng.normal(0, 30, (100, 2)),
+                                             speed=np.ones(100), curvature=np.zeros(100))),
+        "GnssFix": ("gnss/fix", m.GnssFix(stamp=1.0, lat_deg=48.1, lon_deg=11.5,
+                                          fix=m.FixType.RTK_FIXED, h_acc_m=0.02)),
+        "Heartbeat (JSON)": ("ekf/heartbeat", m.Heartbeat(stamp=1.0, node="ekf", seq=3,
+                                                           input_age_s=(("imu", 0.01),))),
+        "StereoFrame 1280x720": ("camera/frame", m.StereoFrame(stamp=1.0, left=camera_image(rng))),
+    }
+
+
+def per_message_us(tmp: Path, n: int) -> dict[str, float]:
+    out = {}
+    rng = np.random.default_rng(0)
+    with Recorder(tmp / "per_msg.mcap") as rec:
+        for kind, (topic, msg) in messages(rng).items():
+            reps = max(5, n // 20) if "Stereo" in kind else n
+            times = []
+            for k in range(reps):
+                t0 = time.perf_counter()
+                rec.write(topic, msg, 1.0 + k * 1e-3)
+                times.append(time.perf_counter() - t0)
+            out[kind] = 1e6 * float(np.median(times))
+    return out
+
+
+def stream(tmp: Path, seconds: float) -> dict[str, float]:
+    rng = np.random.default_rng(1)
+    frames = [camera_image(rng) for _ in range(4)]
+    base = messages(rng)
+    rates = {"ekf/state": 100, "mapper/map": 30, "gnss/fix": 10, "camera/frame": 30}
+    events = sorted((k / hz, topic) for topic, hz in rates.items() for k in range(int(seconds * hz)))
+    path = tmp / "stream.mcap"
+    proto = {t: msg for t, msg in base.values()}
+    c0, w0 = time.process_time(), time.perf_counter()
+    with Recorder(path) as rec:
+        for i, (t, topic) in enumerate(events):
+            if topic == "camera/frame":
+                msg = m.StereoFrame(stamp=t, left=frames[i % len(frames)])
+            elif topic == "ekf/state":
+                msg = m.VehicleState(stamp=t, x=t, y=0.1 * t, yaw=0.01 * t, v=8.0)
+            else:
+                msg = proto[topic]
+            rec.write(topic, msg, t)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    return {"stream_s": seconds, "messages": len(events), "cpu_s": cpu, "wall_s": wall,
+            "cpu_fraction": cpu / seconds, "file_mb": path.stat().st_size / 1e6,
+            "mb_per_s": path.stat().st_size / 1e6 / seconds}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--n", type=int, default=400, help="writes per kind for the µs figures")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="fsa-bench-rec-") as d:
+        per = per_message_us(Path(d), args.n)
+        st = stream(Path(d), args.seconds)
+    print(f"{'message kind':<24}{'µs / write':>12}")
+    for kind, us in per.items():
+        print(f"{kind:<24}{us:>12.1f}")
+    print(f"\nstream {st['stream_s']:.0f} s, {st['messages']} messages: cpu {st['cpu_s']:.2f} s "
+          f"(= {100 * st['cpu_fraction']:.1f} % of one core), wall {st['wall_s']:.2f} s, "
+          f"file {st['file_mb']:.1f} MB ({st['mb_per_s']:.2f} MB/s)")
+    if args.json:
+        args.json.write_text(json.dumps({"us_per_write": per, "stream": st}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

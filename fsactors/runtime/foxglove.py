@@ -1,0 +1,386 @@
+"""Convert fsactors messages to Foxglove's JSON-encoded well-known schemas, or to plain JSON.
+
+Every converter returns :class:`Encoded` records ``(topic, schema_name, schema, payload)``: the
+MCAP topic, the schema name (``foxglove.*`` for the well-known ones, ``fsactors.<Class>``
+otherwise), a JSON Schema (a dict; MCAP schema encoding ``jsonschema``) and the message payload
+(a JSON-able dict; MCAP message encoding ``json``).
+
+Mapping (MCAP topic ``/<node>/<output>`` for fsactors topic ``<node>/<output>``):
+
+* ConeMap, TrackBoundaries, Path, VehicleState, VehicleTruth → ``foxglove.SceneUpdate`` in the
+  ``map`` frame; ConeObservations → ``foxglove.SceneUpdate`` in ``base_link``. Cones are
+  coloured truncated cylinders, paths line strips, the car a cube with a heading arrow.
+* VehicleState / VehicleTruth also → ``foxglove.FrameTransform`` map → ``base_link`` (estimate)
+  or map → ``base_link_truth`` (ground truth) on ``/tf``, and their fields as JSON on
+  ``/<topic>/fields`` so speed and yaw rate can be plotted.
+* GnssFix → ``foxglove.LocationFix`` (plus JSON fields on ``/<topic>/fields``).
+* StereoFrame → ``foxglove.CompressedImage`` of the left image (JPEG).
+* Everything else → JSON of the dataclass with a JSON Schema derived from its type hints
+  (numpy arrays → nested lists, enums → names, bytes → base64, NaN/inf → null).
+
+Frames are those of :mod:`fsactors.messages` (map = local ENU, yaw CCW from +x); a yaw ψ is the
+quaternion (0, 0, sin ψ/2, cos ψ/2) about +z. Times are ``{"sec", "nsec"}`` of the run clock.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import enum
+import math
+import types
+import typing
+from typing import Any, Callable, NamedTuple
+
+import cv2
+import numpy as np
+
+from fsactors import messages as m
+from fsactors.vehicle import VehicleParams
+
+_VEHICLE = VehicleParams()
+JPEG_QUALITY = 80
+
+
+class Encoded(NamedTuple):
+    """One MCAP message: topic, schema name, JSON Schema (dict) and payload (JSON-able dict)."""
+
+    topic: str
+    schema_name: str
+    schema: dict[str, Any]
+    payload: dict[str, Any]
+
+
+# --- JSON Schemas of the Foxglove messages we emit (the fields we fill) -----------------------
+
+_NUM = {"type": "number"}
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                          "nsec": {"type": "integer", "minimum": 0,
+                                                   "maximum": 999_999_999}}}
+_DURATION = {"type": "object", "properties": {"sec": {"type": "integer"},
+                                              "nsec": {"type": "integer", "minimum": 0}}}
+_VEC3 = {"type": "object", "properties": {k: _NUM for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: _NUM for k in "xyzw"}}
+_COLOR = {"type": "object", "properties": {k: _NUM for k in "rgba"}}
+_POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
+_CUBE = {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}}
+_CYLINDER = {"type": "object", "properties": {"pose": _POSE, "size": _VEC3,
+                                              "bottom_scale": _NUM, "top_scale": _NUM,
+                                              "color": _COLOR}}
+_ARROW = {"type": "object", "properties": {"pose": _POSE, "shaft_length": _NUM,
+                                           "shaft_diameter": _NUM, "head_length": _NUM,
+                                           "head_diameter": _NUM, "color": _COLOR}}
+_LINE = {"type": "object", "properties": {
+    "type": {"type": "integer", "enum": [0, 1, 2]},  # LINE_STRIP, LINE_LOOP, LINE_LIST
+    "pose": _POSE, "thickness": _NUM, "scale_invariant": {"type": "boolean"},
+    "points": {"type": "array", "items": _VEC3}, "color": _COLOR,
+    "colors": {"type": "array", "items": _COLOR},
+    "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}}}}
+_KV = {"type": "object", "properties": {"key": {"type": "string"}, "value": {"type": "string"}}}
+_ENTITY = {"type": "object", "properties": {
+    "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+    "lifetime": _DURATION, "frame_locked": {"type": "boolean"},
+    "metadata": {"type": "array", "items": _KV},
+    "arrows": {"type": "array", "items": _ARROW}, "cubes": {"type": "array", "items": _CUBE},
+    "cylinders": {"type": "array", "items": _CYLINDER},
+    "lines": {"type": "array", "items": _LINE}}}
+_DELETION = {"type": "object", "properties": {"timestamp": _TIME,
+                                              "type": {"type": "integer", "enum": [0, 1]},
+                                              "id": {"type": "string"}}}
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.SceneUpdate": {
+        "title": "foxglove.SceneUpdate", "type": "object",
+        "properties": {"deletions": {"type": "array", "items": _DELETION},
+                       "entities": {"type": "array", "items": _ENTITY}}},
+    "foxglove.FrameTransform": {
+        "title": "foxglove.FrameTransform", "type": "object",
+        "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
+                       "child_frame_id": {"type": "string"}, "translation": _VEC3,
+                       "rotation": _QUAT}},
+    "foxglove.LocationFix": {
+        "title": "foxglove.LocationFix", "type": "object",
+        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
+                       "latitude": _NUM, "longitude": _NUM, "altitude": _NUM,
+                       "position_covariance": {"type": "array", "items": _NUM,
+                                               "minItems": 9, "maxItems": 9},
+                       "position_covariance_type": {"type": "integer", "enum": [0, 1, 2, 3]}}},
+    "foxglove.CompressedImage": {
+        "title": "foxglove.CompressedImage", "type": "object",
+        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
+                       "data": {"type": "string", "contentEncoding": "base64"},
+                       "format": {"type": "string"}}},
+}
+
+# --- small builders --------------------------------------------------------------------------
+
+
+def ftime(t_s: float) -> dict[str, int]:
+    """Run-clock seconds (finite, ≥ 0) → Foxglove ``{"sec", "nsec"}``."""
+    if not math.isfinite(t_s) or t_s < 0:
+        raise ValueError(f"timestamp must be finite and >= 0 s, got {t_s!r}")
+    ns = round(t_s * 1e9)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def yaw_quat(yaw: float) -> dict[str, float]:
+    """Rotation by ``yaw`` (rad, CCW) about +z as a quaternion."""
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+def _pose(x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> dict[str, Any]:
+    return {"position": {"x": float(x), "y": float(y), "z": float(z)},
+            "orientation": yaw_quat(float(yaw))}
+
+
+def _rgba(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
+    return {"r": r, "g": g, "b": b, "a": a}
+
+
+# RGBA per ConeColor and (base diameter, height) in metres (FS small / large cones).
+CONE_RGBA = {
+    m.ConeColor.BLUE: (0.1, 0.35, 1.0), m.ConeColor.YELLOW: (1.0, 0.85, 0.0),
+    m.ConeColor.ORANGE: (1.0, 0.5, 0.0), m.ConeColor.LARGE_ORANGE: (1.0, 0.35, 0.0),
+    m.ConeColor.UNKNOWN: (0.6, 0.6, 0.6),
+}
+SMALL_CONE = (0.228, 0.325)
+LARGE_CONE = (0.285, 0.505)
+
+
+def _cone_cylinders(xy: np.ndarray, color: np.ndarray, alpha: np.ndarray | None = None
+                    ) -> list[dict[str, Any]]:
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    color = np.asarray(color).reshape(-1)
+    if len(color) != len(xy):
+        raise ValueError(f"{len(xy)} cone positions but {len(color)} colours")
+    out = []
+    for i, ((x, y), c) in enumerate(zip(xy, color)):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        cc = m.ConeColor(int(c)) if int(c) in m.ConeColor._value2member_map_ else m.ConeColor.UNKNOWN
+        d, h = LARGE_CONE if cc == m.ConeColor.LARGE_ORANGE else SMALL_CONE
+        a = 1.0 if alpha is None else float(alpha[i])
+        out.append({"pose": _pose(x, y, h / 2), "size": {"x": d, "y": d, "z": h},
+                    "bottom_scale": 1.0, "top_scale": 0.15, "color": _rgba(*CONE_RGBA[cc], a)})
+    return out
+
+
+def _line(xy: np.ndarray, rgba: tuple[float, float, float, float], closed: bool = False,
+          thickness: float = 0.08) -> dict[str, Any]:
+    pts = [{"x": float(x), "y": float(y), "z": 0.02}
+           for x, y in np.asarray(xy, float).reshape(-1, 2) if math.isfinite(x) and math.isfinite(y)]
+    return {"type": 1 if closed else 0, "pose": _pose(0, 0), "thickness": thickness,
+            "scale_invariant": False, "points": pts, "color": _rgba(*rgba)}
+
+
+def _entity(stamp: float, frame: str, eid: str, **prims: list[dict[str, Any]]) -> dict[str, Any]:
+    return {"timestamp": ftime(stamp), "frame_id": frame, "id": eid,
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [], **prims}
+
+
+def _scene(topic: str, *entities: dict[str, Any]) -> Encoded:
+    name = "foxglove.SceneUpdate"
+    return Encoded(topic, name, SCHEMAS[name], {"deletions": [], "entities": list(entities)})
+
+
+def _car_entity(msg: m.VehicleState | m.VehicleTruth, eid: str,
+                rgb: tuple[float, float, float]) -> dict[str, Any]:
+    """The car as a cube centred half a wheelbase ahead of the rear axle, and a heading arrow
+    from the rear axle whose shaft grows with speed."""
+    half = _VEHICLE.wheelbase / 2
+    c, s = math.cos(msg.yaw), math.sin(msg.yaw)
+    cube = {"pose": _pose(msg.x + half * c, msg.y + half * s, 0.3, msg.yaw),
+            "size": {"x": _VEHICLE.wheelbase + 0.9, "y": _VEHICLE.track + 0.2, "z": 0.6},
+            "color": _rgba(*rgb, 0.6)}
+    arrow = {"pose": _pose(msg.x, msg.y, 0.65, msg.yaw),
+             "shaft_length": 0.5 + 0.2 * max(0.0, float(msg.v)), "shaft_diameter": 0.08,
+             "head_length": 0.3, "head_diameter": 0.2, "color": _rgba(*rgb)}
+    return _entity(msg.stamp, "map", eid, cubes=[cube], arrows=[arrow])
+
+
+# --- converters per message type -------------------------------------------------------------
+
+
+def _cone_map(topic: str, msg: m.ConeMap) -> list[Encoded]:
+    vis = np.asarray(msg.visible, bool).reshape(-1)
+    alpha = np.where(vis, 1.0, 0.5) if len(vis) == len(msg.xy) else None
+    return [_scene(topic, _entity(msg.stamp, "map", "cone_map",
+                                  cylinders=_cone_cylinders(msg.xy, msg.color, alpha)))]
+
+
+def _cone_obs(topic: str, msg: m.ConeObservations) -> list[Encoded]:
+    return [_scene(topic, _entity(msg.stamp, "base_link", "cone_observations",
+                                  cylinders=_cone_cylinders(msg.xy, msg.color)))]
+
+
+def _boundaries(topic: str, msg: m.TrackBoundaries) -> list[Encoded]:
+    lines = [_line(msg.left, (0.1, 0.35, 1.0, 1.0), msg.loop_closed),
+             _line(msg.right, (1.0, 0.85, 0.0, 1.0), msg.loop_closed)]
+    return [_scene(topic, _entity(msg.stamp, "map", "boundaries", lines=lines))]
+
+
+def _path(topic: str, msg: m.Path) -> list[Encoded]:
+    rgba = (0.1, 0.9, 0.3, 1.0) if msg.mode == "global" else (0.9, 0.2, 0.9, 1.0)
+    return [_scene(topic, _entity(msg.stamp, "map", f"path_{msg.mode}",
+                                  lines=[_line(msg.xy, rgba, msg.closed, 0.12)]))]
+
+
+def _tf(msg: m.VehicleState | m.VehicleTruth, child: str) -> Encoded:
+    name = "foxglove.FrameTransform"
+    return Encoded("/tf", name, SCHEMAS[name], {
+        "timestamp": ftime(msg.stamp), "parent_frame_id": "map", "child_frame_id": child,
+        "translation": {"x": float(msg.x), "y": float(msg.y), "z": 0.0},
+        "rotation": yaw_quat(float(msg.yaw))})
+
+
+def _state(topic: str, msg: m.VehicleState) -> list[Encoded]:
+    return [_scene(topic, _car_entity(msg, "car_estimate", (0.2, 0.6, 1.0))),
+            _tf(msg, "base_link"), generic_json(topic + "/fields", msg)]
+
+
+def _truth(topic: str, msg: m.VehicleTruth) -> list[Encoded]:
+    return [_scene(topic, _car_entity(msg, "car_truth", (0.9, 0.9, 0.9))),
+            _tf(msg, "base_link_truth"), generic_json(topic + "/fields", msg)]
+
+
+def _gnss(topic: str, msg: m.GnssFix) -> list[Encoded]:
+    name = "foxglove.LocationFix"
+    h = float(msg.h_acc_m)
+    known = math.isfinite(h) and h >= 0
+    cov = [h * h, 0, 0, 0, h * h, 0, 0, 0, 4 * h * h] if known else [0.0] * 9
+    fix = Encoded(topic, name, SCHEMAS[name], {
+        "timestamp": ftime(msg.stamp), "frame_id": "gnss",
+        "latitude": _finite(msg.lat_deg), "longitude": _finite(msg.lon_deg),
+        "altitude": _finite(msg.alt_m), "position_covariance": cov,
+        "position_covariance_type": 2 if known else 0})  # DIAGONAL_KNOWN | UNKNOWN
+    return [fix, generic_json(topic + "/fields", msg)]
+
+
+def encode_jpeg(bgr: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
+    """uint8 HxWx3 BGR (or HxW grey) image → JPEG bytes."""
+    img = np.asarray(bgr)
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or img.size == 0:
+        raise ValueError(f"expected a non-empty uint8 HxW[x3] image, got {img.dtype} {img.shape}")
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("cv2.imencode failed")
+    return buf.tobytes()
+
+
+def _stereo(topic: str, msg: m.StereoFrame) -> list[Encoded]:
+    name = "foxglove.CompressedImage"
+    data = base64.b64encode(encode_jpeg(msg.left)).decode("ascii")
+    return [Encoded(topic, name, SCHEMAS[name], {"timestamp": ftime(msg.stamp),
+                                                 "frame_id": msg.frame_id, "data": data,
+                                                 "format": "jpeg"})]
+
+
+CONVERTERS: dict[type, Callable[[str, Any], list[Encoded]]] = {
+    m.ConeMap: _cone_map, m.ConeObservations: _cone_obs, m.TrackBoundaries: _boundaries,
+    m.Path: _path, m.VehicleState: _state, m.VehicleTruth: _truth, m.GnssFix: _gnss,
+    m.StereoFrame: _stereo,
+}
+
+
+def mcap_topic(topic: str) -> str:
+    """fsactors topic ``node/output`` → MCAP topic ``/node/output``."""
+    return topic if topic.startswith("/") else "/" + topic
+
+
+def to_foxglove(topic: str, msg: m.Message) -> list[Encoded]:
+    """All MCAP messages recorded for ``msg`` published on fsactors ``topic``."""
+    conv = CONVERTERS.get(type(msg))
+    t = mcap_topic(topic)
+    return conv(t, msg) if conv is not None else [generic_json(t, msg)]
+
+
+# --- generic JSON ----------------------------------------------------------------------------
+
+
+def _finite(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def to_jsonable(v: Any) -> Any:
+    """A JSON-able view: dataclass → dict, ndarray → nested lists, enum → name, bytes → base64,
+    sets → sorted lists, non-finite floats → None."""
+    if isinstance(v, enum.Enum):
+        return v.name
+    if isinstance(v, (bool, int, str)) or v is None:
+        return v
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, np.ndarray):
+        if v.dtype.kind == "f" and not np.isfinite(v).all():
+            return to_jsonable(v.astype(object))
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return to_jsonable(v.item())
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {f.name: to_jsonable(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    if isinstance(v, (bytes, bytearray, memoryview)):
+        return base64.b64encode(bytes(v)).decode("ascii")
+    if isinstance(v, (frozenset, set)):
+        return sorted((to_jsonable(x) for x in v), key=repr)
+    if isinstance(v, (tuple, list)):
+        return [to_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): to_jsonable(x) for k, x in v.items()}
+    return repr(v)
+
+
+def _type_schema(tp: Any) -> dict[str, Any]:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any:
+        return {}
+    if origin in (typing.Union, types.UnionType):
+        return {"anyOf": [_type_schema(a) for a in args]}
+    if tp is type(None):
+        return {"type": "null"}
+    if isinstance(tp, type):
+        if issubclass(tp, enum.Enum):
+            return {"type": "string", "enum": [e.name for e in tp]}
+        if tp is bool:
+            return {"type": "boolean"}
+        if tp is int:
+            return {"type": "integer"}
+        if tp is float:
+            return {"type": ["number", "null"]}
+        if tp is str:
+            return {"type": "string"}
+        if tp is bytes:
+            return {"type": "string", "contentEncoding": "base64"}
+        if tp is np.ndarray:
+            return {"type": "array", "description": "numpy array as nested lists"}
+        if dataclasses.is_dataclass(tp):
+            return dataclass_schema(tp)
+    if origin in (tuple, list, frozenset, set):
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            return {"type": "array", "prefixItems": [_type_schema(a) for a in args],
+                    "minItems": len(args), "maxItems": len(args)}
+        return {"type": "array", "items": _type_schema(args[0]) if args else {}}
+    return {}
+
+
+_SCHEMA_CACHE: dict[type, dict[str, Any]] = {}
+
+
+def dataclass_schema(cls: type) -> dict[str, Any]:
+    """JSON Schema of the JSON view (:func:`to_jsonable`) of a dataclass, from its type hints."""
+    if cls not in _SCHEMA_CACHE:
+        hints = typing.get_type_hints(cls, vars(m))
+        _SCHEMA_CACHE[cls] = {
+            "title": f"fsactors.{cls.__name__}", "type": "object",
+            "description": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
+            "properties": {f.name: _type_schema(hints.get(f.name, Any))
+                           for f in dataclasses.fields(cls)}}
+    return _SCHEMA_CACHE[cls]
+
+
+def generic_json(topic: str, msg: Any) -> Encoded:
+    """Any message dataclass → JSON with its derived schema, named ``fsactors.<Class>``."""
+    if not (dataclasses.is_dataclass(msg) and not isinstance(msg, type)):
+        raise TypeError(f"expected a message dataclass, got {type(msg).__name__}")
+    schema = dataclass_schema(type(msg))
+    return Encoded(topic, schema["title"], schema, to_jsonable(msg))

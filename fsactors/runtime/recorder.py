@@ -1,0 +1,227 @@
+"""Append-only, crash-safe MCAP recording of a run, viewable in Foxglove.
+
+Each fsactors message on topic ``node/output`` becomes:
+
+* one or more JSON messages for Foxglove (see :mod:`fsactors.runtime.foxglove`): the primary
+  on ``/node/output`` (a ``foxglove.*`` well-known schema where one fits, otherwise JSON with a
+  derived JSON Schema), plus ``/tf`` and ``/node/output/fields`` for states and fixes;
+* the pickled original on ``/fsactors/raw/node/output`` (message encoding ``pickle``, no
+  schema), for lossless replay with :func:`fsactors.runtime.replay_io.read_raw`. Camera frames
+  are not pickled unless ``raw_images=True`` (1280x720 stereo at 30 Hz is ~170 MB/s); their
+  left image is always there as JPEG.
+
+Crash safety: the file is written without chunks and flushed to the OS after every message,
+so a crash of the process (even SIGKILL) leaves a valid MCAP prefix holding every message that
+``write`` returned from; only the summary/footer is missing, which the readers here tolerate.
+``fsync=True`` also survives a power cut, at a cost per message.
+
+Log times are run-clock seconds (simulated time in lockstep), stored as nanoseconds.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import pickle
+import struct
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader
+from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
+
+from fsactors import messages as m
+from fsactors.runtime import foxglove as fx
+
+log = logging.getLogger("fsactors.recorder")
+RAW_PREFIX = "/fsactors/raw"
+RAW_ENCODING = "pickle"
+
+
+def raw_topic(topic: str) -> str:
+    """MCAP topic of the lossless pickle channel of fsactors ``topic``."""
+    return RAW_PREFIX + fx.mcap_topic(topic)
+
+
+def _ns(t_s: float) -> int:
+    if not isinstance(t_s, (int, float)) or not math.isfinite(t_s) or t_s < 0:
+        raise ValueError(f"log_time_s must be a finite number >= 0, got {t_s!r}")
+    return round(t_s * 1e9)
+
+
+class Recorder:
+    """Records messages to an MCAP file at ``path`` (created or truncated).
+
+    ``counts``: messages recorded per fsactors topic; ``errors``: messages (per topic) whose
+    Foxglove conversion failed (the raw copy is still written), ``last_error`` the latest.
+    Thread-safe. Use as a context manager or call :meth:`close`.
+    """
+
+    def __init__(self, path: str | Path, *, raw: bool = True, raw_images: bool = False,
+                 fsync: bool = False, metadata: dict[str, str] | None = None):
+        self.path = Path(path)
+        self.raw = raw
+        self.raw_images = raw_images
+        self.fsync = fsync
+        self.counts: dict[str, int] = {}
+        self.errors: dict[str, int] = {}
+        self.last_error = ""
+        self.bytes_written = 0
+        self._lock = threading.Lock()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self._file = open(self.path, "wb")  # noqa: SIM115 - owned, closed in close()
+        self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
+        self._writer.start(profile="", library="fsactors")
+        if metadata:
+            self._writer.add_metadata("fsactors.run", {str(k): str(v) for k, v in metadata.items()})
+        self._flush()
+        self.closed = False
+
+    # --- channels ------------------------------------------------------------------------------
+
+    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None,
+                 encoding: str) -> int:
+        key = topic + "\0" + schema_name
+        cid = self._channels.get(key)
+        if cid is None:
+            sid = 0
+            if schema is not None:
+                sid = self._schemas.get(schema_name, 0)
+                if not sid:
+                    sid = self._writer.register_schema(schema_name, "jsonschema",
+                                                       json.dumps(schema).encode())
+                    self._schemas[schema_name] = sid
+            cid = self._writer.register_channel(topic, encoding, sid)
+            self._channels[key] = cid
+        return cid
+
+    def _add(self, cid: int, log_ns: int, pub_ns: int, data: bytes) -> None:
+        seq = self._seq.get(cid, 0)
+        self._seq[cid] = seq + 1
+        self._writer.add_message(cid, log_ns, data, pub_ns, seq)
+        self.bytes_written += len(data)
+
+    def _flush(self) -> None:
+        self._file.flush()
+        if self.fsync:
+            os.fsync(self._file.fileno())
+
+    # --- public --------------------------------------------------------------------------------
+
+    def write(self, topic: str, msg: m.Message, log_time_s: float) -> None:
+        """Record ``msg`` published on fsactors ``topic`` at run-clock ``log_time_s``.
+
+        Raises TypeError for a non-message, ValueError for a bad time or a closed recorder.
+        A message whose Foxglove conversion fails is counted in ``errors`` and kept raw.
+        """
+        if not isinstance(msg, m.Message):
+            raise TypeError(f"{topic}: expected an fsactors Message, got {type(msg).__name__}")
+        log_ns = _ns(log_time_s)
+        stamp = msg.stamp if isinstance(msg.stamp, (int, float)) else float("nan")
+        pub_ns = round(stamp * 1e9) if math.isfinite(stamp) and stamp >= 0 else log_ns
+        with self._lock:
+            if self.closed:
+                raise ValueError(f"recorder {self.path} is closed")
+            try:
+                encoded = [(e, json.dumps(e.payload, allow_nan=False, separators=(",", ":")))
+                           for e in fx.to_foxglove(topic, msg)]
+            except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
+                encoded = []
+                self.errors[topic] = self.errors.get(topic, 0) + 1
+                self.last_error = f"{topic}: {type(e).__name__}: {e}"
+                log.warning("not converted for Foxglove: %s", self.last_error)
+            for e, text in encoded:
+                cid = self._channel(e.topic, e.schema_name, e.schema, "json")
+                self._add(cid, log_ns, pub_ns, text.encode())
+            if self.raw and (self.raw_images or not isinstance(msg, m.StereoFrame)):
+                cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING)
+                self._add(cid, log_ns, pub_ns, pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            self._flush()
+
+    def callback(self, step_s: float | None = None) -> Callable[[str, int, m.Message], None]:
+        """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
+        or, with ``step_s=None``, at the message's own stamp."""
+        def on_message(topic: str, step: int, msg: m.Message) -> None:
+            self.write(topic, msg, step * step_s if step_s is not None else msg.stamp)
+        return on_message
+
+    def close(self) -> None:
+        """Write the summary and footer, and close the file (idempotent)."""
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            try:
+                self._writer.finish()
+                self._flush()
+            finally:
+                self._file.close()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+
+@dataclass
+class ReadStats:
+    """What a read saw: messages per MCAP topic, undecodable messages, and whether the file ended
+    before its footer (the writer was killed or is still writing)."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    bad: int = 0
+    truncated: bool = False
+    schema: dict[str, str] = field(default_factory=dict)  # topic → schema name ("" if none)
+
+
+def iter_records(path: str | Path, stats: ReadStats | None = None
+                 ) -> Iterator[tuple[str, str, str, int, bytes]]:
+    """Every message in file order as ``(topic, schema_name, message_encoding, log_time_ns,
+    data)``, tolerating a missing footer or a truncated last record (``stats.truncated``)."""
+    stats = stats if stats is not None else ReadStats()
+    with open(path, "rb") as f:
+        if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
+            raise ValueError(f"{path} is not an MCAP file (bad magic)")
+        f.seek(0)
+        reader = NonSeekingReader(f)
+        it = reader.iter_messages(log_time_order=False)
+        while True:
+            try:
+                schema, channel, msg = next(it)
+            except StopIteration:
+                return
+            except (McapError, struct.error, EOFError) as e:  # EndOfFile is an McapError
+                stats.truncated = True
+                log.info("%s ends early (%s): read up to the last whole message", path,
+                         type(e).__name__)
+                return
+            name = schema.name if schema is not None else ""
+            stats.counts[channel.topic] = stats.counts.get(channel.topic, 0) + 1
+            stats.schema.setdefault(channel.topic, name)
+            yield channel.topic, name, channel.message_encoding, msg.log_time, msg.data
+
+
+def read_messages(path: str | Path, topics: set[str] | None = None,
+                  stats: ReadStats | None = None) -> Iterator[tuple[str, float, dict[str, Any]]]:
+    """The JSON channels of a recording as ``(mcap_topic, log_time_s, decoded dict)``, in file
+    order; a message that does not decode is counted in ``stats.bad`` and skipped."""
+    stats = stats if stats is not None else ReadStats()
+    for topic, _, enc, t_ns, data in iter_records(path, stats):
+        if enc != "json" or (topics is not None and topic not in topics):
+            continue
+        try:
+            yield topic, t_ns / 1e9, json.loads(data)
+        except (ValueError, UnicodeDecodeError):
+            stats.bad += 1

@@ -1,0 +1,277 @@
+"""MCAP recorder: Foxglove schemas, lossless replay, crash safety, bad input."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import cv2
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import NonSeekingReader
+
+from fsactors import messages as m
+from fsactors.runtime import foxglove as fx
+from fsactors.runtime.recorder import Recorder, ReadStats, iter_records, raw_topic, read_messages
+from fsactors.runtime.replay_io import read_raw
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def sample_messages(rng: np.random.Generator) -> list[tuple[str, m.Message]]:
+    """One message of most kinds, with non-trivial content."""
+    img = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    img = cv2.GaussianBlur(img, (7, 7), 0)  # smooth: JPEG error stays small
+    return [
+        ("ekf/state", m.VehicleState(stamp=0.10, trace=(("gnss", 0.05),), x=3.0, y=-2.0,
+                                     yaw=1.2, v=4.5, yaw_rate=0.1, cov=np.diag([1., 2, 3, 4]))),
+        ("sim/truth", m.VehicleTruth(stamp=0.10, x=3.1, y=-2.1, yaw=1.19, v=4.4)),
+        ("mapper/map", m.ConeMap(stamp=0.20, xy=rng.normal(0, 10, (6, 2)),
+                                 color=np.array([0, 1, 2, 3, 4, 0]), ids=np.arange(6),
+                                 n_obs=np.full(6, 3), visible=np.array([1, 0, 1, 1, 0, 1], bool))),
+        ("perception/cones", m.ConeObservations(stamp=0.25, xy=np.array([[5.0, 1.5], [6.0, -1.5]]),
+                                                color=np.array([0, 1]), cov=np.tile(np.eye(2), (2, 1, 1)))),
+        ("planner/path", m.Path(stamp=0.30, xy=np.c_[np.arange(5.0), np.arange(5.0) ** 2],
+                                speed=np.full(5, 3.0), curvature=np.zeros(5), mode="global",
+                                closed=True)),
+        ("mapper/boundaries", m.TrackBoundaries(stamp=0.3, left=np.ones((3, 2)), right=np.zeros((3, 2)))),
+        ("gnss/fix", m.GnssFix(stamp=0.40, lat_deg=48.137, lon_deg=11.575, alt_m=520.0,
+                               fix=m.FixType.RTK_FIXED, h_acc_m=0.03, num_sv=17)),
+        ("camera/frame", m.StereoFrame(stamp=0.45, trace=(("camera", 0.45),), left=img)),
+        ("ekf/heartbeat", m.Heartbeat(stamp=0.5, node="ekf", lifecycle=m.Lifecycle.ACTIVE,
+                                      proc_p50_ms=float("nan"), input_age_s=(("imu", 0.01),),
+                                      extra=(("resets", 2),))),
+        ("can/rx", m.CanFrames(stamp=0.5, frames=(m.CanFrame(0x520, b"\x01\xff", 0.49),))),
+        ("gateway/vcu", m.VcuStatus(stamp=0.5, as_state=m.AsState.READY, faults=frozenset({"b", "a"}))),
+        ("master/as", m.AsStatus(stamp=0.6, state=m.AsState.DRIVING, substate="lap", mission="trackdrive")),
+    ]
+
+
+def record(path: Path, msgs: list[tuple[str, m.Message]], **kw) -> Recorder:
+    with Recorder(path, **kw) as rec:
+        for topic, msg in msgs:
+            rec.write(topic, msg, msg.stamp)
+    return rec
+
+
+def test_every_payload_matches_its_schema_and_has_the_right_numbers(tmp_path):
+    msgs = sample_messages(np.random.default_rng(1))
+    rec = record(tmp_path / "a.mcap", msgs)
+    assert rec.errors == {} and sum(rec.counts.values()) == len(msgs)
+    stats = ReadStats()
+    got = {}
+    for topic, t, payload in read_messages(tmp_path / "a.mcap", stats=stats):
+        got.setdefault(topic, []).append((t, payload))
+    assert not stats.truncated and stats.bad == 0
+    # every JSON payload validates against the schema the file carries for it
+    for mtopic, schema_name, enc, _, data in iter_records(tmp_path / "a.mcap"):
+        if enc == "json":
+            schema = fx.SCHEMAS.get(schema_name)
+            if schema is None:
+                cls = getattr(m, schema_name.removeprefix("fsactors."))
+                schema = fx.dataclass_schema(cls)
+            jsonschema.validate(json.loads(data), schema)
+    assert stats.schema["/mapper/map"] == "foxglove.SceneUpdate"
+    assert stats.schema["/tf"] == "foxglove.FrameTransform"
+    assert stats.schema["/gnss/fix"] == "foxglove.LocationFix"
+    assert stats.schema["/camera/frame"] == "foxglove.CompressedImage"
+    assert stats.schema["/ekf/heartbeat"] == "fsactors.Heartbeat"
+
+    # cones: one cylinder per cone at the map position, coloured by class, large orange taller
+    cmap = msgs[2][1]
+    ent = got["/mapper/map"][0][1]["entities"][0]
+    assert ent["frame_id"] == "map" and ent["timestamp"] == {"sec": 0, "nsec": 200_000_000}
+    cyl = ent["cylinders"]
+    assert len(cyl) == 6
+    np.testing.assert_allclose([[c["pose"]["position"]["x"], c["pose"]["position"]["y"]] for c in cyl],
+                               cmap.xy, atol=1e-12)
+    assert cyl[0]["color"]["b"] > 0.9 and cyl[1]["color"]["r"] == 1.0 and cyl[1]["color"]["b"] == 0.0
+    assert cyl[3]["size"]["z"] == pytest.approx(0.505) and cyl[0]["size"]["z"] == pytest.approx(0.325)
+    assert [c["color"]["a"] for c in cyl] == [1.0, 0.5, 1.0, 1.0, 0.5, 1.0]  # unseen: faded
+    obs = got["/perception/cones"][0][1]["entities"][0]
+    assert obs["frame_id"] == "base_link" and len(obs["cylinders"]) == 2
+
+    # the two states: one map→base_link, one map→base_link_truth; quaternion of the yaw
+    tfs = {p["child_frame_id"]: p for _, p in got["/tf"]}
+    assert set(tfs) == {"base_link", "base_link_truth"}
+    q = tfs["base_link"]["rotation"]
+    assert q["z"] == pytest.approx(math.sin(0.6)) and q["w"] == pytest.approx(math.cos(0.6))
+    assert tfs["base_link"]["translation"] == {"x": 3.0, "y": -2.0, "z": 0.0}
+    car = got["/ekf/state"][0][1]["entities"][0]["cubes"][0]["pose"]["position"]
+    assert car["x"] == pytest.approx(3.0 + 0.765 * math.cos(1.2))  # half the ADS-DV wheelbase
+    assert got["/ekf/state/fields"][0][1]["v"] == 4.5
+
+    # path: a closed line loop through the waypoints
+    line = got["/planner/path"][0][1]["entities"][0]["lines"][0]
+    assert line["type"] == 1 and [p["y"] for p in line["points"]] == [0, 1, 4, 9, 16]
+
+    # GNSS: lat/lon and a diagonal covariance from the horizontal accuracy
+    fix = got["/gnss/fix"][0][1]
+    assert fix["latitude"] == 48.137 and fix["position_covariance_type"] == 2
+    assert fix["position_covariance"][0] == pytest.approx(0.03 ** 2)
+
+    # image: JPEG of the left image, decodes to the same picture
+    jpg = base64.b64decode(got["/camera/frame"][0][1]["data"])
+    back = cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_COLOR)
+    assert back.shape == (48, 64, 3)
+    assert np.abs(back.astype(int) - msgs[7][1].left.astype(int)).mean() < 6.0
+
+    # generic JSON: NaN → null, enums → names, bytes → base64, sets sorted
+    hb = got["/ekf/heartbeat"][0][1]
+    assert hb["proc_p50_ms"] is None and hb["lifecycle"] == "ACTIVE" and hb["extra"] == [["resets", 2]]
+    assert base64.b64decode(got["/can/rx"][0][1]["frames"][0]["data"]) == b"\x01\xff"
+    vcu = got["/gateway/vcu"][0][1]
+    assert vcu["as_state"] == "READY" and vcu["faults"] == ["a", "b"]
+
+
+def test_raw_channel_gives_back_identical_messages(tmp_path):
+    msgs = sample_messages(np.random.default_rng(2))
+    record(tmp_path / "r.mcap", msgs, raw_images=True)
+    back = list(read_raw(tmp_path / "r.mcap"))
+    assert [(t, ts) for t, ts, _ in back] == [(t, msg.stamp) for t, msg in msgs]
+    assert [m.digest(x) for _, _, x in back] == [m.digest(x) for _, x in msgs]
+    # by default camera frames are not pickled (their JPEG is there); the rest still is
+    record(tmp_path / "d.mcap", msgs)
+    topics = [t for t, _, _ in read_raw(tmp_path / "d.mcap")]
+    assert "camera/frame" not in topics and len(topics) == len(msgs) - 1
+    assert [t for t, _, _ in read_raw(tmp_path / "d.mcap", topics={"ekf/state"})] == ["ekf/state"]
+
+
+def test_driver_callback_records_at_step_times(tmp_path):
+    with Recorder(tmp_path / "c.mcap") as rec:
+        cb = rec.callback(step_s=0.01)
+        for k in range(5):
+            cb("ekf/state", k, m.VehicleState(stamp=0.0, x=float(k)))
+    got = list(read_raw(tmp_path / "c.mcap"))
+    assert [round(t, 9) for _, t, _ in got] == [0.0, 0.01, 0.02, 0.03, 0.04]
+    assert [x.x for _, _, x in got] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert rec.counts == {"ekf/state": 5}
+
+
+WRITER = textwrap.dedent("""
+    import sys, numpy as np
+    from fsactors import messages as m
+    from fsactors.runtime.recorder import Recorder
+    rec = Recorder(sys.argv[1])
+    rng = np.random.default_rng(0)
+    k = 0
+    while True:
+        t = k * 0.01
+        rec.write("ekf/state", m.VehicleState(stamp=t, x=float(k)), t)
+        if k % 3 == 0:
+            rec.write("mapper/map", m.ConeMap(stamp=t, xy=rng.normal(size=(40, 2)),
+                      color=np.zeros(40, int), ids=np.arange(40), n_obs=np.ones(40, int),
+                      visible=np.ones(40, bool)), t)
+        print(k, flush=True)
+        k += 1
+""")
+
+
+def test_file_of_a_sigkilled_writer_reads_back(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        last = -1
+        while last < 300:
+            line = proc.stdout.readline()
+            if not line:
+                pytest.fail(f"writer exited early: {proc.communicate(timeout=10)[1][-2000:]}")
+            last = int(line)
+        proc.send_signal(signal.SIGKILL)  # no close(): no summary, no footer, maybe a torn record
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+    # mcap's own non-seeking reader reads the prefix (it only fails at the missing footer)
+    n = 0
+    with open(path, "rb") as f:
+        with pytest.raises(Exception):
+            for _schema, channel, _msg in NonSeekingReader(f).iter_messages(log_time_order=False):
+                n += channel.topic == "/fsactors/raw/ekf/state"
+    assert n >= 301
+    stats = ReadStats()
+    states = [x for t, _, x in read_raw(path, stats=stats) if t == "ekf/state"]
+    assert stats.truncated and stats.bad == 0
+    assert len(states) == n  # every state write() returned from is in the file, in order
+    assert [s.x for s in states] == [float(k) for k in range(len(states))]
+    assert stats.counts["/mapper/map"] >= 101
+
+
+def test_truncation_anywhere_keeps_every_whole_message(tmp_path):
+    path = tmp_path / "full.mcap"
+    ends = []  # file size after each write() returned
+    with Recorder(path) as rec:
+        for k in range(20):
+            rec.write("ekf/state", m.VehicleState(stamp=k * 0.1, x=float(k)), k * 0.1)
+            ends.append(path.stat().st_size)
+    data = path.read_bytes()
+    rng = np.random.default_rng(3)
+    cuts = sorted(rng.integers(ends[0] - 50, ends[-1] + 1, 30))
+    for cut in cuts:
+        (tmp_path / "cut.mcap").write_bytes(data[:cut])
+        stats = ReadStats()
+        got = [x.x for _, _, x in read_raw(tmp_path / "cut.mcap", stats=stats)]
+        expected = sum(e <= cut for e in ends)
+        assert got == [float(k) for k in range(expected)], cut  # exactly the whole writes
+        assert stats.bad == 0 and stats.truncated
+    full = ReadStats()
+    assert len(list(read_raw(path, stats=full))) == 20 and not full.truncated
+
+
+def test_bad_input_is_rejected_or_counted(tmp_path):
+    rec = Recorder(tmp_path / "b.mcap")
+    with pytest.raises(ValueError, match="log_time_s"):
+        rec.write("ekf/state", m.VehicleState(stamp=0.0), float("nan"))
+    with pytest.raises(ValueError, match="log_time_s"):
+        rec.write("ekf/state", m.VehicleState(stamp=0.0), -1.0)
+    with pytest.raises(TypeError, match="Message"):
+        rec.write("ekf/state", {"x": 1}, 0.0)
+    # a malformed cone map (3 positions, 2 colours) cannot be drawn: counted, still kept raw
+    bad = m.ConeMap(stamp=1.0, xy=np.zeros((3, 2)), color=np.zeros(2, int))
+    rec.write("mapper/map", bad, 1.0)
+    assert "3 cone positions but 2 colours" in rec.last_error
+    rec.write("camera/frame", m.StereoFrame(stamp=1.0), 1.0)  # empty image: no JPEG
+    assert rec.errors == {"mapper/map": 1, "camera/frame": 1}
+    assert rec.last_error.startswith("camera/frame: ValueError")
+    rec.close()
+    with pytest.raises(ValueError, match="closed"):
+        rec.write("ekf/state", m.VehicleState(stamp=0.0), 0.0)
+    assert [t for t, _, _ in read_raw(tmp_path / "b.mcap")] == ["mapper/map"]
+    assert rec.counts == {"mapper/map": 1, "camera/frame": 1}
+    # not an MCAP file at all: a clear error
+    (tmp_path / "junk.mcap").write_bytes(b"hello, not an mcap file")
+    with pytest.raises(ValueError, match="not an MCAP file"):
+        list(read_messages(tmp_path / "junk.mcap"))
+
+
+class _Evil:
+    def __reduce__(self):
+        return (os.system, ("echo pwned",))
+
+
+def test_raw_records_that_are_not_messages_are_refused(tmp_path):
+    path = tmp_path / "evil.mcap"
+    rec = Recorder(path)
+    rec.write("ekf/state", m.VehicleState(stamp=0.0, x=1.0), 0.0)
+    # forge two raw records: code execution on load, and a harmless non-message
+    with rec._lock:
+        cid = rec._channel(raw_topic("ekf/state"), "", None, "pickle")
+        rec._add(cid, 1, 1, pickle.dumps(_Evil()))
+        rec._add(cid, 2, 2, pickle.dumps(("not", "a", "message")))
+        rec._add(cid, 3, 3, b"\x80\x05garbage")
+        rec._flush()
+    rec.write("ekf/state", m.VehicleState(stamp=0.1, x=2.0), 0.1)
+    rec.close()
+    stats = ReadStats()
+    got = [x.x for _, _, x in read_raw(path, stats=stats)]
+    assert got == [1.0, 2.0] and stats.bad == 3

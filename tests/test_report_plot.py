@@ -1,0 +1,62 @@
+"""Run report figure: it is drawn where the data is, and bad shapes are refused."""
+
+from __future__ import annotations
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from fsactors.runtime.report_plot import plot_report
+
+
+def circuit(n: int = 300, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    cones = np.r_[np.c_[12 * np.cos(th), 12 * np.sin(th)], np.c_[9 * np.cos(th), 9 * np.sin(th)]]
+    color = np.r_[np.zeros(40, int), np.ones(40, int)]
+    t = np.linspace(0, 2 * np.pi, n)
+    traj = np.c_[10.5 * np.cos(t), 10.5 * np.sin(t)]
+    est = traj + rng.normal(0, 0.1, traj.shape)
+    return dict(track_cones_xy=cones, track_cones_color=color,
+                cone_map_xy=cones + rng.normal(0, 0.05, cones.shape), cone_map_color=color,
+                path_xy=traj, trajectory_xy=traj, speeds=3 + np.sin(t), est_xy=est,
+                distance_m=10.5 * t, loc_err_m=np.linalg.norm(est - traj, axis=1),
+                cross_track_m=0.2 * np.sin(3 * t))
+
+
+def test_plot_has_both_panels_with_content(tmp_path):
+    out = plot_report(tmp_path / "sub" / "report.png", **circuit())
+    img = mpimg.imread(out)
+    h, w = img.shape[:2]
+    assert (w, h) == (1100, 1210)
+    rgb = img[..., :3]
+    ink = (rgb < 0.9).any(axis=2)
+    # cones (blue), the trajectory's viridis colours, and the error curves are all drawn
+    blue = (rgb[..., 2] > 0.8) & (rgb[..., 0] < 0.3) & (rgb[..., 1] < 0.5)
+    assert blue[: int(0.65 * h)].sum() > 300  # blue cones in the top (track) panel
+    red = (rgb[..., 0] > 0.7) & (rgb[..., 1] < 0.3) & (rgb[..., 2] < 0.3)
+    assert red[int(0.7 * h):].sum() > 500  # localisation error curve in the bottom panel
+    assert ink[int(0.7 * h):].mean() > 0.03 and ink[: int(0.65 * h)].mean() > 0.05
+
+
+def test_without_estimate_or_map_still_plots(tmp_path):
+    args = circuit()
+    args.update(est_xy=None, cone_map_xy=None, cone_map_color=None, path_xy=None)
+    args["speeds"] = args["speeds"].copy()
+    args["speeds"][10:20] = np.nan  # gaps are left out, not fatal
+    assert plot_report(tmp_path / "r.png", **args).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("trajectory_xy", np.zeros((10, 3)), "trajectory_xy must be"),
+    ("speeds", np.zeros(7), "speeds has 7 samples"),
+    ("cross_track_m", np.zeros(299), "cross_track_m has 299"),
+    ("est_xy", np.zeros((5, 2)), "est_xy has 5 points"),
+    ("track_cones_color", np.zeros(3, int), "80 cones but 3 colours"),
+])
+def test_mismatched_inputs_are_refused(tmp_path, field, value, match):
+    args = circuit()
+    args[field] = value
+    with pytest.raises(ValueError, match=match):
+        plot_report(tmp_path / "bad.png", **args)
+    assert not (tmp_path / "bad.png").exists()
