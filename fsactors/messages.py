@@ -4,9 +4,11 @@ Conventions for every message:
 
 * ``stamp``: seconds on the run's clock (simulated time in lockstep, monotonic time since the
   run started in wall mode) at which the content is valid.
-* ``trace``: the sensor samples the message descends from, as ``((sensor, stamp), ...)``.
-  A node that derives a message from inputs passes ``merge_traces(*inputs)``; end-to-end latency
-  of a path is ``now - oldest stamp in the trace``.
+* ``trace``: the sensor samples the message descends from, as ``((sensor, stamp), ...)``, the
+  newest sample of each sensor. A node that derives a message from inputs passes
+  ``merge_traces(*inputs)``; the end-to-end latency of a path is ``now - stamp of its sensor``.
+  (Newest, not oldest: around a feedback loop such as controller → EKF → controller the oldest
+  stamp would never advance.)
 * SI units, angles in radians unless the field name says ``_deg``.
 * Frames: ``map`` is a local ENU plane (x east, y north, metres) fixed at the first GNSS fix;
   yaw is measured counter-clockwise from +x. ``base_link`` is the car: origin at the rear-axle
@@ -27,15 +29,15 @@ Trace = tuple[tuple[str, float], ...]
 
 
 def merge_traces(*msgs: Any) -> Trace:
-    """Union of the traces of ``msgs``, keeping the oldest stamp per sensor, sorted by sensor."""
-    oldest: dict[str, float] = {}
+    """Union of the traces of ``msgs``, keeping the newest stamp per sensor, sorted by sensor."""
+    newest: dict[str, float] = {}
     for m in msgs:
         if m is None:
             continue
         for sensor, stamp in getattr(m, "trace", ()):
-            if sensor not in oldest or stamp < oldest[sensor]:
-                oldest[sensor] = stamp
-    return tuple(sorted(oldest.items()))
+            if sensor not in newest or stamp > newest[sensor]:
+                newest[sensor] = stamp
+    return tuple(sorted(newest.items()))
 
 
 def oldest_stamp(trace: Trace) -> float | None:

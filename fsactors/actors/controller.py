@@ -45,6 +45,7 @@ class ControllerParams(Params):
     a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s² when there is nothing to follow
+    hold_decel: float = Field(1.0, gt=0.0, le=10.0)  # m/s² of brake holding the car at rest
     max_path_age: float = Field(1.0, gt=0.0, le=10.0)  # s before a path counts as stale
     rate_hz: float = Field(100.0, gt=0.0, le=1000.0)
 
@@ -106,6 +107,8 @@ class ControllerNode(Node):
         target = 0.0 if out.at_end else out.target_speed
         preview = self.pursuit.speed_at(path.speed, out.s + self.speed.preview_distance(st.v))
         accel = self.speed.accel(st.v, target, 0.0 if out.at_end else preview)
+        if out.at_end:  # the stop point: brake firmly, then hold the car with the brake
+            accel = -p.stop_decel if st.v > 0.05 else -p.hold_decel
         self.last = {"cross_track_m": round(out.cross_track, 3),
                      "lookahead_m": round(out.lookahead, 2)}
         return out.steer, accel, target

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import heapq
 import math
 from typing import Any, Literal
 
@@ -27,6 +28,10 @@ class EkfParams(Params):
     accel_source: Literal["command", "imu"] = "command"  # imu: body-x specific force
     position_source: Literal["enu", "latlon"] = "enu"  # latlon: ENU from the first fix
     publish_on_wheels: bool = False
+    # Sensors arrive with different dead times (IMU ~3 ms, wheels over CAN ~20 ms, GNSS ~50 ms):
+    # measurements wait this long and are then fused in stamp order; the published state is
+    # the filter predicted to the current time.
+    lag_s: float = Field(0.08, ge=0.0, le=1.0)
 
 
 class EkfNode(Node):
@@ -55,10 +60,23 @@ class EkfNode(Node):
         self._gyro_z: float | None = None
         self._t_seen = 0.0
         self.rejected_fixes = 0
+        self._pending: list[tuple[float, int, str, Message]] = []
+        self._seq = 0
 
     def on_input(self, port: str, msg: Message, now: float) -> None:
         self._latest[port] = msg
         self._t_seen = max(self._t_seen, msg.stamp)
+        self._seq += 1
+        heapq.heappush(self._pending, (msg.stamp, self._seq, port, msg))
+        self._fuse(now - self.params.lag_s)
+
+    def _fuse(self, until: float) -> None:
+        """Fuse the waiting measurements stamped up to ``until``, oldest first."""
+        while self._pending and self._pending[0][0] <= until:
+            _, _, port, msg = heapq.heappop(self._pending)
+            self._update(port, msg)
+
+    def _update(self, port: str, msg: Message) -> None:
         ekf, t = self.ekf, msg.stamp
         if port == "imu":
             self._gyro_z = float(msg.gyro[2])
@@ -93,6 +111,7 @@ class EkfNode(Node):
         self.ekf.update_gnss(fix.stamp, east, north, fix.h_acc_m)
 
     def on_timer(self, now: float) -> None:
+        self._fuse(now - self.params.lag_s)
         self._publish(now)
 
     def _publish(self, t: float) -> None:

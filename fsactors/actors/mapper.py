@@ -3,17 +3,25 @@ into track boundaries (cores: :class:`ConeMapper`, :func:`order_cones`)."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
-from fsactors.mapping.alignment import Alignment, align_layout
+from fsactors.mapping.alignment import Alignment, align_from_prior, align_layout
 from fsactors.mapping.cone_map import ConeMapper
 from fsactors.mapping.ordering import SEARCH_AREAS, SearchArea, order_cones
-from fsactors.messages import (ConeMap, ConeObservations, TrackBoundaries, VehicleState,
-                               merge_traces)
+from fsactors.messages import (ConeMap, ConeObservations, ParamUpdate, TrackBoundaries,
+                               VehicleState, merge_traces)
+
+# The FS skidpad layout file's own frame: timing line at x = 0, entry along +x, circle centres
+# at (0, -R) (right) and (0, +R) (left) with R = 9.125 m (fsactors.sim.tracks.skidpad).
+SKIDPAD_CENTRES = np.array([[0.0, -9.125], [0.0, 9.125]])
+
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 class MapperParams(Params):
@@ -28,8 +36,13 @@ class MapperParams(Params):
     min_obs: int = Field(2, ge=1, le=100)
     # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
     layout_path: str | None = None
-    align_method: Literal["kabsch", "paper"] = "kabsch"
+    # prior: the layout's start pose against the first vehicle state, refined by ICP (default:
+    # settles the skidpad's mirror symmetry); kabsch / paper: from the orange cones alone
+    align_method: Literal["prior", "kabsch", "paper"] = "prior"
     realign_every: int = Field(10, ge=1, le=10000)  # frames between alignments
+    # the aligned layout is handed to awareness and planner (output ``layout``) until the car
+    # has moved this far from where mapping started; after that it is frozen for the run
+    layout_freeze_m: float = Field(1.0, ge=0.0, le=100.0)
 
 
 class MapperNode(Node):
@@ -42,7 +55,7 @@ class MapperNode(Node):
     kind = "mapper"
     Params = MapperParams
     inputs = {"cones": Input(ConeObservations), "state": Input(VehicleState)}
-    outputs = {"map": ConeMap, "boundaries": TrackBoundaries}
+    outputs = {"map": ConeMap, "boundaries": TrackBoundaries, "layout": ParamUpdate}
 
     def on_configure(self) -> None:
         p = self.params
@@ -56,7 +69,9 @@ class MapperNode(Node):
         self.bad_frames = 0
         self.alignment: Alignment | None = None
         self._layout: tuple[np.ndarray, ...] | None = None
+        self._layout_start: tuple[float, float, float] | None = None
         self._frames = 0
+        self._layout_frozen = False
         self.failed_alignments = 0
         if p.layout_path:
             try:
@@ -64,8 +79,12 @@ class MapperNode(Node):
             except ImportError as e:
                 raise RuntimeError(f"mapper {self.name!r}: layout_path needs "
                                    f"fsactors.sim.track_formats.load_track ({e})") from e
-            tr = load_track(p.layout_path)
+            path = Path(p.layout_path)
+            if not path.is_absolute() and not path.is_file():
+                path = REPO_ROOT / path
+            tr = load_track(path)
             self.set_layout(tr.cones_xy, tr.cones_color, tr.left, tr.right)
+            self._layout_start = tr.start_pose
 
     def set_layout(self, xy: np.ndarray, color: np.ndarray, left: np.ndarray,
                    right: np.ndarray) -> None:
@@ -92,7 +111,7 @@ class MapperNode(Node):
                                  ids=snap.ids, n_obs=snap.n_obs, visible=snap.visible))
         self._frames += 1
         if self._layout is not None:
-            self._align(snap)
+            self._align(snap, trace, msg.stamp)
         if self.alignment is not None:
             _, _, left, right = self._layout
             self.emit("boundaries", TrackBoundaries(
@@ -105,15 +124,48 @@ class MapperNode(Node):
             stamp=msg.stamp, trace=trace, left=snap.xy[order.left], right=snap.xy[order.right],
             loop_closed=self._loop_closed))
 
-    def _align(self, snap) -> None:
-        if self.alignment is not None and self._frames % self.params.realign_every:
-            return
+    def _align(self, snap, trace, stamp: float) -> None:
+        if self.alignment is not None and (self._layout_frozen
+                                           or self._frames % self.params.realign_every):
+            return  # an alignment costs tens of ms: it is fixed once the car is moving
         xy, color, _, _ = self._layout
         try:
-            self.alignment = align_layout(snap.xy, snap.color, xy, color,
-                                          method=self.params.align_method, seed=self.ctx.seed)
+            if self.params.align_method == "prior" and self._layout_start is not None:
+                A0, t0 = self._prior()
+                self.alignment = align_from_prior(snap.xy, snap.color, xy, color, A0, t0)
+            else:
+                self.alignment = align_layout(snap.xy, snap.color, xy, color,
+                                              method=self.params.align_method, seed=self.ctx.seed)
         except ValueError:
             self.failed_alignments += 1
+            return
+        ref, st = self.mapper.reference, self._state
+        if ref is not None and np.hypot(st.x - ref[0], st.y - ref[1]) > self.params.layout_freeze_m:
+            self._layout_frozen = True
+        if not self._layout_frozen:
+            self.emit("layout", ParamUpdate(stamp=stamp, trace=trace, values=self._layout_values()))
+
+    def _prior(self) -> tuple[np.ndarray, np.ndarray]:
+        """``layout = A0 @ map + t0`` putting the first vehicle state on the layout's start pose."""
+        (mx, my, myaw), (lx, ly, lyaw) = self.mapper.reference, self._layout_start
+        a = lyaw - myaw
+        A0 = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        return A0, np.array([lx, ly]) - A0 @ np.array([mx, my])
+
+    def _layout_values(self) -> tuple[tuple[str, Any], ...]:
+        """The aligned layout for awareness and planner: [R | t] (2x3) taking layout coordinates
+        into the map frame, and on skidpad the circle centres (map) and entry direction (rad)."""
+        a = self.alignment
+        a_inv = np.linalg.inv(a.A)
+        t_inv = -a_inv @ np.asarray(a.t, float)
+        values: list[tuple[str, Any]] = [("layout_transform", np.hstack([a_inv, t_inv[:, None]]).tolist())]
+        if self.params.mission == "skidpad":
+            right, left = (tuple(map(float, c)) for c in a.to_map(SKIDPAD_CENTRES))
+            entry = a_inv @ np.array([1.0, 0.0])
+            values += [("right_center", right), ("left_center", left),
+                       ("skidpad_centers", (right, left)),
+                       ("entry_yaw", float(np.arctan2(entry[1], entry[0])))]
+        return tuple(values)
 
     def health(self) -> dict[str, Any]:
         return {"cones": int((self.mapper.snapshot().n_obs >= 1).sum()),

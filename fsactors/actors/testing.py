@@ -8,7 +8,17 @@ import numpy as np
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
+from dataclasses import dataclass
+
 from fsactors.messages import ControlCommand, Message, StereoFrame, merge_traces
+
+
+@dataclass(frozen=True)
+class Probe(ControlCommand):
+    """A counter that also carries the wall-clock time it was made (``time.time()``, s), for
+    measuring latency across processes. Not deterministic: benchmarks only."""
+
+    wall_t: float = 0.0
 
 
 class SourceParams(Params):
@@ -16,6 +26,7 @@ class SourceParams(Params):
     frame_shape: tuple[int, int, int] | None = None  # emit a StereoFrame of this shape instead
     noise: bool = False  # add seeded noise (to check seeds change the trace)
     burst: int = Field(1, ge=1, le=1000)  # messages per timer tick
+    wall_stamp: bool = False  # emit Probe messages carrying time.time() (benchmarks)
 
 
 class SourceNode(Node):
@@ -40,7 +51,10 @@ class SourceNode(Node):
                 self.emit("out", StereoFrame(stamp=now, trace=trace, left=self.frame))
                 continue
             value = float(self.n) + (float(self.rng.normal()) if self.params.noise else 0.0)
-            self.emit("out", ControlCommand(stamp=now, trace=trace, steer=value))
+            if self.params.wall_stamp:
+                self.emit("out", Probe(stamp=now, trace=trace, steer=value, wall_t=time.time()))
+            else:
+                self.emit("out", ControlCommand(stamp=now, trace=trace, steer=value))
 
 
 class RelayParams(Params):

@@ -194,3 +194,32 @@ def _kabsch_ransac(lay, obs, col, R, t, rng, iters, inlier_m) -> Alignment:
         R, t = kabsch(obs[m], lay.xy[idx[m]])
     n = _inliers(lay, obs, col, R, t, inlier_m)
     return Alignment(R, t, "kabsch", n, score(lay, obs, col, R, t))
+
+
+def align_from_prior(obs_xy: np.ndarray, obs_color: np.ndarray, layout_xy: np.ndarray,
+                     layout_color: np.ndarray, A0: np.ndarray, t0: np.ndarray,
+                     gate_m: float = 1.5, iters: int = 10) -> Alignment:
+    """Refine a prior ``layout = A0 @ map + t0`` by iterated nearest-neighbour Kabsch (ICP) on
+    same-coloured cones within ``gate_m``.
+
+    The prior comes from where the car stands at the start (the layout file's start pose against
+    the first vehicle state). It settles the ambiguity of symmetric layouts: the skidpad's orange
+    entry and exit lanes mirror each other, so a fit on the first orange cones alone can come out
+    rotated by 180°. Raises ValueError with fewer than 3 matched cones."""
+    obs = np.asarray(obs_xy, float)
+    col = np.asarray(obs_color)
+    lay = _Layout(np.asarray(layout_xy, float), np.asarray(layout_color))
+    A, t = np.asarray(A0, float), np.asarray(t0, float)
+    n = 0
+    for _ in range(iters):
+        d, j = lay.nearest(obs @ A.T + t, col)
+        m = d < gate_m
+        n = int(m.sum())
+        if n < 3:
+            raise ValueError(f"only {n} cones match the layout near the prior")
+        A_new, t_new = kabsch(obs[m], lay.xy[j[m]])
+        done = np.abs(A_new - A).max() < 1e-6 and np.abs(t_new - t).max() < 1e-5
+        A, t = A_new, t_new
+        if done:
+            break
+    return Alignment(A, t, "prior+icp", inliers=n, score=score(lay, obs, col, A, t))

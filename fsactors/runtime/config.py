@@ -32,12 +32,17 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from fsactors.actors import NODE_KINDS, node_class
-from fsactors.messages import Message
+from fsactors.actors import NODE_KINDS, Input, node_class
+from fsactors.messages import LifecycleCommand, Message, ParamUpdate
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "configs"
 MISSIONS_DIR = CONFIG_DIR / "missions"
 HEARTBEAT_INPUT = "heartbeat"
+# Inputs every node has, handled by the host: activate/deactivate, initial-state parameters.
+CONTROL_INPUTS: dict[str, Input] = {
+    "lifecycle": Input(LifecycleCommand, required=False),
+    "params": Input(ParamUpdate, required=False),
+}
 
 
 class ConfigError(Exception):
@@ -276,7 +281,7 @@ def validate_graph(data: dict[str, Any], path: Path, origin: dict[str, Path] | N
     for name, cls in classes.items():
         ns = spec.nodes[name]
         for inp, ispec in ns.inputs.items():
-            declared = cls.inputs.get(inp)
+            declared = cls.inputs.get(inp) or CONTROL_INPUTS.get(inp)
             if declared is None:
                 problems.append(
                     f"{where(name)}: node {name!r}: field 'inputs.{inp}': unknown input "

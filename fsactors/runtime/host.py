@@ -41,11 +41,10 @@ from fsactors.messages import (
     has_nan,
 )
 from fsactors.runtime import transport as tp
-from fsactors.runtime.config import HEARTBEAT_INPUT, Graph, InputSpec
+from fsactors.runtime.config import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
 
 DRIVER = "_driver"
 HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
-CONTROL_INPUTS: dict[str, type] = {"lifecycle": LifecycleCommand, "params": ParamUpdate}
 
 
 @dataclass(frozen=True)
@@ -184,9 +183,15 @@ class NodeHost:
     def configure(self) -> dict[str, Any]:
         """Create and configure the nodes, bind the inbox. Returns info for the driver."""
         g, spec = self.graph, self.graph.spec
+        floor = self.run.extra.get("wall_heartbeat_floor_s", 0.3) if self.run.clock == "wall" else 0.0
+        nodes_info = {
+            n: {"critical": s.critical, "group": s.group or n,
+                "heartbeat_timeout_s": max(s.heartbeat_timeout_s, floor)}
+            for n, s in spec.nodes.items()
+        }
         ctx_base = dict(seed=self.run.seed, mission=self.run.mission,
                         run_dir=Path(self.run.run_dir) if self.run.run_dir else None,
-                        clock=self.run.clock, extra=dict(self.run.extra))
+                        clock=self.run.clock, extra={**self.run.extra, "nodes": nodes_info})
         faults = {f.node: f for f in self.run.faults}
         collectors = [n for n in g.order if HEARTBEAT_INPUT in g.node_class(n).inputs]
         for name in self.names:
@@ -202,7 +207,10 @@ class NodeHost:
                     continue
                 (slot.fb_remote if ispec.feedback else slot.fwd_remote).add(ispec.node)
             for inp in CONTROL_INPUTS:
-                slot.inputs.setdefault(inp, _InputState(inp, None, control=True))
+                if inp in slot.inputs:
+                    slot.inputs[inp].control = True
+                else:
+                    slot.inputs[inp] = _InputState(inp, None, control=True)
             if name in collectors:
                 slot.inputs[HEARTBEAT_INPUT] = _InputState(HEARTBEAT_INPUT, None, feedback=True)
                 self.hb_local.append(slot)
@@ -471,7 +479,7 @@ class NodeHost:
             slot.pct_cache = (float(p50), float(p99))
         ages, stale = [], []
         for st in slot.inputs.values():
-            if st.spec is None:
+            if st.spec is None or st.control:
                 continue
             ref = st.last_rx if st.last_rx is not None else slot.activated_at
             age = (t - ref) if ref is not None else float("inf")

@@ -1,0 +1,83 @@
+# The shared graph of every mission: the simulated car with modelled perception, the estimation ->
+# planning -> control path co-located in one actor, the master and supervisor, and the CAN
+# gateway on the in-car computer. Missions override parameters (and drop nodes they do not need).
+clock: {mode: lockstep, step_s: 0.01}
+default_resources: {onboard: 1}
+groups:
+  gateway: {resources: {incar: 1}}
+nodes:
+  sim:
+    kind: simulator
+    group: sim
+    critical: false
+    heartbeat_timeout_s: 0.1
+    params: {mission: skidpad}
+    inputs:
+      can_tx: {from: can_gateway/can_tx, feedback: true}
+  gnss:
+    kind: gnss
+    group: core
+    params: {source: dataplane, ref_lat_deg: 49.3267, ref_lon_deg: 8.5656, ref_alt_m: 100.0}
+    inputs:
+      serial: {from: sim/gnss_serial, policy: queue, depth: 8}
+  ekf:
+    kind: ekf
+    group: core
+    params: {accel_source: imu}  # measured, not commanded: the VCU holds torque for 3 s
+    inputs:
+      imu: {from: sim/imu, policy: queue, depth: 64}
+      gnss: {from: gnss/fix, policy: queue, depth: 8, deadline_s: 1.0}
+      wheels: {from: can_gateway/wheels, feedback: true, deadline_s: 0.1}
+      heading: {from: sim/heading, policy: queue, depth: 16}
+      command: {from: controller/command, feedback: true}
+  mapper:
+    kind: mapper
+    group: core
+    inputs:
+      cones: {from: sim/cones, policy: queue, depth: 8}
+      state: ekf/state
+  awareness:
+    kind: awareness
+    group: core
+    inputs:
+      state: ekf/state
+      map: mapper/map
+      boundaries: mapper/boundaries
+  planner:
+    kind: planner
+    group: core
+    inputs:
+      state: ekf/state
+      boundaries: mapper/boundaries
+      awareness: awareness/awareness
+      lifecycle: master/activation
+      params: master/planner_params
+  controller:
+    kind: controller
+    group: core
+    inputs:
+      state: ekf/state
+      path: {from: planner/path, deadline_s: 1.0}
+      lifecycle: master/activation
+  supervisor:
+    kind: supervisor
+    group: core
+  master:
+    kind: master
+    group: core
+    inputs:
+      vcu: {from: can_gateway/vcu, feedback: true}
+      wheels: {from: can_gateway/wheels, feedback: true}
+      health: supervisor/health
+      awareness: awareness/awareness
+      state: ekf/state
+  can_gateway:
+    kind: can_gateway
+    group: gateway
+    params: {interface: dataplane, cmd_timeout_s: 0.05, master_timeout_s: 0.03}
+    inputs:
+      command: controller/command
+      mission: master/mission
+      emergency: {from: master/emergency, policy: queue, depth: 4}
+      as_status: master/as_status
+      can_rx: {from: sim/can_rx, policy: queue, depth: 16}

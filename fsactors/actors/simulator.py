@@ -1,0 +1,83 @@
+"""Simulator node: the world the AS drives in, stepped by the run clock.
+
+Input ``can_tx``: the AI's CAN frames (a feedback edge: frames sent during one step reach the
+VCU at the next). Outputs: the VCU's frames (``can_rx``), the sensors (``imu``, ``gnss_serial``
+as receiver bytes for the real GNSS driver, ``heading``, modelled ``cones``), ``truth`` and the
+``referee``'s view.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.messages import (
+    CanFrames,
+    ConeObservations,
+    ImuSample,
+    MagHeading,
+    RefereeStatus,
+    SerialChunk,
+    VehicleTruth,
+)
+from fsactors.sim.scenario import resolve_track
+from fsactors.sim.sensors import load_sensors_config
+from fsactors.sim.world import OperatorScript, SimWorld
+from fsactors.vehicle import load_vehicle
+
+SENSOR_PORTS = {ImuSample: "imu", SerialChunk: "gnss_serial", MagHeading: "heading",
+                ConeObservations: "cones"}
+
+
+class SimulatorParams(Params):
+    mission: str = "skidpad"
+    track: str = "default"  # see fsactors.sim.scenario.resolve_track
+    vehicle: str = "ads-dv"
+    sensors: str = "default"  # configs/sensors.yaml, or a path
+    perception: bool = True  # modelled cone perception (off when the vision pipeline runs)
+    physics_hz: float = Field(400.0, ge=200.0, le=5000.0)
+    rate_hz: float = Field(100.0, gt=0.0, le=1000.0)
+    operator: OperatorScript = OperatorScript()
+
+
+class SimulatorNode(Node):
+    kind = "simulator"
+    Params = SimulatorParams
+    inputs = {"can_tx": Input(CanFrames, required=False, doc="AI2VCU frames (feedback edge)")}
+    outputs = {
+        "can_rx": CanFrames, "imu": ImuSample, "gnss_serial": SerialChunk, "heading": MagHeading,
+        "cones": ConeObservations, "truth": VehicleTruth, "referee": RefereeStatus,
+    }
+
+    def on_configure(self) -> None:
+        p = self.params
+        sensors = load_sensors_config() if p.sensors == "default" else load_sensors_config(p.sensors)
+        if not p.perception:
+            sensors = sensors.model_copy(update={
+                "perception": sensors.perception.model_copy(update={"enabled": False})})
+        self.track = resolve_track(p.track, p.mission, self.ctx.seed)
+        self.world = SimWorld(self.track, p.mission, load_vehicle(p.vehicle), sensors,
+                              self.ctx.rng(self.name), p.operator, p.physics_hz)
+
+    def on_input(self, port: str, msg: CanFrames, now: float) -> None:
+        self.world.receive(msg.frames, now)
+
+    def on_params(self, values: dict) -> None:
+        if values.get("res_estop"):
+            self.world.res_estop(self.world.t)
+
+    def on_timer(self, now: float) -> None:
+        out = self.world.step(now)
+        for m in out.messages:
+            port = SENSOR_PORTS.get(type(m))
+            if port is not None:
+                self.emit(port, m)
+        self.emit("can_rx", CanFrames(stamp=now, frames=tuple(out.frames)))
+        self.emit("truth", out.truth)
+        if out.referee is not None:
+            self.emit("referee", out.referee)
+
+    def health(self) -> dict:
+        w = self.world
+        return {"vcu_state": w.vcu.as_state.name, "vcu_faults": ",".join(sorted(w.vcu.faults)),
+                "bad_frames": w.vcu.bad_frames}

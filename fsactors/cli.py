@@ -1,0 +1,132 @@
+"""The ``fsactors`` command."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Formula Student Driverless AS on Ray actors: run missions, check graphs.")
+
+
+def _fail(msg: str) -> None:
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def start(
+    mission: str = typer.Option("skidpad", help="acceleration|skidpad|autocross|trackdrive|ebs_test|inspection"),
+    track: Optional[str] = typer.Option(None, help="track file (EUFS CSV, FSSIM/PacSim YAML), "
+                                                   "skidpad, acceleration or generated[:SEED]"),
+    seed: int = typer.Option(0, help="seed of sensor noise and generated tracks"),
+    out: Optional[Path] = typer.Option(None, help="output folder (default runs/<timestamp>/)"),
+    hardware: str = typer.Option("sim", help="sim (simulator) or car (real drivers)"),
+    perception: str = typer.Option("model", help="model (modelled cone perception) or vision"),
+    clock: str = typer.Option("lockstep", help="lockstep (simulated time) or wall"),
+    fault: list[str] = typer.Option([], help="inject NODE:crash|hang|nan@SECONDS (repeatable)"),
+    address: Optional[str] = typer.Option(None, help="join a running Ray cluster at HOST:PORT"),
+    max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds"),
+    trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),
+    graph: Optional[Path] = typer.Option(None, help="run this graph file instead of the mission's"),
+    quiet: bool = typer.Option(False, help="no progress output"),
+) -> None:
+    """Run a mission and write report.json to the output folder."""
+    from rich.console import Console
+
+    from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
+    from fsactors.runtime.ray_host import init_ray
+
+    console = Console(stderr=True)
+    tty = console.is_terminal
+    last = [-1e9]
+
+    def progress(p: dict) -> None:
+        if quiet or (not tty and p["t"] - last[0] < 5.0):
+            return
+        last[0] = p["t"]
+        line = (f"t={p['t']:7.2f} s  AS={p['as']:<9} {p['substate']:<8} lap={p['lap']:<2} "
+                f"v={p['speed']:5.2f} m/s")
+        console.print(line, end="\r" if tty else "\n", highlight=False)
+
+    opts = RunOptions(mission=mission, track=track, seed=seed, out=out, hardware=hardware,
+                      perception=perception, clock=clock, faults=tuple(fault), address=address,
+                      max_time_s=max_time, trace=trace, graph_file=graph)
+    try:
+        if address:
+            try:
+                init_ray(address=address)
+            except Exception as e:  # noqa: BLE001 - any failure to join is the same to the user
+                _fail(f"cannot reach the Ray cluster at {address}: {e}")
+        report = run_mission(opts, progress)
+    except RunError as e:
+        _fail(str(e))
+    except FileNotFoundError as e:
+        _fail(str(e))
+    if not quiet:
+        console.print()
+    summary = {k: report[k] for k in ("mission", "completed", "final_as_state", "laps", "cones_hit",
+                                      "off_course", "ebs_triggered", "ebs_reaction_ms",
+                                      "sim_time_s", "wall_time_s", "realtime_factor")}
+    typer.echo(json.dumps(summary, indent=1))
+    raise typer.Exit(0 if report["completed"] else 1)
+
+
+@app.command()
+def missions() -> None:
+    """List the missions and their graph files."""
+    from fsactors.runtime.config import list_missions, mission_path
+
+    for m in list_missions():
+        typer.echo(f"{m:<14} {mission_path(m)}")
+
+
+@app.command()
+def validate(file: Path) -> None:
+    """Check a graph file; print one line per problem and exit 2 if there is any."""
+    from fsactors.runtime.config import ConfigError, load_graph
+
+    try:
+        g = load_graph(file)
+    except ConfigError as e:
+        for p in e.problems:
+            typer.echo(p, err=True)
+        raise typer.Exit(2)
+    typer.echo(f"{file}: ok ({len(g.order)} nodes in {len(g.groups)} actors: {', '.join(g.order)})")
+
+
+@app.command()
+def health(
+    address: str = typer.Option("127.0.0.1:8600", help="the dashboard of a running system"),
+    as_json: bool = typer.Option(False, "--json", help="print the raw JSON"),
+) -> None:
+    """Print the health of a running system (what the dashboard shows) in the terminal."""
+    import urllib.error
+    import urllib.request
+
+    url = f"http://{address}/api/health"
+    try:
+        with urllib.request.urlopen(url, timeout=5) as r:
+            snap = json.loads(r.read())
+    except (urllib.error.URLError, OSError) as e:
+        _fail(f"no fsactors dashboard at {address} ({e}); start one with 'fsactors start --dashboard'")
+    if as_json:
+        typer.echo(json.dumps(snap, indent=1))
+        return
+    from rich.console import Console
+
+    from fsactors.runtime.dashboard import format_health_table
+
+    Console().print(format_health_table(snap))
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    sys.exit(app())

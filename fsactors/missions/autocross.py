@@ -1,0 +1,15 @@
+"""Autocross: one lap of an unknown track, then a full stop after the finish line."""
+
+from dataclasses import dataclass
+
+from fsactors.messages import Ami, MapAwareness
+from fsactors.missions.base import Mission
+
+
+@dataclass(frozen=True)
+class Autocross(Mission):
+    def complete(self, aw: MapAwareness | None, running_s: float) -> bool:
+        return aw is not None and aw.laps_completed >= self.laps
+
+
+MISSION = Autocross("autocross", Ami.AUTOCROSS, laps=1, v_max=10.0, max_time_s=300.0)

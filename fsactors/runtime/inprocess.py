@@ -1,0 +1,59 @@
+"""Run a whole graph in this process, every node in one host, on the lockstep clock.
+
+No Ray, no second process: the same NodeHost and delivery rules as on Ray, so the node logic,
+the dependency order and the determinism can be tested (and profiled) in isolation. The data
+plane is still bound (one inbox) but nothing crosses it.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Callable
+
+from fsactors.messages import Message
+from fsactors.runtime.config import validate_graph
+from fsactors.runtime.driver import cleanup_run, make_run
+from fsactors.runtime.host import NodeHost
+
+GROUP = "all"
+
+
+class InProcess:
+    """One host with every node of the graph. ``on_message(topic, msg)`` sees every output."""
+
+    def __init__(self, graph_data: dict[str, Any], path: Path, on_message: Callable[[str, Message], None] | None = None,
+                 **run_kw: Any):
+        data = copy.deepcopy(graph_data)
+        for spec in data["nodes"].values():
+            spec["group"] = GROUP
+        data.pop("groups", None)
+        self.graph = validate_graph(data, path)
+        self.run = make_run(self.graph, **run_kw)
+        self.host = NodeHost(self.graph, GROUP, self.run)
+        self.host.configure()
+        if on_message is not None:
+            publish = self.host._publish  # noqa: SLF001 - observe every message on its way out
+
+            def tap(topic: str, msg: Message, step: int) -> None:
+                on_message(topic, msg)
+                publish(topic, msg, step)
+
+            self.host._publish = tap  # noqa: SLF001
+        self.step = 0
+
+    @property
+    def nodes(self) -> dict[str, Any]:
+        return {s.name: s.node for s in self.host.slots}
+
+    def run_for(self, sim_time_s: float, until: Callable[["InProcess"], bool] | None = None) -> None:
+        end = self.step + round(sim_time_s / self.run.step_s)
+        while self.step <= end:
+            self.host.do_step(self.step, self.step * self.run.step_s)
+            self.step += 1
+            if until is not None and until(self):
+                break
+
+    def close(self) -> None:
+        self.host.shutdown()
+        cleanup_run(self.run)

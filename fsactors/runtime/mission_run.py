@@ -1,0 +1,268 @@
+"""Run a mission end to end: build the graph from the CLI options, start it on Ray, drive the
+clock until the mission ends, and write ``report.json`` (and the run plot) to the output folder."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from fsactors.hw.adsdv_codec import AdsDvCodec, Ai2VcuStatus, CodecError, Vcu2AiStatus
+from fsactors.messages import AsState, CanFrames, Message, oldest_stamp
+from fsactors.missions import get_mission
+from fsactors.runtime.config import CONFIG_DIR, ConfigError, Graph, deep_merge, load_merged, mission_path, validate_graph
+from fsactors.runtime.driver import Driver, cleanup_run, make_run
+from fsactors.runtime.host import Fault
+
+OVERLAYS_DIR = CONFIG_DIR / "overlays"
+MONITORED = ("master/as_status", "master/mission", "sim/referee", "sim/truth", "ekf/state",
+             "planner/path", "controller/command", "can_gateway/can_tx", "sim/can_rx",
+             "supervisor/health")
+LATENCY_PATHS = {  # report name -> (topic, sensor in the trace)
+    "imu->command": ("controller/command", "imu"),
+    "gnss->command": ("controller/command", "gnss"),
+    "camera->command": ("controller/command", "camera"),
+}
+AS_NAMES = {AsState.OFF: "off", AsState.READY: "ready", AsState.DRIVING: "driving",
+            AsState.FINISHED: "finished", AsState.EMERGENCY: "emergency"}
+
+
+class RunError(Exception):
+    """A run that cannot start: one clear line for the user (CLI exit code 2)."""
+
+
+@dataclass
+class RunOptions:
+    mission: str = "skidpad"
+    track: str | None = None
+    seed: int = 0
+    out: Path | None = None
+    hardware: str = "sim"  # sim | car
+    perception: str = "model"  # model | vision
+    clock: str = "lockstep"  # lockstep | wall
+    faults: tuple[str, ...] = ()
+    address: str | None = None
+    max_time_s: float | None = None
+    trace: bool = False
+    graph_file: Path | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+def build_graph(opts: RunOptions) -> tuple[Graph, dict[str, Any]]:
+    """The validated graph of a run: the mission file plus the overlays the options ask for."""
+    path = opts.graph_file or mission_path(opts.mission)
+    if not path.is_file():
+        raise RunError(f"unknown mission {opts.mission!r} (no {path}); see 'fsactors missions'")
+    data, origin = load_merged(path)
+    overlays: list[Path] = []
+    if opts.perception == "vision":
+        overlays.append(OVERLAYS_DIR / "vision.yaml")
+    elif opts.perception != "model":
+        raise RunError(f"--perception must be model or vision, not {opts.perception!r}")
+    if opts.hardware == "car":
+        overlays.append(OVERLAYS_DIR / "car.yaml")
+    elif opts.hardware != "sim":
+        raise RunError(f"--hardware must be sim or car, not {opts.hardware!r}")
+    if opts.clock == "wall":
+        overlays.append(OVERLAYS_DIR / "wall.yaml")
+    elif opts.clock != "lockstep":
+        raise RunError(f"--clock must be lockstep or wall, not {opts.clock!r}")
+    for ov in overlays:
+        if not ov.is_file():
+            raise RunError(f"{ov.name}: this configuration is not available yet ({ov} missing)")
+        odata, oorigin = load_merged(ov)
+        data = deep_merge(data, odata)
+        origin.update(oorigin)
+    if opts.track:
+        if opts.track not in ("skidpad", "acceleration", "default") and not opts.track.startswith(
+                "generated") and not Path(opts.track).is_file():
+            raise RunError(f"track file not found: {opts.track}")
+        if "sim" in data.get("nodes", {}):
+            data = deep_merge(data, {"nodes": {"sim": {"params": {"track": str(opts.track)}}}})
+    if opts.overrides:
+        data = deep_merge(data, opts.overrides)
+    return validate_graph(data, path.resolve(), origin), data
+
+
+class _Monitor:
+    """What the runner watches of the recorded topics while the run goes."""
+
+    def __init__(self, fault_times: list[float]):
+        self.codec = AdsDvCodec("VCU")
+        self.estop_request_t: float | None = None
+        self.vcu_emergency_t: float | None = None
+        self.as_state = AsState.OFF
+        self.as_history: list[tuple[float, str]] = []
+        self.latency: dict[str, list[float]] = {k: [] for k in LATENCY_PATHS}
+        self.trajectory: list[tuple[float, float, float, float]] = []
+        self.estimate: list[tuple[float, float, float]] = []
+        self.fault_times = fault_times
+        self.last_path: Message | None = None
+
+    def on_message(self, topic: str, step: int, msg: Message) -> None:
+        if topic == "master/as_status":
+            if not self.as_history or self.as_history[-1][1] != AS_NAMES[msg.state]:
+                self.as_history.append((msg.stamp, AS_NAMES[msg.state]))
+            self.as_state = msg.state
+        elif topic == "can_gateway/can_tx" and self.estop_request_t is None:
+            self._scan(msg, Ai2VcuStatus, lambda m: m.estop_request, "estop_request_t")
+        elif topic == "sim/can_rx" and self.vcu_emergency_t is None:
+            self._scan(msg, Vcu2AiStatus, lambda m: m.as_state == AsState.EMERGENCY, "vcu_emergency_t")
+        elif topic == "sim/truth":
+            self.trajectory.append((msg.stamp, msg.x, msg.y, msg.v))
+        elif topic == "ekf/state":
+            self.estimate.append((msg.stamp, msg.x, msg.y))
+        elif topic == "planner/path":
+            self.last_path = msg
+        if topic in ("controller/command",):
+            for name, (t, sensor) in LATENCY_PATHS.items():
+                if t == topic:
+                    stamps = [s for sen, s in msg.trace if sen == sensor]
+                    if stamps:
+                        self.latency[name].append((msg.stamp - stamps[0]) * 1e3)
+
+    def _scan(self, msg: CanFrames, cls: type, pred: Callable[[Any], bool], attr: str) -> None:
+        for f in msg.frames:
+            try:
+                m = self.codec.decode(f)
+            except CodecError:
+                continue
+            if isinstance(m, cls) and pred(m):
+                setattr(self, attr, f.timestamp or msg.stamp)
+                return
+
+
+def _percentiles(values: list[float]) -> dict[str, float] | None:
+    if not values:
+        return None
+    a = np.asarray(values)
+    return {"p50_ms": round(float(np.percentile(a, 50)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3),
+            "n": int(a.size)}
+
+
+def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Run one mission; returns the report (also written to ``opts.out/report.json``)."""
+    try:
+        faults = tuple(Fault.parse(f) for f in opts.faults)
+    except ValueError as e:
+        raise RunError(str(e)) from None
+    try:
+        graph, data = build_graph(opts)
+    except ConfigError as e:
+        raise RunError("invalid graph:\n" + "\n".join(e.problems)) from None
+    for f in faults:
+        if f.node not in graph.spec.nodes:
+            raise RunError(f"--fault names no node of this graph: {f.node!r} "
+                           f"(nodes: {', '.join(graph.order)})")
+    mission = get_mission(graph.spec.mission or opts.mission)
+    out = Path(opts.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"))
+    out.mkdir(parents=True, exist_ok=True)
+    monitor = _Monitor([f.at_s for f in faults])
+    run = make_run(graph, seed=opts.seed, faults=faults, trace=opts.trace,
+                   record=tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
+                   run_dir=str(out.resolve()))
+    max_time = opts.max_time_s or min(graph.spec.max_sim_time_s, mission.max_time_s)
+
+    def may_restart(group: str, t: float) -> bool:  # restart before AS Driving, never after
+        return monitor.as_state in (AsState.OFF, AsState.READY)
+
+    driver = Driver(graph, data, run, restart_policy=may_restart, on_message=monitor.on_message)
+    stopped_since: list[float] = []
+
+    def until(d: Driver) -> bool:
+        truth = d.latest.get("sim/truth")
+        ref = d.latest.get("sim/referee")
+        if ref is not None and ref.dnf:
+            return True
+        if monitor.as_state is AsState.FINISHED:
+            return True
+        if monitor.as_state is AsState.EMERGENCY or monitor.vcu_emergency_t is not None:
+            if truth is None or truth.v < 0.01:
+                stopped_since.append(d.t)
+                return d.t - stopped_since[0] > 1.0
+        return False
+
+    def show(d: Driver) -> None:
+        if progress is None:
+            return
+        truth = d.latest.get("sim/truth")
+        ms = d.latest.get("master/as_status")
+        mst = d.latest.get("master/mission")
+        progress({"t": d.t, "as": AS_NAMES[monitor.as_state],
+                  "substate": ms.substate if ms else "", "lap": mst.lap if mst else 0,
+                  "speed": truth.v if truth else 0.0})
+
+    wall0 = time.perf_counter()
+    try:
+        try:
+            driver.start()
+        except ConnectionError as e:
+            raise RunError(f"cannot reach the Ray cluster: {e}") from None
+        if run.clock == "wall":
+            driver.run_wall(until, max_time, show)
+        else:
+            driver.run_lockstep(until, max_time, show)
+        node_stats = driver.host_stats()
+    finally:
+        driver.shutdown()
+        cleanup_run(run)
+    wall = time.perf_counter() - wall0
+    report = _report(opts, graph, mission, driver, monitor, wall, node_stats, faults)
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    if opts.trace:
+        (out / "trace.json").write_text(json.dumps(driver.trace))
+    return report
+
+
+def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
+            node_stats: dict[str, Any], faults: tuple[Fault, ...]) -> dict[str, Any]:
+    ref = driver.latest.get("sim/referee")
+    final = mon.as_state
+    sim_t = driver.stats.steps * driver.run.step_s
+    laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
+            for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
+    fault_t = min([f.at_s for f in faults] + [e.t for e in driver.stats.events if e.what in ("died", "hung")],
+                  default=None)
+    ebs_t = min([t for t in (mon.estop_request_t, mon.vcu_emergency_t) if t is not None], default=None)
+    reaction = None
+    if fault_t is not None and ebs_t is not None and ebs_t >= fault_t - 1e-9:
+        reaction = round((ebs_t - fault_t) * 1e3, 1)
+    expected = mission.expected_final
+    laps_ok = ref is None or mission.laps == 0 or len(laps) >= mission.laps
+    completed = final is expected and laps_ok and (ref is None or not ref.dnf)
+    stop_distance = None
+    traj = mon.trajectory
+    if mon.vcu_emergency_t is not None and traj:
+        start = next((p for p in traj if p[0] >= mon.vcu_emergency_t), traj[-1])
+        stop_distance = round(math.hypot(traj[-1][1] - start[1], traj[-1][2] - start[2]), 3)
+    return {
+        "mission": mission.name,
+        "track": opts.track or "default",
+        "seed": opts.seed,
+        "completed": bool(completed),
+        "final_as_state": AS_NAMES[final],
+        "expected_final_as_state": AS_NAMES[expected],
+        "laps": laps,
+        "cones_hit": ref.cones_hit if ref is not None else 0,
+        "off_course": ref.off_course if ref is not None else 0,
+        "dnf": bool(ref.dnf) if ref is not None else False,
+        "dnf_reason": ref.dnf_reason if ref is not None else "",
+        "ebs_triggered": mon.vcu_emergency_t is not None,
+        "ebs_reaction_ms": reaction,
+        "estop_request_t_s": mon.estop_request_t,
+        "stop_distance_m": stop_distance,
+        "sim_time_s": round(sim_t, 3),
+        "wall_time_s": round(wall, 3),
+        "realtime_factor": round(sim_t / max(driver.stats.wall_s, 1e-9), 2),
+        "latency": {k: _percentiles(v) for k, v in mon.latency.items() if v},
+        "as_history": mon.as_history,
+        "events": [e.__dict__ for e in driver.stats.events],
+        "faults": [f.__dict__ for f in faults],
+        "nodes": node_stats,
+        "placement": driver.placement(),
+    }
