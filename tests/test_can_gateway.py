@@ -92,34 +92,85 @@ def test_handshake_is_echoed_in_the_next_status_frame() -> None:
     assert core.health()["handshake_toggles"] == 3
 
 
+def master(core: GatewayCore, t: float, status: MissionStatusCode, **kw) -> None:
+    """The AS master's MissionStatus (it decides; the gateway adds the bus-level rules)."""
+    core.set_mission(MissionStatus(stamp=t, mission="skidpad", status=status, **kw), t)
+
+
 def test_mission_status_and_direction_follow_the_vcu() -> None:
     core = GatewayCore()
     feed(core, 0.0, Vcu2AiStatus(as_state=1))
     s = out(core, 0.0)[Ai2VcuStatus]
     assert (s.mission_status, s.direction_request) == (MissionStatusCode.NOT_SELECTED,
                                                        Direction.NEUTRAL)
+    master(core, 0.0, MissionStatusCode.SELECTED)  # no AMI mission on the VCU: not selected
+    assert out(core, 0.005)[Ai2VcuStatus].mission_status == MissionStatusCode.NOT_SELECTED
+    master(core, 0.005, MissionStatusCode.NOT_SELECTED)  # not every node ready yet
     feed(core, 0.01, Vcu2AiStatus(as_state=1, ami_state=Ami.SKIDPAD))
-    assert out(core, 0.01)[Ai2VcuStatus].mission_status == MissionStatusCode.SELECTED
+    assert out(core, 0.01)[Ai2VcuStatus].mission_status == MissionStatusCode.NOT_SELECTED
+    master(core, 0.01, MissionStatusCode.SELECTED)
+    assert out(core, 0.015)[Ai2VcuStatus].mission_status == MissionStatusCode.SELECTED
     feed(core, 0.02, Vcu2AiStatus(as_state=2, ami_state=Ami.SKIDPAD))
     s = out(core, 0.02)[Ai2VcuStatus]
     assert (s.mission_status, s.direction_request) == (MissionStatusCode.SELECTED,
                                                        Direction.NEUTRAL)
+    master(core, 0.025, MissionStatusCode.NOT_SELECTED)  # a node dropped out in READY
+    assert out(core, 0.025)[Ai2VcuStatus].mission_status == MissionStatusCode.NOT_SELECTED
+    master(core, 0.025, MissionStatusCode.SELECTED)
     feed(core, 0.03, Vcu2AiStatus(as_state=3, ami_state=Ami.SKIDPAD), Vcu2AiSpeeds(50, 50, 52, 52))
-    s = out(core, 0.03)[Ai2VcuStatus]
+    s = out(core, 0.03)[Ai2VcuStatus]  # the master still says SELECTED: DRIVING is RUNNING
     assert (s.mission_status, s.direction_request) == (MissionStatusCode.RUNNING,
                                                        Direction.FORWARD)
-    core.set_mission(MissionStatus(stamp=0.03, mission="skidpad", lap=4, complete=True), 0.03)
-    s = out(core, 0.04)[Ai2VcuStatus]  # complete but rolling: hold RUNNING/FORWARD
+    master(core, 0.03, MissionStatusCode.FINISHED, lap=4, complete=True)
+    s = out(core, 0.04)[Ai2VcuStatus]  # FINISHED asked but rolling: hold RUNNING/FORWARD
     assert (s.mission_status, s.direction_request, s.lap_counter) == (
         MissionStatusCode.RUNNING, Direction.FORWARD, 4)
     feed(core, 0.05, Vcu2AiSpeeds(9, 9, 9, 10))  # 10 rpm is not standstill
     assert out(core, 0.05)[Ai2VcuStatus].mission_status == MissionStatusCode.RUNNING
-    feed(core, 0.06, Vcu2AiSpeeds(9, 9, 9, 9))
+    feed(core, 0.055, Vcu2AiSpeeds(9, 9, 9, 9))
+    master(core, 0.055, MissionStatusCode.RUNNING, lap=4, complete=True)
+    s = out(core, 0.055)[Ai2VcuStatus]  # complete at standstill, but the master says RUNNING
+    assert (s.mission_status, s.direction_request) == (MissionStatusCode.RUNNING,
+                                                       Direction.FORWARD)
+    master(core, 0.06, MissionStatusCode.FINISHED, lap=4, complete=True)
     assert out(core, 0.06)[Ai2VcuStatus].mission_status == MissionStatusCode.FINISHED
     feed(core, 0.07, Vcu2AiStatus(as_state=5, ami_state=Ami.SKIDPAD))
     s = out(core, 0.07)[Ai2VcuStatus]
     assert (s.mission_status, s.direction_request) == (MissionStatusCode.FINISHED,
                                                        Direction.NEUTRAL)
+
+
+def test_no_finished_while_any_wheel_turns() -> None:
+    """The master's FINISHED goes out only once every wheel is below 10 rpm."""
+    for wheel in range(4):
+        core = driving_core()
+        master(core, 0.0, MissionStatusCode.FINISHED, complete=True)
+        speeds = [0, 0, 0, 0]
+        speeds[wheel] = 10
+        feed(core, 0.01, Vcu2AiSpeeds(*speeds))
+        assert out(core, 0.01)[Ai2VcuStatus].mission_status == MissionStatusCode.RUNNING
+        speeds[wheel] = 9
+        feed(core, 0.02, Vcu2AiSpeeds(*speeds))
+        assert out(core, 0.02)[Ai2VcuStatus].mission_status == MissionStatusCode.FINISHED
+        feed(core, 0.03, Vcu2AiSpeeds(*[200 if k == wheel else 0 for k in range(4)]))
+        assert out(core, 0.03)[Ai2VcuStatus].mission_status == MissionStatusCode.RUNNING
+    core = GatewayCore()  # no wheel speeds received at all: not standstill
+    feed(core, 0.0, Vcu2AiStatus(as_state=3, ami_state=Ami.AUTOCROSS))
+    master(core, 0.0, MissionStatusCode.FINISHED, complete=True)
+    assert out(core, 0.0)[Ai2VcuStatus].mission_status == MissionStatusCode.RUNNING
+
+
+def test_complete_alone_never_finishes() -> None:
+    core = driving_core()
+    for k, status in enumerate([MissionStatusCode.NOT_SELECTED, MissionStatusCode.SELECTED,
+                                MissionStatusCode.RUNNING]):
+        master(core, 0.01 * k, status, complete=True)
+        assert out(core, 0.01 * k)[Ai2VcuStatus].mission_status == MissionStatusCode.RUNNING
+    core = GatewayCore()  # in AS_OFF/AS_READY, complete does not stand in for SELECTED either
+    for k, as_state in enumerate((1, 2)):
+        feed(core, 0.01 * k, Vcu2AiStatus(as_state=as_state, ami_state=Ami.AUTOCROSS))
+        master(core, 0.01 * k, MissionStatusCode.NOT_SELECTED, complete=True)
+        assert out(core, 0.01 * k)[Ai2VcuStatus].mission_status == MissionStatusCode.NOT_SELECTED
 
 
 def test_no_neutral_while_rolling_in_emergency() -> None:
@@ -453,6 +504,7 @@ def test_handshake_and_states_across_processes_on_udp_multicast() -> None:
     adapter = CanBusAdapter(core, "udp_multicast", group, port=port)
     adapter.start()
     states: list[AsState] = []
+    t_drive = t_finish_asked = t_finished = None
     try:
         end = time.monotonic() + 30.0
         while time.monotonic() < end and (not states or states[-1] != AsState.FINISHED):
@@ -462,12 +514,27 @@ def test_handshake_and_states_across_processes_on_udp_multicast() -> None:
             s = core.vcu_status(now)
             if core.health()["frames_rx"] and (not states or states[-1] != s.as_state):
                 states.append(s.as_state)
-            if s.as_state == AsState.DRIVING:  # at standstill: the mission may finish
-                core.set_mission(MissionStatus(stamp=now, complete=True), now)
+            # the master: SELECTED (every node ready) until DRIVING; there, at standstill, the
+            # mission is complete at once but FINISHED only after standing still for 0.3 s
+            status, complete = MissionStatusCode.SELECTED, False
+            if s.as_state == AsState.DRIVING:
+                t_drive = now if t_drive is None else t_drive
+                complete = True
+                if now - t_drive < 0.3:
+                    status = MissionStatusCode.RUNNING
+                else:
+                    status = MissionStatusCode.FINISHED
+                    t_finish_asked = now if t_finish_asked is None else t_finish_asked
+            elif s.as_state == AsState.FINISHED:
+                status, complete, t_finished = MissionStatusCode.FINISHED, True, now
+            core.set_mission(MissionStatus(stamp=now, mission="autocross", status=status,
+                                           complete=complete), now)
             time.sleep(0.02)
             assert proc.poll() is None, proc.stderr.read()
         h = core.health()
         assert states == [AsState.OFF, AsState.READY, AsState.DRIVING, AsState.FINISHED], h
+        # complete with RUNNING kept the car in DRIVING: FINISHED came after the master's
+        assert t_finish_asked is not None and t_finished > t_finish_asked >= t_drive + 0.3
         assert h["handshake_toggles"] >= 10 and h["bad_frames"] == 0
         assert core.vcu_status(adapter.clock()).faults == frozenset()
     finally:

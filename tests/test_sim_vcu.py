@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -67,6 +68,9 @@ class Rig:
         self.ai_frames: list[CanFrame] = []
         self.states: list[AsState] = [self.vcu.as_state]
         self.rpm_override: float | None = None
+        # the AS master's MissionStatus, handed to the gateway before each of its ticks (the
+        # master publishes every 10 ms); None: the master sends nothing (the last one stands)
+        self.mission: MissionStatus | None = None
 
     @property
     def t(self) -> float:
@@ -74,6 +78,8 @@ class Rig:
 
     def step(self, *, tick: bool = True, ai_frames: list[CanFrame] | None = None) -> None:
         t = self.t
+        if tick and self.mission is not None:
+            self.gw.set_mission(dataclasses.replace(self.mission, stamp=t), t)
         frames = self.gw.tick(t) if tick else []
         for f in frames + (ai_frames or []):
             self.ai_bus.send(to_can_message(f))
@@ -96,6 +102,17 @@ class Rig:
             self.step(**kw)
         assert pred(), f"condition not met within {max_s} s (state {self.vcu.as_state!r})"
         return self.t
+
+    def master(self, status: MissionStatusCode, complete: bool = False) -> None:
+        """From now on the master says ``status`` (it decides; the gateway adds the bus rules)."""
+        self.mission = MissionStatus(stamp=self.t, mission="acceleration", status=status,
+                                     complete=complete)
+
+    def sent_status(self) -> list[MissionStatusCode]:
+        """MISSION_STATUS of every AI2VCU_Status frame put on the bus so far."""
+        codec = AdsDvCodec("VCU")
+        return [codec.decode(f).mission_status for f in self.ai_frames
+                if f.arbitration_id == 0x510]
 
     def alive(self, cmd: ControlCommand | None = None) -> None:
         self.gw.master_alive(self.t)
@@ -122,6 +139,7 @@ def _arm(r: Rig) -> None:
 
 def _to_driving(r: Rig, cmd: ControlCommand | None = None) -> float:
     """OFF → READY → DRIVING (Go after 5.2 s in READY); returns the DRIVING entry time."""
+    r.master(MissionStatusCode.SELECTED)  # every node ready
     _arm(r)
     t_ready = r.run_until(lambda: r.vcu.as_state == AsState.READY, 0.2)
     while r.t < t_ready + 5.2:
@@ -131,11 +149,13 @@ def _to_driving(r: Rig, cmd: ControlCommand | None = None) -> float:
     r.alive(cmd)
     r.step()
     assert r.vcu.as_state == AsState.DRIVING
+    r.master(MissionStatusCode.RUNNING)  # the master follows the VCU into DRIVING
     return r.t - DT
 
 
 def test_full_cycle_off_ready_driving_finished(rig: Rig) -> None:
     r, rng = rig, np.random.default_rng(7)
+    r.master(MissionStatusCode.SELECTED)  # every node ready
     _arm(r)
     t_ready = r.run_until(lambda: r.vcu.as_state == AsState.READY, 0.2)
     assert t_ready <= 0.03  # READY as soon as the AI's frames and SELECTED arrive
@@ -150,27 +170,34 @@ def test_full_cycle_off_ready_driving_finished(rig: Rig) -> None:
     r.step()
     assert r.vcu.as_state == AsState.DRIVING
     t_drive = r.t - DT
-    mission = MissionStatus(stamp=0.0, mission="acceleration", status=MissionStatusCode.RUNNING)
+    r.master(MissionStatusCode.RUNNING)
     moved_at = None
     for _ in range(int(8.0 / DT)):  # random steering, accelerate to ~8 m/s
         cmd = ControlCommand(stamp=r.t, steer=float(rng.uniform(-1.0, 1.0)), accel=3.0,
                              target_speed=8.0)
         r.alive(cmd)
-        r.gw.set_mission(mission, r.t)
         r.step()
         if moved_at is None and r.car.v > 0:
             moved_at = r.t
     assert moved_at is not None and moved_at - t_drive >= 3.0 - 1e-9
     assert r.car.v > 5.0
-    done = MissionStatus(stamp=0.0, mission="acceleration", status=MissionStatusCode.FINISHED,
-                         complete=True)
-    r.gw.set_mission(done, r.t)  # complete while moving: the gateway holds RUNNING until stopped
+    r.master(MissionStatusCode.RUNNING, complete=True)  # complete while moving: keep RUNNING
 
     def brake() -> bool:
         r.alive(ControlCommand(stamp=r.t, steer=0.0, accel=-6.0, target_speed=0.0))
         return r.vcu.as_state == AsState.FINISHED
 
-    r.run_until(brake, 5.0)
+    r.run_until(lambda: brake() or r.car.rpm() == 0.0, 5.0)
+    n_sent = len(r.sent_status())
+    for _ in range(30):  # stopped, complete, still RUNNING (the master's 0.3 s standstill hold)
+        brake()
+        r.step()
+    assert r.vcu.as_state == AsState.DRIVING and r.car.rpm() == 0.0
+    assert set(r.sent_status()[n_sent:]) == {MissionStatusCode.RUNNING}  # complete alone: no
+    r.master(MissionStatusCode.FINISHED, complete=True)
+    t_finish = r.t
+    r.run_until(brake, 0.05)
+    assert r.t - t_finish <= 2 * DT + 1e-9  # the next AI2VCU_Status, read on the VCU's step
     assert r.car.rpm() < 10.0
     assert r.states == [AsState.OFF, AsState.READY, AsState.DRIVING, AsState.FINISHED]
     assert r.vcu.faults == frozenset()
@@ -180,6 +207,58 @@ def test_full_cycle_off_ready_driving_finished(rig: Rig) -> None:
     # the handshake ran ping-pong the whole time, and the gateway saw it
     assert r.gw.health()["handshake_toggles"] > 0.4 * r.k
     _check_ai_frames(r.ai_frames, angle_max_deg=21.0)
+
+
+@pytest.mark.parametrize("master", [None, MissionStatusCode.NOT_SELECTED,
+                                    MissionStatusCode.RUNNING, MissionStatusCode.FINISHED])
+def test_no_ready_until_the_master_selects(rig: Rig, master) -> None:
+    """AMI set on the VCU but the master not ready (or silent): NOT_SELECTED, and AS_OFF."""
+    r = rig
+    if master is not None:
+        r.master(master, complete=True)
+    _arm(r)
+    for _ in range(100):
+        r.alive()
+        r.step()
+    assert r.vcu.as_state == AsState.OFF and not r.vcu.faults
+    assert set(r.sent_status()) == {MissionStatusCode.NOT_SELECTED}
+    assert r.gw.vcu_status(r.t).ami == Ami.ACCELERATION  # the gateway saw the AMI mission
+    r.master(MissionStatusCode.SELECTED)  # every node ready
+    t_selected = r.t
+    r.run_until(lambda: r.vcu.as_state == AsState.READY, 0.2)
+    assert r.t - t_selected <= 2 * DT + 1e-9
+    assert r.sent_status()[-1] == MissionStatusCode.SELECTED
+
+
+def test_master_finished_waits_for_every_wheel_below_10rpm(rig: Rig) -> None:
+    """The master says FINISHED while a wheel still turns at 10 rpm: the gateway keeps RUNNING
+    (no MISSION_STATUS_FAULT), and sends FINISHED once the VCU reports all wheels below."""
+    r = rig
+    cmd = ControlCommand(stamp=0.0, accel=-1.0, target_speed=0.0)
+    _to_driving(r, cmd)
+    r.rpm_override = 10.0
+    for _ in range(10):
+        r.alive(cmd)
+        r.step()
+    n_sent = len(r.sent_status())
+    r.master(MissionStatusCode.FINISHED, complete=True)
+    for rpm in (100.0, 10.0):  # rolling, then at the 10 rpm limit
+        r.rpm_override = rpm
+        for _ in range(30):
+            r.alive(cmd)
+            r.step()
+        assert r.vcu.as_state == AsState.DRIVING and not r.vcu.faults
+    assert set(r.sent_status()[n_sent:]) == {MissionStatusCode.RUNNING}
+    r.rpm_override = 9.0  # the bus carries whole rpm
+    t_slow = r.t
+
+    def finished() -> bool:
+        r.alive(cmd)
+        return r.vcu.as_state == AsState.FINISHED
+
+    r.run_until(finished, 0.05)
+    assert r.t - t_slow <= 3 * DT + 1e-9  # VCU speeds frame, the gateway's tick, the VCU's step
+    assert not r.vcu.faults and r.sent_status()[-1] == MissionStatusCode.FINISHED
 
 
 def _check_ai_frames(frames: list[CanFrame], angle_max_deg: float) -> None:
@@ -220,6 +299,7 @@ def test_stalled_gateway_trips_comms_lost_within_100ms(rig: Rig) -> None:
     r.run_until(lambda: r.vcu.as_state == AsState.OFF, 15.5, tick=False)
     assert r.t - DT - t_emergency == pytest.approx(15.0, abs=0.011)
     r.vcu.set_asms(True)
+    r.master(MissionStatusCode.SELECTED)  # the master is ready again: it is the VCU that blocks
     for _ in range(30):
         r.step()
     assert r.vcu.as_state == AsState.OFF  # a power cycle is needed
@@ -329,6 +409,7 @@ def test_gateway_estop_and_master_watchdog_stop_the_car(rig: Rig) -> None:
         r.alive(cmd)
         r.step()
     t_last = r.t - DT  # master and controller go silent
+    r.mission = None
     r.run_until(lambda: r.vcu.as_state == AsState.EMERGENCY, 0.2)
     assert r.gw.health()["estop_reason"] == "command timeout"
     assert "AI_ESTOP_REQUEST" in r.vcu.faults
@@ -338,6 +419,7 @@ def test_gateway_estop_and_master_watchdog_stop_the_car(rig: Rig) -> None:
 def test_malformed_frames_are_counted_not_fatal(rig: Rig) -> None:
     r = rig
     noise = can.Bus(interface="virtual", channel=r.channel)
+    r.master(MissionStatusCode.SELECTED)
     _arm(r)
     garbage = [
         can.Message(arbitration_id=0x520, data=b"\x00\x00\x07\x00\x00\x00\x00\x00",

@@ -42,7 +42,7 @@ class MapperParams(Params):
     realign_every: int = Field(10, ge=1, le=10000)  # frames between alignments
     # the aligned layout is handed to awareness and planner (output ``layout``) until the car
     # has moved this far from where mapping started; after that it is frozen for the run
-    layout_freeze_m: float = Field(1.0, ge=0.0, le=100.0)
+    layout_freeze_m: float = Field(1.0, ge=0.0, le=1000.0)
 
 
 class MapperNode(Node):
@@ -70,6 +70,7 @@ class MapperNode(Node):
         self.alignment: Alignment | None = None
         self._layout: tuple[np.ndarray, ...] | None = None
         self._layout_start: tuple[float, float, float] | None = None
+        self._start_pose: tuple[float, float, float] | None = None
         self._frames = 0
         self._layout_frozen = False
         self.failed_alignments = 0
@@ -146,8 +147,12 @@ class MapperNode(Node):
             self.emit("layout", ParamUpdate(stamp=stamp, trace=trace, values=self._layout_values()))
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
-        """``layout = A0 @ map + t0`` putting the first vehicle state on the layout's start pose."""
-        (mx, my, myaw), (lx, ly, lyaw) = self.mapper.reference, self._layout_start
+        """``layout = A0 @ map + t0`` putting the car's start pose (its latest state while it has
+        not moved: the heading estimate settles while the car waits) on the layout's."""
+        st, ref = self._state, self.mapper.reference
+        if self._start_pose is None or np.hypot(st.x - ref[0], st.y - ref[1]) < 0.3:
+            self._start_pose = (st.x, st.y, st.yaw)
+        (mx, my, myaw), (lx, ly, lyaw) = self._start_pose, self._layout_start
         a = lyaw - myaw
         A0 = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
         return A0, np.array([lx, ly]) - A0 @ np.array([mx, my])

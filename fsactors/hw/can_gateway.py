@@ -330,16 +330,20 @@ class GatewayCore:
             self.request_estop("CAN bus down" if self._bus_down else "VCU link lost", now)
 
     def _update_mission_direction(self, state: AsState) -> None:
+        # The master decides (SELECTED only once every node is ready, FINISHED only once the
+        # mission is complete and the car has stood still); the gateway adds the bus-level
+        # rules: no SELECTED without an AMI mission, no FINISHED while a wheel turns.
         m = self._mission
-        finish = m is not None and (m.complete or m.status == MissionStatusCode.FINISHED)
+        asked = m.status if m is not None else MissionStatusCode.NOT_SELECTED
         if state is AsState.DRIVING:
-            done = finish and self._standstill()
+            done = asked == MissionStatusCode.FINISHED and self._standstill()
             self._mission_out = MissionStatusCode.FINISHED if done else MissionStatusCode.RUNNING
         elif state is AsState.FINISHED:
             self._mission_out = MissionStatusCode.FINISHED
         elif state in (AsState.OFF, AsState.READY):
             ami = self._status.ami_state if self._status else 0
-            self._mission_out = (MissionStatusCode.SELECTED if ami != 0
+            self._mission_out = (MissionStatusCode.SELECTED
+                                 if ami != 0 and asked == MissionStatusCode.SELECTED
                                  else MissionStatusCode.NOT_SELECTED)
         # AS_EMERGENCY: keep the last value
         if state is AsState.DRIVING:
