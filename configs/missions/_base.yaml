@@ -1,6 +1,8 @@
-# The shared graph of every mission: the simulated car with modelled perception, the estimation ->
-# planning -> control path co-located in one actor, the master and supervisor, and the CAN
-# gateway on the in-car computer. Missions override parameters (and drop nodes they do not need).
+# The shared graph of every mission: the simulated car with modelled perception, the GNSS driver
+# and the estimation -> planning -> control path co-located in one actor, the master and
+# supervisor in their own (a crash of the driving stack must not take the AS state with it), and
+# the CAN gateway on the in-car computer. Missions override parameters and drop nodes they do
+# not need.
 clock: {mode: lockstep, step_s: 0.01}
 default_resources: {onboard: 1}
 groups:
@@ -61,10 +63,10 @@ nodes:
       lifecycle: master/activation
   supervisor:
     kind: supervisor
-    group: core
+    group: master
   master:
     kind: master
-    group: core
+    group: master
     inputs:
       vcu: {from: can_gateway/vcu, feedback: true}
       wheels: {from: can_gateway/wheels, feedback: true}

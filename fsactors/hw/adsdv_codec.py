@@ -254,6 +254,90 @@ def _layout(cls: type) -> _Layout:
 _LAYOUTS = {cls.NAME: _layout(cls) for cls in AI2VCU_TYPES + VCU2AI_TYPES}
 
 
+class _Packer:
+    """Precomputed bit packing of one message, built from its cantools definition: for each field
+    of the message's dataclass, in field order, (signal, shift, mask, sign bit, conversion, scale,
+    offset, encode range). Only for what it reproduces exactly: every signal little-endian
+    (Intel) and integer-valued, no multiplexing, a declared range whose raw values fit the
+    signal's bits, and the dataclass naming every signal; values outside the range (an error,
+    or a value-table entry) are left to cantools. cantools stays the
+    reference; tests/test_adsdv_fastpath.py compares the two byte for byte."""
+
+    IDENTITY, LINEAR, METHOD = 0, 1, 2
+
+    def __init__(self, m: cantools.db.Message, layout: _Layout):
+        self.name, self.frame_id, self.length = m.name, m.frame_id, m.length
+        self.names = frozenset(sig for _, sig, _ in layout.fields)
+        sigs = []
+        for _, sig_name, _ in layout.fields:
+            sig = m.get_signal_by_name(sig_name)
+            conv = sig.conversion
+            if conv.choices:  # a value table: numbers still convert as its inner conversion; a
+                # value outside [min, max] (allowed if tabled) is left to cantools by pack()
+                conv = getattr(conv, "_conversion", None)
+            if (conv is None or conv.is_float or conv.choices or sig.minimum is None
+                    or sig.maximum is None):
+                raise ValueError(f"{m.name}.{sig_name}: not a plain integer signal")
+            if isinstance(conv, cantools.database.conversion.IdentityConversion):
+                kind = self.IDENTITY
+            elif isinstance(conv, cantools.database.conversion.LinearConversion):
+                kind = self.LINEAR
+            elif isinstance(conv, cantools.database.conversion.LinearIntegerConversion):
+                kind = self.METHOD
+            else:
+                raise ValueError(f"{m.name}.{sig_name}: conversion {conv!r}")
+            # cantools' strict range check (Message._assert_signal_values_valid)
+            lo = sig.minimum - abs(conv.scale) * 1e-6
+            hi = sig.maximum + abs(conv.scale) * 1e-6
+            raw = sorted((conv.numeric_scaled_to_raw(lo), conv.numeric_scaled_to_raw(hi)))
+            n = sig.length
+            rmin, rmax = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if sig.is_signed else (0, (1 << n) - 1)
+            if not rmin <= raw[0] <= raw[1] <= rmax:
+                raise ValueError(f"{m.name}.{sig_name}: range does not fit {n} bits")
+            sigs.append((sig_name, sig.start, (1 << n) - 1, (1 << (n - 1)) if sig.is_signed else 0,
+                         kind, conv.numeric_scaled_to_raw, conv.scale, conv.offset, lo, hi))
+        if (m.is_multiplexed() or m.is_container or {s.name for s in m.signals} != self.names
+                or any(s.byte_order != "little_endian" for s in m.signals)):
+            raise ValueError(f"{m.name}: not a plain little-endian message")
+        self.sigs = tuple(sigs)
+
+    def pack(self, values: typing.Sequence[float]) -> bytes | None:
+        """The frame data for physical ``values`` (field order), as ``Message.encode(strict=True)``
+        makes it; None for a value outside its signal's range (the caller then lets cantools
+        encode it or say why not)."""
+        v = 0
+        for x, (_, start, mask, _, kind, method, scale, offset, lo, hi) in zip(values, self.sigs):
+            if not lo <= x <= hi:
+                return None
+            if kind == 0:
+                raw = round(x)
+            elif kind == 1:
+                raw = round((x - offset) / scale)
+            else:
+                raw = method(x)
+            v |= (raw & mask) << start
+        return v.to_bytes(self.length, "little")
+
+    def unpack(self, data: bytes) -> list[int | float]:
+        """Physical values (field order) of ``data``, as ``Message.decode(data,
+        decode_choices=False, scaling=True)`` gives them."""
+        v = int.from_bytes(data, "little")
+        out = []
+        for _, start, mask, sign, kind, _, scale, offset, _, _ in self.sigs:
+            raw = (v >> start) & mask
+            if raw & sign:
+                raw -= mask + 1
+            out.append(raw if kind == 0 else raw * scale + offset)
+        return out
+
+
+def _packer(m: cantools.db.Message) -> _Packer | None:
+    try:
+        return _Packer(m, _LAYOUTS[m.name])
+    except ValueError:
+        return None
+
+
 def load_dbc(path: str | Path = DBC_PATH, *, unsigned_flags: bool = False) -> cantools.db.Database:
     """Load a DBC (latin-1, as the official files need). ``unsigned_flags`` rewrites the signed
     1-bit flags of the 2025/2026 official files (``1@1-``) as unsigned."""
@@ -293,6 +377,10 @@ class AdsDvCodec:
                 hi = math.inf if sig.maximum is None else sig.maximum + tol
                 checks.append((f, sig_name, tp, lo, hi))
             self._checks[fid] = (layout.cls, tuple(checks))
+        # precomputed packers for the messages they reproduce exactly (all of the project DBC)
+        self._packers = {fid: p for fid, m in self._by_id.items() if (p := _packer(m)) is not None}
+        self._pack_by_name = {p.name: p for p in self._packers.values()}
+        self._sendable = frozenset(fid for fid in self._by_id if self.may_send(fid))
 
     def may_send(self, frame_id: int) -> bool:
         """True if this side may transmit ``frame_id``."""
@@ -311,6 +399,13 @@ class AdsDvCodec:
         for k, v in signals.items():
             if not math.isfinite(v):
                 raise EncodeError(f"{name}.{k} is not finite: {v!r}")
+        p = self._pack_by_name.get(name)
+        if p is not None and signals.keys() == p.names:
+            values = [signals[sig[0]] for sig in p.sigs]
+            if all(type(x) is float or type(x) is int or type(x) is bool for x in values):
+                data = p.pack(values)
+                if data is not None:
+                    return CanFrame(arbitration_id=m.frame_id, data=data, timestamp=stamp)
         try:
             data = m.encode(signals, strict=True)
         except (cantools.database.EncodeError, ValueError, KeyError, OverflowError) as e:
@@ -320,6 +415,16 @@ class AdsDvCodec:
     def encode(self, msg: AdsDvMessage, stamp: float = 0.0) -> CanFrame:
         """Encode a typed message (physical units) into a frame stamped ``stamp`` (run clock)."""
         layout = _LAYOUTS[type(msg).NAME]
+        p = self._pack_by_name.get(layout.cls.NAME)
+        if p is not None and p.frame_id in self._sendable:
+            try:
+                values = [float(getattr(msg, f)) if tp is float else int(getattr(msg, f))
+                          for f, _, tp in layout.fields]
+            except (TypeError, ValueError, OverflowError) as e:
+                raise EncodeError(f"cannot encode {type(msg).NAME}: {e}") from e
+            data = p.pack(values)  # out of range or not finite: cantools raises below
+            if data is not None:
+                return CanFrame(arbitration_id=p.frame_id, data=data, timestamp=stamp)
         try:
             signals = {sig: float(getattr(msg, f)) if tp is float else int(getattr(msg, f))
                        for f, sig, tp in layout.fields}
@@ -336,11 +441,15 @@ class AdsDvCodec:
             raise MalformedFrameError(
                 f"{m.name}: DLC {len(frame.data)} (expected {m.length})"
                 + (", error frame" if frame.is_error_frame else ""))
-        raw = m.decode(bytes(frame.data), decode_choices=False, scaling=True)
         cls, checks = self._checks[m.frame_id]
+        p = self._packers.get(m.frame_id)
+        if p is not None:
+            raw = p.unpack(bytes(frame.data))
+        else:
+            d = m.decode(bytes(frame.data), decode_choices=False, scaling=True)
+            raw = [d[c[1]] for c in checks]
         values: dict[str, Any] = {}
-        for f, sig_name, tp, lo, hi in checks:
-            v = raw[sig_name]
+        for (f, sig_name, tp, lo, hi), v in zip(checks, raw):
             if not lo <= v <= hi:
                 raise MalformedFrameError(f"{m.name}.{sig_name} = {v} outside [{lo}, {hi}]")
             try:

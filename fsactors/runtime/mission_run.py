@@ -12,7 +12,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from fsactors.hw.adsdv_codec import AdsDvCodec, Ai2VcuStatus, CodecError, Vcu2AiStatus
+from fsactors.hw.adsdv_codec import AdsDvCodec, CodecError
+
+AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
 from fsactors.messages import AsState, CanFrames, Message, oldest_stamp
 from fsactors.missions import get_mission
 from fsactors.runtime.config import CONFIG_DIR, ConfigError, Graph, deep_merge, load_merged, mission_path, validate_graph
@@ -96,6 +98,7 @@ class _Monitor:
         self.codec = AdsDvCodec("VCU")
         self.estop_request_t: float | None = None
         self.vcu_emergency_t: float | None = None
+        self.vcu_state: AsState | None = None  # the car's own AS state (authoritative)
         self.as_state = AsState.OFF
         self.as_history: list[tuple[float, str]] = []
         self.latency: dict[str, list[float]] = {k: [] for k in LATENCY_PATHS}
@@ -110,9 +113,17 @@ class _Monitor:
                 self.as_history.append((msg.stamp, AS_NAMES[msg.state]))
             self.as_state = msg.state
         elif topic == "can_gateway/can_tx" and self.estop_request_t is None:
-            self._scan(msg, Ai2VcuStatus, lambda m: m.estop_request, "estop_request_t")
-        elif topic == "sim/can_rx" and self.vcu_emergency_t is None:
-            self._scan(msg, Vcu2AiStatus, lambda m: m.as_state == AsState.EMERGENCY, "vcu_emergency_t")
+            for f in msg.frames:
+                if f.arbitration_id == AI2VCU_STATUS_ID and self._decode(f, "estop_request"):
+                    self.estop_request_t = f.timestamp or msg.stamp
+                    break
+        elif topic == "sim/can_rx":
+            for f in msg.frames:
+                state = self._decode(f, "as_state") if f.arbitration_id == VCU2AI_STATUS_ID else None
+                if state in AS_NAMES:
+                    self.vcu_state = AsState(state)
+                    if self.vcu_state is AsState.EMERGENCY and self.vcu_emergency_t is None:
+                        self.vcu_emergency_t = f.timestamp or msg.stamp
         elif topic == "sim/truth":
             self.trajectory.append((msg.stamp, msg.x, msg.y, msg.v))
         elif topic == "ekf/state":
@@ -126,15 +137,13 @@ class _Monitor:
                     if stamps:
                         self.latency[name].append((msg.stamp - stamps[0]) * 1e3)
 
-    def _scan(self, msg: CanFrames, cls: type, pred: Callable[[Any], bool], attr: str) -> None:
-        for f in msg.frames:
-            try:
-                m = self.codec.decode(f)
-            except CodecError:
-                continue
-            if isinstance(m, cls) and pred(m):
-                setattr(self, attr, f.timestamp or msg.stamp)
-                return
+    def _decode(self, frame: Any, field: str) -> Any:
+        """One field of a decoded frame, or None for a frame the codec rejects (counted by the
+        gateway and the VCU, not here)."""
+        try:
+            return getattr(self.codec.decode(frame), field)
+        except CodecError:
+            return None
 
 
 def _percentiles(values: list[float]) -> dict[str, float] | None:
@@ -179,8 +188,9 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         ref = d.latest.get("sim/referee")
         if ref is not None and ref.dnf:
             return True
-        if monitor.as_state is AsState.FINISHED:
-            return True
+        if monitor.vcu_state is AsState.FINISHED or (monitor.vcu_state is None
+                                                     and monitor.as_state is AsState.FINISHED):
+            return True  # the car's own AS state decides (it lags the master by a frame)
         if monitor.as_state is AsState.EMERGENCY or monitor.vcu_emergency_t is not None:
             if truth is None or truth.v < 0.01:
                 stopped_since.append(d.t)
@@ -212,8 +222,9 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         driver.shutdown()
         cleanup_run(run)
     wall = time.perf_counter() - wall0
-    report = _report(opts, graph, mission, driver, monitor, wall, node_stats, faults)
-    (out / "report.json").write_text(json.dumps(report, indent=2))
+    text = json.dumps(_report(opts, graph, mission, driver, monitor, wall, node_stats, faults), indent=2)
+    (out / "report.json").write_text(text)
+    report = json.loads(text)  # the caller gets exactly what the file says
     if opts.trace:
         (out / "trace.json").write_text(json.dumps(driver.trace))
     return report
@@ -222,7 +233,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
 def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
             node_stats: dict[str, Any], faults: tuple[Fault, ...]) -> dict[str, Any]:
     ref = driver.latest.get("sim/referee")
-    final = mon.as_state
+    final = mon.vcu_state or mon.as_state  # the VCU's word: it outlives a dead master
     sim_t = driver.stats.steps * driver.run.step_s
     laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
             for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
@@ -246,6 +257,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "seed": opts.seed,
         "completed": bool(completed),
         "final_as_state": AS_NAMES[final],
+        "final_master_state": AS_NAMES[mon.as_state],
         "expected_final_as_state": AS_NAMES[expected],
         "laps": laps,
         "cones_hit": ref.cones_hit if ref is not None else 0,
@@ -260,7 +272,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "wall_time_s": round(wall, 3),
         "realtime_factor": round(sim_t / max(driver.stats.wall_s, 1e-9), 2),
         "latency": {k: _percentiles(v) for k, v in mon.latency.items() if v},
-        "as_history": mon.as_history,
+        "as_history": [[round(t, 3), s] for t, s in mon.as_history],
         "events": [e.__dict__ for e in driver.stats.events],
         "faults": [f.__dict__ for f in faults],
         "nodes": node_stats,

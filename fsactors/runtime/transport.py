@@ -24,6 +24,7 @@ Wire frames (multipart): ``[kind, a, b, payload]`` with kind ``D`` data (topic, 
 from __future__ import annotations
 
 import io
+import math
 import os
 import pickle
 import struct
@@ -181,7 +182,8 @@ class Inbox:
 
     def recv(self, timeout_ms: float | None) -> list[bytes] | None:
         """One multipart message, or None after ``timeout_ms`` (None: block)."""
-        if timeout_ms is not None and not self.poller.poll(max(0, int(timeout_ms))):
+        # round up: a sub-millisecond wait must not become poll(0) and spin until the deadline
+        if timeout_ms is not None and not self.poller.poll(max(0, math.ceil(timeout_ms))):
             return None
         return self.sock.recv_multipart(copy=True)
 

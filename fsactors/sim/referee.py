@@ -74,12 +74,41 @@ class Referee:
         self._tan = T.tangents(self._line, track.closed)
         self._hl, self._hr = _half_widths(self._line, self._tan, track.cones_xy)
         self._cones = track.cones_xy
-        self._cone_tree = cKDTree(self._cones) if len(self._cones) else None
         self._hit = np.zeros(len(self._cones), bool)
+        # fast-path tables (see the per-step section): 2-vector scratch for BLAS dots, the gates
+        # this mission checks, the skidpad timing axis, the line points with their tangent and
+        # half-width + tolerance, a cone grid and a lazily filled line-candidate grid
+        self._dot_u, self._dot_w = np.zeros(2), np.zeros(2)
+        self._gate_segs = [
+            (gi, float(p1[0]), float(p1[1]), float((p2 - p1)[0]), float((p2 - p1)[1]),
+             float(fwd[0]), float(fwd[1]))
+            for gi, (p1, p2, fwd) in enumerate(self._gates)
+            if self.mission == "acceleration" or gi == 0
+        ]
+        g1, g2 = track.gates[0]
+        mid, axis = (g1 + g2) / 2, (g1 - g2) / np.linalg.norm(g1 - g2)
+        self._skid_axis = (float(mid[0]), float(mid[1]), float(axis[0]), float(axis[1]))
+        self._line_pt = [
+            (float(p[0]), float(p[1]), float(tn[0]), float(tn[1]),
+             float(hl + OFF_COURSE_TOL_M), float(hr + OFF_COURSE_TOL_M))
+            for p, tn, hl, hr in zip(self._line, self._tan, self._hl, self._hr)
+        ]
+        self._line_cell = 0.5  # m
+        self._line_cells: dict[tuple[int, int], list[tuple[int, float, float]]] = {}
+        self._cone_cell = 1.05 * (math.hypot(0.5 * BODY_LENGTH_M, 0.5 * BODY_WIDTH_M)
+                                  + CONE_RADIUS_M)
+        self._cone_grid: dict[tuple[int, int], list[tuple[int, float, float]]] | None = None
+        if len(self._cones):
+            self._cone_grid = {}
+            for i, (qx, qy) in enumerate(self._cones.tolist()):
+                key = (math.floor(qx / self._cone_cell), math.floor(qy / self._cone_cell))
+                self._cone_grid.setdefault(key, []).append((i, qx, qy))
+        self._cone_key: tuple[int, int] | None = None
+        self._cone_cand: list[tuple[int, float, float]] = []
         # run state
         self.t0: float | None = None
         self.t = 0.0
-        self._prev: np.ndarray | None = None
+        self._prev: tuple[float, float] | None = None
         self._crossings: list[float] = []
         self._lap_sides: list[float] = []  # skidpad: mean lateral offset from the timing line
         self._side_sum, self._side_n = 0.0, 0
@@ -94,24 +123,44 @@ class Referee:
         self._finish_time: float | None = None
 
     # --- per step ---------------------------------------------------------------------------
+    #
+    # The per-update path is plain Python on floats (numpy on 2-vectors costs microseconds per
+    # call, and this runs at the physics rate). It reproduces the numpy formulation bit for bit
+    # (tests/test_referee_fastpath.py runs both side by side): elementwise numpy arithmetic is
+    # IEEE arithmetic on the same operands, so it is written out as is; a 2-vector dot product
+    # goes through BLAS (which may fuse a multiply-add), so every dot whose value is kept or sits
+    # near a decision threshold is still taken with numpy (:meth:`_dot`); the KD-tree queries are
+    # replaced by exact grid prefilters that fall back to the tree on (near) ties.
+
+    def _dot(self, a0: float, a1: float, b0: float, b1: float) -> float:
+        """``float(np.array([a0, a1]) @ np.array([b0, b1]))``, the same BLAS call as before."""
+        u, w = self._dot_u, self._dot_w
+        u[0], u[1], w[0], w[1] = a0, a1, b0, b1
+        return float(u.dot(w))
 
     def update(self, t: float, x: float, y: float, yaw: float, v: float) -> None:
         """Judge the car at run-clock time ``t`` (s): base_link ``x, y`` (m), ``yaw`` (rad), speed
         ``v`` (m/s). NaN or a time going backwards raises ValueError."""
-        vals = (t, x, y, yaw, v)
-        if not all(math.isfinite(a) for a in vals):
-            raise ValueError(f"referee: non-finite input {vals}")
+        isfinite = math.isfinite
+        if not (isfinite(t) and isfinite(x) and isfinite(y) and isfinite(yaw) and isfinite(v)):
+            raise ValueError(f"referee: non-finite input {(t, x, y, yaw, v)}")
         if self.t0 is not None and t < self.t:
             raise ValueError(f"referee: time went backwards ({t} < {self.t})")
-        c = np.array([x + 0.5 * self.wheelbase * math.cos(yaw), y + 0.5 * self.wheelbase * math.sin(yaw)])
+        c = (x + 0.5 * self.wheelbase * math.cos(yaw), y + 0.5 * self.wheelbase * math.sin(yaw))
         if self.t0 is None:
             self.t0, self._prev, self.t = t, c, t
         prev, t_prev = self._prev, self.t
         self.t = t
         self._prev = c
-        if self.dnf_reason or self.finished:
+        if self.dnf_reason or self._finish_time is not None:
             return
-        self.distance_m += float(np.linalg.norm(c - prev))
+        dx, dy = c[0] - prev[0], c[1] - prev[1]
+        if dx != 0.0 or dy != 0.0:  # np.linalg.norm(c - prev): sqrt of the BLAS dot
+            u = self._dot_u
+            u[0], u[1] = dx, dy
+            self.distance_m += math.sqrt(float(u.dot(u)))
+        else:
+            self.distance_m += 0.0
         self._gate_crossings(prev, c, t_prev, t)
         self._cones_hit(c, yaw)
         self._off_course(c, t)
@@ -124,18 +173,29 @@ class Referee:
         if not self.finished and not self.dnf_reason and t - self.t0 > self.timeout_s:
             self.dnf_reason = f"timeout after {self.timeout_s:.0f} s"
 
-    def _gate_crossings(self, a: np.ndarray, b: np.ndarray, ta: float, tb: float) -> None:
-        if np.allclose(a, b):
+    def _gate_crossings(self, a: tuple[float, float], b: tuple[float, float], ta: float,
+                        tb: float) -> None:
+        ax, ay = a
+        bx, by = b
+        # np.allclose(a, b): |a - b| <= atol + rtol |b| per component
+        if abs(ax - bx) <= 1e-08 + 1e-05 * abs(bx) and abs(ay - by) <= 1e-08 + 1e-05 * abs(by):
             return
         if self.mission == "skidpad" and self._crossings:
-            g1, g2 = self.track.gates[0]
-            self._side_sum += float((b - (g1 + g2) / 2) @ ((g1 - g2) / np.linalg.norm(g1 - g2)))
+            mx, my, ux, uy = self._skid_axis
+            self._side_sum += self._dot(bx - mx, by - my, ux, uy)
             self._side_n += 1
-        for gi, (p1, p2, fwd) in enumerate(self._gates):
-            if self.mission != "acceleration" and gi > 0:
+        rx, ry = bx - ax, by - ay
+        for gi, p1x, p1y, sx, sy, fx, fy in self._gate_segs:
+            # T.segments_intersect(a, b, p1, p2), written out on floats
+            den = rx * sy - ry * sx
+            if abs(den) < 1e-12:
                 continue
-            u = T.segments_intersect(a, b, p1, p2)
-            if u is None or float((b - a) @ fwd) <= 0:
+            wx, wy = p1x - ax, p1y - ay
+            u = (wx * sy - wy * sx) / den
+            if not 0.0 <= u <= 1.0:
+                continue
+            tt = (wx * ry - wy * rx) / den
+            if not 0.0 <= tt <= 1.0 or self._dot(rx, ry, fx, fy) <= 0:
                 continue
             tc = ta + u * (tb - ta)
             if self.mission == "acceleration":
@@ -163,29 +223,94 @@ class Referee:
             self._side_sum, self._side_n = 0.0, 0
         self.laps.append(lap)
 
-    def _cones_hit(self, c: np.ndarray, yaw: float) -> None:
-        if self._cone_tree is None:
+    def _cones_hit(self, c: tuple[float, float], yaw: float) -> None:
+        """Cones within CONE_RADIUS_M of the body rectangle. Candidates come from a grid whose
+        cells are wider than the reach of the body (half-diagonal + cone radius), so the 3x3
+        cells around the body centre hold every cone the exact test below can accept."""
+        if self._cone_grid is None:
+            return
+        cx, cy = c
+        key = (math.floor(cx / self._cone_cell), math.floor(cy / self._cone_cell))
+        if key != self._cone_key:
+            g = self._cone_grid
+            ix, iy = key
+            self._cone_key = key
+            self._cone_cand = [e for kx in (ix - 1, ix, ix + 1) for ky in (iy - 1, iy, iy + 1)
+                               for e in g.get((kx, ky), ())]
+        if not self._cone_cand:
             return
         a, b = 0.5 * BODY_LENGTH_M, 0.5 * BODY_WIDTH_M
-        near = self._cone_tree.query_ball_point(c, math.hypot(a, b) + CONE_RADIUS_M)
-        if not near:
-            return
-        idx = np.asarray(near)
-        rel = self._cones[idx] - c
+        r2 = CONE_RADIUS_M**2
         cs, sn = math.cos(yaw), math.sin(yaw)
-        lx = np.abs(rel[:, 0] * cs + rel[:, 1] * sn)
-        ly = np.abs(-rel[:, 0] * sn + rel[:, 1] * cs)
-        dx, dy = np.maximum(lx - a, 0.0), np.maximum(ly - b, 0.0)
-        self._hit[idx[dx * dx + dy * dy <= CONE_RADIUS_M**2]] = True
+        hit = self._hit
+        for i, qx, qy in self._cone_cand:
+            rx, ry = qx - cx, qy - cy
+            dx = abs(rx * cs + ry * sn) - a
+            dy = abs(-rx * sn + ry * cs) - b
+            dx = dx if dx > 0.0 else 0.0
+            dy = dy if dy > 0.0 else 0.0
+            if dx * dx + dy * dy <= r2:
+                hit[i] = True
 
-    def _off_course(self, c: np.ndarray, t: float) -> None:
-        d, i = self._line_tree.query(c)
-        rel = c - self._line[i]
-        lat = float(rel @ T.rot90(self._tan[i]))
-        along = float(rel @ self._tan[i])
-        beyond_end = not self.track.closed and i == len(self._line) - 1 and along > OFF_COURSE_TOL_M
-        limit = self._hl[i] if lat > 0 else self._hr[i]
-        off = beyond_end or abs(lat) > limit + OFF_COURSE_TOL_M
+    def _line_candidates(self, key: tuple[int, int]) -> list[tuple[int, float, float]]:
+        """Driving-line points that can be nearest to a point of grid cell ``key``: those whose
+        distance to the cell is at most the smallest farthest-distance of any point to it."""
+        g, eps = self._line_cell, 1e-6
+        x0, y0 = key[0] * g - eps, key[1] * g - eps
+        x1, y1 = x0 + g + 2 * eps, y0 + g + 2 * eps
+        px, py = self._line[:, 0], self._line[:, 1]
+        far = np.hypot(np.maximum(np.abs(px - x0), np.abs(px - x1)),
+                       np.maximum(np.abs(py - y0), np.abs(py - y1)))
+        near = np.hypot(np.maximum(np.maximum(x0 - px, px - x1), 0.0),
+                        np.maximum(np.maximum(y0 - py, py - y1), 0.0))
+        bound = float(far.min()) * (1 + 1e-9) + 1e-9
+        idx = np.flatnonzero(near <= bound)
+        cand = [(int(i), float(px[i]), float(py[i])) for i in idx]
+        if len(self._line_cells) > 100_000:
+            self._line_cells.clear()
+        self._line_cells[key] = cand
+        return cand
+
+    def _nearest_line(self, cx: float, cy: float) -> tuple[float, int]:
+        """``self._line_tree.query((cx, cy))``: distance to and index of the nearest line point.
+        Exact (near-)ties and the DNF distance are left to the tree, so the answer is its."""
+        g = self._line_cell
+        key = (math.floor(cx / g), math.floor(cy / g))
+        cand = self._line_cells.get(key)
+        if cand is None:
+            cand = self._line_candidates(key)
+        best = second = math.inf
+        bi = -1
+        for i, px, py in cand:
+            dx, dy = cx - px, cy - py
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best, second, bi = d2, best, i
+            elif d2 < second:
+                second = d2
+        d = math.sqrt(best)
+        if second <= best * (1 + 1e-9) + 1e-300 or abs(d - DNF_AWAY_M) < 1e-6:
+            d, i = self._line_tree.query((cx, cy))
+            return float(d), int(i)
+        return d, bi
+
+    def _off_course(self, c: tuple[float, float], t: float) -> None:
+        cx, cy = c
+        d, i = self._nearest_line(cx, cy)
+        lx, ly, t0, t1, hl, hr = self._line_pt[i]
+        rx, ry = cx - lx, cy - ly
+        # lat = rel @ rot90(tan[i]); the BLAS dot only where rounding could flip a decision
+        lat = rx * -t1 + ry * t0
+        eps = 1e-9 * (1.0 + abs(rx) + abs(ry))
+        if abs(lat) <= eps or abs(abs(lat) - hl) <= eps or abs(abs(lat) - hr) <= eps:
+            lat = self._dot(rx, ry, -t1, t0)
+        beyond_end = False
+        if not self.track.closed and i == len(self._line) - 1:
+            along = rx * t0 + ry * t1
+            if abs(along - OFF_COURSE_TOL_M) <= eps:
+                along = self._dot(rx, ry, t0, t1)
+            beyond_end = along > OFF_COURSE_TOL_M
+        off = beyond_end or abs(lat) > (hl if lat > 0 else hr)
         if off and not self._off:
             self.off_course += 1
             self._off_since = t

@@ -1,0 +1,93 @@
+"""Tracker node: IOU tracking of detections, plus per-box depth from the matching frame.
+
+The frame (same stamp as the detections) brings ``depth_m`` (SGBM from the camera node, or the
+camera SDK's); without it, a rectified pair is matched here with SGBM when ``sgbm_fallback``.
+Depth per box: median of the valid depths in the lower part of the box (metres, NaN if unknown).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.hw.stereo import StereoDepth, boxes_depth, load_camera_config
+from fsactors.messages import Detections, StereoFrame, TrackedDetections, merge_traces
+from fsactors.perception.iou_tracker import IouTracker
+
+
+class TrackerParams(Params):
+    iou_min: float = Field(0.3, gt=0.0, le=1.0)  # σ_IOU
+    score_min: float = Field(0.3, ge=0.0, le=1.0)  # σ_l
+    score_confirm: float = Field(0.5, ge=0.0, le=1.0)  # σ_h
+    min_hits: int = Field(2, ge=1, le=100)
+    max_missed: int = Field(10, ge=0, le=100)  # frames a track coasts (cones are static)
+    predict: bool = True  # constant-velocity box prediction before matching
+    velocity_smoothing: float = Field(0.5, ge=0.0, lt=1.0)
+    pad_px: float = Field(4.0, ge=0.0, le=100.0)  # box margin for the IoU (px)
+    confirmed_only: bool = False  # emit only confirmed tracks
+    lower_fraction: float = Field(0.5, gt=0.0, le=1.0)  # part of the box sampled for depth
+    width_fraction: float = Field(0.6, gt=0.0, le=1.0)
+    sgbm_fallback: bool = True
+    camera: str = "zed2i"  # camera config (SGBM fallback)
+    frame_buffer: int = Field(4, ge=1, le=64)
+
+
+class TrackerNode(Node):
+    kind = "tracker"
+    Params = TrackerParams
+    inputs = {"detections": Input(Detections),
+              "frame": Input(StereoFrame, required=False, doc="depth for the boxes")}
+    outputs = {"tracked": TrackedDetections}
+
+    def on_configure(self) -> None:
+        p = self.params
+        self.tracker = IouTracker(p.iou_min, p.score_min, p.score_confirm, p.min_hits,
+                                  p.max_missed, p.predict, p.velocity_smoothing, p.pad_px)
+        self.frames: deque[StereoFrame] = deque(maxlen=p.frame_buffer)
+        self._sgbm: StereoDepth | None = None
+        self.counts = {"frames": 0, "no_frame": 0, "rejected": 0, "tracks_started": 0}
+
+    def on_input(self, port: str, msg, now: float) -> None:
+        if port == "frame":
+            self.frames.append(msg)
+            return
+        boxes = np.asarray(msg.boxes, float).reshape(-1, 4)
+        if not (len(boxes) == len(msg.scores) == len(msg.classes)):
+            self.counts["rejected"] += 1
+            return
+        first_new = self.tracker.next_id
+        out = self.tracker.update(boxes, msg.scores, msg.classes)
+        self.counts["tracks_started"] += self.tracker.next_id - first_new
+        keep = out.ids >= 0
+        if self.params.confirmed_only:
+            keep &= out.confirmed
+        frame = next((f for f in reversed(self.frames) if f.stamp == msg.stamp), None)
+        depth = self._depth(frame, msg, boxes[keep])
+        self.counts["frames"] += 1
+        self.emit("tracked", TrackedDetections(
+            stamp=msg.stamp, trace=merge_traces(msg, frame), boxes=boxes[keep],
+            classes=out.classes[keep], scores=np.asarray(msg.scores, float)[keep],
+            image_size=msg.image_size, track_ids=out.ids[keep], depth_m=depth))
+
+    def _depth(self, frame: StereoFrame | None, det: Detections, boxes: np.ndarray):
+        if frame is None:
+            self.counts["no_frame"] += 1
+            return np.full(len(boxes), np.nan)
+        depth = frame.depth_m
+        if depth is None and frame.right is not None and self.params.sgbm_fallback:
+            if self._sgbm is None:
+                cfg = load_camera_config(self.params.camera)
+                h, w = frame.left.shape[:2]
+                self._sgbm = StereoDepth(cfg.calibration.scaled(w, h), cfg.sgbm)
+            depth = self._sgbm.depth(frame.left, frame.right)
+        if depth is None:
+            return np.full(len(boxes), np.nan)
+        return boxes_depth(depth, boxes, lower_fraction=self.params.lower_fraction,
+                           width_fraction=self.params.width_fraction)
+
+    def health(self) -> dict[str, Any]:
+        return {**self.counts, "active_tracks": len(self.tracker.tracks)}

@@ -1,0 +1,88 @@
+"""Missions end to end on the session's Ray cluster, in lockstep simulation: the report a team
+reads, the AS states, and the EBS on faults (issues 2, 3, 10)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
+
+pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
+
+MOVING_AT_S = 10.5  # the car leaves the line at ~9.2 s (Go 6 s after Ready, then 3 s R2D hold)
+
+
+def run(tmp_path, **kw):
+    return run_mission(RunOptions(out=tmp_path, **kw))
+
+
+def test_skidpad_completes(tmp_path):
+    r = run(tmp_path, mission="skidpad")
+    assert json.loads((tmp_path / "report.json").read_text()) == r
+    assert r["completed"] is True
+    assert r["final_as_state"] == "finished"
+    assert [lap["timed"] for lap in r["laps"]] == [False, True, False, True]
+    assert all(5.0 < lap["time_s"] < 8.0 for lap in r["laps"])
+    assert r["cones_hit"] == 0 and r["off_course"] == 0
+    assert r["ebs_triggered"] is False and r["ebs_reaction_ms"] is None
+    assert r["realtime_factor"] > 0 and r["sim_time_s"] > 30
+    assert r["latency"]["imu->command"]["p50_ms"] < 20
+    for key in ("mission", "track", "seed", "wall_time_s", "events", "placement"):
+        assert key in r
+
+
+def test_ebs_test_ends_in_emergency_with_stop_distance(tmp_path):
+    r = run(tmp_path, mission="ebs_test")
+    assert r["completed"] is True
+    assert r["final_as_state"] == "emergency"
+    assert r["ebs_triggered"] is True
+    # RES E-stop at 10 m/s: v²/(2·a_ebs) = 100 / 18 ≈ 5.6 m (plus the VCU's reaction)
+    assert 4.5 < r["stop_distance_m"] < 8.0
+
+
+@pytest.mark.parametrize("node", ["ekf", "mapper", "planner", "controller", "master"])
+def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
+    r = run(tmp_path, mission="skidpad", faults=(f"{node}:crash@{MOVING_AT_S}",))
+    assert r["final_as_state"] == "emergency"
+    assert r["completed"] is False
+    assert r["ebs_triggered"] is True
+    assert r["ebs_reaction_ms"] is not None and r["ebs_reaction_ms"] <= 50.0
+    assert any(e["what"] == "died" for e in r["events"])
+    assert not any(e["what"] == "restarted" for e in r["events"])
+
+
+@pytest.mark.parametrize("kind", ["hang", "nan"])
+def test_hang_and_nan_in_driving_trigger_ebs(tmp_path, kind):
+    r = run(tmp_path, mission="skidpad", faults=(f"controller:{kind}@{MOVING_AT_S}",))
+    assert r["final_as_state"] == "emergency"
+    assert r["ebs_triggered"] is True
+    assert r["ebs_reaction_ms"] is not None and r["ebs_reaction_ms"] <= 50.0
+
+
+def test_gateway_crash_trips_the_vcu_comms_loss(tmp_path):
+    r = run(tmp_path, mission="skidpad", faults=(f"can_gateway:crash@{MOVING_AT_S}",))
+    assert r["final_as_state"] == "emergency"
+    assert r["ebs_triggered"] is True
+    assert r["estop_request_t_s"] is None  # nobody asked: the VCU's own 100 ms timeout braked
+    assert 90.0 <= r["ebs_reaction_ms"] <= 130.0
+
+
+def test_crash_in_ready_restarts_and_the_mission_completes(tmp_path):
+    r = run(tmp_path, mission="skidpad", faults=("ekf:crash@3.0",))
+    assert [e["what"] for e in r["events"]] == ["died", "restarted"]
+    assert r["final_as_state"] == "finished"
+    assert r["completed"] is True
+    assert len(r["laps"]) == 4 and r["cones_hit"] == 0
+
+
+def test_bad_options_give_one_clear_error(tmp_path):
+    with pytest.raises(RunError, match="unknown mission 'nosuch'"):
+        run(tmp_path, mission="nosuch")
+    with pytest.raises(RunError, match="track file not found"):
+        run(tmp_path, mission="skidpad", track=str(tmp_path / "missing.csv"))
+    with pytest.raises(RunError, match="NODE:KIND@SECONDS"):
+        run(tmp_path, mission="skidpad", faults=("ekf-crash",))
+    with pytest.raises(RunError, match="names no node"):
+        run(tmp_path, mission="skidpad", faults=("camera:crash@1",))
