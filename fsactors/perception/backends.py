@@ -30,12 +30,14 @@ def _check_image(image: np.ndarray) -> np.ndarray:
 
 
 def ort_session(path: str | Path, threads: int = 2):
-    """An onnxruntime CPU session with ``threads`` intra-op threads (one inter-op)."""
+    """An onnxruntime CPU session with ``threads`` intra-op threads (one inter-op). Threads do
+    not spin while idle: on shared cores spinning workers triple the latency."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 

@@ -69,7 +69,8 @@ class GeneticSearch:
         return out
 
     def mutate(self, hp: dict) -> dict:
-        """A child of ``hp``: each gene × (1 + variation·N(0,1)) with probability mutation_prob."""
+        """A child of ``hp``: each gene × (1 + variation·N(0,1)), with probability
+        ``mutation_prob``."""
         keys = list(self.space)
         for _ in range(100):
             hit = self.rng.random(len(keys)) < self.mutation_prob

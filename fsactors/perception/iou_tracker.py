@@ -3,14 +3,15 @@
 Each frame: detections below ``score_min`` (σ_l) are ignored; every active track is continued by
 the unmatched detection of highest IoU with its last box if that IoU ≥ ``iou_min`` (σ_IOU),
 assigning pairs greedily from the highest IoU down; unmatched detections start new tracks;
-unmatched tracks end. Extensions: a track may survive
-``max_missed`` frames without a match, so that one missed detection does not change a cone's
-identity; with ``predict``, a track is matched against its last box moved by its last per-frame
-box change (constant velocity in the image, a running average), because from a moving car near
-cones shift by half their width per frame at 30 fps; and IoUs are computed on boxes grown by
-``pad_px`` on each side, so the one-pixel jitter of a far cone's 5-px box does not end its
-track (``predict=False, pad_px=0, max_missed=0``: the original tracker). A track's class is the
-majority vote of its detections' classes; it is ``confirmed`` once it has ``min_hits`` detections and reached ``score_confirm`` (σ_h) once.
+unmatched tracks end. Extensions: a track may survive ``max_missed`` frames without a match
+(cones are static: a far cone the detector misses for a few frames keeps its identity); with
+``predict``, a track is matched against its last box moved by its per-frame box change (constant
+velocity in the image, a running average), because from a moving car near cones shift by half
+their width per frame at 30 fps; and IoUs are computed on boxes grown by ``pad_px`` on each side,
+so the one-pixel jitter of a far cone's 5-px box does not end its track (``predict=False,
+pad_px=0, max_missed=0``: the original tracker). A track's class is the majority vote of its
+detections' classes; it is ``confirmed`` once it has ``min_hits`` detections and reached
+``score_confirm`` (σ_h) once.
 """
 
 from __future__ import annotations
