@@ -420,6 +420,7 @@ class SensorSuite:
                 s.push(ts, tr)
             out.extend(s.release(t))
         self._t_prev, self._truth_prev = t, truth
-        order = {s.name: i for i, s in enumerate(self.sensors)}
-        out.sort(key=lambda m: (m.stamp, order[m.trace[0][0]]))
+        if len(out) > 1:  # most calls release one message (the IMU's) or none
+            order = {s.name: i for i, s in enumerate(self.sensors)}
+            out.sort(key=lambda m: (m.stamp, order[m.trace[0][0]]))
         return out
