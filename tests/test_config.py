@@ -79,7 +79,7 @@ def test_type_mismatch(tmp_path):
     nodes:
       gw: {kind: source}
       k: {kind: sink, inputs: {in: gw/out}}
-      sup: {kind: supervisor, inputs: {as_status: k/seen}}
+      m: {kind: master, inputs: {vcu: k/seen, health: k/seen}}
     """
     found = problems(tmp_path, text_bad)
     assert any("type mismatch" in p and "ControlCommand" in p for p in found), found

@@ -122,27 +122,38 @@ def test_terminal_table_lists_everything():
                     reason="needs chromium and chromedriver (apt-get install chromium chromium-driver)")
 def test_page_in_headless_chromium_turns_a_failed_node_red(served, tmp_path):
     pytest.importorskip("selenium", reason="needs selenium (pip install selenium)")
+    from selenium.common.exceptions import StaleElementReferenceException
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
+
+    def read(b, by, sel, what="class"):
+        """An attribute (or the text) of an element; the page re-renders every refresh, so an
+        element found a moment ago may be gone: look it up again."""
+        for _ in range(50):
+            try:
+                e = b.find_element(by, sel)
+                return e.text if what == "text" else e.get_attribute(what)
+            except StaleElementReferenceException:
+                time.sleep(0.02)
+        raise AssertionError(f"{sel} kept going stale")
 
     provider, dash = served
     browser = _chromium(tmp_path)
     try:
         browser.get(dash.url)
-        wait = WebDriverWait(browser, 15, poll_frequency=0.1)
+        wait = WebDriverWait(browser, 15, poll_frequency=0.1,
+                             ignored_exceptions=(StaleElementReferenceException,))
         wait.until(lambda b: len(b.find_elements(By.CSS_SELECTOR, "[data-actor]")) == 2)
-        actors = {e.get_attribute("data-actor"): e.get_attribute("class")
-                  for e in browser.find_elements(By.CSS_SELECTOR, "[data-actor]")}
+        actors = {a: read(browser, By.CSS_SELECTOR, f'[data-actor="{a}"]')
+                  for a in ("perception", "gateway")}
         assert set(actors) == {"perception", "gateway"}
         assert all("status-ok" in c for c in actors.values())
-        ekf = browser.find_element(By.CSS_SELECTOR, '[data-node="ekf"]')
-        assert "status-ok" in ekf.get_attribute("class")
-        assert "status-warn" in browser.find_element(
-            By.CSS_SELECTOR, '[data-node="planner"]').get_attribute("class")
-        assert browser.find_element(By.ID, "as-state").text == "AS DRIVING"
-        assert "2 of 10 laps" in browser.find_element(By.ID, "progress-text").text
-        assert "restarted #1" in browser.find_element(By.ID, "faults").text
-        assert "61.5" in browser.find_element(By.ID, "latency").text
+        assert "status-ok" in read(browser, By.CSS_SELECTOR, '[data-node="ekf"]')
+        assert "status-warn" in read(browser, By.CSS_SELECTOR, '[data-node="planner"]')
+        assert read(browser, By.ID, "as-state", "text") == "AS DRIVING"
+        assert "2 of 10 laps" in read(browser, By.ID, "progress-text", "text")
+        assert "restarted #1" in read(browser, By.ID, "faults", "text")
+        assert "61.5" in read(browser, By.ID, "latency", "text")
 
         with provider.lock:  # the EKF fails, its actor dies
             provider.snap["nodes"][0].update(status="fail", errors=3, last_error="NaN in covariance")
@@ -152,12 +163,10 @@ def test_page_in_headless_chromium_turns_a_failed_node_red(served, tmp_path):
         wait.until(lambda b: "status-fail" in b.find_element(
             By.CSS_SELECTOR, '[data-node="ekf"]').get_attribute("class"))
         assert time.monotonic() - t0 < 5.0
-        ekf = browser.find_element(By.CSS_SELECTOR, '[data-node="ekf"]')
-        assert "NaN in covariance" in ekf.text
+        assert "NaN in covariance" in read(browser, By.CSS_SELECTOR, '[data-node="ekf"]', "text")
         wait.until(lambda b: "status-fail" in b.find_element(
             By.CSS_SELECTOR, '[data-actor="perception"]').get_attribute("class"))
-        assert "status-ok" in browser.find_element(
-            By.CSS_SELECTOR, '[data-node="can_gateway"]').get_attribute("class")
+        assert "status-ok" in read(browser, By.CSS_SELECTOR, '[data-node="can_gateway"]')
         wait.until(lambda b: b.find_element(By.ID, "as-state").text == "AS EMERGENCY")
 
         provider.fail = True  # provider error: the page says the data is not live

@@ -25,7 +25,9 @@ nodes:
   ekf:
     kind: ekf
     group: core
-    params: {accel_source: imu}  # measured, not commanded: the VCU holds torque for 3 s
+    # accel measured, not commanded (the VCU holds torque for 3 s); fuse sensors in stamp order
+    # 80 ms late (GNSS dead time 50 ms + a step), state predicted to now
+    params: {accel_source: imu, lag_s: 0.08}
     inputs:
       imu: {from: sim/imu, policy: queue, depth: 64}
       gnss: {from: gnss/fix, policy: queue, depth: 8, deadline_s: 1.0}

@@ -31,7 +31,7 @@ class EkfParams(Params):
     # Sensors arrive with different dead times (IMU ~3 ms, wheels over CAN ~20 ms, GNSS ~50 ms):
     # measurements wait this long and are then fused in stamp order; the published state is
     # the filter predicted to the current time.
-    lag_s: float = Field(0.08, ge=0.0, le=1.0)
+    lag_s: float = Field(0.0, ge=0.0, le=1.0)  # 0: fuse on arrival
 
 
 class EkfNode(Node):

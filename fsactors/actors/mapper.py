@@ -36,8 +36,9 @@ class MapperParams(Params):
     min_obs: int = Field(2, ge=1, le=100)
     # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
     layout_path: str | None = None
-    # prior: the layout's start pose against the first vehicle state, refined by ICP (default:
-    # settles the skidpad's mirror symmetry); kabsch / paper: from the orange cones alone
+    # prior: the layout's start pose against the car's start pose, refined by ICP (default:
+    # settles the skidpad's mirror symmetry; needs a layout file with a start pose, else kabsch);
+    # kabsch / paper: from the orange cones alone
     align_method: Literal["prior", "kabsch", "paper"] = "prior"
     realign_every: int = Field(10, ge=1, le=10000)  # frames between alignments
     # the aligned layout is handed to awareness and planner (output ``layout``) until the car
@@ -126,17 +127,17 @@ class MapperNode(Node):
             loop_closed=self._loop_closed))
 
     def _align(self, snap, trace, stamp: float) -> None:
-        if self.alignment is not None and (self._layout_frozen
-                                           or self._frames % self.params.realign_every):
-            return  # an alignment costs tens of ms: it is fixed once the car is moving
+        if self.alignment is not None and self._frames % self.params.realign_every:
+            return
         xy, color, _, _ = self._layout
         try:
             if self.params.align_method == "prior" and self._layout_start is not None:
                 A0, t0 = self._prior()
                 self.alignment = align_from_prior(snap.xy, snap.color, xy, color, A0, t0)
             else:
-                self.alignment = align_layout(snap.xy, snap.color, xy, color,
-                                              method=self.params.align_method, seed=self.ctx.seed)
+                method = "kabsch" if self.params.align_method == "prior" else self.params.align_method
+                self.alignment = align_layout(snap.xy, snap.color, xy, color, method=method,
+                                              seed=self.ctx.seed)
         except ValueError:
             self.failed_alignments += 1
             return

@@ -146,6 +146,23 @@ class _Monitor:
             return None
 
 
+def _plot(graph: Graph, opts: RunOptions, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
+    """``track.png``: the track, the last planned path and the driven trajectory by speed."""
+    sim = graph.spec.nodes.get("sim")
+    if sim is None or not mon.trajectory:
+        return
+    from fsactors.sim.plot import plot_run
+    from fsactors.sim.scenario import resolve_track
+
+    track = resolve_track(graph.params["sim"].track, graph.params["sim"].mission, opts.seed)
+    traj = np.asarray(mon.trajectory)
+    path = mon.last_path.xy if mon.last_path is not None else None
+    laps = ", ".join(f"{lap['time_s']:.2f}" for lap in report["laps"])
+    plot_run(track, path, traj[:, 1:3], traj[:, 3], out / "track.png",
+             title=f"{report['mission']}: {report['final_as_state']}, laps [{laps}] s, "
+                   f"cones hit {report['cones_hit']}")
+
+
 def _percentiles(values: list[float]) -> dict[str, float] | None:
     if not values:
         return None
@@ -225,6 +242,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     text = json.dumps(_report(opts, graph, mission, driver, monitor, wall, node_stats, faults), indent=2)
     (out / "report.json").write_text(text)
     report = json.loads(text)  # the caller gets exactly what the file says
+    _plot(graph, opts, monitor, out, report)
     if opts.trace:
         (out / "trace.json").write_text(json.dumps(driver.trace))
     return report
