@@ -21,7 +21,7 @@ import dataclasses
 import enum
 import hashlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -127,6 +127,8 @@ class StereoFrame(Message):
     right: np.ndarray | None = None
     depth_m: np.ndarray | None = None
     frame_id: str = "camera_left"
+
+    NAN_FIELDS: ClassVar[frozenset[str]] = frozenset({"depth_m"})  # NaN: no depth there
 
 
 @dataclass(frozen=True)
@@ -250,6 +252,8 @@ class TrackedDetections(Detections):
 
     track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     depth_m: np.ndarray | None = None
+
+    NAN_FIELDS: ClassVar[frozenset[str]] = frozenset({"depth_m"})  # NaN: depth unknown
 
 
 @dataclass(frozen=True)
@@ -477,8 +481,12 @@ def digest(msg: Any) -> str:
 
 
 def has_nan(msg: Any) -> bool:
-    """True if any float field or float array of ``msg`` holds NaN (uint8 images never do)."""
+    """True if any float field or float array of ``msg`` holds NaN, except the fields its class
+    lists in ``NAN_FIELDS`` (where NaN means "no value", e.g. invalid depth pixels)."""
+    allowed = getattr(type(msg), "NAN_FIELDS", frozenset())
     for f in dataclasses.fields(msg):
+        if f.name in allowed:
+            continue
         v = getattr(msg, f.name)
         if isinstance(v, float) and v != v:
             return True

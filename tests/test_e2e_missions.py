@@ -53,6 +53,16 @@ def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
     assert not any(e["what"] == "restarted" for e in r["events"])
 
 
+@pytest.mark.parametrize("node", ["camera", "detector"])
+def test_vision_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
+    r = run(tmp_path, mission="skidpad", perception="vision",
+            faults=(f"{node}:crash@{MOVING_AT_S}",))
+    assert r["final_as_state"] == "emergency"
+    assert r["ebs_triggered"] is True
+    assert r["ebs_reaction_ms"] is not None and r["ebs_reaction_ms"] <= 50.0
+    assert "perception" in r["placement"]
+
+
 @pytest.mark.parametrize("kind", ["hang", "nan"])
 def test_hang_and_nan_in_driving_trigger_ebs(tmp_path, kind):
     r = run(tmp_path, mission="skidpad", faults=(f"controller:{kind}@{MOVING_AT_S}",))

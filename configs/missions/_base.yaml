@@ -54,15 +54,17 @@ nodes:
       state: ekf/state
       boundaries: mapper/boundaries
       awareness: awareness/awareness
-      lifecycle: master/activation
-      params: master/planner_params
+      # master -> driving stack edges cross a step (10 ms): the estimation -> control path then
+      # runs through in one actor without waiting for the master in the middle of a step
+      lifecycle: {from: master/activation, feedback: true}
+      params: {from: master/planner_params, feedback: true}
   controller:
     kind: controller
     group: core
     inputs:
       state: ekf/state
       path: {from: planner/path, deadline_s: 1.0}
-      lifecycle: master/activation
+      lifecycle: {from: master/activation, feedback: true}
   supervisor:
     kind: supervisor
     group: master

@@ -31,6 +31,7 @@ class CameraParams(Params):
     layout: Literal["side_by_side", "mono"] = "side_by_side"  # OpenCV sources
     camera: str = "zed2i"  # camera config: name under configs/cameras or a YAML path
     depth: Literal["sgbm", "sdk", "none"] = "sgbm"
+    sgbm_downscale: int | None = Field(None, ge=1, le=8)  # override the camera config's
     track: str | None = None  # sim: track file (any format fsactors.sim.track_formats reads)
     rate_hz: float = Field(30.0, gt=0.0, le=120.0)
     loop: bool = False  # video files: restart at the end
@@ -52,7 +53,9 @@ class CameraNode(Node):
         if p.depth == "sdk" and p.source != "zed":
             raise ValueError(f"camera {self.name!r}: depth 'sdk' needs source 'zed', "
                              f"not {p.source!r}")
-        self.stereo = StereoDepth(self.calib, cfg.sgbm) if p.depth == "sgbm" else None
+        sgbm = cfg.sgbm if p.sgbm_downscale is None else cfg.sgbm.model_copy(
+            update={"downscale": p.sgbm_downscale})
+        self.stereo = StereoDepth(self.calib, sgbm) if p.depth == "sgbm" else None
         self.counts = {"frames": 0, "rejected_truth": 0, "depth_ms": 0.0}
         self.driver: CameraDriver | None = None
         self.renderer: StereoRenderer | None = None

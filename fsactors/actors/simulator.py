@@ -13,6 +13,7 @@ from pydantic import Field
 from fsactors.actors.base import Input, Node, Params
 from fsactors.messages import (
     CanFrames,
+    ParamUpdate,
     ConeObservations,
     ImuSample,
     MagHeading,
@@ -47,6 +48,7 @@ class SimulatorNode(Node):
     outputs = {
         "can_rx": CanFrames, "imu": ImuSample, "gnss_serial": SerialChunk, "heading": MagHeading,
         "cones": ConeObservations, "truth": VehicleTruth, "referee": RefereeStatus,
+        "track": ParamUpdate,  # the track's cones, once, for the synthetic camera
     }
 
     def on_configure(self) -> None:
@@ -56,6 +58,7 @@ class SimulatorNode(Node):
             sensors = sensors.model_copy(update={
                 "perception": sensors.perception.model_copy(update={"enabled": False})})
         self.track = resolve_track(p.track, p.mission, self.ctx.seed)
+        self.track_sent = False
         self.world = SimWorld(self.track, p.mission, load_vehicle(p.vehicle), sensors,
                               self.ctx.rng(self.name), p.operator, p.physics_hz)
 
@@ -67,6 +70,10 @@ class SimulatorNode(Node):
             self.world.res_estop(self.world.t)
 
     def on_timer(self, now: float) -> None:
+        if not self.track_sent:
+            self.track_sent = True
+            self.emit("track", ParamUpdate(stamp=now, values=(
+                ("cones_xy", self.track.cones_xy), ("cones_color", self.track.cones_color))))
         out = self.world.step(now)
         for m in out.messages:
             port = SENSOR_PORTS.get(type(m))

@@ -14,6 +14,7 @@ would, through missed heartbeats and stale inputs. Whether a dead host is restar
 from __future__ import annotations
 
 import logging
+import math
 import pickle
 import time
 import uuid
@@ -42,6 +43,7 @@ class HostHandle:
     info: dict[str, Any]
     alive: bool = True
     restarts: int = 0
+    first_step: int = 0  # the first step this incarnation takes part in
 
 
 @dataclass
@@ -68,7 +70,8 @@ class Driver:
     def __init__(self, graph: Graph, graph_data: dict[str, Any], run: RunInfo,
                  hang_timeout_s: float = 5.0,
                  restart_policy: Callable[[str, float], bool] | None = None,
-                 on_message: Callable[[str, int, Message], None] | None = None):
+                 on_message: Callable[[str, int, Message], None] | None = None,
+                 window: int = 4):
         self.graph = graph
         self.graph_data = graph_data
         self.run = run
@@ -87,8 +90,10 @@ class Driver:
         self.inbox = tp.Inbox(self.zctx, run.ipc_dir, DRIVER)
         self.out = tp.Outlets(self.zctx, run.ipc_dir)
         self.codec = tp.Codec()
-        self._done: set[str] = set()
-        self._step_trace: dict[str, Any] = {}
+        self._done: dict[int, set[str]] = {}  # step -> hosts that finished it
+        self._step_trace: dict[int, dict[str, Any]] = {}
+        self.next_tick = 0  # the next step to send a TICK for
+        self.window = window
 
     # --- setup ---------------------------------------------------------------------------------
 
@@ -105,7 +110,7 @@ class Driver:
         actor = self._actor(group, run)
         info = ray.get(actor.configure.remote(first_step), timeout=120)
         ray.get(actor.start.remote(), timeout=60)
-        return HostHandle(group, actor, actor.serve.remote(), info)
+        return HostHandle(group, actor, actor.serve.remote(), info, first_step=first_step)
 
     def start(self) -> None:
         """Create, configure and start every host (in parallel)."""
@@ -146,9 +151,9 @@ class Driver:
             group = parts[1].decode()
             step = tp.unpack_step(parts[2])
             info = pickle.loads(parts[3])
-            if step == self.step:
-                self._done.add(group)
-                self._step_trace[group] = info.get("trace", ())
+            if step >= self.step:
+                self._done.setdefault(step, set()).add(group)
+                self._step_trace.setdefault(step, {})[group] = info.get("trace", ())
 
     def pump(self, timeout_ms: float) -> None:
         parts = self.inbox.recv(timeout_ms)
@@ -216,26 +221,33 @@ class Driver:
                 ray.kill(h.actor, no_restart=True)
             except Exception:  # noqa: BLE001 - already gone
                 pass
-            new = self._spawn(g, first_step=self.step + 1)
+            first = self.next_tick  # ticks already sent went to the dead incarnation
+            new = self._spawn(g, first_step=first)
             new.restarts = h.restarts + 1
             self.hosts[g] = new
-            self._control({"op": "alive", "group": g, "step": self.step + 1})
+            self._control({"op": "alive", "group": g, "step": first})
             self.stats.events.append(Event(self.t, self.step, g, "restarted", f"#{new.restarts}"))
 
     # --- lockstep ------------------------------------------------------------------------------
 
-    def step_once(self) -> None:
-        """Run one lockstep step on every live host."""
-        k, t = self.step, self.step * self.run.step_s
-        self.t = t
-        self._done = set()
-        self._step_trace = {}
-        self._broadcast([b"T", tp.pack_tick(k, t)])
+    def _send_ticks(self, max_step: int) -> None:
+        """Keep ``window`` steps ticked ahead: a host starts step k+1 as soon as its inputs of
+        step k are complete, without waiting for the driver to hear from everyone."""
+        while self.next_tick < self.step + self.window and self.next_tick <= max_step:
+            self._broadcast([b"T", tp.pack_tick(self.next_tick, self.next_tick * self.run.step_s)])
+            self.next_tick += 1
+
+    def step_once(self, max_step: int | None = None) -> None:
+        """Complete one lockstep step on every live host."""
+        k = self.step
+        self.t = k * self.run.step_s
+        self._send_ticks(k if max_step is None else max_step)
         started = time.monotonic()
         last_check = started
         while True:
-            live = {g for g, h in self.hosts.items() if h.alive}
-            if live <= self._done:
+            live = {g for g, h in self.hosts.items() if h.alive and h.first_step <= k}
+            done = self._done.get(k, set())
+            if live <= done:
                 break
             self.pump(20)
             now = time.monotonic()
@@ -244,11 +256,13 @@ class Driver:
                 for g in self._dead_hosts():
                     self._declare_dead(g, "died", self._reason(g))
                 if now - started > self.hang_timeout_s:
-                    self._kill_hung(live - self._done)
+                    self._kill_hung(live - done)
                     started = now
         self.pump(0)
-        for group in sorted(self._step_trace):  # hosts answer in any order: canonical order
-            self.trace.extend((k, group, *entry) for entry in self._step_trace[group])
+        self._done.pop(k, None)
+        traces = self._step_trace.pop(k, {})
+        for group in sorted(traces):  # hosts answer in any order: canonical order
+            self.trace.extend((k, group, *entry) for entry in traces[group])
         self.stats.steps += 1
         self._restart_dead()
         self.step += 1
@@ -256,8 +270,9 @@ class Driver:
     def run_lockstep(self, until: Callable[["Driver"], bool], max_sim_time_s: float,
                      progress: Callable[["Driver"], None] | None = None) -> None:
         t0 = time.perf_counter()
-        while self.step * self.run.step_s <= max_sim_time_s + 1e-9:
-            self.step_once()
+        last = math.floor(max_sim_time_s / self.run.step_s + 1e-9)
+        while self.step <= last:
+            self.step_once(last)
             if progress is not None and self.step % 25 == 0:
                 progress(self)
             if until(self):

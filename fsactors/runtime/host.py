@@ -4,8 +4,9 @@ The host owns the group's inbox, delivers inputs by their policy, fires timers, 
 on the data plane, publishes heartbeats and applies injected faults. It has no Ray import: the
 Ray actor in :mod:`fsactors.runtime.ray_host` only wraps it.
 
-Lockstep protocol (deterministic). The driver sends ``TICK(k, t)``; the host runs its nodes in the
-graph's topological order. Before a node runs step ``k`` the host waits for ``END(k, u)`` from every
+Lockstep protocol (deterministic). The driver sends ``TICK(k, t)`` (a few steps ahead: ticks
+queue up, and the END markers alone pace the steps); the host runs its nodes in the graph's
+topological order. Before a node runs step ``k`` the host waits for ``END(k, u)`` from every
 remote upstream ``u`` (forward edges) and ``END(k-1, u)`` for feedback edges; every data message
 carries the producer's step, so a node consumes exactly the messages of steps ``≤ k`` (forward) or
 ``≤ k-1`` (feedback), in per-producer FIFO order. After each node the host sends ``END(k, node)`` to
@@ -159,7 +160,7 @@ class NodeHost:
         self.inbox: tp.Inbox | None = None
         self.out: tp.Outlets | None = None
         self.stopped = False
-        self.tick: tuple[int, float] | None = None
+        self.ticks: collections.deque[tuple[int, float]] = collections.deque()
         self.ended: dict[str, int] = {}
         self.dead_groups: set[str] = set()
         self.joined_step: dict[str, int] = {}  # group -> first step of its current incarnation
@@ -290,7 +291,7 @@ class NodeHost:
             if step > self.ended.get(node, -10**9):
                 self.ended[node] = step
         elif kind == b"T":
-            self.tick = tp.unpack_tick(parts[1])
+            self.ticks.append(tp.unpack_tick(parts[1]))
         elif kind == b"C":
             self._control(pickle.loads(parts[1]))
 
@@ -342,12 +343,12 @@ class NodeHost:
     def run_lockstep(self) -> None:
         """The host's loop in lockstep mode; returns when the driver says stop."""
         while not self.stopped:
-            if self.tick is None:
+            if not self.ticks:
                 self.pump(200)
                 continue
-            step, t = self.tick
-            self.tick = None
-            self.do_step(step, t)
+            step, t = self.ticks.popleft()
+            if step >= self.first_step:
+                self.do_step(step, t)
 
     def do_step(self, step: int, t: float) -> None:
         self.step, self.now = step, t

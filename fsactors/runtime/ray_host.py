@@ -93,6 +93,13 @@ class HostActor:
 
     def start(self) -> bool:
         def loop() -> None:
+            prof_dir = os.environ.get("FSACTORS_PROFILE_DIR")  # profile each host's loop
+            prof = None
+            if prof_dir:
+                import cProfile
+
+                prof = cProfile.Profile()
+                prof.enable()
             try:
                 if self.run.clock == "wall":
                     self.host.run_wall()
@@ -101,6 +108,9 @@ class HostActor:
             except Exception as e:  # noqa: BLE001 - reported through serve()
                 self._error = f"{type(e).__name__}: {e}"
             finally:
+                if prof is not None:
+                    prof.disable()
+                    prof.dump_stats(str(Path(prof_dir) / f"{self.host.group}.prof"))
                 self._done.set()
 
         self._thread = threading.Thread(target=loop, name=f"host-{self.host.group}", daemon=True)
