@@ -32,6 +32,7 @@ def start(
     address: Optional[str] = typer.Option(None, help="join a running Ray cluster at HOST:PORT"),
     max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds"),
     trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),
+    record: bool = typer.Option(True, help="record every topic to run.mcap (opens in Foxglove)"),
     graph: Optional[Path] = typer.Option(None, help="run this graph file instead of the mission's"),
     quiet: bool = typer.Option(False, help="no progress output"),
 ) -> None:
@@ -55,7 +56,7 @@ def start(
 
     opts = RunOptions(mission=mission, track=track, seed=seed, out=out, hardware=hardware,
                       perception=perception, clock=clock, faults=tuple(fault), address=address,
-                      max_time_s=max_time, trace=trace, graph_file=graph)
+                      max_time_s=max_time, trace=trace, record=record, graph_file=graph)
     try:
         if address:
             try:

@@ -15,11 +15,12 @@ MOVING_AT_S = 10.5  # the car leaves the line at ~9.2 s (Go 6 s after Ready, the
 
 
 def run(tmp_path, **kw):
+    kw.setdefault("record", False)  # recording has its own test; it costs the driver CPU
     return run_mission(RunOptions(out=tmp_path, **kw))
 
 
 def test_skidpad_completes(tmp_path):
-    r = run(tmp_path, mission="skidpad")
+    r = run(tmp_path, mission="skidpad", record=True)
     assert json.loads((tmp_path / "report.json").read_text()) == r
     assert r["completed"] is True
     assert r["final_as_state"] == "finished"
@@ -31,6 +32,21 @@ def test_skidpad_completes(tmp_path):
     assert r["latency"]["imu->command"]["p50_ms"] < 20
     for key in ("mission", "track", "seed", "wall_time_s", "events", "placement"):
         assert key in r
+    assert (tmp_path / "track.png").stat().st_size > 10_000
+    assert (tmp_path / "report.png").stat().st_size > 10_000
+    # every topic of the run is in run.mcap, each as many times as it was published
+    from fsactors.runtime.replay_io import read_raw
+
+    counts: dict[str, int] = {}
+    for topic, _, _ in read_raw(tmp_path / "run.mcap"):
+        counts[topic] = counts.get(topic, 0) + 1
+    for topic in ("sim/imu", "gnss/fix", "ekf/state", "mapper/map", "planner/path",
+                  "controller/command", "can_gateway/can_tx", "master/as_status"):
+        assert counts.get(topic, 0) > 0, topic
+    steps = round(r["sim_time_s"] / 0.01)  # completed steps; hosts may be up to 3 ticks ahead
+    assert steps <= counts["master/as_status"] <= steps + 3
+    assert steps <= counts["sim/truth"] <= steps + 3
+    assert counts["sim/imu"] == pytest.approx(400 * r["sim_time_s"], abs=3)
 
 
 def test_ebs_test_ends_in_emergency_with_stop_distance(tmp_path):
@@ -96,3 +112,16 @@ def test_bad_options_give_one_clear_error(tmp_path):
         run(tmp_path, mission="skidpad", faults=("ekf-crash",))
     with pytest.raises(RunError, match="names no node"):
         run(tmp_path, mission="skidpad", faults=("camera:crash@1",))
+
+
+def test_each_mission_graph_has_the_nodes_its_rules_need():
+    from fsactors.missions import NAMES, get_mission
+    from fsactors.runtime.mission_run import build_graph
+
+    for name in NAMES:
+        g, _ = build_graph(RunOptions(mission=name))
+        rules = get_mission(name)
+        assert set(rules.needs) <= set(g.spec.nodes), name
+        if "planner" in g.params:
+            assert g.params["planner"].v_max == rules.v_max
+        assert g.params["master"].mission == name

@@ -150,3 +150,23 @@ def test_placement_on_two_node_cluster(tmp_path):
     assert out["placement"]["gateway"] == out["incar_node"]
     assert out["placement"]["core"] == out["onboard_node"]
     assert out["count"] > 10
+
+
+def test_wall_clock_delivers_on_arrival(tmp_path):
+    g, data = graph(tmp_path, CHAIN.replace("mode: lockstep", "mode: wall"))
+    res = run_graph(g, data, sim_time_s=1.5, record=("m/out", "sink/seen"))
+    # 100 Hz for ~1.5 s of wall time; the VM may stall a few ticks, nothing is lost downstream
+    assert 100 <= res.counts["m/out"] <= 160
+    # every message arrives (the last one may still be in flight when the run is stopped)
+    assert res.counts["m/out"] - 1 <= res.counts["sink/seen"] <= res.counts["m/out"]
+    assert res.node_stats["r2"]["inputs"]["in"] >= res.counts["m/out"]
+
+
+def test_ray_listens_on_loopback_with_token_auth(ray_cluster):
+    import os
+
+    nodes = ray_cluster.nodes()
+    assert {n["NodeManagerAddress"] for n in nodes} == {"127.0.0.1"}
+    assert os.environ.get("RAY_AUTH_MODE", "token") == "token"
+    token = os.environ["RAY_AUTH_TOKEN_PATH"]
+    assert open(token).read().strip()

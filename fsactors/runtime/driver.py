@@ -283,11 +283,12 @@ class Driver:
 
     def run_wall(self, until: Callable[["Driver"], bool], max_time_s: float,
                  progress: Callable[["Driver"], None] | None = None) -> None:
+        """Watch a wall-clock run for ``max_time_s`` seconds from now (or until ``until``)."""
         t0 = time.perf_counter()
         last = 0.0
         while True:
             self.t = time.time() - self.run.wall_t0
-            if self.t > max_time_s or until(self):
+            if time.perf_counter() - t0 > max_time_s or until(self):
                 break
             self.pump(20)
             for g in self._dead_hosts():

@@ -24,7 +24,7 @@ from fsactors.runtime.host import Fault
 OVERLAYS_DIR = CONFIG_DIR / "overlays"
 MONITORED = ("master/as_status", "master/mission", "sim/referee", "sim/truth", "ekf/state",
              "planner/path", "controller/command", "can_gateway/can_tx", "sim/can_rx",
-             "supervisor/health")
+             "supervisor/health", "mapper/map")
 LATENCY_PATHS = {  # report name -> (topic, sensor in the trace)
     "imu->command": ("controller/command", "imu"),
     "gnss->command": ("controller/command", "gnss"),
@@ -51,6 +51,7 @@ class RunOptions:
     address: str | None = None
     max_time_s: float | None = None
     trace: bool = False
+    record: bool = True  # every topic to run.mcap (Foxglove schemas + a raw replay channel)
     graph_file: Path | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -88,6 +89,17 @@ def build_graph(opts: RunOptions) -> tuple[Graph, dict[str, Any]]:
             data = deep_merge(data, {"nodes": {"sim": {"params": {"track": str(opts.track)}}}})
     if opts.overrides:
         data = deep_merge(data, opts.overrides)
+    mission = data.get("mission") or opts.mission
+    try:
+        rules = get_mission(mission)
+    except KeyError as e:
+        raise RunError(str(e.args[0])) from None
+    missing = [n for n in rules.needs if n not in data.get("nodes", {})]
+    if missing:
+        raise RunError(f"{path}: mission {mission!r} needs node(s) {', '.join(missing)}")
+    planner = data.get("nodes", {}).get("planner")
+    if planner is not None and "v_max" not in planner.get("params", {}):
+        planner.setdefault("params", {})["v_max"] = rules.v_max  # the mission's speed cap
     return validate_graph(data, path.resolve(), origin), data
 
 
@@ -106,6 +118,7 @@ class _Monitor:
         self.estimate: list[tuple[float, float, float]] = []
         self.fault_times = fault_times
         self.last_path: Message | None = None
+        self.last_map: Message | None = None
 
     def on_message(self, topic: str, step: int, msg: Message) -> None:
         if topic == "master/as_status":
@@ -130,6 +143,8 @@ class _Monitor:
             self.estimate.append((msg.stamp, msg.x, msg.y))
         elif topic == "planner/path":
             self.last_path = msg
+        elif topic == "mapper/map":
+            self.last_map = msg
         if topic in ("controller/command",):
             for name, (t, sensor) in LATENCY_PATHS.items():
                 if t == topic:
@@ -147,20 +162,40 @@ class _Monitor:
 
 
 def _plot(graph: Graph, opts: RunOptions, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
-    """``track.png``: the track, the last planned path and the driven trajectory by speed."""
+    """``track.png`` (track, last planned path, trajectory by speed) and ``report.png`` (the same
+    with the cone map, plus localisation and cross-track error over distance)."""
     sim = graph.spec.nodes.get("sim")
     if sim is None or not mon.trajectory:
         return
     from fsactors.sim.plot import plot_run
     from fsactors.sim.scenario import resolve_track
 
+    from scipy.spatial import cKDTree
+
+    from fsactors.runtime.report_plot import plot_report
+
     track = resolve_track(graph.params["sim"].track, graph.params["sim"].mission, opts.seed)
     traj = np.asarray(mon.trajectory)
     path = mon.last_path.xy if mon.last_path is not None else None
     laps = ", ".join(f"{lap['time_s']:.2f}" for lap in report["laps"])
-    plot_run(track, path, traj[:, 1:3], traj[:, 3], out / "track.png",
-             title=f"{report['mission']}: {report['final_as_state']}, laps [{laps}] s, "
-                   f"cones hit {report['cones_hit']}")
+    title = (f"{report['mission']}: {report['final_as_state']}, laps [{laps}] s, "
+             f"cones hit {report['cones_hit']}")
+    plot_run(track, path, traj[:, 1:3], traj[:, 3], out / "track.png", title=title)
+    est = {round(t, 4): (x, y) for t, x, y in mon.estimate}
+    est_xy = np.array([est.get(round(t, 4), (np.nan, np.nan)) for t in traj[:, 0]])
+    step = np.hypot(*np.diff(traj[:, 1:3], axis=0).T)
+    distance = np.concatenate([[0.0], np.cumsum(step)])
+    loc_err = np.hypot(*(est_xy - traj[:, 1:3]).T)
+    cross = np.full(len(traj), np.nan)
+    if path is not None and len(path) > 1:  # distance to the last planned path, 2 cm resolution
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        fine = np.arange(0.0, s[-1], 0.02)
+        dense = np.c_[np.interp(fine, s, path[:, 0]), np.interp(fine, s, path[:, 1])]
+        cross = cKDTree(dense).query(traj[:, 1:3])[0]
+    cmap = mon.last_map
+    plot_report(out / "report.png", track.cones_xy, track.cones_color,
+                cmap.xy if cmap is not None else None, cmap.color if cmap is not None else None,
+                path, traj[:, 1:3], traj[:, 3], est_xy, distance, loc_err, cross, title=title)
 
 
 def _percentiles(values: list[float]) -> dict[str, float] | None:
@@ -190,14 +225,27 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     out.mkdir(parents=True, exist_ok=True)
     monitor = _Monitor([f.at_s for f in faults])
     run = make_run(graph, seed=opts.seed, faults=faults, trace=opts.trace,
-                   record=tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
+                   record="all" if opts.record else
+                   tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
                    run_dir=str(out.resolve()))
     max_time = opts.max_time_s or min(graph.spec.max_sim_time_s, mission.max_time_s)
 
     def may_restart(group: str, t: float) -> bool:  # restart before AS Driving, never after
         return monitor.as_state in (AsState.OFF, AsState.READY)
 
-    driver = Driver(graph, data, run, restart_policy=may_restart, on_message=monitor.on_message)
+    recorder = None
+    on_message = monitor.on_message
+    if opts.record:
+        from fsactors.runtime.recorder import Recorder
+
+        recorder = Recorder(out / "run.mcap", metadata={"mission": mission.name, "seed": str(opts.seed)})
+        write = recorder.callback(run.step_s if run.clock == "lockstep" else None)
+
+        def on_message(topic: str, step: int, msg: Message) -> None:
+            monitor.on_message(topic, step, msg)
+            write(topic, step, msg)
+
+    driver = Driver(graph, data, run, restart_policy=may_restart, on_message=on_message)
     stopped_since: list[float] = []
 
     def until(d: Driver) -> bool:
@@ -238,6 +286,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     finally:
         driver.shutdown()
         cleanup_run(run)
+        if recorder is not None:
+            recorder.close()
     wall = time.perf_counter() - wall0
     text = json.dumps(_report(opts, graph, mission, driver, monitor, wall, node_stats, faults), indent=2)
     (out / "report.json").write_text(text)
