@@ -33,6 +33,9 @@ def start(
     max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds"),
     trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),
     record: bool = typer.Option(True, help="record every topic to run.mcap (opens in Foxglove)"),
+    dashboard: bool = typer.Option(False, help="serve the health dashboard on 127.0.0.1"),
+    dashboard_port: int = typer.Option(8600, help="port of the dashboard and its /api/health"),
+    linger: float = typer.Option(0.0, help="keep the dashboard up this many seconds after the run"),
     graph: Optional[Path] = typer.Option(None, help="run this graph file instead of the mission's"),
     quiet: bool = typer.Option(False, help="no progress output"),
 ) -> None:
@@ -56,7 +59,9 @@ def start(
 
     opts = RunOptions(mission=mission, track=track, seed=seed, out=out, hardware=hardware,
                       perception=perception, clock=clock, faults=tuple(fault), address=address,
-                      max_time_s=max_time, trace=trace, record=record, graph_file=graph)
+                      max_time_s=max_time, trace=trace, record=record, graph_file=graph,
+                      dashboard=dashboard, dashboard_port=dashboard_port,
+                      dashboard_linger_s=linger)
     try:
         if address:
             try:
@@ -70,6 +75,8 @@ def start(
         _fail(str(e))
     if not quiet:
         console.print()
+    if dashboard:
+        typer.echo(f"dashboard was at http://127.0.0.1:{dashboard_port}/", err=True)
     summary = {k: report[k] for k in ("mission", "completed", "final_as_state", "laps", "cones_hit",
                                       "off_course", "ebs_triggered", "ebs_reaction_ms",
                                       "sim_time_s", "wall_time_s", "realtime_factor")}

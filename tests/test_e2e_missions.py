@@ -125,3 +125,20 @@ def test_each_mission_graph_has_the_nodes_its_rules_need():
         if "planner" in g.params:
             assert g.params["planner"].v_max == rules.v_max
         assert g.params["master"].mission == name
+
+
+def test_same_seed_same_trace_other_seed_other_noise(tmp_path):
+    """Lockstep on Ray: the same mission and seed give an identical message trace (every topic,
+    stamp and content digest, in order); another seed changes the sensor noise."""
+    traces = []
+    for i, seed in enumerate((5, 5, 6)):
+        out = tmp_path / f"run{i}"
+        run(out, mission="skidpad", seed=seed, max_time_s=11.0, trace=True)
+        traces.append(json.loads((out / "trace.json").read_text()))
+    a, b, c = ([tuple(e[:1] + e[2:]) for e in t] for t in traces)  # drop the host name
+    assert len(a) > 15_000
+    assert a == b
+    assert a != c
+    imu = lambda t: [e for e in t if e[1] == "sim/imu"]  # noqa: E731
+    assert [e[2] for e in imu(a)] == [e[2] for e in imu(c)]  # same sample times...
+    assert [e[3] for e in imu(a)] != [e[3] for e in imu(c)]  # ...other noise

@@ -28,7 +28,7 @@ import zmq
 from fsactors.messages import Message
 from fsactors.runtime import transport as tp
 from fsactors.runtime.config import Graph
-from fsactors.runtime.host import DRIVER, Fault, RunInfo
+from fsactors.runtime.host import DRIVER, HB_PREFIX, Fault, RunInfo
 from fsactors.runtime.ray_host import HostActor, init_ray
 
 log = logging.getLogger("fsactors.driver")
@@ -80,6 +80,7 @@ class Driver:
         self.on_message = on_message
         self.hosts: dict[str, HostHandle] = {}
         self.latest: dict[str, Message] = {}
+        self.heartbeats: dict[str, Any] = {}  # node -> its latest Heartbeat (when recorded)
         self.counts: dict[str, int] = {}
         self.trace: list[tuple[int, str, str, float, str]] = []
         self.stats = DriverStats()
@@ -143,6 +144,12 @@ class Driver:
             topic = parts[1].decode()
             step = tp.unpack_step(parts[2])
             msg = self.codec.loads(parts[3])
+            if topic.startswith(HB_PREFIX):  # a host's heartbeats: one topic per node
+                for hb in msg:
+                    self.heartbeats[hb.node] = hb
+                    if self.on_message is not None:
+                        self.on_message(f"{hb.node}/heartbeat", step, hb)
+                return
             self.latest[topic] = msg
             self.counts[topic] = self.counts.get(topic, 0) + 1
             if self.on_message is not None:

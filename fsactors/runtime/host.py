@@ -235,6 +235,8 @@ class NodeHost:
         for c in collectors:
             if c not in self.local:
                 self.hb_targets.add(g.group_of(c))
+        if self.run.record == "all":  # the driver records heartbeats and shows them
+            self.hb_targets.add(DRIVER)
         record = self.run.record
         for name in self.names:
             for port in g.node_class(name).outputs:

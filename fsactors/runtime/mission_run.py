@@ -52,6 +52,9 @@ class RunOptions:
     max_time_s: float | None = None
     trace: bool = False
     record: bool = True  # every topic to run.mcap (Foxglove schemas + a raw replay channel)
+    dashboard: bool = False  # serve the health dashboard while the run goes
+    dashboard_port: int = 8600
+    dashboard_linger_s: float = 0.0  # keep showing the final state this long after the run
     graph_file: Path | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -246,6 +249,18 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             write(topic, step, msg)
 
     driver = Driver(graph, data, run, restart_policy=may_restart, on_message=on_message)
+    dashboard = None
+    if opts.dashboard:
+        from fsactors.runtime.dashboard import Dashboard
+        from fsactors.runtime.health_view import HealthView
+        from fsactors.runtime.ray_host import init_ray
+
+        init_ray(address=opts.address, include_dashboard=True)
+        try:
+            dashboard = Dashboard(HealthView(driver, monitor).snapshot,
+                                  port=opts.dashboard_port).start()
+        except OSError as e:
+            raise RunError(f"cannot serve the dashboard on 127.0.0.1:{opts.dashboard_port}: {e}") from None
     stopped_since: list[float] = []
 
     def until(d: Driver) -> bool:
@@ -288,6 +303,9 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         cleanup_run(run)
         if recorder is not None:
             recorder.close()
+        if dashboard is not None:
+            time.sleep(opts.dashboard_linger_s)
+            dashboard.stop()
     wall = time.perf_counter() - wall0
     text = json.dumps(_report(opts, graph, mission, driver, monitor, wall, node_stats, faults), indent=2)
     (out / "report.json").write_text(text)

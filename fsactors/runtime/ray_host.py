@@ -51,7 +51,8 @@ def prepare_ray_env(tmpdir: str | None = None) -> str:
 
 
 def init_ray(address: str | None = None, num_cpus: int | None = None,
-             resources: dict[str, float] | None = None, namespace: str = "fsactors") -> None:
+             resources: dict[str, float] | None = None, namespace: str = "fsactors",
+             include_dashboard: bool = False) -> None:
     """Start a local single-node Ray (with both ``onboard`` and ``incar`` resources, so one machine
     plays both computers) or join a cluster at ``address`` (HOST:PORT)."""
     if ray.is_initialized():
@@ -64,7 +65,8 @@ def init_ray(address: str | None = None, num_cpus: int | None = None,
         address="local",
         num_cpus=num_cpus or os.cpu_count() or 2,
         resources=resources or LOCAL_RESOURCES,
-        include_dashboard=False,
+        include_dashboard=include_dashboard,
+        dashboard_host="127.0.0.1",
         namespace=namespace,
         _node_ip_address="127.0.0.1",
         _system_config=FAST_HEALTH,

@@ -1,0 +1,94 @@
+"""The dashboard of a running mission, in a real headless Chromium: it lists the mission's actors
+(from Ray's state API) and turns a node red once a fault is injected."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from tests.test_dashboard import _chromium
+
+pytestmark = pytest.mark.slow
+needs_browser = pytest.mark.skipif(
+    shutil.which("chromium") is None or shutil.which("chromedriver") is None,
+    reason="needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver)")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _health(port: int) -> dict | None:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=2) as r:
+            return json.loads(r.read())
+    except OSError:
+        return None
+
+
+@needs_browser
+def test_live_dashboard_lists_actors_and_shows_the_fault(tmp_path):
+    from selenium.common.exceptions import StaleElementReferenceException
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    port = _free_port()
+    ray_tmp = tempfile.mkdtemp(prefix="fsa-dash-ray-")
+    env = {**os.environ, "RAY_TMPDIR": ray_tmp, "RAY_AUTH_TOKEN_PATH": f"{ray_tmp}/auth_token"}
+    cmd = [sys.executable, "-m", "fsactors.cli", "start", "--mission", "skidpad", "--no-record",
+           "--quiet", "--dashboard", "--dashboard-port", str(port), "--linger", "20",
+           "--fault", "ekf:crash@11", "--out", str(tmp_path / "run")]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    browser = None
+    try:
+        deadline = time.monotonic() + 120
+        while _health(port) is None:
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            assert time.monotonic() < deadline, "dashboard never came up"
+            time.sleep(0.5)
+        browser = _chromium(tmp_path)
+        browser.get(f"http://127.0.0.1:{port}/")
+        wait = WebDriverWait(browser, 120, poll_frequency=0.2,
+                             ignored_exceptions=(StaleElementReferenceException,))
+        groups = {"sim", "core", "master", "gateway"}
+        wait.until(lambda b: {e.get_attribute("data-actor")
+                              for e in b.find_elements(By.CSS_SELECTOR, "[data-actor]")} == groups)
+        snap = _health(port)
+        assert snap["run"]["actors_source"] == "ray_state_api"
+        assert {a["name"] for a in snap["actors"]} == groups
+        assert {a["computer"] for a in snap["actors"] if a["name"] == "gateway"} == {"incar"}
+        wait.until(lambda b: "status-ok" in b.find_element(  # green once the heartbeats flow
+            By.CSS_SELECTOR, '[data-node="ekf"]').get_attribute("class"))
+        table = subprocess.run([sys.executable, "-m", "fsactors.cli", "health", "--address",
+                                f"127.0.0.1:{port}"], capture_output=True, text=True, timeout=60)
+        assert table.returncode == 0, table.stderr
+        assert "ekf" in table.stdout and "gateway" in table.stdout
+        # the EKF's actor dies at 11 s in AS Driving: its row turns red, the AS goes to EMERGENCY
+        wait.until(lambda b: "status-fail" in b.find_element(
+            By.CSS_SELECTOR, '[data-node="ekf"]').get_attribute("class"))
+        wait.until(lambda b: "status-fail" in b.find_element(
+            By.CSS_SELECTOR, '[data-actor="core"]').get_attribute("class"))
+        assert "status-ok" in browser.find_element(
+            By.CSS_SELECTOR, '[data-node="can_gateway"]').get_attribute("class")
+        wait.until(lambda b: b.find_element(By.ID, "as-state").text == "AS EMERGENCY")
+    finally:
+        if browser is not None:
+            browser.quit()
+        proc.terminate()
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        shutil.rmtree(ray_tmp, ignore_errors=True)
