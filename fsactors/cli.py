@@ -132,6 +132,34 @@ def health(
     Console().print(format_health_table(snap))
 
 
+@app.command()
+def dashboard(
+    address: str = typer.Option(..., help="the Ray cluster (HOST:PORT of its GCS)"),
+    port: int = typer.Option(8600, help="where to serve the dashboard (127.0.0.1)"),
+) -> None:
+    """Serve the health dashboard for a running cluster (its actors, from Ray's state API)."""
+    import time as _time
+
+    from fsactors.runtime.dashboard import Dashboard
+    from fsactors.runtime.health_view import ClusterView
+    from fsactors.runtime.ray_host import init_ray
+
+    try:
+        init_ray(address=address)
+    except Exception as e:  # noqa: BLE001 - any failure to join is the same to the user
+        _fail(f"cannot reach the Ray cluster at {address}: {e}")
+    try:
+        dash = Dashboard(ClusterView().snapshot, port=port).start()
+    except OSError as e:
+        _fail(f"cannot serve on 127.0.0.1:{port}: {e}")
+    typer.echo(f"dashboard: {dash.url}  (Ctrl-C to stop)")
+    try:
+        while True:
+            _time.sleep(1.0)
+    except KeyboardInterrupt:
+        dash.stop()
+
+
 def main() -> None:
     app()
 

@@ -92,3 +92,45 @@ def test_live_dashboard_lists_actors_and_shows_the_fault(tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
         shutil.rmtree(ray_tmp, ignore_errors=True)
+
+
+def test_a_killed_run_leaves_a_readable_recording(tmp_path):
+    """SIGKILL the whole run mid-mission: run.mcap still reads, in order, up to the kill."""
+    import signal
+
+    import psutil
+
+    from fsactors.runtime.recorder import ReadStats
+    from fsactors.runtime.replay_io import read_raw
+
+    ray_tmp = tempfile.mkdtemp(prefix="fsa-kill-ray-")
+    env = {**os.environ, "RAY_TMPDIR": ray_tmp, "RAY_AUTH_TOKEN_PATH": f"{ray_tmp}/auth_token"}
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "fsactors.cli", "start", "--mission", "skidpad",
+                             "--quiet", "--out", str(out)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    family: list[psutil.Process] = []
+    try:
+        deadline = time.monotonic() + 120
+        mcap = out / "run.mcap"
+        while not mcap.is_file() or mcap.stat().st_size < 2_000_000:
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        family = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        for p in family:  # the run's own Ray processes, started by the killed CLI
+            try:
+                p.kill()
+            except psutil.NoSuchProcess:
+                pass
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+    stats = ReadStats()
+    msgs = list(read_raw(out / "run.mcap", stats=stats))
+    assert len(msgs) > 1000 and stats.bad == 0
+    by_topic: dict[str, list[float]] = {}
+    for topic, t, _ in msgs:
+        by_topic.setdefault(topic, []).append(t)
+    assert all(ts == sorted(ts) for ts in by_topic.values())  # each topic in step order
+    assert {"sim/imu", "ekf/state", "master/as_status"} <= {topic for topic, _, _ in msgs}

@@ -114,3 +114,26 @@ class HealthView:
             "latency": latency,
             "faults": faults[-20:],
         }
+
+
+class ClusterView:
+    """A cluster's actors from Ray's state API alone (``fsactors dashboard --address``): for a
+    system started elsewhere, e.g. the car's computers seen from a laptop."""
+
+    def __init__(self, namespace: str = "fsactors"):
+        self.namespace = namespace
+        self.wall0 = time.time()
+
+    def snapshot(self) -> dict[str, Any]:
+        from ray.util.state import list_actors
+
+        rows = list_actors(filters=[("ray_namespace", "=", self.namespace)], limit=1000,
+                           raise_on_missing_output=False)
+        actors = [{"name": (a.name or a.class_name or "").split(":")[1] if ":" in (a.name or "")
+                   else (a.name or a.class_name), "state": a.state, "node": (a.node_id or "")[:12],
+                   "pid": a.pid, "restarts": 0, "computer": ""} for a in rows]
+        return {"run": {"mission": "", "clock": "", "wall_time_s": time.time() - self.wall0,
+                        "actors_source": "ray_state_api"},
+                "as": {"state": "UNKNOWN", "substate": "", "mission": "", "lap": 0,
+                       "lap_times_s": [], "speed_mps": None},
+                "actors": actors, "nodes": [], "latency": [], "faults": []}

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import socket
 import tempfile
 import threading
 import time
@@ -59,6 +60,11 @@ def init_ray(address: str | None = None, num_cpus: int | None = None,
         return
     prepare_ray_env()
     if address:
+        host, _, port = address.rpartition(":")
+        try:  # ray.init retries an unreachable address for a long time: fail fast instead
+            socket.create_connection((host or "127.0.0.1", int(port)), timeout=3).close()
+        except (OSError, ValueError) as e:
+            raise ConnectionError(f"no Ray cluster at {address}: {e}") from None
         ray.init(address=address, namespace=namespace, log_to_driver=False)
         return
     ray.init(

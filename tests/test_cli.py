@@ -1,0 +1,36 @@
+"""The command line: errors are one clear line and exit status 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fsactors.cli", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_missions_lists_all_six():
+    r = cli("missions")
+    assert r.returncode == 0
+    names = [line.split()[0] for line in r.stdout.splitlines()]
+    assert names == sorted(["acceleration", "autocross", "ebs_test", "inspection", "skidpad",
+                            "trackdrive"])
+
+
+def test_errors_are_one_line_and_exit_2(tmp_path):
+    cases = [
+        (["start", "--mission", "nosuch"], "unknown mission 'nosuch'"),
+        (["start", "--track", str(tmp_path / "none.csv")], "track file not found"),
+        (["start", "--fault", "ekf"], "NODE:KIND@SECONDS"),
+        (["start", "--address", "127.0.0.1:1"], "cannot reach the Ray cluster"),
+        (["dashboard", "--address", "127.0.0.1:1"], "cannot reach the Ray cluster"),
+        (["health", "--address", "127.0.0.1:1"], "no fsactors dashboard"),
+        (["start", "--clock", "wall"], "not available yet"),
+    ]
+    for args, text in cases:
+        r = cli(*args)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(lines) == 1 and text in lines[0], (args, r.stderr)
