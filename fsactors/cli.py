@@ -132,6 +132,26 @@ def health(
     Console().print(format_health_table(snap))
 
 
+@app.command("replay")
+def replay_cmd(
+    recording: Path,
+    replace: str = typer.Option("sim", help="nodes whose recorded outputs stand in for them"),
+    out: Optional[Path] = typer.Option(None, help="folder for replay.mcap (default beside it)"),
+) -> None:
+    """Re-run a recorded lockstep run with some nodes replaced by their recording; compare."""
+    from fsactors.runtime.replay import ReplayError, replay
+
+    try:
+        res = replay(recording, tuple(n for n in replace.split(",") if n), out)
+    except ReplayError as e:
+        _fail(str(e))
+    for topic, d in res.topics.items():
+        verdict = "identical" if d.first_difference is None else f"differs from #{d.first_difference}"
+        typer.echo(f"{topic:<28} {d.recorded:>7} recorded {d.replayed:>7} replayed  {verdict}")
+    typer.echo(f"{res.steps} steps; {'all outputs reproduced' if res.identical else 'outputs differ'}")
+    raise typer.Exit(0 if res.identical else 1)
+
+
 @app.command()
 def dashboard(
     address: str = typer.Option(..., help="the Ray cluster (HOST:PORT of its GCS)"),

@@ -142,3 +142,20 @@ def test_same_seed_same_trace_other_seed_other_noise(tmp_path):
     imu = lambda t: [e for e in t if e[1] == "sim/imu"]  # noqa: E731
     assert [e[2] for e in imu(a)] == [e[2] for e in imu(c)]  # same sample times...
     assert [e[3] for e in imu(a)] != [e[3] for e in imu(c)]  # ...other noise
+
+
+def test_replay_reproduces_a_recorded_run_and_shows_a_change(tmp_path):
+    from fsactors.runtime.replay import replay
+
+    run(tmp_path / "rec", mission="skidpad", max_time_s=10.5, record=True)
+    same = replay(tmp_path / "rec" / "run.mcap", ("sim",), tmp_path / "same")
+    assert same.identical
+    for topic in ("gnss/fix", "ekf/state", "planner/path", "controller/command", "can_gateway/can_tx"):
+        d = same.topics[topic]
+        assert d.recorded > 0 and d.first_difference is None, topic
+    assert "sim/imu" not in same.topics  # the replayed node is not compared with itself
+    # a what-if: a gentler launch (the car accelerates at its limit here) changes the commands
+    changed = replay(tmp_path / "rec" / "run.mcap", ("sim",), tmp_path / "changed",
+                     params={"controller": {"a_accel": 3.0}})
+    assert changed.topics["controller/command"].first_difference is not None
+    assert changed.topics["gnss/fix"].first_difference is None  # upstream of the change

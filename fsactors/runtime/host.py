@@ -88,6 +88,8 @@ class RunInfo:
     trace: bool = False  # send a digest of every message with DONE
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
     heartbeat_period_s: float = 0.02  # wall mode
+    replay: str | None = None  # recording whose outputs stand in for the ``replayed`` nodes
+    replayed: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -129,6 +131,7 @@ class _Slot:
         self.fwd_remote: set[str] = set()
         self.fb_remote: set[str] = set()
         self.pct_cache = (0.0, 0.0)
+        self.replay = False  # outputs come from a recording (replay), the node does not run
 
 
 def _nanify(msg: Message) -> Message:
@@ -177,6 +180,7 @@ class NodeHost:
         self.end_targets: dict[str, set[str]] = {}  # local node -> remote hosts to send END to
         self.hb_targets: set[str] = set()  # remote hosts collecting heartbeats
         self.hb_local: list[_Slot] = []
+        self.recorded: dict[int, list[tuple[str, Message]]] = {}
         self.group_nodes = {g: set(ns) for g, ns in graph.groups.items()}
 
     # --- setup ---------------------------------------------------------------------------------
@@ -195,12 +199,22 @@ class NodeHost:
                         clock=self.run.clock, extra={**self.run.extra, "nodes": nodes_info})
         faults = {f.node: f for f in self.run.faults}
         collectors = [n for n in g.order if HEARTBEAT_INPUT in g.node_class(n).inputs]
+        replayed = [n for n in self.names if n in self.run.replayed]
+        if replayed and self.run.replay:
+            from fsactors.runtime.replay_io import recorded_steps
+
+            topics = {f"{n}/{port}" for n in replayed for port in g.node_class(n).outputs}
+            self.recorded = recorded_steps(self.run.replay, topics, self.run.step_s)
         for name in self.names:
             ns = spec.nodes[name]
             cls = g.node_class(name)
             node = cls(name, g.params[name])
-            node.configure(NodeContext(**ctx_base))
+            if name not in replayed:
+                node.configure(NodeContext(**ctx_base))
+            else:
+                node.lifecycle = Lifecycle.INACTIVE
             slot = _Slot(name, node, cls.period_s(g.params[name]), ns.critical)
+            slot.replay = name in replayed
             slot.fault = faults.get(name)
             for inp, ispec in ns.inputs.items():
                 slot.inputs[inp] = _InputState(inp, ispec)
@@ -428,7 +442,15 @@ class NodeHost:
         if limit is None:
             taken = [m for _, m in buf]
             buf.clear()
-        else:
+        elif st.name == HEARTBEAT_INPUT:
+            # many producers: their steps interleave in arrival order, so filter (not a prefix),
+            # and sort by (step, node) so the order does not depend on who answered first
+            due = sorted(((s, m) for s, m in buf if s <= limit), key=lambda e: (e[0], e[1].node))
+            rest = [(s, m) for s, m in buf if s > limit]
+            buf.clear()
+            buf.extend(rest)
+            taken = [m for _, m in due]
+        else:  # one producer per input: its steps arrive in order
             taken = []
             while buf and buf[0][0] <= limit:
                 taken.append(buf.popleft()[1])
@@ -443,6 +465,12 @@ class NodeHost:
         return taken
 
     def _run_slot(self, slot: _Slot, step: int | None, t: float) -> None:
+        if slot.replay:  # the recording speaks for this node: its outputs of this step
+            prefix = slot.name + "/"
+            for topic, msg in self.recorded.get(step, ()):
+                if topic.startswith(prefix):
+                    self._publish(topic, msg, step)
+            return
         if slot.fault is not None:
             self._inject(slot, t)
         node = slot.node

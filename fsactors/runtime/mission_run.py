@@ -241,7 +241,10 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     if opts.record:
         from fsactors.runtime.recorder import Recorder
 
-        recorder = Recorder(out / "run.mcap", metadata={"mission": mission.name, "seed": str(opts.seed)})
+        recorder = Recorder(out / "run.mcap", metadata={
+            "mission": mission.name, "seed": str(opts.seed), "clock": run.clock,
+            "step_s": repr(run.step_s), "graph_path": str(graph.path),
+            "graph": json.dumps(data, default=str)})
         write = recorder.callback(run.step_s if run.clock == "lockstep" else None)
 
         def on_message(topic: str, step: int, msg: Message) -> None:

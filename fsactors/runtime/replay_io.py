@@ -68,3 +68,28 @@ def read_raw(path: str | Path, topics: set[str] | None = None,
             log.warning("%s: skipped a raw record on %s: %s", path, topic, e)
             continue
         yield topic, t_ns / 1e9, msg
+
+
+def read_run_metadata(path: str | Path) -> dict[str, str]:
+    """The ``fsactors.run`` metadata record of a recording (mission, seed, step, graph), {} if
+    there is none (a file cut before it cannot happen: it is written first)."""
+    from mcap.reader import NonSeekingReader
+
+    with open(path, "rb") as f:
+        try:
+            for meta in NonSeekingReader(f).iter_metadata():
+                if meta.name == "fsactors.run":
+                    return dict(meta.metadata)
+        except Exception as e:  # noqa: BLE001 - a truncated tail after the record is fine
+            log.warning("%s: metadata scan stopped: %s", path, e)
+    return {}
+
+
+def recorded_steps(path: str | Path, topics: set[str], step_s: float
+                   ) -> dict[int, list[tuple[str, Message]]]:
+    """Recorded messages of ``topics`` grouped by lockstep step (log time / step), in file
+    order within a step: what a replayed node emits at each step."""
+    out: dict[int, list[tuple[str, Message]]] = {}
+    for topic, t, msg in read_raw(path, topics=topics):
+        out.setdefault(round(t / step_s), []).append((topic, msg))
+    return out
