@@ -159,3 +159,18 @@ def test_replay_reproduces_a_recorded_run_and_shows_a_change(tmp_path):
                      params={"controller": {"a_accel": 3.0}})
     assert changed.topics["controller/command"].first_difference is not None
     assert changed.topics["gnss/fix"].first_difference is None  # upstream of the change
+
+
+@pytest.mark.parametrize("fmt,ext", [("eufs", "csv"), ("fssim", "yaml"), ("pacsim", "yaml")])
+def test_skidpad_from_each_track_format_on_a_moved_layout(tmp_path, fmt, ext):
+    import math
+
+    from fsactors.sim import tracks
+    from fsactors.sim.track_formats import save_track
+
+    path = tmp_path / f"skidpad.{ext}"  # not at the origin, not facing east
+    save_track(tracks.transform(tracks.skidpad(), 30.0, -12.0, math.radians(35)), path, fmt)
+    r = run(tmp_path / "run", mission="skidpad", track=str(path), seed=3)
+    assert r["completed"] is True and r["final_as_state"] == "finished"
+    assert [lap["timed"] for lap in r["laps"]] == [False, True, False, True]
+    assert r["cones_hit"] == 0 and r["off_course"] == 0
