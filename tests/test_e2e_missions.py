@@ -46,7 +46,10 @@ def test_skidpad_completes(tmp_path):
     steps = round(r["sim_time_s"] / 0.01)  # completed steps; hosts may be up to 3 ticks ahead
     assert steps <= counts["master/as_status"] <= steps + 3
     assert steps <= counts["sim/truth"] <= steps + 3
-    assert counts["sim/imu"] == pytest.approx(400 * r["sim_time_s"], abs=3)
+    # 400 Hz with 2.5 ms dead time: steps 0..N-1 release 400·(N-1)·0.01 - 1 samples, and the
+    # hosts may have run up to 3 steps past the last completed one
+    n_imu = 400 * (steps - 1) * 0.01 - 1
+    assert n_imu - 1 <= counts["sim/imu"] <= n_imu + 4 * 3 + 1
 
 
 def test_ebs_test_ends_in_emergency_with_stop_distance(tmp_path):
