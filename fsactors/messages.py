@@ -40,11 +40,6 @@ def merge_traces(*msgs: Any) -> Trace:
     return tuple(sorted(newest.items()))
 
 
-def oldest_stamp(trace: Trace) -> float | None:
-    """Earliest sensor stamp in a trace, or None for an empty trace."""
-    return min((s for _, s in trace), default=None)
-
-
 class ConeColor(enum.IntEnum):
     """FSOCO cone classes; blue marks the left boundary, yellow the right."""
 

@@ -15,7 +15,7 @@ from typing import Any
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
-from fsactors.messages import AsStatus, Heartbeat, HealthReport, Lifecycle
+from fsactors.messages import Heartbeat, HealthReport, Lifecycle
 
 
 class SupervisorParams(Params):

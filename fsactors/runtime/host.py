@@ -543,7 +543,6 @@ class NodeHost:
             for h in targets:
                 self.out.send(h, parts)
                 self.out.send(h, end)
-        self.last_heartbeats = hbs
 
     # --- wall clock ----------------------------------------------------------------------------
 

@@ -15,7 +15,7 @@ import numpy as np
 from fsactors.hw.adsdv_codec import AdsDvCodec, CodecError
 
 AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
-from fsactors.messages import AsState, CanFrames, Message, oldest_stamp
+from fsactors.messages import AsState, Message
 from fsactors.missions import get_mission
 from fsactors.runtime.config import CONFIG_DIR, ConfigError, Graph, deep_merge, load_merged, mission_path, validate_graph
 from fsactors.runtime.driver import Driver, cleanup_run, make_run
@@ -109,7 +109,7 @@ def build_graph(opts: RunOptions) -> tuple[Graph, dict[str, Any]]:
 class _Monitor:
     """What the runner watches of the recorded topics while the run goes."""
 
-    def __init__(self, fault_times: list[float]):
+    def __init__(self) -> None:
         self.codec = AdsDvCodec("VCU")
         self.estop_request_t: float | None = None
         self.vcu_emergency_t: float | None = None
@@ -119,7 +119,6 @@ class _Monitor:
         self.latency: dict[str, list[float]] = {k: [] for k in LATENCY_PATHS}
         self.trajectory: list[tuple[float, float, float, float]] = []
         self.estimate: list[tuple[float, float, float]] = []
-        self.fault_times = fault_times
         self.last_path: Message | None = None
         self.last_map: Message | None = None
 
@@ -226,7 +225,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     mission = get_mission(graph.spec.mission or opts.mission)
     out = Path(opts.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
-    monitor = _Monitor([f.at_s for f in faults])
+    monitor = _Monitor()
     run = make_run(graph, seed=opts.seed, faults=faults, trace=opts.trace,
                    record="all" if opts.record else
                    tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),

@@ -131,9 +131,6 @@ class HostActor:
         self._done.wait()
         return self._error
 
-    def ping(self) -> int:
-        return os.getpid()
-
     def busy_s(self) -> tuple[str, float] | None:
         """(node, seconds) if the host is inside a node callback, else None (waiting or idle)."""
         cb = self.host.in_callback
@@ -145,9 +142,6 @@ class HostActor:
     def lifecycle(self, node: str, action: str) -> None:
         """Queue activate/deactivate for ``node``; applied at the next step boundary."""
         self.host._pending_ops.append((node, action))  # noqa: SLF001
-
-    def heartbeats(self) -> list[Any]:
-        return list(getattr(self.host, "last_heartbeats", ()))
 
     def stop(self) -> None:
         self.host.stopped = True
