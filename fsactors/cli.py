@@ -28,7 +28,7 @@ def start(
     hardware: str = typer.Option("sim", help="sim (simulator) or car (real drivers)"),
     perception: str = typer.Option("model", help="model (modelled cone perception) or vision"),
     clock: str = typer.Option("lockstep", help="lockstep (simulated time) or wall"),
-    fault: list[str] = typer.Option([], help="inject NODE:crash|hang|nan@SECONDS (repeatable)"),
+    fault: list[str] = typer.Option([], help="inject NODE:crash|hang|nan@SECONDS or sim:gnss_dropout|can_burst@START+SECONDS (repeatable)"),
     address: Optional[str] = typer.Option(None, help="join a running Ray cluster at HOST:PORT"),
     max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds"),
     trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),

@@ -30,7 +30,9 @@ nodes:
     params: {accel_source: imu, lag_s: 0.08}
     inputs:
       imu: {from: sim/imu, policy: queue, depth: 64}
-      gnss: {from: gnss/fix, policy: queue, depth: 8, deadline_s: 1.0}
+      # GNSS loss degrades, it does not stop the car: the EKF dead-reckons on IMU, wheels and
+      # heading (its health: dropout, gnss_age_s); only a receiver silent for 5 s is critical
+      gnss: {from: gnss/fix, policy: queue, depth: 8, deadline_s: 5.0}
       wheels: {from: can_gateway/wheels, feedback: true, deadline_s: 0.1}
       heading: {from: sim/heading, policy: queue, depth: 16}
       command: {from: controller/command, feedback: true}

@@ -71,6 +71,7 @@ class Node:
     outputs: ClassVar[dict[str, type]] = {}
     timer_hz: ClassVar[float | None] = None
     autostart: ClassVar[bool] = True  # False: stays inactive until a LifecycleCommand activates it
+    fault_kinds: ClassVar[tuple[str, ...]] = ()  # injected faults that :meth:`on_fault` applies
 
     def __init__(self, name: str, params: Params | dict | None = None):
         self.name = name
@@ -134,6 +135,13 @@ class Node:
     def health(self) -> dict[str, Any]:
         """Node-specific health fields for the heartbeat (small, JSON-able values)."""
         return {}
+
+    def on_fault(self, kind: str, start_s: float, duration_s: float) -> None:
+        """Inject fault ``kind`` (one of ``fault_kinds``) from run time ``start_s`` for
+        ``duration_s`` (s); called once after :meth:`configure`. The default refuses: an
+        unsupported fault is a configuration error."""
+        raise ValueError(f"node {self.name!r} ({self.kind}) does not support fault {kind!r} "
+                         f"(supported: {', '.join(self.fault_kinds) or 'none'})")
 
     # --- outputs -------------------------------------------------------------------------------
 

@@ -3,7 +3,8 @@
 Input ``can_tx``: the AI's CAN frames (a feedback edge: frames sent during one step reach the
 VCU at the next). Outputs: the VCU's frames (``can_rx``), the sensors (``imu``, ``gnss_serial``
 as receiver bytes for the real GNSS driver, ``heading``, modelled ``cones``), ``truth`` and the
-``referee``'s view.
+``referee``'s view. Injected faults (:meth:`SimulatorNode.on_fault`): ``gnss_dropout``,
+``can_burst``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from fsactors.messages import (
 )
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.sensors import load_sensors_config
-from fsactors.sim.world import OperatorScript, SimWorld
+from fsactors.sim.world import FAULTS, OperatorScript, SimWorld
 from fsactors.vehicle import load_vehicle
 
 SENSOR_PORTS = {ImuSample: "imu", SerialChunk: "gnss_serial", MagHeading: "heading",
@@ -44,6 +45,7 @@ class SimulatorParams(Params):
 class SimulatorNode(Node):
     kind = "simulator"
     Params = SimulatorParams
+    fault_kinds = FAULTS
     inputs = {"can_tx": Input(CanFrames, required=False, doc="AI2VCU frames (feedback edge)")}
     outputs = {
         "can_rx": CanFrames, "imu": ImuSample, "gnss_serial": SerialChunk, "heading": MagHeading,
@@ -64,6 +66,11 @@ class SimulatorNode(Node):
 
     def on_input(self, port: str, msg: CanFrames, now: float) -> None:
         self.world.receive(msg.frames, now)
+
+    def on_fault(self, kind: str, start_s: float, duration_s: float) -> None:
+        """``gnss_dropout`` or ``can_burst`` for ``duration_s`` from ``start_s`` (s), see
+        :meth:`SimWorld.inject`."""
+        self.world.inject(kind, start_s, duration_s)
 
     def on_params(self, values: dict) -> None:
         if values.get("res_estop"):
@@ -87,4 +94,4 @@ class SimulatorNode(Node):
     def health(self) -> dict:
         w = self.world
         return {"vcu_state": w.vcu.as_state.name, "vcu_faults": ",".join(sorted(w.vcu.faults)),
-                "bad_frames": w.vcu.bad_frames}
+                "bad_frames": w.vcu.bad_frames, **w.fault_counters()}

@@ -133,6 +133,8 @@ class BicycleEkf:
         self.accel = 0.0  # m/s², held input
         self.steer = 0.0  # rad, held input
         self.last_gnss_t: float | None = None
+        self.gnss_dropouts = 0  # gaps between accepted fixes longer than dropout_after_s
+        self.max_gnss_gap_s = 0.0
         self._gnss_rejects = 0
         self._yaw_hint: float | None = None
         self._v_hint: float | None = None
@@ -235,11 +237,20 @@ class BicycleEkf:
         ok = self._update("gnss", t, np.array([east, north]), np.eye(2, 4), lambda s: s[:2],
                           np.eye(2) * sigma**2, force=self._gnss_rejects >= self.gnss_regate_n)
         if ok:
-            self.last_gnss_t = float(t)
+            self._gnss_accepted(t)
             self._gnss_rejects = 0
         elif self.counters.gated["gnss"] > gated_before:
             self._gnss_rejects += 1
         return ok
+
+    def _gnss_accepted(self, t: float) -> None:
+        """Book a fix accepted at ``t`` (s): a gap since the last one over ``dropout_after_s``
+        was a dropout."""
+        gap = t - self.last_gnss_t if self.last_gnss_t is not None else 0.0
+        self.max_gnss_gap_s = max(self.max_gnss_gap_s, gap)
+        if gap > self.dropout_after_s:
+            self.gnss_dropouts += 1
+        self.last_gnss_t = float(t)
 
     def update_heading(self, t: float, yaw: float, sigma: float | None = None) -> bool:
         """Magnetometer yaw in the map frame (rad, CCW from east) with its 1-sigma."""
@@ -338,4 +349,6 @@ class BicycleEkf:
             "invalid": {s: c.invalid[s] for s in SENSORS},
             "gnss_age_s": round(age, 3) if math.isfinite(age := self.gnss_age_s(now)) else None,
             "dropout": self.dropout(now),
+            "gnss_dropouts": self.gnss_dropouts,
+            "max_gnss_gap_s": round(self.max_gnss_gap_s, 3),
         }

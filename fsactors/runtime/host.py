@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import math
 import os
 import pickle
 import time
@@ -48,28 +49,58 @@ DRIVER = "_driver"
 HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
 
 
+HOST_FAULTS = ("crash", "hang", "nan")  # applied by the host at ``at_s``
+NODE_FAULTS = ("gnss_dropout", "can_burst")  # last ``duration_s``, handed to ``Node.on_fault``
+FAULT_SYNTAX = ("NODE:KIND@SECONDS or NODE:KIND@START+DURATION, "
+                "e.g. ekf:crash@12, sim:gnss_dropout@10.5+2")
+
+
 @dataclass(frozen=True)
 class Fault:
-    """An injected fault: ``kind`` in crash | hang | nan, at run time ``at_s``."""
+    """An injected fault: ``kind`` at run time ``at_s``; a node fault lasts ``duration_s`` (s)."""
 
     node: str
     kind: str
     at_s: float
+    duration_s: float | None = None
+
+    @property
+    def on_node(self) -> bool:
+        """True for a fault the node itself applies (through ``Node.on_fault``)."""
+        return self.duration_s is not None
 
     @classmethod
     def parse(cls, text: str) -> "Fault":
-        """Parse ``NODE:KIND@SECONDS``."""
+        """Parse ``NODE:KIND@SECONDS`` (crash | hang | nan) or ``NODE:KIND@START+DURATION``
+        (gnss_dropout | can_burst); times in run-clock seconds."""
         try:
             node, rest = text.split(":", 1)
-            kind, at = rest.split("@", 1)
-            fault = cls(node.strip(), kind.strip(), float(at))
+            kind, when = rest.split("@", 1)
+            at, plus, dur = when.partition("+")
+            fault = cls(node.strip(), kind.strip(), float(at), float(dur) if plus else None)
         except ValueError:
-            raise ValueError(f"bad fault {text!r}: expected NODE:KIND@SECONDS, e.g. ekf:crash@12") from None
-        if fault.kind not in ("crash", "hang", "nan"):
-            raise ValueError(f"bad fault {text!r}: kind must be crash, hang or nan")
-        if fault.at_s < 0:
-            raise ValueError(f"bad fault {text!r}: time must be >= 0")
+            raise ValueError(f"bad fault {text!r}: expected {FAULT_SYNTAX}") from None
+        why = cls._problem(fault)
+        if why:
+            raise ValueError(f"bad fault {text!r}: {why}")
         return fault
+
+    @staticmethod
+    def _problem(f: "Fault") -> str:
+        """What is wrong with a parsed fault ("" if nothing)."""
+        if not f.node:
+            return "no node before ':'"
+        if f.kind in HOST_FAULTS and f.on_node:
+            return f"{f.kind} takes no duration (NODE:KIND@SECONDS)"
+        if f.kind in NODE_FAULTS and not f.on_node:
+            return f"{f.kind} needs a duration (NODE:KIND@START+SECONDS)"
+        if f.kind not in HOST_FAULTS + NODE_FAULTS:
+            return f"kind must be one of {', '.join(HOST_FAULTS + NODE_FAULTS)}"
+        if not (math.isfinite(f.at_s) and f.at_s >= 0):
+            return "time must be >= 0"
+        if f.on_node and not (math.isfinite(f.duration_s) and f.duration_s > 0):
+            return "duration must be > 0"
+        return ""
 
 
 @dataclass
@@ -132,6 +163,14 @@ class _Slot:
         self.fb_remote: set[str] = set()
         self.pct_cache = (0.0, 0.0)
         self.replay = False  # outputs come from a recording (replay), the node does not run
+
+
+def _health(node: Node) -> dict[str, Any]:
+    """The node's own health fields; an exception in them becomes ``health_error``."""
+    try:
+        return node.health()
+    except Exception as e:  # noqa: BLE001 - health must never crash the host
+        return {"health_error": repr(e)}
 
 
 def _nanify(msg: Message) -> Message:
@@ -197,7 +236,7 @@ class NodeHost:
         ctx_base = dict(seed=self.run.seed, mission=self.run.mission,
                         run_dir=Path(self.run.run_dir) if self.run.run_dir else None,
                         clock=self.run.clock, extra={**self.run.extra, "nodes": nodes_info})
-        faults = {f.node: f for f in self.run.faults}
+        faults = {f.node: f for f in self.run.faults if not f.on_node}
         collectors = [n for n in g.order if HEARTBEAT_INPUT in g.node_class(n).inputs]
         replayed = [n for n in self.names if n in self.run.replayed]
         if replayed and self.run.replay:
@@ -211,6 +250,9 @@ class NodeHost:
             node = cls(name, g.params[name])
             if name not in replayed:
                 node.configure(NodeContext(**ctx_base))
+                for f in self.run.faults:
+                    if f.node == name and f.on_node:
+                        node.on_fault(f.kind, f.at_s, f.duration_s)
             else:
                 node.lifecycle = Lifecycle.INACTIVE
             slot = _Slot(name, node, cls.period_s(g.params[name]), ns.critical)
@@ -519,10 +561,7 @@ class NodeHost:
                 stale.append(st.name)
         new_faults = (slot.errors, slot.nan_outputs) != slot.faults_seen
         slot.faults_seen = (slot.errors, slot.nan_outputs)
-        try:
-            extra = tuple(sorted(slot.node.health().items()))
-        except Exception as e:  # noqa: BLE001 - health must never crash the host
-            extra = (("health_error", repr(e)),)
+        extra = tuple(sorted(_health(slot.node).items()))
         return Heartbeat(
             stamp=t, node=slot.name, seq=slot.hb_seq, lifecycle=slot.node.lifecycle,
             ok=not new_faults and not stale and slot.node.lifecycle is not Lifecycle.FAILED,
@@ -591,6 +630,7 @@ class NodeHost:
                 "lifecycle": s.node.lifecycle.value, "errors": s.errors, "drops": s.drops,
                 "nan_outputs": s.nan_outputs, "last_error": s.last_error,
                 "inputs": {n: st.count for n, st in s.inputs.items() if not st.control},
+                "health": _health(s.node),
             }
             for s in self.slots
         }

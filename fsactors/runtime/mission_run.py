@@ -222,6 +222,10 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         if f.node not in graph.spec.nodes:
             raise RunError(f"--fault names no node of this graph: {f.node!r} "
                            f"(nodes: {', '.join(graph.order)})")
+        kinds = graph.node_class(f.node).fault_kinds
+        if f.on_node and f.kind not in kinds:
+            raise RunError(f"--fault {f.kind}: node {f.node!r} does not support it "
+                           f"(supports: {', '.join(kinds) or 'none'})")
     mission = get_mission(graph.spec.mission or opts.mission)
     out = Path(opts.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
@@ -318,6 +322,37 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     return report
 
 
+RECOVERY_S = 0.5  # s after a fault's window still counted as its effect on localisation
+
+
+def _loc_errors(mon: _Monitor) -> tuple[np.ndarray, np.ndarray]:
+    """(t, |EKF position − truth|) (s, m) at every truth stamp the EKF also published."""
+    est = {round(t, 4): (x, y) for t, x, y in mon.estimate}
+    rows = [(t, math.hypot(e[0] - x, e[1] - y)) for t, x, y, _ in mon.trajectory
+            if (e := est.get(round(t, 4))) is not None]
+    a = np.asarray(rows, float).reshape(-1, 2)
+    return a[:, 0], a[:, 1]
+
+
+def _loc_summary(err: np.ndarray) -> dict[str, float] | None:
+    """Localisation error percentiles over the run (m)."""
+    if not err.size:
+        return None
+    p50, p99 = np.percentile(err, [50, 99])
+    return {"p50_m": round(float(p50), 3), "p99_m": round(float(p99), 3),
+            "max_m": round(float(err.max()), 3), "n": int(err.size)}
+
+
+def _fault_effect(f: Fault, loc: tuple[np.ndarray, np.ndarray]) -> dict[str, float | None]:
+    """For a fault with a duration: the largest localisation error (m) in its window and the
+    ``RECOVERY_S`` after it."""
+    t, err = loc
+    if f.duration_s is None:
+        return {}
+    inside = err[(t >= f.at_s - 1e-9) & (t <= f.at_s + f.duration_s + RECOVERY_S + 1e-9)]
+    return {"loc_error_max_m": round(float(inside.max()), 3) if inside.size else None}
+
+
 def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
             node_stats: dict[str, Any], faults: tuple[Fault, ...]) -> dict[str, Any]:
     ref = driver.latest.get("sim/referee")
@@ -334,6 +369,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
     expected = mission.expected_final
     laps_ok = ref is None or mission.laps == 0 or len(laps) >= mission.laps
     completed = final is expected and laps_ok and (ref is None or not ref.dnf)
+    loc = _loc_errors(mon)
     stop_distance = None
     traj = mon.trajectory
     if mon.vcu_emergency_t is not None and traj:
@@ -362,7 +398,8 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "latency": {k: _percentiles(v) for k, v in mon.latency.items() if v},
         "as_history": [[round(t, 3), s] for t, s in mon.as_history],
         "events": [e.__dict__ for e in driver.stats.events],
-        "faults": [f.__dict__ for f in faults],
+        "faults": [{**f.__dict__, **_fault_effect(f, loc)} for f in faults],
+        "localisation": _loc_summary(loc[1]),
         "nodes": node_stats,
         "placement": driver.placement(),
     }

@@ -54,6 +54,11 @@ class Truth:
                                        self.ay, self.steer, *self.wheel_rpm)))
 
 
+def in_windows(t: float, windows: list[tuple[float, float]]) -> bool:
+    """True if ``t`` (s) lies in one of the windows [start, start + duration)."""
+    return any(s - _EPS <= t < s + d - _EPS for s, d in windows)
+
+
 def kinematic_wheel_rpm(v: float, yaw_rate: float, steer: float,
                         vehicle: VehicleParams) -> tuple[float, float, float, float]:
     """Wheel speeds (rpm: FL, FR, RL, RR) of a rigid car without slip: base_link speed v (m/s)
@@ -236,7 +241,8 @@ class _Sensor:
 
 
 class GnssSensor(_Sensor):
-    """RTK-GNSS at the antenna: mode-dependent Gauss-Markov (or white) error, dropouts."""
+    """RTK-GNSS at the antenna: mode-dependent Gauss-Markov (or white) error, dropouts, and
+    injected silence (:meth:`silence`: the receiver sends nothing)."""
 
     name = "gnss"
     SIGMA_FIELD = {"fixed": "sigma_fixed_m", "float": "sigma_float_m",
@@ -252,6 +258,8 @@ class GnssSensor(_Sensor):
         self._z = self.normals(3)  # unit-variance error state (east, north, up)
         self._phi = math.exp(-1.0 / (p.rate_hz * p.correlation_time_s)) \
             if p.correlation_time_s > 0 else 0.0
+        self.silent: list[tuple[float, float]] = []  # (t_start, duration) s
+        self.silenced = 0  # samples not sent
 
     def mode_at(self, t: float) -> str:
         mode = self.p.mode
@@ -261,7 +269,11 @@ class GnssSensor(_Sensor):
         return mode
 
     def in_dropout(self, t: float) -> bool:
-        return any(s - _EPS <= t < s + d - _EPS for s, d in self.p.dropouts)
+        return in_windows(t, self.p.dropouts)
+
+    def silence(self, start_s: float, duration_s: float) -> None:
+        """Send nothing for the samples taken in [start_s, start_s + duration_s) (s)."""
+        self.silent.append((start_s, duration_s))
 
     def measure(self, ts: float, truth: Truth) -> Message | None:
         p = self.p
@@ -271,6 +283,9 @@ class GnssSensor(_Sensor):
         self._z = [phi * z + k * w for z, w in zip(self._z, n)]
         speed = truth.v + p.speed_sigma_mps * n[3]
         trace = ((self.name, ts),)
+        if in_windows(ts, self.silent):  # after the noise draws: the stream stays the same
+            self.silenced += 1
+            return None
         if self.in_dropout(ts):
             if p.dropout_output == "silent":
                 return None
@@ -382,8 +397,9 @@ class SensorSuite:
         self.params = params
         g_gnss, g_imu, g_mag, g_wheel, g_cam = rng.spawn(5)
         self.sensors: list[_Sensor] = []
-        if params.gnss.enabled:
-            self.sensors.append(GnssSensor(params.gnss, g_gnss))
+        self.gnss = GnssSensor(params.gnss, g_gnss) if params.gnss.enabled else None
+        if self.gnss is not None:
+            self.sensors.append(self.gnss)
         if params.imu.enabled:
             self.sensors.append(ImuSensor(params.imu, g_imu))
         if params.mag.enabled:

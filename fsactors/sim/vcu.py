@@ -30,6 +30,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from fsactors.hw.adsdv_codec import (
     FAULT_FLAGS,
     AdsDvCodec,
@@ -52,6 +54,8 @@ from fsactors.hw.adsdv_codec import (
 from fsactors.messages import Ami, AsState, CanFrame, MissionStatusCode
 
 PERIOD_S = 0.01  # VCU2AI cycle
+BURST_FRAMES_PER_STEP = 10  # malformed frames per VCU cycle in a CAN burst
+MAX_CAN_ID = 0x7FF  # 11-bit identifiers
 MOVING_RPM = 10.0  # wheel rpm of the standstill / moving rules
 _EPS = 1e-6
 _CAUSE = dict(FAULT_FLAGS)
@@ -326,3 +330,38 @@ class SimVcu:
             enc(Vcu2AiSpeeds(*(min(round(w), 1250) for w in rpm)), now),
             enc(Vcu2AiWheelCounts(*(int(p) for p in self._pulses)), now),
         ]
+
+
+class MalformedBurst:
+    """Malformed traffic on the VCU side of the bus (fault injection): each :meth:`mix` puts
+    ``per_step`` frames among the VCU's own, alternately an interface ID with a wrong DLC and an
+    ID outside the interface, both with random payloads. ``malformed`` and ``unknown`` count
+    what was sent; everything comes from ``rng`` (same seed, same frames)."""
+
+    def __init__(self, rng: np.random.Generator, per_step: int = BURST_FRAMES_PER_STEP):
+        self.rng = rng
+        self.per_step = per_step
+        self._dlc = {m.frame_id: m.length for m in AdsDvCodec("VCU").db.messages}
+        self._ids = sorted(self._dlc)
+        self._foreign = np.setdiff1d(np.arange(MAX_CAN_ID + 1), self._ids)
+        self.malformed = self.unknown = 0
+
+    def _wrong_dlc(self, now: float) -> CanFrame:
+        fid = self._ids[int(self.rng.integers(len(self._ids)))]
+        dlc = [n for n in range(9) if n != self._dlc[fid]][int(self.rng.integers(8))]
+        self.malformed += 1
+        return CanFrame(arbitration_id=fid, data=self.rng.bytes(dlc), timestamp=now)
+
+    def _foreign_id(self, now: float) -> CanFrame:
+        fid = int(self._foreign[int(self.rng.integers(len(self._foreign)))])
+        self.unknown += 1
+        return CanFrame(arbitration_id=fid, data=self.rng.bytes(int(self.rng.integers(9))),
+                        timestamp=now)
+
+    def mix(self, frames: list[CanFrame], now: float) -> list[CanFrame]:
+        """``frames`` (kept in order) with this step's burst, stamped ``now`` (s), in between."""
+        out = list(frames)
+        for i in range(self.per_step):
+            bad = self._wrong_dlc(now) if i % 2 == 0 else self._foreign_id(now)
+            out.insert(int(self.rng.integers(len(out) + 1)), bad)
+        return out

@@ -25,9 +25,9 @@ from fsactors.messages import (
     WheelSpeeds,
 )
 from fsactors.sim.referee import LAPS, Referee
-from fsactors.sim.sensors import SensorsConfig, SensorSuite, Truth
+from fsactors.sim.sensors import SensorsConfig, SensorSuite, Truth, in_windows
 from fsactors.sim.tracks import Track
-from fsactors.sim.vcu import SimVcu
+from fsactors.sim.vcu import MalformedBurst, SimVcu
 from fsactors.sim.vehicle import BicycleModel
 from fsactors.vehicle import VehicleParams
 
@@ -40,6 +40,7 @@ MISSION_AMI = {
     "inspection": Ami.STATIC_INSPECTION_A,
 }
 REFEREE_MISSION = {"ebs_test": "acceleration"}
+FAULTS = ("gnss_dropout", "can_burst")  # see SimWorld.inject
 
 
 class OperatorScript(BaseModel):
@@ -85,6 +86,9 @@ class SimWorld:
         self.vcu = SimVcu(angle_max_deg=math.degrees(vehicle.steer_max),
                           axle_trq_max_nm=vehicle.axle_torque_max)
         self.sensors = SensorSuite(sensors, rng, cones=(track.cones_xy, track.cones_color))
+        self._rng = rng
+        self.burst: MalformedBurst | None = None
+        self._burst_windows: list[tuple[float, float]] = []  # (t_start, duration) s
         ref_mission = REFEREE_MISSION.get(mission, mission)
         self.referee = Referee(track, ref_mission, vehicle=vehicle) if ref_mission in LAPS else None
         self.t = 0.0
@@ -105,6 +109,33 @@ class SimWorld:
         """AI2VCU frames that reached the VCU (malformed ones are counted by the VCU)."""
         for f in frames:
             self.vcu.on_frame(f, now)
+
+    def inject(self, kind: str, start_s: float, duration_s: float) -> None:
+        """Schedule fault ``kind`` for [start_s, start_s + duration_s) of run time (s):
+        ``gnss_dropout``, the GNSS receiver sends nothing; ``can_burst``, malformed frames
+        (:class:`MalformedBurst`) go out beside the VCU's on every step."""
+        if kind == "gnss_dropout":
+            if self.sensors.gnss is None:
+                raise ValueError("fault gnss_dropout: the simulated GNSS receiver is disabled")
+            self.sensors.gnss.silence(start_s, duration_s)
+        elif kind == "can_burst":
+            if self.burst is None:  # its own stream: the sensors' noise does not change
+                self.burst = MalformedBurst(self._rng.spawn(1)[0])
+            self._burst_windows.append((start_s, duration_s))
+        else:
+            raise ValueError(f"the simulator does not support fault {kind!r} "
+                             f"(supported: {', '.join(FAULTS)})")
+
+    def fault_counters(self) -> dict[str, int]:
+        """What the injected faults did so far: GNSS samples not sent, burst frames sent."""
+        out: dict[str, int] = {}
+        gnss = self.sensors.gnss
+        if gnss is not None and gnss.silent:
+            out["gnss_silenced"] = gnss.silenced
+        if self.burst is not None:
+            out["burst_malformed"] = self.burst.malformed
+            out["burst_unknown"] = self.burst.unknown
+        return out
 
     def res_estop(self, now: float) -> None:
         if not self._estop_done:
@@ -166,6 +197,8 @@ class SimWorld:
         self.t = now
         self.max_speed = max(self.max_speed, self.car.state.v)
         frames = self.vcu.step(now, self._wheel_meas, self._steer_meas)
+        if self.burst is not None and in_windows(now, self._burst_windows):
+            frames = self.burst.mix(frames, now)
         if self.vcu.as_state is AsState.EMERGENCY and self._ebs_since is None:
             self._ebs_since = now
             events.append("emergency")

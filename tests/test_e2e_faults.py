@@ -1,0 +1,45 @@
+"""Duration faults end to end on the session's Ray cluster, in lockstep simulation (issue 10,
+"Faults"): a GNSS dropout and a burst of malformed CAN frames while driving degrade the AS, they
+do not stop the car."""
+
+from __future__ import annotations
+
+import pytest
+
+from fsactors.runtime.mission_run import RunOptions, run_mission
+
+pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
+
+MOVING_AT_S = 10.5  # the car leaves the line at ~9.2 s (Go 6 s after Ready, then 3 s R2D hold)
+
+
+def run_skidpad(tmp_path, fault: str) -> dict:
+    return run_mission(RunOptions(out=tmp_path, mission="skidpad", record=False, faults=(fault,)))
+
+
+def assert_completed(r: dict) -> None:
+    assert r["completed"] is True and r["final_as_state"] == "finished"
+    assert len(r["laps"]) == 4 and r["cones_hit"] == 0 and r["off_course"] == 0
+    assert r["ebs_triggered"] is False and r["events"] == []
+    assert r["nodes"]["supervisor"]["health"]["failures"] == 0
+
+
+def test_gnss_dropout_while_driving_is_dead_reckoned(tmp_path):
+    r = run_skidpad(tmp_path, f"sim:gnss_dropout@{MOVING_AT_S}+2")
+    assert_completed(r)
+    assert r["nodes"]["sim"]["health"]["gnss_silenced"] == 20  # 10 Hz receiver, 2 s
+    ekf = r["nodes"]["ekf"]["health"]
+    assert ekf["gnss_dropouts"] == 1
+    assert ekf["max_gnss_gap_s"] == pytest.approx(2.1, abs=0.01)  # last fix 10.4 s, next 12.5 s
+    (fault,) = r["faults"]
+    assert (fault["kind"], fault["at_s"], fault["duration_s"]) == ("gnss_dropout", MOVING_AT_S, 2.0)
+    assert fault["loc_error_max_m"] < 0.25  # IMU + wheels + heading hold the pose for 2 s
+
+
+def test_can_burst_while_driving_is_rejected_and_counted(tmp_path):
+    r = run_skidpad(tmp_path, f"sim:can_burst@{MOVING_AT_S}+0.5")
+    assert_completed(r)
+    sim, gateway = r["nodes"]["sim"]["health"], r["nodes"]["can_gateway"]["health"]
+    assert sim["burst_malformed"] == sim["burst_unknown"] == 250  # 10 per 10 ms step, 50 steps
+    assert gateway["bad_frames"] == 250 and gateway["unknown_frames"] == 250
+    assert gateway["estop"] is False and gateway["bus_ok"] is True
