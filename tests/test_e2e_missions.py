@@ -115,6 +115,8 @@ def test_bad_options_give_one_clear_error(tmp_path):
         run(tmp_path, mission="skidpad", faults=("ekf-crash",))
     with pytest.raises(RunError, match="names no node"):
         run(tmp_path, mission="skidpad", faults=("camera:crash@1",))
+    with pytest.raises(RunError, match="node 'ekf' does not support it"):
+        run(tmp_path, mission="skidpad", faults=("ekf:gnss_dropout@10+2",))
 
 
 def test_each_mission_graph_has_the_nodes_its_rules_need():
@@ -177,3 +179,47 @@ def test_skidpad_from_each_track_format_on_a_moved_layout(tmp_path, fmt, ext):
     assert r["completed"] is True and r["final_as_state"] == "finished"
     assert [lap["timed"] for lap in r["laps"]] == [False, True, False, True]
     assert r["cones_hit"] == 0 and r["off_course"] == 0
+
+
+def _moved(tmp_path, track, fmt="fssim", ext="yaml"):
+    """``track`` saved as a file, moved off the origin and turned (not facing east)."""
+    import math
+
+    from fsactors.sim import tracks
+    from fsactors.sim.track_formats import save_track
+
+    path = tmp_path / f"{track.name}.{ext}"
+    save_track(tracks.transform(track, -40.0, 25.0, math.radians(-120)), path, fmt)
+    return str(path)
+
+
+@pytest.mark.parametrize("where", ["rule layout", "moved file"])
+def test_acceleration_completes_and_stops_in_the_zone(tmp_path, where):
+    from fsactors.sim import tracks
+
+    track = None if where == "rule layout" else _moved(tmp_path, tracks.acceleration())
+    r = run(tmp_path / "run", mission="acceleration", track=track, seed=1)
+    assert r["completed"] is True and r["final_as_state"] == "finished"
+    assert len(r["laps"]) == 1 and 5.5 < r["laps"][0]["time_s"] < 8.0
+    assert r["cones_hit"] == 0 and r["off_course"] == 0 and not r["dnf"]
+
+
+def test_autocross_completes_one_discovery_lap(tmp_path):
+    r = run(tmp_path, mission="autocross", seed=0)
+    assert r["completed"] is True and r["final_as_state"] == "finished"
+    assert len(r["laps"]) == 1
+    assert r["cones_hit"] == 0 and r["off_course"] == 0 and not r["dnf"]
+
+
+def test_trackdrive_completes_ten_laps_on_a_short_circuit(tmp_path):
+    from fsactors.sim import tracks
+    from fsactors.sim.track_formats import save_track
+
+    path = tmp_path / "short.csv"  # ~150 m laps keep the 10 laps short
+    save_track(tracks.generate(4, "trackdrive", length_m=(140.0, 160.0)), path, "eufs")
+    r = run(tmp_path / "run", mission="trackdrive", track=str(path), seed=2)
+    assert r["completed"] is True and r["final_as_state"] == "finished"
+    laps = [lap["time_s"] for lap in r["laps"]]
+    assert len(laps) == 10
+    assert max(laps[1:]) < laps[0]  # global laps beat the discovery lap
+    assert r["cones_hit"] == 0 and r["off_course"] == 0 and not r["dnf"]

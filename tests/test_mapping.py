@@ -128,5 +128,24 @@ def test_mapper_node_publishes_map_and_boundaries():
     assert dict(bnd.trace).keys() == {"camera", "gnss"}
     assert bnd.loop_closed
     assert len(bnd.left) >= len(circ.left) - 1 and len(bnd.right) >= len(circ.right) - 1
-    assert np.hypot(*(bnd.left[0] - circ.left[0])) < 0.4  # starts at the start line
+    # each side starts at its big orange cone on the start line, then its first cone
+    assert np.hypot(*(bnd.left[0] - circ.orange[0])) < 0.4
+    assert np.hypot(*(bnd.left[1] - circ.left[0])) < 0.4
+    assert np.hypot(*(bnd.right[0] - circ.orange[1])) < 0.4
     assert node.health()["cones"] == len(cmap.xy)
+
+
+def test_mapper_places_a_late_frame_where_it_was_seen():
+    """A frame stamped 0.1 s before the latest state (perception latency) is placed with the
+    pose at its stamp: at 15 m/s the latest pose would put the cone 1.5 m too far ahead."""
+    node = MapperNode("mapper", {"mission": "trackdrive", "min_obs": 1})
+    node.configure(NodeContext(seed=0))
+    node.activate()
+    for k in range(30):  # 15 m/s along +x, states at 100 Hz
+        t = k * 0.01
+        node.on_input("state", VehicleState(stamp=t, x=15.0 * t, v=15.0), t)
+    seen_at = 0.185  # between two states: interpolated
+    node.on_input("cones", ConeObservations(stamp=seen_at, xy=np.array([[5.0, 2.0]]),
+                                            color=np.array([ConeColor.BLUE])), 0.29)
+    cmap = dict(node.drain())["map"]
+    assert cmap.xy[0] == pytest.approx([15.0 * seen_at + 5.0, 2.0])

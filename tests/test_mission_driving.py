@@ -179,3 +179,46 @@ def test_nodes_contract_and_bad_input():
     (_, cmd), = ctrl.drain()
     assert ctrl.health()["rejected_inputs"] == 1
     assert cmd.steer < 0 and cmd.accel > 0  # car left of the line: steer right, speed up
+
+
+def test_acceleration_follows_the_mapped_lane_not_the_start_heading():
+    """The car stands 2° off the lane axis and 0.3 m off its centre: the path is the lane fitted
+    to the mapped cones (refitted as they arrive), so the car ends on the lane's midline."""
+    a = math.radians(2.0)
+    u, n = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
+    s = np.arange(0.0, 75.0, 5.0)
+    lane = lambda side: (s[:, None] * u + side * 1.75 * n)  # noqa: E731
+    planner, ctrl = _nodes("acceleration", accel_length=75.0, accel_stop=125.0)
+    planner.activate(), ctrl.activate()
+    start = 0.3 * n
+    tb = TrackBoundaries(stamp=0.0, left=lane(1.0), right=lane(-1.0))
+    traj = _closed_loop(planner, ctrl, start[0], start[1], 0.0, 30.0, boundaries=tb)
+    rel = traj[:, 1:3]
+    lateral = rel @ n
+    along = rel @ u
+    assert traj[-1, 3] < 0.05 and 110.0 < along[-1] < 140.0
+    assert abs(lateral[along > 20.0]).max() < 0.1  # on the midline, not 2° off it
+    # without a lane fit (no cones) the start heading is the lane: ~0.07 * 120 m = 4 m off
+    assert abs(float(np.tan(a)) * 120.0) > 4.0
+
+
+def test_discovery_start_drives_straight_until_the_cones_give_a_line():
+    """Autocross before the car moves: only the orange start cones are mapped (one per side),
+    no line yet: a straight, slow path along the start heading that ends at rest; once the car
+    is past it (still no line) there is no path."""
+    planner, _ = _nodes("autocross", start_straight_m=8.0, start_speed=3.0)
+    planner.activate()
+    tb = TrackBoundaries(stamp=0.0, left=np.array([[5.5, 1.7]]), right=np.array([[5.5, -1.7]]))
+    planner.on_input("state", VehicleState(stamp=0.0, x=0.0, y=0.0, yaw=0.0), 0.0)
+    planner.on_input("boundaries", tb, 0.0)
+    planner.on_timer(0.0)
+    (_, path), = planner.drain()
+    assert np.allclose(path.xy[:, 1], 0.0) and path.xy[-1, 0] == pytest.approx(8.0)
+    assert path.speed.max() <= 3.0 + 1e-9 and path.speed[-1] == 0.0
+    planner.on_input("state", VehicleState(stamp=1.0, x=5.0, y=0.0, yaw=0.0, v=2.0), 1.0)
+    planner.on_timer(1.0)
+    (_, path), = planner.drain()
+    assert path.xy[0, 0] == pytest.approx(5.0) and path.xy[-1, 0] == pytest.approx(8.0)
+    planner.on_input("state", VehicleState(stamp=2.0, x=7.8, y=0.0, yaw=0.0, v=0.5), 2.0)
+    planner.on_timer(2.0)
+    assert planner.drain() == [] and planner.health()["no_path"] == 1

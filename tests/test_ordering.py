@@ -92,3 +92,16 @@ def test_ordering_time_grows_no_worse_than_n_log_n():
         times[n_per_side] = (time.process_time() - t0) / 5
     # 4x the cones: O(n log n) is ~4.8x, O(n²) would be 16x
     assert times[400] / times[100] < 9.0, times
+
+
+def test_include_start_leads_each_boundary_with_its_orange_start_cone():
+    # the car at the origin heading +x; big orange cones beside the timing line 5 m ahead
+    xy = np.array([[5.0, 1.5], [5.0, -1.5], [10.0, 1.5], [10.0, -1.5], [15.0, 1.5], [15.0, -1.5]])
+    col = np.array([ConeColor.LARGE_ORANGE, ConeColor.LARGE_ORANGE, ConeColor.BLUE,
+                    ConeColor.YELLOW, ConeColor.BLUE, ConeColor.YELLOW])
+    plain = order_cones(xy, col, (0.0, 0.0, 0.0))
+    assert list(plain.left) == [2, 4] and list(plain.right) == [3, 5]
+    led = order_cones(xy, col, (0.0, 0.0, 0.0), include_start=True)
+    assert list(led.left) == [0, 2, 4] and list(led.right) == [1, 3, 5]
+    only_orange = order_cones(xy[:2], col[:2], (0.0, 0.0, 0.0), include_start=True)
+    assert list(only_orange.left) == [0] and list(only_orange.right) == [1]

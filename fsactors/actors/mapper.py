@@ -3,6 +3,9 @@ into track boundaries (cores: :class:`ConeMapper`, :func:`order_cones`)."""
 
 from __future__ import annotations
 
+import bisect
+import collections
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -20,6 +23,8 @@ from fsactors.messages import (ConeMap, ConeObservations, ParamUpdate, TrackBoun
 # at (0, -R) (right) and (0, +R) (left) with R = 9.125 m (fsactors.sim.tracks.skidpad).
 SKIDPAD_CENTRES = np.array([[0.0, -9.125], [0.0, 9.125]])
 
+
+POSE_HISTORY = 200  # vehicle states kept to place late frames (2 s of the 100 Hz EKF)
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -65,6 +70,7 @@ class MapperNode(Node):
                                  near_window_m=p.near_window_m, min_obs=p.min_obs)
         self.area: SearchArea = SEARCH_AREAS.get(p.mission, SearchArea())
         self._state: VehicleState | None = None
+        self._poses: collections.deque = collections.deque(maxlen=POSE_HISTORY)
         self._loop_closed = False
         self.frames_without_state = 0
         self.bad_frames = 0
@@ -96,13 +102,14 @@ class MapperNode(Node):
     def on_input(self, port: str, msg: Any, now: float) -> None:
         if port == "state":
             self._state = msg
+            self._poses.append((msg.stamp, msg.x, msg.y, msg.yaw))
             return
         st = self._state
         if st is None:
             self.frames_without_state += 1
             return
         try:
-            self.mapper.insert(msg.xy, msg.color, (st.x, st.y, st.yaw),
+            self.mapper.insert(msg.xy, msg.color, self._pose_at(msg.stamp),
                                msg.cov if len(msg.cov) == len(msg.xy) else None)
         except ValueError:
             self.bad_frames += 1
@@ -120,11 +127,26 @@ class MapperNode(Node):
                 stamp=msg.stamp, trace=trace, left=self.alignment.to_map(left),
                 right=self.alignment.to_map(right), loop_closed=True))
             return
-        order = order_cones(snap.xy, snap.color, self.mapper.reference, self.area)
+        order = order_cones(snap.xy, snap.color, self.mapper.reference, self.area,
+                            include_start=True)
         self._loop_closed |= order.loop_closed
         self.emit("boundaries", TrackBoundaries(
             stamp=msg.stamp, trace=trace, left=snap.xy[order.left], right=snap.xy[order.right],
             loop_closed=self._loop_closed))
+
+    def _pose_at(self, t: float) -> tuple[float, float, float]:
+        """The vehicle pose (x, y, yaw) at stamp ``t`` (s): interpolated between the states
+        around it, so a frame that arrives late (perception latency: 0.1 s is 1.5 m at 15 m/s,
+        6 deg at 1 rad/s) is placed where it was seen; the nearest state outside the history."""
+        poses = self._poses
+        k = bisect.bisect_left(poses, (t,))
+        if k == 0 or k == len(poses):
+            _, x, y, yaw = poses[min(k, len(poses) - 1)]
+            return x, y, yaw
+        (t0, x0, y0, a0), (t1, x1, y1, a1) = poses[k - 1], poses[k]
+        w = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        da = math.remainder(a1 - a0, math.tau)
+        return x0 + w * (x1 - x0), y0 + w * (y1 - y0), a0 + w * da
 
     def _align(self, snap, trace, stamp: float) -> None:
         if self.alignment is not None and self._frames % self.params.realign_every:

@@ -14,6 +14,7 @@ Inspection publishes nothing (the controller generates its commands).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Any, Literal
@@ -28,6 +29,7 @@ from fsactors.planning.missions import (
     MissionPath,
     acceleration_path,
     driving_phase,
+    fit_lane,
     skidpad_from_start,
     skidpad_path,
     stop_s_in_zone,
@@ -60,6 +62,11 @@ class PlannerParams(Params):
     accel_length: float = Field(75.0, ge=10.0, le=200.0)  # m start to finish line
     accel_stop: float = Field(125.0, ge=10.0, le=400.0)  # m from start to the stop point
     layout_file: str | None = None
+    # discovery start: while the mapped cones give no line yet (before the car moves only the
+    # orange start cones may be in range), a straight path along the start heading this far from
+    # the start pose, at most start_speed, ending at rest
+    start_straight_m: float = Field(8.0, ge=0.0, le=30.0)  # m
+    start_speed: float = Field(3.0, gt=0.0, le=10.0)  # m/s
     rate_hz: float = Field(10.0, gt=0.0, le=100.0)
 
 
@@ -86,6 +93,7 @@ class PlannerNode(Node):
         self.fixed: Path | None = None
         self.global_path: Path | None = None
         self.stop_xy: np.ndarray | None = None
+        self.start: tuple[float, float, float] | None = None  # pose when planning started
         self.rejected = 0
         self.empty = 0
         self.last_ms = 0.0
@@ -98,6 +106,7 @@ class PlannerNode(Node):
     def on_params(self, values: dict[str, Any]) -> None:
         self.layout.update(values)
         self.fixed = None
+        self.start = None
 
     def on_input(self, port: str, msg, now: float) -> None:
         if port == "state":
@@ -110,6 +119,8 @@ class PlannerNode(Node):
                 self.rejected += 1
                 return
             self.boundaries = msg
+            if self.params.mission == "acceleration":
+                self.fixed = None  # the lane is refitted to the mapped cones
         elif port == "awareness":
             self.awareness = msg
 
@@ -123,7 +134,9 @@ class PlannerNode(Node):
             t = np.asarray(self.layout.get("layout_transform", [[1, 0, 0], [0, 1, 0]]), float)
             xy = t[:, :2] @ [x, y] + t[:, 2]
             return float(xy[0]), float(xy[1]), yaw + math.atan2(t[1, 0], t[0, 0])
-        return self.state.x, self.state.y, self.state.yaw
+        if self.start is None:  # the car's pose when planning started
+            self.start = self.state.x, self.state.y, self.state.yaw
+        return self.start
 
     def _fixed_path(self) -> MissionPath:
         p = self.params
@@ -138,13 +151,37 @@ class PlannerNode(Node):
             cr, cl, d = skidpad_from_start(self._start_pose(), p.skidpad_entry)
             return skidpad_path(cr, cl, d, entry_length=p.skidpad_entry)
         x, y, yaw = self._start_pose()
-        path = acceleration_path((x, y), (math.cos(yaw), math.sin(yaw)), p.accel_length,
+        start, u = np.array([x, y]), np.array([math.cos(yaw), math.sin(yaw)])
+        lane = None if self.boundaries is None else fit_lane(self.boundaries.left,
+                                                             self.boundaries.right, u)
+        if lane is not None:  # the mapped lane: start on its midline, along it
+            point, u = lane
+            start = point + u * float((start - point) @ u)
+        path = acceleration_path(start, u, p.accel_length,
                                  p.accel_stop, exit_length=max(100.0, p.accel_stop - p.accel_length),
                                  spacing=p.spacing)
         zone = getattr(self.track, "stop_zone", None)
         if zone is not None and "layout_transform" not in self.layout:
             return MissionPath(path.xy, path.curvature, stop_s_in_zone(path.xy, zone), path.sections)
         return path
+
+    def _start_straight(self) -> Path | None:
+        """The start of a discovery lap before the cones give a line: straight ahead along the
+        start heading up to ``start_straight_m`` from the start pose, ending at rest; None once
+        the car is past it (no line then is a fault)."""
+        p, st = self.params, self.state
+        x0, y0, yaw0 = self._start_pose()
+        u = np.array([math.cos(yaw0), math.sin(yaw0)])
+        along = float(np.dot([st.x - x0, st.y - y0], u))
+        left = p.start_straight_m - max(along, 0.0)
+        if left < 2 * p.spacing or abs(math.remainder(st.yaw - yaw0, math.tau)) > math.radians(30):
+            return None
+        xy = np.array([st.x, st.y]) + np.outer(np.arange(0.0, left + 1e-9, p.spacing), u)
+        kappa = np.zeros(len(xy))
+        limits = dataclasses.replace(self.limits, v_max=min(p.start_speed, p.v_max))
+        prof = speed_profile(xy, limits, kappa=kappa, stop_s=float(left))
+        return Path(stamp=0.0, xy=xy, speed=prof.speed, curvature=kappa, mode="local",
+                    closed=False)
 
     # --- planning ------------------------------------------------------------------------------
 
@@ -177,7 +214,7 @@ class PlannerNode(Node):
                                   mode="global", closed=False)
             return self.fixed
         if self.boundaries is None:
-            return None
+            return self._start_straight()
         b = self.boundaries
         if phase.mode == "global":
             if self.global_path is None:
@@ -199,7 +236,7 @@ class PlannerNode(Node):
         line = local_racing_line(b.left, b.right, (st.x, st.y, st.yaw), p.horizon,
                                  params=self.line_params, wrap=b.loop_closed)
         if len(line.xy) < 2:
-            return None
+            return self._start_straight()
         stop_s = self._stop_s(line.xy, phase.stop)
         prof = speed_profile(line.xy, self.limits, kappa=line.curvature, stop_s=stop_s,
                              v_end=None if stop_s is not None else p.local_end_speed)

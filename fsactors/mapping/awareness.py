@@ -68,14 +68,16 @@ def gates_from_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float,
                      split_m: float = 10.0) -> list[Gate]:
     """Gates from the big orange cones: grouped by distance along the start heading (groups more
     than ``split_m`` apart are different lines), each group split into left and right of the
-    heading; a gate joins the left and right group centroids. Ordered along the heading."""
+    line from the start to the group (so a heading error does not move a far line's cones to one
+    side); a gate joins the left and right group centroids and is crossed along its normal.
+    Ordered along the heading."""
     x0, y0, yaw = start_pose
     f = np.array([math.cos(yaw), math.sin(yaw)])
     big = np.asarray(xy, float)[np.asarray(color) == ConeColor.LARGE_ORANGE]
     if len(big) < 2:
         return []
     rel = big - (x0, y0)
-    along, lat = rel @ f, rel[:, 0] * -f[1] + rel[:, 1] * f[0]
+    along = rel @ f
     order = np.argsort(along)
     groups, cur = [], [order[0]]
     for i, j in zip(order, order[1:]):
@@ -87,9 +89,15 @@ def gates_from_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float,
     gates = []
     for g in groups:
         g = np.asarray(g)
-        left, right = g[lat[g] > 0], g[lat[g] <= 0]
+        centre = rel[g].mean(axis=0)
+        axis = centre / np.hypot(*centre) if np.hypot(*centre) > split_m else f
+        lat = rel[g, 0] * -axis[1] + rel[g, 1] * axis[0]
+        left, right = g[lat > 0], g[lat <= 0]
         if len(left) and len(right):
-            gates.append(Gate(big[left].mean(axis=0), big[right].mean(axis=0), f))
+            p1, p2 = big[left].mean(axis=0), big[right].mean(axis=0)
+            d = p2 - p1
+            normal = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-9)
+            gates.append(Gate(p1, p2, normal if normal @ f >= 0 else -normal))
     return gates
 
 
@@ -103,6 +111,9 @@ def _polyline_side(p: np.ndarray, line: np.ndarray, closed: bool) -> tuple[float
     d = np.hypot(*(p - foot).T)
     k = int(np.argmin(d))
     return float(d[k]), _cross(seg[k], p - a[k])
+
+
+START_STILL_M = 0.3  # the start pose follows the estimate until the car has moved this far (m)
 
 
 @dataclass
@@ -170,8 +181,8 @@ class MapAwarenessTracker:
 
     def update(self, x: float, y: float, yaw: float) -> AwarenessState:
         p = np.array([x, y], float)
-        if self.start_pose is None:
-            self.start_pose = (x, y, yaw)
+        if self.start_pose is None or self.state.distance_m < START_STILL_M:
+            self.start_pose = (x, y, yaw)  # the heading estimate settles while the car waits
         st = self.state
         if self._prev is not None:
             st.distance_m += float(np.hypot(*(p - self._prev)))

@@ -203,11 +203,12 @@ class _Chain:
 
 
 def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, float, float],
-                area: SearchArea | None = None) -> Ordering:
+                area: SearchArea | None = None, include_start: bool = False) -> Ordering:
     """Order the blue (left) and yellow (right) cones of a map. ``start_pose`` = (x, y, yaw) of
     the car at the start (map frame); the orange cones near it, if any, seed each side. A side
     whose chain stops early is resumed along the other side's chain (long gaps, one-sided
-    visibility)."""
+    visibility). ``include_start``: each side's orange seed cone leads its boundary (it is a
+    boundary cone at the timing line; before the car moves it may be the only one in range)."""
     xy = np.asarray(xy, float).reshape(-1, 2)
     color = np.asarray(color, np.int64).reshape(-1)
     if len(xy) != len(color):
@@ -221,14 +222,17 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
     u0 = np.array([math.cos(yaw0), math.sin(yaw0)])
     orange = np.flatnonzero(np.isin(color, ORANGES)
                             & (np.hypot(xy[:, 0] - x0, xy[:, 1] - y0) <= area.start_radius))
-    chains = []
+    chains, seeds = [], []
     for want, side in ((ConeColor.BLUE, 1.0), (ConeColor.YELLOW, -1.0)):
         p0 = np.array([x0, y0], float)
+        seed: list[int] = []
         if len(orange):
             rel = xy[orange] - p0
             mine = orange[(rel[:, 0] * -u0[1] + rel[:, 1] * u0[0]) * side > 0]
             if len(mine):
-                p0 = xy[mine[np.argmin(np.hypot(*(xy[mine] - p0).T))]]
+                seed = [int(mine[np.argmin(np.hypot(*(xy[mine] - p0).T))])]
+                p0 = xy[seed[0]]
+        seeds.append(seed if include_start else [])
         st = _Chain(int(want), p0, u0.copy(), np.zeros(len(xy), bool))
         ch.extend(st)
         chains.append(st)
@@ -240,6 +244,6 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
                 progressed = True
         if not progressed:
             break
-    left, right = chains
-    return Ordering(np.asarray(left.cones, np.int64), np.asarray(right.cones, np.int64),
-                    left.closed, right.closed)
+    (left, right), (seed_l, seed_r) = chains, seeds
+    return Ordering(np.asarray(seed_l + left.cones, np.int64),
+                    np.asarray(seed_r + right.cones, np.int64), left.closed, right.closed)

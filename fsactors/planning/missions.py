@@ -124,6 +124,20 @@ def acceleration_path(
                        (("straight", 0.0), ("exit", float(length))))
 
 
+def fit_lane(left: np.ndarray, right: np.ndarray, heading) -> tuple[np.ndarray, np.ndarray] | None:
+    """A straight lane from its mapped cones: the common direction of two parallel lines through
+    the ``left`` and ``right`` cones (total least squares on each side's centred cones) and a
+    point on the midline between them. Returns (point, unit direction along ``heading``), or None
+    without a cone on each side and two on one of them. Map frame, m."""
+    sides = [as_points(c, "lane cones") for c in (left, right)]
+    if min(len(c) for c in sides) < 1 or max(len(c) for c in sides) < 2:
+        return None
+    centred = np.vstack([c - c.mean(axis=0) for c in sides])
+    d = np.linalg.svd(centred, full_matrices=False)[2][0]
+    d = d if d @ _unit(heading) >= 0 else -d
+    return 0.5 * (sides[0].mean(axis=0) + sides[1].mean(axis=0)), d
+
+
 def stop_s_in_zone(path_xy: np.ndarray, zone: np.ndarray) -> float:
     """Arc length (m) along ``path_xy`` closest to the centroid of a stop-zone polygon (K,2)."""
     xy, poly = as_points(path_xy, "path"), as_points(zone, "stop zone")
