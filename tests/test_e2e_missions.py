@@ -166,8 +166,10 @@ def test_replay_reproduces_a_recorded_run_and_shows_a_change(tmp_path):
     assert changed.topics["gnss/fix"].first_difference is None  # upstream of the change
 
 
-@pytest.mark.parametrize("fmt,ext", [("eufs", "csv"), ("fssim", "yaml"), ("pacsim", "yaml")])
-def test_skidpad_from_each_track_format_on_a_moved_layout(tmp_path, fmt, ext):
+# each track format end to end once: skidpad from PacSim here, acceleration from FSSIM and
+# trackdrive from EUFS below (the loaders themselves: tests/test_track_formats.py)
+@pytest.mark.parametrize("fmt,ext", [("pacsim", "yaml")])
+def test_skidpad_from_a_track_file_on_a_moved_layout(tmp_path, fmt, ext):
     import math
 
     from fsactors.sim import tracks

@@ -149,3 +149,20 @@ def test_mapper_places_a_late_frame_where_it_was_seen():
                                             color=np.array([ConeColor.BLUE])), 0.29)
     cmap = dict(node.drain())["map"]
     assert cmap.xy[0] == pytest.approx([15.0 * seen_at + 5.0, 2.0])
+
+
+def test_a_ghost_seen_only_from_far_is_pruned_when_the_car_gets_near():
+    """A cone mapped from 8 m with a 1.5 m short range, then the real cone seen from near: the
+    far-only ghost is never matched in the near view and is removed; the real cone stays, also
+    when one of its near looks is missed."""
+    m = ConeMapper(min_obs=1, prune_misses=3)
+    m.insert(np.array([[6.5, 0.0]]), [0], (0.0, 0.0, 0.0))  # true cone at 8 m, seen at 6.5 m
+    m.insert(np.array([[6.5, 0.0]]), [0], (0.0, 0.0, 0.0))
+    assert len(m.snapshot().xy) == 1
+    for k in range(6):  # near looks: the cone where it is, 4.5 ... 3.25 m ahead
+        x = 3.5 + 0.25 * k
+        seen = np.array([[8.0 - x, 0.0]]) if k != 2 else np.zeros((0, 2))
+        m.insert(seen, [0] * len(seen), (x, 0.0, 0.0))
+    snap = m.snapshot()
+    assert m.pruned == 1 and len(snap.xy) == 1
+    assert snap.xy[0] == pytest.approx([8.0, 0.0])

@@ -198,6 +198,7 @@ class MapperNode(Node):
     def health(self) -> dict[str, Any]:
         return {"cones": int((self.mapper.snapshot().n_obs >= 1).sum()),
                 "rejected_obs": self.mapper.rejected, "merged": self.mapper.merged,
+                "pruned": self.mapper.pruned,
                 "frames_without_state": self.frames_without_state, "bad_frames": self.bad_frames,
                 "loop_closed": self._loop_closed, "aligned": self.alignment is not None,
                 "failed_alignments": self.failed_alignments}

@@ -18,6 +18,10 @@ averaged.
 * Duplicates: a cone updated in a frame absorbs any same-coloured cone closer than ``merge_m``
   plus both cones' range allowance (duplicates start from far, badly ranged looks).
 * Colour: vote over the observed classes (UNKNOWN votes only when nothing else was seen).
+* Ghosts: a cone mapped from far looks only (range errors grow with distance: a 1.5 m short
+  range at 8 m starts a second cone that near looks never join) is removed after
+  ``prune_misses`` frames in a row in which it lay in the near view (``prune_range_m``, within
+  ``prune_half_fov_deg`` of the heading) and nothing matched it. Cones seen from near are kept.
 * Index: a uniform hash grid (cell ``cell_m``), so inserting into a map of hundreds of cones
   costs a few cell look-ups.
 
@@ -56,13 +60,18 @@ class ConeMapper:
                  lateral_per_m: float = 0.03, cone_per_m: float = 0.08, max_range: float = 8.0,
                  weight_power: float = 1.0, use_cov: bool = False,
                  near_window_m: float | None = 1.5, min_obs: int = 2,
-                 merge_m: float = 0.8, cell_m: float = 2.0, capacity: int = 256):
+                 merge_m: float = 0.8, cell_m: float = 2.0, capacity: int = 256,
+                 prune_range_m: tuple[float, float] = (1.5, 5.0), prune_half_fov_deg: float = 50.0,
+                 prune_misses: int = 6):
         self.radial0, self.radial_per_m = radial0, radial_per_m
         self.lateral0, self.lateral_per_m = lateral0, lateral_per_m
         self.cone_per_m = cone_per_m
         self.max_range, self.weight_power, self.use_cov = max_range, weight_power, use_cov
         self.min_obs, self.merge_m = min_obs, merge_m
         self.merged = 0  # duplicate cones folded into another
+        self.prune_range_m, self.prune_misses = prune_range_m, prune_misses
+        self.prune_cos = math.cos(math.radians(prune_half_fov_deg))
+        self.pruned = 0  # ghost cones removed
         self.cell_m = cell_m
         self.near_window_m = near_window_m
         self._obs: list[list[tuple[float, float, float, float]]] = []  # per cone: (d, x, y, w)
@@ -70,6 +79,7 @@ class ConeMapper:
         self._wxy = np.zeros((capacity, 2))
         self._votes = np.zeros((capacity, N_CLASSES), np.int64)
         self._dmin = np.full(capacity, np.inf)
+        self._miss = np.zeros(capacity, np.int64)
         self._n = 0
         self._grid: dict[tuple[int, int], list[int]] = defaultdict(list)
         self._visible: np.ndarray = np.zeros(0, np.int64)
@@ -145,7 +155,28 @@ class ConeMapper:
         for j in np.unique(self._visible):
             self._merge_near(int(j), assigned)
         self._visible = assigned[assigned >= 0]
+        self._prune((x, y, c, s), self._visible)
         return assigned
+
+    def _prune(self, pose: tuple[float, float, float, float], seen: np.ndarray) -> None:
+        """Count a miss for each cone only ever seen from far that lies in the near view of
+        ``pose`` = (x, y, cos yaw, sin yaw) and was not matched; remove it at ``prune_misses``."""
+        if self.prune_misses <= 0:
+            return
+        x, y, c, s = pose
+        lo, hi = self.prune_range_m
+        self._miss[seen] = 0
+        seen_set = set(seen.tolist())
+        for j in self._near(np.array([x, y]), hi):
+            if j in seen_set or self._wsum[j] <= 0 or self._dmin[j] <= hi:
+                continue
+            dx, dy = self._wxy[j] / self._wsum[j] - (x, y)
+            d = math.hypot(dx, dy)
+            if lo <= d <= hi and (c * dx + s * dy) >= self.prune_cos * d:
+                self._miss[j] += 1
+                if self._miss[j] >= self.prune_misses:
+                    self._remove(j)
+                    self.pruned += 1
 
     def snapshot(self) -> MapSnapshot:
         """The cones seen at least ``min_obs`` times, with those matched in the latest frame
@@ -175,17 +206,21 @@ class ConeMapper:
             limit = self.merge_m + self.cone_per_m * max(self._dmin[j], self._dmin[k])
             if np.hypot(*(self._wxy[k] / self._wsum[k] - p)) > limit:
                 continue
-            self._grid[self._cell(self._wxy[k] / self._wsum[k])].remove(k)
             self._grid[self._cell(p)].remove(j)
             self._obs[j].extend(self._obs[k])
             self._votes[j] += self._votes[k]
             self._dmin[j] = min(self._dmin[j], self._dmin[k])
-            self._obs[k], self._votes[k], self._wsum[k], self._wxy[k] = [], 0, 0.0, 0.0
+            self._remove(k)
             assigned[assigned == k] = j
             self.merged += 1
             self._refresh(j)
             p = self._wxy[j] / self._wsum[j]
             self._grid[self._cell(p)].append(j)
+
+    def _remove(self, k: int) -> None:
+        """Take cone ``k`` out of the map (it keeps its index, with no observations)."""
+        self._grid[self._cell(self._wxy[k] / self._wsum[k])].remove(k)
+        self._obs[k], self._votes[k], self._wsum[k], self._wxy[k] = [], 0, 0.0, 0.0
 
     def _same_color(self, j: int, k: int) -> bool:
         """Whether the colour votes of two cones agree (UNKNOWN agrees with anything)."""
@@ -228,6 +263,7 @@ class ConeMapper:
             self._wxy = np.concatenate([self._wxy, np.zeros((grow, 2))])
             self._votes = np.concatenate([self._votes, np.zeros((grow, N_CLASSES), np.int64)])
             self._dmin = np.concatenate([self._dmin, np.full(grow, np.inf)])
+            self._miss = np.concatenate([self._miss, np.zeros(grow, np.int64)])
         self._obs.append([])
         self._n += 1
         return self._n - 1
