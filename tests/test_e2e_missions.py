@@ -28,6 +28,8 @@ def test_skidpad_completes(tmp_path):
     assert all(5.0 < lap["time_s"] < 8.0 for lap in r["laps"])
     assert r["cones_hit"] == 0 and r["off_course"] == 0
     assert r["ebs_triggered"] is False and r["ebs_reaction_ms"] is None
+    assert r["emergency_reason"] == ""
+    assert r["cross_track_rmse_m"] < 0.3 and r["localisation"]["p99_m"] < 0.2
     assert r["realtime_factor"] > 0 and r["sim_time_s"] > 30
     assert r["latency"]["imu->command"]["p50_ms"] < 20
     for key in ("mission", "track", "seed", "wall_time_s", "events", "placement"):
@@ -70,6 +72,9 @@ def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
     assert r["ebs_reaction_ms"] is not None and r["ebs_reaction_ms"] <= 50.0
     assert any(e["what"] == "died" for e in r["events"])
     assert not any(e["what"] == "restarted" for e in r["events"])
+    if node != "master":  # the master says why (a dead master: the gateway's watchdog brakes)
+        assert r["emergency_reason"].startswith("master: critical_failure")
+        assert f"{node}: missed heartbeat" in r["emergency_reason"]
 
 
 @pytest.mark.parametrize("node", ["camera", "detector"])

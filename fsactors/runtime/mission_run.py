@@ -24,7 +24,7 @@ from fsactors.runtime.host import Fault
 OVERLAYS_DIR = CONFIG_DIR / "overlays"
 MONITORED = ("master/as_status", "master/mission", "sim/referee", "sim/truth", "ekf/state",
              "planner/path", "controller/command", "can_gateway/can_tx", "sim/can_rx",
-             "supervisor/health", "mapper/map")
+             "supervisor/health", "mapper/map", "master/emergency")
 LATENCY_PATHS = {  # report name -> (topic, sensor in the trace)
     "imu->command": ("controller/command", "imu"),
     "gnss->command": ("controller/command", "gnss"),
@@ -121,6 +121,7 @@ class _Monitor:
         self.estimate: list[tuple[float, float, float]] = []
         self.last_path: Message | None = None
         self.last_map: Message | None = None
+        self.emergency_reason = ""  # the first E-stop request's reason
 
     def on_message(self, topic: str, step: int, msg: Message) -> None:
         if topic == "master/as_status":
@@ -147,6 +148,8 @@ class _Monitor:
             self.last_path = msg
         elif topic == "mapper/map":
             self.last_map = msg
+        elif topic == "master/emergency" and not self.emergency_reason:
+            self.emergency_reason = f"{msg.source}: {msg.reason}"
         if topic in ("controller/command",):
             for name, (t, sensor) in LATENCY_PATHS.items():
                 if t == topic:
@@ -353,6 +356,25 @@ def _fault_effect(f: Fault, loc: tuple[np.ndarray, np.ndarray]) -> dict[str, flo
     return {"loc_error_max_m": round(float(inside.max()), 3) if inside.size else None}
 
 
+def _cross_track_rmse(graph: Graph, opts: RunOptions, mon: _Monitor) -> float | None:
+    """RMS distance (m) of the car (truth, while faster than 1 m/s) from the track's centre
+    line; None without a simulator or motion."""
+    if "sim" not in graph.spec.nodes or not mon.trajectory:
+        return None
+    from scipy.spatial import cKDTree
+
+    from fsactors.planning.geometry import resample
+    from fsactors.sim.scenario import resolve_track
+
+    track = resolve_track(graph.params["sim"].track, graph.params["sim"].mission, opts.seed)
+    traj = np.asarray(mon.trajectory)
+    moving = traj[traj[:, 3] > 1.0, 1:3]
+    if not len(moving) or len(track.centerline) < 2:
+        return None
+    line = resample(np.asarray(track.centerline, float), 0.02, track.closed)
+    return round(float(np.sqrt(np.mean(cKDTree(line).query(moving)[0] ** 2))), 3)
+
+
 def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
             node_stats: dict[str, Any], faults: tuple[Fault, ...]) -> dict[str, Any]:
     ref = driver.latest.get("sim/referee")
@@ -390,6 +412,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "dnf_reason": ref.dnf_reason if ref is not None else "",
         "ebs_triggered": mon.vcu_emergency_t is not None,
         "ebs_reaction_ms": reaction,
+        "emergency_reason": mon.emergency_reason,
         "estop_request_t_s": mon.estop_request_t,
         "stop_distance_m": stop_distance,
         "sim_time_s": round(sim_t, 3),
@@ -400,6 +423,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "events": [e.__dict__ for e in driver.stats.events],
         "faults": [{**f.__dict__, **_fault_effect(f, loc)} for f in faults],
         "localisation": _loc_summary(loc[1]),
+        "cross_track_rmse_m": _cross_track_rmse(graph, opts, mon),
         "nodes": node_stats,
         "placement": driver.placement(),
     }
