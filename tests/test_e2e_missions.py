@@ -32,6 +32,9 @@ def test_skidpad_completes(tmp_path):
     assert r["cross_track_rmse_m"] < 0.3 and r["localisation"]["p99_m"] < 0.2
     assert r["realtime_factor"] > 0 and r["sim_time_s"] > 30
     assert r["latency"]["imu->command"]["p50_ms"] < 20
+    # to the frame on the bus: the gateway's 100 Hz tick adds at most a step
+    cmd, can = r["latency"]["imu->command"], r["latency"]["imu->can"]
+    assert cmd["p50_ms"] <= can["p50_ms"] <= cmd["p50_ms"] + 10.0 and can["n"] > 1000
     for key in ("mission", "track", "seed", "wall_time_s", "events", "placement"):
         assert key in r
     assert (tmp_path / "track.png").stat().st_size > 10_000

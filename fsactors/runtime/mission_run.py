@@ -29,7 +29,12 @@ LATENCY_PATHS = {  # report name -> (topic, sensor in the trace)
     "imu->command": ("controller/command", "imu"),
     "gnss->command": ("controller/command", "gnss"),
     "camera->command": ("controller/command", "camera"),
+    # to the AI2VCU frames on the bus (lockstep/dataplane gateway: its 100 Hz tick adds <= 10 ms)
+    "imu->can": ("can_gateway/can_tx", "imu"),
+    "gnss->can": ("can_gateway/can_tx", "gnss"),
+    "camera->can": ("can_gateway/can_tx", "camera"),
 }
+LATENCY_TOPICS = frozenset(t for t, _ in LATENCY_PATHS.values())
 AS_NAMES = {AsState.OFF: "off", AsState.READY: "ready", AsState.DRIVING: "driving",
             AsState.FINISHED: "finished", AsState.EMERGENCY: "emergency"}
 
@@ -150,7 +155,7 @@ class _Monitor:
             self.last_map = msg
         elif topic == "master/emergency" and not self.emergency_reason:
             self.emergency_reason = f"{msg.source}: {msg.reason}"
-        if topic in ("controller/command",):
+        if topic in LATENCY_TOPICS:
             for name, (t, sensor) in LATENCY_PATHS.items():
                 if t == topic:
                     stamps = [s for sen, s in msg.trace if sen == sensor]
