@@ -4,16 +4,23 @@
    flush), median of repeated writes.
 2. CPU seconds to record a synthetic pipeline stream (100 Hz VehicleState, 30 Hz ConeMap of
    150 cones, 10 Hz GnssFix, 30 Hz 1280x720 StereoFrame → JPEG), as a fraction of the stream's
-   duration (1.0 would mean one core spent entirely on recording), and the file size.
+   duration (1.0 would mean one core spent entirely on recording), and the file size; the same
+   without the camera frames (the modelled-perception pipeline has none).
+3. ``--pipeline``: the full simulated skidpad on Ray (``run_mission``, every topic recorded)
+   with and without recording, alternated: CPU seconds of this process and all its descendants
+   (the Ray actors) per run, sampled every 0.25 s with psutil (an exiting process loses at most
+   one sample period), and the extra CPU of recording relative to the run without.
 
-    .venv/bin/python bench/recording.py [--json PATH] [--seconds 60]
+    .venv/bin/python bench/recording.py [--json PATH] [--seconds 60] [--pipeline [--pairs 1]]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -70,11 +77,13 @@ def per_message_us(tmp: Path, n: int) -> dict[str, float]:
     return out
 
 
-def stream(tmp: Path, seconds: float) -> dict[str, float]:
+def stream(tmp: Path, seconds: float, camera: bool = True) -> dict[str, float]:
     rng = np.random.default_rng(1)
     frames = [camera_image(rng) for _ in range(4)]
     base = messages(rng)
     rates = {"ekf/state": 100, "mapper/map": 30, "gnss/fix": 10, "camera/frame": 30}
+    if not camera:
+        del rates["camera/frame"]
     events = sorted((k / hz, topic) for topic, hz in rates.items() for k in range(int(seconds * hz)))
     path = tmp / "stream.mcap"
     proto = {t: msg for t, msg in base.values()}
@@ -94,23 +103,95 @@ def stream(tmp: Path, seconds: float) -> dict[str, float]:
             "mb_per_s": path.stat().st_size / 1e6 / seconds}
 
 
+class TreeCpu:
+    """CPU seconds (user + system) of this process and its descendants, sampled in a thread."""
+
+    def __init__(self, period_s: float = 0.25):
+        import psutil
+
+        self.root, self.period_s = psutil.Process(), period_s
+        self.last: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _sample(self) -> None:
+        for p in [self.root, *self.root.children(recursive=True)]:
+            try:
+                t = p.cpu_times()
+                self.last[p.pid] = t.user + t.system
+            except Exception:  # noqa: BLE001 - gone between listing and reading
+                pass
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._sample()
+
+    def __enter__(self) -> "TreeCpu":
+        self._sample()
+        self.start = dict(self.last)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+    @property
+    def cpu_s(self) -> float:
+        return sum(v - self.start.get(pid, 0.0) for pid, v in self.last.items())
+
+
+def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
+    """Skidpad on Ray with and without recording (alternated): CPU s per run and the ratio."""
+    from fsactors.runtime.mission_run import RunOptions, run_mission
+
+    runs: dict[bool, list[dict[str, float]]] = {False: [], True: []}
+    for k in range(pairs):
+        for record in (False, True):
+            with TreeCpu() as cpu:
+                r = run_mission(RunOptions(mission="skidpad", out=tmp / f"p{k}{record}",
+                                           record=record))
+            assert r["completed"], r
+            size = (tmp / f"p{k}{record}" / "run.mcap").stat().st_size if record else 0
+            runs[record].append({"cpu_s": cpu.cpu_s, "sim_s": r["sim_time_s"],
+                                 "wall_s": r["wall_time_s"], "mcap_mb": size / 1e6})
+    per_sim = {rec: float(np.mean([x["cpu_s"] / x["sim_s"] for x in v])) for rec, v in runs.items()}
+    return {"pairs": pairs, "cpu_s_per_sim_s_plain": per_sim[False],
+            "cpu_s_per_sim_s_recording": per_sim[True],
+            "extra_cpu_fraction": per_sim[True] / per_sim[False] - 1.0,
+            "mcap_mb": runs[True][-1]["mcap_mb"], "runs": {str(k): v for k, v in runs.items()}}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--n", type=int, default=400, help="writes per kind for the µs figures")
+    ap.add_argument("--pipeline", action="store_true", help="also the full skidpad on Ray")
+    ap.add_argument("--pairs", type=int, default=1, help="pipeline: runs with/without")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="fsa-bench-rec-") as d:
         per = per_message_us(Path(d), args.n)
         st = stream(Path(d), args.seconds)
+        st_nocam = stream(Path(d), args.seconds, camera=False)
+        pipe = pipeline(Path(d), args.pairs) if args.pipeline else None
     print(f"{'message kind':<24}{'µs / write':>12}")
     for kind, us in per.items():
         print(f"{kind:<24}{us:>12.1f}")
     print(f"\nstream {st['stream_s']:.0f} s, {st['messages']} messages: cpu {st['cpu_s']:.2f} s "
           f"(= {100 * st['cpu_fraction']:.1f} % of one core), wall {st['wall_s']:.2f} s, "
           f"file {st['file_mb']:.1f} MB ({st['mb_per_s']:.2f} MB/s)")
+    print(f"without camera frames: {100 * st_nocam['cpu_fraction']:.1f} % of one core, "
+          f"{st_nocam['mb_per_s']:.2f} MB/s")
+    if pipe is not None:
+        print(f"skidpad on Ray: {pipe['cpu_s_per_sim_s_plain']:.3f} CPU s per simulated s without "
+              f"recording, {pipe['cpu_s_per_sim_s_recording']:.3f} with: "
+              f"{100 * pipe['extra_cpu_fraction']:+.1f} % CPU; run.mcap {pipe['mcap_mb']:.0f} MB")
     if args.json:
-        args.json.write_text(json.dumps({"us_per_write": per, "stream": st}, indent=2))
+        args.json.write_text(json.dumps({"us_per_write": per, "stream": st,
+                                         "stream_no_camera": st_nocam, "pipeline": pipe,
+                                         "loadavg": os.getloadavg()}, indent=2))
 
 
 if __name__ == "__main__":

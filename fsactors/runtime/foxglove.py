@@ -25,6 +25,8 @@ quaternion (0, 0, sin ψ/2, cos ψ/2) about +z. Times are ``{"sec", "nsec"}`` of
 from __future__ import annotations
 
 import base64
+import functools
+import json
 import dataclasses
 import enum
 import math
@@ -43,12 +45,20 @@ JPEG_QUALITY = 80
 
 
 class Encoded(NamedTuple):
-    """One MCAP message: topic, schema name, JSON Schema (dict) and payload (JSON-able dict)."""
+    """One MCAP message: topic, schema name, JSON Schema (dict) and payload (a JSON-able dict,
+    or its JSON text already: the big scenes are written as text, ~10x faster)."""
 
     topic: str
     schema_name: str
     schema: dict[str, Any]
-    payload: dict[str, Any]
+    payload: dict[str, Any] | str
+
+
+def payload_text(e: Encoded) -> str:
+    """The compact JSON text of ``e``'s payload (ValueError on NaN/inf)."""
+    if isinstance(e.payload, str):
+        return e.payload
+    return json.dumps(e.payload, allow_nan=False, separators=(",", ":"))
 
 
 # --- JSON Schemas of the Foxglove messages we emit (the fields we fill) -----------------------
@@ -147,30 +157,53 @@ SMALL_CONE = (0.228, 0.325)
 LARGE_CONE = (0.285, 0.505)
 
 
-def _cone_cylinders(xy: np.ndarray, color: np.ndarray, alpha: np.ndarray | None = None
-                    ) -> list[dict[str, Any]]:
+_JSON = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+_ORIENTATION_0 = _JSON(yaw_quat(0.0))
+
+
+@functools.lru_cache(maxsize=64)
+def _cylinder_tail(color: int, alpha: float) -> tuple[float, str]:
+    """(z of the centre, JSON text after the pose) of one cone's cylinder."""
+    cc = m.ConeColor(color) if color in m.ConeColor._value2member_map_ else m.ConeColor.UNKNOWN
+    d, h = LARGE_CONE if cc == m.ConeColor.LARGE_ORANGE else SMALL_CONE
+    rest = {"size": {"x": d, "y": d, "z": h}, "bottom_scale": 1.0, "top_scale": 0.15,
+            "color": _rgba(*CONE_RGBA[cc], alpha)}
+    return h / 2, _JSON(rest)[1:]
+
+
+def _cone_cylinders(xy: np.ndarray, color: np.ndarray, alpha: np.ndarray | None = None) -> str:
+    """The JSON text of a list of cone cylinders (non-finite positions skipped)."""
     xy = np.asarray(xy, float).reshape(-1, 2)
     color = np.asarray(color).reshape(-1)
     if len(color) != len(xy):
         raise ValueError(f"{len(xy)} cone positions but {len(color)} colours")
+    a = np.ones(len(xy)) if alpha is None else np.asarray(alpha, float)
     out = []
-    for i, ((x, y), c) in enumerate(zip(xy, color)):
+    for (x, y), c, ai in zip(xy.tolist(), color.tolist(), a.tolist()):
         if not (math.isfinite(x) and math.isfinite(y)):
             continue
-        cc = m.ConeColor(int(c)) if int(c) in m.ConeColor._value2member_map_ else m.ConeColor.UNKNOWN
-        d, h = LARGE_CONE if cc == m.ConeColor.LARGE_ORANGE else SMALL_CONE
-        a = 1.0 if alpha is None else float(alpha[i])
-        out.append({"pose": _pose(x, y, h / 2), "size": {"x": d, "y": d, "z": h},
-                    "bottom_scale": 1.0, "top_scale": 0.15, "color": _rgba(*CONE_RGBA[cc], a)})
-    return out
+        z, tail = _cylinder_tail(int(c), ai)
+        out.append(f'{{"pose":{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},'
+                   f'"orientation":{_ORIENTATION_0}}},{tail}')
+    return "[" + ",".join(out) + "]"
+
+
+def _points(xy: np.ndarray, z: float = 0.02) -> str:
+    """The JSON text of a list of points (non-finite ones skipped)."""
+    return "[" + ",".join(f'{{"x":{x!r},"y":{y!r},"z":{z!r}}}'
+                          for x, y in np.asarray(xy, float).reshape(-1, 2).tolist()
+                          if math.isfinite(x) and math.isfinite(y)) + "]"
 
 
 def _line(xy: np.ndarray, rgba: tuple[float, float, float, float], closed: bool = False,
           thickness: float = 0.08) -> dict[str, Any]:
-    pts = [{"x": float(x), "y": float(y), "z": 0.02}
-           for x, y in np.asarray(xy, float).reshape(-1, 2) if math.isfinite(x) and math.isfinite(y)]
+    """A line primitive; its points are JSON text (spliced in by :func:`_scene`)."""
     return {"type": 1 if closed else 0, "pose": _pose(0, 0), "thickness": thickness,
-            "scale_invariant": False, "points": pts, "color": _rgba(*rgba)}
+            "scale_invariant": False, "points": _Text(_points(xy)), "color": _rgba(*rgba)}
+
+
+class _Text(str):
+    """JSON text standing in a payload dict in place of a value (spliced in as is)."""
 
 
 def _entity(stamp: float, frame: str, eid: str, **prims: list[dict[str, Any]]) -> dict[str, Any]:
@@ -179,8 +212,24 @@ def _entity(stamp: float, frame: str, eid: str, **prims: list[dict[str, Any]]) -
 
 
 def _scene(topic: str, *entities: dict[str, Any]) -> Encoded:
+    """A SceneUpdate; values that are :class:`_Text` go into the JSON text as they are."""
     name = "foxglove.SceneUpdate"
-    return Encoded(topic, name, SCHEMAS[name], {"deletions": [], "entities": list(entities)})
+    texts: list[str] = []
+
+    def mark(value: Any) -> Any:
+        if isinstance(value, _Text):
+            texts.append(value)
+            return f"\x00{len(texts) - 1}\x00"
+        if isinstance(value, dict):
+            return {k: mark(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [mark(v) for v in value]
+        return value
+
+    text = _JSON(mark({"deletions": [], "entities": list(entities)}))
+    for i, t in enumerate(texts):
+        text = text.replace(f'"\\u0000{i}\\u0000"', t, 1)
+    return Encoded(topic, name, SCHEMAS[name], text)
 
 
 def _car_entity(msg: m.VehicleState | m.VehicleTruth, eid: str,
@@ -205,12 +254,12 @@ def _cone_map(topic: str, msg: m.ConeMap) -> list[Encoded]:
     vis = np.asarray(msg.visible, bool).reshape(-1)
     alpha = np.where(vis, 1.0, 0.5) if len(vis) == len(msg.xy) else None
     return [_scene(topic, _entity(msg.stamp, "map", "cone_map",
-                                  cylinders=_cone_cylinders(msg.xy, msg.color, alpha)))]
+                                  cylinders=_Text(_cone_cylinders(msg.xy, msg.color, alpha))))]
 
 
 def _cone_obs(topic: str, msg: m.ConeObservations) -> list[Encoded]:
     return [_scene(topic, _entity(msg.stamp, "base_link", "cone_observations",
-                                  cylinders=_cone_cylinders(msg.xy, msg.color)))]
+                                  cylinders=_Text(_cone_cylinders(msg.xy, msg.color))))]
 
 
 def _boundaries(topic: str, msg: m.TrackBoundaries) -> list[Encoded]:
@@ -304,30 +353,53 @@ def _finite(x: float) -> float | None:
 
 def to_jsonable(v: Any) -> Any:
     """A JSON-able view: dataclass → dict, ndarray → nested lists, enum → name, bytes → base64,
-    sets → sorted lists, non-finite floats → None."""
-    if isinstance(v, enum.Enum):
-        return v.name
-    if isinstance(v, (bool, int, str)) or v is None:
-        return v
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, np.ndarray):
-        if v.dtype.kind == "f" and not np.isfinite(v).all():
-            return to_jsonable(v.astype(object))
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return to_jsonable(v.item())
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: to_jsonable(getattr(v, f.name)) for f in dataclasses.fields(v)}
-    if isinstance(v, (bytes, bytearray, memoryview)):
-        return base64.b64encode(bytes(v)).decode("ascii")
-    if isinstance(v, (frozenset, set)):
-        return sorted((to_jsonable(x) for x in v), key=repr)
-    if isinstance(v, (tuple, list)):
-        return [to_jsonable(x) for x in v]
-    if isinstance(v, dict):
-        return {str(k): to_jsonable(x) for k, x in v.items()}
-    return repr(v)
+    sets → sorted lists, non-finite floats → None. Dispatch by exact type, the handler of each
+    type found once (a recording converts ~10⁴ messages per simulated second)."""
+    handler = _HANDLERS.get(type(v))
+    if handler is None:
+        handler = _HANDLERS[type(v)] = _handler_for(type(v))
+    return handler(v)
+
+
+def _array(v: np.ndarray) -> Any:
+    """Nested lists; non-finite floats → None."""
+    if v.dtype.kind == "f":
+        bad = ~np.isfinite(v)
+        if bad.any():
+            o = v.astype(object)
+            o[bad] = None
+            return o.tolist()
+    return v.tolist()
+
+
+def _handler_for(tp: type) -> Callable[[Any], Any]:
+    """The converter of values of exactly type ``tp`` (checks in the order that matters:
+    IntEnum before int, bool is an int)."""
+    if issubclass(tp, enum.Enum):
+        return lambda v: v.name
+    if issubclass(tp, (bool, int, str)) or tp is type(None):
+        return lambda v: v
+    if issubclass(tp, (float, np.floating)):
+        return _finite
+    if issubclass(tp, np.ndarray):
+        return _array
+    if issubclass(tp, np.generic):
+        return lambda v: to_jsonable(v.item())
+    if dataclasses.is_dataclass(tp):
+        names = tuple(f.name for f in dataclasses.fields(tp))
+        return lambda v: {n: to_jsonable(getattr(v, n)) for n in names}
+    if issubclass(tp, (bytes, bytearray, memoryview)):
+        return lambda v: base64.b64encode(bytes(v)).decode("ascii")
+    if issubclass(tp, (frozenset, set)):
+        return lambda v: sorted((to_jsonable(x) for x in v), key=repr)
+    if issubclass(tp, (tuple, list)):
+        return lambda v: [to_jsonable(x) for x in v]
+    if issubclass(tp, dict):
+        return lambda v: {str(k): to_jsonable(x) for k, x in v.items()}
+    return repr
+
+
+_HANDLERS: dict[type, Callable[[Any], Any]] = {}
 
 
 def _type_schema(tp: Any) -> dict[str, Any]:

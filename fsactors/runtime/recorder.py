@@ -130,8 +130,7 @@ class Recorder:
             if self.closed:
                 raise ValueError(f"recorder {self.path} is closed")
             try:
-                encoded = [(e, json.dumps(e.payload, allow_nan=False, separators=(",", ":")))
-                           for e in fx.to_foxglove(topic, msg)]
+                encoded = [(e, fx.payload_text(e)) for e in fx.to_foxglove(topic, msg)]
             except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
                 encoded = []
                 self.errors[topic] = self.errors.get(topic, 0) + 1
