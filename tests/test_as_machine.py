@@ -202,6 +202,19 @@ def test_go_needs_a_rising_edge_after_5_s_in_ready() -> None:
     assert m.entered_at == t_ready + 5.0
 
 
+def test_restarted_master_rejoins_a_ready_vcu_and_takes_its_go() -> None:
+    """A master restarted while the car is in READY enters READY with the VCU already there: it
+    cannot know for how long, the VCU enforces its own 5 s, so the VCU's Go is taken at once
+    (a fresh 5 s hold would turn the VCU's DRIVING into a mismatch emergency)."""
+    m = AsStateMachine()
+    assert m.update(20.0, inp(vcu_as_state=AsState.READY)) == ["off->ready"]
+    assert m.update(21.0, inp(go=True, vcu_as_state=AsState.READY)) == ["ready->driving"]
+    fresh = AsStateMachine()  # a normal start: the VCU follows us into READY
+    assert fresh.update(20.0, inp(vcu_as_state=AsState.OFF)) == ["off->ready"]
+    assert fresh.update(21.0, inp(go=True, vcu_as_state=AsState.READY)) == []
+    assert fresh.counters["go_early"] == 1
+
+
 def test_go_ignored_while_nodes_not_ready_but_ready_kept() -> None:
     m = AsStateMachine()
     to_ready(m)
@@ -494,6 +507,8 @@ def check_run(initial: dict, steps: list) -> dict[str, int]:
                 seen["emergency_off"] += 1
             if dst in ("off", "ready", "driving", "finished", "emergency"):
                 since[AsState[dst.upper()]] = t
+            if dst == "ready" and i.vcu_as_state is AsState.READY:
+                since[AsState.READY] = t - 5.0  # rejoining a ready VCU: its 5 s count
         if taken:
             assert m.entered_at == since.get(s, m.entered_at)
         if prev_state is AsState.DRIVING and i.critical_failure:

@@ -106,8 +106,10 @@ def test_gateway_crash_trips_the_vcu_comms_loss(tmp_path):
     assert 90.0 <= r["ebs_reaction_ms"] <= 130.0
 
 
-def test_crash_in_ready_restarts_and_the_mission_completes(tmp_path):
-    r = run(tmp_path, mission="skidpad", faults=("ekf:crash@3.0",))
+@pytest.mark.parametrize("node", ["ekf", "master"])
+def test_crash_in_ready_restarts_and_the_mission_completes(tmp_path, node):
+    # a restarted master rejoins the VCU's READY and takes its Go (no fresh 5 s hold)
+    r = run(tmp_path, mission="skidpad", faults=(f"{node}:crash@3.0",))
     assert [e["what"] for e in r["events"]] == ["died", "restarted"]
     assert r["final_as_state"] == "finished"
     assert r["completed"] is True

@@ -43,6 +43,9 @@ Choices where the rules leave room:
 * We enter READY on our own conditions, without waiting for the VCU, which only enters READY
   once it sees our SELECTED: our READY timer therefore never starts after the VCU's, so a Go the
   VCU accepts after its 5 s is never too early for us.
+* Rejoining: entering READY while the VCU already reports READY (the master restarted in
+  Ready) cannot know how long the car has been ready; the VCU enforces its own 5 s before it
+  accepts Go, so our hold counts as elapsed (else the VCU's Go would become a mismatch).
 * ``mission_status`` in EMERGENCY is NOT_SELECTED (the mission is aborted).
 
 Times are seconds on the caller's clock, which must not run backwards. Hold comparisons allow
@@ -217,6 +220,8 @@ class AsStateMachine:
             taken.append(self._label(before, self.fsm_state))
             if self.state is not _TOP[before.split("_", 1)[0]]:
                 self.entered_at = now
+                if self.state is AsState.READY and inp.vcu_as_state is AsState.READY:
+                    self.entered_at = now - self.ready_hold_s  # rejoining (see the module doc)
                 self._mismatch_since = None
                 if self.state is not AsState.EMERGENCY:
                     self.emergency_reason = ""
