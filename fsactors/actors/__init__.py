@@ -22,6 +22,8 @@ NODE_KINDS: dict[str, str] = {
     "controller": "fsactors.actors.controller:ControllerNode",
     "master": "fsactors.actors.master:MasterNode",
     "supervisor": "fsactors.actors.supervisor:SupervisorNode",
+    "sim_bridge_rx": "fsactors.actors.sim_bridge:SimBridgeRxNode",
+    "sim_bridge_tx": "fsactors.actors.sim_bridge:SimBridgeTxNode",
     # test and benchmark nodes
     "relay": "fsactors.actors.testing:RelayNode",
     "source": "fsactors.actors.testing:SourceNode",

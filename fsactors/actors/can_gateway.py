@@ -5,6 +5,9 @@
 Any python-can interface name: the node opens a :class:`CanBusAdapter` (its own 10 ms TX thread)
 in ``on_configure`` and only publishes the decoded state. ``vcu`` and ``wheels`` are published on
 every tick. See :mod:`fsactors.hw.can_gateway` for the rules.
+
+``udp_multicast`` (a simulated bus): ``channel`` is the IPv4 group, ``udp_port`` the port (0:
+derived from the run directory, one bus per run), ``udp_loopback`` keeps the frames on this host.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ class CanGatewayNode(Node):
         vcu_timeout_s: float = Field(0.1, gt=0.0, le=1.0)
         r2d_hold_s: float = Field(3.0, ge=3.0, le=10.0)
         vehicle: str = ""  # configs/vehicles name or YAML path; "" = ADS-DV defaults
+        udp_port: int = Field(0, ge=0, le=65535)
+        udp_loopback: bool = True
 
     inputs = {
         "command": Input(ControlCommand, doc="steer/accel/target speed from the controller"),
@@ -70,8 +75,18 @@ class CanGatewayNode(Node):
         if p.interface != "dataplane":
             from fsactors.hw.canbus import CanBusAdapter  # python-can only when a bus is used
 
-            self.adapter = CanBusAdapter(self.core, p.interface, p.channel, p.bitrate)
+            self.adapter = CanBusAdapter(self.core, p.interface, p.channel, p.bitrate,
+                                         **self._bus_kwargs())
             self.adapter.start()
+
+    def _bus_kwargs(self) -> dict[str, Any]:
+        """Extra arguments of the python-can bus (``udp_multicast``: port and loopback)."""
+        if self.params.interface != "udp_multicast":
+            return {}
+        from fsactors.hw.canbus import run_port
+
+        port = self.params.udp_port or run_port(str(self.ctx.run_dir or ""))
+        return {"port": port, "loopback": self.params.udp_loopback}
 
     def on_shutdown(self) -> None:
         if getattr(self, "adapter", None) is not None:

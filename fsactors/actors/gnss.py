@@ -2,14 +2,17 @@
 
 ``source="dataplane"``: bytes arrive on the ``serial`` input (the simulator's receiver, in
 lockstep); each fix keeps the chunk's stamp and trace. ``source="serial"``: the node opens the
-receiver on ``port``/``baud`` with :class:`SerialGnss` and emits on its timer; a fix is stamped
-with its arrival time on the run clock and starts the trace ``((node name, stamp),)``.
+receiver on ``port``/``baud`` with :class:`SerialGnss` (a relative ``port`` is under the run
+directory, e.g. the simulator's pty) and emits on its timer; a fix is stamped with its arrival
+time on the run clock less the receiver's output ``latency_s`` and starts the trace
+``((node name, stamp),)``.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import Field
@@ -29,6 +32,7 @@ class GnssParams(Params):
     ref_alt_m: float | None = Field(None, ge=-500.0, le=9000.0)
     reconnect_backoff_s: float = Field(0.1, gt=0.0, le=10.0)
     reconnect_backoff_max_s: float = Field(2.0, gt=0.0, le=60.0)
+    latency_s: float = Field(0.0, ge=0.0, le=1.0)  # serial mode: measurement epoch → output, s
 
 
 class GnssNode(Node):
@@ -49,7 +53,8 @@ class GnssNode(Node):
         self.last_fix: GnssFix | None = None
         self.now = 0.0
         if p.source == "serial":
-            self.reader = SerialGnss(p.port, p.baud, self.parser, backoff_s=p.reconnect_backoff_s,
+            port = str(Path(self.ctx.run_dir or "") / p.port)  # an absolute port stays as is
+            self.reader = SerialGnss(port, p.baud, self.parser, backoff_s=p.reconnect_backoff_s,
                                      backoff_max_s=p.reconnect_backoff_max_s)
             self.reader.start()
 
@@ -68,7 +73,7 @@ class GnssNode(Node):
             return
         mono = time.monotonic()
         for fix in self.reader.poll():  # arrival time on the monotonic clock → run clock
-            stamp = now - (mono - fix.stamp)
+            stamp = now - (mono - fix.stamp) - self.params.latency_s
             self._send(replace(fix, stamp=stamp, trace=((self.name, stamp),)))
 
     def _send(self, fix: GnssFix) -> None:

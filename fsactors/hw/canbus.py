@@ -6,31 +6,93 @@ thread that calls ``core.tick`` every ``period_s`` (10 ms, on absolute deadlines
 frames, never waiting on the dataflow. Send errors are counted and reported to the core; after
 ``down_after`` consecutive failed periods the bus is reported down (``core.bus_error(down=True)``)
 until a send succeeds again. All times given to the core come from ``clock`` (seconds).
+
+``udp_multicast`` with ``loopback=True`` (:class:`LoopbackMulticastBus`) keeps a simulated bus
+on this host: bound to the group address, a member on the loopback interface only, sent with
+TTL 0. Every member receives every frame, its own included: filter by arbitration ID.
 """
 
 from __future__ import annotations
 
+import hashlib
+import socket
 import threading
 import time
 from collections import deque
 from typing import Any, Callable
 
 import can
+from can.interfaces.udp_multicast.bus import (
+    SO_TIMESTAMPNS,
+    GeneralPurposeUdpMulticastBus,
+    UdpMulticastBus,
+)
+from can.interfaces.udp_multicast.utils import is_msgpack_installed
 
 from fsactors.hw.adsdv_codec import is_reserved
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.messages import CanFrame
 
 INTERFACES = ("virtual", "udp_multicast", "socketcan", "slcan", "pcan")
+LOOPBACK_IP = "127.0.0.1"
+_IP_MULTICAST_ALL = 49  # linux/in.h (not in the socket module): 0 = only groups this socket joined
 
 
-def open_bus(interface: str, channel: str, bitrate: int = 500_000, **kwargs: Any) -> can.BusABC:
-    """Open a python-can bus for one of :data:`INTERFACES` (classic CAN, 11-bit IDs)."""
+def open_bus(interface: str, channel: str, bitrate: int = 500_000, *, loopback: bool = False,
+             **kwargs: Any) -> can.BusABC:
+    """Open a python-can bus for one of :data:`INTERFACES` (classic CAN, 11-bit IDs).
+    ``loopback`` (``udp_multicast`` only): a :class:`LoopbackMulticastBus`."""
     if interface not in INTERFACES:
         raise ValueError(f"unsupported CAN interface {interface!r}; use one of {INTERFACES}")
     if interface in ("slcan", "pcan"):
         kwargs["bitrate"] = bitrate
+    if loopback and interface == "udp_multicast":
+        return LoopbackMulticastBus(channel, **kwargs)
     return can.Bus(interface=interface, channel=channel, **kwargs)
+
+
+def run_port(key: str, base: int = 40000, span: int = 20000) -> int:
+    """A UDP port in ``[base, base + span)`` derived from ``key`` (e.g. the run directory), so
+    concurrent runs on one host get separate buses."""
+    digest = hashlib.blake2b(key.encode(), digest_size=4).digest()
+    return base + int.from_bytes(digest, "little") % span
+
+
+class _LoopbackSocket(GeneralPurposeUdpMulticastBus):
+    """python-can's multicast socket confined to this host (IPv4 groups only)."""
+
+    def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
+        if address_family != socket.AF_INET:
+            raise OSError("a loopback multicast bus needs an IPv4 group")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        lo = socket.inet_aton(LOOPBACK_IP)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)  # never leaves the host
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, lo)
+            sock.setsockopt(socket.IPPROTO_IP, _IP_MULTICAST_ALL, 0)
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.timestamp_nanosecond = True
+            sock.bind((self.group, self.port))  # the group address: no unicast datagrams
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                            socket.inet_aton(self.group) + lo)
+        except OSError:
+            sock.close()
+            raise
+        return sock
+
+
+class LoopbackMulticastBus(UdpMulticastBus):
+    """python-can's ``udp_multicast`` bus (same wire format) that never leaves this host."""
+
+    def __init__(self, channel: str = UdpMulticastBus.DEFAULT_GROUP_IPv4, port: int = 43113,
+                 fd: bool = False, **kwargs: Any) -> None:
+        is_msgpack_installed()
+        can.BusABC.__init__(self, channel, **kwargs)
+        self._multicast = _LoopbackSocket(channel, port, hop_limit=0)
+        self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
 
 
 def to_can_message(frame: CanFrame) -> can.Message:

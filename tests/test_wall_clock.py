@@ -1,0 +1,248 @@
+"""``--clock wall``: the simulated mission in real time on the real transports (issue 10): CAN
+over python-can ``udp_multicast`` kept on this host, GNSS bytes over a pty, through the wire
+nodes of ``configs/overlays/wall.yaml`` (``fsactors.sim.bridge``, ``fsactors.actors.sim_bridge``).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import can
+import pytest
+
+from fsactors.actors.base import NodeContext
+from fsactors.actors.can_gateway import CanGatewayNode
+from fsactors.actors.gnss import GnssNode
+from fsactors.actors.sim_bridge import SimBridgeRxNode, SimBridgeTxNode
+from fsactors.hw.adsdv_codec import AdsDvCodec, Vcu2AiStatus
+from fsactors.hw.can_gateway import GatewayCore
+from fsactors.hw.canbus import CanBusAdapter, open_bus, run_port
+from fsactors.hw.gnss import GnssParser, SerialGnss
+from fsactors.messages import (Ami, AsState, CanFrame, CanFrames, MissionStatus, MissionStatusCode,
+                               SerialChunk)
+from fsactors.runtime.mission_run import RunOptions, build_graph
+from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
+from fsactors.sim.gnss_writer import GnssWriter
+from fsactors.sim.vcu import SimVcu
+
+GROUP = "239.74.163.20"
+REF = (49.3267, 8.5656, 100.0)
+
+
+def _wait(pred, timeout: float = 3.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+@pytest.fixture
+def port(tmp_path) -> int:
+    return run_port(str(tmp_path))  # one bus per test, as one per run
+
+
+# --- the bridge core -----------------------------------------------------------------------------
+
+
+def test_loopback_bus_stays_on_this_host(port):
+    a = open_bus("udp_multicast", GROUP, port=port, loopback=True)
+    b = open_bus("udp_multicast", GROUP, port=port, loopback=True)
+    try:
+        sock = a._multicast._socket
+        assert sock.getsockname() == (GROUP, port)  # bound to the group: no unicast datagrams
+        assert sock.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL) == 0
+        uni = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        uni.sendto(b"\x00" * 16, ("127.0.0.1", port))
+        uni.close()
+        a.send(can.Message(arbitration_id=0x510, data=b"\x01", is_extended_id=False))
+        got = b.recv(1.0)
+        assert got is not None and got.arbitration_id == 0x510
+        assert a.recv(1.0).arbitration_id == 0x510  # a member hears its own frames
+        assert b.recv(0.1) is None  # and nothing else (the unicast datagram never arrived)
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_bus_port_drops_own_frames_and_passes_the_rest(port):
+    vcu = BusPort(open_bus("udp_multicast", GROUP, port=port, loopback=True))
+    ai = open_bus("udp_multicast", GROUP, port=port, loopback=True)
+    codec = AdsDvCodec("VCU")
+    try:
+        vcu.send([codec.encode(Vcu2AiStatus(as_state=2, ami_state=Ami.SKIDPAD), 1.0)])
+        seen = ai.recv(1.0)
+        assert seen is not None and seen.arbitration_id in VCU_TX_IDS
+        for fid in (0x510, 0x511, 0x7FF):  # the AI's frames and a stranger's all reach the VCU
+            ai.send(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False))
+        frames: list[CanFrame] = []
+        assert _wait(lambda: frames.extend(vcu.receive(5.0)) or len(frames) >= 3)
+        assert [f.arbitration_id for f in frames] == [0x510, 0x511, 0x7FF]
+        assert all(f.timestamp == 5.0 for f in frames)  # stamped on the caller's clock
+        h = vcu.health()
+        assert h["own_frames"] == 1 and h["tx_frames"] == 1 and h["rx_frames"] == 3
+    finally:
+        vcu.close()
+        ai.shutdown()
+
+
+def test_sim_vcu_and_gateway_shake_hands_through_the_bridge(port):
+    """The simulated VCU behind a BusPort and the real gateway adapter on one loopback bus for 1 s
+    at 100 Hz: the handshake toggles, the VCU reaches and keeps AS_READY without a fault."""
+    bus = BusPort(open_bus("udp_multicast", GROUP, port=port, loopback=True))
+    core = GatewayCore(cmd_timeout_s=1.0, master_timeout_s=1.0)
+    adapter = CanBusAdapter(core, "udp_multicast", GROUP, port=port, loopback=True)
+    adapter.start()
+    vcu = SimVcu(comms_timeout_s=0.5)  # behaviour, not this VM's timing, is checked here
+    vcu.set_mission(Ami.SKIDPAD)
+    vcu.set_asms(True)
+    vcu.set_tsms(True)
+    try:
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            now = time.monotonic()
+            core.master_alive(now)
+            core.set_mission(MissionStatus(stamp=now, mission="skidpad",
+                                           status=MissionStatusCode.SELECTED), now)
+            for f in bus.receive(now):
+                vcu.on_frame(f, now)
+            bus.send(vcu.step(now, (0.0, 0.0, 0.0, 0.0), 0.0))
+            time.sleep(0.01)
+        assert vcu.as_state is AsState.READY and vcu.faults == frozenset()
+        h = core.health()
+        assert h["handshake_toggles"] >= 5 and h["bad_frames"] == 0
+        assert h["ignored_frames"] > 0  # its own frames came back and were ignored
+        assert bus.health()["own_frames"] > 0 and vcu.bad_frames == 0
+    finally:
+        adapter.close()
+        bus.close()
+
+
+def _epoch(writer: GnssWriter, t: float, east: float) -> bytes:
+    return writer.encode(t, east, 2.0)
+
+
+def test_serial_port_feeds_the_gnss_driver(tmp_path):
+    writer = GnssWriter(*REF)
+    link = tmp_path / "gnss.pty"
+    out = SerialPort(link)
+    reader = SerialGnss(str(link), parser=GnssParser(*REF), backoff_s=0.02)
+    reader.start()
+    try:
+        assert _wait(lambda: reader.connected)
+        for k in range(5):
+            assert out.write(_epoch(writer, 0.1 * k, float(k))) == 100  # one NAV-PVT frame
+        fixes = []
+        assert _wait(lambda: fixes.extend(reader.poll()) or len(fixes) >= 5)
+        assert [round(f.east, 2) for f in fixes] == [0.0, 1.0, 2.0, 3.0, 4.0]
+        assert all(round(f.north, 2) == 2.0 for f in fixes)
+        assert reader.parser.stats.parse_errors == 0
+    finally:
+        reader.stop()
+        out.close()
+    assert not link.exists()  # the link goes with the pty
+
+
+def test_serial_port_never_blocks_without_a_reader(tmp_path):
+    out = SerialPort(tmp_path / "gnss.pty")
+    try:
+        t0 = time.monotonic()
+        written = sum(out.write(bytes(4096)) for _ in range(256))  # 1 MiB, nobody reading
+        assert time.monotonic() - t0 < 2.0
+        assert written < 1 << 20 and out.counts["bytes_dropped"] == (1 << 20) - written
+    finally:
+        out.close()
+
+
+# --- the wire nodes ------------------------------------------------------------------------------
+
+
+def test_wire_nodes_agree_with_gateway_and_gnss_on_bus_and_port(tmp_path):
+    """Nodes configured from the same run directory meet on one bus and one pty: the VCU's
+    frames reach the gateway, the gateway's reach the simulator, the bytes reach the GNSS node."""
+    ctx = NodeContext(run_dir=tmp_path, clock="wall")
+    params = dict(channel=GROUP)
+    rx, tx = SimBridgeRxNode("sim_rx", params), SimBridgeTxNode("sim_tx", params)
+    gw = CanGatewayNode("can_gateway", {"interface": "udp_multicast", "channel": GROUP})
+    gnss = GnssNode("gnss", {"source": "serial", "port": "gnss.pty",
+                             "reconnect_backoff_s": 0.02, "latency_s": 0.05,
+                             **dict(zip(("ref_lat_deg", "ref_lon_deg", "ref_alt_m"), REF))})
+    nodes = (rx, tx, gw, gnss)
+    for n in nodes:
+        n.configure(ctx)
+        n.activate()
+    try:
+        assert tx.serial.path == str(tmp_path / "gnss.pty")
+        assert _wait(lambda: gnss.reader.connected)
+        status = AdsDvCodec("VCU").encode(Vcu2AiStatus(as_state=2, ami_state=Ami.SKIDPAD))
+        tx.on_input("can_rx", CanFrames(stamp=1.0, frames=(status,)), 1.0)
+        assert _wait(lambda: gw.core.vcu_status(gw.adapter.clock()).as_state is AsState.READY)
+        got: list[CanFrames] = []
+
+        def poll() -> bool:
+            rx.on_timer(2.0)
+            got.extend(m for _, m in rx.drain())
+            return sum(len(m.frames) for m in got) >= 5
+
+        assert _wait(poll)  # the gateway's TX thread: five AI2VCU frames every 10 ms
+        ids = {f.arbitration_id for m in got for f in m.frames}
+        assert ids == {0x510, 0x511, 0x512, 0x513, 0x514}  # none of the VCU's own
+        tx.on_input("serial", SerialChunk(stamp=1.0, data=_epoch(GnssWriter(*REF), 1.0, 3.0)), 1.0)
+        fixes = []
+
+        def fix() -> bool:
+            gnss.on_timer(10.0)
+            fixes.extend(m for _, m in gnss.drain())
+            return bool(fixes)
+
+        assert _wait(fix)
+        assert round(fixes[0].east, 2) == 3.0 and fixes[0].stamp <= 10.0 - 0.05
+        assert tx.health()["bytes_written"] == 100 and tx.health()["tx_frames"] == 1
+    finally:
+        for n in nodes:
+            n.shutdown()
+    assert not (tmp_path / "gnss.pty").exists()
+
+
+@pytest.mark.parametrize("mission", ["acceleration", "skidpad", "autocross", "trackdrive",
+                                     "ebs_test", "inspection"])
+def test_wall_overlay_applies_to_every_mission(mission):
+    g, data = build_graph(RunOptions(mission=mission, clock="wall"))
+    assert g.spec.clock.mode == "wall"
+    assert g.groups["sim"] == ["sim_rx", "sim", "sim_tx"]  # the sim's step between its wires
+    sim = g.spec.nodes["sim"].inputs["can_tx"]
+    assert sim.source == "sim_rx/can_tx" and not sim.feedback
+    assert "can_rx" not in g.spec.nodes["can_gateway"].inputs
+    assert "serial" not in g.spec.nodes["gnss"].inputs
+    gw, gnss, tx = g.params["can_gateway"], g.params["gnss"], g.params["sim_tx"]
+    assert gw.interface == "udp_multicast" and gw.udp_loopback
+    assert (gw.channel, gw.udp_port) == (tx.channel, tx.udp_port)
+    assert gnss.source == "serial" and gnss.port == tx.gnss_link
+    assert gw.cmd_timeout_s == 0.05 and gw.master_timeout_s == 0.03  # the car's, unchanged
+
+
+# --- end to end ----------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("ray_cluster")
+def test_skidpad_in_real_time_on_the_real_transports(tmp_path):
+    from fsactors.runtime.mission_run import run_mission
+
+    r = run_mission(RunOptions(out=tmp_path, mission="skidpad", clock="wall", record=False))
+    nodes = r["nodes"]
+    gnss, gw, rx, sim, master = (nodes[n]["health"] for n in
+                                 ("gnss", "can_gateway", "sim_rx", "sim", "master"))
+    why = (f"{r['final_as_state']} {r['as_history']}: VCU faults {sim['vcu_faults']!r}, "
+           f"gateway E-stop {gw['estop_reason']!r}, master {master['emergency_reason']!r}; "
+           f"stalls: simulator {rx['max_poll_gap_s']} s, gateway TX {rx['max_bus_gap_s']} s "
+           f"({gw['bus_overruns']} late periods)")
+    assert r["completed"] is True, why
+    assert len(r["laps"]) == 4 and r["cones_hit"] == 0 and r["off_course"] == 0
+    assert r["ebs_triggered"] is False
+    assert gnss["connected"] and gnss["fixes"] > 300 and gnss["parse_errors"] == 0
+    assert gw["handshake_toggles"] > 1000 and gw["bad_frames"] == 0
+    assert not os.path.exists(tmp_path / "gnss.pty")
