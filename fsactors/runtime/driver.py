@@ -57,6 +57,9 @@ class Event:
     detail: str = ""
 
 
+WALL_START_LEAD_S = 0.2  # s from the hosts' start call to the wall clock's zero
+
+
 @dataclass
 class DriverStats:
     steps: int = 0
@@ -119,7 +122,9 @@ class Driver:
         t0 = time.perf_counter()
         res = {group: self._actor(group, self.run) for group in self.graph.groups}
         infos = ray.get([a.configure.remote() for a in res.values()], timeout=300)
-        ray.get([a.start.remote() for a in res.values()], timeout=60)
+        if self.run.clock == "wall":  # the run clock starts once every host is configured
+            self.run.wall_t0 = time.time() + WALL_START_LEAD_S
+        ray.get([a.start.remote(self.run.wall_t0) for a in res.values()], timeout=60)
         for (group, actor), info in zip(res.items(), infos):
             self.hosts[group] = HostHandle(group, actor, actor.serve.remote(), info)
         log.info("started %d hosts in %.1f s", len(self.hosts), time.perf_counter() - t0)

@@ -79,7 +79,7 @@ def build_graph(opts: RunOptions) -> tuple[Graph, dict[str, Any]]:
         overlays.append(OVERLAYS_DIR / "car.yaml")
     elif opts.hardware != "sim":
         raise RunError(f"--hardware must be sim or car, not {opts.hardware!r}")
-    if opts.clock == "wall":
+    if opts.clock == "wall" and opts.hardware == "sim":  # the simulator on the real transports
         overlays.append(OVERLAYS_DIR / "wall.yaml")
     elif opts.clock != "lockstep":
         raise RunError(f"--clock must be lockstep or wall, not {opts.clock!r}")
@@ -304,6 +304,10 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     wall0 = time.perf_counter()
     try:
         try:
+            if opts.address:  # join the cluster (else the driver starts a local one)
+                from fsactors.runtime.ray_host import init_ray
+
+                init_ray(address=opts.address)
             driver.start()
         except ConnectionError as e:
             raise RunError(f"cannot reach the Ray cluster: {e}") from None
@@ -384,7 +388,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
             node_stats: dict[str, Any], faults: tuple[Fault, ...]) -> dict[str, Any]:
     ref = driver.latest.get("sim/referee")
     final = mon.vcu_state or mon.as_state  # the VCU's word: it outlives a dead master
-    sim_t = driver.stats.steps * driver.run.step_s
+    sim_t = driver.stats.steps * driver.run.step_s if driver.run.clock == "lockstep" else driver.t
     laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
             for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
     fault_t = min([f.at_s for f in faults] + [e.t for e in driver.stats.events if e.what in ("died", "hung")],

@@ -5,6 +5,7 @@ This module and :mod:`fsactors.runtime.driver` are the only places that import R
 
 from __future__ import annotations
 
+import gc
 import os
 import secrets
 import socket
@@ -47,6 +48,8 @@ def prepare_ray_env(tmpdir: str | None = None) -> str:
         token.write_text(secrets.token_hex(32))
         token.chmod(0o600)
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    # Ray starts its workers at niceness 15: the hosts are the real-time load, not background work
+    os.environ.setdefault("RAY_worker_niceness", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     return tmp
 
@@ -97,9 +100,14 @@ class HostActor:
         if first_step:
             self.host.rejoin(first_step)
         info["node_id"] = ray.get_runtime_context().get_node_id()
+        gc.collect()
+        gc.freeze()  # what configure built is never collected: full collections stay short
         return info
 
-    def start(self) -> bool:
+    def start(self, wall_t0: float | None = None) -> bool:
+        """Start the host's loop; ``wall_t0``: the run clock's zero (time.time()), wall mode."""
+        if wall_t0 is not None:
+            self.run.wall_t0 = self.host.run.wall_t0 = wall_t0
         def loop() -> None:
             prof_dir = os.environ.get("FSACTORS_PROFILE_DIR")  # profile each host's loop
             prof = None
