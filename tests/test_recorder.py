@@ -275,3 +275,17 @@ def test_raw_records_that_are_not_messages_are_refused(tmp_path):
     stats = ReadStats()
     got = [x.x for _, _, x in read_raw(path, stats=stats)]
     assert got == [1.0, 2.0] and stats.bad == 3
+
+
+def test_heartbeats_are_thinned_to_10_hz_and_kept_on_every_change(tmp_path):
+    rec = Recorder(tmp_path / "hb.mcap")
+    write = rec.callback(0.01)
+    for k in range(100):  # 1 s of 10 ms steps; ekf not ok from step 42 to 44
+        write("ekf/heartbeat", k, m.Heartbeat(stamp=k * 0.01, node="ekf", seq=k,
+                                              ok=not 42 <= k <= 44))
+        write("ekf/state", k, m.VehicleState(stamp=k * 0.01))
+    rec.close()
+    assert rec.counts["ekf/state"] == 100  # data topics in full
+    # every 0.1 s per node and at each change: steps 0..40 by 10, 42 (not ok), 45 (ok again),
+    # then 55..95 by 10
+    assert rec.counts["ekf/heartbeat"] == 12 and rec.heartbeats_thinned == 88

@@ -15,6 +15,11 @@ so a crash of the process (even SIGKILL) leaves a valid MCAP prefix holding ever
 ``write`` returned from; only the summary/footer is missing, which the readers here tolerate.
 ``fsync=True`` also survives a power cut, at a cost per message.
 
+Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
+are recorded by :meth:`Recorder.callback` at ``heartbeat_period_s`` per node, and at once
+whenever a node's ``ok`` flag or lifecycle changes; the ones left out are counted in
+``heartbeats_thinned``. Every data-plane topic is recorded in full.
+
 Log times are run-clock seconds (simulated time in lockstep), stored as nanoseconds.
 """
 
@@ -71,6 +76,7 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.errors: dict[str, int] = {}
         self.last_error = ""
+        self.heartbeats_thinned = 0
         self.bytes_written = 0
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
@@ -145,11 +151,22 @@ class Recorder:
             self.counts[topic] = self.counts.get(topic, 0) + 1
             self._flush()
 
-    def callback(self, step_s: float | None = None) -> Callable[[str, int, m.Message], None]:
+    def callback(self, step_s: float | None = None, heartbeat_period_s: float = 0.1
+                 ) -> Callable[[str, int, m.Message], None]:
         """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
-        or, with ``step_s=None``, at the message's own stamp."""
+        or, with ``step_s=None``, at the message's own stamp; heartbeats thinned (module doc)."""
+        last: dict[str, tuple[float, bool, Any]] = {}
+
         def on_message(topic: str, step: int, msg: m.Message) -> None:
-            self.write(topic, msg, step * step_s if step_s is not None else msg.stamp)
+            t = step * step_s if step_s is not None else msg.stamp
+            if isinstance(msg, m.Heartbeat):
+                prev = last.get(topic)
+                if prev is not None and (msg.ok, msg.lifecycle) == prev[1:] \
+                        and t - prev[0] < heartbeat_period_s - 1e-9:
+                    self.heartbeats_thinned += 1
+                    return
+                last[topic] = (t, msg.ok, msg.lifecycle)
+            self.write(topic, msg, t)
         return on_message
 
     def close(self) -> None:
