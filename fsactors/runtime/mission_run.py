@@ -155,7 +155,7 @@ class _Monitor:
             self.last_map = msg
         elif topic == "master/emergency" and not self.emergency_reason:
             self.emergency_reason = f"{msg.source}: {msg.reason}"
-        if topic in LATENCY_TOPICS:
+        if topic in LATENCY_TOPICS and self.as_state is AsState.DRIVING:  # a live command
             for name, (t, sensor) in LATENCY_PATHS.items():
                 if t == topic:
                     stamps = [s for sen, s in msg.trace if sen == sensor]
