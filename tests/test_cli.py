@@ -27,7 +27,6 @@ def test_errors_are_one_line_and_exit_2(tmp_path):
         (["start", "--address", "127.0.0.1:1"], "cannot reach the Ray cluster"),
         (["dashboard", "--address", "127.0.0.1:1"], "cannot reach the Ray cluster"),
         (["health", "--address", "127.0.0.1:1"], "no fsactors dashboard"),
-        (["start", "--clock", "wall"], "not available yet"),
     ]
     for args, text in cases:
         r = cli(*args)

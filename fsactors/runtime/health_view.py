@@ -30,6 +30,7 @@ class HealthView:
         self._actors: list[dict[str, Any]] = []
         self._actors_t = -1e9
         self.actors_source = "ray_state_api"
+        self.actors_error = ""  # why the state API was not used (the last time it failed)
 
     def _ray_actors(self) -> list[dict[str, Any]]:
         now = time.monotonic()
@@ -54,7 +55,8 @@ class HealthView:
                                "pid": a.pid, "restarts": max(0, restarts.get(group, 0)),
                                "computer": self._computer(group)})
             self.actors_source = "ray_state_api"
-        except Exception:  # noqa: BLE001 - no state API (Ray without its dashboard): driver view
+        except Exception as e:  # noqa: BLE001 - no state API (Ray without its dashboard): driver view
+            self.actors_error = f"{type(e).__name__}: {e}"[:300]
             actors = [{"name": g, "state": "ALIVE" if h.alive else "DEAD",
                        "node": h.info.get("node_id", "")[:12], "pid": h.info.get("pid"),
                        "restarts": max(0, h.restarts), "computer": self._computer(g)}
@@ -104,7 +106,8 @@ class HealthView:
             faults += [{"t": health.stamp, "node": r.split(":")[0], "what": r} for r in health.reasons]
         return {
             "run": {"mission": d.graph.spec.mission, "clock": d.run.clock, "sim_time_s": d.t,
-                    "wall_time_s": time.time() - self.wall0, "actors_source": self.actors_source},
+                    "wall_time_s": time.time() - self.wall0, "actors_source": self.actors_source,
+                    "actors_error": self.actors_error},
             "as": {"state": ms.state.name if ms else "OFF", "substate": ms.substate if ms else "",
                    "mission": d.graph.spec.mission, "lap": mst.lap if mst else 0,
                    "lap_times_s": [t for t, _ in ref.laps] if ref else [],
