@@ -13,19 +13,19 @@ pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 MOVING_AT_S = 10.5  # the car leaves the line at ~9.2 s (Go 6 s after Ready, then 3 s R2D hold)
 
 
-def run_skidpad(tmp_path, fault: str) -> dict:
-    return run_mission(RunOptions(out=tmp_path, mission="skidpad", record=False, faults=(fault,)))
+def run(tmp_path, fault: str, mission: str = "skidpad") -> dict:
+    return run_mission(RunOptions(out=tmp_path, mission=mission, record=False, faults=(fault,)))
 
 
-def assert_completed(r: dict) -> None:
+def assert_completed(r: dict, laps: int = 4) -> None:
     assert r["completed"] is True and r["final_as_state"] == "finished"
-    assert len(r["laps"]) == 4 and r["cones_hit"] == 0 and r["off_course"] == 0
+    assert len(r["laps"]) == laps and r["cones_hit"] == 0 and r["off_course"] == 0
     assert r["ebs_triggered"] is False and r["events"] == []
     assert r["nodes"]["supervisor"]["health"]["failures"] == 0
 
 
 def test_gnss_dropout_while_driving_is_dead_reckoned(tmp_path):
-    r = run_skidpad(tmp_path, f"sim:gnss_dropout@{MOVING_AT_S}+2")
+    r = run(tmp_path, f"sim:gnss_dropout@{MOVING_AT_S}+2")  # skidpad: dead reckoning in a turn
     assert_completed(r)
     assert r["nodes"]["sim"]["health"]["gnss_silenced"] == 20  # 10 Hz receiver, 2 s
     ekf = r["nodes"]["ekf"]["health"]
@@ -37,8 +37,8 @@ def test_gnss_dropout_while_driving_is_dead_reckoned(tmp_path):
 
 
 def test_can_burst_while_driving_is_rejected_and_counted(tmp_path):
-    r = run_skidpad(tmp_path, f"sim:can_burst@{MOVING_AT_S}+0.5")
-    assert_completed(r)
+    r = run(tmp_path, f"sim:can_burst@{MOVING_AT_S}+0.5", "acceleration")  # the shortest run
+    assert_completed(r, laps=1)
     sim, gateway = r["nodes"]["sim"]["health"], r["nodes"]["can_gateway"]["health"]
     assert sim["burst_malformed"] == sim["burst_unknown"] == 250  # 10 per 10 ms step, 50 steps
     assert gateway["bad_frames"] == 250 and gateway["unknown_frames"] == 250

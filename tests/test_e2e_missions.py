@@ -80,7 +80,7 @@ def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
         assert f"{node}: missed heartbeat" in r["emergency_reason"]
 
 
-@pytest.mark.parametrize("node", ["camera", "detector"])
+@pytest.mark.parametrize("node", ["detector"])  # the vision nodes share one actor
 def test_vision_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
     r = run(tmp_path, mission="skidpad", perception="vision",
             faults=(f"{node}:crash@{MOVING_AT_S}",))
