@@ -2,10 +2,9 @@ extends: _base.yaml
 mission: trackdrive
 nodes:
   sim: {params: {mission: trackdrive}}
-  # cones mapped out to 14 m (not 8): the discovery line reaches further and the car brakes
-  # less for its end; far looks are range-biased, the near ones refine them and far-only ghosts
-  # are pruned (autocross seed 0: 95.3 s at 8 m, 76.1 s at 11 m, 73.3 s at 14 m, 0 cones each)
-  mapper: {params: {mission: trackdrive, max_range: 14.0}}
+  # cones mapped to 8 m (the default) here: at 14 m (autocross.yaml) the short generated circuit
+  # of the e2e test hit 2 cones on seed 0 (1 at 11 m, 0 at 8 m; seed 2: 0 at each range)
+  mapper: {params: {mission: trackdrive}}
   awareness: {params: {mission: trackdrive}}
   planner: {params: {mission: trackdrive}}
   master: {params: {mission: trackdrive}}
