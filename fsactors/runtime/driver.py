@@ -83,6 +83,7 @@ class Driver:
         self.on_message = on_message
         self.hosts: dict[str, HostHandle] = {}
         self.latest: dict[str, Message] = {}
+        self.last_raw: bytes | None = None  # pickle of the message being dispatched (plain only)
         self.heartbeats: dict[str, Any] = {}  # node -> its latest Heartbeat (when recorded)
         self.counts: dict[str, int] = {}
         self.trace: list[tuple[int, str, str, float, str]] = []
@@ -148,7 +149,9 @@ class Driver:
         if kind == b"D":
             topic = parts[1].decode()
             step = tp.unpack_step(parts[2])
-            msg = self.codec.loads(parts[3])
+            msg, plain = self.codec.loads_checked(parts[3])
+            # the message's own pickle, for a recorder (None where it holds shared memory)
+            self.last_raw = parts[3] if plain and not topic.startswith(HB_PREFIX) else None
             if topic.startswith(HB_PREFIX):  # a host's heartbeats: one topic per node
                 for hb in msg:
                     self.heartbeats[hb.node] = hb

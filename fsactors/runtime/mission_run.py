@@ -256,7 +256,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             "mission": mission.name, "seed": str(opts.seed), "clock": run.clock,
             "step_s": repr(run.step_s), "graph_path": str(graph.path),
             "graph": json.dumps(data, default=str)})
-        write = recorder.callback(run.step_s if run.clock == "lockstep" else None)
+        write = recorder.callback(run.step_s if run.clock == "lockstep" else None,
+                                  raw=lambda: driver.last_raw)
 
         def on_message(topic: str, step: int, msg: Message) -> None:
             monitor.on_message(topic, step, msg)

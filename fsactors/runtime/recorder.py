@@ -121,8 +121,10 @@ class Recorder:
 
     # --- public --------------------------------------------------------------------------------
 
-    def write(self, topic: str, msg: m.Message, log_time_s: float) -> None:
-        """Record ``msg`` published on fsactors ``topic`` at run-clock ``log_time_s``.
+    def write(self, topic: str, msg: m.Message, log_time_s: float,
+              raw: bytes | None = None) -> None:
+        """Record ``msg`` published on fsactors ``topic`` at run-clock ``log_time_s``; ``raw``:
+        its pickle as received (saves pickling it again), else it is pickled here.
 
         Raises TypeError for a non-message, ValueError for a bad time or a closed recorder.
         A message whose Foxglove conversion fails is counted in ``errors`` and kept raw.
@@ -147,14 +149,17 @@ class Recorder:
                 self._add(cid, log_ns, pub_ns, text.encode())
             if self.raw and (self.raw_images or not isinstance(msg, m.StereoFrame)):
                 cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING)
-                self._add(cid, log_ns, pub_ns, pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+                self._add(cid, log_ns, pub_ns,
+                          raw if raw is not None else pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
             self.counts[topic] = self.counts.get(topic, 0) + 1
             self._flush()
 
-    def callback(self, step_s: float | None = None, heartbeat_period_s: float = 0.1
+    def callback(self, step_s: float | None = None, heartbeat_period_s: float = 0.1,
+                 raw: Callable[[], bytes | None] | None = None
                  ) -> Callable[[str, int, m.Message], None]:
         """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
-        or, with ``step_s=None``, at the message's own stamp; heartbeats thinned (module doc)."""
+        or, with ``step_s=None``, at the message's own stamp; heartbeats thinned (module doc).
+        ``raw()``: the current message's pickle as received, if known (``Driver.last_raw``)."""
         last: dict[str, tuple[float, bool, Any]] = {}
 
         def on_message(topic: str, step: int, msg: m.Message) -> None:
@@ -166,7 +171,7 @@ class Recorder:
                     self.heartbeats_thinned += 1
                     return
                 last[topic] = (t, msg.ok, msg.lifecycle)
-            self.write(topic, msg, t)
+            self.write(topic, msg, t, raw() if raw is not None else None)
         return on_message
 
     def close(self) -> None:

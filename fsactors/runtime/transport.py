@@ -139,8 +139,10 @@ class _Unpickler(pickle.Unpickler):
     def __init__(self, f: io.BytesIO, views: ShmViews):
         super().__init__(f)
         self._views = views
+        self.used_shm = False
 
     def persistent_load(self, pid: Any) -> Any:
+        self.used_shm = True
         name, shape, dtype = pid
         return self._views.view(name, shape, dtype)
 
@@ -159,6 +161,13 @@ class Codec:
 
     def loads(self, data: bytes) -> Any:
         return _Unpickler(io.BytesIO(data), self.views).load()
+
+    def loads_checked(self, data: bytes) -> tuple[Any, bool]:
+        """(message, plain): ``plain`` when ``data`` is an ordinary pickle (no shared-memory
+        array in it), so ``pickle.loads(data)`` gives the message anywhere."""
+        u = _Unpickler(io.BytesIO(data), self.views)
+        msg = u.load()
+        return msg, not u.used_shm
 
     def close(self) -> None:
         self.views.close()
