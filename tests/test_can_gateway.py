@@ -48,6 +48,9 @@ from fsactors.messages import (
     WheelSpeeds,
 )
 
+sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from polling import wait_until  # noqa: E402
+
 VCU = AdsDvCodec("VCU")
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -365,15 +368,6 @@ def test_node_params_are_validated(bad) -> None:
 # --- bus adapter ---------------------------------------------------------------------------------
 
 
-def _wait(pred, timeout: float = 3.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
-
-
 def test_adapter_on_a_virtual_bus() -> None:
     ch = f"test_adapter_{os.getpid()}"
     peer = can.Bus(interface="virtual", channel=ch)
@@ -382,7 +376,7 @@ def test_adapter_on_a_virtual_bus() -> None:
     adapter.start()
     try:
         seen: list[can.Message] = []
-        assert _wait(lambda: (m := peer.recv(0.05)) is not None and seen.append(m) is None
+        assert wait_until(lambda: (m := peer.recv(0.05)) is not None and seen.append(m) is None
                      and len(seen) >= 15)
         assert {m.arbitration_id for m in seen} == {0x510, 0x511, 0x512, 0x513, 0x514}
         assert all(not m.is_extended_id for m in seen)
@@ -394,7 +388,7 @@ def test_adapter_on_a_virtual_bus() -> None:
             m = peer.recv(0.05)
             return m is not None and m.arbitration_id == 0x510 and bool(m.data[0] & 1)
 
-        assert _wait(echoed)
+        assert wait_until(echoed)
         assert core.vcu_status(adapter.clock()).as_state == AsState.READY
         assert adapter.health()["tx_frames"] >= 15 and adapter.health()["send_errors"] == 0
         assert "tx" in adapter.thread_ids()
@@ -422,7 +416,7 @@ def test_adapter_reports_a_dead_bus() -> None:
     adapter = CanBusAdapter(core, "virtual", "unused", bus=_DeadBus())
     adapter.start()
     try:
-        assert _wait(lambda: adapter.health()["bus_down"])
+        assert wait_until(lambda: adapter.health()["bus_down"])
         h, ch = adapter.health(), core.health()
         assert h["send_errors"] >= 15 and h["tx_frames"] == 0
         assert ch["bus_down"] and ch["bus_errors"] >= 3 and "Network is down" in ch["last_error"]
@@ -445,7 +439,7 @@ def test_node_with_a_real_bus_interface() -> None:
         msg = VCU.encode(Vcu2AiStatus(as_state=2, ami_state=Ami.AUTOCROSS))
         peer.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
                               is_extended_id=False))
-        assert _wait(lambda: node.core.health()["frames_rx"] >= 1)
+        assert wait_until(lambda: node.core.health()["frames_rx"] >= 1)
         node.on_timer(100.0)
         out_ = dict(node.drain())
         assert set(out_) == {"vcu", "wheels"}  # the adapter's thread transmits, not the node

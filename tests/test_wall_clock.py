@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 import time
+from pathlib import Path
 
 import can
 import pytest
@@ -27,17 +29,11 @@ from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
 from fsactors.sim.gnss_writer import GnssWriter
 from fsactors.sim.vcu import SimVcu
 
+sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from polling import wait_until  # noqa: E402
+
 GROUP = "239.74.163.20"
 REF = (49.3267, 8.5656, 100.0)
-
-
-def _wait(pred, timeout: float = 3.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 @pytest.fixture
@@ -79,7 +75,7 @@ def test_bus_port_drops_own_frames_and_passes_the_rest(port):
         for fid in (0x510, 0x511, 0x7FF):  # the AI's frames and a stranger's all reach the VCU
             ai.send(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False))
         frames: list[CanFrame] = []
-        assert _wait(lambda: frames.extend(vcu.receive(5.0)) or len(frames) >= 3)
+        assert wait_until(lambda: frames.extend(vcu.receive(5.0)) or len(frames) >= 3)
         assert [f.arbitration_id for f in frames] == [0x510, 0x511, 0x7FF]
         assert all(f.timestamp == 5.0 for f in frames)  # stamped on the caller's clock
         h = vcu.health()
@@ -132,11 +128,11 @@ def test_serial_port_feeds_the_gnss_driver(tmp_path):
     reader = SerialGnss(str(link), parser=GnssParser(*REF), backoff_s=0.02)
     reader.start()
     try:
-        assert _wait(lambda: reader.connected)
+        assert wait_until(lambda: reader.connected)
         for k in range(5):
             assert out.write(_epoch(writer, 0.1 * k, float(k))) == 100  # one NAV-PVT frame
         fixes = []
-        assert _wait(lambda: fixes.extend(reader.poll()) or len(fixes) >= 5)
+        assert wait_until(lambda: fixes.extend(reader.poll()) or len(fixes) >= 5)
         assert [round(f.east, 2) for f in fixes] == [0.0, 1.0, 2.0, 3.0, 4.0]
         assert all(round(f.north, 2) == 2.0 for f in fixes)
         assert reader.parser.stats.parse_errors == 0
@@ -176,10 +172,10 @@ def test_wire_nodes_agree_with_gateway_and_gnss_on_bus_and_port(tmp_path):
         n.activate()
     try:
         assert tx.serial.path == str(tmp_path / "gnss.pty")
-        assert _wait(lambda: gnss.reader.connected)
+        assert wait_until(lambda: gnss.reader.connected)
         status = AdsDvCodec("VCU").encode(Vcu2AiStatus(as_state=2, ami_state=Ami.SKIDPAD))
         tx.on_input("can_rx", CanFrames(stamp=1.0, frames=(status,)), 1.0)
-        assert _wait(lambda: gw.core.vcu_status(gw.adapter.clock()).as_state is AsState.READY)
+        assert wait_until(lambda: gw.core.vcu_status(gw.adapter.clock()).as_state is AsState.READY)
         got: list[CanFrames] = []
 
         def poll() -> bool:
@@ -187,7 +183,7 @@ def test_wire_nodes_agree_with_gateway_and_gnss_on_bus_and_port(tmp_path):
             got.extend(m for _, m in rx.drain())
             return sum(len(m.frames) for m in got) >= 5
 
-        assert _wait(poll)  # the gateway's TX thread: five AI2VCU frames every 10 ms
+        assert wait_until(poll)  # the gateway's TX thread: five AI2VCU frames every 10 ms
         ids = {f.arbitration_id for m in got for f in m.frames}
         assert ids == {0x510, 0x511, 0x512, 0x513, 0x514}  # none of the VCU's own
         tx.on_input("serial", SerialChunk(stamp=1.0, data=_epoch(GnssWriter(*REF), 1.0, 3.0)), 1.0)
@@ -198,7 +194,7 @@ def test_wire_nodes_agree_with_gateway_and_gnss_on_bus_and_port(tmp_path):
             fixes.extend(m for _, m in gnss.drain())
             return bool(fixes)
 
-        assert _wait(fix)
+        assert wait_until(fix)
         assert round(fixes[0].east, 2) == 3.0 and fixes[0].stamp <= 10.0 - 0.05
         assert tx.health()["bytes_written"] == 100 and tx.health()["tx_frames"] == 1
     finally:
