@@ -171,20 +171,26 @@ class _Monitor:
             return None
 
 
-def _plot(graph: Graph, opts: RunOptions, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
+def _sim_track(graph: Graph, opts: RunOptions):
+    """The simulator's track (as its node resolved it), or None in a graph without one."""
+    if "sim" not in graph.spec.nodes:
+        return None
+    from fsactors.sim.scenario import resolve_track
+
+    return resolve_track(graph.params["sim"].track, graph.params["sim"].mission, opts.seed)
+
+
+def _plot(track, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
     """``track.png`` (track, last planned path, trajectory by speed) and ``report.png`` (the same
     with the cone map, plus localisation and cross-track error over distance)."""
-    sim = graph.spec.nodes.get("sim")
-    if sim is None or not mon.trajectory:
+    if track is None or not mon.trajectory:
         return
     from fsactors.sim.plot import plot_run
-    from fsactors.sim.scenario import resolve_track
 
     from scipy.spatial import cKDTree
 
     from fsactors.runtime.report_plot import plot_report
 
-    track = resolve_track(graph.params["sim"].track, graph.params["sim"].mission, opts.seed)
     traj = np.asarray(mon.trajectory)
     path = mon.last_path.xy if mon.last_path is not None else None
     laps = ", ".join(f"{lap['time_s']:.2f}" for lap in report["laps"])
@@ -326,10 +332,12 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             time.sleep(opts.dashboard_linger_s)
             dashboard.stop()
     wall = time.perf_counter() - wall0
-    text = json.dumps(_report(opts, graph, mission, driver, monitor, wall, node_stats, faults), indent=2)
+    track = _sim_track(graph, opts)
+    text = json.dumps(_report(opts, graph, mission, driver, monitor, wall, node_stats, faults,
+                              track), indent=2)
     (out / "report.json").write_text(text)
     report = json.loads(text)  # the caller gets exactly what the file says
-    _plot(graph, opts, monitor, out, report)
+    _plot(track, monitor, out, report)
     if opts.trace:
         (out / "trace.json").write_text(json.dumps(driver.trace))
     return report
@@ -366,17 +374,15 @@ def _fault_effect(f: Fault, loc: tuple[np.ndarray, np.ndarray]) -> dict[str, flo
     return {"loc_error_max_m": round(float(inside.max()), 3) if inside.size else None}
 
 
-def _cross_track_rmse(graph: Graph, opts: RunOptions, mon: _Monitor) -> float | None:
+def _cross_track_rmse(track, mon: _Monitor) -> float | None:
     """RMS distance (m) of the car (truth, while faster than 1 m/s) from the track's centre
     line; None without a simulator or motion."""
-    if "sim" not in graph.spec.nodes or not mon.trajectory:
+    if track is None or not mon.trajectory:
         return None
     from scipy.spatial import cKDTree
 
     from fsactors.planning.geometry import resample
-    from fsactors.sim.scenario import resolve_track
 
-    track = resolve_track(graph.params["sim"].track, graph.params["sim"].mission, opts.seed)
     traj = np.asarray(mon.trajectory)
     moving = traj[traj[:, 3] > 1.0, 1:3]
     if not len(moving) or len(track.centerline) < 2:
@@ -386,7 +392,7 @@ def _cross_track_rmse(graph: Graph, opts: RunOptions, mon: _Monitor) -> float | 
 
 
 def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
-            node_stats: dict[str, Any], faults: tuple[Fault, ...]) -> dict[str, Any]:
+            node_stats: dict[str, Any], faults: tuple[Fault, ...], track) -> dict[str, Any]:
     ref = driver.latest.get("sim/referee")
     final = mon.vcu_state or mon.as_state  # the VCU's word: it outlives a dead master
     sim_t = driver.stats.steps * driver.run.step_s if driver.run.clock == "lockstep" else driver.t
@@ -433,7 +439,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "events": [e.__dict__ for e in driver.stats.events],
         "faults": [{**f.__dict__, **_fault_effect(f, loc)} for f in faults],
         "localisation": _loc_summary(loc[1]),
-        "cross_track_rmse_m": _cross_track_rmse(graph, opts, mon),
+        "cross_track_rmse_m": _cross_track_rmse(track, mon),
         "nodes": node_stats,
         "placement": driver.placement(),
     }

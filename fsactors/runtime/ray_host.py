@@ -107,7 +107,7 @@ class HostActor:
     def start(self, wall_t0: float | None = None) -> bool:
         """Start the host's loop; ``wall_t0``: the run clock's zero (time.time()), wall mode."""
         if wall_t0 is not None:
-            self.run.wall_t0 = self.host.run.wall_t0 = wall_t0
+            self.run.wall_t0 = wall_t0  # the NodeHost holds this same RunInfo
         def loop() -> None:
             prof_dir = os.environ.get("FSACTORS_PROFILE_DIR")  # profile each host's loop
             prof = None
