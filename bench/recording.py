@@ -9,7 +9,10 @@
 3. ``--pipeline``: the full simulated skidpad on Ray (``run_mission``, every topic recorded)
    with and without recording, alternated: CPU seconds of this process and all its descendants
    (the Ray actors) per run, sampled every 0.25 s with psutil (an exiting process loses at most
-   one sample period), and the extra CPU of recording relative to the run without.
+   one sample period), and the extra CPU of recording relative to the run without: the median
+   over pairs; also the same for the driver and the host actors only (Ray's daemons, whose CPU
+   follows wall time, left out). Ray is started, and one recorded run made, before the first
+   measured run.
 
     .venv/bin/python bench/recording.py [--json PATH] [--seconds 60] [--pipeline [--pairs 1]]
 """
@@ -104,21 +107,35 @@ def stream(tmp: Path, seconds: float, camera: bool = True) -> dict[str, float]:
 
 
 class TreeCpu:
-    """CPU seconds (user + system) of this process and its descendants, sampled in a thread."""
+    """CPU seconds (user + system) of this process and its descendants, sampled in a thread, in
+    total and by part: ``driver`` (this process), ``actors`` (Ray workers: the host actors that
+    run the nodes) and ``ray`` (Ray's own daemons: raylet, GCS, agents)."""
 
     def __init__(self, period_s: float = 0.25):
         import psutil
 
         self.root, self.period_s = psutil.Process(), period_s
         self.last: dict[int, float] = {}
+        self.part: dict[int, str] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _kind(self, p) -> str:
+        if p.pid == self.root.pid:
+            return "driver"
+        try:
+            title = " ".join(p.cmdline()[:1]) or p.name()
+        except Exception:  # noqa: BLE001 - gone
+            return "ray"
+        return "actors" if title.startswith("ray::") else "ray"
 
     def _sample(self) -> None:
         for p in [self.root, *self.root.children(recursive=True)]:
             try:
                 t = p.cpu_times()
                 self.last[p.pid] = t.user + t.system
+                if p.pid not in self.part or self.part[p.pid] == "ray":
+                    self.part[p.pid] = self._kind(p)  # a worker's title is set once it runs
             except Exception:  # noqa: BLE001 - gone between listing and reading
                 pass
 
@@ -141,11 +158,20 @@ class TreeCpu:
     def cpu_s(self) -> float:
         return sum(v - self.start.get(pid, 0.0) for pid, v in self.last.items())
 
+    def cpu_s_of(self, *parts: str) -> float:
+        return sum(v - self.start.get(pid, 0.0) for pid, v in self.last.items()
+                   if self.part.get(pid) in parts)
+
 
 def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
-    """Skidpad on Ray with and without recording (alternated): CPU s per run and the ratio."""
+    """Skidpad on Ray without and with recording, alternated, after one unmeasured warm-up run:
+    CPU s per simulated s of each run, and the extra CPU of recording per pair (its median
+    is the figure: single runs on a shared VM vary by ±10 %)."""
     from fsactors.runtime.mission_run import RunOptions, run_mission
+    from fsactors.runtime.ray_host import init_ray
 
+    init_ray()  # Ray's start-up CPU stays out of the first run's figure
+    run_mission(RunOptions(mission="skidpad", out=tmp / "warmup", record=True))
     runs: dict[bool, list[dict[str, float]]] = {False: [], True: []}
     for k in range(pairs):
         for record in (False, True):
@@ -154,12 +180,28 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
                                            record=record))
             assert r["completed"], r
             size = (tmp / f"p{k}{record}" / "run.mcap").stat().st_size if record else 0
-            runs[record].append({"cpu_s": cpu.cpu_s, "sim_s": r["sim_time_s"],
-                                 "wall_s": r["wall_time_s"], "mcap_mb": size / 1e6})
-    per_sim = {rec: float(np.mean([x["cpu_s"] / x["sim_s"] for x in v])) for rec, v in runs.items()}
-    return {"pairs": pairs, "cpu_s_per_sim_s_plain": per_sim[False],
-            "cpu_s_per_sim_s_recording": per_sim[True],
-            "extra_cpu_fraction": per_sim[True] / per_sim[False] - 1.0,
+            sim = r["sim_time_s"]
+            runs[record].append({"cpu_s": cpu.cpu_s, "sim_s": sim, "wall_s": r["wall_time_s"],
+                                 "mcap_mb": size / 1e6, "cpu_s_per_sim_s": cpu.cpu_s / sim,
+                                 "pipeline_cpu_s_per_sim_s": cpu.cpu_s_of("driver", "actors") / sim,
+                                 "driver_cpu_s": cpu.cpu_s_of("driver"),
+                                 "actors_cpu_s": cpu.cpu_s_of("actors"),
+                                 "ray_daemons_cpu_s": cpu.cpu_s_of("ray")})
+
+    def extra(key: str) -> tuple[float, list[float], float, float]:
+        a, b = ([x[key] for x in runs[rec]] for rec in (False, True))
+        ratios = [y / x - 1.0 for x, y in zip(a, b)]
+        return float(np.median(ratios)), [round(v, 4) for v in ratios], float(np.median(a)), \
+            float(np.median(b))
+
+    tree, tree_pairs, tree_plain, tree_rec = extra("cpu_s_per_sim_s")
+    pipe, pipe_pairs, pipe_plain, pipe_rec = extra("pipeline_cpu_s_per_sim_s")
+    return {"pairs": pairs, "cpu_s_per_sim_s_plain": tree_plain,
+            "cpu_s_per_sim_s_recording": tree_rec, "extra_cpu_fraction": tree,
+            "extra_cpu_fraction_per_pair": tree_pairs,
+            "pipeline_cpu_s_per_sim_s_plain": pipe_plain,
+            "pipeline_cpu_s_per_sim_s_recording": pipe_rec,
+            "pipeline_extra_cpu_fraction": pipe, "pipeline_extra_cpu_fraction_per_pair": pipe_pairs,
             "mcap_mb": runs[True][-1]["mcap_mb"], "runs": {str(k): v for k, v in runs.items()}}
 
 
@@ -187,7 +229,14 @@ def main() -> None:
     if pipe is not None:
         print(f"skidpad on Ray: {pipe['cpu_s_per_sim_s_plain']:.3f} CPU s per simulated s without "
               f"recording, {pipe['cpu_s_per_sim_s_recording']:.3f} with: "
-              f"{100 * pipe['extra_cpu_fraction']:+.1f} % CPU; run.mcap {pipe['mcap_mb']:.0f} MB")
+              f"{100 * pipe['extra_cpu_fraction']:+.1f} % CPU (median of {pipe['pairs']} pairs: "
+              f"{', '.join(f'{100 * x:+.1f}' for x in pipe['extra_cpu_fraction_per_pair'])}); "
+              f"run.mcap {pipe['mcap_mb']:.0f} MB")
+        print(f"driver and host actors only (Ray's daemons left out): "
+              f"{pipe['pipeline_cpu_s_per_sim_s_plain']:.3f} without, "
+              f"{pipe['pipeline_cpu_s_per_sim_s_recording']:.3f} with: "
+              f"{100 * pipe['pipeline_extra_cpu_fraction']:+.1f} % (pairs: "
+              f"{', '.join(f'{100 * x:+.1f}' for x in pipe['pipeline_extra_cpu_fraction_per_pair'])})")
     if args.json:
         args.json.write_text(json.dumps({"us_per_write": per, "stream": st,
                                          "stream_no_camera": st_nocam, "pipeline": pipe,

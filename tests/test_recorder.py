@@ -289,3 +289,75 @@ def test_heartbeats_are_thinned_to_10_hz_and_kept_on_every_change(tmp_path):
     # every 0.1 s per node and at each change: steps 0..40 by 10, 42 (not ok), 45 (ok again),
     # then 55..95 by 10
     assert rec.counts["ekf/heartbeat"] == 12 and rec.heartbeats_thinned == 88
+
+
+def _every_message_kind(rng: np.random.Generator) -> list[m.Message]:
+    """Each message class with its defaults, plus the samples above (non-trivial values)."""
+    kinds = [cls for cls in vars(m).values() if isinstance(cls, type)
+             and issubclass(cls, m.Message) and cls is not m.Message]
+    return [cls(stamp=0.5) for cls in kinds] + [msg for _, msg in sample_messages(rng)] + [
+        m.ConeMap(stamp=1.0, xy=np.array([[1.0, np.nan], [2.5, -1e-7]]), color=np.array([0, 1]),
+                  ids=np.arange(2), n_obs=np.ones(2, int), visible=np.ones(2, bool)),
+        m.GnssFix(stamp=1.0, lat_deg=float("inf"), fix=m.FixType.NONE),
+        m.VehicleState(stamp=1.0, x=np.float32(0.1), v=np.float64("nan"),
+                       cov=np.eye(4)[:, ::2]),  # off-hint scalar types, non-contiguous array
+        m.MissionStatus(stamp=1.0, lap_times_s=(6.1, float("nan"))),
+    ]
+
+
+def test_fast_json_is_the_same_document_as_the_reference_conversion():
+    """The orjson path (per-field plan) gives exactly ``to_jsonable``'s view of every kind."""
+    for msg in _every_message_kind(np.random.default_rng(3)):
+        got = json.loads(fx.generic_json("/x", msg).payload)
+        want = json.loads(json.dumps(fx.to_jsonable(msg), allow_nan=False))
+        assert got == _approx(want), type(msg).__name__
+
+
+def _approx(v):
+    """Floats compared to 1e-6 relative (float32 values print shorter through orjson)."""
+    if isinstance(v, float):
+        return pytest.approx(v, rel=1e-6, abs=1e-12)
+    if isinstance(v, list):
+        return [_approx(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _approx(x) for k, x in v.items()}
+    return v
+
+
+def test_scene_points_and_cylinders_keep_every_finite_point():
+    xy = np.array([[1.0, 2.0], [np.nan, 0.0], [-3.25e-5, 1e17], [4.0, np.inf], [5.0, 6.0]])
+    line = json.loads(fx.to_foxglove("p", m.Path(stamp=1.0, xy=xy, speed=np.ones(5),
+                                                  curvature=np.zeros(5)))[0].payload)
+    pts = line["entities"][0]["lines"][0]["points"]
+    assert pts == [{"x": 1.0, "y": 2.0, "z": 0.02}, {"x": -3.25e-5, "y": 1e17, "z": 0.02},
+                   {"x": 5.0, "y": 6.0, "z": 0.02}]
+    empty = json.loads(fx.to_foxglove("p", m.Path(stamp=1.0, xy=np.zeros((0, 2)), speed=np.ones(0),
+                                                   curvature=np.zeros(0)))[0].payload)
+    assert empty["entities"][0]["lines"][0]["points"] == []
+    cones = json.loads(fx.to_foxglove("c", m.ConeObservations(
+        stamp=1.0, xy=xy, color=np.array([0, 1, 3, 2, 9]), cov=np.tile(np.eye(2), (5, 1, 1))))[0].payload)
+    cyl = cones["entities"][0]["cylinders"]
+    assert [(c["pose"]["position"]["x"], c["size"]["z"]) for c in cyl] == \
+        [(1.0, 0.325), (-3.25e-5, 0.505), (5.0, 0.325)]  # unknown colour 9 drawn as a small cone
+    assert cyl[2]["color"] == {"r": 0.6, "g": 0.6, "b": 0.6, "a": 1.0}
+
+
+def test_summary_statistics_count_every_message(tmp_path):
+    """The footer's Statistics agree with the records (messages are written past mcap's
+    Writer, then counted into its summary)."""
+    from mcap.reader import make_reader
+
+    msgs = sample_messages(np.random.default_rng(2))
+    record(tmp_path / "s.mcap", msgs)
+    per_channel: dict[int, int] = {}
+    times = []
+    with open(tmp_path / "s.mcap", "rb") as f:
+        reader = make_reader(f)
+        for _, channel, msg in reader.iter_messages():
+            per_channel[channel.id] = per_channel.get(channel.id, 0) + 1
+            times.append(msg.log_time)
+        st = reader.get_summary().statistics
+    assert st.message_count == sum(per_channel.values()) > len(msgs)
+    assert dict(st.channel_message_counts) == per_channel
+    assert (st.message_start_time, st.message_end_time) == (min(times), max(times)) \
+        == (100_000_000, 600_000_000)

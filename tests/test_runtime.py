@@ -114,6 +114,55 @@ def test_large_frames_travel_by_shared_memory(tmp_path):
     assert int(frame[0, 0, 0]) == 16
 
 
+def test_driver_gets_every_topic_and_heartbeats_at_10_hz_when_recording(tmp_path):
+    import collections
+
+    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+
+    g, data = graph(tmp_path, CHAIN)
+    run = make_run(g, record="all")
+    seen: collections.Counter = collections.Counter()
+    driver = Driver(g, data, run, on_message=lambda topic, step, msg: seen.update([topic]))
+    try:
+        driver.start()
+        driver.run_lockstep(lambda d: False, 1.0)
+    finally:
+        driver.shutdown()
+        cleanup_run(run)
+    assert seen["src/out"] == seen["r1/out"] == seen["m/out"] == driver.counts["src/out"] >= 99
+    beats = [seen[f"{n}/heartbeat"] for n in ("src", "r1", "r2", "m", "sink")]
+    assert all(10 <= b <= 13 for b in beats), beats  # 10 Hz, and each lifecycle change
+
+
+def test_codec_pickles_plainly_unless_a_frame_goes_by_shared_memory():
+    import pickle
+
+    import numpy as np
+
+    from fsactors import messages as m
+    from fsactors.runtime.transport import Codec
+
+    tx, rx = Codec(shm_prefix="fsatestcodec"), Codec()
+    try:
+        small = m.VehicleState(stamp=1.0, x=2.0, cov=np.eye(4))
+        data = tx.dumps(small)
+        assert m.digest(pickle.loads(data)) == m.digest(small)  # plain: readable anywhere
+        got, plain = rx.loads_checked(data)
+        assert plain and m.digest(got) == m.digest(small)
+        frame = m.StereoFrame(stamp=2.0, left=np.full((720, 1280, 3), 7, np.uint8))
+        data = tx.dumps(frame)
+        assert len(data) < 10_000  # the image stayed in shared memory
+        got, plain = rx.loads_checked(data)
+        assert not plain and int(got.left[5, 5, 2]) == 7 and not got.left.flags.writeable
+        with pytest.raises(pickle.UnpicklingError):
+            pickle.loads(data)
+        with pytest.raises(pickle.UnpicklingError, match="truncated"):  # not taken for shm
+            rx.loads_checked(data[:3])
+    finally:
+        rx.close()
+        tx.close()
+
+
 def test_crash_is_detected_and_others_continue(tmp_path):
     g, data = graph(tmp_path, CHAIN)
     res = run_graph(g, data, sim_time_s=0.5, faults=(Fault("r2", "crash", 0.2),),

@@ -146,22 +146,11 @@ class Driver:
 
     def _dispatch(self, parts: list[bytes]) -> None:
         kind = parts[0]
-        if kind == b"D":
-            topic = parts[1].decode()
-            step = tp.unpack_step(parts[2])
-            msg, plain = self.codec.loads_checked(parts[3])
-            # the message's own pickle, for a recorder (None where it holds shared memory)
-            self.last_raw = parts[3] if plain and not topic.startswith(HB_PREFIX) else None
-            if topic.startswith(HB_PREFIX):  # a host's heartbeats: one topic per node
-                for hb in msg:
-                    self.heartbeats[hb.node] = hb
-                    if self.on_message is not None:
-                        self.on_message(f"{hb.node}/heartbeat", step, hb)
-                return
-            self.latest[topic] = msg
-            self.counts[topic] = self.counts.get(topic, 0) + 1
-            if self.on_message is not None:
-                self.on_message(topic, step, msg)
+        if kind == b"B":  # a host's batch: (topic, step, payload) triples
+            for i in range(1, len(parts), 3):
+                self._data(parts[i], parts[i + 1], parts[i + 2])
+        elif kind == b"D":
+            self._data(parts[1], parts[2], parts[3])
         elif kind == b"K":
             group = parts[1].decode()
             step = tp.unpack_step(parts[2])
@@ -169,6 +158,23 @@ class Driver:
             if step >= self.step:
                 self._done.setdefault(step, set()).add(group)
                 self._step_trace.setdefault(step, {})[group] = info.get("trace", ())
+
+    def _data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
+        topic = topic_b.decode()
+        step = tp.unpack_step(step_b)
+        msg, plain = self.codec.loads_checked(payload)
+        # the message's own pickle, for a recorder (None where it holds shared memory)
+        self.last_raw = payload if plain and not topic.startswith(HB_PREFIX) else None
+        if topic.startswith(HB_PREFIX):  # a host's heartbeats: one topic per node
+            for hb in msg:
+                self.heartbeats[hb.node] = hb
+                if self.on_message is not None:
+                    self.on_message(f"{hb.node}/heartbeat", step, hb)
+            return
+        self.latest[topic] = msg
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        if self.on_message is not None:
+            self.on_message(topic, step, msg)
 
     def pump(self, timeout_ms: float) -> None:
         parts = self.inbox.recv(timeout_ms)

@@ -3,7 +3,9 @@
 Every converter returns :class:`Encoded` records ``(topic, schema_name, schema, payload)``: the
 MCAP topic, the schema name (``foxglove.*`` for the well-known ones, ``fsactors.<Class>``
 otherwise), a JSON Schema (a dict; MCAP schema encoding ``jsonschema``) and the message payload
-(a JSON-able dict; MCAP message encoding ``json``).
+(a JSON-able dict, or its JSON bytes; MCAP message encoding ``json``). JSON is written by orjson
+(numpy arrays, dataclasses and pre-encoded fragments in C: a run records ~10⁴ messages per
+simulated second).
 
 Mapping (MCAP topic ``/<node>/<output>`` for fsactors topic ``<node>/<output>``):
 
@@ -25,9 +27,8 @@ quaternion (0, 0, sin ψ/2, cos ψ/2) about +z. Times are ``{"sec", "nsec"}`` of
 from __future__ import annotations
 
 import base64
-import functools
-import json
 import dataclasses
+import functools
 import enum
 import math
 import types
@@ -36,6 +37,7 @@ from typing import Any, Callable, NamedTuple
 
 import cv2
 import numpy as np
+import orjson
 
 from fsactors import messages as m
 from fsactors.vehicle import VehicleParams
@@ -46,19 +48,23 @@ JPEG_QUALITY = 80
 
 class Encoded(NamedTuple):
     """One MCAP message: topic, schema name, JSON Schema (dict) and payload (a JSON-able dict,
-    or its JSON text already: the big scenes are written as text, ~10x faster)."""
+    or its compact JSON as bytes already)."""
 
     topic: str
     schema_name: str
     schema: dict[str, Any]
-    payload: dict[str, Any] | str
+    payload: dict[str, Any] | bytes
 
 
-def payload_text(e: Encoded) -> str:
-    """The compact JSON text of ``e``'s payload (ValueError on NaN/inf)."""
-    if isinstance(e.payload, str):
-        return e.payload
-    return json.dumps(e.payload, allow_nan=False, separators=(",", ":"))
+def dumps(value: Any) -> bytes:
+    """Compact JSON of ``value``: NaN/inf → null, numpy arrays → nested lists, tuples → lists,
+    :class:`orjson.Fragment` spliced in as is; other types through :func:`to_jsonable`."""
+    return orjson.dumps(value, default=_not_native, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def payload_bytes(e: Encoded) -> bytes:
+    """The compact JSON of ``e``'s payload."""
+    return e.payload if isinstance(e.payload, bytes) else dumps(e.payload)
 
 
 # --- JSON Schemas of the Foxglove messages we emit (the fields we fill) -----------------------
@@ -157,79 +163,75 @@ SMALL_CONE = (0.228, 0.325)
 LARGE_CONE = (0.285, 0.505)
 
 
-_JSON = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
-_ORIENTATION_0 = _JSON(yaw_quat(0.0))
+_ORIENTATION_0 = orjson.dumps(yaw_quat(0.0))
 
 
 @functools.lru_cache(maxsize=64)
-def _cylinder_tail(color: int, alpha: float) -> tuple[float, str]:
-    """(z of the centre, JSON text after the pose) of one cone's cylinder."""
+def _cylinder_tail(color: int, alpha: float) -> tuple[bytes, bytes]:
+    """(z of the centre, JSON after the position) of one cone's cylinder."""
     cc = m.ConeColor(color) if color in m.ConeColor._value2member_map_ else m.ConeColor.UNKNOWN
     d, h = LARGE_CONE if cc == m.ConeColor.LARGE_ORANGE else SMALL_CONE
     rest = {"size": {"x": d, "y": d, "z": h}, "bottom_scale": 1.0, "top_scale": 0.15,
             "color": _rgba(*CONE_RGBA[cc], alpha)}
-    return h / 2, _JSON(rest)[1:]
+    return orjson.dumps(h / 2), b'},"orientation":' + _ORIENTATION_0 + b"}," + orjson.dumps(rest)[1:]
 
 
-def _cone_cylinders(xy: np.ndarray, color: np.ndarray, alpha: np.ndarray | None = None) -> str:
-    """The JSON text of a list of cone cylinders (non-finite positions skipped)."""
+def _finite_rows(xy: np.ndarray) -> np.ndarray:
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    return np.ascontiguousarray(xy[np.isfinite(xy).all(axis=1)])
+
+
+def _xy_items(xy: np.ndarray) -> list[bytes]:
+    """``b'x,"y":y'`` for each row of finite (N,2) ``xy`` (orjson's shortest float text)."""
+    if not len(xy):
+        return []
+    return orjson.dumps(xy, option=orjson.OPT_SERIALIZE_NUMPY)[2:-2].replace(b",", b',"y":') \
+        .split(b'],"y":[')
+
+
+def _cone_cylinders(xy: np.ndarray, color: np.ndarray,
+                    alpha: np.ndarray | None = None) -> orjson.Fragment:
+    """The JSON of a list of cone cylinders (non-finite positions skipped)."""
     xy = np.asarray(xy, float).reshape(-1, 2)
     color = np.asarray(color).reshape(-1)
     if len(color) != len(xy):
         raise ValueError(f"{len(xy)} cone positions but {len(color)} colours")
-    a = np.ones(len(xy)) if alpha is None else np.asarray(alpha, float)
+    a = np.ones(len(xy)) if alpha is None else np.asarray(alpha, float).reshape(-1)
+    ok = np.isfinite(xy).all(axis=1)
+    items = _xy_items(np.ascontiguousarray(xy[ok]))
     out = []
-    for (x, y), c, ai in zip(xy.tolist(), color.tolist(), a.tolist()):
-        if not (math.isfinite(x) and math.isfinite(y)):
-            continue
+    for item, c, ai in zip(items, color[ok].tolist(), a[ok].tolist()):
         z, tail = _cylinder_tail(int(c), ai)
-        out.append(f'{{"pose":{{"position":{{"x":{x!r},"y":{y!r},"z":{z!r}}},'
-                   f'"orientation":{_ORIENTATION_0}}},{tail}')
-    return "[" + ",".join(out) + "]"
+        out.append(b'{"pose":{"position":{"x":' + item + b',"z":' + z + tail)
+    return orjson.Fragment(b"[" + b",".join(out) + b"]")
 
 
-def _points(xy: np.ndarray, z: float = 0.02) -> str:
-    """The JSON text of a list of points (non-finite ones skipped)."""
-    return "[" + ",".join(f'{{"x":{x!r},"y":{y!r},"z":{z!r}}}'
-                          for x, y in np.asarray(xy, float).reshape(-1, 2).tolist()
-                          if math.isfinite(x) and math.isfinite(y)) + "]"
+def _points(xy: np.ndarray, z: float = 0.02) -> orjson.Fragment:
+    """The JSON of a list of points (non-finite ones skipped)."""
+    items = _xy_items(_finite_rows(xy))
+    if not items:
+        return orjson.Fragment(b"[]")
+    sep = b',"z":' + orjson.dumps(z) + b'},{"x":'
+    return orjson.Fragment(b'[{"x":' + sep.join(items) + sep[:-6] + b"]")
 
 
 def _line(xy: np.ndarray, rgba: tuple[float, float, float, float], closed: bool = False,
           thickness: float = 0.08) -> dict[str, Any]:
-    """A line primitive; its points are JSON text (spliced in by :func:`_scene`)."""
+    """A line primitive."""
     return {"type": 1 if closed else 0, "pose": _pose(0, 0), "thickness": thickness,
-            "scale_invariant": False, "points": _Text(_points(xy)), "color": _rgba(*rgba)}
+            "scale_invariant": False, "points": _points(xy), "color": _rgba(*rgba)}
 
 
-class _Text(str):
-    """JSON text standing in a payload dict in place of a value (spliced in as is)."""
-
-
-def _entity(stamp: float, frame: str, eid: str, **prims: list[dict[str, Any]]) -> dict[str, Any]:
+def _entity(stamp: float, frame: str, eid: str, **prims: Any) -> dict[str, Any]:
     return {"timestamp": ftime(stamp), "frame_id": frame, "id": eid,
             "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [], **prims}
 
 
 def _scene(topic: str, *entities: dict[str, Any]) -> Encoded:
-    """A SceneUpdate; values that are :class:`_Text` go into the JSON text as they are."""
+    """A SceneUpdate of ``entities``."""
     name = "foxglove.SceneUpdate"
-    texts: list[str] = []
-
-    def mark(value: Any) -> Any:
-        if isinstance(value, _Text):
-            texts.append(value)
-            return f"\x00{len(texts) - 1}\x00"
-        if isinstance(value, dict):
-            return {k: mark(v) for k, v in value.items()}
-        if isinstance(value, list):
-            return [mark(v) for v in value]
-        return value
-
-    text = _JSON(mark({"deletions": [], "entities": list(entities)}))
-    for i, t in enumerate(texts):
-        text = text.replace(f'"\\u0000{i}\\u0000"', t, 1)
-    return Encoded(topic, name, SCHEMAS[name], text)
+    return Encoded(topic, name, SCHEMAS[name],
+                   dumps({"deletions": [], "entities": list(entities)}))
 
 
 def _car_entity(msg: m.VehicleState | m.VehicleTruth, eid: str,
@@ -254,12 +256,12 @@ def _cone_map(topic: str, msg: m.ConeMap) -> list[Encoded]:
     vis = np.asarray(msg.visible, bool).reshape(-1)
     alpha = np.where(vis, 1.0, 0.5) if len(vis) == len(msg.xy) else None
     return [_scene(topic, _entity(msg.stamp, "map", "cone_map",
-                                  cylinders=_Text(_cone_cylinders(msg.xy, msg.color, alpha))))]
+                                  cylinders=_cone_cylinders(msg.xy, msg.color, alpha)))]
 
 
 def _cone_obs(topic: str, msg: m.ConeObservations) -> list[Encoded]:
     return [_scene(topic, _entity(msg.stamp, "base_link", "cone_observations",
-                                  cylinders=_Text(_cone_cylinders(msg.xy, msg.color))))]
+                                  cylinders=_cone_cylinders(msg.xy, msg.color)))]
 
 
 def _boundaries(topic: str, msg: m.TrackBoundaries) -> list[Encoded]:
@@ -450,9 +452,92 @@ def dataclass_schema(cls: type) -> dict[str, Any]:
     return _SCHEMA_CACHE[cls]
 
 
+def _not_native(v: Any) -> Any:
+    """orjson's fallback for the types it does not serialize itself (sets, bytes, object or
+    non-contiguous arrays, ...)."""
+    out = to_jsonable(v)
+    if type(out) is type(v):
+        raise TypeError(f"not JSON-serializable: {type(v).__name__}")
+    return out
+
+
+def _plain_hint(tp: Any) -> bool:
+    """Whether values of type hint ``tp`` come out of orjson as :func:`to_jsonable` makes them
+    (numbers, strings, arrays and tuples of those; not enums, bytes, sets or dataclasses)."""
+    if tp in (float, int, str, bool, np.ndarray) or tp is type(None):
+        return True
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is tuple or origin in (typing.Union, types.UnionType):
+        return all(a is Ellipsis or _plain_hint(a) for a in args)
+    return False
+
+
+def _enum_hint(tp: Any) -> bool:
+    """Whether ``tp`` is an enum type, or an optional one."""
+    args = [a for a in typing.get_args(tp) if a is not type(None)] \
+        if typing.get_origin(tp) in (typing.Union, types.UnionType) else [tp]
+    return len(args) == 1 and isinstance(args[0], type) and issubclass(args[0], enum.Enum)
+
+
+def _enum_name(v: Any) -> Any:
+    return v.name if isinstance(v, enum.Enum) else to_jsonable(v)
+
+
+def _b64(v: bytes) -> str:
+    return base64.b64encode(v).decode("ascii")
+
+
+def _converter(tp: Any) -> Callable[[Any], Any] | None:
+    """What a value of type hint ``tp`` needs before orjson: None (nothing), enum → name, a
+    dataclass (or a tuple of them) → dict(s), bytes → base64, else :func:`to_jsonable`."""
+    if _plain_hint(tp):
+        return None
+    if _enum_hint(tp):
+        return _enum_name
+    if tp is bytes:
+        return _b64
+    if dataclasses.is_dataclass(tp):
+        return _fields_dict
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is tuple and len(args) == 2 and args[1] is Ellipsis \
+            and dataclasses.is_dataclass(args[0]):
+        return lambda v: [_fields_dict(x) for x in v]
+    return to_jsonable
+
+
+@functools.lru_cache(maxsize=None)
+def _field_plan(cls: type) -> tuple[tuple[str, Callable[[Any], Any] | None], ...]:
+    """Per field of dataclass ``cls``: its converter (:func:`_converter`)."""
+    hints = typing.get_type_hints(cls, vars(m))
+    return tuple((f.name, _converter(hints.get(f.name, Any))) for f in dataclasses.fields(cls))
+
+
+_NATIVE = (float, int, str, bool, tuple, np.ndarray)
+
+
+def _fields_dict(msg: Any) -> dict[str, Any]:
+    """A dataclass as the dict orjson turns into the same document as ``to_jsonable(msg)``."""
+    if not dataclasses.is_dataclass(msg):
+        return to_jsonable(msg)
+    out = {}
+    for name, conv in _field_plan(type(msg)):
+        v = getattr(msg, name)
+        if conv is not None:
+            v = conv(v)
+        elif type(v) not in _NATIVE and v is not None:
+            v = to_jsonable(v)  # a value off its type hint (e.g. an IntEnum in an int field)
+        out[name] = v
+    return out
+
+
+def _fields_json(msg: Any) -> bytes:
+    """The JSON of a message dataclass: the same document as ``to_jsonable(msg)``."""
+    return dumps(_fields_dict(msg))
+
+
 def generic_json(topic: str, msg: Any) -> Encoded:
     """Any message dataclass → JSON with its derived schema, named ``fsactors.<Class>``."""
     if not (dataclasses.is_dataclass(msg) and not isinstance(msg, type)):
         raise TypeError(f"expected a message dataclass, got {type(msg).__name__}")
     schema = dataclass_schema(type(msg))
-    return Encoded(topic, schema["title"], schema, to_jsonable(msg))
+    return Encoded(topic, schema["title"], schema, _fields_json(msg))

@@ -44,6 +44,7 @@ from fsactors.messages import (
 )
 from fsactors.runtime import transport as tp
 from fsactors.runtime.config import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
+from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 
 DRIVER = "_driver"
 HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
@@ -119,6 +120,7 @@ class RunInfo:
     trace: bool = False  # send a digest of every message with DONE
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
     heartbeat_period_s: float = 0.02  # wall mode
+    driver_heartbeat_period_s: float = 0.1  # heartbeats for the driver (recording, dashboard)
     replay: str | None = None  # recording whose outputs stand in for the ``replayed`` nodes
     replayed: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
@@ -219,6 +221,9 @@ class NodeHost:
         self.end_targets: dict[str, set[str]] = {}  # local node -> remote hosts to send END to
         self.hb_targets: set[str] = set()  # remote hosts collecting heartbeats
         self.hb_local: list[_Slot] = []
+        # frames (topic, step, payload)* for the driver, sent as one batch after each node's turn
+        self._to_driver: list[bytes] = []
+        self._driver_hb = HeartbeatThinner(run.driver_heartbeat_period_s)
         self.recorded: dict[int, list[tuple[str, Message]]] = {}
         self.group_nodes = {g: set(ns) for g, ns in graph.groups.items()}
 
@@ -321,8 +326,19 @@ class NodeHost:
             payload = self.codec.dumps(msg)
             parts = [b"D", topic.encode(), tp.pack_step(step), payload]
             for h in hosts:
-                if h not in self.dead_groups:
+                if h == DRIVER:
+                    self._to_driver += parts[1:]
+                elif h not in self.dead_groups:
                     self.out.send(h, parts)
+
+    def _flush_driver(self) -> None:
+        """Send what this host published for the driver since the last flush as one batch
+        (``B`` then (topic, step, payload) triples): a run sends the driver ~10⁴ messages per
+        simulated second when it records every topic. Called after each node's turn, so a
+        crash of a later node loses none of an earlier one's messages."""
+        if self._to_driver:
+            self.out.send(DRIVER, [b"B", *self._to_driver])
+            self._to_driver = []
 
     def _send_end(self, node: str, step: int, targets: set[str]) -> None:
         parts = [b"E", node.encode(), tp.pack_step(step)]
@@ -417,6 +433,7 @@ class NodeHost:
             if self.stopped:
                 return
             self._run_slot(slot, step, t)
+            self._flush_driver()
             targets = self.end_targets.get(slot.name)
             if targets:
                 self._send_end(slot.name, step, targets)
@@ -576,10 +593,16 @@ class NodeHost:
             for hb in hbs:
                 slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
         targets = self.hb_targets - self.dead_groups
-        if targets:
-            parts = [b"D", (HB_PREFIX + self.group).encode(), tp.pack_step(step), self.codec.dumps(hbs)]
-            end = [b"E", (HB_PREFIX + self.group).encode(), tp.pack_step(step)]
-            for h in targets:
+        topic, at = (HB_PREFIX + self.group).encode(), tp.pack_step(step)
+        if DRIVER in targets:  # thinned (the driver shows and records them), and no END
+            kept = tuple(hb for hb in hbs if self._driver_hb.keep(hb, t))
+            if kept:
+                self._to_driver += [topic, at, self.codec.dumps(kept)]
+                self._flush_driver()
+        collectors = targets - {DRIVER}
+        if collectors:
+            parts, end = [b"D", topic, at, self.codec.dumps(hbs)], [b"E", topic, at]
+            for h in collectors:
                 self.out.send(h, parts)
                 self.out.send(h, end)
 
@@ -603,6 +626,7 @@ class NodeHost:
             self._apply_ops(now)
             for slot in self.slots:
                 self._run_slot(slot, None, now)
+                self._flush_driver()
             if now >= next_hb:
                 self._publish_heartbeats(-1, now)
                 next_hb += self.run.heartbeat_period_s

@@ -16,9 +16,11 @@ so a crash of the process (even SIGKILL) leaves a valid MCAP prefix holding ever
 ``fsync=True`` also survives a power cut, at a cost per message.
 
 Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
-are recorded by :meth:`Recorder.callback` at ``heartbeat_period_s`` per node, and at once
-whenever a node's ``ok`` flag or lifecycle changes; the ones left out are counted in
-``heartbeats_thinned``. Every data-plane topic is recorded in full.
+are recorded at ``heartbeat_period_s`` per node, and at once whenever a node's ``ok`` flag or
+lifecycle changes (:class:`~fsactors.runtime.heartbeat_thinning.HeartbeatThinner`): the hosts
+send the driver only those, and :meth:`Recorder.callback` applies the same rule to whatever it
+is given, counting the ones it leaves out in ``heartbeats_thinned``. Every data-plane topic is
+recorded in full.
 
 Log times are run-clock seconds (simulated time in lockstep), stored as nanoseconds.
 """
@@ -42,10 +44,18 @@ from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from fsactors import messages as m
 from fsactors.runtime import foxglove as fx
+from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 
 log = logging.getLogger("fsactors.recorder")
 RAW_PREFIX = "/fsactors/raw"
 RAW_ENCODING = "pickle"
+# An MCAP Message record's head: opcode 0x05, content length, channel id, sequence, log time and
+# publish time (ns); the data follows. A channel's first message goes through mcap's Writer
+# (which then writes the pending Schema and Channel records before it); the rest are written here
+# directly: Writer.add_message costs ~6x more and a run records ~2·10⁵ messages. The writer is
+# made without data CRCs, so bytes written past it keep its DataEnd record valid.
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_CONTENT = _MESSAGE_HEAD.size - 9  # the content's fixed part (after opcode and length)
 
 
 def raw_topic(topic: str) -> str:
@@ -81,9 +91,11 @@ class Recorder:
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._seq: dict[int, int] = {}
+        self._seq: dict[int, int] = {}  # channel id → messages written (the next sequence)
+        self._log_ns = [-1, -1]  # first and last log time written
         self._file = open(self.path, "wb")  # noqa: SIM115 - owned, closed in close()
-        self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
+        self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE,
+                              enable_data_crcs=False)
         self._writer.start(profile="", library="fsactors")
         if metadata:
             self._writer.add_metadata("fsactors.run", {str(k): str(v) for k, v in metadata.items()})
@@ -111,8 +123,29 @@ class Recorder:
     def _add(self, cid: int, log_ns: int, pub_ns: int, data: bytes) -> None:
         seq = self._seq.get(cid, 0)
         self._seq[cid] = seq + 1
-        self._writer.add_message(cid, log_ns, data, pub_ns, seq)
         self.bytes_written += len(data)
+        if seq == 0:
+            self._writer.add_message(cid, log_ns, data, pub_ns, seq)
+            return
+        self._file.write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_CONTENT + len(data), cid, seq, log_ns,
+                                            pub_ns))
+        self._file.write(data)
+        t = self._log_ns
+        if t[0] < 0 or log_ns < t[0]:
+            t[0] = log_ns
+        if log_ns > t[1]:
+            t[1] = log_ns
+
+    def _count_messages(self) -> None:
+        """Put the messages :meth:`_add` wrote itself into the summary's Statistics record (the
+        writer counts only each channel's first)."""
+        st = self._writer._Writer__statistics  # noqa: SLF001 - mcap keeps no public setter
+        for cid, n in self._seq.items():
+            st.channel_message_counts[cid] += n - 1
+        st.message_count += sum(self._seq.values()) - len(self._seq)
+        if self._log_ns[0] >= 0:
+            st.message_start_time = min(st.message_start_time, self._log_ns[0])
+            st.message_end_time = max(st.message_end_time, self._log_ns[1])
 
     def _flush(self) -> None:
         self._file.flush()
@@ -138,15 +171,15 @@ class Recorder:
             if self.closed:
                 raise ValueError(f"recorder {self.path} is closed")
             try:
-                encoded = [(e, fx.payload_text(e)) for e in fx.to_foxglove(topic, msg)]
+                encoded = [(e, fx.payload_bytes(e)) for e in fx.to_foxglove(topic, msg)]
             except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
                 encoded = []
                 self.errors[topic] = self.errors.get(topic, 0) + 1
                 self.last_error = f"{topic}: {type(e).__name__}: {e}"
                 log.warning("not converted for Foxglove: %s", self.last_error)
-            for e, text in encoded:
+            for e, data in encoded:
                 cid = self._channel(e.topic, e.schema_name, e.schema, "json")
-                self._add(cid, log_ns, pub_ns, text.encode())
+                self._add(cid, log_ns, pub_ns, data)
             if self.raw and (self.raw_images or not isinstance(msg, m.StereoFrame)):
                 cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING)
                 self._add(cid, log_ns, pub_ns,
@@ -160,17 +193,13 @@ class Recorder:
         """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
         or, with ``step_s=None``, at the message's own stamp; heartbeats thinned (module doc).
         ``raw()``: the current message's pickle as received, if known (``Driver.last_raw``)."""
-        last: dict[str, tuple[float, bool, Any]] = {}
+        thinner = HeartbeatThinner(heartbeat_period_s)
 
         def on_message(topic: str, step: int, msg: m.Message) -> None:
             t = step * step_s if step_s is not None else msg.stamp
-            if isinstance(msg, m.Heartbeat):
-                prev = last.get(topic)
-                if prev is not None and (msg.ok, msg.lifecycle) == prev[1:] \
-                        and t - prev[0] < heartbeat_period_s - 1e-9:
-                    self.heartbeats_thinned += 1
-                    return
-                last[topic] = (t, msg.ok, msg.lifecycle)
+            if isinstance(msg, m.Heartbeat) and not thinner.keep(msg, t):
+                self.heartbeats_thinned += 1
+                return
             self.write(topic, msg, t, raw() if raw is not None else None)
         return on_message
 
@@ -181,6 +210,7 @@ class Recorder:
                 return
             self.closed = True
             try:
+                self._count_messages()
                 self._writer.finish()
                 self._flush()
             finally:

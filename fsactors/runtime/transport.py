@@ -147,6 +147,17 @@ class _Unpickler(pickle.Unpickler):
         return self._views.view(name, shape, dtype)
 
 
+def _big_arrays(msg: Any) -> bool:
+    """Whether a message has a top-level field holding an array for shared memory (camera
+    frames); the others take plain C pickling, ~2.5x faster than a Pickler with a persistent-id
+    hook. (A big array nested deeper is pickled inline: correct, only copied.)"""
+    try:
+        values = vars(msg).values()
+    except TypeError:  # no __dict__
+        return True
+    return any(type(v) is np.ndarray and v.nbytes >= SHM_THRESHOLD for v in values)
+
+
 class Codec:
     """Message (de)serialisation for one host: pickle protocol 5 plus shared memory."""
 
@@ -155,19 +166,25 @@ class Codec:
         self.views = ShmViews()
 
     def dumps(self, msg: Any) -> bytes:
+        if self.ring is None or not _big_arrays(msg):
+            return pickle.dumps(msg, protocol=5)
         f = io.BytesIO()
         _Pickler(f, self.ring, self.views).dump(msg)
         return f.getvalue()
 
     def loads(self, data: bytes) -> Any:
-        return _Unpickler(io.BytesIO(data), self.views).load()
+        return self.loads_checked(data)[0]
 
     def loads_checked(self, data: bytes) -> tuple[Any, bool]:
         """(message, plain): ``plain`` when ``data`` is an ordinary pickle (no shared-memory
         array in it), so ``pickle.loads(data)`` gives the message anywhere."""
+        try:
+            return pickle.loads(data), True
+        except pickle.UnpicklingError as e:  # a persistent id: an array in shared memory
+            if "persistent" not in str(e):
+                raise
         u = _Unpickler(io.BytesIO(data), self.views)
-        msg = u.load()
-        return msg, not u.used_shm
+        return u.load(), False
 
     def close(self) -> None:
         self.views.close()
