@@ -2,7 +2,7 @@
 ``fsactors start``), lockstep on a local Ray, with lap times against an oracle.
 
     .venv/bin/python bench/missions.py [--json PATH] [--seed 0] [--missions a,b] [--short]
-        [--vision] [--no-wall] [--out DIR]
+        [--vision] [--vision-lockstep] [--no-wall] [--out DIR]
 
 Per mission (acceleration, skidpad, autocross, trackdrive, ebs_test, inspection; default tracks;
 ``--short``: trackdrive on a 140-160 m generated circuit, ``generate(4, "trackdrive")``, saved as
@@ -41,6 +41,8 @@ EUFS CSV, instead of the default 321 m one: ~314 s simulated, ~5 min wall here):
   ≤ the bare 100 Hz ``time.sleep`` loop's wake-up lateness p99 + 5 ms, that loop measured in
   its own process during the same run); with ``--vision`` also wall skidpad with the vision
   perception, camera → command p50 (target ≤ 60 ms).
+- ``--vision-lockstep``: every mission again in lockstep with ``perception="vision"`` (the
+  rendered stereo camera, detector, tracker with per-box stereo, positioning).
 
 Every run has ``record=False`` (recording every topic to MCAP costs CPU). The machine may be
 shared: the JSON has the load average (1/5/15 min) before and after each run.
@@ -334,6 +336,8 @@ def main() -> None:
     ap.add_argument("--missions", default=",".join(MISSIONS), help="comma-separated subset")
     ap.add_argument("--short", action="store_true", help="trackdrive on a 140-160 m circuit")
     ap.add_argument("--vision", action="store_true", help="also wall skidpad with vision")
+    ap.add_argument("--vision-lockstep", action="store_true",
+                    help="also every mission in lockstep with the vision perception")
     ap.add_argument("--no-wall", action="store_true", help="skip the wall-clock skidpad runs")
     ap.add_argument("--out", help="folder for the runs' report.json (default: a temp folder)")
     args = ap.parse_args()
@@ -349,11 +353,12 @@ def main() -> None:
         short = tracks.generate(4, "trackdrive", length_m=(140.0, 160.0))
         track = str(track_formats.save_track(short, out / "short_trackdrive.csv", "eufs"))
     rows = []
-    for m in missions:
-        print(f"--- {m}", flush=True)
-        td = m == "trackdrive"
-        rows.append(run_one(m, args.seed, out, track=track if td else None,
-                            true_track=short if td else None))
+    for perception in ("model", "vision") if args.vision_lockstep else ("model",):
+        for m in missions:
+            print(f"--- {m} ({perception})", flush=True)
+            td = m == "trackdrive"
+            rows.append(run_one(m, args.seed, out, track=track if td else None,
+                                true_track=short if td else None, perception=perception))
     if not args.no_wall:
         for perception in ("model", "vision") if args.vision else ("model",):
             print(f"--- skidpad wall {perception}", flush=True)

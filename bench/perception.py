@@ -8,9 +8,10 @@ position error against distance, camera-to-cones latency.
   blue/yellow cones with orange and large-orange ones: detector → tracker → positioning nodes.
   Identity switches (CLEAR-MOT: a ground-truth cone matched, IoU ≥ 0.5, to a different track id
   than at its previous match) per 100 frames; position error of each matched cone against its
-  true base_link position, binned by range (7 m: 6-8 m, 10 m: 9-11 m); pipeline latency = camera
-  SGBM depth + detector + tracker + positioning per frame (rendering excluded: a camera delivers
-  the image).
+  true base_link position, binned by range (7 m: 6-8 m, 10 m: 9-11 m); pipeline latency =
+  detector + tracker (with its per-box stereo matching) + positioning per frame (rendering
+  excluded: a camera delivers the image). The drive is run again with a dense half-resolution
+  SGBM depth image from the camera (``*_dense_sgbm``; its latency includes the SGBM).
 
     .venv/bin/python bench/perception.py [--json PATH] [--png PATH] [--test-images N] [--frames N]
 """
@@ -99,11 +100,15 @@ def match(gt_boxes, boxes, ids, cone_ids, last: dict, k: int):
     return pairs, switched
 
 
-def drive(frames: int, model: str, speed: float = 8.0, fps: float = 30.0, seed: int = 11) -> dict:
+def drive(frames: int, model: str, speed: float = 8.0, fps: float = 30.0, seed: int = 11,
+          camera: dict | None = None) -> dict:
+    """The rendered drive through the nodes; ``camera``: the camera node's params (default: no
+    dense depth, the tracker matches the boxes, as ``--perception vision`` runs)."""
     rng = np.random.default_rng(seed)
     cones_xy, cones_col, centre = drive_track(rng)
     ctx = NodeContext(seed=seed)
-    cam, det, trk, pos = (CameraNode("camera", {}), DetectorNode("detector", {"model": model}),
+    cam, det, trk, pos = (CameraNode("camera", camera or {"depth": "none"}),
+                          DetectorNode("detector", {"model": model}),
                           TrackerNode("tracker", {}), PositioningNode("positioning", {}))
     for node in (cam, det, trk, pos):
         node.configure(ctx)
@@ -212,6 +217,8 @@ def main() -> None:
     det = ConeNetDetector(args.model, threads=2, score_threshold=0.05)
     m = detector_metrics(args.test_images, det)
     d = drive(args.frames, args.model)
+    # the same drive with a dense SGBM depth image from the camera (half resolution)
+    dense = drive(args.frames, args.model, camera={"depth": "sgbm", "sgbm_downscale": 2})
     errs = d["errors"][d["depth_source"]]
     plot(errs, png)
     res = {
@@ -239,7 +246,12 @@ def main() -> None:
                                                           / d["frames"], 2),
         "drive_frames": d["frames"],
         "pipeline_ms_p50": round(float(np.median(d["pipe_ms"])), 1),
-        "sgbm_depth_ms_last": round(d["depth_ms"], 1),
+        "depth_method": "boxes (tracker: per-box epipolar matching)",
+        **{f"pos_err_median_m_at_{r}m_dense_sgbm":
+           round(median_in(dense["errors"][dense["depth_source"]], r - 1.0, r + 1.0), 3)
+           for r in (7, 10, 15)},
+        "pipeline_ms_p50_dense_sgbm": round(float(np.median(dense["pipe_ms"])), 1),
+        "sgbm_depth_ms_last": round(dense["depth_ms"], 1),
         "png": str(png),
         "load_avg_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
     }

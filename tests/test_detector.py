@@ -134,6 +134,28 @@ def test_conenet_onnx_matches_torch(tmp_path):
         ConeNetDetector(tmp_path / "missing.onnx")
 
 
+def test_int8_model_agrees_with_its_fp32_source_and_falls_back_to_its_checkpoint(tmp_path):
+    from fsactors.perception.backends import ConeNetDetector, torch_checkpoint
+    from fsactors.perception.export import export_onnx
+    from fsactors.perception.model import ConeNet
+    from fsactors.perception.quantize import calibration_images, quantize
+
+    torch.manual_seed(1)
+    model = ConeNet(width=0.5).eval()
+    src = export_onnx(model, tmp_path / "m.onnx", (128, 96))
+    torch.save({"width": 0.5, "state_dict": model.state_dict()}, tmp_path / "m.pt")
+    dst = quantize(src, tmp_path / "m_int8.onnx", calibration_images(4, (128, 96), seed=3))
+    assert torch_checkpoint(dst) == tmp_path / "m.pt" == torch_checkpoint(src)
+    x = calibration_images(1, (128, 96), seed=4)[0]
+    fp32 = ConeNetDetector(src, input_wh=(128, 96), runtime="onnxruntime")._heads(x)
+    int8 = ConeNetDetector(dst, input_wh=(128, 96), runtime="onnxruntime")._heads(x)
+    for a, b in zip(int8, fp32):  # heat in 0..1, reg in cells: a few quantisation steps
+        assert np.abs(a - b).max() < 0.05 * max(1.0, float(np.abs(b).max()))
+    assert ConeNetDetector(dst, input_wh=(128, 96), runtime="torch").runtime == "torch"
+    with pytest.raises(ValueError, match="at least one"):
+        quantize(src, tmp_path / "x.onnx", [])
+
+
 @pytest.fixture(scope="module")
 def shipped():
     from fsactors.perception.backends import DEFAULT_MODEL, ConeNetDetector

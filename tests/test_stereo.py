@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fsactors.hw.stereo import (
+    BoxStereo,
     CalibrationError,
     Rectifier,
     SgbmParams,
@@ -121,6 +122,37 @@ def test_sgbm_half_resolution_matching():
     assert depth.shape == (360, 640)
     roi = depth[40:-40, 80:-20]
     assert abs(np.nanmedian(roi) - 2.0) < 0.08 * 2.0 and np.isfinite(roi).mean() > 0.9
+
+
+@pytest.mark.parametrize("depth_m", [3.0, 7.0, 12.0])
+def test_box_stereo_matches_each_box_to_sub_pixel(depth_m):
+    calib = load_calibration("zed2i")
+    left, right, d = textured_pair(calib, depth_m, seed=2)
+    left[300:360, 900:960] = right[300:360, 900:960] = 90  # a flat patch: nothing to match
+    boxes = np.array([[400.0, 300, 412, 324], [640, 500, 700, 620], [70, 100, 90, 140],
+                      [900, 300, 960, 360], [500, 10, 500, 40], [np.nan, 0, 10, 10]])
+    bs = BoxStereo(calib)
+    depth = bs.depth(left, right, boxes)
+    np.testing.assert_allclose(depth[:3], depth_m, rtol=0.02)  # 4.5 px at 12 m: ±0.09 px
+    assert np.isnan(depth[3:]).all()
+    assert bs.counts == {"matched": 3, "low_score": 0, "at_limit": 0, "flat": 1, "outside": 2}
+
+
+def test_box_stereo_rejects_what_it_cannot_match():
+    calib = load_calibration("zed2i").scaled(640, 360)
+    left, right, _ = textured_pair(calib, 0.3)  # nearer than min_depth_m: beyond the search
+    other = np.random.default_rng(9).integers(0, 256, left.shape, dtype=np.uint8)
+    bs = BoxStereo(calib, min_depth_m=0.8)
+    box = np.array([[300.0, 150, 330, 200]])
+    assert np.isnan(bs.depth(left, right, box)).all()
+    assert np.isnan(bs.depth(left, other, box)).all()  # no correlation: low score
+    assert bs.counts["at_limit"] + bs.counts["low_score"] == 2 and bs.counts["matched"] == 0
+    with pytest.raises(ValueError, match="640x360"):
+        bs.depth(np.zeros((720, 1280, 3), np.uint8), np.zeros((720, 1280, 3), np.uint8), box)
+    with pytest.raises(ValueError, match="one shape"):
+        bs.depth(left, right[:, :100], box)
+    with pytest.raises(ValueError, match="min_depth_m"):
+        BoxStereo(calib, min_depth_m=5.0, max_depth_m=2.0)
 
 
 def test_stereo_depth_rejects_wrong_images():

@@ -106,3 +106,23 @@ def test_tracker_node_depth_from_matching_frame():
     (_, out2), = node.drain()
     assert out2.track_ids.tolist() == [1] and np.isnan(out2.depth_m).all()
     assert node.health()["no_frame"] == 1
+
+
+def test_tracker_node_matches_boxes_of_a_pair_without_depth():
+    """A frame with a right image and no depth: each box is matched along its rows."""
+    from tests.test_stereo import textured_pair
+
+    from fsactors.hw.stereo import load_calibration
+
+    calib = load_calibration("zed2i")
+    left, right, _ = textured_pair(calib, 6.0, seed=4)
+    node = TrackerNode("tracker", {})
+    node.configure(NodeContext())
+    node.activate()
+    node.on_input("frame", StereoFrame(stamp=0.1, left=left, right=right), now=0.1)
+    det = Detections(stamp=0.1, boxes=np.array([[600.0, 400, 630, 450], [200, 300, 230, 350]]),
+                     classes=np.array([0, 1]), scores=np.array([0.9, 0.9]), image_size=(1280, 720))
+    node.on_input("detections", det, now=0.1)
+    (_, out), = node.drain()
+    np.testing.assert_allclose(out.depth_m, 6.0, rtol=0.02)
+    assert node.health()["stereo_matched"] == 2

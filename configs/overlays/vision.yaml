@@ -1,13 +1,14 @@
 # --perception vision: the synthetic stereo camera and the full vision pipeline replace the
 # modelled cone perception. Camera, detector, tracker and positioning share one actor (frames
-# then cross no process boundary); SGBM matches at half resolution (~4x faster, measured depth
-# error 3 % median on rendered cones, bench/camera.py).
+# then cross no process boundary). The camera computes no dense depth: the tracker matches each
+# detected box along the epipolar lines of the pair (~0.1 ms per box, where SGBM takes ~120 ms
+# a frame, and more accurate on cones: bench/perception.py).
 nodes:
   sim: {params: {perception: false}}
   camera:
     kind: camera
     group: perception
-    params: {source: sim, depth: sgbm, sgbm_downscale: 2, rate_hz: 30}
+    params: {source: sim, depth: none, rate_hz: 30}
     inputs:
       truth: sim/truth
       params: sim/track

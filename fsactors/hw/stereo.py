@@ -272,6 +272,85 @@ class StereoDepth:
         return self.depth_from_disparity(self.disparity(left, right))
 
 
+class BoxStereo:
+    """Depth of detected boxes from a rectified pair, box by box: the lower part of each box
+    (``lower_fraction`` of its height, the central ``width_fraction`` of its width: mostly cone)
+    in the left image is matched along the same rows of the right image by normalised
+    cross-correlation (colour), over the disparities of ``min_depth_m``..``max_depth_m``; the
+    peak is refined to sub-pixel by a parabola through it and its neighbours. A match is kept
+    when its correlation is at least ``min_score``, the peak is not at the end of the search
+    range, and the patch has texture (grey-level std ≥ ``min_texture``). ~0.1 ms per box, where
+    dense SGBM costs ~120 ms per 1280x720 pair on 2 cores; but only boxes get a depth."""
+
+    def __init__(self, calib: StereoCalibration, *, min_depth_m: float = 0.8,
+                 max_depth_m: float = 40.0, min_score: float = 0.6, min_texture: float = 3.0,
+                 lower_fraction: float = 0.5, width_fraction: float = 0.6):
+        if not 0 < min_depth_m < max_depth_m:
+            raise ValueError(f"need 0 < min_depth_m < max_depth_m, got {min_depth_m}, {max_depth_m}")
+        self.calib = calib
+        self.fb = calib.fx * calib.baseline_m  # px·m
+        self.d_min = max(self.fb / max_depth_m, 0.5)
+        self.d_max = self.fb / min_depth_m
+        self.min_depth_m, self.max_depth_m = min_depth_m, max_depth_m
+        self.min_score, self.min_texture = min_score, min_texture
+        self.lower_fraction, self.width_fraction = lower_fraction, width_fraction
+        self.counts = {"matched": 0, "low_score": 0, "at_limit": 0, "flat": 0, "outside": 0}
+
+    def disparities(self, left: np.ndarray, right: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """Disparity (px, NaN where no reliable match) of each box (N,4: x1, y1, x2, y2 px)."""
+        if left.shape != right.shape or left.dtype != np.uint8 or left.ndim not in (2, 3):
+            raise ValueError(f"need two uint8 images of one shape, got {left.shape} "
+                             f"{left.dtype} and {right.shape} {right.dtype}")
+        h, w = left.shape[:2]
+        if (w, h) != (self.calib.width, self.calib.height):
+            raise ValueError(f"images are {w}x{h}, calibration says "
+                             f"{self.calib.width}x{self.calib.height}")
+        boxes = np.asarray(boxes, float).reshape(-1, 4)
+        out = np.full(len(boxes), np.nan)
+        for i, (x1, y1, x2, y2) in enumerate(boxes):
+            if not np.all(np.isfinite((x1, y1, x2, y2))) or x2 <= x1 or y2 <= y1:
+                self.counts["outside"] += 1
+                continue
+            cx, half = 0.5 * (x1 + x2), 0.5 * self.width_fraction * (x2 - x1)
+            u0, u1 = max(int(math.floor(cx - half)), 0), min(int(math.ceil(cx + half)), w)
+            v0 = max(int(math.floor(y2 - self.lower_fraction * (y2 - y1))), 0)
+            v1 = min(int(math.ceil(y2)), h)
+            if u1 - u0 < 3 or v1 - v0 < 3:
+                self.counts["outside"] += 1
+                continue
+            patch = left[v0:v1, u0:u1]
+            if float(patch.std()) < self.min_texture:
+                self.counts["flat"] += 1
+                continue
+            s0 = max(u0 - int(math.ceil(self.d_max)) - 1, 0)
+            s1 = min(u1 - int(math.floor(self.d_min)) + 1, w)
+            if s1 - s0 < (u1 - u0) + 2:
+                self.counts["outside"] += 1
+                continue
+            r = cv2.matchTemplate(right[v0:v1, s0:s1], patch, cv2.TM_CCOEFF_NORMED)[0]
+            j = int(np.argmax(r))
+            if r[j] < self.min_score:
+                self.counts["low_score"] += 1
+                continue
+            if j == 0 or j == len(r) - 1:
+                self.counts["at_limit"] += 1
+                continue
+            c0, c1, c2 = float(r[j - 1]), float(r[j]), float(r[j + 1])
+            den = c0 - 2.0 * c1 + c2
+            off = 0.5 * (c0 - c2) / den if den < 0 else 0.0
+            d = u0 - (s0 + j + off)
+            if not self.d_min <= d <= self.d_max:
+                self.counts["at_limit"] += 1
+                continue
+            out[i] = d
+            self.counts["matched"] += 1
+        return out
+
+    def depth(self, left: np.ndarray, right: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """Depth (m, NaN where unknown) of each box: fx·B / disparity."""
+        return self.fb / self.disparities(left, right, boxes)
+
+
 def sanitize_depth(depth: np.ndarray, min_m: float = 0.0, max_m: float = math.inf) -> np.ndarray:
     """A depth image (e.g. from a camera SDK) as float32 metres with NaN for non-finite or
     out-of-range values (SDKs use inf, -inf, 0 or NaN for "unknown")."""

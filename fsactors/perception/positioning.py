@@ -82,7 +82,7 @@ class ConePositioner:
     camera: PinholeCamera
     baseline_m: float = 0.12
     depth_source: Literal["stereo", "size", "fused"] = "fused"
-    disparity_sigma_px: float = 0.25
+    disparity_sigma_px: float = 0.1
     box_sigma_px: float = 1.5
     pixel_sigma_px: float = 1.0
     min_sigma_m: float = 0.03
