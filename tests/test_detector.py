@@ -154,6 +154,8 @@ def test_int8_model_agrees_with_its_fp32_source_and_falls_back_to_its_checkpoint
     assert ConeNetDetector(dst, input_wh=(128, 96), runtime="torch").runtime == "torch"
     with pytest.raises(ValueError, match="at least one"):
         quantize(src, tmp_path / "x.onnx", [])
+    with pytest.raises(ValueError, match="quantised already"):
+        quantize(dst, tmp_path / "x.onnx", calibration_images(1, (128, 96)))
 
 
 @pytest.fixture(scope="module")

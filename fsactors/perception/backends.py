@@ -18,7 +18,8 @@ from fsactors.perception.letterbox import Letterbox, to_nchw
 from fsactors.perception.yolo import decode_yolo
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-# int8 (fsactors.perception.quantize): ~20 % faster than conenet.onnx on this CPU, same mAP
+FP32_MODEL = MODELS_DIR / "conenet.onnx"  # as trained (fsactors.perception.train)
+# its int8 version (fsactors.perception.quantize): ~20 % faster on this CPU, the same mAP
 DEFAULT_MODEL = MODELS_DIR / "conenet_int8.onnx"
 
 

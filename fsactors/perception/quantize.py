@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fsactors.perception.backends import DEFAULT_MODEL, MODELS_DIR
+from fsactors.perception.backends import DEFAULT_MODEL, FP32_MODEL
 from fsactors.perception.letterbox import to_nchw
 from fsactors.perception.synthetic import SceneSampler
 
@@ -40,6 +40,10 @@ def quantize(src: str | Path, dst: str | Path, images: list[np.ndarray]) -> Path
 
     if not images:
         raise ValueError("calibration needs at least one image")
+    import onnx
+
+    if any(n.op_type in ("QuantizeLinear", "DequantizeLinear") for n in onnx.load(str(src)).graph.node):
+        raise ValueError(f"{src} is quantised already: give the fp32 model")
 
     class Reader(CalibrationDataReader):
         def __init__(self) -> None:
@@ -62,8 +66,8 @@ def quantize(src: str | Path, dst: str | Path, images: list[np.ndarray]) -> Path
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default=str(DEFAULT_MODEL))
-    ap.add_argument("--out", default=str(MODELS_DIR / "conenet_int8.onnx"))
+    ap.add_argument("--model", default=str(FP32_MODEL), help="the fp32 ONNX model")
+    ap.add_argument("--out", default=str(DEFAULT_MODEL))
     ap.add_argument("--images", type=int, default=64, help="calibration renders")
     args = ap.parse_args()
     out = quantize(args.model, args.out, calibration_images(args.images))
