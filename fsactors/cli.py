@@ -26,7 +26,8 @@ def start(
     seed: int = typer.Option(0, help="seed of sensor noise and generated tracks"),
     out: Optional[Path] = typer.Option(None, help="output folder (default runs/<timestamp>/)"),
     hardware: str = typer.Option("sim", help="sim (simulator) or car (real drivers)"),
-    perception: str = typer.Option("model", help="model (modelled cone perception) or vision"),
+    perception: str = typer.Option("model", help="model (modelled cone perception) or vision "
+                                   "(inspection perceives nothing: either runs it)"),
     clock: str = typer.Option("lockstep", help="lockstep (simulated time) or wall"),
     fault: list[str] = typer.Option([], help="inject NODE:crash|hang|nan@SECONDS or sim:gnss_dropout|can_burst@START+SECONDS (repeatable)"),
     address: Optional[str] = typer.Option(None, help="join a running Ray cluster at HOST:PORT"),

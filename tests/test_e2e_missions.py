@@ -140,6 +140,10 @@ def test_each_mission_graph_has_the_nodes_its_rules_need():
         if "planner" in g.params:
             assert g.params["planner"].v_max == rules.v_max
         assert g.params["master"].mission == name
+        # the vision graph of every mission validates; inspection has nothing to perceive
+        vision, _ = build_graph(RunOptions(mission=name, perception="vision"))
+        has_mapper = "mapper" in g.spec.nodes
+        assert ("detector" in vision.spec.nodes) == has_mapper == (name != "inspection"), name
 
 
 def test_same_seed_same_trace_other_seed_other_noise(tmp_path):

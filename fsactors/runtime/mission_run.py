@@ -72,7 +72,8 @@ def build_graph(opts: RunOptions) -> tuple[Graph, dict[str, Any]]:
     data, origin = load_merged(path)
     overlays: list[Path] = []
     if opts.perception == "vision":
-        overlays.append(OVERLAYS_DIR / "vision.yaml")
+        if "mapper" in data.get("nodes", {}):  # inspection maps no cones: nothing to perceive
+            overlays.append(OVERLAYS_DIR / "vision.yaml")
     elif opts.perception != "model":
         raise RunError(f"--perception must be model or vision, not {opts.perception!r}")
     if opts.hardware == "car":
