@@ -67,25 +67,26 @@ class RegisterBenchKinds:
 
 
 class WallSinkNode(Node):
-    """Records, per message, (the source's wall stamp, arrival minus that stamp, the source's
-    counter or -1, a frame's pixel [0, 0, 0] or -1: the source writes its counter mod 256 there,
-    so a frame whose shared-memory slot was reused before it arrived shows) and writes them to ``run_dir`` at shutdown (so nothing extra crosses the data
-    plane). The source stamps the run clock, which in wall mode is ``time.time() - wall_t0``."""
+    """Records, per message, (the source's stamp on the run clock, the arrival's ``time.time()``,
+    the source's counter or -1, a frame's pixel [0, 0, 0] or -1: the source writes its counter
+    mod 256 there, so a frame whose shared-memory slot was reused before it arrived shows) and
+    writes them to ``run_dir`` at shutdown (so nothing extra crosses the data plane). The run
+    clock is ``time.time() - wall_t0``, with the ``wall_t0`` the driver fixes at start (after
+    the hosts' configure): :meth:`DpChain.stop` converts with it."""
 
     kind = SINK_KIND
     inputs = {"in": Input(Message)}
     outputs: dict[str, type] = {}
 
     def on_configure(self) -> None:
-        self.t0 = float(self.ctx.extra["bench_wall_t0"])
         self.samples: list[tuple[float, float, float, float]] = []
 
     def on_input(self, port: str, msg: Message, now: float) -> None:
         t = time.time()
-        src = self.t0 + (msg.trace[0][1] if msg.trace else msg.stamp)
+        stamp = msg.trace[0][1] if msg.trace else msg.stamp
         left = getattr(msg, "left", None)
         fv = float(left[0, 0, 0]) if left is not None and left.size else -1.0
-        self.samples.append((src, t - src, float(getattr(msg, "steer", -1.0)), fv))
+        self.samples.append((stamp, t, float(getattr(msg, "steer", -1.0)), fv))
 
     def on_shutdown(self) -> None:
         if self.ctx.run_dir is not None:
@@ -299,9 +300,8 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
             self.graph, self.data = chain_graph(name, colocated, frame)
             self.out_dir = tmp / f"out-{name}"
             self.out_dir.mkdir()
-            t0 = time.time()
-            self.run = make_run(self.graph, wall_t0=t0, run_dir=str(self.out_dir),
-                                extra={"bench_wall_t0": t0, "bench_kinds": me.RegisterBenchKinds()})
+            self.run = make_run(self.graph, run_dir=str(self.out_dir),
+                                extra={"bench_kinds": me.RegisterBenchKinds()})
             self.driver = Driver(self.graph, self.data, self.run)
             self.windows: list[tuple[float, float]] = []
             self.rate = 30 if frame else 100
@@ -330,8 +330,10 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
             self.driver.shutdown()
             cleanup_run(self.run)
             samples: list[tuple[float, ...]] = []
-            for f in self.out_dir.glob("sink-*.json"):
-                samples += [tuple(s) for s in json.loads(f.read_text())]
+            t0 = self.run.wall_t0  # set by Driver.start: the run clock's zero
+            for f in self.out_dir.glob("sink-*.json"):  # → (source wall time, latency, ...)
+                samples += [(t0 + st, t - (t0 + st), c, fv)
+                            for st, t, c, fv in json.loads(f.read_text())]
             samples.sort()
             per = [[x for x in samples if a - 0.05 <= x[0] <= b] for a, b in self.windows]
             reused = sum(1 for w in per for p, q in zip(w, w[1:])
