@@ -5,9 +5,11 @@ This module and :mod:`fsactors.runtime.driver` are the only places that import R
 
 from __future__ import annotations
 
+import atexit
 import gc
 import os
 import secrets
+import shutil
 import socket
 import tempfile
 import threading
@@ -38,8 +40,12 @@ FAST_HEALTH = {
 
 def prepare_ray_env(tmpdir: str | None = None) -> str:
     """Environment for Ray: token auth (Ray enables it for a new local cluster; the token lives in
-    the run's temp dir), its own temp dir, loopback only. Returns RAY_TMPDIR."""
-    tmp = tmpdir or os.environ.get("RAY_TMPDIR") or tempfile.mkdtemp(prefix="fsa-ray-")
+    the run's temp dir), its own temp dir, loopback only. Returns RAY_TMPDIR. A temp dir made
+    here is removed when the process exits, after Ray is shut down."""
+    tmp = tmpdir or os.environ.get("RAY_TMPDIR")
+    if not tmp:
+        tmp = tempfile.mkdtemp(prefix="fsa-ray-")
+        atexit.register(_remove_ray_tmp, tmp)
     Path(tmp).mkdir(parents=True, exist_ok=True)
     os.environ["RAY_TMPDIR"] = tmp
     token = Path(os.environ.setdefault("RAY_AUTH_TOKEN_PATH", str(Path(tmp) / "auth_token")))
@@ -52,6 +58,12 @@ def prepare_ray_env(tmpdir: str | None = None) -> str:
     os.environ.setdefault("RAY_worker_niceness", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     return tmp
+
+
+def _remove_ray_tmp(tmp: str) -> None:
+    if ray.is_initialized():
+        ray.shutdown()  # its processes stop writing their session logs there
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def init_ray(address: str | None = None, num_cpus: int | None = None,
