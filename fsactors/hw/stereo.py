@@ -272,6 +272,21 @@ class StereoDepth:
         return self.depth_from_disparity(self.disparity(left, right))
 
 
+def lower_box_part(box: np.ndarray, width: int, height: int, lower_fraction: float,
+                   width_fraction: float) -> tuple[int, int, int, int] | None:
+    """Pixel bounds (u0, u1, v0, v1; end exclusive, clipped to a ``width`` x ``height`` image)
+    of the lower ``lower_fraction`` of box (x1, y1, x2, y2), central ``width_fraction`` of its
+    width: where a cone fills its box. None for a non-finite or empty box; the bounds may be
+    empty (a box outside the image)."""
+    x1, y1, x2, y2 = box
+    if not np.all(np.isfinite((x1, y1, x2, y2))) or x2 <= x1 or y2 <= y1:
+        return None
+    cx, half = 0.5 * (x1 + x2), 0.5 * width_fraction * (x2 - x1)
+    u0, u1 = max(int(math.floor(cx - half)), 0), min(int(math.ceil(cx + half)), width)
+    v0 = max(int(math.floor(y2 - lower_fraction * (y2 - y1))), 0)
+    return u0, u1, v0, min(int(math.ceil(y2)), height)
+
+
 class BoxStereo:
     """Depth of detected boxes from a rectified pair, box by box: the lower part of each box
     (``lower_fraction`` of its height, the central ``width_fraction`` of its width: mostly cone)
@@ -307,17 +322,12 @@ class BoxStereo:
                              f"{self.calib.width}x{self.calib.height}")
         boxes = np.asarray(boxes, float).reshape(-1, 4)
         out = np.full(len(boxes), np.nan)
-        for i, (x1, y1, x2, y2) in enumerate(boxes):
-            if not np.all(np.isfinite((x1, y1, x2, y2))) or x2 <= x1 or y2 <= y1:
+        for i, box in enumerate(boxes):
+            roi = lower_box_part(box, w, h, self.lower_fraction, self.width_fraction)
+            if roi is None or roi[1] - roi[0] < 3 or roi[3] - roi[2] < 3:
                 self.counts["outside"] += 1
                 continue
-            cx, half = 0.5 * (x1 + x2), 0.5 * self.width_fraction * (x2 - x1)
-            u0, u1 = max(int(math.floor(cx - half)), 0), min(int(math.ceil(cx + half)), w)
-            v0 = max(int(math.floor(y2 - self.lower_fraction * (y2 - y1))), 0)
-            v1 = min(int(math.ceil(y2)), h)
-            if u1 - u0 < 3 or v1 - v0 < 3:
-                self.counts["outside"] += 1
-                continue
+            u0, u1, v0, v1 = roi
             patch = left[v0:v1, u0:u1]
             if float(patch.std()) < self.min_texture:
                 self.counts["flat"] += 1
@@ -398,15 +408,11 @@ def boxes_depth(
     boxes = np.asarray(boxes, float).reshape(-1, 4)
     h, w = image.shape
     out = np.full(len(boxes), np.nan)
-    for i, (x1, y1, x2, y2) in enumerate(boxes):
-        if not np.all(np.isfinite((x1, y1, x2, y2))) or x2 <= x1 or y2 <= y1:
+    for i, box in enumerate(boxes):
+        roi = lower_box_part(box, w, h, lower_fraction, width_fraction)
+        if roi is None or roi[1] <= roi[0] or roi[3] <= roi[2]:
             continue
-        cx, half = 0.5 * (x1 + x2), 0.5 * width_fraction * (x2 - x1)
-        u0, u1 = max(int(math.floor(cx - half)), 0), min(int(math.ceil(cx + half)), w)
-        v0 = max(int(math.floor(y2 - lower_fraction * (y2 - y1))), 0)
-        v1 = min(int(math.ceil(y2)), h)
-        if u1 <= u0 or v1 <= v0:
-            continue
+        u0, u1, v0, v1 = roi
         patch = image[v0:v1, u0:u1]
         vals = patch[np.isfinite(patch) & (patch > 0)]
         if vals.size < min_valid:
