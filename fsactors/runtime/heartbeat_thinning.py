@@ -8,19 +8,16 @@ from fsactors.messages import Heartbeat
 
 
 class HeartbeatThinner:
-    """``keep(hb, t)``: whether ``hb`` (published at run time ``t`` s) is kept; the others are
-    counted in ``thinned``."""
+    """``keep(hb, t)``: whether ``hb`` (published at run time ``t`` s) is kept."""
 
     def __init__(self, period_s: float = 0.1):
         self.period_s = period_s
-        self.thinned = 0
         self._last: dict[str, tuple[float, bool, object]] = {}
 
     def keep(self, hb: Heartbeat, t: float) -> bool:
         prev = self._last.get(hb.node)
         if prev is not None and (hb.ok, hb.lifecycle) == prev[1:] \
                 and t - prev[0] < self.period_s - 1e-9:
-            self.thinned += 1
             return False
         self._last[hb.node] = (t, hb.ok, hb.lifecycle)
         return True

@@ -139,10 +139,8 @@ class _Unpickler(pickle.Unpickler):
     def __init__(self, f: io.BytesIO, views: ShmViews):
         super().__init__(f)
         self._views = views
-        self.used_shm = False
 
     def persistent_load(self, pid: Any) -> Any:
-        self.used_shm = True
         name, shape, dtype = pid
         return self._views.view(name, shape, dtype)
 
