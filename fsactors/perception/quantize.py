@@ -19,7 +19,7 @@ import numpy as np
 
 from fsactors.perception.backends import DEFAULT_MODEL, FP32_MODEL
 from fsactors.perception.letterbox import to_nchw
-from fsactors.perception.synthetic import SceneSampler
+from fsactors.perception.synthetic import render_set
 
 CALIB_SEED = 5_500_001  # calibration renders (training uses 0.., validation 7_000_001)
 
@@ -27,9 +27,7 @@ CALIB_SEED = 5_500_001  # calibration renders (training uses 0.., validation 7_0
 def calibration_images(n: int, input_wh: tuple[int, int] = (640, 384),
                        seed: int = CALIB_SEED) -> list[np.ndarray]:
     """``n`` renders at the detector's working size, padded to ``input_wh``, as 1x3xHxW."""
-    w, h = input_wh
-    s = SceneSampler(np.random.default_rng(seed), size=(w, round(w * 9 / 16)), pad_to=(w, h))
-    return [to_nchw(s.sample()[0]) for _ in range(n)]
+    return [to_nchw(img) for img in render_set(n, input_wh, seed)[0]]
 
 
 def quantize(src: str | Path, dst: str | Path, images: list[np.ndarray]) -> Path:

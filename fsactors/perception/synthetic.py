@@ -74,6 +74,14 @@ class SceneSampler:
         return np.stack(imgs), boxes, classes
 
 
+def render_set(n: int, input_wh: tuple[int, int], seed: int):
+    """``n`` renders (images N x H x W x 3, boxes, classes) of ``seed``'s own generator at the
+    detector's working size (16:9 at the input's width), padded to ``input_wh``."""
+    s = SceneSampler(np.random.default_rng(seed), size=(input_wh[0], round(input_wh[0] * 9 / 16)),
+                     pad_to=input_wh)
+    return s.batch(n)
+
+
 def gaussian_radius(h: float, w: float, min_overlap: float = 0.7) -> float:
     """CenterNet's radius (cells) of a centre shift that keeps IoU ≥ ``min_overlap`` for an
     h x w box (cells)."""

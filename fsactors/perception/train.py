@@ -28,7 +28,7 @@ from fsactors.perception.evaluate import coco_metrics, fitness
 from fsactors.perception.export import export_onnx
 from fsactors.perception.letterbox import to_nchw
 from fsactors.perception.model import ConeNet, count_parameters, focal_loss, reg_loss
-from fsactors.perception.synthetic import STRIDE, SceneSampler, centernet_targets, random_crop
+from fsactors.perception.synthetic import STRIDE, centernet_targets, random_crop, render_set
 
 VAL_SEED = 7_000_001  # validation renders; the benchmark's test split uses another seed
 
@@ -70,9 +70,7 @@ def predict(model: ConeNet, images: np.ndarray, score_threshold: float = 0.05,
 
 def validation_set(n: int, input_wh: tuple[int, int], seed: int = VAL_SEED):
     """``n`` held-out renders (images, boxes, classes) from their own seed."""
-    s = SceneSampler(np.random.default_rng(seed), size=(input_wh[0], round(input_wh[0] * 9 / 16)),
-                     pad_to=input_wh)
-    return s.batch(n)
+    return render_set(n, input_wh, seed)
 
 
 def evaluate_model(model: ConeNet, val) -> dict:
