@@ -120,6 +120,7 @@ class TruthCones:
             self.left, self.right = (_from_first_ahead(b, x, y, yaw) for b in (self.left, self.right))
         self.range = sensor_range
         self.closed_track = track.closed
+        self.lookahead = None  # every cone is where it is: no far, range-biased looks
         self.seen = [np.zeros(len(track.left), bool), np.zeros(len(track.right), bool)]
 
     def update(self, car: Car, t: float, laps: int):
@@ -137,7 +138,8 @@ class TruthCones:
 
 class ModelledCones:
     """Modelled perception: the simulator's cone model into the mapper node, fed the true
-    pose; returns the mapper's latest boundaries and any new layout (skidpad alignment)."""
+    pose; returns the mapper's latest boundaries and any new layout (skidpad alignment), and
+    keeps its latest ``lookahead`` (far looks; None unless the mission maps them)."""
 
     def __init__(self, track: Track, seed: int, mapper_params: dict):
         params = load_sensors_config().perception
@@ -146,7 +148,7 @@ class ModelledCones:
         self.period, self.latency = 1.0 / params.rate_hz, params.latency_s
         self.mapper = _started(MapperNode("mapper", mapper_params), seed)
         self.pending: collections.deque = collections.deque()
-        self.next_frame, self.latest = 0.0, None
+        self.next_frame, self.latest, self.lookahead = 0.0, None, None
 
     def update(self, car: Car, t: float, laps: int):
         self.mapper.on_input("state", car.state(t), t)
@@ -159,6 +161,8 @@ class ModelledCones:
             for port, msg in self.mapper.drain():
                 if port == "boundaries":
                     self.latest = msg
+                elif port == "lookahead":
+                    self.lookahead = msg
                 elif port == "layout":
                     layout = dict(msg.values)
         return self.latest, layout
@@ -200,6 +204,8 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
                 planner.on_params(layout)
             if boundaries is not None and (len(boundaries.left) or len(boundaries.right)):
                 planner.on_input("boundaries", boundaries, t)
+            if cones.lookahead is not None:
+                planner.on_input("lookahead", cones.lookahead, t)
             planner.on_input("awareness", MapAwareness(stamp=t, laps_completed=len(referee.laps)),
                              t)
             planner.on_timer(t)
@@ -246,15 +252,26 @@ def time_planner(n_cones: int = 200, reps: int = 50):
     ri = np.sort(rng.choice(len(right), n_cones // 2, replace=False))
     left, right = left[li], right[ri]
     planner, _ = _nodes("trackdrive")
-    st = VehicleState(stamp=0.0, x=float(left[10, 0]), y=float(left[10, 1]) - 1.5, yaw=0.0)
+    # the car on the track between left cone 10 and its nearest right cone, heading along it
+    mid = 0.5 * (left[10] + right[int(np.argmin(np.hypot(*(right - left[10]).T)))])
+    ahead = left[12] - left[10]
+    st = VehicleState(stamp=0.0, x=float(mid[0]), y=float(mid[1]),
+                      yaw=float(math.atan2(ahead[1], ahead[0])))
     planner.on_input("state", st, 0.0)
-    planner.on_input("boundaries", TrackBoundaries(stamp=0.0, left=left, right=right), 0.0)
+    # the discovery line from the mapped cones near the car, its end speed from the far looks
+    planner.on_input("boundaries", TrackBoundaries(stamp=0.0, left=left[:16], right=right[:16]),
+                     0.0)
+    planner.on_input("lookahead", TrackBoundaries(stamp=0.0, left=left, right=right), 0.0)
     ts = []
     for i in range(reps):
         t0 = time.perf_counter()
         planner.on_timer(0.1 * i)
         ts.append(time.perf_counter() - t0)
-        planner.drain()
+        (_, path), = planner.drain()
+    length = float(np.hypot(*np.diff(path.xy, axis=0).T).sum())
+    if planner.lookahead_used != reps or length < 10.0:  # what was timed must be a real plan
+        raise RuntimeError(f"timed a {length:.1f} m line, {planner.lookahead_used}/{reps} "
+                           "with the lookahead")
     planner.on_input("boundaries", TrackBoundaries(stamp=0.0, left=left, right=right,
                                                    loop_closed=True), 0.0)
     planner.on_input("awareness", MapAwareness(stamp=0.0, laps_completed=1), 0.0)

@@ -166,3 +166,107 @@ def test_a_ghost_seen_only_from_far_is_pruned_when_the_car_gets_near():
     snap = m.snapshot()
     assert m.pruned == 1 and len(snap.xy) == 1
     assert snap.xy[0] == pytest.approx([8.0, 0.0])
+
+
+def test_two_cones_seen_in_one_frame_stay_two_cones():
+    """The big orange pairs at the timing line stand 1 m apart: seen along the ray from 6 m they
+    fall inside each other's gates, but two observations in one frame are two cones (they used
+    to be folded into one midway, 0.5 m from either)."""
+    m = ConeMapper(min_obs=1)
+    pair = np.array([[6.0, 0.1], [7.0, -0.1]])
+    for _ in range(10):
+        m.insert(pair, [ConeColor.LARGE_ORANGE] * 2, (0.0, 0.0, 0.0))
+    snap = m.snapshot()
+    assert m.merged == 0 and len(snap.xy) == 2
+    assert np.allclose(np.sort(snap.xy[:, 0]), [6.0, 7.0])
+
+
+def _drive_lap(node, circ, model, rng, poses, extra=None):
+    """Feed ``poses`` at 30 Hz (state, then that pose's observations plus ``extra(k, pose)``
+    base_link xy/colours); returns every output (port, message)."""
+    cones, col = circuit_cones(circ)
+    out = []
+    for k, pose in enumerate(poses):
+        t = k / 30.0
+        node.on_input("state", VehicleState(stamp=t, x=pose[0], y=pose[1], yaw=pose[2]), t)
+        xy, c, cov, _ = model.observe(cones, col, pose, rng)
+        if extra is not None and (more := extra(k, pose)) is not None:
+            xy, c, cov = np.vstack([xy, more[0]]), np.r_[c, more[1]], None
+        node.on_input("cones", ConeObservations(stamp=t, xy=xy, color=c,
+                                                cov=cov if cov is not None else np.zeros((0, 2, 2))), t)
+        out += node.drain()
+    return out
+
+
+def test_after_loop_closure_the_boundaries_leave_out_cones_seen_only_from_far():
+    """A blue ghost (seen twice, only from 7 m) just inside the left boundary after the loop has
+    closed: it is in the map and in an ordering of all cones, but not in the boundaries, which
+    are ordered from the cones seen from within ``confirm_range_m``."""
+    circ = random_circuit(2)
+    model = PerceptionErrorModel(p_detect=1.0, p_color_swap=0.0)
+    laps = list(lap_poses(circ, 2))
+    poses = laps + laps[:10]
+    i = len(laps) + 6  # the ghost is seen from this pose and the next
+    x, y, yaw = poses[i]
+    d = np.hypot(*(circ.left - (x, y)).T)
+    ahead = [j for j in np.argsort(np.abs(d - 7.0)) if np.cos(
+        math.atan2(*(circ.left[j] - (x, y))[::-1]) - yaw) > 0.7][0]
+    a, b = circ.left[ahead], circ.left[(ahead + 1) % len(circ.left)]
+    u = (b - a) / np.hypot(*(b - a))
+    ghost = 0.5 * (a + b) + 0.6 * np.array([u[1], -u[0]])  # 0.6 m inside, between two cones
+
+    def extra(k, pose):
+        if k not in (i, i + 1):
+            return None
+        px, py, pyaw = pose
+        rel = ghost - (px, py)
+        c, s = math.cos(pyaw), math.sin(pyaw)
+        return np.array([[c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1]]]), [ConeColor.BLUE]
+
+    results = {}
+    for confirm in (4.0, None):
+        node = MapperNode("mapper", {"mission": "trackdrive", "confirm_range_m": confirm})
+        node.configure(NodeContext(seed=2))
+        node.activate()
+        out = _drive_lap(node, circ, model, np.random.default_rng(2), poses[: i + 3], extra)
+        cmap = [m for p, m in out if p == "map"][-1]
+        bnd = [m for p, m in out if p == "boundaries"][-1]
+        assert bnd.loop_closed
+        assert np.hypot(*(cmap.xy - ghost).T).min() < 0.3  # the ghost is mapped
+        results[confirm] = np.hypot(*(bnd.left - ghost).T).min()
+    assert results[None] < 0.3 < results[4.0]
+
+
+def test_lookahead_maps_far_looks_apart_until_the_loop_closes():
+    """With ``lookahead_range_m`` the far looks (8-14 m) go into a second map only: ``map`` and
+    ``boundaries`` are those of a mapper without it, ``lookahead`` reaches farther ahead, and it
+    stops once the loop is closed (the global line needs no horizon)."""
+    circ = random_circuit(2)
+    model = PerceptionErrorModel(max_range=15.0)
+    poses = list(lap_poses(circ, 2)) + list(lap_poses(circ, 2))[:20]
+    runs = {}
+    for la in (None, 14.0):
+        node = MapperNode("mapper", {"mission": "trackdrive", "lookahead_range_m": la})
+        node.configure(NodeContext(seed=2))
+        node.activate()
+        runs[la] = _drive_lap(node, circ, model, np.random.default_rng(2), poses)
+    plain = [(p, m) for p, m in runs[14.0] if p != "lookahead"]
+    assert len(plain) == len(runs[None]) and not any(p == "lookahead" for p, _ in runs[None])
+    for (p0, m0), (p1, m1) in zip(runs[None], plain):
+        assert p0 == p1 and np.array_equal(m0.left if p0 == "boundaries" else m0.xy,
+                                           m1.left if p1 == "boundaries" else m1.xy)
+    reach = {"boundaries": [], "lookahead": []}
+    closed = False
+    for port, msg in runs[14.0]:
+        if port == "boundaries":
+            closed = msg.loop_closed
+        if port in reach and not closed and len(msg.left) and len(msg.right):
+            k = int(round(msg.stamp * 30.0))
+            x, y, yaw = poses[k]
+            rel = np.vstack([msg.left, msg.right]) - (x, y)
+            rel = rel[np.hypot(*rel.T) < 16.0]  # this stretch, not the far side of the circuit
+            reach[port].append(float((rel @ (math.cos(yaw), math.sin(yaw))).max(initial=0.0)))
+        if port == "lookahead":
+            assert not closed  # none after loop closure
+    assert closed
+    assert np.median(reach["lookahead"]) > np.median(reach["boundaries"]) + 2.0

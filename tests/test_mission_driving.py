@@ -1,5 +1,6 @@
 """Mission paths and the planner/controller nodes, closed loop on a kinematic bicycle."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -240,6 +241,49 @@ def test_discovery_end_speed_is_the_rules_corner_speed_or_a_stop():
         (_, path), = planner.drain()
         assert path.speed[-1] == pytest.approx(end), params
         assert (path.speed <= path.preview_speed + 1e-9).all()
+
+
+def _straight(x_end, step=4.0):
+    """Left and right cones of a 3 m wide straight along +x from 0 to ``x_end`` (m)."""
+    xs = np.arange(0.0, x_end + 1e-9, step)
+    return np.column_stack([xs, np.full(len(xs), 1.5)]), np.column_stack([xs, np.full(len(xs), -1.5)])
+
+
+def test_discovery_end_speed_rises_where_the_lookahead_shows_the_track_going_on():
+    """Mapped cones to 8 m, far looks to 16 m: the line still ends at the mapped cones, but its
+    end speed is what the lookahead's line allows there (slowing to the corner speed at ITS
+    end), not the corner speed. A lookahead that strays across the track, or is stale, or
+    comes after loop closure, changes nothing."""
+    v_corner = math.sqrt(9.81 * 3.0)
+    near = TrackBoundaries(stamp=1.0, left=_straight(8.0)[0], right=_straight(8.0)[1])
+
+    def end_speed(lookahead=None, **bnd):
+        planner, _ = _nodes("autocross", a_lat_max=9.81, a_brake=6.0)
+        planner.activate()
+        planner.on_input("state", VehicleState(stamp=1.0, x=0.5), 1.0)
+        planner.on_input("boundaries", dataclasses.replace(near, **bnd), 1.0)
+        if lookahead is not None:
+            planner.on_input("lookahead", lookahead, 1.0)
+        planner.on_timer(1.0)
+        (_, path), = planner.drain()
+        return path, planner.health()
+
+    path, health = end_speed()
+    assert path.speed[-1] == pytest.approx(v_corner) and health["lookahead_used"] == 0
+    far = TrackBoundaries(stamp=1.0, left=_straight(16.0)[0], right=_straight(16.0)[1])
+    with_far, health = end_speed(far)
+    assert np.allclose(with_far.xy, path.xy)  # the geometry is the mapped cones'
+    extra = 16.0 - path.xy[-1, 0]  # about where the lookahead's line ends past this one
+    assert v_corner + 1.0 < with_far.speed[-1] <= math.sqrt(v_corner**2 + 2 * 6.0 * extra) + 0.1
+    assert health["lookahead_used"] == 1
+    a = math.radians(25.0)  # a lookahead turned 25 deg about the car: 3 m off at the line's end
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    turned = [(b - (0.5, 0.0)) @ rot.T + (0.5, 0.0) for b in _straight(16.0)]
+    strayed, health = end_speed(TrackBoundaries(stamp=1.0, left=turned[0], right=turned[1]))
+    assert strayed.speed[-1] == pytest.approx(v_corner) and health["lookahead_rejected"] == 1
+    stale, _ = end_speed(dataclasses.replace(far, stamp=0.2))
+    closed, _ = end_speed(far, loop_closed=True)
+    assert stale.speed[-1] == pytest.approx(v_corner) and closed.speed[-1] == pytest.approx(v_corner)
 
 
 def test_preview_does_not_brake_for_a_receding_horizon():

@@ -2,10 +2,11 @@ extends: _base.yaml
 mission: autocross
 nodes:
   sim: {params: {mission: autocross}}
-  # cones mapped out to 14 m (not 8): the discovery line reaches further and the car brakes
-  # less for its end; far looks are range-biased, the near ones refine them and far-only ghosts
-  # are pruned (autocross seed 0: 95.3 s at 8 m, 76.1 s at 11 m, 73.3 s at 14 m, 0 cones each)
-  mapper: {params: {mission: autocross, max_range: 14.0}}
+  # cones mapped to 8 m; the far looks, out to 14 m, only show how far the track goes on (a
+  # second map, output lookahead), so the discovery line's end speed may rise. bench/driving.py
+  # harness, autocross seeds 0 and 1, modelled perception: mapping to 14 m drove 55.9 / 51.2 s,
+  # mapping to 8 m with the 14 m lookahead 52.9 / 48.5 s, no cones hit
+  mapper: {params: {mission: autocross, lookahead_range_m: 14.0}}
   awareness: {params: {mission: autocross}}
   planner: {params: {mission: autocross}}
   master: {params: {mission: autocross}}

@@ -39,6 +39,17 @@ class MapperParams(Params):
     near_window_m: float = Field(1.5, gt=0.0, le=50.0)
     use_cov: bool = False
     min_obs: int = Field(2, ge=1, le=100)
+    # m: once the loop is closed, the boundaries are ordered from the cones seen from within
+    # this distance (every cone of a closed lap has been passed; one seen only from farther is a
+    # range-biased ghost or duplicate, and a single one kinks the global line); all cones while
+    # that ordering does not close the loop. None: always all cones
+    confirm_range_m: float | None = Field(4.0, gt=0.0, le=50.0)
+    # m: a second map of the observations up to this range, ordered into output ``lookahead``
+    # until the loop is closed. Far looks are range-biased (the paper's error model: ~2.5 m short
+    # at 14 m) and spoil positions and associations, so they stay out of ``map`` and
+    # ``boundaries``; the planner takes only the extent of the track they show (its discovery
+    # line may run faster when it knows the track goes on past the mapped cones). None: off
+    lookahead_range_m: float | None = Field(None, gt=0.5, le=50.0)
     # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
     layout_path: str | None = None
     # prior: the layout's start pose against the car's start pose, refined by ICP (default:
@@ -56,18 +67,20 @@ class MapperNode(Node):
     latest frame's cones marked visible) and ``boundaries`` (ordered blue = left, yellow =
     right, from the first state's pose), both after each observation frame. With a known layout
     (``layout_path`` or :meth:`set_layout`) the boundaries are the layout's, placed by global map
-    alignment once two orange cones are mapped (re-aligned every ``realign_every`` frames)."""
+    alignment once two orange cones are mapped (re-aligned every ``realign_every`` frames).
+    With ``lookahead_range_m``, output ``lookahead`` carries the boundaries of a second map of
+    the observations up to that range, after each frame until the loop is closed."""
 
     kind = "mapper"
     Params = MapperParams
     inputs = {"cones": Input(ConeObservations), "state": Input(VehicleState)}
-    outputs = {"map": ConeMap, "boundaries": TrackBoundaries, "layout": ParamUpdate}
+    outputs = {"map": ConeMap, "boundaries": TrackBoundaries, "layout": ParamUpdate,
+               "lookahead": TrackBoundaries}
 
     def on_configure(self) -> None:
         p = self.params
-        self.mapper = ConeMapper(p.radial0, p.radial_per_m, p.lateral0, p.lateral_per_m,
-                                 max_range=p.max_range, use_cov=p.use_cov,
-                                 near_window_m=p.near_window_m, min_obs=p.min_obs)
+        self.mapper = self._new_map(p.max_range)
+        self.far = self._new_map(p.lookahead_range_m) if p.lookahead_range_m else None
         self.area: SearchArea = SEARCH_AREAS.get(p.mission, SearchArea())
         self._state: VehicleState | None = None
         self._poses: collections.deque = collections.deque(maxlen=POSE_HISTORY)
@@ -81,6 +94,7 @@ class MapperNode(Node):
         self._frames = 0
         self._layout_frozen = False
         self.failed_alignments = 0
+        self.unconfirmed_orderings = 0  # closed-loop frames ordered from all cones (see _ordered)
         if p.layout_path:
             try:
                 from fsactors.sim.track_formats import load_track
@@ -93,6 +107,12 @@ class MapperNode(Node):
             tr = load_track(path)
             self.set_layout(tr.cones_xy, tr.cones_color, tr.left, tr.right)
             self._layout_start = tr.start_pose
+
+    def _new_map(self, max_range: float) -> ConeMapper:
+        p = self.params
+        return ConeMapper(p.radial0, p.radial_per_m, p.lateral0, p.lateral_per_m,
+                          max_range=max_range, use_cov=p.use_cov,
+                          near_window_m=p.near_window_m, min_obs=p.min_obs)
 
     def set_layout(self, xy: np.ndarray, color: np.ndarray, left: np.ndarray,
                    right: np.ndarray) -> None:
@@ -108,9 +128,9 @@ class MapperNode(Node):
         if st is None:
             self.frames_without_state += 1
             return
+        pose, cov = self._pose_at(msg.stamp), msg.cov if len(msg.cov) == len(msg.xy) else None
         try:
-            self.mapper.insert(msg.xy, msg.color, self._pose_at(msg.stamp),
-                               msg.cov if len(msg.cov) == len(msg.xy) else None)
+            self.mapper.insert(msg.xy, msg.color, pose, cov)
         except ValueError:
             self.bad_frames += 1
             return
@@ -127,12 +147,32 @@ class MapperNode(Node):
                 stamp=msg.stamp, trace=trace, left=self.alignment.to_map(left),
                 right=self.alignment.to_map(right), loop_closed=True))
             return
-        order = order_cones(snap.xy, snap.color, self.mapper.reference, self.area,
-                            include_start=True)
+        left, right = self._ordered(snap)
+        self.emit("boundaries", TrackBoundaries(stamp=msg.stamp, trace=trace, left=left,
+                                                right=right, loop_closed=self._loop_closed))
+        if self.far is not None and not self._loop_closed:
+            self.far.insert(msg.xy, msg.color, pose, cov)  # the same frame: valid if it got here
+            far = self.far.snapshot()
+            order = order_cones(far.xy, far.color, self.far.reference, self.area,
+                                include_start=True)
+            self.emit("lookahead", TrackBoundaries(stamp=msg.stamp, trace=trace,
+                                                   left=far.xy[order.left],
+                                                   right=far.xy[order.right]))
+
+    def _ordered(self, snap) -> tuple[np.ndarray, np.ndarray]:
+        """The left and right boundaries (N,2 each, map frame): after loop closure from the
+        confirmed cones (see ``confirm_range_m``) when they close the loop, else from all."""
+        ref, confirm = self.mapper.reference, self.params.confirm_range_m
+        if self._loop_closed and confirm is not None:
+            near = np.flatnonzero(snap.nearest <= confirm)
+            order = order_cones(snap.xy[near], snap.color[near], ref, self.area,
+                                include_start=True)
+            if order.loop_closed:
+                return snap.xy[near[order.left]], snap.xy[near[order.right]]
+            self.unconfirmed_orderings += 1
+        order = order_cones(snap.xy, snap.color, ref, self.area, include_start=True)
         self._loop_closed |= order.loop_closed
-        self.emit("boundaries", TrackBoundaries(
-            stamp=msg.stamp, trace=trace, left=snap.xy[order.left], right=snap.xy[order.right],
-            loop_closed=self._loop_closed))
+        return snap.xy[order.left], snap.xy[order.right]
 
     def _pose_at(self, t: float) -> tuple[float, float, float]:
         """The vehicle pose (x, y, yaw) at stamp ``t`` (s): interpolated between the states
@@ -201,4 +241,5 @@ class MapperNode(Node):
                 "pruned": self.mapper.pruned,
                 "frames_without_state": self.frames_without_state, "bad_frames": self.bad_frames,
                 "loop_closed": self._loop_closed, "aligned": self.alignment is not None,
-                "failed_alignments": self.failed_alignments}
+                "failed_alignments": self.failed_alignments,
+                "unconfirmed_orderings": self.unconfirmed_orderings}

@@ -16,7 +16,10 @@ averaged.
   window: 0.117–0.122 m (``1/d``), 0.109–0.118 m (inverse variance). Default: the paper's
   ``1/d`` with the window.
 * Duplicates: a cone updated in a frame absorbs any same-coloured cone closer than ``merge_m``
-  plus both cones' range allowance (duplicates start from far, badly ranged looks).
+  plus both cones' range allowance (duplicates start from far, badly ranged looks), unless that
+  cone was matched in the same frame too: two observations in one frame are two cones (the
+  pairs of big orange cones 1 m apart at the timing line were folded into one midway, 0.4 m
+  from either).
 * Colour: vote over the observed classes (UNKNOWN votes only when nothing else was seen).
 * Ghosts: a cone mapped from far looks only (range errors grow with distance: a 1.5 m short
   range at 8 m starts a second cone that near looks never join) is removed after
@@ -44,13 +47,15 @@ N_CLASSES = len(ConeColor)
 
 @dataclass(frozen=True)
 class MapSnapshot:
-    """The map as arrays: xy (N,2) m, color (N,), ids (N,), n_obs (N,), visible (N,) bool."""
+    """The map as arrays: xy (N,2) m, color (N,), ids (N,), n_obs (N,), visible (N,) bool,
+    nearest (N,) the nearest distance each cone was seen from (m)."""
 
     xy: np.ndarray
     color: np.ndarray
     ids: np.ndarray
     n_obs: np.ndarray
     visible: np.ndarray
+    nearest: np.ndarray
 
 
 class ConeMapper:
@@ -152,9 +157,9 @@ class ConeMapper:
                     self._grid[old_cell].remove(j)
                 self._grid[new_cell].append(j)
         self._visible = assigned[assigned >= 0]
-        for j in np.unique(self._visible):
-            self._merge_near(int(j), assigned)
-        self._visible = assigned[assigned >= 0]
+        matched = set(self._visible.tolist())
+        for j in sorted(matched):
+            self._merge_near(j, matched)
         self._prune((x, y, c, s), self._visible)
         return assigned
 
@@ -190,18 +195,18 @@ class ConeMapper:
         keep = votes.sum(axis=1) >= self.min_obs
         return MapSnapshot(self.xy[keep], color[keep].astype(np.int64),
                            np.flatnonzero(keep).astype(np.int64), votes.sum(axis=1)[keep],
-                           visible[keep])
+                           visible[keep], self._dmin[:n][keep].copy())
 
-    def _merge_near(self, j: int, assigned: np.ndarray) -> None:
-        """Fold any other cone closer than ``merge_m`` (plus both cones' range allowance) into
-        cone ``j`` (a duplicate started by a
-        far, badly ranged observation) and of the same colour. The absorbed cone keeps no
-        observations."""
+    def _merge_near(self, j: int, matched: set[int]) -> None:
+        """Fold any other cone of the same colour closer than ``merge_m`` (plus both cones'
+        range allowance) into cone ``j`` (a duplicate started by a far, badly ranged
+        observation), unless it is in ``matched`` (seen in this frame as well, so a cone of its
+        own). The absorbed cone keeps no observations."""
         if self._wsum[j] <= 0:
             return
         p = self._wxy[j] / self._wsum[j]
         for k in self._near(p, self.merge_m + self.cone_per_m * self.max_range):
-            if k == j or self._wsum[k] <= 0 or not self._same_color(j, k):
+            if k == j or k in matched or self._wsum[k] <= 0 or not self._same_color(j, k):
                 continue
             limit = self.merge_m + self.cone_per_m * max(self._dmin[j], self._dmin[k])
             if np.hypot(*(self._wxy[k] / self._wsum[k] - p)) > limit:
@@ -211,7 +216,6 @@ class ConeMapper:
             self._votes[j] += self._votes[k]
             self._dmin[j] = min(self._dmin[j], self._dmin[k])
             self._remove(k)
-            assigned[assigned == k] = j
             self.merged += 1
             self._refresh(j)
             p = self._wxy[j] / self._wsum[j]
