@@ -11,15 +11,17 @@ the stop; the rule skidpad and acceleration layouts. Perception, both fed the tr
   15 as the camera model, and ±100° of the heading); the whole loop once all were seen;
 - ``model``: the simulator's cone model (configs/sensors.yaml: the paper's range error, detection
   fall-off, colour confusion, occlusion, 30 Hz, 100 ms latency) into the mapper node (cone map,
-  ordering, loop closure; layout alignment on skidpad) with the mission's mapper parameters.
+  ordering, loop closure; layout alignment on skidpad) with the mission's mapper parameters,
+  its far looks (``lookahead``, where the mission maps them) to the planner as on the car.
 
 Lap times against the oracle (``bench/missions.oracles``: the planner's speed-profile solver on
 the true centre line with the planner's limits). ``*_runup`` ratios start the oracle standing
 where the car starts and time it between the same gate crossings (like for like); the plain
 ones start it standing at the gate, which the car crosses already moving (favourable). Targets:
 discovery ≤ 1.30, global ≤ 1.10, zero cones, skidpad timed lap ≤ 6.5 s. Also cross-track RMSE
-(against the path the controller follows), peak lateral acceleration, and the per-call cost
-of the planner (200-cone map) and the controller.
+(against the path the controller follows), peak and 99th-percentile lateral acceleration (the
+worst run's), and the per-call cost of the planner (a discovery line from a 200-cone map, with
+the lookahead) and the controller.
 
     .venv/bin/python bench/driving.py [--json PATH] [--lookahead speed|speed_error] [--no-ff]
         [--seeds 1 2] [--range 15]
@@ -194,7 +196,7 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
              else ModelledCones(track, seed, params["mapper"]))
     referee = Referee(track, mission, laps=laps)
     car = Car(*track.start_pose, wheelbase=planner.params.wheelbase)
-    t, step, xte, a_lat = 0.0, 0, [], 0.0
+    t, step, xte, a_lat = 0.0, 0, [], []
     while not (referee.finished or referee.dnf_reason) and t < referee.timeout_s:
         state = car.state(t)
         boundaries, layout = cones.update(car, t, len(referee.laps))
@@ -216,7 +218,7 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
         (_, cmd), = ctrl.drain()
         if referee.laps or mission == "skidpad":  # tracking error from the first gate on
             xte.append(ctrl.last.get("cross_track_m", 0.0))
-        a_lat = max(a_lat, abs(car.v**2 * math.tan(car.steer) / car.L))
+        a_lat.append(abs(car.v**2 * math.tan(car.steer) / car.L))
         car.step(cmd.steer, cmd.accel)
         t, step = t + DT, step + 1
         referee.update(t, car.x, car.y, car.yaw, car.v)
@@ -235,7 +237,8 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
         timed = [lap["time_s"] for lap in row["laps"] if lap["timed"]]
         row["timed_lap_s"] = float(np.mean(timed)) if len(timed) == 2 else float("inf")
     row.update(track=track.name, perception=perception, seed=seed, oracle=oracle,
-               lap_times=lap_s, sim_time_s=round(t, 2), peak_lat_accel=a_lat,
+               lap_times=lap_s, sim_time_s=round(t, 2), peak_lat_accel=max(a_lat),
+               p99_lat_accel=float(np.percentile(a_lat, 99)),
                xte_rmse=float(np.sqrt(np.mean(np.square(xte)))) if xte else float("nan"))
     return row
 
@@ -319,6 +322,7 @@ def _summary(runs: list[dict]) -> dict:
     res["off_course"] = int(sum(r["off_course"] for r in runs))
     res["all_finished"] = all(r["finished"] for r in runs)
     res["max_lat_accel_mps2"] = max(r["peak_lat_accel"] for r in runs)
+    res["lat_accel_p99_mps2"] = max(r["p99_lat_accel"] for r in runs)  # worst run's p99
     return res
 
 
