@@ -89,6 +89,13 @@ def test_speed_controller_and_demand_split():
     v = 10.0
     d = ff.preview_distance(v)
     assert ff.accel(v, v, math.sqrt(v * v - 2 * 6.0 * d)) == pytest.approx(-6.0)
+    ramp = np.sqrt(v * v - 2 * 3.0 * ff.preview_points(v))  # previewed at every point: the same
+    assert ff.accel(v, v, ramp) == pytest.approx(-3.0)
+    # over the bound at a corner's apex, the exit faster: the preview of the end point alone
+    # would accelerate the car; the nearer points keep it braking back under the bound
+    v, apex = 11.4, np.array([10.5, 10.5, 11.0, 12.0])
+    assert ff.accel(v, apex[0], apex[-1]) > 0.5
+    assert ff.accel(v, apex[0], apex) < -3.0
     veh = VehicleParams()
     for a in np.linspace(-8, 5, 27):
         for v in (0.0, 5.0, 15.0):

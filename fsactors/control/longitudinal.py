@@ -2,10 +2,13 @@
 torque demand or a brake demand (never both) as the ADS-DV takes it.
 
 ``a = gain · (v_t − v)`` (the paper: gain 0.5), clipped to ``[-a_brake, a_accel]``, with an
-optional preview term ``(v_p² − v²) / (2 d_p)``: the constant acceleration that brings the car
-from its speed ``v`` to the profile speed ``v_p`` a preview distance ``d_p`` ahead. On the
-profile it equals the profile's own acceleration (so a braking ramp is followed instead of
-lagged by the P term's 2 s time constant); off the profile it adds the missing correction.
+optional preview term ``min_j (v_j² − v²) / (2 d_j)`` over points ``d_j`` spread up to a
+preview distance ``d_p`` ahead: the largest constant acceleration that keeps the car at or under
+the profile speed ``v_j`` at each of them. On the profile it equals the profile's own
+acceleration (so a braking ramp is followed instead of lagged by the P term's 2 s time
+constant); off the profile it adds the missing correction. Aiming at the end point alone
+accelerated a car that was over the bound at a corner's apex towards the faster exit (bench
+circuit seed 2: 0.9 m/s over the profile, 11 m/s² against a planned 9.81).
 """
 
 from __future__ import annotations
@@ -30,16 +33,26 @@ class SpeedController:
     a_brake: float = 6.0
     t_preview: float = 0.5
     d_min: float = 1.0
+    n_preview: int = 4
 
     def preview_distance(self, v: float) -> float:
         return max(v * self.t_preview, self.d_min)
 
-    def accel(self, v: float, v_target: float, v_preview: float | None = None) -> float:
+    def preview_points(self, v: float) -> np.ndarray:
+        """Distances ahead (m, ascending, ending at :meth:`preview_distance`, none under
+        ``d_min``) at which the profile speed is previewed."""
+        d = self.preview_distance(v) * np.arange(1, self.n_preview + 1) / self.n_preview
+        return np.maximum(d, self.d_min)
+
+    def accel(self, v: float, v_target: float, v_preview=None) -> float:
         """Acceleration demand (m/s²) at speed ``v`` towards ``v_target`` (m/s); ``v_preview``
-        is the profile speed at :meth:`preview_distance` ahead (used with ``feedforward``)."""
+        (used with ``feedforward``) is the profile speed at each of :meth:`preview_points`, or a
+        scalar: the speed at the last one."""
         a = self.gain * (v_target - v)
         if self.feedforward and v_preview is not None:
-            a += (v_preview**2 - v**2) / (2.0 * self.preview_distance(v))
+            vp = np.atleast_1d(np.asarray(v_preview, float))
+            d = self.preview_points(v)[-len(vp):]
+            a += float(np.min((vp**2 - v**2) / (2.0 * d)))
         return float(np.clip(a, -self.a_brake, self.a_accel))
 
 
