@@ -12,7 +12,7 @@ the stop; the rule skidpad and acceleration layouts. Perception, both fed the tr
 - ``model``: the simulator's cone model (configs/sensors.yaml: the paper's range error, detection
   fall-off, colour confusion, occlusion, 30 Hz, 100 ms latency) into the mapper node (cone map,
   ordering, loop closure; layout alignment on skidpad) with the mission's mapper parameters,
-  its far looks (``lookahead``, where the mission maps them) to the planner as on the car.
+  its far looks (``far_boundaries``, where the mission maps them) to the planner as on the car.
 
 Lap times against the oracle (``bench/missions.oracles``: the planner's speed-profile solver on
 the true centre line with the planner's limits). ``*_runup`` ratios start the oracle standing
@@ -21,7 +21,7 @@ ones start it standing at the gate, which the car crosses already moving (favour
 discovery ≤ 1.30, global ≤ 1.10, zero cones, skidpad timed lap ≤ 6.5 s. Also cross-track RMSE
 (against the path the controller follows), peak and 99th-percentile lateral acceleration (the
 worst run's), and the per-call cost of the planner (a discovery line from a 200-cone map, with
-the lookahead) and the controller.
+the far looks) and the controller.
 
     .venv/bin/python bench/driving.py [--json PATH] [--lookahead speed|speed_error] [--no-ff]
         [--seeds 1 2] [--range 15]
@@ -122,7 +122,7 @@ class TruthCones:
             self.left, self.right = (_from_first_ahead(b, x, y, yaw) for b in (self.left, self.right))
         self.range = sensor_range
         self.closed_track = track.closed
-        self.lookahead = None  # every cone is where it is: no far, range-biased looks
+        self.far_boundaries = None  # every cone is where it is: no far, range-biased looks
         self.seen = [np.zeros(len(track.left), bool), np.zeros(len(track.right), bool)]
 
     def update(self, car: Car, t: float, laps: int):
@@ -141,7 +141,7 @@ class TruthCones:
 class ModelledCones:
     """Modelled perception: the simulator's cone model into the mapper node, fed the true
     pose; returns the mapper's latest boundaries and any new layout (skidpad alignment), and
-    keeps its latest ``lookahead`` (far looks; None unless the mission maps them)."""
+    keeps its latest ``far_boundaries`` (far looks; None unless the mission maps them)."""
 
     def __init__(self, track: Track, seed: int, mapper_params: dict):
         params = load_sensors_config().perception
@@ -150,7 +150,7 @@ class ModelledCones:
         self.period, self.latency = 1.0 / params.rate_hz, params.latency_s
         self.mapper = _started(MapperNode("mapper", mapper_params), seed)
         self.pending: collections.deque = collections.deque()
-        self.next_frame, self.latest, self.lookahead = 0.0, None, None
+        self.next_frame, self.latest, self.far_boundaries = 0.0, None, None
 
     def update(self, car: Car, t: float, laps: int):
         self.mapper.on_input("state", car.state(t), t)
@@ -163,8 +163,8 @@ class ModelledCones:
             for port, msg in self.mapper.drain():
                 if port == "boundaries":
                     self.latest = msg
-                elif port == "lookahead":
-                    self.lookahead = msg
+                elif port == "far_boundaries":
+                    self.far_boundaries = msg
                 elif port == "layout":
                     layout = dict(msg.values)
         return self.latest, layout
@@ -206,8 +206,8 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
                 planner.on_params(layout)
             if boundaries is not None and (len(boundaries.left) or len(boundaries.right)):
                 planner.on_input("boundaries", boundaries, t)
-            if cones.lookahead is not None:
-                planner.on_input("lookahead", cones.lookahead, t)
+            if cones.far_boundaries is not None:
+                planner.on_input("far_boundaries", cones.far_boundaries, t)
             planner.on_input("awareness", MapAwareness(stamp=t, laps_completed=len(referee.laps)),
                              t)
             planner.on_timer(t)
@@ -264,7 +264,7 @@ def time_planner(n_cones: int = 200, reps: int = 50):
     # the discovery line from the mapped cones near the car, its end speed from the far looks
     planner.on_input("boundaries", TrackBoundaries(stamp=0.0, left=left[:16], right=right[:16]),
                      0.0)
-    planner.on_input("lookahead", TrackBoundaries(stamp=0.0, left=left, right=right), 0.0)
+    planner.on_input("far_boundaries", TrackBoundaries(stamp=0.0, left=left, right=right), 0.0)
     ts = []
     for i in range(reps):
         t0 = time.perf_counter()
@@ -272,9 +272,9 @@ def time_planner(n_cones: int = 200, reps: int = 50):
         ts.append(time.perf_counter() - t0)
         (_, path), = planner.drain()
     length = float(np.hypot(*np.diff(path.xy, axis=0).T).sum())
-    if planner.lookahead_used != reps or length < 10.0:  # what was timed must be a real plan
-        raise RuntimeError(f"timed a {length:.1f} m line, {planner.lookahead_used}/{reps} "
-                           "with the lookahead")
+    if planner.far_used != reps or length < 10.0:  # what was timed must be a real plan
+        raise RuntimeError(f"timed a {length:.1f} m line, {planner.far_used}/{reps} "
+                           "with the far looks")
     planner.on_input("boundaries", TrackBoundaries(stamp=0.0, left=left, right=right,
                                                    loop_closed=True), 0.0)
     planner.on_input("awareness", MapAwareness(stamp=0.0, laps_completed=1), 0.0)

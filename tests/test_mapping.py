@@ -237,25 +237,25 @@ def test_after_loop_closure_the_boundaries_leave_out_cones_seen_only_from_far():
     assert results[None] < 0.3 < results[4.0]
 
 
-def test_lookahead_maps_far_looks_apart_until_the_loop_closes():
-    """With ``lookahead_range_m`` the far looks (8-14 m) go into a second map only: ``map`` and
-    ``boundaries`` are those of a mapper without it, ``lookahead`` reaches farther ahead, and it
+def test_far_looks_map_apart_until_the_loop_closes():
+    """With ``far_range_m`` the far looks (8-14 m) go into a second map only: ``map`` and
+    ``boundaries`` are those of a mapper without it, ``far_boundaries`` reaches farther ahead, and it
     stops once the loop is closed (the global line needs no horizon)."""
     circ = random_circuit(2)
     model = PerceptionErrorModel(max_range=15.0)
     poses = list(lap_poses(circ, 2)) + list(lap_poses(circ, 2))[:20]
     runs = {}
     for la in (None, 14.0):
-        node = MapperNode("mapper", {"mission": "trackdrive", "lookahead_range_m": la})
+        node = MapperNode("mapper", {"mission": "trackdrive", "far_range_m": la})
         node.configure(NodeContext(seed=2))
         node.activate()
         runs[la] = _drive_lap(node, circ, model, np.random.default_rng(2), poses)
-    plain = [(p, m) for p, m in runs[14.0] if p != "lookahead"]
-    assert len(plain) == len(runs[None]) and not any(p == "lookahead" for p, _ in runs[None])
+    plain = [(p, m) for p, m in runs[14.0] if p != "far_boundaries"]
+    assert len(plain) == len(runs[None]) and not any(p == "far_boundaries" for p, _ in runs[None])
     for (p0, m0), (p1, m1) in zip(runs[None], plain):
         assert p0 == p1 and np.array_equal(m0.left if p0 == "boundaries" else m0.xy,
                                            m1.left if p1 == "boundaries" else m1.xy)
-    reach = {"boundaries": [], "lookahead": []}
+    reach = {"boundaries": [], "far_boundaries": []}
     closed = False
     for port, msg in runs[14.0]:
         if port == "boundaries":
@@ -266,7 +266,7 @@ def test_lookahead_maps_far_looks_apart_until_the_loop_closes():
             rel = np.vstack([msg.left, msg.right]) - (x, y)
             rel = rel[np.hypot(*rel.T) < 16.0]  # this stretch, not the far side of the circuit
             reach[port].append(float((rel @ (math.cos(yaw), math.sin(yaw))).max(initial=0.0)))
-        if port == "lookahead":
+        if port == "far_boundaries":
             assert not closed  # none after loop closure
     assert closed
-    assert np.median(reach["lookahead"]) > np.median(reach["boundaries"]) + 2.0
+    assert np.median(reach["far_boundaries"]) > np.median(reach["boundaries"]) + 2.0

@@ -249,38 +249,38 @@ def _straight(x_end, step=4.0):
     return np.column_stack([xs, np.full(len(xs), 1.5)]), np.column_stack([xs, np.full(len(xs), -1.5)])
 
 
-def test_discovery_end_speed_rises_where_the_lookahead_shows_the_track_going_on():
+def test_discovery_end_speed_rises_where_far_looks_show_the_track_going_on():
     """Mapped cones to 8 m, far looks to 16 m: the line still ends at the mapped cones, but its
-    end speed is what the lookahead's line allows there (slowing to the corner speed at ITS
-    end), not the corner speed. A lookahead that strays across the track, or is stale, or
+    end speed is what the far looks' line allows there (slowing to the corner speed at ITS
+    end), not the corner speed. A far-look line that strays across the track, or is stale, or
     comes after loop closure, changes nothing."""
     v_corner = math.sqrt(9.81 * 3.0)
     near = TrackBoundaries(stamp=1.0, left=_straight(8.0)[0], right=_straight(8.0)[1])
 
-    def end_speed(lookahead=None, **bnd):
+    def end_speed(far=None, **bnd):
         planner, _ = _nodes("autocross", a_lat_max=9.81, a_brake=6.0)
         planner.activate()
         planner.on_input("state", VehicleState(stamp=1.0, x=0.5), 1.0)
         planner.on_input("boundaries", dataclasses.replace(near, **bnd), 1.0)
-        if lookahead is not None:
-            planner.on_input("lookahead", lookahead, 1.0)
+        if far is not None:
+            planner.on_input("far_boundaries", far, 1.0)
         planner.on_timer(1.0)
         (_, path), = planner.drain()
         return path, planner.health()
 
     path, health = end_speed()
-    assert path.speed[-1] == pytest.approx(v_corner) and health["lookahead_used"] == 0
+    assert path.speed[-1] == pytest.approx(v_corner) and health["far_used"] == 0
     far = TrackBoundaries(stamp=1.0, left=_straight(16.0)[0], right=_straight(16.0)[1])
     with_far, health = end_speed(far)
     assert np.allclose(with_far.xy, path.xy)  # the geometry is the mapped cones'
-    extra = 16.0 - path.xy[-1, 0]  # about where the lookahead's line ends past this one
+    extra = 16.0 - path.xy[-1, 0]  # about where the far looks' line ends past this one
     assert v_corner + 1.0 < with_far.speed[-1] <= math.sqrt(v_corner**2 + 2 * 6.0 * extra) + 0.1
-    assert health["lookahead_used"] == 1
-    a = math.radians(25.0)  # a lookahead turned 25 deg about the car: 3 m off at the line's end
+    assert health["far_used"] == 1
+    a = math.radians(25.0)  # far looks turned 25 deg about the car: 3 m off at the line's end
     rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
     turned = [(b - (0.5, 0.0)) @ rot.T + (0.5, 0.0) for b in _straight(16.0)]
     strayed, health = end_speed(TrackBoundaries(stamp=1.0, left=turned[0], right=turned[1]))
-    assert strayed.speed[-1] == pytest.approx(v_corner) and health["lookahead_rejected"] == 1
+    assert strayed.speed[-1] == pytest.approx(v_corner) and health["far_rejected"] == 1
     stale, _ = end_speed(dataclasses.replace(far, stamp=0.2))
     closed, _ = end_speed(far, loop_closed=True)
     assert stale.speed[-1] == pytest.approx(v_corner) and closed.speed[-1] == pytest.approx(v_corner)

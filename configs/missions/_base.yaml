@@ -57,8 +57,8 @@ nodes:
       boundaries: mapper/boundaries
       awareness: awareness/awareness
       # the track's extent from far looks (discovery lines; sent where the mapper has a
-      # lookahead_range_m)
-      lookahead: mapper/lookahead
+      # far_range_m)
+      far_boundaries: mapper/far_boundaries
       # master -> driving stack edges cross a step (10 ms): the estimation -> control path then
       # runs through in one actor without waiting for the master in the middle of a step
       lifecycle: {from: master/activation, feedback: true}

@@ -3,10 +3,10 @@ mission: autocross
 nodes:
   sim: {params: {mission: autocross}}
   # cones mapped to 8 m; the far looks, out to 14 m, only show how far the track goes on (a
-  # second map, output lookahead), so the discovery line's end speed may rise. bench/driving.py
+  # second map, output far_boundaries), so the discovery line's end speed may rise. bench/driving.py
   # harness, autocross seeds 0 and 1, modelled perception: mapping to 14 m drove 55.9 / 51.2 s,
-  # mapping to 8 m with the 14 m lookahead 52.9 / 48.5 s, no cones hit
-  mapper: {params: {mission: autocross, lookahead_range_m: 14.0}}
+  # mapping to 8 m with far looks to 14 m 52.9 / 48.5 s, no cones hit
+  mapper: {params: {mission: autocross, far_range_m: 14.0}}
   awareness: {params: {mission: autocross}}
   planner: {params: {mission: autocross}}
   master: {params: {mission: autocross}}

@@ -44,12 +44,12 @@ class MapperParams(Params):
     # range-biased ghost or duplicate, and a single one kinks the global line); all cones while
     # that ordering does not close the loop. None: always all cones
     confirm_range_m: float | None = Field(4.0, gt=0.0, le=50.0)
-    # m: a second map of the observations up to this range, ordered into output ``lookahead``
-    # until the loop is closed. Far looks are range-biased (the paper's error model: ~2.5 m short
+    # m: a second map of the observations up to this range, ordered into output
+    # ``far_boundaries`` until the loop is closed. Far looks are range-biased (the paper's error model: ~2.5 m short
     # at 14 m) and spoil positions and associations, so they stay out of ``map`` and
     # ``boundaries``; the planner takes only the extent of the track they show (its discovery
     # line may run faster when it knows the track goes on past the mapped cones). None: off
-    lookahead_range_m: float | None = Field(None, gt=0.5, le=50.0)
+    far_range_m: float | None = Field(None, gt=0.5, le=50.0)
     # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
     layout_path: str | None = None
     # prior: the layout's start pose against the car's start pose, refined by ICP (default:
@@ -68,19 +68,19 @@ class MapperNode(Node):
     right, from the first state's pose), both after each observation frame. With a known layout
     (``layout_path`` or :meth:`set_layout`) the boundaries are the layout's, placed by global map
     alignment once two orange cones are mapped (re-aligned every ``realign_every`` frames).
-    With ``lookahead_range_m``, output ``lookahead`` carries the boundaries of a second map of
+    With ``far_range_m``, output ``far_boundaries`` carries the boundaries of a second map of
     the observations up to that range, after each frame until the loop is closed."""
 
     kind = "mapper"
     Params = MapperParams
     inputs = {"cones": Input(ConeObservations), "state": Input(VehicleState)}
     outputs = {"map": ConeMap, "boundaries": TrackBoundaries, "layout": ParamUpdate,
-               "lookahead": TrackBoundaries}
+               "far_boundaries": TrackBoundaries}
 
     def on_configure(self) -> None:
         p = self.params
         self.mapper = self._new_map(p.max_range)
-        self.far = self._new_map(p.lookahead_range_m) if p.lookahead_range_m else None
+        self.far = self._new_map(p.far_range_m) if p.far_range_m else None
         self.area: SearchArea = SEARCH_AREAS.get(p.mission, SearchArea())
         self._state: VehicleState | None = None
         self._poses: collections.deque = collections.deque(maxlen=POSE_HISTORY)
@@ -155,9 +155,8 @@ class MapperNode(Node):
             far = self.far.snapshot()
             order = order_cones(far.xy, far.color, self.far.reference, self.area,
                                 include_start=True)
-            self.emit("lookahead", TrackBoundaries(stamp=msg.stamp, trace=trace,
-                                                   left=far.xy[order.left],
-                                                   right=far.xy[order.right]))
+            self.emit("far_boundaries", TrackBoundaries(
+                stamp=msg.stamp, trace=trace, left=far.xy[order.left], right=far.xy[order.right]))
 
     def _ordered(self, snap) -> tuple[np.ndarray, np.ndarray]:
         """The left and right boundaries (N,2 each, map frame): after loop closure from the

@@ -95,7 +95,7 @@ class PlannerNode(Node):
         "state": Input(VehicleState, doc="pose of base_link in the map frame"),
         "boundaries": Input(TrackBoundaries, required=False, doc="ordered cone boundaries"),
         "awareness": Input(MapAwareness, required=False, doc="laps, finish"),
-        "lookahead": Input(TrackBoundaries, required=False,
+        "far_boundaries": Input(TrackBoundaries, required=False,
                            doc="boundaries of far, range-biased looks (the track's extent)"),
     }
     outputs = {"path": Path}
@@ -114,9 +114,9 @@ class PlannerNode(Node):
         self.state: VehicleState | None = None
         self.boundaries: TrackBoundaries | None = None
         self.awareness: MapAwareness | None = None
-        self.lookahead: TrackBoundaries | None = None
-        self.lookahead_used = 0  # discovery lines whose end speed the lookahead raised
-        self.lookahead_rejected = 0  # lookahead lines that left the discovery line's end
+        self.far_boundaries: TrackBoundaries | None = None
+        self.far_used = 0  # discovery lines whose end speed the far looks raised
+        self.far_rejected = 0  # far-look lines that left the discovery line's end
         self.layout: dict[str, Any] = {}
         self.fixed: Path | None = None
         self.global_path: Path | None = None
@@ -151,11 +151,11 @@ class PlannerNode(Node):
                 self.fixed = None  # the lane is refitted to the mapped cones
         elif port == "awareness":
             self.awareness = msg
-        elif port == "lookahead":
+        elif port == "far_boundaries":
             if not (np.isfinite(msg.left).all() and np.isfinite(msg.right).all()):
                 self.rejected += 1
                 return
-            self.lookahead = msg
+            self.far_boundaries = msg
 
     # --- fixed paths (skidpad, acceleration) --------------------------------------------------
 
@@ -285,12 +285,12 @@ class PlannerNode(Node):
 
     def _horizon_speed(self, line) -> float:
         """The speed (m/s) a discovery line may end at: ``local_end_speed`` at the sensing
-        horizon; where the lookahead (far looks) shows the track going on past the line's end,
-        the speed its own line's profile allows there, ending at ``local_end_speed`` in turn.
-        Far looks are ranged short, so their line bends no less than the track. The lookahead is
-        ignored when stale or when its line strays from the discovery line's end by more than
-        half the track width."""
-        p, st, la, v_end = self.params, self.state, self.lookahead, self.local_end_speed
+        horizon; where the far looks (input ``far_boundaries``) show the track going on past
+        the line's end, the speed their own line's profile allows there, ending at
+        ``local_end_speed`` in turn. Far looks are ranged short, so their line bends no less
+        than the track. They are ignored when stale or when their line strays from the
+        discovery line's end by more than half the track width."""
+        p, st, la, v_end = self.params, self.state, self.far_boundaries, self.local_end_speed
         if la is None or self.boundaries.loop_closed or la.stamp < self.boundaries.stamp - 0.5:
             return v_end
         far = local_racing_line(la.left, la.right, (st.x, st.y, st.yaw), p.horizon,
@@ -300,9 +300,9 @@ class PlannerNode(Node):
             return v_end
         at = np.array([np.interp(s_end, far.s, far.xy[:, 0]), np.interp(s_end, far.s, far.xy[:, 1])])
         if np.hypot(*(at - line.xy[-1])) > 0.5 * p.track_width:
-            self.lookahead_rejected += 1
+            self.far_rejected += 1
             return v_end
-        self.lookahead_used += 1
+        self.far_used += 1
         far_speed = speed_profile(far.xy, self.limits, kappa=far.curvature, v_end=v_end).speed
         return max(v_end, float(np.interp(s_end, far.s, far_speed)))
 
@@ -324,8 +324,8 @@ class PlannerNode(Node):
         return {"rejected_inputs": self.rejected, "no_path": self.empty,
                 "plan_ms": round(self.last_ms, 3),
                 "global_ready": self.global_path is not None,
-                "lookahead_used": self.lookahead_used,
-                "lookahead_rejected": self.lookahead_rejected}
+                "far_used": self.far_used,
+                "far_rejected": self.far_rejected}
 
 
 def _unroll(xy: np.ndarray, kappa: np.ndarray, st: VehicleState, behind: int = 4,
