@@ -45,10 +45,11 @@ class MapperParams(Params):
     # that ordering does not close the loop. None: always all cones
     confirm_range_m: float | None = Field(4.0, gt=0.0, le=50.0)
     # m: a second map of the observations up to this range, ordered into output
-    # ``far_boundaries`` until the loop is closed. Far looks are range-biased (the paper's error model: ~2.5 m short
-    # at 14 m) and spoil positions and associations, so they stay out of ``map`` and
-    # ``boundaries``; the planner takes only the extent of the track they show (its discovery
-    # line may run faster when it knows the track goes on past the mapped cones). None: off
+    # ``far_boundaries`` until the loop is closed. Far looks are range-biased (the paper's error
+    # model: ~2.5 m short at 14 m) and spoil positions and associations, so they stay out of
+    # ``map`` and ``boundaries``; the planner takes only the extent of the track they show (its
+    # discovery line may run faster when it knows the track goes on past the mapped cones).
+    # None: off
     far_range_m: float | None = Field(None, gt=0.5, le=50.0)
     # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
     layout_path: str | None = None

@@ -96,7 +96,7 @@ class PlannerNode(Node):
         "boundaries": Input(TrackBoundaries, required=False, doc="ordered cone boundaries"),
         "awareness": Input(MapAwareness, required=False, doc="laps, finish"),
         "far_boundaries": Input(TrackBoundaries, required=False,
-                           doc="boundaries of far, range-biased looks (the track's extent)"),
+                                doc="boundaries of far, range-biased looks (the track's extent)"),
     }
     outputs = {"path": Path}
     autostart = False
@@ -298,7 +298,7 @@ class PlannerNode(Node):
         s_end = float(line.s[-1])
         if len(far.xy) < 2 or far.s[-1] <= s_end + p.spacing:
             return v_end
-        at = np.array([np.interp(s_end, far.s, far.xy[:, 0]), np.interp(s_end, far.s, far.xy[:, 1])])
+        at = [np.interp(s_end, far.s, far.xy[:, k]) for k in (0, 1)]  # where the line ends
         if np.hypot(*(at - line.xy[-1])) > 0.5 * p.track_width:
             self.far_rejected += 1
             return v_end
