@@ -170,8 +170,8 @@ def test_a_ghost_seen_only_from_far_is_pruned_when_the_car_gets_near():
 
 def test_two_cones_seen_in_one_frame_stay_two_cones():
     """The big orange pairs at the timing line stand 1 m apart: seen along the ray from 6 m they
-    fall inside each other's gates, but two observations in one frame farther apart than
-    ``merge_m`` are two cones (they used to be folded into one midway, 0.5 m from either)."""
+    fall inside each other's gates, but two observations in one frame are two cones (they used
+    to be folded into one midway, 0.5 m from either)."""
     m = ConeMapper(min_obs=1)
     pair = np.array([[6.0, 0.1], [7.0, -0.1]])
     for _ in range(10):
@@ -179,11 +179,6 @@ def test_two_cones_seen_in_one_frame_stay_two_cones():
     snap = m.snapshot()
     assert m.merged == 0 and len(snap.xy) == 2
     assert np.allclose(np.sort(snap.xy[:, 0]), [6.0, 7.0])
-    # a double detection of one cone (two boxes, 0.1 m apart) is folded into one
-    m = ConeMapper(min_obs=1)
-    for _ in range(10):
-        m.insert(np.array([[3.0, 1.5], [3.05, 1.58]]), [ConeColor.BLUE] * 2, (0.0, 0.0, 0.0))
-    assert len(m.snapshot().xy) == 1 and m.merged >= 1
 
 
 def _drive_lap(node, circ, model, rng, poses, extra=None):

@@ -16,11 +16,10 @@ averaged.
   window: 0.117–0.122 m (``1/d``), 0.109–0.118 m (inverse variance). Default: the paper's
   ``1/d`` with the window.
 * Duplicates: a cone updated in a frame absorbs any same-coloured cone closer than ``merge_m``
-  plus both cones' range allowance (duplicates start from far, badly ranged looks). A cone
-  matched in the same frame too is absorbed only within ``merge_m`` itself: two observations
-  farther apart in one frame are two cones (the pairs of big orange cones 1 m apart at the
-  timing line were folded into one midway, 0.4 m from either), nearer ones a detector's double
-  detection of one cone (the vision pipeline gives some, 0.1 m apart).
+  plus both cones' range allowance (duplicates start from far, badly ranged looks), unless that
+  cone was matched in the same frame too: two observations in one frame are two cones (the
+  pairs of big orange cones 1 m apart at the timing line were folded into one midway, 0.4 m
+  from either).
 * Colour: vote over the observed classes (UNKNOWN votes only when nothing else was seen).
 * Ghosts: a cone mapped from far looks only (range errors grow with distance: a 1.5 m short
   range at 8 m starts a second cone that near looks never join) is removed after
@@ -201,17 +200,16 @@ class ConeMapper:
     def _merge_near(self, j: int, matched: set[int]) -> None:
         """Fold any other cone of the same colour closer than ``merge_m`` (plus both cones'
         range allowance) into cone ``j`` (a duplicate started by a far, badly ranged
-        observation); one in ``matched`` (seen in this frame as well) only if closer than
-        ``merge_m`` itself. The absorbed cone keeps no observations."""
+        observation), unless it is in ``matched`` (seen in this frame as well, so a cone of its
+        own). The absorbed cone keeps no observations."""
         if self._wsum[j] <= 0:
             return
         p = self._wxy[j] / self._wsum[j]
         for k in self._near(p, self.merge_m + self.cone_per_m * self.max_range):
-            if k == j or self._wsum[k] <= 0 or not self._same_color(j, k):
+            if k == j or k in matched or self._wsum[k] <= 0 or not self._same_color(j, k):
                 continue
-            gap = np.hypot(*(self._wxy[k] / self._wsum[k] - p))
-            if gap > self.merge_m + self.cone_per_m * max(self._dmin[j], self._dmin[k]) or (
-                    k in matched and gap > self.merge_m):
+            limit = self.merge_m + self.cone_per_m * max(self._dmin[j], self._dmin[k])
+            if np.hypot(*(self._wxy[k] / self._wsum[k] - p)) > limit:
                 continue
             self._grid[self._cell(p)].remove(j)
             self._obs[j].extend(self._obs[k])
