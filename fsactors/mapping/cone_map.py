@@ -19,7 +19,9 @@ averaged.
   plus both cones' range allowance (duplicates start from far, badly ranged looks), unless that
   cone was matched in the same frame too: two observations in one frame are two cones (the
   pairs of big orange cones 1 m apart at the timing line were folded into one midway, 0.4 m
-  from either).
+  from either). This assumes one observation per cone and frame; the vision pipeline sometimes
+  reports a cone twice (0.1 m apart), and such doubles stay duplicates (still open: merging
+  them within ``merge_m`` broke the modelled perception's trackdrive on Ray).
 * Colour: vote over the observed classes (UNKNOWN votes only when nothing else was seen).
 * Ghosts: a cone mapped from far looks only (range errors grow with distance: a 1.5 m short
   range at 8 m starts a second cone that near looks never join) is removed after
