@@ -105,7 +105,9 @@ def test_a_killed_run_leaves_a_readable_recording(tmp_path):
     from fsactors.runtime.replay_io import read_raw
 
     ray_tmp = tempfile.mkdtemp(prefix="fsa-kill-ray-")
-    env = {**os.environ, "RAY_TMPDIR": ray_tmp, "RAY_AUTH_TOKEN_PATH": f"{ray_tmp}/auth_token"}
+    # the killed run cleans up nothing: its ipc sockets go in the temp dir removed below too
+    env = {**os.environ, "RAY_TMPDIR": ray_tmp, "RAY_AUTH_TOKEN_PATH": f"{ray_tmp}/auth_token",
+           "FSACTORS_IPC_DIR": ray_tmp}
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "fsactors.cli", "start", "--mission", "skidpad",
                              "--quiet", "--out", str(out)], env=env,
