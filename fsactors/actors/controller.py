@@ -109,9 +109,9 @@ class ControllerNode(Node):
         target = 0.0 if out.at_end else out.target_speed
         s_preview = out.s + self.speed.preview_points(st.v)
         if len(path.preview_speed) == len(path.speed):  # a receding horizon: see messages.Path
-            preview = [min(self.pursuit.speed_at(path.preview_speed, s), target) for s in s_preview]
+            preview = np.minimum(self.pursuit.speed_at(path.preview_speed, s_preview), target)
         else:
-            preview = [self.pursuit.speed_at(path.speed, s) for s in s_preview]
+            preview = self.pursuit.speed_at(path.speed, s_preview)
         accel = self.speed.accel(st.v, target, 0.0 if out.at_end else preview)
         if out.at_end:  # the stop point: brake firmly, then hold the car with the brake
             accel = -p.stop_decel if st.v > 0.05 else -p.hold_decel

@@ -142,20 +142,18 @@ class PlannerNode(Node):
                 self.rejected += 1
                 return
             self.state = msg
-        elif port == "boundaries":
+        elif port in ("boundaries", "far_boundaries"):
             if not (np.isfinite(msg.left).all() and np.isfinite(msg.right).all()):
                 self.rejected += 1
+                return
+            if port == "far_boundaries":
+                self.far_boundaries = msg
                 return
             self.boundaries = msg
             if self.params.mission == "acceleration":
                 self.fixed = None  # the lane is refitted to the mapped cones
         elif port == "awareness":
             self.awareness = msg
-        elif port == "far_boundaries":
-            if not (np.isfinite(msg.left).all() and np.isfinite(msg.right).all()):
-                self.rejected += 1
-                return
-            self.far_boundaries = msg
 
     # --- fixed paths (skidpad, acceleration) --------------------------------------------------
 

@@ -110,16 +110,16 @@ class PurePursuit:
                 return pts[-1] + d / max(np.hypot(*d), 1e-12) * (s - sp[-1])
         return np.array([np.interp(s, sp, pts[:, 0]), np.interp(s, sp, pts[:, 1])])
 
-    def speed_at(self, speed: np.ndarray, s: float) -> float:
-        """Path speed (m/s) at arc length ``s`` (m); an open path keeps its last value beyond
-        its end."""
+    def speed_at(self, speed: np.ndarray, s):
+        """Path speed (m/s) at arc length ``s`` (m, a scalar or an array of them); an open path
+        keeps its last value beyond its end."""
         return self._interp(np.asarray(speed, float), s)
 
-    def _interp(self, values: np.ndarray, s: float) -> float:
+    def _interp(self, values: np.ndarray, s):
         if self._closed:
-            return float(np.interp(s % self._total, np.append(self._s, self._total),
-                                   np.append(values, values[0])))
-        return float(np.interp(s, self._s, values))
+            return np.interp(np.asarray(s) % self._total, np.append(self._s, self._total),
+                             np.append(values, values[0]))
+        return np.interp(s, self._s, values)
 
     def _closest(self, p: np.ndarray) -> float:
         n = len(self._xy)
@@ -143,7 +143,7 @@ class PurePursuit:
             raise RuntimeError("PurePursuit.compute before set_path")
         p = np.array([x, y])
         s0 = self._closest(p)
-        v_t = self._interp(speed, s0)
+        v_t = float(self._interp(speed, s0))
         l = self.lookahead(v, v_t)
         target = self._point_at(s0 + l)
         foot = self._point_at(s0)
