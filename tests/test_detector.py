@@ -36,6 +36,25 @@ def test_targets_decode_roundtrip():
     assert sorted(classes.tolist()) == [0, 1, 3] and np.all(scores == 1.0)
 
 
+def test_decode_keeps_one_box_of_a_near_cones_double_peak():
+    """A near cone's heatmap can peak twice, with boxes overlapping at IoU 0.3–0.7: one box is
+    kept. Two cones side by side (IoU 0.1) stay two."""
+    near = np.array([[100.0, 40.0, 160.0, 110.0], [112.0, 48.0, 164.0, 112.0]])  # IoU ~0.6
+    pair = np.array([[300.0, 40.0, 340.0, 90.0], [333.0, 40.0, 373.0, 90.0]])  # IoU ~0.1
+    assert 0.5 < box_iou(near[:1], near[1:])[0, 0] < 0.7
+    assert box_iou(pair[:1], pair[1:])[0, 0] < 0.15
+    heat, _, reg = _heads_from_targets(np.vstack([near, pair]), np.zeros(4, int), hw=(48, 128))
+    heat = np.where(heat == 1.0, heat, 0.0).astype(np.float32)  # the four peaks alone
+    heat[0][heat[0] == 1.0] = [0.9, 0.8, 0.9, 0.8]  # scores, cells in row-major order
+    peak = heat.copy()  # isolated cells: each is its own 3x3 maximum
+    boxes, scores, _ = decode(heat, peak, reg, score_threshold=0.5)
+    assert len(boxes) == 3
+    assert np.isclose(box_iou(boxes, near).max(axis=0), 1.0).sum() == 1
+    assert np.all(np.isclose(box_iou(boxes, pair).max(axis=0), 1.0))
+    # the old overlap threshold kept both peaks of the near cone
+    assert len(decode(heat, peak, reg, score_threshold=0.5, nms_iou=0.7)[0]) == 4
+
+
 def test_random_crop_keeps_boxes_consistent():
     rng = np.random.default_rng(1)
     img = np.zeros((384, 640, 3), np.uint8)

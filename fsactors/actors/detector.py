@@ -26,7 +26,8 @@ class DetectorParams(Params):
     input_w: int = Field(640, ge=32, le=4096, multiple_of=32)
     input_h: int = Field(384, ge=32, le=4096, multiple_of=32)
     score_threshold: float = Field(0.3, ge=0.0, le=1.0)
-    iou_threshold: float = Field(0.5, gt=0.0, le=1.0)  # yolo NMS
+    # NMS overlap: None is the backend's own (conenet 0.3, its near-cone doubles; yolo 0.5)
+    iou_threshold: float | None = Field(None, gt=0.0, le=1.0)
     threads: int = Field(2, ge=1, le=64)
     class_names: tuple[str, ...] = CLASS_NAMES  # yolo: the model's classes in index order
 
@@ -43,10 +44,11 @@ class DetectorNode(Node):
         if p.backend == "yolo":
             self.detector = YoloDetector(p.model, class_names=p.class_names, input_wh=wh,
                                          score_threshold=p.score_threshold,
-                                         iou_threshold=p.iou_threshold, threads=p.threads)
+                                         iou_threshold=p.iou_threshold or 0.5, threads=p.threads)
         else:
             self.detector = ConeNetDetector(p.model, input_wh=wh, score_threshold=p.score_threshold,
-                                            threads=p.threads, runtime=p.runtime)
+                                            nms_iou=p.iou_threshold or 0.3, threads=p.threads,
+                                            runtime=p.runtime)
         self.counts = {"frames": 0, "rejected": 0, "detections": 0}
         self.last_ms = 0.0
 

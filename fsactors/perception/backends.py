@@ -57,10 +57,10 @@ class ConeNetDetector:
     onnxruntime first (``"auto"``)."""
 
     def __init__(self, model: str | Path = DEFAULT_MODEL, *, input_wh: tuple[int, int] = (640, 384),
-                 score_threshold: float = 0.3, max_detections: int = 100, threads: int = 2,
-                 runtime: str = "auto"):
-        self.input_wh, self.score_threshold, self.max_detections = input_wh, score_threshold, \
-            max_detections
+                 score_threshold: float = 0.3, nms_iou: float = 0.3, max_detections: int = 100,
+                 threads: int = 2, runtime: str = "auto"):
+        self.input_wh, self.score_threshold, self.nms_iou, self.max_detections = \
+            input_wh, score_threshold, nms_iou, max_detections
         path = Path(model)
         self.session = self.torch_model = None
         errors = []
@@ -97,7 +97,7 @@ class ConeNetDetector:
         heat, peak, reg = self._heads(to_nchw(lb.apply(image)))
         boxes, scores, classes = decode(heat[0], peak[0], reg[0],
                                         score_threshold=self.score_threshold,
-                                        max_detections=self.max_detections)
+                                        nms_iou=self.nms_iou, max_detections=self.max_detections)
         return lb.boxes_to_source(boxes), scores, classes
 
 
