@@ -126,3 +126,26 @@ def test_tracker_node_matches_boxes_of_a_pair_without_depth():
     (_, out), = node.drain()
     np.testing.assert_allclose(out.depth_m, 6.0, rtol=0.02)
     assert node.health()["stereo_matched"] == 2
+
+
+def test_tracker_in_the_vision_graph_gets_each_frames_depth():
+    """In a mission graph the camera's frame and the detector's boxes of it reach the tracker
+    in the same lockstep step. The overlay lists ``detections`` first; the host delivers the
+    tracker's declared order (frame first), so every box set finds its frame and is matched
+    stereo (before this rule: no frame ever matched, and positions came from box size alone)."""
+    from fsactors.runtime.inprocess import InProcess
+    from fsactors.runtime.mission_run import RunOptions, build_graph
+
+    g, data = build_graph(RunOptions(mission="skidpad", perception="vision"))
+    assert list(data["nodes"]["tracker"]["inputs"]) == ["detections", "frame"]
+    seen = []
+    run = InProcess(data, g.path, on_message=lambda topic, msg: seen.append(msg)
+                    if topic == "tracker/tracked" else None)
+    try:
+        run.run_for(0.3)
+        health = run.nodes["tracker"].health()
+    finally:
+        run.close()
+    assert health["frames"] >= 8 and health["no_frame"] == 0
+    depth = np.concatenate([m.depth_m for m in seen])
+    assert len(depth) > 20 and np.isfinite(depth).mean() > 0.8

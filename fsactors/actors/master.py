@@ -52,8 +52,8 @@ class MasterNode(Node):
     Params = MasterParams
     inputs = {
         "vcu": Input(VcuStatus, doc="decoded VCU2AI state from the CAN gateway"),
-        "health": Input(HealthReport, doc="the supervisor's view of every node"),
         "wheels": Input(WheelSpeeds, required=False, doc="standstill check"),
+        "health": Input(HealthReport, doc="the supervisor's view of every node"),
         "awareness": Input(MapAwareness, required=False, doc="mission progress"),
         "state": Input(VehicleState, required=False, doc="pose handed to the planner"),
     }

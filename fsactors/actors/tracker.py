@@ -42,8 +42,10 @@ class TrackerParams(Params):
 class TrackerNode(Node):
     kind = "tracker"
     Params = TrackerParams
-    inputs = {"detections": Input(Detections),
-              "frame": Input(StereoFrame, required=False, doc="depth for the boxes")}
+    # frame first: in a step that brings a frame and its detections, the host delivers the
+    # inputs in this order, so the frame is buffered when its detections arrive
+    inputs = {"frame": Input(StereoFrame, required=False, doc="depth for the boxes"),
+              "detections": Input(Detections)}
     outputs = {"tracked": TrackedDetections}
 
     def on_configure(self) -> None:

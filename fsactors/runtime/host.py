@@ -263,7 +263,8 @@ class NodeHost:
             slot = _Slot(name, node, cls.period_s(g.params[name]), ns.critical)
             slot.replay = name in replayed
             slot.fault = faults.get(name)
-            for inp, ispec in ns.inputs.items():
+            declared = {n: i for i, n in enumerate(cls.inputs)}  # delivered in this order
+            for inp, ispec in sorted(ns.inputs.items(), key=lambda kv: declared.get(kv[0], 1 << 30)):
                 slot.inputs[inp] = _InputState(inp, ispec)
                 if ispec.node in self.local:
                     continue
