@@ -61,8 +61,9 @@ class Node:
 
     Subclasses set ``kind``, ``Params`` (a :class:`Params` model with ranges), ``inputs``
     (name → :class:`Input`) and ``outputs`` (name → message type), and override the callbacks
-    they need. In lockstep, the messages of a step reach :meth:`on_input` input by input in the
-    order ``inputs`` declares them (then the timer). ``timer_hz`` (class default, or a ``rate_hz`` parameter) makes the host call
+    they need. The messages waiting for a node reach :meth:`on_input` input by input, in the
+    order ``inputs`` declares them (whatever the config's order), then the timer runs.
+    ``timer_hz`` (class default, or a ``rate_hz`` parameter) makes the host call
     :meth:`on_timer` periodically. Outputs are sent with :meth:`emit`.
     """
 

@@ -263,8 +263,10 @@ class NodeHost:
             slot = _Slot(name, node, cls.period_s(g.params[name]), ns.critical)
             slot.replay = name in replayed
             slot.fault = faults.get(name)
-            declared = {n: i for i, n in enumerate(cls.inputs)}  # delivered in this order
-            for inp, ispec in sorted(ns.inputs.items(), key=lambda kv: declared.get(kv[0], 1 << 30)):
+            # delivery order: as the node class declares its inputs (Node's doc), then the
+            # control inputs (lifecycle, params)
+            rank = {n: i for i, n in enumerate(cls.inputs)}
+            for inp, ispec in sorted(ns.inputs.items(), key=lambda kv: rank.get(kv[0], len(rank))):
                 slot.inputs[inp] = _InputState(inp, ispec)
                 if ispec.node in self.local:
                     continue
