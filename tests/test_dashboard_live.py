@@ -65,9 +65,11 @@ def test_live_dashboard_lists_actors_and_shows_the_fault(tmp_path):
         groups = {"sim", "core", "master", "gateway"}
         wait.until(lambda b: {e.get_attribute("data-actor")
                               for e in b.find_elements(By.CSS_SELECTOR, "[data-actor]")} == groups)
-        # the state API may answer only after the driver's own view (slow start under load)
-        wait.until(lambda b: _health(port)["run"]["actors_source"] == "ray_state_api")
-        snap = _health(port)
+        # the state API may answer only after the driver's own view (slow start under load);
+        # under load a request may also time out (None): ask again
+        wait.until(lambda b: ((_health(port) or {}).get("run") or {}).get("actors_source")
+                   == "ray_state_api")
+        snap = wait.until(lambda b: _health(port))
         assert {a["name"] for a in snap["actors"]} == groups
         assert {a["computer"] for a in snap["actors"] if a["name"] == "gateway"} == {"incar"}
         wait.until(lambda b: "status-ok" in b.find_element(  # green once the heartbeats flow
