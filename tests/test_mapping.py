@@ -200,10 +200,8 @@ def _drive_lap(node, circ, model, rng, poses, extra=None):
 
 def test_after_loop_closure_the_boundaries_leave_out_cones_seen_only_from_far():
     """A blue ghost (seen twice, only from 7 m) just inside the left boundary after the loop has
-    closed: it is in the map and in an ordering of all cones. It stays in the boundaries until
-    the car has passed it (cones ahead on the rest of the discovery lap are not judged yet),
-    then leaves them: the car came within ``confirm_range_m`` of it and never saw it from
-    there."""
+    closed: it is in the map and in an ordering of all cones, but not in the boundaries, which
+    are ordered from the cones seen from within ``confirm_range_m``."""
     circ = random_circuit(2)
     model = PerceptionErrorModel(p_detect=1.0, p_color_swap=0.0)
     laps = list(lap_poses(circ, 2))
@@ -235,15 +233,8 @@ def test_after_loop_closure_the_boundaries_leave_out_cones_seen_only_from_far():
         bnd = [m for p, m in out if p == "boundaries"][-1]
         assert bnd.loop_closed
         assert np.hypot(*(cmap.xy - ghost).T).min() < 0.3  # the ghost is mapped
-        results[confirm, "ahead"] = np.hypot(*(bnd.left - ghost).T).min()
-        # as if the car had then passed it (within 1 m) without seeing it from near
-        snap = node.mapper.snapshot()
-        ghost_id = int(snap.ids[np.argmin(np.hypot(*(snap.xy - ghost).T))])
-        node._approach[ghost_id] = 1.0  # noqa: SLF001
-        left, _ = node._ordered(snap)  # noqa: SLF001
-        results[confirm, "passed"] = np.hypot(*(left - ghost).T).min()
-    assert results[4.0, "ahead"] < 0.3 and results[None, "ahead"] < 0.3  # not judged yet
-    assert results[None, "passed"] < 0.3 < results[4.0, "passed"]  # passed: left out
+        results[confirm] = np.hypot(*(bnd.left - ghost).T).min()
+    assert results[None] < 0.3 < results[4.0]
 
 
 def test_far_looks_map_apart_until_the_loop_closes():

@@ -39,11 +39,10 @@ class MapperParams(Params):
     near_window_m: float = Field(1.5, gt=0.0, le=50.0)
     use_cov: bool = False
     min_obs: int = Field(2, ge=1, le=100)
-    # m: once the loop is closed, the boundaries leave out the cones the car has come this close
-    # to but never saw from within it: a cone seen only from farther is a range-biased ghost or
-    # duplicate, and a single one kinks the global line. Cones not yet passed (the rest of the
-    # discovery lap) stay. All cones while that ordering does not close the loop. None: always
-    # all cones
+    # m: once the loop is closed, the boundaries are ordered from the cones seen from within
+    # this distance (every cone of a closed lap has been passed; one seen only from farther is a
+    # range-biased ghost or duplicate, and a single one kinks the global line); all cones while
+    # that ordering does not close the loop. None: always all cones
     confirm_range_m: float | None = Field(4.0, gt=0.0, le=50.0)
     # m: a second map of the observations up to this range, ordered into output
     # ``far_boundaries`` until the loop is closed. Far looks are range-biased (the paper's error
@@ -97,7 +96,6 @@ class MapperNode(Node):
         self._layout_frozen = False
         self.failed_alignments = 0
         self.unconfirmed_orderings = 0  # closed-loop frames ordered from all cones (see _ordered)
-        self._approach: dict[int, float] = {}  # cone id -> the car's closest approach (m)
         if p.layout_path:
             try:
                 from fsactors.sim.track_formats import load_track
@@ -138,9 +136,6 @@ class MapperNode(Node):
             self.bad_frames += 1
             return
         snap = self.mapper.snapshot()
-        dist = np.hypot(snap.xy[:, 0] - pose[0], snap.xy[:, 1] - pose[1])
-        self._approach = {int(i): min(self._approach.get(int(i), math.inf), float(d))
-                          for i, d in zip(snap.ids, dist)}
         trace = merge_traces(msg, st)
         self.emit("map", ConeMap(stamp=msg.stamp, trace=trace, xy=snap.xy, color=snap.color,
                                  ids=snap.ids, n_obs=snap.n_obs, visible=snap.visible))
@@ -166,12 +161,10 @@ class MapperNode(Node):
 
     def _ordered(self, snap) -> tuple[np.ndarray, np.ndarray]:
         """The left and right boundaries (N,2 each, map frame): after loop closure from the
-        confirmed cones and those not yet passed (see ``confirm_range_m``) when they close the
-        loop, else from all."""
+        confirmed cones (see ``confirm_range_m``) when they close the loop, else from all."""
         ref, confirm = self.mapper.reference, self.params.confirm_range_m
         if self._loop_closed and confirm is not None:
-            approach = np.array([self._approach.get(int(i), math.inf) for i in snap.ids])
-            near = np.flatnonzero((snap.nearest <= confirm) | (approach > confirm))
+            near = np.flatnonzero(snap.nearest <= confirm)
             order = order_cones(snap.xy[near], snap.color[near], ref, self.area,
                                 include_start=True)
             if order.loop_closed:
