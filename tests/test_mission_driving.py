@@ -336,18 +336,3 @@ def test_final_stop_on_the_global_line_brakes_within_reach_and_ends_away_from_th
     k = int(np.argmin(d))
     s_rest = s[np.flatnonzero(path.speed == 0.0)[0]] - s[k]
     assert 15.0**2 / (2 * 6.0) <= s_rest <= planner.params.stop_within_m + 1.5
-
-
-def test_discovery_start_straight_ends_short_of_a_cone_in_its_way():
-    """A start in a bend: the start straight would pass 0.3 m from a mapped gate cone 5 m
-    ahead. It ends at rest before it comes within ``start_clearance_m`` of that cone."""
-    planner, _ = _nodes("autocross", start_straight_m=8.0, start_speed=3.0)
-    planner.activate()
-    tb = TrackBoundaries(stamp=0.0, left=np.array([[3.0, 1.7]]), right=np.array([[5.0, -0.3]]))
-    planner.on_input("state", VehicleState(stamp=0.0, x=0.0, y=0.0, yaw=0.0), 0.0)
-    planner.on_input("boundaries", tb, 0.0)
-    planner.on_timer(0.0)
-    (_, path), = planner.drain()
-    assert np.allclose(path.xy[:, 1], 0.0) and path.speed[-1] == 0.0
-    gap = np.hypot(*(path.xy - [5.0, -0.3]).T)
-    assert gap.min() >= 1.0 and path.xy[-1, 0] > 3.5  # up to the cone's clearance, not beyond

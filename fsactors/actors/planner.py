@@ -25,7 +25,6 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
-from scipy.spatial import cKDTree
 
 from fsactors.actors.base import Input, Node, Params
 from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState, merge_traces
@@ -86,8 +85,6 @@ class PlannerParams(Params):
     # the start pose, at most start_speed, ending at rest
     start_straight_m: float = Field(8.0, ge=0.0, le=30.0)  # m
     start_speed: float = Field(3.0, gt=0.0, le=10.0)  # m/s
-    # ... and ending short of the first point that passes a mapped cone this close (m)
-    start_clearance_m: float = Field(1.0, ge=0.0, le=5.0)
     rate_hz: float = Field(10.0, gt=0.0, le=100.0)
 
 
@@ -201,9 +198,8 @@ class PlannerNode(Node):
 
     def _start_straight(self) -> Path | None:
         """The start of a discovery lap before the cones give a line: straight ahead along the
-        start heading up to ``start_straight_m`` from the start pose, ending at rest, and short
-        of any mapped boundary cone closer to it than ``start_clearance_m`` (a start in a bend);
-        None once the car is past it (no line then is a fault)."""
+        start heading up to ``start_straight_m`` from the start pose, ending at rest; None once
+        the car is past it (no line then is a fault)."""
         p, st = self.params, self.state
         x0, y0, yaw0 = self._start_pose()
         u = np.array([math.cos(yaw0), math.sin(yaw0)])
@@ -212,15 +208,9 @@ class PlannerNode(Node):
         if left < 2 * p.spacing or abs(math.remainder(st.yaw - yaw0, math.tau)) > math.radians(30):
             return None
         xy = np.array([st.x, st.y]) + np.outer(np.arange(0.0, left + 1e-9, p.spacing), u)
-        b = self.boundaries
-        cones = np.vstack([b.left, b.right]) if b is not None else np.zeros((0, 2))
-        if len(cones):
-            near = cKDTree(cones).query(xy)[0] < p.start_clearance_m
-            if near.any():
-                xy = xy[:max(int(np.argmax(near)), 2)]
         kappa = np.zeros(len(xy))
         limits = dataclasses.replace(self.limits, v_max=min(p.start_speed, p.v_max))
-        prof = speed_profile(xy, limits, kappa=kappa, stop_s=float(arc_length(xy)[-1]))
+        prof = speed_profile(xy, limits, kappa=kappa, stop_s=float(left))
         return Path(stamp=0.0, xy=xy, speed=prof.speed, curvature=kappa, mode="local",
                     closed=False)
 
