@@ -41,14 +41,15 @@ class DetectorNode(Node):
     def on_configure(self) -> None:
         p = self.params
         wh = (p.input_w, p.input_h)
+        nms = p.iou_threshold is not None  # else each backend's own default
         if p.backend == "yolo":
             self.detector = YoloDetector(p.model, class_names=p.class_names, input_wh=wh,
-                                         score_threshold=p.score_threshold,
-                                         iou_threshold=p.iou_threshold or 0.5, threads=p.threads)
+                                         score_threshold=p.score_threshold, threads=p.threads,
+                                         **({"iou_threshold": p.iou_threshold} if nms else {}))
         else:
             self.detector = ConeNetDetector(p.model, input_wh=wh, score_threshold=p.score_threshold,
-                                            nms_iou=p.iou_threshold or 0.3, threads=p.threads,
-                                            runtime=p.runtime)
+                                            threads=p.threads, runtime=p.runtime,
+                                            **({"nms_iou": p.iou_threshold} if nms else {}))
         self.counts = {"frames": 0, "rejected": 0, "detections": 0}
         self.last_ms = 0.0
 
