@@ -181,6 +181,26 @@ def test_two_cones_seen_in_one_frame_stay_two_cones():
     assert np.allclose(np.sort(snap.xy[:, 0]), [6.0, 7.0])
 
 
+def test_two_cones_once_seen_in_one_frame_stay_two_when_a_frame_sees_one():
+    """The same pair, then frames that see only the nearer cone (the other missed, or out of
+    the field of view): the pair is not folded into one (it was, 0.4 m from the cone behind,
+    and the global line of a short trackdrive then clipped that cone). A duplicate never seen
+    together with its cone is still folded."""
+    m = ConeMapper(min_obs=1)
+    pair = np.array([[6.0, 0.1], [7.0, -0.1]])
+    for _ in range(3):
+        m.insert(pair, [ConeColor.LARGE_ORANGE] * 2, (0.0, 0.0, 0.0))
+    for _ in range(5):
+        m.insert(pair[:1], [ConeColor.LARGE_ORANGE], (0.0, 0.0, 0.0))
+    snap = m.snapshot()
+    assert m.merged == 0 and np.allclose(np.sort(snap.xy[:, 0]), [6.0, 7.0])
+
+    dup = ConeMapper(min_obs=1)
+    dup.insert(np.array([[6.0, 0.0]]), [ConeColor.BLUE], (0.0, 0.0, 0.0))  # far: 0.9 m off
+    dup.insert(np.array([[2.0, 0.9]]), [ConeColor.BLUE], (4.0, 0.0, 0.0))  # near: outside its gate
+    assert dup.merged == 1 and np.allclose(dup.snapshot().xy, [[6.0, 0.9]])
+
+
 def _drive_lap(node, circ, model, rng, poses, extra=None):
     """Feed ``poses`` at 30 Hz (state, then that pose's observations plus ``extra(k, pose)``
     base_link xy/colours); returns every output (port, message)."""

@@ -236,7 +236,7 @@ class MapperNode(Node):
         return tuple(values)
 
     def health(self) -> dict[str, Any]:
-        return {"cones": int((self.mapper.snapshot().n_obs >= 1).sum()),
+        return {"cones": self.mapper.count(),
                 "rejected_obs": self.mapper.rejected, "merged": self.mapper.merged,
                 "pruned": self.mapper.pruned,
                 "frames_without_state": self.frames_without_state, "bad_frames": self.bad_frames,

@@ -16,10 +16,13 @@ averaged.
   window: 0.117–0.122 m (``1/d``), 0.109–0.118 m (inverse variance). Default: the paper's
   ``1/d`` with the window.
 * Duplicates: a cone updated in a frame absorbs any same-coloured cone closer than ``merge_m``
-  plus both cones' range allowance (duplicates start from far, badly ranged looks), unless that
-  cone was matched in the same frame too: two observations in one frame are two cones (the
-  pairs of big orange cones 1 m apart at the timing line were folded into one midway, 0.4 m
-  from either). This assumes one observation per cone and frame; the vision pipeline sometimes
+  plus both cones' range allowance (duplicates start from far, badly ranged looks), unless the
+  two were matched in this frame or in ``apart_frames`` (3) earlier ones: two observations in
+  one frame are two cones, then and later (the pairs of big orange cones 1 m apart at the
+  timing line were folded into one midway, 0.4 m from either, first in any frame that saw
+  both, then, once that was ruled out, in any later frame that missed one of them; one frame
+  is not enough, as a far look can match a duplicate and its cone to two neighbours). This
+  assumes one observation per cone and frame; the vision pipeline sometimes
   reports a cone twice (0.1 m apart), and such doubles stay duplicates (still open: merging
   them within ``merge_m`` broke the modelled perception's trackdrive on Ray).
 * Colour: vote over the observed classes (UNKNOWN votes only when nothing else was seen).
@@ -69,7 +72,7 @@ class ConeMapper:
                  near_window_m: float | None = 1.5, min_obs: int = 2,
                  merge_m: float = 0.8, cell_m: float = 2.0, capacity: int = 256,
                  prune_range_m: tuple[float, float] = (1.5, 5.0), prune_half_fov_deg: float = 50.0,
-                 prune_misses: int = 6):
+                 prune_misses: int = 6, apart_frames: int = 3):
         self.radial0, self.radial_per_m = radial0, radial_per_m
         self.lateral0, self.lateral_per_m = lateral0, lateral_per_m
         self.cone_per_m = cone_per_m
@@ -89,6 +92,9 @@ class ConeMapper:
         self._miss = np.zeros(capacity, np.int64)
         self._n = 0
         self._grid: dict[tuple[int, int], list[int]] = defaultdict(list)
+        self._apart: dict[int, set[int]] = defaultdict(set)  # cones seen apart (never merged)
+        self._together: dict[tuple[int, int], int] = {}  # (j < k) -> frames that matched both
+        self.apart_frames = apart_frames
         self._visible: np.ndarray = np.zeros(0, np.int64)
         self.reference: tuple[float, float, float] | None = None
         self.rejected = 0  # observations dropped (non-finite, out of range)
@@ -160,6 +166,7 @@ class ConeMapper:
                 self._grid[new_cell].append(j)
         self._visible = assigned[assigned >= 0]
         matched = set(self._visible.tolist())
+        self._note_apart(matched)
         for j in sorted(matched):
             self._merge_near(j, matched)
         self._prune((x, y, c, s), self._visible)
@@ -185,6 +192,10 @@ class ConeMapper:
                     self._remove(j)
                     self.pruned += 1
 
+    def count(self) -> int:
+        """How many cones :meth:`snapshot` would return (cheap: for health at every step)."""
+        return int((self._votes[: self._n].sum(axis=1) >= self.min_obs).sum())
+
     def snapshot(self) -> MapSnapshot:
         """The cones seen at least ``min_obs`` times, with those matched in the latest frame
         marked visible."""
@@ -199,16 +210,30 @@ class ConeMapper:
                            np.flatnonzero(keep).astype(np.int64), votes.sum(axis=1)[keep],
                            visible[keep], self._dmin[:n][keep].copy())
 
+    def _note_apart(self, matched: set[int]) -> None:
+        """Count, for each pair of cones matched in this frame within merging distance of each
+        other, the frames that saw both; at ``apart_frames`` they are two cones for good (one
+        such frame can be a far look's wrong association)."""
+        reach = self.merge_m + self.cone_per_m * self.max_range
+        for j in matched:
+            for k in self._near(self._wxy[j] / self._wsum[j], reach):
+                if j < k and k in matched and k not in self._apart[j]:
+                    n = self._together[j, k] = self._together.get((j, k), 0) + 1
+                    if n >= self.apart_frames:
+                        self._apart[j].add(k)
+                        self._apart[k].add(j)
+
     def _merge_near(self, j: int, matched: set[int]) -> None:
         """Fold any other cone of the same colour closer than ``merge_m`` (plus both cones'
         range allowance) into cone ``j`` (a duplicate started by a far, badly ranged
-        observation), unless it is in ``matched`` (seen in this frame as well, so a cone of its
-        own). The absorbed cone keeps no observations."""
+        observation), unless the two were ever matched in one frame (this one included): then
+        each is a cone of its own. The absorbed cone keeps no observations."""
         if self._wsum[j] <= 0:
             return
         p = self._wxy[j] / self._wsum[j]
         for k in self._near(p, self.merge_m + self.cone_per_m * self.max_range):
-            if k == j or k in matched or self._wsum[k] <= 0 or not self._same_color(j, k):
+            if (k == j or k in matched or k in self._apart[j] or self._wsum[k] <= 0
+                    or not self._same_color(j, k)):
                 continue
             limit = self.merge_m + self.cone_per_m * max(self._dmin[j], self._dmin[k])
             if np.hypot(*(self._wxy[k] / self._wsum[k] - p)) > limit:
@@ -217,6 +242,10 @@ class ConeMapper:
             self._obs[j].extend(self._obs[k])
             self._votes[j] += self._votes[k]
             self._dmin[j] = min(self._dmin[j], self._dmin[k])
+            for other in self._apart[k]:  # j is now the cone k was apart from
+                self._apart[other].discard(k)
+                self._apart[other].add(j)
+                self._apart[j].add(other)
             self._remove(k)
             self.merged += 1
             self._refresh(j)
@@ -227,6 +256,8 @@ class ConeMapper:
         """Take cone ``k`` out of the map (it keeps its index, with no observations)."""
         self._grid[self._cell(self._wxy[k] / self._wsum[k])].remove(k)
         self._obs[k], self._votes[k], self._wsum[k], self._wxy[k] = [], 0, 0.0, 0.0
+        for other in self._apart.pop(k, set()):
+            self._apart[other].discard(k)
 
     def _same_color(self, j: int, k: int) -> bool:
         """Whether the colour votes of two cones agree (UNKNOWN agrees with anything)."""
