@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fsactors.planning.geometry import crossings, resample, segments
-from fsactors.planning.racing_line import local_racing_line, racing_line
+from fsactors.planning.racing_line import local_racing_line, local_window, racing_line
 
 
 def _offset(centre, width=3.0, spacing=4.0, closed=True):
@@ -136,3 +136,25 @@ def test_bad_input_is_rejected():
         racing_line(np.array([[0.0, np.nan], [1.0, 1.0]]), good, closed=False)
     with pytest.raises(ValueError, match="shape"):
         racing_line(np.zeros((3, 3)), good, closed=False)
+
+
+def test_local_window_keeps_every_cone_when_the_nearest_is_the_first():
+    """At the start of a discovery lap the car's nearest cone of a side may be that side's first
+    (the orange one at the timing line) with one more mapped: both belong in the window. The
+    window once dropped the last cone of a side with no cone behind the nearest, so two cones
+    became one, no line came out and the car drove its start straight into the gate's cones."""
+    pose = (-15.55, -21.9, -1.17)  # 3 m before a gate in a left bend (a vision run's start)
+    left = np.array([[-12.47, -22.86], [-12.11, -23.11], [-9.77, -24.58]])
+    right = np.array([[-14.9, -25.35], [-11.76, -27.54]])
+    assert len(local_window(right, pose, 20.0)) == 2
+    assert len(local_window(left, pose, 20.0)) == 3
+    ring = np.array([[float(k), 0.0] for k in range(6)])  # closed: one cone behind, then ahead
+    np.testing.assert_array_equal(local_window(ring, (0.1, 0.0, 0.0), 20.0, wrap=True),
+                                  ring[[5, 0, 1, 2, 3, 4]])
+    line = local_racing_line(left, right, pose, 20.0)
+    assert len(line.xy) > 5
+    for wall in (left, right):  # between the boundaries
+        assert not crossings(*segments(line.xy, False), *segments(wall, False)).any()
+    u = np.array([np.cos(pose[2]), np.sin(pose[2])])
+    normal = np.array([-u[1], u[0]])  # to the car's left
+    assert (line.xy[-1] - pose[:2]) @ normal > 1.0  # it bends left, through the gate

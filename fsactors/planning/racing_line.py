@@ -236,10 +236,10 @@ def local_window(
         return cones
     d = np.hypot(*(cones - np.array(pose[:2])).T)
     i0 = int(np.argmin(d))
-    end = i0
-    while end + 1 - i0 < n - behind and (wrap or end + 1 < n) and d[(end + 1) % n] <= horizon:
-        end += 1
     start = i0 - behind if wrap else max(i0 - behind, 0)
+    end = i0
+    while end + 1 - start < n and (wrap or end + 1 < n) and d[(end + 1) % n] <= horizon:
+        end += 1
     return cones[np.arange(start, end + 1) % n]
 
 
