@@ -223,6 +223,9 @@ class NodeHost:
         self.hb_local: list[_Slot] = []
         # frames (topic, step, payload)* for the driver, sent as one batch after each node's turn
         self._to_driver: list[bytes] = []
+        # per remote host: records (b"D", topic, step, payload) and (b"E", node, step), sent as
+        # one batch after each node's turn
+        self._to_hosts: dict[str, list[bytes]] = {}
         self._driver_hb = HeartbeatThinner(run.driver_heartbeat_period_s)
         self.recorded: dict[int, list[tuple[str, Message]]] = {}
         self.group_nodes = {g: set(ns) for g, ns in graph.groups.items()}
@@ -326,47 +329,66 @@ class NodeHost:
             slot.inputs[inp].buf.append((step, msg))
         hosts = self.remote_hosts.get(topic)
         if hosts:
-            payload = self.codec.dumps(msg)
-            parts = [b"D", topic.encode(), tp.pack_step(step), payload]
+            record = [b"D", topic.encode(), tp.pack_step(step), self.codec.dumps(msg)]
             for h in hosts:
                 if h == DRIVER:
-                    self._to_driver += parts[1:]
+                    self._to_driver += record[1:]
                 elif h not in self.dead_groups:
-                    self.out.send(h, parts)
+                    self._to_hosts.setdefault(h, []).extend(record)
 
-    def _flush_driver(self) -> None:
-        """Send what this host published for the driver since the last flush as one batch
-        (``B`` then (topic, step, payload) triples): a run sends the driver ~10⁴ messages per
-        simulated second when it records every topic. Called after each node's turn, so a
-        crash of a later node loses none of an earlier one's messages."""
+    def _flush_out(self) -> None:
+        """Send what this host published since the last flush, one batch per receiver: to the
+        driver ``B`` then (topic, step, payload) triples (a run sends it ~10⁴ messages per
+        simulated second when it records every topic); to a host ``R`` then its records in
+        order. Called after each node's turn, so a crash of a later node loses none of an
+        earlier one's messages; one send per receiver and turn (not one per message and END
+        marker) halves the hosts' time in zmq."""
         if self._to_driver:
             self.out.send(DRIVER, [b"B", *self._to_driver])
             self._to_driver = []
+        if self._to_hosts:
+            for h, records in self._to_hosts.items():
+                if h not in self.dead_groups:
+                    self.out.send(h, [b"R", *records])
+            self._to_hosts = {}
 
     def _send_end(self, node: str, step: int, targets: set[str]) -> None:
-        parts = [b"E", node.encode(), tp.pack_step(step)]
+        record = [b"E", node.encode(), tp.pack_step(step)]
         for h in targets:
             if h not in self.dead_groups:
-                self.out.send(h, parts)
+                self._to_hosts.setdefault(h, []).extend(record)
+
+    def _on_data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
+        topic, step = topic_b.decode(), tp.unpack_step(step_b)
+        msg = self.codec.loads(payload)
+        if topic.startswith(HB_PREFIX):
+            for slot in self.hb_local:
+                for hb in msg:
+                    slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
+            return
+        for slot, inp in self.local_subs.get(topic, ()):
+            slot.inputs[inp].buf.append((step, msg))
+
+    def _on_end(self, node_b: bytes, step_b: bytes) -> None:
+        node, step = node_b.decode(), tp.unpack_step(step_b)
+        if step > self.ended.get(node, -10**9):
+            self.ended[node] = step
 
     def _dispatch(self, parts: list[bytes]) -> None:
         kind = parts[0]
-        if kind == b"D":
-            topic = parts[1].decode()
-            step = tp.unpack_step(parts[2])
-            msg = self.codec.loads(parts[3])
-            if topic.startswith(HB_PREFIX):
-                for slot in self.hb_local:
-                    for hb in msg:
-                        slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
-                return
-            for slot, inp in self.local_subs.get(topic, ()):
-                slot.inputs[inp].buf.append((step, msg))
+        if kind == b"R":  # a host's batch: D and E records in the order they were made
+            i, n = 1, len(parts)
+            while i < n:
+                if parts[i] == b"D":
+                    self._on_data(parts[i + 1], parts[i + 2], parts[i + 3])
+                    i += 4
+                else:
+                    self._on_end(parts[i + 1], parts[i + 2])
+                    i += 3
+        elif kind == b"D":
+            self._on_data(parts[1], parts[2], parts[3])
         elif kind == b"E":
-            node = parts[1].decode()
-            step = tp.unpack_step(parts[2])
-            if step > self.ended.get(node, -10**9):
-                self.ended[node] = step
+            self._on_end(parts[1], parts[2])
         elif kind == b"T":
             self.ticks.append(tp.unpack_tick(parts[1]))
         elif kind == b"C":
@@ -436,10 +458,10 @@ class NodeHost:
             if self.stopped:
                 return
             self._run_slot(slot, step, t)
-            self._flush_driver()
             targets = self.end_targets.get(slot.name)
             if targets:
                 self._send_end(slot.name, step, targets)
+            self._flush_out()
         self._publish_heartbeats(step, t)
         info = {"trace": self._trace} if self.run.trace else {}
         self._trace = []
@@ -601,13 +623,12 @@ class NodeHost:
             kept = tuple(hb for hb in hbs if self._driver_hb.keep(hb, t))
             if kept:
                 self._to_driver += [topic, at, self.codec.dumps(kept)]
-                self._flush_driver()
         collectors = targets - {DRIVER}
         if collectors:
-            parts, end = [b"D", topic, at, self.codec.dumps(hbs)], [b"E", topic, at]
+            records = [b"D", topic, at, self.codec.dumps(hbs), b"E", topic, at]
             for h in collectors:
-                self.out.send(h, parts)
-                self.out.send(h, end)
+                self._to_hosts.setdefault(h, []).extend(records)
+        self._flush_out()
 
     # --- wall clock ----------------------------------------------------------------------------
 
@@ -629,7 +650,7 @@ class NodeHost:
             self._apply_ops(now)
             for slot in self.slots:
                 self._run_slot(slot, None, now)
-                self._flush_driver()
+                self._flush_out()
             if now >= next_hb:
                 self._publish_heartbeats(-1, now)
                 next_hb += self.run.heartbeat_period_s

@@ -16,14 +16,19 @@ publisher writes them once into a shared-memory ring and sends a handle; receive
 and get a read-only view. Re-publishing a received view sends the same handle again, so a frame
 crosses any number of hops with one copy in total.
 
-Wire frames (multipart): ``[kind, a, b, payload]`` with kind ``D`` data (topic, step, message),
-``E`` end of a node's step (node, step), ``T`` tick (step, t), ``K`` step done (host, step, info),
-``C`` control (pickled dict).
+Wire messages: a list of parts ``[kind, a, b, payload]`` with kind ``D`` data (topic, step,
+message), ``E`` end of a node's step (node, step), ``R`` a host's batch of ``D`` and ``E``
+records, ``B`` a host's batch for the driver (topic, step, payload)*, ``T`` tick (step, t), ``K``
+step done (host, step, info), ``C`` control (pickled dict). The parts travel as *one* ZeroMQ
+frame (:func:`pack_parts`: a count, the lengths, then the parts): libzmq and pyzmq cost ~3.5 µs
+per frame of a multipart message here, so an 8-part batch took 29 µs to send and receive as
+multipart and 10 µs as one frame.
 """
 
 from __future__ import annotations
 
 import io
+import logging
 import math
 import os
 import pickle
@@ -40,6 +45,8 @@ import zmq
 SHM_THRESHOLD = 256 * 1024
 SHM_RING = 8
 _STEP = struct.Struct("<q")
+_COUNT = struct.Struct("<I")
+log = logging.getLogger(__name__)
 _TICK = struct.Struct("<qd")
 
 
@@ -201,15 +208,24 @@ class Inbox:
         self.sock.setsockopt(zmq.RCVHWM, 0)
         self.sock.setsockopt(zmq.LINGER, 0)
         self.sock.bind(endpoint(ipc_dir, host))
+        self.bad_frames = 0  # frames that were not pack_parts frames (dropped)
         self.poller = zmq.Poller()
         self.poller.register(self.sock, zmq.POLLIN)
 
     def recv(self, timeout_ms: float | None) -> list[bytes] | None:
-        """One multipart message, or None after ``timeout_ms`` (None: block)."""
+        """One message's parts, or None after ``timeout_ms`` (None: block) or for a frame
+        that is not a data-plane frame (counted in ``bad_frames``)."""
         # round up: a sub-millisecond wait must not become poll(0) and spin until the deadline
         if timeout_ms is not None and not self.poller.poll(max(0, math.ceil(timeout_ms))):
             return None
-        return self.sock.recv_multipart(copy=True)
+        frame = self.sock.recv(copy=True)
+        try:
+            return unpack_parts(frame)
+        except ValueError as e:  # nothing of ours sends these: count, say so once, go on
+            self.bad_frames += 1
+            if self.bad_frames == 1:
+                log.warning("inbox %s: %s", self.sock.LAST_ENDPOINT, e)
+            return None
 
     def close(self) -> None:
         self.sock.close(0)
@@ -231,12 +247,34 @@ class Outlets:
             sock.setsockopt(zmq.IMMEDIATE, 0)
             sock.connect(endpoint(self.ipc_dir, host))
             self._socks[host] = sock
-        sock.send_multipart(parts, copy=False)
+        sock.send(pack_parts(parts), copy=True)
 
     def close(self) -> None:
         for s in self._socks.values():
             s.close()
         self._socks.clear()
+
+
+def pack_parts(parts: list[bytes]) -> bytes:
+    """``parts`` as one frame: little-endian uint32 count, uint32 lengths, then the parts."""
+    n = len(parts)
+    return b"".join([struct.pack(f"<I{n}I", n, *map(len, parts)), *parts])
+
+
+def unpack_parts(frame: bytes) -> list[bytes]:
+    """The parts of a :func:`pack_parts` frame (ValueError if it is not one)."""
+    try:
+        (n,) = _COUNT.unpack_from(frame)
+        lens = struct.unpack_from(f"<{n}I", frame, 4)
+    except struct.error as e:
+        raise ValueError(f"not a data-plane frame ({len(frame)} bytes): {e}") from None
+    out, i = [], 4 + 4 * n
+    for k in lens:
+        out.append(frame[i:i + k])
+        i += k
+    if i != len(frame):
+        raise ValueError(f"data-plane frame of {len(frame)} bytes holds {i}")
+    return out
 
 
 def pack_step(step: int) -> bytes:
