@@ -181,7 +181,7 @@ def test_two_cones_seen_in_one_frame_stay_two_cones():
     assert np.allclose(np.sort(snap.xy[:, 0]), [6.0, 7.0])
 
 
-def test_two_cones_once_seen_in_one_frame_stay_two_when_a_frame_sees_one():
+def test_two_cones_seen_together_stay_two_when_a_frame_sees_one():
     """The same pair, then frames that see only the nearer cone (the other missed, or out of
     the field of view): the pair is not folded into one (it was, 0.4 m from the cone behind,
     and the global line of a short trackdrive then clipped that cone). A duplicate never seen

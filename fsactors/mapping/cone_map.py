@@ -192,9 +192,13 @@ class ConeMapper:
                     self._remove(j)
                     self.pruned += 1
 
+    def _kept(self) -> np.ndarray:
+        """Mask (N,) of the cones seen at least ``min_obs`` times."""
+        return self._votes[: self._n].sum(axis=1) >= self.min_obs
+
     def count(self) -> int:
         """How many cones :meth:`snapshot` would return (cheap: for health at every step)."""
-        return int((self._votes[: self._n].sum(axis=1) >= self.min_obs).sum())
+        return int(self._kept().sum())
 
     def snapshot(self) -> MapSnapshot:
         """The cones seen at least ``min_obs`` times, with those matched in the latest frame
@@ -205,7 +209,7 @@ class ConeMapper:
         color = np.where(known.sum(axis=1) > 0, known.argmax(axis=1), ConeColor.UNKNOWN)
         visible = np.zeros(n, bool)
         visible[self._visible] = True
-        keep = votes.sum(axis=1) >= self.min_obs
+        keep = self._kept()
         return MapSnapshot(self.xy[keep], color[keep].astype(np.int64),
                            np.flatnonzero(keep).astype(np.int64), votes.sum(axis=1)[keep],
                            visible[keep], self._dmin[:n][keep].copy())
@@ -226,8 +230,9 @@ class ConeMapper:
     def _merge_near(self, j: int, matched: set[int]) -> None:
         """Fold any other cone of the same colour closer than ``merge_m`` (plus both cones'
         range allowance) into cone ``j`` (a duplicate started by a far, badly ranged
-        observation), unless the two were ever matched in one frame (this one included): then
-        each is a cone of its own. The absorbed cone keeps no observations."""
+        observation), unless the two were matched in this frame or kept apart by
+        :meth:`_note_apart`: then each is a cone of its own. The absorbed cone keeps no
+        observations."""
         if self._wsum[j] <= 0:
             return
         p = self._wxy[j] / self._wsum[j]

@@ -149,8 +149,6 @@ class Driver:
         if kind == b"B":  # a host's batch: (topic, step, payload) triples
             for i in range(1, len(parts), 3):
                 self._data(parts[i], parts[i + 1], parts[i + 2])
-        elif kind == b"D":
-            self._data(parts[1], parts[2], parts[3])
         elif kind == b"K":
             group = parts[1].decode()
             step = tp.unpack_step(parts[2])

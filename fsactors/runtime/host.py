@@ -385,10 +385,6 @@ class NodeHost:
                 else:
                     self._on_end(parts[i + 1], parts[i + 2])
                     i += 3
-        elif kind == b"D":
-            self._on_data(parts[1], parts[2], parts[3])
-        elif kind == b"E":
-            self._on_end(parts[1], parts[2])
         elif kind == b"T":
             self.ticks.append(tp.unpack_tick(parts[1]))
         elif kind == b"C":

@@ -16,10 +16,10 @@ publisher writes them once into a shared-memory ring and sends a handle; receive
 and get a read-only view. Re-publishing a received view sends the same handle again, so a frame
 crosses any number of hops with one copy in total.
 
-Wire messages: a list of parts ``[kind, a, b, payload]`` with kind ``D`` data (topic, step,
-message), ``E`` end of a node's step (node, step), ``R`` a host's batch of ``D`` and ``E``
-records, ``B`` a host's batch for the driver (topic, step, payload)*, ``T`` tick (step, t), ``K``
-step done (host, step, info), ``C`` control (pickled dict). The parts travel as *one* ZeroMQ
+Wire messages: a list of parts ``[kind, ...]`` with kind ``R`` a host's batch for another host,
+records ``D`` data (topic, step, message) and ``E`` end of a node's step (node, step) in the
+order they were made; ``B`` a host's batch for the driver, (topic, step, payload)*; ``T`` tick
+(step, t); ``K`` step done (host, step, info); ``C`` control (pickled dict). The parts travel as *one* ZeroMQ
 frame (:func:`pack_parts`: a count, the lengths, then the parts): libzmq and pyzmq cost ~3.5 µs
 per frame of a multipart message here, so an 8-part batch took 29 µs to send and receive as
 multipart and 10 µs as one frame.
@@ -45,9 +45,9 @@ import zmq
 SHM_THRESHOLD = 256 * 1024
 SHM_RING = 8
 _STEP = struct.Struct("<q")
+_TICK = struct.Struct("<qd")
 _COUNT = struct.Struct("<I")
 log = logging.getLogger(__name__)
-_TICK = struct.Struct("<qd")
 
 
 def endpoint(ipc_dir: str | Path, host: str) -> str:
