@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import hashlib
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -482,14 +483,18 @@ def digest(msg: Any) -> str:
     return h.hexdigest()
 
 
+@functools.cache
+def _nan_checked_fields(cls: type) -> tuple[str, ...]:
+    """The fields of message class ``cls`` that :func:`has_nan` looks at."""
+    allowed = getattr(cls, "NAN_FIELDS", frozenset())
+    return tuple(f.name for f in dataclasses.fields(cls) if f.name not in allowed)
+
+
 def has_nan(msg: Any) -> bool:
     """True if any float field or float array of ``msg`` holds NaN, except the fields its class
     lists in ``NAN_FIELDS`` (where NaN means "no value", e.g. invalid depth pixels)."""
-    allowed = getattr(type(msg), "NAN_FIELDS", frozenset())
-    for f in dataclasses.fields(msg):
-        if f.name in allowed:
-            continue
-        v = getattr(msg, f.name)
+    for name in _nan_checked_fields(type(msg)):
+        v = getattr(msg, name)
         if isinstance(v, float) and v != v:
             return True
         if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size and np.isnan(v).any():

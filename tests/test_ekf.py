@@ -178,3 +178,33 @@ def test_node_latlon_fixes_become_local_enu():
     assert x[1] == pytest.approx(0.3, abs=0.05) and abs(x[0]) < 0.01
     with pytest.raises(ValueError):
         EnuFrame(float("nan"), 0.0)
+
+
+def test_predict_and_update_are_filterpys_to_the_last_bit():
+    """The filter's own predict/update (no inspection copies, 1x1 inverse by division) give
+    exactly what filterpy's ExtendedKalmanFilter gives, for scalar and 2-D measurements."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from fsactors.estimation.ekf import _BicycleEkf
+
+    class FilterpyBicycle(ExtendedKalmanFilter):  # filterpy's predict and update as they are
+        def predict_x(self, u=(0.0, 0.0, 0.0)):
+            self.x = propagate(self.x, *u, 1.53)
+
+    rng = np.random.default_rng(11)
+    ours, ref = _BicycleEkf(1.53), FilterpyBicycle(dim_x=4, dim_z=2)
+    A = rng.normal(size=(4, 4))
+    ours.x, ref.x = np.array([1.0, -2.0, 0.3, 7.0]), np.array([1.0, -2.0, 0.3, 7.0])
+    ours.P, ref.P = A @ A.T + np.eye(4), A @ A.T + np.eye(4)
+    for k in range(50):
+        ours.F = ref.F = jacobian(ours.x, 0.01, 0.1, 1.53)
+        ours.Q = ref.Q = np.diag(rng.uniform(1e-6, 1e-3, 4))
+        for f in (ours, ref):
+            f.predict(u=(0.01, 0.5, 0.1))
+        if k % 2:
+            H, R, z = np.eye(2, 4), np.eye(2) * 0.04, ours.x[:2] + rng.normal(0, 0.2, 2)
+        else:
+            H, R, z = np.array([[0.0, 0.0, 0.0, 0.07]]), np.array([[1e-4]]), np.array([0.5])
+        for f in (ours, ref):
+            f.update(z, lambda _x, H=H: H, lambda s, H=H: H @ s, R=R)
+        assert np.array_equal(ours.x, ref.x) and np.array_equal(ours.P, ref.P), k

@@ -7,8 +7,10 @@ import json
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fsactors.runtime.config import load_graph, load_merged, validate_graph
@@ -179,6 +181,13 @@ def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tm
         assert inbox.recv(2000) is None and inbox.bad_frames == 1
         out.send("h", parts)
         assert inbox.recv(2000) == parts
+        assert inbox.recv(0) is None  # nothing queued: no wait
+        out.send("h", parts)
+        deadline = time.monotonic() + 2.0
+        got = None
+        while got is None and time.monotonic() < deadline:  # the I/O thread hands it over
+            got = inbox.recv(0)
+        assert got == parts
     finally:
         rogue.close(0)
         out.close()
@@ -241,3 +250,34 @@ def test_ray_listens_on_loopback_with_token_auth(ray_cluster):
     assert os.environ.get("RAY_AUTH_MODE", "token") == "token"
     token = os.environ["RAY_AUTH_TOKEN_PATH"]
     assert open(token).read().strip()
+
+
+def test_a_host_builds_no_heartbeats_when_nobody_takes_them(tmp_path):
+    """No supervisor in the graph and nothing recorded: no heartbeat is built (nor, in wall
+    mode, woken up for); with the driver recording, every node's is."""
+    from fsactors.runtime.driver import cleanup_run, make_run
+    from fsactors.runtime.host import NodeHost
+
+    g, _ = graph(tmp_path, CHAIN)
+    for record, built in (((), 0), ("all", len(g.groups["a"]))):
+        run = make_run(g, record=record)
+        host = NodeHost(g, "a", run)
+        host.configure()
+        calls = []
+        real = host.heartbeat
+        host.heartbeat = lambda slot, t: calls.append(slot.name) or real(slot, t)
+        try:
+            host._publish_heartbeats(0, 0.0)  # noqa: SLF001
+        finally:
+            host.shutdown()
+            cleanup_run(run)
+        assert len(calls) == built
+
+
+def test_processing_percentiles_match_numpy():
+    from fsactors.runtime.host import _percentiles
+
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 256):
+        v = list(rng.exponential(2.0, n))
+        assert np.allclose(_percentiles(v, (0.5, 0.99)), np.percentile(v, [50, 99]), rtol=1e-12)

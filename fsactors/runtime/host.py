@@ -167,6 +167,19 @@ class _Slot:
         self.replay = False  # outputs come from a recording (replay), the node does not run
 
 
+def _percentiles(values: Any, qs: tuple[float, ...]) -> tuple[float, ...]:
+    """Percentiles (``qs`` as fractions) of a few hundred values, interpolated linearly between
+    closest ranks as numpy's default does, at a tenth of ``np.percentile``'s cost for so few."""
+    a = sorted(values)
+    out = []
+    for q in qs:
+        pos = (len(a) - 1) * q
+        lo = int(pos)
+        hi = min(lo + 1, len(a) - 1)
+        out.append(a[lo] + (a[hi] - a[lo]) * (pos - lo))
+    return tuple(out)
+
+
 def _health(node: Node) -> dict[str, Any]:
     """The node's own health fields; an exception in them becomes ``health_error``."""
     try:
@@ -466,6 +479,8 @@ class NodeHost:
     # --- node execution ------------------------------------------------------------------------
 
     def _apply_ops(self, t: float) -> None:
+        if not self._pending_ops:
+            return
         ops, self._pending_ops = self._pending_ops, []
         by_name = {s.name: s for s in self.slots}
         for node, action in ops:
@@ -586,8 +601,7 @@ class NodeHost:
     def heartbeat(self, slot: _Slot, t: float) -> Heartbeat:
         slot.hb_seq += 1
         if slot.proc_ms and (slot.hb_seq % 10 == 1):
-            p50, p99 = np.percentile(np.fromiter(slot.proc_ms, float), [50, 99])
-            slot.pct_cache = (float(p50), float(p99))
+            slot.pct_cache = _percentiles(slot.proc_ms, (0.50, 0.99))
         ages, stale = [], []
         for st in slot.inputs.values():
             if st.spec is None or st.control:
@@ -608,7 +622,14 @@ class NodeHost:
             input_age_s=tuple(ages), stale_inputs=tuple(stale), extra=extra,
         )
 
+    def _wants_heartbeats(self) -> bool:
+        """Whether anyone takes this host's heartbeats: a collector here or on a live host,
+        or the driver (it records and shows them)."""
+        return bool(self.hb_local or self.hb_targets - self.dead_groups)
+
     def _publish_heartbeats(self, step: int, t: float) -> None:
+        if not self._wants_heartbeats():
+            return
         hbs = tuple(self.heartbeat(s, t) for s in self.slots)
         for slot in self.hb_local:
             for hb in hbs:
@@ -638,8 +659,11 @@ class NodeHost:
             s.next_timer = next_hb
         while not self.stopped:
             now = self.wall_now()
-            due = [s.next_timer for s in self.slots if s.period and s.node.active] + [next_hb]
-            wait_ms = max(0.0, (min(due) - now) * 1e3)
+            # no heartbeat wake-ups for nobody (a graph without a supervisor, not recorded)
+            due = [s.next_timer for s in self.slots if s.period and s.node.active]
+            if self._wants_heartbeats():
+                due.append(next_hb)
+            wait_ms = max(0.0, (min(due) - now) * 1e3) if due else 200.0
             self.pump(wait_ms)
             now = self.wall_now()
             self.now = now

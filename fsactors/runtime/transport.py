@@ -215,10 +215,16 @@ class Inbox:
     def recv(self, timeout_ms: float | None) -> list[bytes] | None:
         """One message's parts, or None after ``timeout_ms`` (None: block) or for a frame
         that is not a data-plane frame (counted in ``bad_frames``)."""
-        # round up: a sub-millisecond wait must not become poll(0) and spin until the deadline
-        if timeout_ms is not None and not self.poller.poll(max(0, math.ceil(timeout_ms))):
-            return None
-        frame = self.sock.recv(copy=True)
+        if timeout_ms is not None and timeout_ms <= 0:
+            try:  # what is queued already: cheaper than a poll(0) and a recv
+                frame = self.sock.recv(zmq.NOBLOCK, copy=True)
+            except zmq.Again:
+                return None
+        else:
+            # round up: a sub-millisecond wait must not become poll(0) and spin to the deadline
+            if timeout_ms is not None and not self.poller.poll(math.ceil(timeout_ms)):
+                return None
+            frame = self.sock.recv(copy=True)
         try:
             return unpack_parts(frame)
         except ValueError as e:  # nothing of ours sends these: count, say so once, go on
