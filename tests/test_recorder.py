@@ -157,6 +157,22 @@ def test_driver_callback_records_at_step_times(tmp_path):
     assert rec.counts == {"ekf/state": 5}
 
 
+def test_a_callback_without_flush_each_reaches_the_file_at_flush(tmp_path):
+    """The driver's way: messages of one batch go to the OS together, at ``flush``."""
+    path = tmp_path / "b.mcap"
+    with Recorder(path) as rec:
+        cb = rec.callback(step_s=0.01, flush_each=False)
+        cb("ekf/state", 0, m.VehicleState(stamp=0.0, x=0.0))  # with the channels and schemas
+        rec.flush()
+        size = path.stat().st_size
+        cb("ekf/state", 1, m.VehicleState(stamp=0.0, x=1.0))  # ~1.3 kB: in the file's buffer
+        assert path.stat().st_size == size
+        rec.flush()
+        assert path.stat().st_size > size
+        assert [x.x for _, _, x in read_raw(path)] == [0.0, 1.0]
+    rec.flush()  # closed: nothing to do
+
+
 WRITER = textwrap.dedent("""
     import sys, numpy as np
     from fsactors import messages as m

@@ -74,13 +74,14 @@ class Driver:
                  hang_timeout_s: float = 5.0,
                  restart_policy: Callable[[str, float], bool] | None = None,
                  on_message: Callable[[str, int, Message], None] | None = None,
-                 window: int = 4):
+                 window: int = 4, on_batch: Callable[[], None] | None = None):
         self.graph = graph
         self.graph_data = graph_data
         self.run = run
         self.hang_timeout_s = hang_timeout_s
         self.restart_policy = restart_policy or (lambda group, t: False)
         self.on_message = on_message
+        self.on_batch = on_batch  # called after each host batch's messages went to on_message
         self.hosts: dict[str, HostHandle] = {}
         self.latest: dict[str, Message] = {}
         self.last_raw: bytes | None = None  # pickle of the message being dispatched (plain only)
@@ -149,6 +150,8 @@ class Driver:
         if kind == b"B":  # a host's batch: (topic, step, payload) triples
             for i in range(1, len(parts), 3):
                 self._data(parts[i], parts[i + 1], parts[i + 2])
+            if self.on_batch is not None:
+                self.on_batch()
         elif kind == b"K":
             group = parts[1].decode()
             step = tp.unpack_step(parts[2])

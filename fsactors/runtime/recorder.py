@@ -10,10 +10,12 @@ Each fsactors message on topic ``node/output`` becomes:
   are not pickled unless ``raw_images=True`` (1280x720 stereo at 30 Hz is ~170 MB/s); their
   left image is always there as JPEG.
 
-Crash safety: the file is written without chunks and flushed to the OS after every message,
-so a crash of the process (even SIGKILL) leaves a valid MCAP prefix holding every message that
-``write`` returned from; only the summary/footer is missing, which the readers here tolerate.
-``fsync=True`` also survives a power cut, at a cost per message.
+Crash safety: the file is written without chunks and flushed to the OS after every message
+(or, for a run, after every batch the driver receives: :meth:`Recorder.callback` with
+``flush_each=False`` and :meth:`Recorder.flush` as the driver's ``on_batch``), so a crash of the
+process (even SIGKILL) leaves a valid MCAP prefix holding every message written and flushed;
+only the summary/footer is missing, which the readers here tolerate. ``fsync=True`` also
+survives a power cut, at a cost per flush.
 
 Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
 are recorded at ``heartbeat_period_s`` per node, and at once whenever a node's ``ok`` flag or
@@ -154,10 +156,17 @@ class Recorder:
 
     # --- public --------------------------------------------------------------------------------
 
+    def flush(self) -> None:
+        """Hand what was written to the OS (and to the disk with ``fsync``)."""
+        with self._lock:
+            if not self.closed:
+                self._flush()
+
     def write(self, topic: str, msg: m.Message, log_time_s: float,
-              raw: bytes | None = None) -> None:
+              raw: bytes | None = None, flush: bool = True) -> None:
         """Record ``msg`` published on fsactors ``topic`` at run-clock ``log_time_s``; ``raw``:
-        its pickle as received (saves pickling it again), else it is pickled here.
+        its pickle as received (saves pickling it again), else it is pickled here. With
+        ``flush=False`` it reaches the OS at the next :meth:`flush` (or write that flushes).
 
         Raises TypeError for a non-message, ValueError for a bad time or a closed recorder.
         A message whose Foxglove conversion fails is counted in ``errors`` and kept raw.
@@ -185,14 +194,17 @@ class Recorder:
                 self._add(cid, log_ns, pub_ns,
                           raw if raw is not None else pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
             self.counts[topic] = self.counts.get(topic, 0) + 1
-            self._flush()
+            if flush:
+                self._flush()
 
     def callback(self, step_s: float | None = None, heartbeat_period_s: float = 0.1,
-                 raw: Callable[[], bytes | None] | None = None
+                 raw: Callable[[], bytes | None] | None = None, flush_each: bool = True
                  ) -> Callable[[str, int, m.Message], None]:
         """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
         or, with ``step_s=None``, at the message's own stamp; heartbeats thinned (module doc).
-        ``raw()``: the current message's pickle as received, if known (``Driver.last_raw``)."""
+        ``raw()``: the current message's pickle as received, if known (``Driver.last_raw``).
+        ``flush_each=False``: the caller flushes (the driver's ``on_batch``: one write to the
+        OS per batch, not per message: ~10 ms of the driver's CPU per simulated second)."""
         thinner = HeartbeatThinner(heartbeat_period_s)
 
         def on_message(topic: str, step: int, msg: m.Message) -> None:
@@ -200,7 +212,7 @@ class Recorder:
             if isinstance(msg, m.Heartbeat) and not thinner.keep(msg, t):
                 self.heartbeats_thinned += 1
                 return
-            self.write(topic, msg, t, raw() if raw is not None else None)
+            self.write(topic, msg, t, raw() if raw is not None else None, flush=flush_each)
         return on_message
 
     def close(self) -> None:

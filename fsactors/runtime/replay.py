@@ -77,7 +77,8 @@ def replay(recording: str | Path, replace: tuple[str, ...] = ("sim",), out: str 
     run = make_run(graph, seed=int(meta.get("seed", 0)), record="all", replay=str(recording),
                    replayed=tuple(replace), run_dir=str(out.resolve()))
     rec = Recorder(out / "replay.mcap", metadata={**meta, "replay_of": str(recording)})
-    driver = Driver(graph, data, run, on_message=rec.callback(step_s))
+    write = rec.callback(step_s, raw=lambda: driver.last_raw, flush_each=False)
+    driver = Driver(graph, data, run, on_message=write, on_batch=rec.flush)
     try:
         driver.start()
         driver.run_lockstep(lambda d: False, steps * step_s)
