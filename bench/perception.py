@@ -3,7 +3,10 @@ position error against distance, camera-to-cones latency.
 
 * Detector: mAP50, mAP50:95, per-class AP (pycocotools) on a held-out split of renders at the
   detector's working size (640x360, the ZED 2i's 1280x720 halved; seed never used in training or
-  validation); latency (median, onnxruntime, 2 threads) on 1280x720 frames, letterbox included.
+  validation), scored as YOLO's validation scores a detector (multi-label: a cone may be reported
+  once per class; the protocol of the paper's figure) and, ``*_pipeline``, as the pipeline
+  decodes (one class per cone); latency (median, onnxruntime, 2 threads) on 1280x720 frames,
+  letterbox included.
 * A rendered drive at 30 fps (camera node: 1280x720 stereo, SGBM depth) along a curved stretch of
   blue/yellow cones with orange and large-orange ones: detector → tracker → positioning nodes.
   Identity switches (CLEAR-MOT: a ground-truth cone matched, IoU ≥ 0.5, to a different track id
@@ -47,14 +50,30 @@ SOURCES = ("stereo", "size", "fused")
 COLOURS = {0: "tab:blue", 1: "gold", 2: "tab:orange", 3: "darkred", 4: "grey"}
 
 
-def detector_metrics(n: int, det: ConeNetDetector) -> dict:
+# How a detector is scored: as YOLO's validation does (Ultralytics DetectionValidator: every
+# class above conf 0.001 for each candidate, NMS within each class at IoU 0.7, at most 300), the
+# protocol of the paper's 0.93 mAP50; and as the pipeline decodes (one class per cone, its
+# NMS across classes at 0.3, at most 100), with a low threshold for the precision-recall curve.
+PROTOCOLS = {
+    "yolo_val": dict(class_agnostic=False, score_threshold=0.001, nms_iou=0.7,
+                     max_detections=300),
+    "pipeline": dict(class_agnostic=True, score_threshold=0.05),
+}
+
+
+def detector_metrics(n: int, det: ConeNetDetector) -> dict[str, dict]:
+    """COCO metrics of ``det`` on ``n`` held-out renders, per protocol of :data:`PROTOCOLS`."""
     sampler = SceneSampler(np.random.default_rng(TEST_SEED), size=(640, 360), pad_to=(640, 360))
-    gt_b, gt_c, d_b, d_s, d_c = [], [], [], [], []
+    gt_b, gt_c = [], []
+    dets: dict[str, tuple[list, list, list]] = {k: ([], [], []) for k in PROTOCOLS}
     for _ in range(n):
         img, boxes, classes = sampler.sample()
-        b, s, c = det.detect(img)
-        gt_b.append(boxes), gt_c.append(classes), d_b.append(b), d_s.append(s), d_c.append(c)
-    return coco_metrics(gt_b, gt_c, d_b, d_s, d_c)
+        gt_b.append(boxes), gt_c.append(classes)
+        lb, heads = det.heads(img)
+        for name, settings in PROTOCOLS.items():
+            for acc, v in zip(dets[name], det.decode(lb, heads, **settings)):
+                acc.append(v)
+    return {name: coco_metrics(gt_b, gt_c, *d) for name, d in dets.items()}
 
 
 def drive_track(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -213,9 +232,9 @@ def main() -> None:
         Path(args.json).with_name(Path(args.json).stem + "_pos_error.png") if args.json
         else Path("perception_pos_error.png"))
     cv2.setNumThreads(1)
-    # a low threshold for the precision-recall curve of the AP
-    det = ConeNetDetector(args.model, threads=2, score_threshold=0.05)
-    m = detector_metrics(args.test_images, det)
+    det = ConeNetDetector(args.model, threads=2)
+    metrics = detector_metrics(args.test_images, det)
+    m, mp = metrics["yolo_val"], metrics["pipeline"]
     d = drive(args.frames, args.model)
     # the same drive with a dense SGBM depth image from the camera (half resolution)
     dense = drive(args.frames, args.model, camera={"depth": "sgbm", "sgbm_downscale": 2})
@@ -228,6 +247,12 @@ def main() -> None:
                            for k, v in m["per_class_ap50"].items()},
         "per_class_ap50_95": {k: (None if v != v else round(v, 4))
                               for k, v in m["per_class_ap50_95"].items()},
+        "map_protocol": "YOLO validation: multi-label, conf 0.001, NMS within class at 0.7",
+        "map50_pipeline": round(mp["map50"], 4), "map50_95_pipeline": round(mp["map50_95"], 4),
+        "recall50_pipeline": round(mp["recall"], 4),
+        "per_class_ap50_pipeline": {k: (None if v != v else round(v, 4))
+                                    for k, v in mp["per_class_ap50"].items()},
+        "pipeline_protocol": "one class per cone, NMS across classes at 0.3, conf 0.05",
         "test_images": m["n_images"], "test_objects": m["n_objects"],
         "detector_ms_p50": round(float(np.median(d["det_ms"])), 2),
         "detector_input": {"frame": [1280, 720], "network": list(det.input_wh),

@@ -55,6 +55,31 @@ def test_decode_keeps_one_box_of_a_near_cones_double_peak():
     assert len(decode(heat, peak, reg, score_threshold=0.5, nms_iou=0.7)[0]) == 4
 
 
+def test_multi_label_decode_reports_a_cone_once_per_class_and_suppresses_within_a_class():
+    """Multi-label (YOLO validation's way of scoring): a cone whose orange and large-orange maps
+    both peak is reported in both classes; a double peak within one class is still one box.
+    The pipeline's decoding (class-agnostic) keeps only the better class."""
+    cone = np.array([[100.0, 40.0, 160.0, 110.0]])
+    heat, _, reg = _heads_from_targets(cone, np.array([2]), hw=(48, 128))
+    heat = np.where(heat == 1.0, heat, 0.0).astype(np.float32)
+    (y,), (x,) = np.nonzero(heat[2])
+    heat[2, y, x], heat[3, y, x] = 0.8, 0.6  # orange, or large orange?
+    twin = _heads_from_targets(np.array([[112.0, 48.0, 164.0, 112.0]]), np.array([2]), hw=(48, 128))
+    (y2,), (x2,) = np.nonzero(twin[0][2] == 1.0)
+    heat[2, y2, x2] = 0.7  # a second orange peak of the same cone (IoU ~0.6)
+    reg[:, y2, x2] = twin[2][:, y2, x2]
+    peak = heat.copy()
+    boxes, scores, classes = decode(heat, peak, reg, score_threshold=0.5, class_agnostic=False,
+                                    nms_iou=0.5)
+    assert classes.tolist() == [2, 3] and np.allclose(scores, [0.8, 0.6])
+    assert np.allclose(boxes, np.repeat(cone, 2, axis=0), atol=1e-4)
+    boxes, scores, classes = decode(heat, peak, reg, score_threshold=0.5, class_agnostic=True)
+    assert classes.tolist() == [2] and np.allclose(scores, [0.8])
+    boxes, _, classes = decode(heat, peak, reg, score_threshold=0.5, class_agnostic=False,
+                               nms_iou=0.5, max_detections=1)
+    assert classes.tolist() == [2]
+
+
 def test_random_crop_keeps_boxes_consistent():
     rng = np.random.default_rng(1)
     img = np.zeros((384, 640, 3), np.uint8)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -58,9 +59,10 @@ class ConeNetDetector:
 
     def __init__(self, model: str | Path = DEFAULT_MODEL, *, input_wh: tuple[int, int] = (640, 384),
                  score_threshold: float = 0.3, nms_iou: float = 0.3, max_detections: int = 100,
-                 threads: int = 2, runtime: str = "auto"):
+                 threads: int = 2, runtime: str = "auto", class_agnostic: bool = True):
         self.input_wh, self.score_threshold, self.nms_iou, self.max_detections = \
             input_wh, score_threshold, nms_iou, max_detections
+        self.class_agnostic = class_agnostic  # one class per cone (centernet.decode)
         path = Path(model)
         self.session = self.torch_model = None
         errors = []
@@ -92,12 +94,24 @@ class ConeNetDetector:
             return [t.numpy() for t in self.torch_model(torch.from_numpy(x))]
 
     def detect(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Boxes (N,4: x1, y1, x2, y2 px of ``image``), scores (N,), classes (N,)."""
+        return self.decode(*self.heads(image))
+
+    def heads(self, image: np.ndarray) -> tuple[Letterbox, list[np.ndarray]]:
+        """The network's outputs (heat, peak, reg) for ``image`` and its letterbox."""
         image = _check_image(image)
         lb = Letterbox.fit((image.shape[1], image.shape[0]), self.input_wh)
-        heat, peak, reg = self._heads(to_nchw(lb.apply(image)))
-        boxes, scores, classes = decode(heat[0], peak[0], reg[0],
-                                        score_threshold=self.score_threshold,
-                                        nms_iou=self.nms_iou, max_detections=self.max_detections)
+        return lb, self._heads(to_nchw(lb.apply(image)))
+
+    def decode(self, lb: Letterbox, heads: list[np.ndarray], **settings: Any
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`heads` → detections in image pixels, with this detector's decode settings
+        (``score_threshold``, ``nms_iou``, ``max_detections``, ``class_agnostic``) unless
+        ``settings`` override them."""
+        kw = dict(score_threshold=self.score_threshold, nms_iou=self.nms_iou,
+                  max_detections=self.max_detections, class_agnostic=self.class_agnostic)
+        heat, peak, reg = heads
+        boxes, scores, classes = decode(heat[0], peak[0], reg[0], **{**kw, **settings})
         return lb.boxes_to_source(boxes), scores, classes
 
 
