@@ -12,7 +12,8 @@
    one sample period), and the extra CPU of recording relative to the run without: the median
    over pairs; also the same for the driver and the host actors only (Ray's daemons, whose CPU
    follows wall time, left out). Ray is started, and one recorded run made, before the first
-   measured run.
+   measured run. And, measured inside each recorded run, the driver's thread CPU on recording
+   against the rest of that run's driver and host CPU (the hosts' share not included).
 
     .venv/bin/python bench/recording.py [--json PATH] [--seconds 60] [--pipeline [--pairs 1]]
 """
@@ -163,10 +164,48 @@ class TreeCpu:
                    if self.part.get(pid) in parts)
 
 
+class DriverRecordingCpu:
+    """CPU seconds of the driver's thread spent on what only recording makes it do: every
+    message of a topic the run would not send it otherwise (received, unpickled, recorded) and,
+    for the topics it watches anyway, the recorder's write. Measured inside the run (thread CPU
+    time around ``Driver._data`` and ``Recorder.write``), so it is read against the same run's
+    total and the machine's speed of the moment cancels out."""
+
+    def __init__(self) -> None:
+        from fsactors.runtime.driver import Driver
+        from fsactors.runtime.mission_run import MONITORED
+        from fsactors.runtime.recorder import Recorder
+
+        self.cpu_s, self._watched = 0.0, set(MONITORED)
+        self._patches = [(Driver, "_data", Driver._data), (Recorder, "write", Recorder.write)]
+        data, write, acc = Driver._data, Recorder.write, self
+
+        def timed_data(drv, topic_b, step_b, payload):
+            t = time.thread_time()
+            data(drv, topic_b, step_b, payload)
+            if topic_b.decode() not in acc._watched:
+                acc.cpu_s += time.thread_time() - t
+
+        def timed_write(rec, topic, *a, **kw):
+            t = time.thread_time()
+            write(rec, topic, *a, **kw)
+            if topic in acc._watched:
+                acc.cpu_s += time.thread_time() - t
+
+        Driver._data, Recorder.write = timed_data, timed_write
+
+    def close(self) -> None:
+        for cls, name, fn in self._patches:
+            setattr(cls, name, fn)
+
+
 def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
     """Skidpad on Ray without and with recording, alternated, after one unmeasured warm-up run:
     CPU s per simulated s of each run, and the extra CPU of recording per pair (its median
-    is the figure: single runs on a shared VM vary by ±10 %)."""
+    is the figure: single runs on a shared VM vary by ±10 %). Also, within each recorded run,
+    the driver's CPU on recording (:class:`DriverRecordingCpu`) against the rest of that run's
+    CPU: the hosts' share of recording (pickling and sending what only the recorder takes) is
+    not in it."""
     from fsactors.runtime.mission_run import RunOptions, run_mission
     from fsactors.runtime.ray_host import init_ray
 
@@ -175,9 +214,14 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
     runs: dict[bool, list[dict[str, float]]] = {False: [], True: []}
     for k in range(pairs):
         for record in (False, True):
-            with TreeCpu() as cpu:
-                r = run_mission(RunOptions(mission="skidpad", out=tmp / f"p{k}{record}",
-                                           record=record))
+            rec_cpu = DriverRecordingCpu() if record else None
+            try:
+                with TreeCpu() as cpu:
+                    r = run_mission(RunOptions(mission="skidpad", out=tmp / f"p{k}{record}",
+                                               record=record))
+            finally:
+                if rec_cpu is not None:
+                    rec_cpu.close()
             assert r["completed"], r
             size = (tmp / f"p{k}{record}" / "run.mcap").stat().st_size if record else 0
             sim = r["sim_time_s"]
@@ -187,6 +231,10 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
                                  "driver_cpu_s": cpu.cpu_s_of("driver"),
                                  "actors_cpu_s": cpu.cpu_s_of("actors"),
                                  "ray_daemons_cpu_s": cpu.cpu_s_of("ray")})
+            if rec_cpu is not None:
+                rest = cpu.cpu_s_of("driver", "actors") - rec_cpu.cpu_s
+                runs[record][-1].update(driver_recording_cpu_s=rec_cpu.cpu_s,
+                                        driver_recording_fraction=rec_cpu.cpu_s / rest)
 
     def extra(key: str) -> tuple[float, list[float], float, float]:
         a, b = ([x[key] for x in runs[rec]] for rec in (False, True))
@@ -194,6 +242,7 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
         return float(np.median(ratios)), [round(v, 4) for v in ratios], float(np.median(a)), \
             float(np.median(b))
 
+    within = [x["driver_recording_fraction"] for x in runs[True]]
     tree, tree_pairs, tree_plain, tree_rec = extra("cpu_s_per_sim_s")
     pipe, pipe_pairs, pipe_plain, pipe_rec = extra("pipeline_cpu_s_per_sim_s")
     return {"pairs": pairs, "cpu_s_per_sim_s_plain": tree_plain,
@@ -202,6 +251,8 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
             "pipeline_cpu_s_per_sim_s_plain": pipe_plain,
             "pipeline_cpu_s_per_sim_s_recording": pipe_rec,
             "pipeline_extra_cpu_fraction": pipe, "pipeline_extra_cpu_fraction_per_pair": pipe_pairs,
+            "driver_recording_fraction": float(np.median(within)),
+            "driver_recording_fraction_per_run": [round(v, 4) for v in within],
             "mcap_mb": runs[True][-1]["mcap_mb"], "runs": {str(k): v for k, v in runs.items()}}
 
 
@@ -237,6 +288,9 @@ def main() -> None:
               f"{pipe['pipeline_cpu_s_per_sim_s_recording']:.3f} with: "
               f"{100 * pipe['pipeline_extra_cpu_fraction']:+.1f} % (pairs: "
               f"{', '.join(f'{100 * x:+.1f}' for x in pipe['pipeline_extra_cpu_fraction_per_pair'])})")
+        print(f"within each recorded run, the driver's CPU on recording against the rest of the "
+              f"run (driver and hosts): {100 * pipe['driver_recording_fraction']:.1f} % (runs: "
+              f"{', '.join(f'{100 * x:.1f}' for x in pipe['driver_recording_fraction_per_run'])})")
     if args.json:
         args.json.write_text(json.dumps({"us_per_write": per, "stream": st,
                                          "stream_no_camera": st_nocam, "pipeline": pipe,
