@@ -119,7 +119,7 @@ class _BicycleEkf(ExtendedKalmanFilter):
         self.predict_x(u)
         self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
 
-    def update(self, z, HJacobian, Hx, R=None, args=(), hx_args=(), residual=np.subtract):
+    def update(self, z, HJacobian, Hx, R, residual=np.subtract):
         H = HJacobian(self.x)
         PHT = np.dot(self.P, H.T)
         self.S = np.dot(H, PHT) + R

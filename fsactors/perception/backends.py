@@ -59,10 +59,9 @@ class ConeNetDetector:
 
     def __init__(self, model: str | Path = DEFAULT_MODEL, *, input_wh: tuple[int, int] = (640, 384),
                  score_threshold: float = 0.3, nms_iou: float = 0.3, max_detections: int = 100,
-                 threads: int = 2, runtime: str = "auto", class_agnostic: bool = True):
+                 threads: int = 2, runtime: str = "auto"):
         self.input_wh, self.score_threshold, self.nms_iou, self.max_detections = \
             input_wh, score_threshold, nms_iou, max_detections
-        self.class_agnostic = class_agnostic  # one class per cone (centernet.decode)
         path = Path(model)
         self.session = self.torch_model = None
         errors = []
@@ -106,10 +105,10 @@ class ConeNetDetector:
     def decode(self, lb: Letterbox, heads: list[np.ndarray], **settings: Any
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`heads` → detections in image pixels, with this detector's decode settings
-        (``score_threshold``, ``nms_iou``, ``max_detections``, ``class_agnostic``) unless
-        ``settings`` override them."""
+        (``score_threshold``, ``nms_iou``, ``max_detections``; one class per cone) unless
+        ``settings`` (any :func:`~fsactors.perception.centernet.decode` keyword) override them."""
         kw = dict(score_threshold=self.score_threshold, nms_iou=self.nms_iou,
-                  max_detections=self.max_detections, class_agnostic=self.class_agnostic)
+                  max_detections=self.max_detections)
         heat, peak, reg = heads
         boxes, scores, classes = decode(heat[0], peak[0], reg[0], **{**kw, **settings})
         return lb.boxes_to_source(boxes), scores, classes

@@ -625,7 +625,7 @@ class NodeHost:
     def _wants_heartbeats(self) -> bool:
         """Whether anyone takes this host's heartbeats: a collector here or on a live host,
         or the driver (it records and shows them)."""
-        return bool(self.hb_local or self.hb_targets - self.dead_groups)
+        return bool(self.hb_local) or not self.hb_targets <= self.dead_groups
 
     def _publish_heartbeats(self, step: int, t: float) -> None:
         if not self._wants_heartbeats():
