@@ -21,6 +21,7 @@ from mcap.reader import NonSeekingReader
 
 from fsactors import messages as m
 from fsactors.runtime import foxglove as fx
+from fsactors.runtime import recorder as recorder_mod
 from fsactors.runtime.recorder import Recorder, ReadStats, iter_records, raw_topic, read_messages
 from fsactors.runtime.replay_io import read_raw
 
@@ -171,6 +172,31 @@ def test_a_callback_without_flush_each_reaches_the_file_at_flush(tmp_path):
         assert path.stat().st_size > size
         assert [x.x for _, _, x in read_raw(path)] == [0.0, 1.0]
     rec.flush()  # closed: nothing to do
+
+
+def test_the_drivers_flushes_come_when_idle_or_once_per_period(tmp_path, monkeypatch):
+    """``on_drained(idle=False)`` (a burst dispatched) flushes only once ``FLUSH_PERIOD_S`` has
+    passed since the last flush; ``on_drained(idle=True)`` (nothing arrived) always."""
+    clock = [100.0]
+    monkeypatch.setattr(recorder_mod.time, "monotonic", lambda: clock[0])
+    path = tmp_path / "d.mcap"
+    with Recorder(path) as rec:
+        cb = rec.callback(step_s=0.01, flush_each=False)
+        cb("ekf/state", 0, m.VehicleState(stamp=0.0, x=0.0))
+        rec.flush()
+        size = path.stat().st_size
+        cb("ekf/state", 1, m.VehicleState(stamp=0.0, x=1.0))
+        clock[0] += 0.5 * recorder_mod.FLUSH_PERIOD_S
+        rec.on_drained(idle=False)
+        assert path.stat().st_size == size  # too soon
+        clock[0] += 0.5 * recorder_mod.FLUSH_PERIOD_S
+        rec.on_drained(idle=False)
+        assert path.stat().st_size > size  # the period has passed
+        size = path.stat().st_size
+        cb("ekf/state", 2, m.VehicleState(stamp=0.0, x=2.0))
+        rec.on_drained(idle=True)  # at once
+        assert path.stat().st_size > size
+        assert [x.x for _, _, x in read_raw(path)] == [0.0, 1.0, 2.0]
 
 
 WRITER = textwrap.dedent("""

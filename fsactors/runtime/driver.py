@@ -74,14 +74,16 @@ class Driver:
                  hang_timeout_s: float = 5.0,
                  restart_policy: Callable[[str, float], bool] | None = None,
                  on_message: Callable[[str, int, Message], None] | None = None,
-                 window: int = 4, on_batch: Callable[[], None] | None = None):
+                 window: int = 4, on_drained: Callable[[bool], None] | None = None):
         self.graph = graph
         self.graph_data = graph_data
         self.run = run
         self.hang_timeout_s = hang_timeout_s
         self.restart_policy = restart_policy or (lambda group, t: False)
         self.on_message = on_message
-        self.on_batch = on_batch  # called after each host batch's messages went to on_message
+        # on_drained(idle): called when what was received went to on_message and nothing is
+        # queued (idle=False), and when nothing arrived for a pump's whole wait (idle=True)
+        self.on_drained = on_drained
         self.hosts: dict[str, HostHandle] = {}
         self.latest: dict[str, Message] = {}
         self.last_raw: bytes | None = None  # pickle of the message being dispatched (plain only)
@@ -150,8 +152,6 @@ class Driver:
         if kind == b"B":  # a host's batch: (topic, step, payload) triples
             for i in range(1, len(parts), 3):
                 self._data(parts[i], parts[i + 1], parts[i + 2])
-            if self.on_batch is not None:
-                self.on_batch()
         elif kind == b"K":
             group = parts[1].decode()
             step = tp.unpack_step(parts[2])
@@ -164,24 +164,32 @@ class Driver:
         topic = topic_b.decode()
         step = tp.unpack_step(step_b)
         msg, plain = self.codec.loads_checked(payload)
-        # the message's own pickle, for a recorder (None where it holds shared memory)
-        self.last_raw = payload if plain and not topic.startswith(HB_PREFIX) else None
         if topic.startswith(HB_PREFIX):  # a host's heartbeats: one topic per node
+            self.last_raw = None
             for hb in msg:
                 self.heartbeats[hb.node] = hb
                 if self.on_message is not None:
                     self.on_message(f"{hb.node}/heartbeat", step, hb)
             return
+        # the message's own pickle, for a recorder (None where it holds shared memory)
+        self.last_raw = payload if plain else None
         self.latest[topic] = msg
         self.counts[topic] = self.counts.get(topic, 0) + 1
         if self.on_message is not None:
             self.on_message(topic, step, msg)
 
     def pump(self, timeout_ms: float) -> None:
+        """Dispatch what arrives within ``timeout_ms``, then everything queued behind it."""
         parts = self.inbox.recv(timeout_ms)
+        if parts is None:  # idle for timeout_ms
+            if self.on_drained is not None and timeout_ms > 0:
+                self.on_drained(True)
+            return
         while parts is not None:
             self._dispatch(parts)
             parts = self.inbox.recv(0)
+        if self.on_drained is not None:
+            self.on_drained(False)
 
     # --- supervision ---------------------------------------------------------------------------
 

@@ -506,31 +506,36 @@ def _converter(tp: Any) -> Callable[[Any], Any] | None:
 
 
 @functools.lru_cache(maxsize=None)
-def _field_plan(cls: type) -> tuple[tuple[str, Callable[[Any], Any] | None], ...]:
-    """Per field of dataclass ``cls``: its converter (:func:`_converter`)."""
+def _field_plan(cls: type) -> tuple[tuple[str, ...], tuple[tuple[str, Callable[[Any], Any]], ...]]:
+    """Of dataclass ``cls``: its field names, and the fields whose values need a converter
+    (:func:`_converter`) with that converter."""
     hints = typing.get_type_hints(cls, vars(m))
-    return tuple((f.name, _converter(hints.get(f.name, Any))) for f in dataclasses.fields(cls))
-
-
-_NATIVE = (float, int, str, bool, tuple, np.ndarray)
+    names = tuple(f.name for f in dataclasses.fields(cls))
+    convs = tuple((n, c) for n in names if (c := _converter(hints.get(n, Any))) is not None)
+    return names, convs
 
 
 def _fields_dict(msg: Any) -> dict[str, Any]:
-    """A dataclass as the dict orjson turns into the same document as ``to_jsonable(msg)``."""
+    """A dataclass as the dict orjson turns into the same document as ``to_jsonable(msg)``:
+    its ``__dict__`` (the fields, in order) with the fields that need it converted. A value off
+    its type hint takes orjson's own rules (numpy scalars and odd arrays through
+    :func:`to_jsonable`; but an enum in a field not hinted as one is written as its value)."""
     if not dataclasses.is_dataclass(msg):
         return to_jsonable(msg)
-    out = {}
-    for name, conv in _field_plan(type(msg)):
-        v = getattr(msg, name)
-        if conv is not None:
-            v = conv(v)
-        elif type(v) not in _NATIVE and v is not None:
-            v = to_jsonable(v)  # a value off its type hint (e.g. an IntEnum in an int field)
-        out[name] = v
-    return out
+    names, convs = _field_plan(type(msg))
+    d = getattr(msg, "__dict__", None)
+    if d is None or len(d) != len(names):  # slots, or attributes besides the fields
+        d = {n: getattr(msg, n) for n in names}
+    elif not convs:
+        return d  # read only: orjson serializes it as it is
+    else:
+        d = d.copy()
+    for name, conv in convs:
+        d[name] = conv(d[name])
+    return d
 
 
-def _fields_json(msg: Any) -> bytes:
+def fields_json(msg: Any) -> bytes:
     """The JSON of a message dataclass: the same document as ``to_jsonable(msg)``."""
     return dumps(_fields_dict(msg))
 
@@ -540,4 +545,4 @@ def generic_json(topic: str, msg: Any) -> Encoded:
     if not (dataclasses.is_dataclass(msg) and not isinstance(msg, type)):
         raise TypeError(f"expected a message dataclass, got {type(msg).__name__}")
     schema = dataclass_schema(type(msg))
-    return Encoded(topic, schema["title"], schema, _fields_json(msg))
+    return Encoded(topic, schema["title"], schema, fields_json(msg))

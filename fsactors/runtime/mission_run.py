@@ -35,6 +35,7 @@ LATENCY_PATHS = {  # report name -> (topic, sensor in the trace)
     "camera->can": ("can_gateway/can_tx", "camera"),
 }
 LATENCY_TOPICS = frozenset(t for t, _ in LATENCY_PATHS.values())
+_WATCHED = frozenset(MONITORED) | LATENCY_TOPICS  # what _Monitor looks at
 AS_NAMES = {AsState.OFF: "off", AsState.READY: "ready", AsState.DRIVING: "driving",
             AsState.FINISHED: "finished", AsState.EMERGENCY: "emergency"}
 
@@ -130,6 +131,8 @@ class _Monitor:
         self.emergency_reason = ""  # the first E-stop request's reason
 
     def on_message(self, topic: str, step: int, msg: Message) -> None:
+        if topic not in _WATCHED:  # a recorded run passes every topic by
+            return
         if topic == "master/as_status":
             if not self.as_history or self.as_history[-1][1] != AS_NAMES[msg.state]:
                 self.as_history.append((msg.stamp, AS_NAMES[msg.state]))
@@ -264,7 +267,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             write(topic, step, msg)
 
     driver = Driver(graph, data, run, restart_policy=may_restart, on_message=on_message,
-                    on_batch=recorder.flush if recorder is not None else None)
+                    on_drained=recorder.on_drained if recorder is not None else None)
     dashboard = None
     if opts.dashboard:
         from fsactors.runtime.dashboard import Dashboard

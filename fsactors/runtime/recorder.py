@@ -11,11 +11,14 @@ Each fsactors message on topic ``node/output`` becomes:
   left image is always there as JPEG.
 
 Crash safety: the file is written without chunks and flushed to the OS after every message
-(or, for a run, after every batch the driver receives: :meth:`Recorder.callback` with
-``flush_each=False`` and :meth:`Recorder.flush` as the driver's ``on_batch``), so a crash of the
-process (even SIGKILL) leaves a valid MCAP prefix holding every message written and flushed;
-only the summary/footer is missing, which the readers here tolerate. ``fsync=True`` also
-survives a power cut, at a cost per flush.
+(or, for a run, by the driver whenever it has dispatched everything received, once
+``FLUSH_PERIOD_S`` of wall time has passed since the last flush, and whenever nothing arrived
+for a while: :meth:`Recorder.callback` with ``flush_each=False`` and :meth:`Recorder.on_drained`
+as the driver's ``on_drained``), so a crash of the process (even SIGKILL) leaves a valid MCAP prefix
+holding every message written and flushed; only the summary/footer is missing, which the
+readers here tolerate. A killed driver loses at most what it wrote in its last
+``FLUSH_PERIOD_S``; a killed node loses nothing it sent. ``fsync=True`` also survives a power
+cut, at a cost per flush.
 
 Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
 are recorded at ``heartbeat_period_s`` per node, and at once whenever a node's ``ok`` flag or
@@ -36,6 +39,7 @@ import os
 import pickle
 import struct
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -57,6 +61,8 @@ RAW_ENCODING = "pickle"
 # directly: Writer.add_message costs ~6x more and a run records ~2·10⁵ messages. The writer is
 # made without data CRCs, so bytes written past it keep its DataEnd record valid.
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+FLUSH_PERIOD_S = 0.05  # the longest a run's recorder keeps written messages from the OS (wall s)
+_BUFFER_BYTES = 1 << 20  # the file's buffer: what a flush period holds (~7 MB/s at most here)
 _MESSAGE_CONTENT = _MESSAGE_HEAD.size - 9  # the content's fixed part (after opcode and length)
 
 
@@ -69,6 +75,13 @@ def _ns(t_s: float) -> int:
     if not isinstance(t_s, (int, float)) or not math.isfinite(t_s) or t_s < 0:
         raise ValueError(f"log_time_s must be a finite number >= 0, got {t_s!r}")
     return round(t_s * 1e9)
+
+
+def _pub_ns(stamp: Any, log_ns: int) -> int:
+    """Publish time (ns) of a message stamped ``stamp`` (s): its log time where the stamp is not
+    a finite number >= 0."""
+    ok = isinstance(stamp, (int, float)) and math.isfinite(stamp) and stamp >= 0
+    return round(stamp * 1e9) if ok else log_ns
 
 
 class Recorder:
@@ -92,10 +105,12 @@ class Recorder:
         self.bytes_written = 0
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}  # (MCAP topic, schema name) → id
+        self._plans: dict[tuple[str, type], tuple[int | None, int | None]] = {}  # _plan
         self._seq: dict[int, int] = {}  # channel id → messages written (the next sequence)
         self._log_ns = [-1, -1]  # first and last log time written
-        self._file = open(self.path, "wb")  # noqa: SIM115 - owned, closed in close()
+        self._file = open(self.path, "wb", buffering=_BUFFER_BYTES)  # noqa: SIM115 - closed in close()
+        self._flushed_at = time.monotonic()
         self._writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE,
                               enable_data_crcs=False)
         self._writer.start(profile="", library="fsactors")
@@ -108,7 +123,7 @@ class Recorder:
 
     def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None,
                  encoding: str) -> int:
-        key = topic + "\0" + schema_name
+        key = (topic, schema_name)
         cid = self._channels.get(key)
         if cid is None:
             sid = 0
@@ -120,47 +135,58 @@ class Recorder:
                     self._schemas[schema_name] = sid
             cid = self._writer.register_channel(topic, encoding, sid)
             self._channels[key] = cid
+            self._seq[cid] = 0
         return cid
 
     def _add(self, cid: int, log_ns: int, pub_ns: int, data: bytes) -> None:
-        seq = self._seq.get(cid, 0)
+        seq = self._seq[cid]
         self._seq[cid] = seq + 1
         self.bytes_written += len(data)
         if seq == 0:
             self._writer.add_message(cid, log_ns, data, pub_ns, seq)
             return
-        self._file.write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_CONTENT + len(data), cid, seq, log_ns,
-                                            pub_ns))
-        self._file.write(data)
-        t = self._log_ns
-        if t[0] < 0 or log_ns < t[0]:
-            t[0] = log_ns
-        if log_ns > t[1]:
-            t[1] = log_ns
+        write = self._file.write
+        write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_CONTENT + len(data), cid, seq, log_ns, pub_ns))
+        write(data)
+        if log_ns > self._log_ns[1]:  # the run clock only goes forward: the first is the least
+            self._log_ns[1] = log_ns
+            if self._log_ns[0] < 0:
+                self._log_ns[0] = log_ns
+        elif log_ns < self._log_ns[0]:
+            self._log_ns[0] = log_ns
 
     def _count_messages(self) -> None:
         """Put the messages :meth:`_add` wrote itself into the summary's Statistics record (the
         writer counts only each channel's first)."""
         st = self._writer._Writer__statistics  # noqa: SLF001 - mcap keeps no public setter
-        for cid, n in self._seq.items():
+        written = {cid: n for cid, n in self._seq.items() if n}
+        for cid, n in written.items():
             st.channel_message_counts[cid] += n - 1
-        st.message_count += sum(self._seq.values()) - len(self._seq)
+        st.message_count += sum(written.values()) - len(written)
         if self._log_ns[0] >= 0:
             st.message_start_time = min(st.message_start_time, self._log_ns[0])
             st.message_end_time = max(st.message_end_time, self._log_ns[1])
 
     def _flush(self) -> None:
         self._file.flush()
+        self._flushed_at = time.monotonic()
         if self.fsync:
             os.fsync(self._file.fileno())
 
     # --- public --------------------------------------------------------------------------------
 
-    def flush(self) -> None:
-        """Hand what was written to the OS (and to the disk with ``fsync``)."""
+    def flush(self, max_age_s: float | None = None) -> None:
+        """Hand what was written to the OS (and to the disk with ``fsync``); with ``max_age_s``,
+        only if the last flush is at least that old (wall s)."""
         with self._lock:
-            if not self.closed:
+            if not self.closed and (max_age_s is None
+                                    or time.monotonic() - self._flushed_at >= max_age_s):
                 self._flush()
+
+    def on_drained(self, idle: bool) -> None:
+        """The driver's ``on_drained``: flush if the run is ``idle`` (nothing arrived for a
+        while), else at most every ``FLUSH_PERIOD_S``."""
+        self.flush(None if idle else FLUSH_PERIOD_S)
 
     def write(self, topic: str, msg: m.Message, log_time_s: float,
               raw: bytes | None = None, flush: bool = True) -> None:
@@ -171,31 +197,60 @@ class Recorder:
         Raises TypeError for a non-message, ValueError for a bad time or a closed recorder.
         A message whose Foxglove conversion fails is counted in ``errors`` and kept raw.
         """
-        if not isinstance(msg, m.Message):
-            raise TypeError(f"{topic}: expected an fsactors Message, got {type(msg).__name__}")
+        plan = self._plans.get((topic, type(msg)))
+        if plan is None:
+            plan = self._plan(topic, msg)
         log_ns = _ns(log_time_s)
-        stamp = msg.stamp if isinstance(msg.stamp, (int, float)) else float("nan")
-        pub_ns = round(stamp * 1e9) if math.isfinite(stamp) and stamp >= 0 else log_ns
+        stamp = msg.stamp
+        pub_ns = round(stamp * 1e9) if type(stamp) is float and 0 <= stamp < math.inf else (
+            _pub_ns(stamp, log_ns))
+        json_cid, raw_cid = plan
         with self._lock:
             if self.closed:
                 raise ValueError(f"recorder {self.path} is closed")
             try:
-                encoded = [(e, fx.payload_bytes(e)) for e in fx.to_foxglove(topic, msg)]
+                if json_cid is not None:  # one JSON message of the dataclass, channel known
+                    encoded = ((json_cid, fx.fields_json(msg)),)
+                else:
+                    encoded = [(self._json_channel(e), fx.payload_bytes(e))
+                               for e in fx.to_foxglove(topic, msg)]
             except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
-                encoded = []
-                self.errors[topic] = self.errors.get(topic, 0) + 1
-                self.last_error = f"{topic}: {type(e).__name__}: {e}"
-                log.warning("not converted for Foxglove: %s", self.last_error)
-            for e, data in encoded:
-                cid = self._channel(e.topic, e.schema_name, e.schema, "json")
+                encoded = ()
+                self._conversion_failed(topic, e)
+            for cid, data in encoded:
                 self._add(cid, log_ns, pub_ns, data)
-            if self.raw and (self.raw_images or not isinstance(msg, m.StereoFrame)):
-                cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING)
-                self._add(cid, log_ns, pub_ns,
+            if raw_cid is not None:
+                self._add(raw_cid, log_ns, pub_ns,
                           raw if raw is not None else pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
             self.counts[topic] = self.counts.get(topic, 0) + 1
             if flush:
                 self._flush()
+
+    def _plan(self, topic: str, msg: Any) -> tuple[int | None, int | None]:
+        """The channels of ``topic``'s messages of ``msg``'s class: its JSON channel where the
+        class has no Foxglove converter (else None: each message says its own), and its raw
+        channel (None where those are not recorded)."""
+        if not isinstance(msg, m.Message):
+            raise TypeError(f"{topic}: expected an fsactors Message, got {type(msg).__name__}")
+        cls = type(msg)
+        with self._lock:
+            json_cid = None
+            if cls not in fx.CONVERTERS:
+                schema = fx.dataclass_schema(cls)
+                json_cid = self._channel(fx.mcap_topic(topic), schema["title"], schema, "json")
+            keep_raw = self.raw and (self.raw_images or cls is not m.StereoFrame)
+            raw_cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING) if keep_raw else None
+            plan = self._plans[(topic, cls)] = (json_cid, raw_cid)
+        return plan
+
+    def _json_channel(self, e: fx.Encoded) -> int:
+        cid = self._channels.get((e.topic, e.schema_name))
+        return cid if cid is not None else self._channel(e.topic, e.schema_name, e.schema, "json")
+
+    def _conversion_failed(self, topic: str, e: Exception) -> None:
+        self.errors[topic] = self.errors.get(topic, 0) + 1
+        self.last_error = f"{topic}: {type(e).__name__}: {e}"
+        log.warning("not converted for Foxglove: %s", self.last_error)
 
     def callback(self, step_s: float | None = None, heartbeat_period_s: float = 0.1,
                  raw: Callable[[], bytes | None] | None = None, flush_each: bool = True
@@ -203,8 +258,8 @@ class Recorder:
         """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
         or, with ``step_s=None``, at the message's own stamp; heartbeats thinned (module doc).
         ``raw()``: the current message's pickle as received, if known (``Driver.last_raw``).
-        ``flush_each=False``: the caller flushes (the driver's ``on_batch``: one write to the
-        OS per batch, not per message: ~10 ms of the driver's CPU per simulated second)."""
+        ``flush_each=False``: the caller flushes (:meth:`on_drained`), not every message (each
+        flush is a system call; a run records ~2 000 messages per simulated second)."""
         thinner = HeartbeatThinner(heartbeat_period_s)
 
         def on_message(topic: str, step: int, msg: m.Message) -> None:

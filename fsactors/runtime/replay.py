@@ -78,7 +78,7 @@ def replay(recording: str | Path, replace: tuple[str, ...] = ("sim",), out: str 
                    replayed=tuple(replace), run_dir=str(out.resolve()))
     rec = Recorder(out / "replay.mcap", metadata={**meta, "replay_of": str(recording)})
     write = rec.callback(step_s, raw=lambda: driver.last_raw, flush_each=False)
-    driver = Driver(graph, data, run, on_message=write, on_batch=rec.flush)
+    driver = Driver(graph, data, run, on_message=write, on_drained=rec.on_drained)
     try:
         driver.start()
         driver.run_lockstep(lambda d: False, steps * step_s)
