@@ -13,7 +13,8 @@
    over pairs; also the same for the driver and the host actors only (Ray's daemons, whose CPU
    follows wall time, left out). Ray is started, and one recorded run made, before the first
    measured run. And, measured inside each recorded run, the driver's thread CPU on recording
-   against the rest of that run's driver and host CPU (the hosts' share not included).
+   against the rest of that run's driver and host CPU, alone and with the hosts' share
+   (measured in the hosts by bench/hostprobe/sitecustomize.py, which the Ray workers load).
 
     .venv/bin/python bench/recording.py [--json PATH] [--seconds 60] [--pipeline [--pairs 1]]
 """
@@ -166,36 +167,41 @@ class TreeCpu:
 
 class DriverRecordingCpu:
     """CPU seconds of the driver's thread spent on what only recording makes it do: every
-    message of a topic the run would not send it otherwise (received, unpickled, recorded) and,
-    for the topics it watches anyway, the recorder's write. Measured inside the run (thread CPU
-    time around ``Driver._data`` and ``Recorder.write``), so it is read against the same run's
-    total and the machine's speed of the moment cancels out."""
+    message of a topic the run would not send it otherwise (received, unpickled, queued or
+    recorded), and the recorder's writes (of any topic), flushes and close. Measured inside the
+    run (thread CPU time around ``Driver._data``, ``Recorder.write``, ``Recorder.flush`` and
+    ``Recorder.close``, the outermost call only), so it is read against the same run's total
+    and the machine's speed of the moment cancels out."""
 
     def __init__(self) -> None:
         from fsactors.runtime.driver import Driver
         from fsactors.runtime.mission_run import MONITORED
         from fsactors.runtime.recorder import Recorder
 
-        self.cpu_s, self._watched = 0.0, set(MONITORED)
-        self._patches = [(Driver, "_data", Driver._data), (Recorder, "write", Recorder.write)]
-        data, write, acc = Driver._data, Recorder.write, self
+        self.cpu_s, self._depth, watched = 0.0, 0, frozenset(t.encode() for t in MONITORED)
+        self._patches = [(Driver, "_data"), (Recorder, "write"), (Recorder, "flush"),
+                         (Recorder, "close")]
+        self._saved = [getattr(cls, name) for cls, name in self._patches]
+        acc = self
 
-        def timed_data(drv, topic_b, step_b, payload):
-            t = time.thread_time()
-            data(drv, topic_b, step_b, payload)
-            if topic_b.decode() not in acc._watched:
-                acc.cpu_s += time.thread_time() - t
+        def timed(fn, counts=lambda *a: True):
+            def wrapper(obj, *a, **kw):
+                if acc._depth or not counts(*a):
+                    return fn(obj, *a, **kw)
+                acc._depth, t = 1, time.thread_time()
+                try:
+                    return fn(obj, *a, **kw)
+                finally:
+                    acc.cpu_s += time.thread_time() - t
+                    acc._depth = 0
+            return wrapper
 
-        def timed_write(rec, topic, *a, **kw):
-            t = time.thread_time()
-            write(rec, topic, *a, **kw)
-            if topic in acc._watched:
-                acc.cpu_s += time.thread_time() - t
-
-        Driver._data, Recorder.write = timed_data, timed_write
+        for (cls, name), fn in zip(self._patches, self._saved):
+            setattr(cls, name, timed(fn, (lambda topic_b, *_: topic_b not in watched)
+                                     if name == "_data" else (lambda *a: True)))
 
     def close(self) -> None:
-        for cls, name, fn in self._patches:
+        for (cls, name), fn in zip(self._patches, self._saved):
             setattr(cls, name, fn)
 
 
@@ -204,11 +210,17 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
     CPU s per simulated s of each run, and the extra CPU of recording per pair (its median
     is the figure: single runs on a shared VM vary by ±10 %). Also, within each recorded run,
     the driver's CPU on recording (:class:`DriverRecordingCpu`) against the rest of that run's
-    CPU: the hosts' share of recording (pickling and sending what only the recorder takes) is
-    not in it."""
-    from fsactors.runtime.mission_run import RunOptions, run_mission
+    CPU, alone and with the hosts' share (pickling, sending and thinning what only the recorder
+    takes: bench/hostprobe/sitecustomize.py)."""
+    from fsactors.runtime.mission_run import MONITORED, RunOptions, run_mission
     from fsactors.runtime.ray_host import init_ray
 
+    probe = tmp / "hostprobe"  # the hosts' share (bench/hostprobe/sitecustomize.py)
+    probe.mkdir()
+    os.environ.update(  # the Ray workers started below inherit these
+        FSACTORS_RECORDING_PROBE=str(probe), FSACTORS_RECORDING_PROBE_WATCHED=",".join(MONITORED),
+        PYTHONPATH=os.pathsep.join(p for p in (str(Path(__file__).parent / "hostprobe"),
+                                               os.environ.get("PYTHONPATH")) if p))
     init_ray()  # Ray's start-up CPU stays out of the first run's figure
     run_mission(RunOptions(mission="skidpad", out=tmp / "warmup", record=True))
     runs: dict[bool, list[dict[str, float]]] = {False: [], True: []}
@@ -231,10 +243,18 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
                                  "driver_cpu_s": cpu.cpu_s_of("driver"),
                                  "actors_cpu_s": cpu.cpu_s_of("actors"),
                                  "ray_daemons_cpu_s": cpu.cpu_s_of("ray")})
+            hosts_rec = [json.loads(f.read_text())["recording_cpu_s"] for f in probe.iterdir()]
+            for f in probe.iterdir():
+                f.unlink()
             if rec_cpu is not None:
+                if not hosts_rec:
+                    raise RuntimeError("no host wrote its probe report (bench/hostprobe)")
                 rest = cpu.cpu_s_of("driver", "actors") - rec_cpu.cpu_s
-                runs[record][-1].update(driver_recording_cpu_s=rec_cpu.cpu_s,
-                                        driver_recording_fraction=rec_cpu.cpu_s / rest)
+                both = rec_cpu.cpu_s + sum(hosts_rec)
+                runs[record][-1].update(
+                    driver_recording_cpu_s=rec_cpu.cpu_s, driver_recording_fraction=rec_cpu.cpu_s / rest,
+                    hosts_recording_cpu_s=sum(hosts_rec), hosts_reporting=len(hosts_rec),
+                    recording_fraction=both / (cpu.cpu_s_of("driver", "actors") - both))
 
     def extra(key: str) -> tuple[float, list[float], float, float]:
         a, b = ([x[key] for x in runs[rec]] for rec in (False, True))
@@ -243,6 +263,7 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
             float(np.median(b))
 
     within = [x["driver_recording_fraction"] for x in runs[True]]
+    full = [x["recording_fraction"] for x in runs[True]]
     tree, tree_pairs, tree_plain, tree_rec = extra("cpu_s_per_sim_s")
     pipe, pipe_pairs, pipe_plain, pipe_rec = extra("pipeline_cpu_s_per_sim_s")
     return {"pairs": pairs, "cpu_s_per_sim_s_plain": tree_plain,
@@ -253,6 +274,12 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
             "pipeline_extra_cpu_fraction": pipe, "pipeline_extra_cpu_fraction_per_pair": pipe_pairs,
             "driver_recording_fraction": float(np.median(within)),
             "driver_recording_fraction_per_run": [round(v, 4) for v in within],
+            "recording_fraction": float(np.median(full)),
+            "recording_fraction_per_run": [round(v, 4) for v in full],
+            "hosts_recording_cpu_s_per_sim_s": float(np.median(
+                [x["hosts_recording_cpu_s"] / x["sim_s"] for x in runs[True]])),
+            "driver_recording_cpu_s_per_sim_s": float(np.median(
+                [x["driver_recording_cpu_s"] / x["sim_s"] for x in runs[True]])),
             "mcap_mb": runs[True][-1]["mcap_mb"], "runs": {str(k): v for k, v in runs.items()}}
 
 
@@ -291,6 +318,11 @@ def main() -> None:
         print(f"within each recorded run, the driver's CPU on recording against the rest of the "
               f"run (driver and hosts): {100 * pipe['driver_recording_fraction']:.1f} % (runs: "
               f"{', '.join(f'{100 * x:.1f}' for x in pipe['driver_recording_fraction_per_run'])})")
+        print(f"and with the hosts' share (bench/hostprobe: "
+              f"{1e3 * pipe['hosts_recording_cpu_s_per_sim_s']:.1f} ms per simulated s, driver "
+              f"{1e3 * pipe['driver_recording_cpu_s_per_sim_s']:.1f}): "
+              f"{100 * pipe['recording_fraction']:.1f} % (runs: "
+              f"{', '.join(f'{100 * x:.1f}' for x in pipe['recording_fraction_per_run'])})")
     if args.json:
         args.json.write_text(json.dumps({"us_per_write": per, "stream": st,
                                          "stream_no_camera": st_nocam, "pipeline": pipe,

@@ -199,6 +199,40 @@ def test_the_drivers_flushes_come_when_idle_or_once_per_period(tmp_path, monkeyp
         assert [x.x for _, _, x in read_raw(path)] == [0.0, 1.0, 2.0]
 
 
+def test_plain_messages_wait_in_the_queue_and_keep_their_order(tmp_path):
+    """With ``flush_each=False`` a message with its pickle is queued until the flush (not
+    counted, not in the file); one without (it may view shared memory) is written at once,
+    after what was queued; close writes what is still queued."""
+    path = tmp_path / "q.mcap"
+    raw: list[bytes | None] = [None]
+    rec = Recorder(path)
+    cb = rec.callback(step_s=0.01, raw=lambda: raw[0], flush_each=False)
+
+    def send(k: int, plain: bool) -> None:
+        msg = m.VehicleState(stamp=k * 0.01, x=float(k))
+        raw[0] = pickle.dumps(msg, protocol=5) if plain else None
+        cb("ekf/state", k, msg)
+
+    send(0, True)
+    send(1, True)
+    assert rec.counts == {} and not list(read_raw(path))
+    with pytest.raises(ValueError, match="log_time_s"):
+        cb("ekf/state", -1, m.VehicleState(stamp=0.0))  # refused at once, not at the flush
+    rec.flush()
+    assert rec.counts == {"ekf/state": 2}
+    assert [x.x for _, _, x in read_raw(path)] == [0.0, 1.0]
+    send(2, True)
+    send(3, False)  # written now, after 2
+    rec.flush()
+    assert [x.x for _, _, x in read_raw(path)] == [0.0, 1.0, 2.0, 3.0]
+    send(4, True)
+    rec.close()
+    assert [x.x for _, _, x in read_raw(path)] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert rec.counts == {"ekf/state": 5}
+    with pytest.raises(ValueError, match="closed"):
+        send(5, True)
+
+
 WRITER = textwrap.dedent("""
     import sys, numpy as np
     from fsactors import messages as m

@@ -16,9 +16,9 @@ Crash safety: the file is written without chunks and flushed to the OS after eve
 for a while: :meth:`Recorder.callback` with ``flush_each=False`` and :meth:`Recorder.on_drained`
 as the driver's ``on_drained``), so a crash of the process (even SIGKILL) leaves a valid MCAP prefix
 holding every message written and flushed; only the summary/footer is missing, which the
-readers here tolerate. A killed driver loses at most what it wrote in its last
-``FLUSH_PERIOD_S``; a killed node loses nothing it sent. ``fsync=True`` also survives a power
-cut, at a cost per flush.
+readers here tolerate. A killed driver loses at most what it received in its last
+``FLUSH_PERIOD_S`` (held in its queue or the file's buffer); a killed node loses nothing it
+sent. ``fsync=True`` also survives a power cut, at a cost per flush.
 
 Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
 are recorded at ``heartbeat_period_s`` per node, and at once whenever a node's ``ok`` flag or
@@ -103,7 +103,9 @@ class Recorder:
         self.last_error = ""
         self.heartbeats_thinned = 0
         self.bytes_written = 0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        # what callback queued: (topic, message, log time, its pickle or None)
+        self._queued: list[tuple[str, m.Message, float, bytes | None]] = []
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}  # (MCAP topic, schema name) → id
         self._plans: dict[tuple[str, type], tuple[int | None, int | None]] = {}  # _plan
@@ -176,12 +178,19 @@ class Recorder:
     # --- public --------------------------------------------------------------------------------
 
     def flush(self, max_age_s: float | None = None) -> None:
-        """Hand what was written to the OS (and to the disk with ``fsync``); with ``max_age_s``,
-        only if the last flush is at least that old (wall s)."""
+        """Write what :meth:`callback` queued and hand everything to the OS (and to the disk
+        with ``fsync``); with ``max_age_s``, only if the last flush is at least that old (wall
+        s)."""
         with self._lock:
             if not self.closed and (max_age_s is None
                                     or time.monotonic() - self._flushed_at >= max_age_s):
+                self._write_queued()
                 self._flush()
+
+    def _write_queued(self) -> None:
+        queued, self._queued = self._queued, []
+        for topic, msg, t, raw in queued:
+            self.write(topic, msg, t, raw, flush=False)
 
     def on_drained(self, idle: bool) -> None:
         """The driver's ``on_drained``: flush if the run is ``idle`` (nothing arrived for a
@@ -258,30 +267,52 @@ class Recorder:
         """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
         or, with ``step_s=None``, at the message's own stamp; heartbeats thinned (module doc).
         ``raw()``: the current message's pickle as received, if known (``Driver.last_raw``).
-        ``flush_each=False``: the caller flushes (:meth:`on_drained`), not every message (each
-        flush is a system call; a run records ~2 000 messages per simulated second)."""
+        ``flush_each=False``: the caller flushes (:meth:`on_drained`, :meth:`flush`), not every
+        message (each flush is a system call; a run records ~2 000 messages per simulated
+        second), and plain messages (a pickle from ``raw()``, or a heartbeat) are queued and
+        converted and written at the flush, together: ~35 % less of the driver's time than one
+        by one between its other work (``counts`` follow at the flush). A message without a
+        pickle (one viewing shared memory, a camera frame) is written at once, after the
+        queue."""
         thinner = HeartbeatThinner(heartbeat_period_s)
 
         def on_message(topic: str, step: int, msg: m.Message) -> None:
             t = step * step_s if step_s is not None else msg.stamp
-            if isinstance(msg, m.Heartbeat) and not thinner.keep(msg, t):
+            beat = isinstance(msg, m.Heartbeat)
+            if beat and not thinner.keep(msg, t):
                 self.heartbeats_thinned += 1
                 return
-            self.write(topic, msg, t, raw() if raw is not None else None, flush=flush_each)
+            pickled = raw() if raw is not None else None
+            if not flush_each and (pickled is not None or beat):  # a plain message: queued
+                if not isinstance(msg, m.Message):
+                    raise TypeError(f"{topic}: expected an fsactors Message, got "
+                                    f"{type(msg).__name__}")
+                _ns(t)  # a bad time is the caller's error now, not the flush's
+                if self.closed:
+                    raise ValueError(f"recorder {self.path} is closed")
+                self._queued.append((topic, msg, t, pickled))
+                return
+            with self._lock:  # in its turn: it may view shared memory that will not stay
+                self._write_queued()
+                self.write(topic, msg, t, pickled, flush=flush_each)
         return on_message
 
     def close(self) -> None:
-        """Write the summary and footer, and close the file (idempotent)."""
+        """Write what is queued, the summary and the footer, and close the file
+        (idempotent)."""
         with self._lock:
             if self.closed:
                 return
-            self.closed = True
             try:
-                self._count_messages()
-                self._writer.finish()
-                self._flush()
+                self._write_queued()
             finally:
-                self._file.close()
+                self.closed = True
+                try:
+                    self._count_messages()
+                    self._writer.finish()
+                    self._flush()
+                finally:
+                    self._file.close()
 
     def __enter__(self) -> "Recorder":
         return self
