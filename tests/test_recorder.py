@@ -342,9 +342,9 @@ def test_raw_records_that_are_not_messages_are_refused(tmp_path):
     # forge two raw records: code execution on load, and a harmless non-message
     with rec._lock:
         cid = rec._channel(raw_topic("ekf/state"), "", None, "pickle")
-        rec._add(cid, 1, 1, pickle.dumps(_Evil()))
-        rec._add(cid, 2, 2, pickle.dumps(("not", "a", "message")))
-        rec._add(cid, 3, 3, b"\x80\x05garbage")
+        rec._add([(cid, pickle.dumps(_Evil()))], 1, 1)
+        rec._add([(cid, pickle.dumps(("not", "a", "message")))], 2, 2)
+        rec._add([(cid, b"\x80\x05garbage")], 3, 3)
         rec._flush()
     rec.write("ekf/state", m.VehicleState(stamp=0.1, x=2.0), 0.1)
     rec.close()

@@ -166,14 +166,19 @@ LARGE_CONE = (0.285, 0.505)
 _ORIENTATION_0 = orjson.dumps(yaw_quat(0.0))
 
 
+_CYLINDER_HEAD = b'{"pose":{"position":{"x":'
+
+
 @functools.lru_cache(maxsize=64)
-def _cylinder_tail(color: int, alpha: float) -> tuple[bytes, bytes]:
-    """(z of the centre, JSON after the position) of one cone's cylinder."""
+def _cylinder_tail(color: int, alpha: float) -> bytes:
+    """The JSON of one cone's cylinder after its ``x,"y":y`` (z of the centre, orientation,
+    size, colour)."""
     cc = m.ConeColor(color) if color in m.ConeColor._value2member_map_ else m.ConeColor.UNKNOWN
     d, h = LARGE_CONE if cc == m.ConeColor.LARGE_ORANGE else SMALL_CONE
     rest = {"size": {"x": d, "y": d, "z": h}, "bottom_scale": 1.0, "top_scale": 0.15,
             "color": _rgba(*CONE_RGBA[cc], alpha)}
-    return orjson.dumps(h / 2), b'},"orientation":' + _ORIENTATION_0 + b"}," + orjson.dumps(rest)[1:]
+    return (b',"z":' + orjson.dumps(h / 2) + b'},"orientation":' + _ORIENTATION_0 + b"},"
+            + orjson.dumps(rest)[1:])
 
 
 def _finite_rows(xy: np.ndarray) -> np.ndarray:
@@ -199,11 +204,12 @@ def _cone_cylinders(xy: np.ndarray, color: np.ndarray,
     a = np.ones(len(xy)) if alpha is None else np.asarray(alpha, float).reshape(-1)
     ok = np.isfinite(xy).all(axis=1)
     items = _xy_items(np.ascontiguousarray(xy[ok]))
-    out = []
-    for item, c, ai in zip(items, color[ok].tolist(), a[ok].tolist()):
-        z, tail = _cylinder_tail(int(c), ai)
-        out.append(b'{"pose":{"position":{"x":' + item + b',"z":' + z + tail)
-    return orjson.Fragment(b"[" + b",".join(out) + b"]")
+    if not items:
+        return orjson.Fragment(b"[]")
+    keys = list(zip(color[ok].astype(np.int64).tolist(), a[ok].tolist()))
+    tails = {k: _cylinder_tail(*k) + b"," + _CYLINDER_HEAD for k in set(keys)}
+    body = b"".join([b for item, k in zip(items, keys) for b in (item, tails[k])])
+    return orjson.Fragment(b"[" + _CYLINDER_HEAD + body[:-len(_CYLINDER_HEAD) - 1] + b"]")
 
 
 def _points(xy: np.ndarray, z: float = 0.02) -> orjson.Fragment:

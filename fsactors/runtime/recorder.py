@@ -140,22 +140,30 @@ class Recorder:
             self._seq[cid] = 0
         return cid
 
-    def _add(self, cid: int, log_ns: int, pub_ns: int, data: bytes) -> None:
-        seq = self._seq[cid]
-        self._seq[cid] = seq + 1
-        self.bytes_written += len(data)
-        if seq == 0:
-            self._writer.add_message(cid, log_ns, data, pub_ns, seq)
+    def _add(self, records: list[tuple[int, bytes]], log_ns: int, pub_ns: int) -> None:
+        """Write one message's MCAP messages ``(channel id, data)``."""
+        seq_of, chunks = self._seq, []
+        for cid, data in records:
+            seq = seq_of[cid]
+            seq_of[cid] = seq + 1
+            self.bytes_written += len(data)
+            if seq == 0:  # through the writer: it writes the channel's pending records first
+                self._file.writelines(chunks)
+                chunks = []
+                self._writer.add_message(cid, log_ns, data, pub_ns, seq)
+            else:
+                chunks += (_MESSAGE_HEAD.pack(0x05, _MESSAGE_CONTENT + len(data), cid, seq,
+                                              log_ns, pub_ns), data)
+        if not chunks:
             return
-        write = self._file.write
-        write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_CONTENT + len(data), cid, seq, log_ns, pub_ns))
-        write(data)
-        if log_ns > self._log_ns[1]:  # the run clock only goes forward: the first is the least
-            self._log_ns[1] = log_ns
-            if self._log_ns[0] < 0:
-                self._log_ns[0] = log_ns
-        elif log_ns < self._log_ns[0]:
-            self._log_ns[0] = log_ns
+        self._file.writelines(chunks)
+        t = self._log_ns
+        if log_ns > t[1]:  # the run clock only goes forward: the first is the least
+            t[1] = log_ns
+            if t[0] < 0:
+                t[0] = log_ns
+        elif log_ns < t[0]:
+            t[0] = log_ns
 
     def _count_messages(self) -> None:
         """Put the messages :meth:`_add` wrote itself into the summary's Statistics record (the
@@ -209,7 +217,8 @@ class Recorder:
         plan = self._plans.get((topic, type(msg)))
         if plan is None:
             plan = self._plan(topic, msg)
-        log_ns = _ns(log_time_s)
+        log_ns = round(log_time_s * 1e9) if type(log_time_s) is float and \
+            0 <= log_time_s < math.inf else _ns(log_time_s)
         stamp = msg.stamp
         pub_ns = round(stamp * 1e9) if type(stamp) is float and 0 <= stamp < math.inf else (
             _pub_ns(stamp, log_ns))
@@ -219,18 +228,17 @@ class Recorder:
                 raise ValueError(f"recorder {self.path} is closed")
             try:
                 if json_cid is not None:  # one JSON message of the dataclass, channel known
-                    encoded = ((json_cid, fx.fields_json(msg)),)
+                    records = [(json_cid, fx.fields_json(msg))]
                 else:
-                    encoded = [(self._json_channel(e), fx.payload_bytes(e))
+                    records = [(self._json_channel(e), fx.payload_bytes(e))
                                for e in fx.to_foxglove(topic, msg)]
             except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
-                encoded = ()
+                records = []
                 self._conversion_failed(topic, e)
-            for cid, data in encoded:
-                self._add(cid, log_ns, pub_ns, data)
             if raw_cid is not None:
-                self._add(raw_cid, log_ns, pub_ns,
-                          raw if raw is not None else pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+                records.append((raw_cid, raw if raw is not None
+                                else pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL)))
+            self._add(records, log_ns, pub_ns)
             self.counts[topic] = self.counts.get(topic, 0) + 1
             if flush:
                 self._flush()
