@@ -15,8 +15,14 @@
    measured run. And, measured inside each recorded run, the driver's thread CPU on recording
    against the rest of that run's driver and host CPU, alone and with the hosts' share
    (measured in the hosts by bench/hostprobe/sitecustomize.py, which the Ray workers load).
+4. ``--concurrent PAIRS``: the skidpad with and without recording run at the same time (two
+   drivers on one Ray), the CPU of each run's stepping loop (driver thread and host processes,
+   start-up and shutdown left out) per simulated second: the machine's speed of the moment is
+   the same for both, so the pairs agree within a few per cent where alternated runs swing by
+   ±10 %.
 
     .venv/bin/python bench/recording.py [--json PATH] [--seconds 60] [--pipeline [--pairs 1]]
+                                        [--concurrent PAIRS]
 """
 
 from __future__ import annotations
@@ -283,6 +289,75 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
             "mcap_mb": runs[True][-1]["mcap_mb"], "runs": {str(k): v for k, v in runs.items()}}
 
 
+class LoopCpu:
+    """CPU seconds of each run's stepping loop (``Driver.run_lockstep``): its driver thread and
+    its host processes (all their threads), from the first step to the last, start-up and
+    shutdown left out; keyed by run id with the simulated seconds and whether it recorded."""
+
+    def __init__(self) -> None:
+        import psutil
+
+        from fsactors.runtime.driver import Driver
+
+        self.runs: dict[str, tuple[float, float, bool]] = {}
+        self._orig = orig = Driver.run_lockstep
+        acc = self
+
+        def cpu(procs) -> float:
+            return time.thread_time() + sum(sum(p.cpu_times()[:2]) for p in procs)
+
+        def run_lockstep(drv, *a, **kw):
+            procs = [psutil.Process(h.info["pid"]) for h in drv.hosts.values()]
+            c0, s0 = cpu(procs), drv.step
+            try:
+                return orig(drv, *a, **kw)
+            finally:
+                acc.runs[drv.run.run_id] = (cpu(procs) - c0, (drv.step - s0) * drv.run.step_s,
+                                            drv.on_drained is not None)
+        Driver.run_lockstep = run_lockstep
+
+    def close(self) -> None:
+        from fsactors.runtime.driver import Driver
+
+        Driver.run_lockstep = self._orig
+
+
+def concurrent(tmp: Path, pairs: int) -> dict[str, object]:
+    """Skidpad on Ray without and with recording at the same time (two drivers, one Ray), so
+    the VM's speed of the moment is the same for both: extra CPU of the recorded run's stepping
+    loop (driver thread and hosts; :class:`LoopCpu`) per simulated second, per pair; the median
+    is the figure. Both compete for the same 2 cores, and the recorded one runs alone for its
+    last seconds (it is slower), which favours it a little; the drivers' shared zmq I/O thread
+    is in neither."""
+    from fsactors.runtime.mission_run import RunOptions, run_mission
+    from fsactors.runtime.ray_host import init_ray
+
+    init_ray()
+    loop = LoopCpu()
+    ratios, rows = [], []
+    try:
+        for k in range(pairs):
+            got: dict[bool, dict] = {}
+
+            def go(record: bool) -> None:
+                got[record] = run_mission(RunOptions(mission="skidpad", record=record,
+                                                     out=tmp / f"c{k}{record}"))
+            threads = [threading.Thread(target=go, args=(rec,)) for rec in (False, True)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            assert got[False]["completed"] and got[True]["completed"], got
+            per = {rec: cpu / sim for cpu, sim, rec in loop.runs.values()}
+            loop.runs.clear()
+            ratios.append(per[True] / per[False] - 1.0)
+            rows.append({"plain_cpu_s_per_sim_s": per[False], "recording_cpu_s_per_sim_s": per[True]})
+    finally:
+        loop.close()
+    return {"pairs": pairs, "extra_cpu_fraction": float(np.median(ratios)),
+            "extra_cpu_fraction_per_pair": [round(r, 4) for r in ratios], "runs": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)
@@ -290,12 +365,15 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=400, help="writes per kind for the µs figures")
     ap.add_argument("--pipeline", action="store_true", help="also the full skidpad on Ray")
     ap.add_argument("--pairs", type=int, default=1, help="pipeline: runs with/without")
+    ap.add_argument("--concurrent", type=int, default=0, metavar="PAIRS",
+                    help="also PAIRS of skidpads with and without recording run at once")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="fsa-bench-rec-") as d:
         per = per_message_us(Path(d), args.n)
         st = stream(Path(d), args.seconds)
         st_nocam = stream(Path(d), args.seconds, camera=False)
         pipe = pipeline(Path(d), args.pairs) if args.pipeline else None
+        conc = concurrent(Path(d), args.concurrent) if args.concurrent else None
     print(f"{'message kind':<24}{'µs / write':>12}")
     for kind, us in per.items():
         print(f"{kind:<24}{us:>12.1f}")
@@ -323,9 +401,14 @@ def main() -> None:
               f"{1e3 * pipe['driver_recording_cpu_s_per_sim_s']:.1f}): "
               f"{100 * pipe['recording_fraction']:.1f} % (runs: "
               f"{', '.join(f'{100 * x:.1f}' for x in pipe['recording_fraction_per_run'])})")
+    if conc is not None:
+        print(f"run at once, the recorded run's stepping loop against the plain one's: "
+              f"{100 * conc['extra_cpu_fraction']:+.1f} % CPU (median of {conc['pairs']} pairs: "
+              f"{', '.join(f'{100 * x:+.1f}' for x in conc['extra_cpu_fraction_per_pair'])})")
     if args.json:
         args.json.write_text(json.dumps({"us_per_write": per, "stream": st,
                                          "stream_no_camera": st_nocam, "pipeline": pipe,
+                                         "concurrent": conc,
                                          "loadavg": os.getloadavg()}, indent=2))
 
 
