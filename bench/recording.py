@@ -190,9 +190,9 @@ class DriverRecordingCpu:
         self._saved = [getattr(cls, name) for cls, name in self._patches]
         acc = self
 
-        def timed(fn, counts=lambda *a: True):
+        def timed(fn, counts=None):
             def wrapper(obj, *a, **kw):
-                if acc._depth or not counts(*a):
+                if acc._depth or (counts is not None and not counts(*a)):
                     return fn(obj, *a, **kw)
                 acc._depth, t = 1, time.thread_time()
                 try:
@@ -204,7 +204,7 @@ class DriverRecordingCpu:
 
         for (cls, name), fn in zip(self._patches, self._saved):
             setattr(cls, name, timed(fn, (lambda topic_b, *_: topic_b not in watched)
-                                     if name == "_data" else (lambda *a: True)))
+                                     if name == "_data" else None))
 
     def close(self) -> None:
         for (cls, name), fn in zip(self._patches, self._saved):

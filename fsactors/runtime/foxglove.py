@@ -207,9 +207,9 @@ def _cone_cylinders(xy: np.ndarray, color: np.ndarray,
     if not items:
         return orjson.Fragment(b"[]")
     keys = list(zip(color[ok].astype(np.int64).tolist(), a[ok].tolist()))
-    tails = {k: _cylinder_tail(*k) + b"," + _CYLINDER_HEAD for k in set(keys)}
-    body = b"".join([b for item, k in zip(items, keys) for b in (item, tails[k])])
-    return orjson.Fragment(b"[" + _CYLINDER_HEAD + body[:-len(_CYLINDER_HEAD) - 1] + b"]")
+    tails = {k: _cylinder_tail(*k) for k in set(keys)}
+    body = (b"," + _CYLINDER_HEAD).join([item + tails[k] for item, k in zip(items, keys)])
+    return orjson.Fragment(b"[" + _CYLINDER_HEAD + body + b"]")
 
 
 def _points(xy: np.ndarray, z: float = 0.02) -> orjson.Fragment:

@@ -61,9 +61,9 @@ RAW_ENCODING = "pickle"
 # directly: Writer.add_message costs ~6x more and a run records ~2·10⁵ messages. The writer is
 # made without data CRCs, so bytes written past it keep its DataEnd record valid.
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_CONTENT = _MESSAGE_HEAD.size - 9  # the content's fixed part (after opcode and length)
 FLUSH_PERIOD_S = 0.05  # the longest a run's recorder keeps written messages from the OS (wall s)
 _BUFFER_BYTES = 1 << 20  # the file's buffer: what a flush period holds (~7 MB/s at most here)
-_MESSAGE_CONTENT = _MESSAGE_HEAD.size - 9  # the content's fixed part (after opcode and length)
 
 
 def raw_topic(topic: str) -> str:
@@ -75,6 +75,14 @@ def _ns(t_s: float) -> int:
     if not isinstance(t_s, (int, float)) or not math.isfinite(t_s) or t_s < 0:
         raise ValueError(f"log_time_s must be a finite number >= 0, got {t_s!r}")
     return round(t_s * 1e9)
+
+
+def _checked_ns(topic: str, msg: Any, log_time_s: float) -> int:
+    """The log time (ns) of ``msg`` on ``topic``; TypeError for a non-message, ValueError for a
+    bad time."""
+    if not isinstance(msg, m.Message):
+        raise TypeError(f"{topic}: expected an fsactors Message, got {type(msg).__name__}")
+    return _ns(log_time_s)
 
 
 def _pub_ns(stamp: Any, log_ns: int) -> int:
@@ -214,15 +222,9 @@ class Recorder:
         Raises TypeError for a non-message, ValueError for a bad time or a closed recorder.
         A message whose Foxglove conversion fails is counted in ``errors`` and kept raw.
         """
-        plan = self._plans.get((topic, type(msg)))
-        if plan is None:
-            plan = self._plan(topic, msg)
-        log_ns = round(log_time_s * 1e9) if type(log_time_s) is float and \
-            0 <= log_time_s < math.inf else _ns(log_time_s)
-        stamp = msg.stamp
-        pub_ns = round(stamp * 1e9) if type(stamp) is float and 0 <= stamp < math.inf else (
-            _pub_ns(stamp, log_ns))
-        json_cid, raw_cid = plan
+        log_ns = _checked_ns(topic, msg, log_time_s)
+        pub_ns = _pub_ns(msg.stamp, log_ns)
+        json_cid, raw_cid = self._plans.get((topic, type(msg))) or self._plan(topic, type(msg))
         with self._lock:
             if self.closed:
                 raise ValueError(f"recorder {self.path} is closed")
@@ -230,8 +232,8 @@ class Recorder:
                 if json_cid is not None:  # one JSON message of the dataclass, channel known
                     records = [(json_cid, fx.fields_json(msg))]
                 else:
-                    records = [(self._json_channel(e), fx.payload_bytes(e))
-                               for e in fx.to_foxglove(topic, msg)]
+                    records = [(self._channel(e.topic, e.schema_name, e.schema, "json"),
+                                fx.payload_bytes(e)) for e in fx.to_foxglove(topic, msg)]
             except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
                 records = []
                 self._conversion_failed(topic, e)
@@ -243,13 +245,10 @@ class Recorder:
             if flush:
                 self._flush()
 
-    def _plan(self, topic: str, msg: Any) -> tuple[int | None, int | None]:
-        """The channels of ``topic``'s messages of ``msg``'s class: its JSON channel where the
+    def _plan(self, topic: str, cls: type) -> tuple[int | None, int | None]:
+        """The channels of ``topic``'s messages of class ``cls``: its JSON channel where the
         class has no Foxglove converter (else None: each message says its own), and its raw
         channel (None where those are not recorded)."""
-        if not isinstance(msg, m.Message):
-            raise TypeError(f"{topic}: expected an fsactors Message, got {type(msg).__name__}")
-        cls = type(msg)
         with self._lock:
             json_cid = None
             if cls not in fx.CONVERTERS:
@@ -259,10 +258,6 @@ class Recorder:
             raw_cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING) if keep_raw else None
             plan = self._plans[(topic, cls)] = (json_cid, raw_cid)
         return plan
-
-    def _json_channel(self, e: fx.Encoded) -> int:
-        cid = self._channels.get((e.topic, e.schema_name))
-        return cid if cid is not None else self._channel(e.topic, e.schema_name, e.schema, "json")
 
     def _conversion_failed(self, topic: str, e: Exception) -> None:
         self.errors[topic] = self.errors.get(topic, 0) + 1
@@ -292,10 +287,7 @@ class Recorder:
                 return
             pickled = raw() if raw is not None else None
             if not flush_each and (pickled is not None or beat):  # a plain message: queued
-                if not isinstance(msg, m.Message):
-                    raise TypeError(f"{topic}: expected an fsactors Message, got "
-                                    f"{type(msg).__name__}")
-                _ns(t)  # a bad time is the caller's error now, not the flush's
+                _checked_ns(topic, msg, t)  # the caller's error now, not the flush's
                 if self.closed:
                     raise ValueError(f"recorder {self.path} is closed")
                 self._queued.append((topic, msg, t, pickled))
