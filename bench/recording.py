@@ -173,11 +173,12 @@ class TreeCpu:
 
 class DriverRecordingCpu:
     """CPU seconds of the driver's thread spent on what only recording makes it do: every
-    message of a topic the run would not send it otherwise (received, unpickled, queued or
-    recorded), and the recorder's writes (of any topic), flushes and close. Measured inside the
-    run (thread CPU time around ``Driver._data``, ``Recorder.write``, ``Recorder.flush`` and
-    ``Recorder.close``, the outermost call only), so it is read against the same run's total
-    and the machine's speed of the moment cancels out."""
+    message of a topic the run would not send it otherwise (camera frames: received,
+    unpickled, recorded), appending the hosts' records, and the recorder's writes, flushes and
+    close. Measured inside the run (thread CPU time around ``Driver._data``,
+    ``Recorder.append``, ``Recorder.write``, ``Recorder.flush`` and ``Recorder.close``, the
+    outermost call only), so it is read against the same run's total and the machine's speed
+    of the moment cancels out."""
 
     def __init__(self) -> None:
         from fsactors.runtime.driver import Driver
@@ -185,8 +186,8 @@ class DriverRecordingCpu:
         from fsactors.runtime.recorder import Recorder
 
         self.cpu_s, self._depth, watched = 0.0, 0, frozenset(t.encode() for t in MONITORED)
-        self._patches = [(Driver, "_data"), (Recorder, "write"), (Recorder, "flush"),
-                         (Recorder, "close")]
+        self._patches = [(Driver, "_data"), (Recorder, "append"), (Recorder, "write"),
+                         (Recorder, "flush"), (Recorder, "close")]
         self._saved = [getattr(cls, name) for cls, name in self._patches]
         acc = self
 
@@ -216,7 +217,7 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
     CPU s per simulated s of each run, and the extra CPU of recording per pair (its median
     is the figure: single runs on a shared VM vary by ±10 %). Also, within each recorded run,
     the driver's CPU on recording (:class:`DriverRecordingCpu`) against the rest of that run's
-    CPU, alone and with the hosts' share (pickling, sending and thinning what only the recorder
+    CPU, alone and with the hosts' share (encoding, sending and thinning what only the recorder
     takes: bench/hostprobe/sitecustomize.py)."""
     from fsactors.runtime.mission_run import MONITORED, RunOptions, run_mission
     from fsactors.runtime.ray_host import init_ray

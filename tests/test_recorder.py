@@ -339,13 +339,11 @@ def test_raw_records_that_are_not_messages_are_refused(tmp_path):
     path = tmp_path / "evil.mcap"
     rec = Recorder(path)
     rec.write("ekf/state", m.VehicleState(stamp=0.0, x=1.0), 0.0)
-    # forge two raw records: code execution on load, and a harmless non-message
-    with rec._lock:
-        cid = rec._channel(raw_topic("ekf/state"), "", None, "pickle")
-        rec._add([(cid, pickle.dumps(_Evil()))], 1, 1)
-        rec._add([(cid, pickle.dumps(("not", "a", "message")))], 2, 2)
-        rec._add([(cid, b"\x80\x05garbage")], 3, 3)
-        rec._flush()
+    # forge three raw records (given as the message's pickle): code execution on load, a
+    # harmless non-message, garbage
+    for k, forged in enumerate([pickle.dumps(_Evil()), pickle.dumps(("not", "a", "message")),
+                                b"\x80\x05garbage"]):
+        rec.write("ekf/state", m.VehicleState(stamp=0.0, x=9.0), 0.01 * (k + 1), raw=forged)
     rec.write("ekf/state", m.VehicleState(stamp=0.1, x=2.0), 0.1)
     rec.close()
     stats = ReadStats()
@@ -419,8 +417,7 @@ def test_scene_points_and_cylinders_keep_every_finite_point():
 
 
 def test_summary_statistics_count_every_message(tmp_path):
-    """The footer's Statistics agree with the records (messages are written past mcap's
-    Writer, then counted into its summary)."""
+    """The footer's Statistics agree with the records."""
     from mcap.reader import make_reader
 
     msgs = sample_messages(np.random.default_rng(2))
@@ -437,3 +434,191 @@ def test_summary_statistics_count_every_message(tmp_path):
     assert dict(st.channel_message_counts) == per_channel
     assert (st.message_start_time, st.message_end_time) == (min(times), max(times)) \
         == (100_000_000, 600_000_000)
+
+
+def _summary(path: Path):
+    from mcap.reader import make_reader
+
+    per_channel: dict[int, int] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for _, channel, _ in reader.iter_messages():
+            per_channel[channel.id] = per_channel.get(channel.id, 0) + 1
+        summary = reader.get_summary()
+    return summary, per_channel
+
+
+def test_records_encoded_elsewhere_make_one_file(tmp_path):
+    """Two hosts' encoders (ids of their own) and the recorder's own writes, interleaved: one
+    valid file, every message read back, counted and in the summary; an id defined twice
+    differently is refused and nothing of it written."""
+    from fsactors.runtime.mcap_records import RecordEncoder, encoder_ids
+
+    msgs = sample_messages(np.random.default_rng(5))
+    rec = Recorder(tmp_path / "h.mcap")
+    hosts = [RecordEncoder(encoder_ids(0)), RecordEncoder(encoder_ids(1))]
+    for i, (topic, msg) in enumerate(msgs):
+        if i % 3 == 2:
+            rec.write(topic, msg, msg.stamp, flush=False)
+            continue
+        enc = hosts[i % 3]
+        enc.encode(topic, msg, round(msg.stamp * 1e9))
+        summary, chunks = enc.take()
+        rec.append(pickle.dumps(summary), b"".join(chunks))
+    assert hosts[0].take()[1] == []  # taken
+    clash = RecordEncoder(encoder_ids(0))  # a second encoder on host 0's ids: other topics
+    clash.encode("other/topic", m.ControlCommand(stamp=0.7, steer=1.0), 700_000_000)
+    summary, chunks = clash.take()
+    rec.flush()
+    size = (tmp_path / "h.mcap").stat().st_size
+    with pytest.raises(ValueError, match="defined twice"):
+        rec.append(pickle.dumps(summary), b"".join(chunks))
+    rec.flush()
+    assert (tmp_path / "h.mcap").stat().st_size == size
+    rec.close()
+    with pytest.raises(ValueError, match="closed"):
+        rec.append(pickle.dumps(summary), b"".join(chunks))
+    got = [(t, msg) for t, _, msg in read_raw(tmp_path / "h.mcap")]
+    want = [(t, msg) for t, msg in msgs if t != "camera/frame"]  # frames: JPEG only
+    assert [t for t, _ in got] == [t for t, _ in want]
+    assert all(m.digest(a) == m.digest(b) for (_, a), (_, b) in zip(got, want))
+    assert rec.counts == {t: 1 for t, _ in msgs} and "other/topic" not in rec.counts
+    summary, per_channel = _summary(tmp_path / "h.mcap")
+    st = summary.statistics
+    assert dict(st.channel_message_counts) == per_channel
+    assert st.message_count == sum(per_channel.values())
+    assert set(summary.channels) == set(per_channel)
+    firsts = {encoder_ids(0), encoder_ids(1)}
+    assert {min(c for c in per_channel if c >= f) for f in firsts} == firsts  # both hosts
+    assert any(c < encoder_ids(0) for c in per_channel)  # and the recorder's own
+
+
+def test_an_encoder_out_of_ids_counts_what_it_cannot_record():
+    from fsactors.runtime import mcap_records as mr
+
+    enc = mr.RecordEncoder(1)
+    for k in range(mr.IDS_PER_ENCODER):  # one raw channel per topic: the ids run out
+        enc.encode(f"n{k}/out", m.Heartbeat(stamp=0.0, node="n"), 0)
+    recorded = sum(enc.take()[0][2].values())
+    assert recorded < mr.IDS_PER_ENCODER
+    assert sum(enc.errors.values()) == mr.IDS_PER_ENCODER - recorded
+    assert "more than 1000 MCAP channels" in enc.last_error
+    with pytest.raises(ValueError, match="run out"):
+        mr.encoder_ids(64)
+
+
+RECORDED_GRAPH = """
+clock: {mode: lockstep, step_s: 0.01}
+nodes:
+  src: {kind: source, group: a, params: {rate_hz: 100}}
+  r: {kind: relay, group: b, inputs: {in: src/out}}
+  sink: {kind: sink, group: b, inputs: {in: r/out}}
+  cam: {kind: frame_source, group: c, params: {rate_hz: 10}}
+"""
+
+
+def _recorded_run(tmp_path, clock: str, sim_s: float, **run_kw):
+    """RECORDED_GRAPH run on Ray with the hosts recording: (driver, recorder, messages the
+    driver got per topic)."""
+    from fsactors.runtime.config import load_merged, validate_graph
+    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+
+    p = tmp_path / "g.yaml"
+    p.write_text(textwrap.dedent(RECORDED_GRAPH).replace("lockstep", clock))
+    data, origin = load_merged(p)
+    g = validate_graph(data, p.resolve(), origin)
+    run = make_run(g, record_mcap=True, **run_kw)
+    rec = Recorder(tmp_path / "run.mcap")
+    write = rec.callback(run.step_s if clock == "lockstep" else None,
+                         raw=lambda: driver.last_raw, flush_each=False)
+    seen: dict[str, int] = {}
+
+    def on_message(topic: str, step: int, msg: m.Message) -> None:
+        seen[topic] = seen.get(topic, 0) + 1
+        if topic == "cam/out":
+            write(topic, step, msg)
+
+    driver = Driver(g, data, run, on_message=on_message, on_records=rec.append,
+                    on_drained=rec.on_drained, restart_policy=lambda group, t: True)
+    try:
+        driver.start()
+        if clock == "wall":
+            driver.run_wall(lambda d: False, sim_s)
+        else:
+            driver.run_lockstep(lambda d: False, sim_s)
+    finally:
+        driver.shutdown()
+        cleanup_run(run)
+        rec.close()
+    return driver, rec, seen
+
+
+def _raw_counts(path: Path) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for topic, _, _ in read_raw(path):
+        counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+@pytest.mark.usefixtures("ray_cluster")
+def test_a_run_records_on_its_hosts_and_the_frames_on_the_driver(tmp_path):
+    """record_mcap on Ray: each host records its topics and heartbeats, the driver the camera
+    frames and appends the rest; a host that crashed and restarted records under new ids. The
+    file has every message, the summary counts them."""
+    from fsactors.runtime.host import Fault
+    from fsactors.runtime.mcap_records import recorded_by_driver
+
+    driver, rec, seen = _recorded_run(tmp_path, "lockstep", 0.6,
+                                      faults=(Fault.parse("r:crash@0.3"),))
+    assert recorded_by_driver(driver.graph) == {"cam/out"}
+    assert [e.what for e in driver.stats.events] == ["died", "restarted"]
+    assert set(seen) == {"cam/out"}  # the driver was sent the frames only
+    counts = _raw_counts(tmp_path / "run.mcap")
+    assert 61 <= counts["src/out"] <= 64  # steps 0..60, hosts up to 3 steps ahead
+    assert 45 <= counts["r/out"] < counts["src/out"]  # r's host was down for a few steps
+    assert counts["r/out"] == counts["sink/seen"]
+    for node in ("src", "r", "sink", "cam"):  # 10 Hz per node (and on each change)
+        assert 6 <= counts[f"{node}/heartbeat"] <= 12, node
+    images = sum(1 for topic, *_ in iter_records(tmp_path / "run.mcap") if topic == "/cam/out")
+    assert images == seen["cam/out"] == rec.counts["cam/out"] and 7 <= images <= 8
+    assert {t: n for t, n in rec.counts.items() if t != "cam/out"} == counts
+    summary, per_channel = _summary(tmp_path / "run.mcap")
+    assert dict(summary.statistics.channel_message_counts) == per_channel
+    r_channels = {c.id for c in summary.channels.values() if c.topic == "/fsactors/raw/r/out"}
+    assert len(r_channels) == 2  # one per incarnation of r's host
+
+
+@pytest.mark.usefixtures("ray_cluster")
+def test_a_wall_clock_run_records_on_its_hosts(tmp_path):
+    """The same on the wall clock (the car's): every topic and heartbeat in the file, log times
+    on the run clock and in order per topic, the summary counting them."""
+    driver, rec, seen = _recorded_run(tmp_path, "wall", 1.5)
+    counts = _raw_counts(tmp_path / "run.mcap")
+    assert 80 <= counts["src/out"] <= 170  # 100 Hz for ~1.5 s (a VM may stall)
+    assert 0 < counts["sink/seen"] <= counts["r/out"] <= counts["src/out"]
+    assert {f"{n}/heartbeat" for n in ("src", "r", "sink", "cam")} <= set(counts)
+    assert rec.counts["cam/out"] == seen["cam/out"] > 5
+    times: dict[str, list[float]] = {}
+    for topic, t, _ in read_raw(tmp_path / "run.mcap"):
+        times.setdefault(topic, []).append(t)
+    assert all(ts == sorted(ts) and 0 <= ts[0] and ts[-1] < 10 for ts in times.values())
+    summary, per_channel = _summary(tmp_path / "run.mcap")
+    assert dict(summary.statistics.channel_message_counts) == per_channel
+
+
+def test_point_lists_are_converted_once_per_content():
+    """A point list seen again (another array, same numbers; NaN rows too) reuses its JSON; a
+    changed one, even changed in place, is converted anew; the oldest is forgotten."""
+    recent = fx._RecentPoints(size=2)
+    xy = np.array([[0.0, 1.0], [np.nan, 2.0], [3.5, -4.0]])
+    orig = xy.copy()
+    first = recent.get(xy, 0.02)
+    assert json.loads(fx.dumps(first)) == [{"x": 0.0, "y": 1.0, "z": 0.02},
+                                           {"x": 3.5, "y": -4.0, "z": 0.02}]
+    assert recent.get(orig, 0.02) is first
+    assert recent.get(xy, 0.5) is not first  # another height
+    xy[0, 0] = 9.0  # in place
+    changed = recent.get(xy, 0.02)
+    assert changed is not first and json.loads(fx.dumps(changed))[0]["x"] == 9.0
+    again = recent.get(orig, 0.02)  # pushed out by the two since (size 2): made anew
+    assert again is not first and fx.dumps(again) == fx.dumps(first)

@@ -2,17 +2,16 @@
 recording makes it do. Python imports this module at start-up when its folder is on
 PYTHONPATH; it does nothing unless ``FSACTORS_RECORDING_PROBE`` names a folder.
 
-In a run that records every topic (``RunInfo.record == "all"``) it counts the host loop's thread
-CPU time for
+In a run whose hosts record (``RunInfo.record_mcap``) it counts the host loop's thread CPU time
+for
 
-* publishing a topic that only the driver takes and that the driver would not take without
-  recording (not in ``FSACTORS_RECORDING_PROBE_WATCHED``): the whole publish (pickling it
-  included; its delivery to local subscribers, also timed, makes this an upper bound);
-* sending the driver a batch: the send's time times the share of the batch's messages that
-  only recording sends (heartbeats, unwatched topics);
-* thinning the heartbeats for the driver.
+* encoding what the host published as MCAP records (``NodeHost._records``: conversion,
+  pickling, framing, the summary);
+* sending them: each send of records (with a step's DONE message, or alone) times the share
+  of its bytes that are records;
+* thinning the heartbeats for the recording.
 
-Not counted: pickling the kept heartbeats (one pickle per host per 0.1 s) and the zmq I/O
+Not counted: queueing each published message for the encoding (a list append) and the zmq I/O
 thread's time for the extra bytes. At shutdown each host writes ``<run id>-<group>.json``
 (``{"group", "pid", "recording_cpu_s"}``) into that folder.
 """
@@ -29,34 +28,29 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
     from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 
     _OUT = Path(os.environ["FSACTORS_RECORDING_PROBE"])
-    _WATCHED = frozenset(t.encode() for t in
-                         os.environ.get("FSACTORS_RECORDING_PROBE_WATCHED", "").split(",") if t)
     _state = {"on": False, "cpu_s": 0.0}
-    _init, _publish = _host.NodeHost.__init__, _host.NodeHost._publish
+    _init, _records = _host.NodeHost.__init__, _host.NodeHost._records
     _shutdown, _send, _keep = _host.NodeHost.shutdown, _tp.Outlets.send, HeartbeatThinner.keep
 
     def _probe_init(self, graph, group, run):
         _init(self, graph, group, run)
-        _state["on"] = run.record == "all"
+        _state["on"] = run.record_mcap
 
-    def _probe_publish(self, topic, msg, step):
-        hosts = self.remote_hosts.get(topic)
-        if not (_state["on"] and hosts == {_host.DRIVER} and topic.encode() not in _WATCHED):
-            return _publish(self, topic, msg, step)
+    def _probe_records(self, *a):
         t = time.thread_time()
-        _publish(self, topic, msg, step)
-        _state["cpu_s"] += time.thread_time() - t
+        try:
+            return _records(self, *a)
+        finally:
+            _state["cpu_s"] += time.thread_time() - t
 
     def _probe_send(self, host, parts):
-        if not (_state["on"] and host == _host.DRIVER and parts[:1] == [b"B"]):
+        head = 4 if parts[:1] == [b"K"] else 1 if parts[:1] == [b"M"] else None
+        if not (_state["on"] and host == _host.DRIVER and head and len(parts) > head):
             return _send(self, host, parts)
         t = time.thread_time()
         _send(self, host, parts)
         dt = time.thread_time() - t
-        topics = parts[1::3]
-        only = sum(1 for tb in topics if tb.startswith(_host.HB_PREFIX.encode())
-                   or tb not in _WATCHED)
-        _state["cpu_s"] += dt * only / len(topics)
+        _state["cpu_s"] += dt * sum(map(len, parts[head:])) / sum(map(len, parts))
 
     def _probe_keep(self, hb, t_s):
         if not _state["on"]:
@@ -72,6 +66,6 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
             (_OUT / f"{self.run.run_id}-{self.group}.json").write_text(json.dumps(
                 {"group": self.group, "pid": os.getpid(), "recording_cpu_s": _state["cpu_s"]}))
 
-    _host.NodeHost.__init__, _host.NodeHost._publish = _probe_init, _probe_publish
+    _host.NodeHost.__init__, _host.NodeHost._records = _probe_init, _probe_records
     _host.NodeHost.shutdown, _tp.Outlets.send, HeartbeatThinner.keep = \
         _probe_shutdown, _probe_send, _probe_keep

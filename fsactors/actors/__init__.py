@@ -27,6 +27,7 @@ NODE_KINDS: dict[str, str] = {
     # test and benchmark nodes
     "relay": "fsactors.actors.testing:RelayNode",
     "source": "fsactors.actors.testing:SourceNode",
+    "frame_source": "fsactors.actors.testing:FrameSourceNode",
     "sink": "fsactors.actors.testing:SinkNode",
     "merge": "fsactors.actors.testing:MergeNode",
 }

@@ -57,6 +57,18 @@ class SourceNode(Node):
                 self.emit("out", ControlCommand(stamp=now, trace=trace, steer=value))
 
 
+class FrameSourceParams(SourceParams):
+    frame_shape: tuple[int, int, int] | None = (360, 640, 3)  # 691 kB: in shared memory
+
+
+class FrameSourceNode(SourceNode):
+    """A source whose output is declared a camera frame (as the camera's is)."""
+
+    kind = "frame_source"
+    Params = FrameSourceParams
+    outputs = {"out": StereoFrame}
+
+
 class RelayParams(Params):
     work_ms: float = Field(0.0, ge=0, le=1000)  # busy time per message (simulated processing)
 

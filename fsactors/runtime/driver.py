@@ -18,7 +18,7 @@ import math
 import pickle
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -29,6 +29,7 @@ from fsactors.messages import Message
 from fsactors.runtime import transport as tp
 from fsactors.runtime.config import Graph
 from fsactors.runtime.host import DRIVER, HB_PREFIX, Fault, RunInfo
+from fsactors.runtime.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray
 
 log = logging.getLogger("fsactors.driver")
@@ -74,7 +75,8 @@ class Driver:
                  hang_timeout_s: float = 5.0,
                  restart_policy: Callable[[str, float], bool] | None = None,
                  on_message: Callable[[str, int, Message], None] | None = None,
-                 window: int = 4, on_drained: Callable[[bool], None] | None = None):
+                 window: int = 4, on_drained: Callable[[bool], None] | None = None,
+                 on_records: Callable[[bytes, bytes], None] | None = None):
         self.graph = graph
         self.graph_data = graph_data
         self.run = run
@@ -84,6 +86,9 @@ class Driver:
         # on_drained(idle): called when what was received went to on_message and nothing is
         # queued (idle=False), and when nothing arrived for a pump's whole wait (idle=True)
         self.on_drained = on_drained
+        # on_records(summary, records): a host's MCAP records (run.record_mcap; Recorder.append)
+        self.on_records = on_records
+        self._incarnations = 0  # hosts created: each records with MCAP ids of its own
         self.hosts: dict[str, HostHandle] = {}
         self.latest: dict[str, Message] = {}
         self.last_raw: bytes | None = None  # pickle of the message being dispatched (plain only)
@@ -107,14 +112,22 @@ class Driver:
 
     def _actor(self, group: str, run: RunInfo) -> Any:
         res = {k: v * RESOURCE_SCALE for k, v in self.graph.resources(group).items()}
+        if run.record_mcap:
+            if self.on_records is None:
+                raise ValueError("run.record_mcap needs an on_records to take the records")
+            run = replace(run, record_first_id=encoder_ids(self._incarnations))
+            self._incarnations += 1
         return HostActor.options(
             name=f"{run.run_id}:{group}:{uuid.uuid4().hex[:4]}", resources=res or None, num_cpus=0,
         ).remote(self.graph_data, str(self.graph.path), group, run)
 
     def _spawn(self, group: str, first_step: int = 0) -> HostHandle:
-        """A new incarnation of ``group`` (faults that already fired are not injected again)."""
-        run = RunInfo(**{**self.run.__dict__,
-                         "faults": tuple(f for f in self.run.faults if f not in self._fired)})
+        """A new incarnation of ``group``. Faults that already fired are not injected again, nor
+        are the host's faults (crash, hang, nan) timed before the incarnation starts: the hosts
+        run up to ``window`` steps ahead of the driver, so one may have fired unseen."""
+        since = first_step * self.run.step_s if self.run.clock == "lockstep" else self.t
+        run = replace(self.run, faults=tuple(f for f in self.run.faults if f not in self._fired
+                                             and (f.on_node or f.at_s >= since - 1e-9)))
         actor = self._actor(group, run)
         info = ray.get(actor.configure.remote(first_step), timeout=120)
         ray.get(actor.start.remote(), timeout=60)
@@ -152,10 +165,14 @@ class Driver:
         if kind == b"B":  # a host's batch: (topic, step, payload) triples
             for i in range(1, len(parts), 3):
                 self._data(parts[i], parts[i + 1], parts[i + 2])
+        elif kind == b"M":  # a wall-clock host's MCAP records (summary, records)
+            self.on_records(parts[1], parts[2])
         elif kind == b"K":
             group = parts[1].decode()
             step = tp.unpack_step(parts[2])
             info = pickle.loads(parts[3])
+            if len(parts) > 4:  # the host's MCAP records of the step (summary, records)
+                self.on_records(parts[4], parts[5])
             if step >= self.step:
                 self._done.setdefault(step, set()).add(group)
                 self._step_trace.setdefault(step, {})[group] = info.get("trace", ())
@@ -178,18 +195,20 @@ class Driver:
         if self.on_message is not None:
             self.on_message(topic, step, msg)
 
-    def pump(self, timeout_ms: float) -> None:
-        """Dispatch what arrives within ``timeout_ms``, then everything queued behind it."""
+    def pump(self, timeout_ms: float) -> bool:
+        """Dispatch what arrives within ``timeout_ms``, then everything queued behind it; False
+        if nothing came."""
         parts = self.inbox.recv(timeout_ms)
         if parts is None:  # idle for timeout_ms
             if self.on_drained is not None and timeout_ms > 0:
                 self.on_drained(True)
-            return
+            return False
         while parts is not None:
             self._dispatch(parts)
             parts = self.inbox.recv(0)
         if self.on_drained is not None:
             self.on_drained(False)
+        return True
 
     # --- supervision ---------------------------------------------------------------------------
 
@@ -353,6 +372,9 @@ class Driver:
             ray.get(refs, timeout=20)
         except Exception:  # noqa: BLE001 - stop what can be stopped
             pass
+        if self.run.record_mcap:  # the hosts' last records, sent as they stopped
+            while self.pump(100):
+                pass
         for h in self.hosts.values():
             try:
                 ray.kill(h.actor, no_restart=True)

@@ -31,6 +31,8 @@ import dataclasses
 import functools
 import enum
 import math
+import re
+import threading
 import types
 import typing
 from typing import Any, Callable, NamedTuple
@@ -131,12 +133,42 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 # --- small builders --------------------------------------------------------------------------
 
 
-def ftime(t_s: float) -> dict[str, int]:
-    """Run-clock seconds (finite, ≥ 0) → Foxglove ``{"sec", "nsec"}``."""
+def _sec_nsec(t_s: float) -> tuple[int, int]:
     if not math.isfinite(t_s) or t_s < 0:
         raise ValueError(f"timestamp must be finite and >= 0 s, got {t_s!r}")
-    ns = round(t_s * 1e9)
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    return divmod(round(t_s * 1e9), 1_000_000_000)
+
+
+def ftime(t_s: float) -> dict[str, int]:
+    """Run-clock seconds (finite, ≥ 0) → Foxglove ``{"sec", "nsec"}``."""
+    sec, nsec = _sec_nsec(t_s)
+    return {"sec": sec, "nsec": nsec}
+
+
+class _Template:
+    """The compact JSON of a fixed structure with its numbers filled in per message: made once
+    from ``build(*numbers)`` called with sentinel numbers, then filled with orjson's text of
+    each message's numbers (NaN and inf → null): the same bytes as dumping what ``build``
+    returns, ~4x cheaper than building and dumping the dicts."""
+
+    def __init__(self, build: Callable[..., Any], n: int):
+        tokens = [b"%d.5" % (9000 + 10 * k) for k in range(n)]  # prefix-free, in no constant
+        text = dumps(build(*(float(t) for t in tokens)))
+        found = sorted((hit.start(), tokens.index(hit.group())) for hit in re.finditer(
+            rb"(?<![0-9.])(?:" + b"|".join(tokens) + rb")(?![0-9])", text))
+        if {i for _, i in found} != set(range(n)):
+            raise ValueError("a sentinel number is missing from the template")
+        self.head, self.slots, at = text[:found[0][0]], [], found[0][0]
+        for k, (pos, i) in enumerate(found):
+            end = found[k + 1][0] if k + 1 < len(found) else len(text)
+            self.slots.append((i, text[pos + len(tokens[i]):end]))
+
+    def fill(self, *numbers: float) -> bytes:
+        text = orjson.dumps(numbers, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
+        out = [self.head]
+        for i, tail in self.slots:
+            out += (text[i], tail)
+        return b"".join(out)
 
 
 def yaw_quat(yaw: float) -> dict[str, float]:
@@ -212,13 +244,47 @@ def _cone_cylinders(xy: np.ndarray, color: np.ndarray,
     return orjson.Fragment(b"[" + _CYLINDER_HEAD + body + b"]")
 
 
-def _points(xy: np.ndarray, z: float = 0.02) -> orjson.Fragment:
-    """The JSON of a list of points (non-finite ones skipped)."""
+class _RecentPoints:
+    """The JSON of the last ``size`` point lists made, looked up by content: a planner sends
+    its path again unchanged most of the time, the mapper its boundaries (recorded skidpad: 95
+    and 90 % of them), and comparing costs ~30x less than converting (1 500 points: ~10 µs
+    against ~280 µs). Thread-safe."""
+
+    def __init__(self, size: int = 8):
+        self.size = size
+        self._items: list[tuple[np.ndarray, float, orjson.Fragment]] = []
+        self._lock = threading.Lock()
+
+    def get(self, xy: np.ndarray, z: float) -> orjson.Fragment:
+        xy = np.asarray(xy, np.float64)
+        with self._lock:
+            items = self._items
+            for k, (seen, seen_z, text) in enumerate(items):
+                if seen.shape == xy.shape and seen_z == z and np.array_equal(seen, xy,
+                                                                              equal_nan=True):
+                    if k:
+                        items.insert(0, items.pop(k))
+                    return text
+            text = _points_json(xy, z)
+            items.insert(0, (xy.copy(), z, text))
+            del items[self.size:]
+            return text
+
+
+def _points_json(xy: np.ndarray, z: float) -> orjson.Fragment:
     items = _xy_items(_finite_rows(xy))
     if not items:
         return orjson.Fragment(b"[]")
     sep = b',"z":' + orjson.dumps(z) + b'},{"x":'
     return orjson.Fragment(b'[{"x":' + sep.join(items) + sep[:-6] + b"]")
+
+
+_RECENT_POINTS = _RecentPoints()
+
+
+def _points(xy: np.ndarray, z: float = 0.02) -> orjson.Fragment:
+    """The JSON of a list of points (non-finite ones skipped)."""
+    return _RECENT_POINTS.get(xy, z)
 
 
 def _line(xy: np.ndarray, rgba: tuple[float, float, float, float], closed: bool = False,
@@ -240,19 +306,55 @@ def _scene(topic: str, *entities: dict[str, Any]) -> Encoded:
                    dumps({"deletions": [], "entities": list(entities)}))
 
 
-def _car_entity(msg: m.VehicleState | m.VehicleTruth, eid: str,
-                rgb: tuple[float, float, float]) -> dict[str, Any]:
-    """The car as a cube centred half a wheelbase ahead of the rear axle, and a heading arrow
-    from the rear axle whose shaft grows with speed."""
-    half = _VEHICLE.wheelbase / 2
-    c, s = math.cos(msg.yaw), math.sin(msg.yaw)
-    cube = {"pose": _pose(msg.x + half * c, msg.y + half * s, 0.3, msg.yaw),
+def _car_scene_dict(eid: str, rgb: tuple[float, float, float], sec: int, nsec: int,
+                    cx: float, cy: float, qz: float, qw: float, x: float, y: float,
+                    shaft: float) -> dict[str, Any]:
+    """The car's SceneUpdate: a cube centred at (cx, cy) and a heading arrow from (x, y) whose
+    shaft is ``shaft`` long, both turned by the quaternion (0, 0, qz, qw)."""
+    rot = {"x": 0.0, "y": 0.0, "z": qz, "w": qw}
+    cube = {"pose": {"position": {"x": cx, "y": cy, "z": 0.3}, "orientation": rot},
             "size": {"x": _VEHICLE.wheelbase + 0.9, "y": _VEHICLE.track + 0.2, "z": 0.6},
             "color": _rgba(*rgb, 0.6)}
-    arrow = {"pose": _pose(msg.x, msg.y, 0.65, msg.yaw),
-             "shaft_length": 0.5 + 0.2 * max(0.0, float(msg.v)), "shaft_diameter": 0.08,
-             "head_length": 0.3, "head_diameter": 0.2, "color": _rgba(*rgb)}
-    return _entity(msg.stamp, "map", eid, cubes=[cube], arrows=[arrow])
+    arrow = {"pose": {"position": {"x": x, "y": y, "z": 0.65}, "orientation": rot},
+             "shaft_length": shaft, "shaft_diameter": 0.08, "head_length": 0.3,
+             "head_diameter": 0.2, "color": _rgba(*rgb)}
+    return {"deletions": [], "entities": [{
+        "timestamp": {"sec": sec, "nsec": nsec}, "frame_id": "map", "id": eid,
+        "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [],
+        "cubes": [cube], "arrows": [arrow]}]}
+
+
+def _tf_dict(child: str, sec: int, nsec: int, x: float, y: float, qz: float,
+             qw: float) -> dict[str, Any]:
+    return {"timestamp": {"sec": sec, "nsec": nsec}, "parent_frame_id": "map",
+            "child_frame_id": child, "translation": {"x": x, "y": y, "z": 0.0},
+            "rotation": {"x": 0.0, "y": 0.0, "z": qz, "w": qw}}
+
+
+@functools.lru_cache(maxsize=16)
+def _car_templates(eid: str, rgb: tuple[float, float, float], child: str
+                   ) -> tuple[_Template, _Template]:
+    return (_Template(functools.partial(_car_scene_dict, eid, rgb), 9),
+            _Template(functools.partial(_tf_dict, child), 6))
+
+
+def _car(topic: str, msg: m.VehicleState | m.VehicleTruth, eid: str,
+         rgb: tuple[float, float, float], child: str) -> list[Encoded]:
+    """The car as a cube centred half a wheelbase ahead of the rear axle and a heading arrow
+    from the rear axle whose shaft grows with speed; its transform ``map`` → ``child``; its
+    fields."""
+    sec, nsec = _sec_nsec(msg.stamp)
+    x, y, yaw = float(msg.x), float(msg.y), float(msg.yaw)
+    half = _VEHICLE.wheelbase / 2
+    qz, qw = math.sin(yaw / 2), math.cos(yaw / 2)
+    scene, tf = _car_templates(eid, rgb, child)
+    shaft = 0.5 + 0.2 * max(0.0, float(msg.v))
+    return [Encoded(topic, "foxglove.SceneUpdate", SCHEMAS["foxglove.SceneUpdate"],
+                    scene.fill(sec, nsec, x + half * math.cos(yaw), y + half * math.sin(yaw),
+                               qz, qw, x, y, shaft)),
+            Encoded("/tf", "foxglove.FrameTransform", SCHEMAS["foxglove.FrameTransform"],
+                    tf.fill(sec, nsec, x, y, qz, qw)),
+            generic_json(topic + "/fields", msg)]
 
 
 # --- converters per message type -------------------------------------------------------------
@@ -282,22 +384,12 @@ def _path(topic: str, msg: m.Path) -> list[Encoded]:
                                   lines=[_line(msg.xy, rgba, msg.closed, 0.12)]))]
 
 
-def _tf(msg: m.VehicleState | m.VehicleTruth, child: str) -> Encoded:
-    name = "foxglove.FrameTransform"
-    return Encoded("/tf", name, SCHEMAS[name], {
-        "timestamp": ftime(msg.stamp), "parent_frame_id": "map", "child_frame_id": child,
-        "translation": {"x": float(msg.x), "y": float(msg.y), "z": 0.0},
-        "rotation": yaw_quat(float(msg.yaw))})
-
-
 def _state(topic: str, msg: m.VehicleState) -> list[Encoded]:
-    return [_scene(topic, _car_entity(msg, "car_estimate", (0.2, 0.6, 1.0))),
-            _tf(msg, "base_link"), generic_json(topic + "/fields", msg)]
+    return _car(topic, msg, "car_estimate", (0.2, 0.6, 1.0), "base_link")
 
 
 def _truth(topic: str, msg: m.VehicleTruth) -> list[Encoded]:
-    return [_scene(topic, _car_entity(msg, "car_truth", (0.9, 0.9, 0.9))),
-            _tf(msg, "base_link_truth"), generic_json(topic + "/fields", msg)]
+    return _car(topic, msg, "car_truth", (0.9, 0.9, 0.9), "base_link_truth")
 
 
 def _gnss(topic: str, msg: m.GnssFix) -> list[Encoded]:

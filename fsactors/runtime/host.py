@@ -14,6 +14,10 @@ the hosts that consume it; after all, its heartbeats and ``DONE(k)`` to the driv
 delivered "whenever it happens to arrive", so the same seed gives the same trace.
 
 Wall mode: messages are delivered as they arrive, timers follow the wall clock.
+
+Recording (``RunInfo.record_mcap``): the host encodes what its nodes publish as MCAP records
+(:mod:`fsactors.runtime.mcap_records`) and sends them to the driver every ``record_period_s`` of
+run clock (with that step's DONE in lockstep), and what is left when it stops.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ from fsactors.messages import (
 from fsactors.runtime import transport as tp
 from fsactors.runtime.config import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
+from fsactors.runtime.mcap_records import RecordEncoder, recorded_by_driver
 
 DRIVER = "_driver"
 HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
@@ -117,6 +122,12 @@ class RunInfo:
     run_dir: str | None = None
     faults: tuple[Fault, ...] = ()
     record: tuple[str, ...] | str = ()  # topics sent to the driver; "all" for every topic
+    # the hosts record their outputs and heartbeats to MCAP for the driver's Recorder (the
+    # camera frames go to the driver, which records them: mcap_records.recorded_by_driver)
+    record_mcap: bool = False
+    record_first_id: int = 0  # this host's first MCAP id (set by the driver per incarnation)
+    heartbeats_to_driver: bool = False  # the driver shows them (dashboard); always with "all"
+    record_period_s: float = 0.05  # run-clock s between a recording host's batches of records
     trace: bool = False  # send a digest of every message with DONE
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
     heartbeat_period_s: float = 0.02  # wall mode
@@ -241,6 +252,11 @@ class NodeHost:
         self._to_hosts: dict[str, list[bytes]] = {}
         self._driver_hb = HeartbeatThinner(run.driver_heartbeat_period_s)
         self.recorded: dict[int, list[tuple[str, Message]]] = {}
+        self.mcap: RecordEncoder | None = None  # this host's MCAP recording (record_mcap)
+        # published since its last records went out: (topic, message, pickle or None, log ns)
+        self._unrecorded: list[tuple[str, Message, bytes | None, int]] = []
+        self._records_due = 0.0  # run-clock time of the next batch of records
+        self.driver_records: frozenset[str] = frozenset()  # topics the driver records itself
         self.group_nodes = {g: set(ns) for g, ns in graph.groups.items()}
 
     # --- setup ---------------------------------------------------------------------------------
@@ -315,13 +331,16 @@ class NodeHost:
         for c in collectors:
             if c not in self.local:
                 self.hb_targets.add(g.group_of(c))
-        if self.run.record == "all":  # the driver records heartbeats and shows them
+        if self.run.record == "all" or self.run.heartbeats_to_driver:
             self.hb_targets.add(DRIVER)
         record = self.run.record
+        if self.run.record_mcap:
+            self.mcap = RecordEncoder(self.run.record_first_id)
+            self.driver_records = recorded_by_driver(g)
         for name in self.names:
             for port in g.node_class(name).outputs:
                 topic = f"{name}/{port}"
-                if record == "all" or topic in record:
+                if record == "all" or topic in record or topic in self.driver_records:
                     self.remote_hosts.setdefault(topic, set()).add(DRIVER)
         self.inbox = tp.Inbox(self.zctx, self.run.ipc_dir, self.group)
         self.out = tp.Outlets(self.zctx, self.run.ipc_dir)
@@ -341,13 +360,42 @@ class NodeHost:
         for slot, inp in self.local_subs.get(topic, ()):
             slot.inputs[inp].buf.append((step, msg))
         hosts = self.remote_hosts.get(topic)
+        payload = None
         if hosts:
-            record = [b"D", topic.encode(), tp.pack_step(step), self.codec.dumps(msg)]
+            payload, plain = self.codec.dumps_checked(msg)
+            record = [b"D", topic.encode(), tp.pack_step(step), payload]
             for h in hosts:
                 if h == DRIVER:
                     self._to_driver += record[1:]
                 elif h not in self.dead_groups:
                     self._to_hosts.setdefault(h, []).extend(record)
+            if not plain:
+                payload = None
+        if self.mcap is not None and topic not in self.driver_records:
+            self._unrecorded.append((topic, msg, payload, round(max(self.now, 0.0) * 1e9)))
+
+    def _records(self, now: float | None = None) -> list[bytes]:
+        """What was published since the last batch as MCAP records for the driver, ``[summary
+        (pickled), records]``, once ``record_period_s`` of run clock has passed since the last
+        batch (or at once with ``now=None``); else ``[]``. Each message is logged at the run
+        clock of its publishing (simulated time in lockstep). Encoding a batch costs the host
+        ~35 % less than encoding every step's few messages between the nodes' work
+        (bench/recording.py); a killed host loses at most its last period's records."""
+        if not self._unrecorded or (now is not None and now < self._records_due - 1e-9):
+            return []
+        if now is not None:
+            self._records_due = now + self.run.record_period_s
+        encode = self.mcap.encode
+        for topic, msg, raw, log_ns in self._unrecorded:
+            encode(topic, msg, log_ns, raw)
+        self._unrecorded = []
+        summary, chunks = self.mcap.take()
+        return [pickle.dumps(summary, protocol=5), b"".join(chunks)]
+
+    def _send_records(self, now: float | None = None) -> None:
+        records = self._records(now)
+        if records:
+            self.out.send(DRIVER, [b"M", *records])
 
     def _flush_out(self) -> None:
         """Send what this host published since the last flush, one batch per receiver: to the
@@ -457,6 +505,8 @@ class NodeHost:
             step, t = self.ticks.popleft()
             if step >= self.first_step:
                 self.do_step(step, t)
+        if self.mcap is not None:  # what is left (the driver drains its inbox after the stop)
+            self._send_records()
 
     def do_step(self, step: int, t: float) -> None:
         self.step, self.now = step, t
@@ -474,7 +524,8 @@ class NodeHost:
         self._publish_heartbeats(step, t)
         info = {"trace": self._trace} if self.run.trace else {}
         self._trace = []
-        self.out.send(DRIVER, [b"K", self.group.encode(), tp.pack_step(step), pickle.dumps(info)])
+        self.out.send(DRIVER, [b"K", self.group.encode(), tp.pack_step(step), pickle.dumps(info),
+                               *self._records(t)])
 
     # --- node execution ------------------------------------------------------------------------
 
@@ -624,8 +675,9 @@ class NodeHost:
 
     def _wants_heartbeats(self) -> bool:
         """Whether anyone takes this host's heartbeats: a collector here or on a live host,
-        or the driver (it records and shows them)."""
-        return bool(self.hb_local) or not self.hb_targets <= self.dead_groups
+        the driver (it shows them), or the recording."""
+        return bool(self.hb_local) or not self.hb_targets <= self.dead_groups \
+            or self.mcap is not None
 
     def _publish_heartbeats(self, step: int, t: float) -> None:
         if not self._wants_heartbeats():
@@ -636,10 +688,13 @@ class NodeHost:
                 slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
         targets = self.hb_targets - self.dead_groups
         topic, at = (HB_PREFIX + self.group).encode(), tp.pack_step(step)
-        if DRIVER in targets:  # thinned (the driver shows and records them), and no END
-            kept = tuple(hb for hb in hbs if self._driver_hb.keep(hb, t))
-            if kept:
+        if DRIVER in targets or self.mcap is not None:  # thinned for the driver and the
+            kept = tuple(hb for hb in hbs if self._driver_hb.keep(hb, t))  # recording; no END
+            if kept and DRIVER in targets:
                 self._to_driver += [topic, at, self.codec.dumps(kept)]
+            if kept and self.mcap is not None:
+                log_ns = round(max(t, 0.0) * 1e9)
+                self._unrecorded += ((f"{hb.node}/heartbeat", hb, None, log_ns) for hb in kept)
         collectors = targets - {DRIVER}
         if collectors:
             records = [b"D", topic, at, self.codec.dumps(hbs), b"E", topic, at]
@@ -676,6 +731,10 @@ class NodeHost:
                 next_hb += self.run.heartbeat_period_s
                 if next_hb <= now:
                     next_hb = now + self.run.heartbeat_period_s
+            if self.mcap is not None:
+                self._send_records(now)
+        if self.mcap is not None:  # stopped: what is left
+            self._send_records()
 
     # --- teardown ------------------------------------------------------------------------------
 

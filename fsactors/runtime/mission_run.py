@@ -242,8 +242,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     out.mkdir(parents=True, exist_ok=True)
     monitor = _Monitor()
     run = make_run(graph, seed=opts.seed, faults=faults, trace=opts.trace,
-                   record="all" if opts.record else
-                   tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
+                   record=tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
+                   record_mcap=opts.record, heartbeats_to_driver=opts.dashboard,
                    run_dir=str(out.resolve()))
     max_time = opts.max_time_s or min(graph.spec.max_sim_time_s, mission.max_time_s)
 
@@ -252,7 +252,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
 
     recorder = None
     on_message = monitor.on_message
-    if opts.record:
+    if opts.record:  # the hosts record; the driver appends, and records the camera frames
+        from fsactors.runtime.mcap_records import recorded_by_driver
         from fsactors.runtime.recorder import Recorder
 
         recorder = Recorder(out / "run.mcap", metadata={
@@ -261,13 +262,16 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             "graph": json.dumps(data, default=str)})
         write = recorder.callback(run.step_s if run.clock == "lockstep" else None,
                                   raw=lambda: driver.last_raw, flush_each=False)
+        driver_records = recorded_by_driver(graph)
 
         def on_message(topic: str, step: int, msg: Message) -> None:
             monitor.on_message(topic, step, msg)
-            write(topic, step, msg)
+            if topic in driver_records:
+                write(topic, step, msg)
 
     driver = Driver(graph, data, run, restart_policy=may_restart, on_message=on_message,
-                    on_drained=recorder.on_drained if recorder is not None else None)
+                    on_drained=recorder.on_drained if recorder is not None else None,
+                    on_records=recorder.append if recorder is not None else None)
     dashboard = None
     if opts.dashboard:
         from fsactors.runtime.dashboard import Dashboard

@@ -13,6 +13,7 @@ from typing import Any
 from fsactors.messages import digest
 from fsactors.runtime.config import ConfigError, validate_graph
 from fsactors.runtime.driver import Driver, cleanup_run, make_run
+from fsactors.runtime.mcap_records import recorded_by_driver
 from fsactors.runtime.recorder import Recorder
 from fsactors.runtime.replay_io import read_raw, read_run_metadata
 
@@ -74,11 +75,18 @@ def replay(recording: str | Path, replace: tuple[str, ...] = ("sim",), out: str 
     steps = round(last_t / step_s)
     out = Path(out or recording.with_name("replay"))
     out.mkdir(parents=True, exist_ok=True)
-    run = make_run(graph, seed=int(meta.get("seed", 0)), record="all", replay=str(recording),
+    driver_records = recorded_by_driver(graph)  # the hosts record the rest
+    run = make_run(graph, seed=int(meta.get("seed", 0)), record_mcap=True, replay=str(recording),
                    replayed=tuple(replace), run_dir=str(out.resolve()))
     rec = Recorder(out / "replay.mcap", metadata={**meta, "replay_of": str(recording)})
     write = rec.callback(step_s, raw=lambda: driver.last_raw, flush_each=False)
-    driver = Driver(graph, data, run, on_message=write, on_drained=rec.on_drained)
+
+    def on_message(topic: str, step: int, msg: Any) -> None:
+        if topic in driver_records:
+            write(topic, step, msg)
+
+    driver = Driver(graph, data, run, on_message=on_message, on_drained=rec.on_drained,
+                    on_records=rec.append)
     try:
         driver.start()
         driver.run_lockstep(lambda d: False, steps * step_s)

@@ -153,9 +153,11 @@ class _Unpickler(pickle.Unpickler):
 
 
 def _big_arrays(msg: Any) -> bool:
-    """Whether a message has a top-level field holding an array for shared memory (camera
-    frames); the others take plain C pickling, ~2.5x faster than a Pickler with a persistent-id
+    """Whether a message (or a tuple of them) has a top-level field holding an array for shared
+    memory (camera frames); the others take plain C pickling, ~2.5x faster than a Pickler with a persistent-id
     hook. (A big array nested deeper is pickled inline: correct, only copied.)"""
+    if type(msg) is tuple:  # a batch (a host's heartbeats)
+        return any(_big_arrays(x) for x in msg)
     try:
         values = vars(msg).values()
     except TypeError:  # no __dict__
@@ -171,11 +173,16 @@ class Codec:
         self.views = ShmViews()
 
     def dumps(self, msg: Any) -> bytes:
+        return self.dumps_checked(msg)[0]
+
+    def dumps_checked(self, msg: Any) -> tuple[bytes, bool]:
+        """(data, plain): ``plain`` when ``data`` is an ordinary pickle (no array in shared
+        memory)."""
         if self.ring is None or not _big_arrays(msg):
-            return pickle.dumps(msg, protocol=5)
+            return pickle.dumps(msg, protocol=5), True
         f = io.BytesIO()
         _Pickler(f, self.ring, self.views).dump(msg)
-        return f.getvalue()
+        return f.getvalue(), False
 
     def loads(self, data: bytes) -> Any:
         return self.loads_checked(data)[0]
