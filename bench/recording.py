@@ -14,7 +14,9 @@
    follows wall time, left out). Ray is started, and one recorded run made, before the first
    measured run. And, measured inside each recorded run, the driver's thread CPU on recording
    against the rest of that run's driver and host CPU, alone and with the hosts' share
-   (measured in the hosts by bench/hostprobe/sitecustomize.py, which the Ray workers load).
+   (measured in the hosts by bench/hostprobe/sitecustomize.py, which the Ray workers load: the
+   hosts encode what their nodes publish, ``RunInfo.record_mcap``), and how long each host's
+   batch of records holds its loop up.
 4. ``--concurrent PAIRS``: the skidpad with and without recording run at the same time (two
    drivers on one Ray), the CPU of each run's stepping loop (driver thread and host processes,
    start-up and shutdown left out) per simulated second: the machine's speed of the moment is
@@ -250,7 +252,9 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
                                  "driver_cpu_s": cpu.cpu_s_of("driver"),
                                  "actors_cpu_s": cpu.cpu_s_of("actors"),
                                  "ray_daemons_cpu_s": cpu.cpu_s_of("ray")})
-            hosts_rec = [json.loads(f.read_text())["recording_cpu_s"] for f in probe.iterdir()]
+            reports = [json.loads(f.read_text()) for f in probe.iterdir()]
+            hosts_rec = [r["recording_cpu_s"] for r in reports]
+            batch_ms = {r["group"]: r["batch_ms"] for r in reports}
             for f in probe.iterdir():
                 f.unlink()
             if rec_cpu is not None:
@@ -261,6 +265,9 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
                 runs[record][-1].update(
                     driver_recording_cpu_s=rec_cpu.cpu_s, driver_recording_fraction=rec_cpu.cpu_s / rest,
                     hosts_recording_cpu_s=sum(hosts_rec), hosts_reporting=len(hosts_rec),
+                    batch_ms_p50_p99_max={g: [round(float(np.percentile(v, q)), 2)
+                                              for q in (50, 99, 100)] if v else None
+                                          for g, v in sorted(batch_ms.items())},
                     recording_fraction=both / (cpu.cpu_s_of("driver", "actors") - both))
 
     def extra(key: str) -> tuple[float, list[float], float, float]:
@@ -287,6 +294,7 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
                 [x["hosts_recording_cpu_s"] / x["sim_s"] for x in runs[True]])),
             "driver_recording_cpu_s_per_sim_s": float(np.median(
                 [x["driver_recording_cpu_s"] / x["sim_s"] for x in runs[True]])),
+            "batch_ms_p50_p99_max": runs[True][-1]["batch_ms_p50_p99_max"],
             "mcap_mb": runs[True][-1]["mcap_mb"], "runs": {str(k): v for k, v in runs.items()}}
 
 
@@ -402,6 +410,9 @@ def main() -> None:
               f"{1e3 * pipe['driver_recording_cpu_s_per_sim_s']:.1f}): "
               f"{100 * pipe['recording_fraction']:.1f} % (runs: "
               f"{', '.join(f'{100 * x:.1f}' for x in pipe['recording_fraction_per_run'])})")
+        print("each host's batch of records holds its loop up for (wall ms, p50 / p99 / max): "
+              + "; ".join(f"{g} {'/'.join(map(str, v))}" for g, v in
+                          pipe["batch_ms_p50_p99_max"].items() if v))
     if conc is not None:
         print(f"run at once, the recorded run's stepping loop against the plain one's: "
               f"{100 * conc['extra_cpu_fraction']:+.1f} % CPU (median of {conc['pairs']} pairs: "

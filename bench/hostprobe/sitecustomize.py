@@ -12,8 +12,9 @@ for
 * thinning the heartbeats for the recording.
 
 Not counted: queueing each published message for the encoding (a list append) and the zmq I/O
-thread's time for the extra bytes. At shutdown each host writes ``<run id>-<group>.json``
-(``{"group", "pid", "recording_cpu_s"}``) into that folder.
+thread's time for the extra bytes. Also kept: the wall time of each batch's encoding (how long
+it holds the host's loop up). At shutdown each host writes ``<run id>-<group>.json``
+(``{"group", "pid", "recording_cpu_s", "batch_ms"}``) into that folder.
 """
 
 import os
@@ -28,7 +29,7 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
     from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 
     _OUT = Path(os.environ["FSACTORS_RECORDING_PROBE"])
-    _state = {"on": False, "cpu_s": 0.0}
+    _state = {"on": False, "cpu_s": 0.0, "batch_ms": []}
     _init, _records = _host.NodeHost.__init__, _host.NodeHost._records
     _shutdown, _send, _keep = _host.NodeHost.shutdown, _tp.Outlets.send, HeartbeatThinner.keep
 
@@ -37,11 +38,14 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
         _state["on"] = run.record_mcap
 
     def _probe_records(self, *a):
-        t = time.thread_time()
+        t, w = time.thread_time(), time.perf_counter()
         try:
-            return _records(self, *a)
+            out = _records(self, *a)
         finally:
             _state["cpu_s"] += time.thread_time() - t
+        if out:  # a batch was encoded: how long the host's loop was held up (wall ms)
+            _state["batch_ms"].append(1e3 * (time.perf_counter() - w))
+        return out
 
     def _probe_send(self, host, parts):
         head = 4 if parts[:1] == [b"K"] else 1 if parts[:1] == [b"M"] else None
@@ -64,7 +68,8 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
         _shutdown(self)
         if _state["on"]:
             (_OUT / f"{self.run.run_id}-{self.group}.json").write_text(json.dumps(
-                {"group": self.group, "pid": os.getpid(), "recording_cpu_s": _state["cpu_s"]}))
+                {"group": self.group, "pid": os.getpid(), "recording_cpu_s": _state["cpu_s"],
+                 "batch_ms": _state["batch_ms"]}))
 
     _host.NodeHost.__init__, _host.NodeHost._records = _probe_init, _probe_records
     _host.NodeHost.shutdown, _tp.Outlets.send, HeartbeatThinner.keep = \

@@ -127,7 +127,7 @@ class RunInfo:
     record_mcap: bool = False
     record_first_id: int = 0  # this host's first MCAP id (set by the driver per incarnation)
     heartbeats_to_driver: bool = False  # the driver shows them (dashboard); always with "all"
-    record_period_s: float = 0.05  # run-clock s between a recording host's batches of records
+    record_period_s: float = 0.1  # run-clock s between a recording host's batches of records
     trace: bool = False  # send a digest of every message with DONE
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
     heartbeat_period_s: float = 0.02  # wall mode
@@ -378,9 +378,11 @@ class NodeHost:
         """What was published since the last batch as MCAP records for the driver, ``[summary
         (pickled), records]``, once ``record_period_s`` of run clock has passed since the last
         batch (or at once with ``now=None``); else ``[]``. Each message is logged at the run
-        clock of its publishing (simulated time in lockstep). Encoding a batch costs the host
-        ~35 % less than encoding every step's few messages between the nodes' work
-        (bench/recording.py); a killed host loses at most its last period's records."""
+        clock of its publishing (simulated time in lockstep). The encoding's cost falls with
+        the size of the batch (caches warm for it once): on the recorded skidpad, the hosts'
+        encoding took 47, 33 and 27 ms of CPU per simulated second encoding every step, every
+        50 ms and every 100 ms (bench/recording.py); each batch holds the loop up for ~1-4 ms,
+        and a killed host loses at most its last period's records."""
         if not self._unrecorded or (now is not None and now < self._records_due - 1e-9):
             return []
         if now is not None:

@@ -26,7 +26,7 @@ for a while: :meth:`Recorder.on_drained` as the driver's ``on_drained``), so a c
 process (even SIGKILL) leaves a valid MCAP prefix holding every message written and flushed;
 only the summary/footer is missing, which the readers here tolerate. A killed driver loses at
 most what it received in its last ``FLUSH_PERIOD_S`` (held in its queue or the file's buffer); a
-killed host loses at most what its nodes published in its last ``record_period_s`` (50 ms),
+killed host loses at most what its nodes published in its last ``record_period_s`` (0.1 s),
 not yet sent. ``fsync=True`` also survives a power cut, at a cost per flush.
 
 Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
