@@ -253,8 +253,8 @@ class NodeHost:
         self._driver_hb = HeartbeatThinner(run.driver_heartbeat_period_s)
         self.recorded: dict[int, list[tuple[str, Message]]] = {}
         self.mcap: RecordEncoder | None = None  # this host's MCAP recording (record_mcap)
-        # published since its last records went out: (topic, message, pickle or None, log ns)
-        self._unrecorded: list[tuple[str, Message, bytes | None, int]] = []
+        # published since its last records went out: (topic, message, pickle or None, run clock s)
+        self._unrecorded: list[tuple[str, Message, bytes | None, float]] = []
         self._records_due = 0.0  # run-clock time of the next batch of records
         self.driver_records: frozenset[str] = frozenset()  # topics the driver records itself
         self.group_nodes = {g: set(ns) for g, ns in graph.groups.items()}
@@ -372,7 +372,7 @@ class NodeHost:
             if not plain:
                 payload = None
         if self.mcap is not None and topic not in self.driver_records:
-            self._unrecorded.append((topic, msg, payload, round(max(self.now, 0.0) * 1e9)))
+            self._unrecorded.append((topic, msg, payload, self.now))
 
     def _records(self, now: float | None = None) -> list[bytes]:
         """What was published since the last batch as MCAP records for the driver, ``[summary
@@ -388,8 +388,8 @@ class NodeHost:
         if now is not None:
             self._records_due = now + self.run.record_period_s
         encode = self.mcap.encode
-        for topic, msg, raw, log_ns in self._unrecorded:
-            encode(topic, msg, log_ns, raw)
+        for topic, msg, raw, t in self._unrecorded:
+            encode(topic, msg, round(t * 1e9) if t > 0.0 else 0, raw)
         self._unrecorded = []
         summary, chunks = self.mcap.take()
         return [pickle.dumps(summary, protocol=5), b"".join(chunks)]
@@ -695,8 +695,7 @@ class NodeHost:
             if kept and DRIVER in targets:
                 self._to_driver += [topic, at, self.codec.dumps(kept)]
             if kept and self.mcap is not None:
-                log_ns = round(max(t, 0.0) * 1e9)
-                self._unrecorded += ((f"{hb.node}/heartbeat", hb, None, log_ns) for hb in kept)
+                self._unrecorded += ((f"{hb.node}/heartbeat", hb, None, t) for hb in kept)
         collectors = targets - {DRIVER}
         if collectors:
             records = [b"D", topic, at, self.codec.dumps(hbs), b"E", topic, at]

@@ -1,10 +1,11 @@
 """MCAP records of fsactors messages, made where the messages are, and the one file they go to.
 
 A run's hosts encode their own outputs (:class:`RecordEncoder`): each holds the message objects
-already, so nothing is pickled for the driver only to be unpickled there, and the conversion runs
-in parallel across the hosts. A host sends what it encoded in a turn to the driver as one blob of
-whole MCAP records plus a small summary (:meth:`RecordEncoder.take`), which the driver's
-:class:`McapFile` appends as it comes. Each encoder defines its own Schema and Channel records
+already (and mostly their pickles, made for the data plane), so nothing is pickled for the
+driver only to be unpickled there, and the conversion runs in parallel across the hosts. A host
+sends what it encoded in a record period to the driver as one blob of whole MCAP records plus a
+small summary (:meth:`RecordEncoder.take`), which the driver's :class:`McapFile` appends as it
+comes. Each encoder defines its own Schema and Channel records
 inline, before their first message, with ids from a range of its own (``first_id``, one range
 per host incarnation), so blobs from any number of hosts make one valid file, and the driver
 needs the definitions only for the summary.
@@ -48,6 +49,8 @@ def encoder_ids(incarnation: int) -> int:
     if first + IDS_PER_ENCODER - 1 > MAX_ID:
         raise ValueError(f"MCAP ids run out at {incarnation} host incarnations in one recording")
     return first
+
+
 # A Message record's head: opcode 0x05, content length, channel id, sequence, log and publish
 # time (ns); the data follows.
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
@@ -55,7 +58,7 @@ _MESSAGE_CONTENT = _MESSAGE_HEAD.size - 9  # the content's fixed part (after opc
 _BUFFER_BYTES = 1 << 20  # the file's buffer
 
 # Messages that view shared memory (camera frames): their topics go to the driver, which records
-# them (a host would pay the JPEG encoding on its own critical path).
+# them (the camera's host would pay ~2 ms of JPEG encoding per frame in its loop).
 RECORDED_BY_DRIVER = (m.StereoFrame,)
 
 

@@ -126,6 +126,8 @@ class Recorder:
         """Write what :meth:`callback` queued and hand everything to the OS (and to the disk
         with ``fsync``); with ``max_age_s``, only if the last flush is at least that old (wall
         s)."""
+        if max_age_s is not None and time.monotonic() - self._flushed_at < max_age_s:
+            return  # (the driver asks after every batch it dispatched: no lock for a no)
         with self._lock:
             if not self.closed and (max_age_s is None
                                     or time.monotonic() - self._flushed_at >= max_age_s):
