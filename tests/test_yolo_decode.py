@@ -107,3 +107,18 @@ def test_detector_node_yolo_backend(yolo_onnx):
     assert det.image_size == (640, 640)
     assert det.classes.tolist() == [0, 1, 3]
     np.testing.assert_allclose(det.boxes[1], [91, 180, 111, 220])
+
+
+def test_nms_cut_short_keeps_the_same_first_boxes():
+    """``max_keep`` stops the greedy loop early: the same boxes as cutting the full result."""
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(0, 600, (3000, 2))
+    wh = rng.uniform(5, 80, (3000, 2))
+    boxes = np.column_stack([xy, xy + wh])
+    scores = rng.random(3000)
+    classes = rng.integers(0, 5, 3000)
+    for k in (1, 50, 300):
+        assert np.array_equal(nms(boxes, scores, 0.5, max_keep=k), nms(boxes, scores, 0.5)[:k])
+        assert np.array_equal(batched_nms(boxes, scores, classes, 0.7, max_keep=k),
+                              batched_nms(boxes, scores, classes, 0.7)[:k])
+    assert len(nms(boxes[:0], scores[:0], 0.5, max_keep=3)) == 0

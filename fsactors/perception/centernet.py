@@ -41,5 +41,5 @@ def decode(heat: np.ndarray, peak: np.ndarray, reg: np.ndarray, *, stride: int =
     if class_agnostic:
         keep = nms(boxes, scores, nms_iou)
     else:
-        keep = batched_nms(boxes, scores, cls, nms_iou)[:max_detections]
+        keep = batched_nms(boxes, scores, cls, nms_iou, max_detections)
     return boxes[keep], scores[keep].astype(np.float64), cls[keep].astype(np.int64)

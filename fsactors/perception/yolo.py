@@ -21,12 +21,15 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
-def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float = 0.5) -> np.ndarray:
-    """Greedy non-maximum suppression: indices of the kept boxes, best score first."""
+def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float = 0.5,
+        max_keep: int | None = None) -> np.ndarray:
+    """Greedy non-maximum suppression: indices of the kept boxes, best score first; with
+    ``max_keep``, only the first that many (the same as cutting the full result, without the
+    rest of the loop: a low score threshold leaves thousands of candidates)."""
     boxes, scores = np.asarray(boxes, float).reshape(-1, 4), np.asarray(scores, float).reshape(-1)
     order = np.argsort(-scores, kind="stable")
     keep = []
-    while order.size:
+    while order.size and (max_keep is None or len(keep) < max_keep):
         i = order[0]
         keep.append(i)
         if order.size == 1:
@@ -37,13 +40,14 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float = 0.5) -> np
 
 
 def batched_nms(boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray,
-                iou_threshold: float = 0.5) -> np.ndarray:
-    """NMS within each class (boxes of different classes never suppress each other)."""
+                iou_threshold: float = 0.5, max_keep: int | None = None) -> np.ndarray:
+    """NMS within each class (boxes of different classes never suppress each other), best
+    score first across classes; ``max_keep`` as in :func:`nms`."""
     boxes = np.asarray(boxes, float).reshape(-1, 4)
     if not len(boxes):
         return np.zeros(0, np.int64)
     shift = (np.asarray(classes, float) * (boxes.max() + 1.0))[:, None]
-    return nms(boxes + shift, scores, iou_threshold)
+    return nms(boxes + shift, scores, iou_threshold, max_keep)
 
 
 def decode_yolo(output: np.ndarray, *, score_threshold: float = 0.25, iou_threshold: float = 0.5,
@@ -68,7 +72,6 @@ def decode_yolo(output: np.ndarray, *, score_threshold: float = 0.25, iou_thresh
     pred, scores, classes = pred[keep], scores[keep], classes[keep]
     cx, cy, w, h = pred[:, 0], pred[:, 1], pred[:, 2], pred[:, 3]
     boxes = np.column_stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2]).astype(np.float64)
-    idx = nms(boxes, scores, iou_threshold) if class_agnostic else \
-        batched_nms(boxes, scores, classes, iou_threshold)
-    idx = idx[:max_detections]
+    idx = nms(boxes, scores, iou_threshold, max_detections) if class_agnostic else \
+        batched_nms(boxes, scores, classes, iou_threshold, max_detections)
     return boxes[idx], scores[idx].astype(np.float64), classes[idx].astype(np.int64)
