@@ -221,13 +221,13 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
     the driver's CPU on recording (:class:`DriverRecordingCpu`) against the rest of that run's
     CPU, alone and with the hosts' share (encoding, sending and thinning what only the recorder
     takes: bench/hostprobe/sitecustomize.py)."""
-    from fsactors.runtime.mission_run import MONITORED, RunOptions, run_mission
+    from fsactors.runtime.mission_run import RunOptions, run_mission
     from fsactors.runtime.ray_host import init_ray
 
     probe = tmp / "hostprobe"  # the hosts' share (bench/hostprobe/sitecustomize.py)
     probe.mkdir()
     os.environ.update(  # the Ray workers started below inherit these
-        FSACTORS_RECORDING_PROBE=str(probe), FSACTORS_RECORDING_PROBE_WATCHED=",".join(MONITORED),
+        FSACTORS_RECORDING_PROBE=str(probe),
         PYTHONPATH=os.pathsep.join(p for p in (str(Path(__file__).parent / "hostprobe"),
                                                os.environ.get("PYTHONPATH")) if p))
     init_ray()  # Ray's start-up CPU stays out of the first run's figure

@@ -158,6 +158,15 @@ def test_driver_callback_records_at_step_times(tmp_path):
     assert rec.counts == {"ekf/state": 5}
 
 
+def test_a_callback_for_some_topics_records_only_those(tmp_path):
+    with Recorder(tmp_path / "t.mcap") as rec:
+        cb = rec.callback(step_s=0.01, topics={"camera/frame"})
+        cb("ekf/state", 0, m.VehicleState(stamp=0.0, x=1.0))
+        cb("camera/frame", 1, m.StereoFrame(stamp=0.01, left=np.zeros((8, 8, 3), np.uint8)))
+    assert rec.counts == {"camera/frame": 1}
+    assert {t for t, *_ in iter_records(tmp_path / "t.mcap")} == {"/camera/frame"}
+
+
 def test_a_callback_without_flush_each_reaches_the_file_at_flush(tmp_path):
     """The driver's way: messages of one batch go to the OS together, at ``flush``."""
     path = tmp_path / "b.mcap"
@@ -499,9 +508,10 @@ def test_an_encoder_out_of_ids_counts_what_it_cannot_record():
     enc = mr.RecordEncoder(1)
     for k in range(mr.IDS_PER_ENCODER):  # one raw channel per topic: the ids run out
         enc.encode(f"n{k}/out", m.Heartbeat(stamp=0.0, node="n"), 0)
-    recorded = sum(enc.take()[0][2].values())
+    _, _, by_topic, errors, _, _, _ = enc.take()[0]
+    recorded = sum(by_topic.values())
     assert recorded < mr.IDS_PER_ENCODER
-    assert sum(enc.errors.values()) == mr.IDS_PER_ENCODER - recorded
+    assert sum(errors.values()) == mr.IDS_PER_ENCODER - recorded
     assert "more than 1000 MCAP channels" in enc.last_error
     with pytest.raises(ValueError, match="run out"):
         mr.encoder_ids(64)

@@ -158,7 +158,7 @@ class _Template:
             rb"(?<![0-9.])(?:" + b"|".join(tokens) + rb")(?![0-9])", text))
         if {i for _, i in found} != set(range(n)):
             raise ValueError("a sentinel number is missing from the template")
-        self.head, self.slots, at = text[:found[0][0]], [], found[0][0]
+        self.head, self.slots = text[:found[0][0]], []
         for k, (pos, i) in enumerate(found):
             end = found[k + 1][0] if k + 1 < len(found) else len(text)
             self.slots.append((i, text[pos + len(tokens[i]):end]))

@@ -98,17 +98,15 @@ class RecordEncoder:
     """Encodes messages as MCAP records: JSON for Foxglove (see :mod:`fsactors.runtime.foxglove`)
     and, with ``raw``, the pickle for replay (camera frames only with ``raw_images``).
 
-    Ids ``first_id`` to ``first_id + IDS_PER_ENCODER - 1`` are this encoder's. ``errors``
-    (Foxglove conversions that failed, per fsactors topic, since the start; the raw copy is
-    still kept); :meth:`take` hands over the records made since the last take. Not
-    thread-safe.
+    Ids ``first_id`` to ``first_id + IDS_PER_ENCODER - 1`` are this encoder's. :meth:`take`
+    hands over the records made since the last take, with the Foxglove conversions that failed
+    (the raw copy is still kept); ``last_error`` is the latest. Not thread-safe.
     """
 
     def __init__(self, first_id: int = 1, raw: bool = True, raw_images: bool = False):
         if not 1 <= first_id <= MAX_ID - IDS_PER_ENCODER + 1:
             raise ValueError(f"first_id must be in 1..{MAX_ID - IDS_PER_ENCODER + 1}, got {first_id}")
         self.raw, self.raw_images = raw, raw_images
-        self.errors: dict[str, int] = {}
         self.last_error = ""
         self._end = first_id + IDS_PER_ENCODER
         self._next = {"schema": first_id, "channel": first_id}
@@ -171,7 +169,6 @@ class RecordEncoder:
         return plan
 
     def _failed(self, topic: str, e: Exception) -> None:
-        self.errors[topic] = self.errors.get(topic, 0) + 1
         self._new_errors[topic] = self._new_errors.get(topic, 0) + 1
         self.last_error = f"{topic}: {type(e).__name__}: {e}"
         log.warning("not recorded for Foxglove: %s", self.last_error)
@@ -179,7 +176,7 @@ class RecordEncoder:
     def encode(self, topic: str, msg: m.Message, log_ns: int, raw: bytes | None = None) -> None:
         """The records of ``msg`` published on fsactors ``topic``, logged at ``log_ns``; ``raw``:
         its pickle if at hand (else it is pickled here). A message whose conversion fails is
-        counted in ``errors`` and kept raw (not at all if its channels cannot be defined)."""
+        counted as an error and kept raw (not at all if its channels cannot be defined)."""
         stamp = msg.stamp
         pub_ns = round(stamp * 1e9) if type(stamp) is float and 0.0 <= stamp < math.inf \
             else publish_ns(stamp, log_ns)

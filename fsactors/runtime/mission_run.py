@@ -261,13 +261,12 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             "step_s": repr(run.step_s), "graph_path": str(graph.path),
             "graph": json.dumps(data, default=str)})
         write = recorder.callback(run.step_s if run.clock == "lockstep" else None,
-                                  raw=lambda: driver.last_raw, flush_each=False)
-        driver_records = recorded_by_driver(graph)
+                                  raw=lambda: driver.last_raw, flush_each=False,
+                                  topics=recorded_by_driver(graph))
 
         def on_message(topic: str, step: int, msg: Message) -> None:
             monitor.on_message(topic, step, msg)
-            if topic in driver_records:
-                write(topic, step, msg)
+            write(topic, step, msg)
 
     driver = Driver(graph, data, run, restart_policy=may_restart, on_message=on_message,
                     on_drained=recorder.on_drained if recorder is not None else None,

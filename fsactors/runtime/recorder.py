@@ -51,7 +51,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Collection, Iterator
 
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
@@ -135,9 +135,12 @@ class Recorder:
                 self._flush()
 
     def _write_queued(self) -> None:
+        """Encode what :meth:`callback` queued (its times checked then), in one batch."""
         queued, self._queued = self._queued, []
-        for topic, msg, t, raw in queued:
-            self.write(topic, msg, t, raw, flush=False)
+        if queued:
+            for topic, msg, t, raw in queued:
+                self._encoder.encode(topic, msg, time_ns(t), raw)
+            self._add(*self._encoder.take())
 
     def on_drained(self, idle: bool) -> None:
         """The driver's ``on_drained``: flush if the run is ``idle`` (nothing arrived for a
@@ -173,7 +176,8 @@ class Recorder:
                 self._flush()
 
     def callback(self, step_s: float | None = None, heartbeat_period_s: float = 0.1,
-                 raw: Callable[[], bytes | None] | None = None, flush_each: bool = True
+                 raw: Callable[[], bytes | None] | None = None, flush_each: bool = True,
+                 topics: Collection[str] | None = None
                  ) -> Callable[[str, int, m.Message], None]:
         """A driver ``on_message(topic, step, msg)`` recording at ``step * step_s`` (lockstep)
         or, with ``step_s=None``, at the message's own stamp (a negative one at 0, a
@@ -184,11 +188,14 @@ class Recorder:
         a heartbeat) are queued and converted and written at the flush, together: less of the
         driver's time than one by one between its other work (``counts`` follow at the flush).
         A message without a pickle (one viewing shared memory, a camera frame) is written at
-        once, after the queue."""
+        once, after the queue. ``topics``: record only these (a run's driver: the ones its
+        hosts do not record, :func:`~fsactors.runtime.mcap_records.recorded_by_driver`)."""
         thinner = HeartbeatThinner(heartbeat_period_s)
         last_stamp = [0.0]
 
         def on_message(topic: str, step: int, msg: m.Message) -> None:
+            if topics is not None and topic not in topics:
+                return
             if step_s is not None:
                 t = step * step_s
             else:  # a stamp before the run clock's zero (wall: nodes start early) or not a time

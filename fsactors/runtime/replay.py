@@ -75,17 +75,12 @@ def replay(recording: str | Path, replace: tuple[str, ...] = ("sim",), out: str 
     steps = round(last_t / step_s)
     out = Path(out or recording.with_name("replay"))
     out.mkdir(parents=True, exist_ok=True)
-    driver_records = recorded_by_driver(graph)  # the hosts record the rest
     run = make_run(graph, seed=int(meta.get("seed", 0)), record_mcap=True, replay=str(recording),
                    replayed=tuple(replace), run_dir=str(out.resolve()))
     rec = Recorder(out / "replay.mcap", metadata={**meta, "replay_of": str(recording)})
-    write = rec.callback(step_s, raw=lambda: driver.last_raw, flush_each=False)
-
-    def on_message(topic: str, step: int, msg: Any) -> None:
-        if topic in driver_records:
-            write(topic, step, msg)
-
-    driver = Driver(graph, data, run, on_message=on_message, on_drained=rec.on_drained,
+    write = rec.callback(step_s, raw=lambda: driver.last_raw, flush_each=False,
+                         topics=recorded_by_driver(graph))  # the hosts record the rest
+    driver = Driver(graph, data, run, on_message=write, on_drained=rec.on_drained,
                     on_records=rec.append)
     try:
         driver.start()
