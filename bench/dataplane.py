@@ -174,7 +174,11 @@ def main() -> None:  # noqa: C901, PLR0915 - one script, one run
                     help="seconds per 30 Hz Ray frame segment (it may not keep up: kept short)")
     ap.add_argument("--settle", type=float, default=3.0, help="seconds of quiet after start-up")
     ap.add_argument("--sim-seconds", type=float, default=10.0, help="lockstep simulated seconds")
+    ap.add_argument("--transport", choices=("unix", "zmq"),
+                    help="the runtime's sockets (default: the platform's, as a run picks them)")
     args = ap.parse_args()
+    if args.transport:
+        os.environ["FSACTORS_TRANSPORT"] = args.transport
     try:
         import dataplane  # noqa: F401 - the actors need this file importable under that name
     except ImportError:
@@ -198,7 +202,6 @@ def main() -> None:  # noqa: C901, PLR0915 - one script, one run
 
 def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # noqa: C901, PLR0915
     import ray
-    import zmq
 
     import dataplane as me  # this file under its module name (see RegisterBenchKinds)
     from fsactors.messages import ControlCommand
@@ -240,15 +243,14 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     class Echo:
         """The transport classes on a background thread: decode, stamp, encode, send back."""
 
-        def __init__(self, ipc_dir: str):
-            self.ipc_dir = ipc_dir
+        def __init__(self, ipc_dir: str, kind: str):
+            self.ipc_dir, self.kind = ipc_dir, kind
             self.oneway: list[float] = []
             self.stop_flag = False
 
         def start(self) -> int:
-            ctx = zmq.Context.instance()
-            self.inbox = tp.Inbox(ctx, self.ipc_dir, "echo")
-            self.out = tp.Outlets(ctx, self.ipc_dir)
+            self.inbox = tp.open_inbox(self.kind, self.ipc_dir, f"echo-{self.kind}")
+            self.out = tp.open_outlets(self.kind, self.ipc_dir)
             self.codec = tp.Codec()
             self.thread = threading.Thread(target=self._loop, daemon=True)
             self.thread.start()
@@ -261,7 +263,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
                     continue
                 msg = self.codec.loads(parts[3])
                 self.oneway.append(time.monotonic() - msg.stamp)
-                self.out.send("bench", [b"D", parts[1], parts[2], self.codec.dumps(msg)])
+                self.out.send(f"bench-{self.kind}", [b"D", parts[1], parts[2], self.codec.dumps(msg)])
 
         def take(self) -> list[float]:
             out, self.oneway = self.oneway, []
@@ -385,9 +387,9 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     for _ in range(6):
         nxt = Hop.remote(nxt)
         hops.insert(0, nxt)
-    echo = Echo.remote(str(tmp))
+    echoes = {k: Echo.remote(str(tmp), k) for k in tp.TRANSPORTS}
     hop_pids = ray.get([h.pid.remote() for h in hops])
-    echo_pid = ray.get(echo.start.remote())
+    echo_pids = ray.get([e.start.remote() for e in echoes.values()])
     chain = DpChain("chain")
     colo = DpChain("colo", colocated=True)
     chain.start()
@@ -396,18 +398,18 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     log(f"6 Ray actors, echo, chain ({len(chain.pids)} hosts), co-located ({len(colo.pids)}) "
         f"up in {res['actors_start_s']} s")
 
-    zctx = zmq.Context.instance()
-    b_inbox = tp.Inbox(zctx, tmp, "bench")
-    b_out = tp.Outlets(zctx, tmp)
+    b_inbox = {k: tp.open_inbox(k, tmp, f"bench-{k}") for k in tp.TRANSPORTS}
+    b_out = {k: tp.open_outlets(k, tmp) for k in tp.TRANSPORTS}
     b_codec = tp.Codec()
 
-    def dp_pingpong(n: int) -> list[float]:
+    def dp_pingpong(kind: str, n: int) -> list[float]:
         rtt = []
         for i in range(n):
             msg = ControlCommand(stamp=time.monotonic(), trace=(("src", 0.0),), steer=float(i))
             t1 = time.perf_counter()
-            b_out.send("echo", [b"D", b"bench/ping", tp.pack_step(i), b_codec.dumps(msg)])
-            parts = b_inbox.recv(5000)
+            b_out[kind].send(f"echo-{kind}", [b"D", b"bench/ping", tp.pack_step(i),
+                                              b_codec.dumps(msg)])
+            parts = b_inbox[kind].recv(5000)
             if parts is None:
                 raise RuntimeError("echo actor did not answer within 5 s")
             b_codec.loads(parts[3])
@@ -425,18 +427,20 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
 
     small = ControlCommand(stamp=0.0, trace=(("src", 0.0),), steer=1.0)
     all_groups = {"ray_chain": hop_pids + [driver_pid], "ray_actors": hop_pids,
-                  "chain": chain.pids, "colo": colo.pids, "echo": [echo_pid], "driver": [driver_pid]}
+                  "chain": chain.pids, "colo": colo.pids, "echo": echo_pids, "driver": [driver_pid]}
 
     # settle (a fresh Ray is still busy for a moment), then warm up: first calls, connects
     time.sleep(args.settle)
     ray_calls(50)
-    dp_pingpong(200)
-    echo.take.remote()
+    for k, e in echoes.items():
+        dp_pingpong(k, 200)
+        e.take.remote()
     ray_chain(hops, 0.5, 100, small, {})
     chain.segment(0.5, {}, keep=False)
     colo.segment(0.5, {}, keep=False)
 
-    acc: dict[str, list] = {k: [] for k in ("ray_hop", "dp_rtt", "dp_oneway", "wakeup")}
+    acc: dict[str, list] = {k: [] for k in ("ray_hop", "wakeup", *(f"dp_{x}_{k}" for x in (
+        "rtt", "oneway") for k in tp.TRANSPORTS))}
     ray_chain_rounds: list[list[float]] = []
     cpu_acc: dict[str, list[dict[str, float]]] = {k: [] for k in ("ray_chain", "chain", "colo", "idle")}
     ray_chain_sent = 0
@@ -445,8 +449,10 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
         log(f"round {r + 1}/{args.rounds}: back-to-back hops")
         for _ in range(4):
             acc["ray_hop"] += ray_calls(100)
-            acc["dp_rtt"] += dp_pingpong(250)
-        acc["dp_oneway"] += ray.get(echo.take.remote())
+            for k in tp.TRANSPORTS:
+                acc[f"dp_rtt_{k}"] += dp_pingpong(k, 250)
+        for k, e in echoes.items():
+            acc[f"dp_oneway_{k}"] += ray.get(e.take.remote())
         log(f"round {r + 1}: Ray chain, data-plane chain, co-located chain at 100 Hz, timer, idle")
         lat, cpu, n = ray_chain(hops, args.seconds, 100, small, all_groups)
         ray_chain_rounds.append(lat)
@@ -461,7 +467,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
 
     chain_lat, _, chain_sent = chain.stop()
     colo_lat, _, colo_sent = colo.stop()
-    ray.get(echo.stop.remote())
+    ray.get([e.stop.remote() for e in echoes.values()])
 
     # --- phase 2: frames ------------------------------------------------------------------------
     log("frames: starting the 30 Hz frame chain")
@@ -484,8 +490,9 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     frame_lat, frame_reused, frame_sent = fchain.stop()
     for h in hops:
         ray.kill(h)
-    b_inbox.close()
-    b_out.close()
+    for k in tp.TRANSPORTS:
+        b_inbox[k].close()
+        b_out[k].close()
     b_codec.close()
 
     # --- phase 3: lockstep ----------------------------------------------------------------------
@@ -511,8 +518,11 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
 
     flat = lambda xs: [x for w in xs for x in w]  # noqa: E731
     rh = pct(acc["ray_hop"], 1e6)
-    dpo = pct(acc["dp_oneway"], 1e6)
-    dpr = pct(acc["dp_rtt"], 1e6)
+    chosen = chain.run.transport
+    other = next(k for k in tp.TRANSPORTS if k != chosen)
+    dpo = pct(acc[f"dp_oneway_{chosen}"], 1e6)
+    dpr = pct(acc[f"dp_rtt_{chosen}"], 1e6)
+    res["transport"] = chosen
     rc = pct(flat(ray_chain_rounds), 1e3)
     c6 = pct(flat(chain_lat), 1e3)
     co = pct(flat(colo_lat), 1e3)
@@ -523,6 +533,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     rows = {
         "ray_hop": (rh, "us", None), "dataplane_hop": (dpo, "us", None),
         "dataplane_rtt": (dpr, "us", None),
+        f"dataplane_hop_{other}": (pct(acc[f"dp_oneway_{other}"], 1e6), "us", None),
         "ray_chain6": (rc, "ms", mean_cpu("ray_chain", "ray_chain")),
         "chain6": (c6, "ms", mean_cpu("chain", "chain")),
         "colocated_chain6": (co, "ms", mean_cpu("colo", "colo")),
@@ -609,8 +620,10 @@ def _print(res: dict[str, Any]) -> None:
     print("-" * len(hdr))
     rows = [
         ("ray_hop", "us", "Ray call ray.get(a.ping.remote(x)) [call]"),
-        ("dataplane_hop", "us", "data plane 1 hop, one-way (zmq ipc)"),
+        ("dataplane_hop", "us", f"data plane 1 hop, one-way ({res['transport']})"),
         ("dataplane_rtt", "us", "data plane echo round trip"),
+        *((f"dataplane_hop_{k}", "us", f"  the same on {k} (for comparison)")
+          for k in ("unix", "zmq") if k != res["transport"]),
         ("ray_chain6", "ms", "Ray 6-actor chain @100 Hz (6 actors+driver)"),
         ("chain6", "ms", "runtime 6-hop chain @100 Hz (7 hosts)"),
         ("colocated_chain6", "ms", "runtime co-located 7 nodes @100 Hz (1 host)"),

@@ -165,35 +165,6 @@ def test_codec_pickles_plainly_unless_a_frame_goes_by_shared_memory():
         tx.close()
 
 
-def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tmp_path):
-    import zmq
-
-    from fsactors.runtime.transport import Inbox, Outlets, endpoint, pack_parts, unpack_parts
-
-    parts = [b"R", b"D", b"ekf/state", b"\x01" * 8, b"x" * 3000, b"E", b"ekf", b""]
-    assert unpack_parts(pack_parts(parts)) == parts
-    ctx = zmq.Context.instance()
-    inbox, out = Inbox(ctx, tmp_path, "h"), Outlets(ctx, tmp_path)
-    rogue = ctx.socket(zmq.PUSH)
-    try:
-        rogue.connect(endpoint(tmp_path, "h"))
-        rogue.send(b"\xff\xff\xff\x7fnot ours")  # claims 2^31 parts
-        assert inbox.recv(2000) is None and inbox.bad_frames == 1
-        out.send("h", parts)
-        assert inbox.recv(2000) == parts
-        assert inbox.recv(0) is None  # nothing queued: no wait
-        out.send("h", parts)
-        deadline = time.monotonic() + 2.0
-        got = None
-        while got is None and time.monotonic() < deadline:  # the I/O thread hands it over
-            got = inbox.recv(0)
-        assert got == parts
-    finally:
-        rogue.close(0)
-        out.close()
-        inbox.close()
-
-
 def test_crash_is_detected_and_others_continue(tmp_path):
     g, data = graph(tmp_path, CHAIN)
     res = run_graph(g, data, sim_time_s=0.5, faults=(Fault("r2", "crash", 0.2),),

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 import ray
-import zmq
 
 from fsactors.messages import Message
 from fsactors.runtime import transport as tp
@@ -99,9 +98,8 @@ class Driver:
         self.step = 0
         self.t = 0.0
         self._fired: set[Fault] = set()
-        self.zctx = zmq.Context.instance()
-        self.inbox = tp.Inbox(self.zctx, run.ipc_dir, DRIVER)
-        self.out = tp.Outlets(self.zctx, run.ipc_dir)
+        self.inbox = tp.open_inbox(run.transport, run.ipc_dir, DRIVER)
+        self.out = tp.open_outlets(run.transport, run.ipc_dir)
         self.codec = tp.Codec()
         self._done: dict[int, set[str]] = {}  # step -> hosts that finished it
         self._step_trace: dict[int, dict[str, Any]] = {}
@@ -198,7 +196,10 @@ class Driver:
     def pump(self, timeout_ms: float) -> bool:
         """Dispatch what arrives within ``timeout_ms``, then everything queued behind it; False
         if nothing came."""
-        parts = self.inbox.recv(timeout_ms)
+        retry = self.out.retry_in_ms()  # sent messages wait for a peer: retry them soon
+        parts = self.inbox.recv(timeout_ms if retry is None else min(timeout_ms, retry))
+        if retry is not None:
+            self.out.flush()
         if parts is None:  # idle for timeout_ms
             if self.on_drained is not None and timeout_ms > 0:
                 self.on_drained(True)

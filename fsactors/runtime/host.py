@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import zmq
 
 from fsactors.actors.base import Node, NodeContext
 from fsactors.messages import (
@@ -128,6 +127,7 @@ class RunInfo:
     record_first_id: int = 0  # this host's first MCAP id (set by the driver per incarnation)
     heartbeats_to_driver: bool = False  # the driver shows them (dashboard); always with "all"
     record_period_s: float = 0.1  # run-clock s between a recording host's batches of records
+    transport: str = field(default_factory=tp.default_transport)  # one of tp.TRANSPORTS
     trace: bool = False  # send a digest of every message with DONE
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
     heartbeat_period_s: float = 0.02  # wall mode
@@ -223,10 +223,9 @@ class NodeHost:
         self.names = list(graph.groups[group])
         self.local = set(self.names)
         self.slots: list[_Slot] = []
-        self.zctx = zmq.Context.instance()
         self.codec = tp.Codec(shm_prefix=f"fsa{run.run_id[-8:]}{group[:12]}")
-        self.inbox: tp.Inbox | None = None
-        self.out: tp.Outlets | None = None
+        self.inbox: Any = None  # transport.open_inbox / open_outlets, in configure
+        self.out: Any = None
         self.stopped = False
         self.ticks: collections.deque[tuple[int, float]] = collections.deque()
         self.ended: dict[str, int] = {}
@@ -342,8 +341,8 @@ class NodeHost:
                 topic = f"{name}/{port}"
                 if record == "all" or topic in record or topic in self.driver_records:
                     self.remote_hosts.setdefault(topic, set()).add(DRIVER)
-        self.inbox = tp.Inbox(self.zctx, self.run.ipc_dir, self.group)
-        self.out = tp.Outlets(self.zctx, self.run.ipc_dir)
+        self.inbox = tp.open_inbox(self.run.transport, self.run.ipc_dir, self.group)
+        self.out = tp.open_outlets(self.run.transport, self.run.ipc_dir)
         return {"group": self.group, "nodes": self.names, "pid": os.getpid()}
 
     def rejoin(self, step: int) -> None:
@@ -469,8 +468,14 @@ class NodeHost:
             self._pending_ops.append((op["node"], op["action"]))
 
     def pump(self, timeout_ms: float | None) -> bool:
-        """Receive and dispatch one message (then everything already queued). False on timeout."""
+        """Receive and dispatch one message (then everything already queued). False on timeout
+        (sooner than ``timeout_ms`` while sent messages wait for a peer: they are retried)."""
+        retry = self.out.retry_in_ms()
+        if retry is not None:
+            timeout_ms = retry if timeout_ms is None else min(timeout_ms, retry)
         parts = self.inbox.recv(timeout_ms)
+        if retry is not None:
+            self.out.flush()
         if parts is None:
             return False
         self._dispatch(parts)

@@ -1,15 +1,21 @@
-"""The data plane: brokerless pub/sub between hosts over ZeroMQ ``ipc`` sockets.
+"""The data plane: brokerless pub/sub between hosts, over Unix sockets or ZeroMQ ``ipc``.
 
-Every host (one Ray actor, or the driver process) binds one PULL *inbox* at an endpoint derived
-from its name, so a restarted actor rebinds the same endpoint and its peers reconnect by
-themselves. A publisher holds one PUSH socket per remote host that subscribes to any of its
-topics: a connect-side PUSH queues messages until the peer is up, so nothing is lost to a slow
-joiner, and ordering is FIFO per (sender, receiver) pair, which the lockstep protocol relies on.
+Every host (one Ray actor, or the driver process) binds one *inbox* at a path derived from its
+name, so a restarted actor rebinds the same path and its peers reconnect by themselves. A
+publisher holds one outlet connection per remote host that subscribes to any of its topics; what
+a peer cannot take yet (not up, or not reading) waits in the outlet, so nothing is lost to a slow
+joiner and sends never block, and ordering is FIFO per (sender, receiver) pair, which the
+lockstep protocol relies on.
 
-Why ZeroMQ: measured here at 60-80 µs per hop between processes (iceoryx2 ~50 µs, zenoh
-~100 µs), wheels for every platform a team uses (Jetson aarch64 included), no router or
-discovery to run, tcp across machines with the same API. iceoryx2 has no aarch64 wheel and is
-single-host; zenoh costs ~1.5x per message.
+Two transports with that contract (:data:`TRANSPORTS`; a run picks one for all its hosts,
+:func:`default_transport`): ``unix`` (:mod:`fsactors.runtime.seqpacket`, Linux: the car's
+computers and the simulator's laptop) and ``zmq`` (PUSH/PULL, anywhere pyzmq runs). Measured in
+one run of ``bench/dataplane.py`` here: one hop 28 µs (unix) against 81 µs (zmq), the runtime's
+6-hop chain at 100 Hz 1.31 against 2.15 ms (a run before), because ZeroMQ passes every message
+through an I/O thread on both sides. Against the others measured for the first choice (raw
+shared memory ~20 µs, iceoryx2 ~50 µs, zenoh ~100 µs per hop): no daemon, router or discovery
+to run, nothing to install, and iceoryx2 had no aarch64 (Jetson) wheel. Both are single-machine:
+a run's hosts share one ``ipc`` directory.
 
 Large arrays (≥ ``SHM_THRESHOLD`` bytes, e.g. camera frames) are not copied into the socket: the
 publisher writes them once into a shared-memory ring and sends a handle; receivers map the segment
@@ -19,9 +25,9 @@ crosses any number of hops with one copy in total.
 Wire messages: a list of parts ``[kind, ...]`` with kind ``R`` a host's batch for another host,
 records ``D`` data (topic, step, message) and ``E`` end of a node's step (node, step) in the
 order they were made; ``B`` a host's batch for the driver, (topic, step, payload)*; ``T`` tick
-(step, t); ``K`` step done (host, step, info); ``C`` control (pickled dict). The parts travel as *one* ZeroMQ
-frame (:func:`pack_parts`: a count, the lengths, then the parts): libzmq and pyzmq cost ~3.5 µs
-per frame of a multipart message here, so an 8-part batch took 29 µs to send and receive as
+(step, t); ``K`` step done (host, step, info); ``C`` control (pickled dict). The parts travel as *one* frame
+(:func:`pack_parts`: a count, the lengths, then the parts): libzmq and pyzmq cost ~3.5 µs per
+frame of a multipart message here, so an 8-part batch took 29 µs to send and receive as
 multipart and 10 µs as one frame.
 """
 
@@ -204,10 +210,11 @@ class Codec:
             self.ring.close()
 
 
-class Inbox:
-    """The PULL socket a host receives everything on."""
+class ZmqInbox:
+    """The PULL socket a host receives everything on (the ``zmq`` transport)."""
 
-    def __init__(self, ctx: zmq.Context, ipc_dir: str | Path, host: str):
+    def __init__(self, ipc_dir: str | Path, host: str):
+        ctx = zmq.Context.instance()
         path = Path(ipc_dir) / f"{host}.sock"
         if path.exists():
             path.unlink()  # a previous incarnation of this host
@@ -244,11 +251,12 @@ class Inbox:
         self.sock.close(0)
 
 
-class Outlets:
-    """PUSH sockets to remote hosts, created on first use."""
+class ZmqOutlets:
+    """PUSH sockets to remote hosts, created on first use (the ``zmq`` transport: its I/O
+    thread queues what a peer cannot take yet, so nothing waits here)."""
 
-    def __init__(self, ctx: zmq.Context, ipc_dir: str | Path):
-        self.ctx, self.ipc_dir = ctx, ipc_dir
+    def __init__(self, ipc_dir: str | Path):
+        self.ctx, self.ipc_dir = zmq.Context.instance(), ipc_dir
         self._socks: dict[str, zmq.Socket] = {}
 
     def send(self, host: str, parts: list[bytes]) -> None:
@@ -262,31 +270,39 @@ class Outlets:
             self._socks[host] = sock
         sock.send(pack_parts(parts), copy=True)
 
+    def retry_in_ms(self) -> float | None:
+        return None
+
+    def flush(self) -> None:
+        pass
+
     def close(self) -> None:
         for s in self._socks.values():
             s.close()
         self._socks.clear()
 
 
-def pack_parts(parts: list[bytes]) -> bytes:
-    """``parts`` as one frame: little-endian uint32 count, uint32 lengths, then the parts."""
+def pack_parts(parts: list[bytes], prefix: bytes = b"") -> bytes:
+    """``parts`` as one frame: little-endian uint32 count, uint32 lengths, then the parts
+    (after ``prefix``, which is not part of the frame)."""
     n = len(parts)
-    return b"".join([struct.pack(f"<I{n}I", n, *map(len, parts)), *parts])
+    return b"".join([prefix, struct.pack(f"<I{n}I", n, *map(len, parts)), *parts])
 
 
-def unpack_parts(frame: bytes) -> list[bytes]:
-    """The parts of a :func:`pack_parts` frame (ValueError if it is not one)."""
+def unpack_parts(frame: bytes, start: int = 0) -> list[bytes]:
+    """The parts of the :func:`pack_parts` frame at ``frame[start:]`` (ValueError if it is not
+    one)."""
     try:
-        (n,) = _COUNT.unpack_from(frame)
-        lens = struct.unpack_from(f"<{n}I", frame, 4)
+        (n,) = _COUNT.unpack_from(frame, start)
+        lens = struct.unpack_from(f"<{n}I", frame, start + 4)
     except struct.error as e:
-        raise ValueError(f"not a data-plane frame ({len(frame)} bytes): {e}") from None
-    out, i = [], 4 + 4 * n
+        raise ValueError(f"not a data-plane frame ({len(frame) - start} bytes): {e}") from None
+    out, i = [], start + 4 + 4 * n
     for k in lens:
         out.append(frame[i:i + k])
         i += k
     if i != len(frame):
-        raise ValueError(f"data-plane frame of {len(frame)} bytes holds {i}")
+        raise ValueError(f"data-plane frame of {len(frame) - start} bytes holds {i - start}")
     return out
 
 
@@ -304,6 +320,34 @@ def pack_tick(step: int, t: float) -> bytes:
 
 def unpack_tick(b: bytes) -> tuple[int, float]:
     return _TICK.unpack(b)
+
+
+TRANSPORTS = ("unix", "zmq")
+
+
+def default_transport() -> str:
+    """``FSACTORS_TRANSPORT`` if set, else ``unix`` where the platform has it (Linux), else
+    ``zmq``."""
+    from fsactors.runtime import seqpacket
+
+    kind = os.environ.get("FSACTORS_TRANSPORT", "")
+    if kind and kind not in TRANSPORTS:
+        raise ValueError(f"FSACTORS_TRANSPORT={kind!r}: expected one of {', '.join(TRANSPORTS)}")
+    return kind or ("unix" if seqpacket.supported() else "zmq")
+
+
+def open_inbox(kind: str, ipc_dir: str | Path, host: str) -> Any:
+    """The inbox of ``host`` on transport ``kind`` (see :data:`TRANSPORTS`)."""
+    from fsactors.runtime import seqpacket
+
+    return seqpacket.SeqInbox(ipc_dir, host) if kind == "unix" else ZmqInbox(ipc_dir, host)
+
+
+def open_outlets(kind: str, ipc_dir: str | Path) -> Any:
+    """A host's outlets on transport ``kind``."""
+    from fsactors.runtime import seqpacket
+
+    return seqpacket.SeqOutlets(ipc_dir) if kind == "unix" else ZmqOutlets(ipc_dir)
 
 
 def ipc_dir_for(run_id: str, base: str | None = None) -> Path:

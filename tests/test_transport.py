@@ -1,0 +1,177 @@
+"""The data plane's sockets, both transports: framing, slow joiners, large frames, order,
+restarted peers, a receiver that does not read, a sender that dies."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import zmq
+
+from fsactors.runtime import seqpacket
+from fsactors.runtime import transport as tp
+
+KINDS = [k for k in tp.TRANSPORTS if k != "unix" or seqpacket.supported()]
+
+
+def recv_all(inbox, n: int, out=None, timeout_s: float = 5.0) -> list[list[bytes]]:
+    """``n`` messages from ``inbox`` (retrying ``out``'s queued sends meanwhile)."""
+    got: list[list[bytes]] = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        parts = inbox.recv(20)
+        if parts is not None:
+            got.append(parts)
+        if out is not None:
+            out.flush()
+    return got
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tmp_path, kind):
+    parts = [b"R", b"D", b"ekf/state", b"\x01" * 8, b"x" * 3000, b"E", b"ekf", b""]
+    assert tp.unpack_parts(tp.pack_parts(parts)) == parts
+    assert tp.unpack_parts(tp.pack_parts(parts, b"\x00"), 1) == parts
+    inbox, out = tp.open_inbox(kind, tmp_path, "h"), tp.open_outlets(kind, tmp_path)
+    if kind == "zmq":
+        rogue = zmq.Context.instance().socket(zmq.PUSH)
+        rogue.connect(tp.endpoint(tmp_path, "h"))
+        rogue.send(b"\xff\xff\xff\x7fnot ours")  # claims 2^31 parts
+    else:
+        rogue = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        rogue.connect(str(tmp_path / "h.sock"))
+        rogue.send(b"\x00\xff\xff\xff\x7fnot ours")
+    try:
+        assert inbox.recv(2000) is None and inbox.bad_frames == 1
+        out.send("h", parts)
+        assert inbox.recv(2000) == parts
+        assert inbox.recv(0) is None  # nothing queued: no wait
+        out.send("h", parts)
+        assert recv_all(inbox, 1) == [parts]
+    finally:
+        rogue.close()
+        out.close()
+        inbox.close()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_what_is_sent_before_the_inbox_exists_arrives_in_order(tmp_path, kind):
+    out = tp.open_outlets(kind, tmp_path)
+    for i in range(5):
+        out.send("late", [b"m", str(i).encode()])
+    time.sleep(0.05)
+    inbox = tp.open_inbox(kind, tmp_path, "late")
+    try:
+        got = recv_all(inbox, 5, out)
+        assert [p[1] for p in got] == [b"0", b"1", b"2", b"3", b"4"]
+        assert out.retry_in_ms() is None  # nothing waits any more
+    finally:
+        out.close()
+        inbox.close()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_large_frames_and_the_order_of_each_sender(tmp_path, kind):
+    inbox = tp.open_inbox(kind, tmp_path, "h")
+    outs = [tp.open_outlets(kind, tmp_path) for _ in range(2)]
+    big = os.urandom(seqpacket.PACKET * 5 + 123)  # split into packets on the unix transport
+    try:
+        for i in range(40):
+            for k, out in enumerate(outs):
+                body = big if i % 7 == 3 else b"s" * i
+                out.send("h", [str(k).encode(), str(i).encode(), body])
+        got = recv_all(inbox, 80)
+        assert len(got) == 80
+        for k in (b"0", b"1"):
+            mine = [p for p in got if p[0] == k]
+            assert [int(p[1]) for p in mine] == list(range(40))
+            assert all(p[2] == (big if int(p[1]) % 7 == 3 else b"s" * int(p[1])) for p in mine)
+        assert inbox.bad_frames == 0
+    finally:
+        for out in outs:
+            out.close()
+        inbox.close()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_restarted_peer_gets_what_is_sent_after_it_is_back(tmp_path, kind):
+    out = tp.open_outlets(kind, tmp_path)
+    inbox = tp.open_inbox(kind, tmp_path, "h")
+    out.send("h", [b"before"])
+    assert recv_all(inbox, 1) == [[b"before"]]
+    inbox.close()  # the host dies; its next incarnation binds the same path
+    inbox = tp.open_inbox(kind, tmp_path, "h")
+    try:
+        got: list[list[bytes]] = []
+        deadline = time.monotonic() + 5.0
+        i = 0
+        while (not got or got[-1] != [b"last"]) and time.monotonic() < deadline:
+            out.send("h", [str(i).encode()])
+            i += 1
+            if i > 10:
+                out.send("h", [b"last"])
+            got += recv_all(inbox, 1, out, timeout_s=0.02)
+        assert got and got[-1] == [b"last"]
+        numbers = [int(p[0]) for p in got if p != [b"last"]]
+        assert numbers == sorted(numbers)  # in order, whatever the old incarnation took
+    finally:
+        out.close()
+        inbox.close()
+
+
+@pytest.mark.skipif("unix" not in KINDS, reason="no SOCK_SEQPACKET here")
+def test_a_receiver_that_does_not_read_never_blocks_the_sender(tmp_path):
+    inbox = tp.open_inbox("unix", tmp_path, "h")
+    out = tp.open_outlets("unix", tmp_path)
+    body = b"z" * 60_000
+    n = 600  # ~36 MB: more than the connection's send buffer holds
+    try:
+        t0 = time.monotonic()
+        for i in range(n):
+            out.send("h", [str(i).encode(), body])
+        assert time.monotonic() - t0 < 5.0
+        assert out.retry_in_ms() is not None  # the rest waits in the outlet
+        got = recv_all(inbox, n, out, timeout_s=30)
+        assert [int(p[0]) for p in got] == list(range(n))
+        assert out.retry_in_ms() is None
+    finally:
+        out.close()
+        inbox.close()
+
+
+@pytest.mark.skipif("unix" not in KINDS, reason="no SOCK_SEQPACKET here")
+def test_what_a_killed_sender_sent_is_still_read(tmp_path):
+    inbox = tp.open_inbox("unix", tmp_path, "h")
+    code = textwrap.dedent(f"""
+        import os
+        from fsactors.runtime import transport as tp
+        out = tp.open_outlets("unix", {str(tmp_path)!r})
+        for i in range(50):
+            out.send("h", [str(i).encode(), b"x" * 200_000])
+        print(out.queued(), flush=True)
+        os._exit(0)  # no close, no linger: what waited in the outlet is lost
+    """)
+    try:
+        run = subprocess.run([sys.executable, "-c", code], check=True, timeout=60,
+                             capture_output=True, text=True)
+        sent = 50 - int(run.stdout)
+        assert sent >= 2  # the kernel took some (its buffer holds at least 400 kB)
+        got = recv_all(inbox, 50, timeout_s=2.0)
+        assert [int(p[0]) for p in got] == list(range(sent))
+    finally:
+        inbox.close()
+
+
+def test_the_transport_is_chosen_once_per_run(monkeypatch):
+    monkeypatch.setenv("FSACTORS_TRANSPORT", "zmq")
+    assert tp.default_transport() == "zmq"
+    monkeypatch.setenv("FSACTORS_TRANSPORT", "carrier-pigeon")
+    with pytest.raises(ValueError, match="FSACTORS_TRANSPORT"):
+        tp.default_transport()
+    monkeypatch.delenv("FSACTORS_TRANSPORT")
+    assert tp.default_transport() == ("unix" if seqpacket.supported() else "zmq")
