@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from fsactors.runtime.driver import TICK_WINDOW
 from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
@@ -48,13 +49,14 @@ def test_skidpad_completes(tmp_path):
     for topic in ("sim/imu", "gnss/fix", "ekf/state", "mapper/map", "planner/path",
                   "controller/command", "can_gateway/can_tx", "master/as_status"):
         assert counts.get(topic, 0) > 0, topic
-    steps = round(r["sim_time_s"] / 0.01)  # completed steps; hosts may be up to 3 ticks ahead
-    assert steps <= counts["master/as_status"] <= steps + 3
-    assert steps <= counts["sim/truth"] <= steps + 3
+    steps = round(r["sim_time_s"] / 0.01)  # completed steps; the hosts may be ahead
+    ahead = TICK_WINDOW - 1
+    assert steps <= counts["master/as_status"] <= steps + ahead
+    assert steps <= counts["sim/truth"] <= steps + ahead
     # 400 Hz with 2.5 ms dead time: steps 0..N-1 release 400·(N-1)·0.01 - 1 samples, and the
-    # hosts may have run up to 3 steps past the last completed one
+    # hosts may have run up to ``ahead`` steps past the last completed one
     n_imu = 400 * (steps - 1) * 0.01 - 1
-    assert n_imu - 1 <= counts["sim/imu"] <= n_imu + 4 * 3 + 1
+    assert n_imu - 1 <= counts["sim/imu"] <= n_imu + 4 * ahead + 1
 
 
 def test_ebs_test_ends_in_emergency_with_stop_distance(tmp_path):

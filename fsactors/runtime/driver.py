@@ -67,6 +67,9 @@ class DriverStats:
     events: list[Event] = field(default_factory=list)
 
 
+TICK_WINDOW = 8  # lockstep: steps the hosts may run ahead of the driver
+
+
 class Driver:
     """Runs one graph on Ray."""
 
@@ -74,7 +77,7 @@ class Driver:
                  hang_timeout_s: float = 5.0,
                  restart_policy: Callable[[str, float], bool] | None = None,
                  on_message: Callable[[str, int, Message], None] | None = None,
-                 window: int = 4, on_drained: Callable[[bool], None] | None = None,
+                 window: int = TICK_WINDOW, on_drained: Callable[[bool], None] | None = None,
                  on_records: Callable[[bytes, bytes], None] | None = None):
         self.graph = graph
         self.graph_data = graph_data
@@ -105,6 +108,7 @@ class Driver:
         self._step_trace: dict[int, dict[str, Any]] = {}
         self.next_tick = 0  # the next step to send a TICK for
         self.window = window
+        run.done_every = max(1, window // 2)  # the hosts report steps done in half windows
 
     # --- setup ---------------------------------------------------------------------------------
 
@@ -163,17 +167,14 @@ class Driver:
         if kind == b"B":  # a host's batch: (topic, step, payload) triples
             for i in range(1, len(parts), 3):
                 self._data(parts[i], parts[i + 1], parts[i + 2])
-        elif kind == b"M":  # a wall-clock host's MCAP records (summary, records)
+        elif kind == b"M":  # a host's MCAP records (summary, records)
             self.on_records(parts[1], parts[2])
-        elif kind == b"K":
+        elif kind == b"K":  # steps a host has done: [(step, info)]
             group = parts[1].decode()
-            step = tp.unpack_step(parts[2])
-            info = pickle.loads(parts[3])
-            if len(parts) > 4:  # the host's MCAP records of the step (summary, records)
-                self.on_records(parts[4], parts[5])
-            if step >= self.step:
-                self._done.setdefault(step, set()).add(group)
-                self._step_trace.setdefault(step, {})[group] = info.get("trace", ())
+            for step, info in pickle.loads(parts[2]):
+                if step >= self.step:
+                    self._done.setdefault(step, set()).add(group)
+                    self._step_trace.setdefault(step, {})[group] = info.get("trace", ())
 
     def _data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
         topic = topic_b.decode()
@@ -281,11 +282,17 @@ class Driver:
     # --- lockstep ------------------------------------------------------------------------------
 
     def _send_ticks(self, max_step: int) -> None:
-        """Keep ``window`` steps ticked ahead: a host starts step k+1 as soon as its inputs of
-        step k are complete, without waiting for the driver to hear from everyone."""
-        while self.next_tick < self.step + self.window and self.next_tick <= max_step:
-            self._broadcast([b"T", tp.pack_tick(self.next_tick, self.next_tick * self.run.step_s)])
-            self.next_tick += 1
+        """Keep up to ``window`` steps ticked ahead, a host starting step k+1 as soon as its
+        inputs of step k are complete without waiting for the driver to hear from everyone.
+        The ticks go in batches (once half the window is used up) and the hosts report their
+        steps done in batches of ``run.done_every`` (half the window): per host, one message
+        each way every few steps instead of two per step."""
+        if self.next_tick > self.step + self.window // 2 or self.next_tick > max_step:
+            return
+        end = min(self.step + self.window, max_step + 1)
+        ticks = [tp.pack_tick(k, k * self.run.step_s) for k in range(self.next_tick, end)]
+        self._broadcast([b"T", *ticks])
+        self.next_tick = end
 
     def step_once(self, max_step: int | None = None) -> None:
         """Complete one lockstep step on every live host."""

@@ -127,6 +127,7 @@ class RunInfo:
     record_first_id: int = 0  # this host's first MCAP id (set by the driver per incarnation)
     heartbeats_to_driver: bool = False  # the driver shows them (dashboard); always with "all"
     record_period_s: float = 0.1  # run-clock s between a recording host's batches of records
+    done_every: int = 4  # lockstep: steps a host reports done together (driver.Driver.window)
     transport: str = field(default_factory=tp.default_transport)  # one of tp.TRANSPORTS
     trace: bool = False  # send a digest of every message with DONE
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
@@ -237,6 +238,7 @@ class NodeHost:
         self._pending_ops: list[tuple[str, str]] = []
         self.in_callback: tuple[str, float] | None = None  # (node, monotonic start) while busy
         self._trace: list[tuple[str, float, str]] = []
+        self._done: list[tuple[int, dict[str, Any]]] = []  # steps done, not yet told the driver
         # topic -> remote hosts (groups, or the driver) that want it
         self.remote_hosts: dict[str, set[str]] = {}
         # topic -> local (slot, input) pairs
@@ -422,7 +424,10 @@ class NodeHost:
 
     def _on_data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
         topic, step = topic_b.decode(), tp.unpack_step(step_b)
-        msg = self.codec.loads(payload)
+        try:  # a plain pickle (the codec's own test, inlined: this is every message's path)
+            msg = pickle.loads(payload)
+        except pickle.UnpicklingError:  # an array in shared memory
+            msg = self.codec.loads(payload)
         if topic.startswith(HB_PREFIX):
             for slot in self.hb_local:
                 for hb in msg:
@@ -447,8 +452,8 @@ class NodeHost:
                 else:
                     self._on_end(parts[i + 1], parts[i + 2])
                     i += 3
-        elif kind == b"T":
-            self.ticks.append(tp.unpack_tick(parts[1]))
+        elif kind == b"T":  # ticks of one or more steps
+            self.ticks.extend(tp.unpack_tick(p) for p in parts[1:])
         elif kind == b"C":
             self._control(pickle.loads(parts[1]))
 
@@ -518,7 +523,8 @@ class NodeHost:
     def do_step(self, step: int, t: float) -> None:
         self.step, self.now = step, t
         self._apply_ops(t)
-        for slot in self.slots:
+        last = len(self.slots) - 1
+        for i, slot in enumerate(self.slots):
             while not self._ready(slot, step) and not self.stopped:
                 self.pump(100)
             if self.stopped:
@@ -527,12 +533,24 @@ class NodeHost:
             targets = self.end_targets.get(slot.name)
             if targets:
                 self._send_end(slot.name, step, targets)
-            self._flush_out()
+            if i < last:  # the last node's messages go out with the heartbeats
+                self._flush_out()
         self._publish_heartbeats(step, t)
-        info = {"trace": self._trace} if self.run.trace else {}
+        self._flush_out()
+        records = self._records(t)
+        if records:
+            self.out.send(DRIVER, [b"M", *records])
+        self._done.append((step, {"trace": self._trace} if self.run.trace else {}))
         self._trace = []
-        self.out.send(DRIVER, [b"K", self.group.encode(), tp.pack_step(step), pickle.dumps(info),
-                               *self._records(t)])
+        if not self.ticks or (step + 1) % self.run.done_every == 0:
+            self._send_done()
+
+    def _send_done(self) -> None:
+        """Tell the driver which steps are done: every ``done_every`` steps, or at once when no
+        tick is left (the host waits for the driver then)."""
+        if self._done:
+            self.out.send(DRIVER, [b"K", self.group.encode(), pickle.dumps(self._done)])
+            self._done = []
 
     # --- node execution ------------------------------------------------------------------------
 
@@ -706,7 +724,6 @@ class NodeHost:
             records = [b"D", topic, at, self.codec.dumps(hbs), b"E", topic, at]
             for h in collectors:
                 self._to_hosts.setdefault(h, []).extend(records)
-        self._flush_out()
 
     # --- wall clock ----------------------------------------------------------------------------
 
@@ -718,10 +735,11 @@ class NodeHost:
         next_hb = self.wall_now()
         for s in self.slots:
             s.next_timer = next_hb
+        timed = [s for s in self.slots if s.period]
         while not self.stopped:
             now = self.wall_now()
             # no heartbeat wake-ups for nobody (a graph without a supervisor, not recorded)
-            due = [s.next_timer for s in self.slots if s.period and s.node.active]
+            due = [s.next_timer for s in timed if s.node.active]
             if self._wants_heartbeats():
                 due.append(next_hb)
             wait_ms = max(0.0, (min(due) - now) * 1e3) if due else 200.0
@@ -734,6 +752,7 @@ class NodeHost:
                 self._flush_out()
             if now >= next_hb:
                 self._publish_heartbeats(-1, now)
+                self._flush_out()
                 next_hb += self.run.heartbeat_period_s
                 if next_hb <= now:
                     next_hb = now + self.run.heartbeat_period_s

@@ -2,7 +2,8 @@
 
 No Ray, no second process: the same NodeHost and delivery rules as on Ray, so the node logic,
 the dependency order and the determinism can be tested (and profiled) in isolation. The data
-plane is still bound (one inbox) but nothing crosses it.
+plane is still bound (the host's inbox, and the driver's, which takes the host's reports of steps
+done and drops them) but no message between nodes crosses it.
 """
 
 from __future__ import annotations
@@ -13,8 +14,9 @@ from typing import Any, Callable
 
 from fsactors.messages import Message
 from fsactors.runtime.config import validate_graph
+from fsactors.runtime import transport as tp
 from fsactors.runtime.driver import cleanup_run, make_run
-from fsactors.runtime.host import NodeHost
+from fsactors.runtime.host import DRIVER, NodeHost
 
 GROUP = "all"
 
@@ -32,6 +34,7 @@ class InProcess:
         self.run = make_run(self.graph, **run_kw)
         self.host = NodeHost(self.graph, GROUP, self.run)
         self.host.configure()
+        self._driver_inbox = tp.open_inbox(self.run.transport, self.run.ipc_dir, DRIVER)
         if on_message is not None:
             publish = self.host._publish  # noqa: SLF001 - observe every message on its way out
 
@@ -50,10 +53,13 @@ class InProcess:
         end = self.step + round(sim_time_s / self.run.step_s)
         while self.step <= end:
             self.host.do_step(self.step, self.step * self.run.step_s)
+            while self._driver_inbox.recv(0) is not None:
+                pass
             self.step += 1
             if until is not None and until(self):
                 break
 
     def close(self) -> None:
         self.host.shutdown()
+        self._driver_inbox.close()
         cleanup_run(self.run)

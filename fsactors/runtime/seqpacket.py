@@ -33,6 +33,7 @@ from fsactors.runtime.transport import pack_parts, unpack_parts
 PACKET = 1 << 16  # bytes per packet, flag byte included
 SNDBUF = 4 << 20  # asked per connection (the kernel caps it at net.core.wmem_max)
 LAST, MORE = b"\x00", b"\x01"
+_MORE = MORE[0]
 RETRY_CONNECT_S = 0.02  # between connection attempts to a peer that is not up
 RETRY_FULL_S = 0.001  # between attempts to send to a peer whose queue is full
 LINGER_S = 0.5  # what close() waits for queued messages to go
@@ -136,10 +137,10 @@ class SeqInbox:
                 del self._conns[fd]
                 self._partial.pop(fd, None)
                 return
-            if packet[0] == MORE[0]:
+            if packet[0] == _MORE:
                 self._partial.setdefault(fd, [LAST]).append(packet[1:])
                 continue
-            head = self._partial.pop(fd, None)
+            head = self._partial.pop(fd, None) if self._partial else None
             if head is None:
                 self._frames.append(packet)
             else:

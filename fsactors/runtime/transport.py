@@ -168,7 +168,10 @@ def _big_arrays(msg: Any) -> bool:
         values = vars(msg).values()
     except TypeError:  # no __dict__
         return True
-    return any(type(v) is np.ndarray and v.nbytes >= SHM_THRESHOLD for v in values)
+    for v in values:  # (a loop: a generator costs more on every message's path)
+        if type(v) is np.ndarray and v.nbytes >= SHM_THRESHOLD:
+            return True
+    return False
 
 
 class Codec:
