@@ -96,6 +96,33 @@ class WallSinkNode(Node):
 
 # --- helpers ------------------------------------------------------------------------------------
 
+LINKS = ("sockets", "zmq", "tcp")  # tcp: the sockets transport's TCP (the car's two computers)
+TOKEN = b"bench-token-0123"
+
+
+def recv_retrying(inbox: Any, out: Any, timeout_s: float) -> Any:
+    """``inbox.recv`` for up to ``timeout_s``, sending meanwhile what waits in ``out`` (as a
+    host's pump does: a TCP connection may still be opening)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        wait = out.retry_in_ms()
+        left = (deadline - time.monotonic()) * 1e3
+        parts = inbox.recv(left if wait is None else min(left, max(wait, 0.5)))
+        if wait is not None:
+            out.flush()
+        if parts is not None or time.monotonic() >= deadline:
+            return parts
+
+
+def open_link(link: str, ipc_dir: Any, host: str) -> tuple[Any, Any]:
+    """(inbox, outlets) of ``host`` on one of :data:`LINKS`."""
+    from fsactors.runtime import transport as tp
+
+    kind = "sockets" if link == "tcp" else link
+    return (tp.open_inbox(kind, ipc_dir, host, TOKEN),
+            tp.open_outlets(kind, ipc_dir, TOKEN, tcp_everywhere=link == "tcp"))
+
+
 FRAME_SHAPE = (720, 1280, 3)
 TIMER_CODE = textwrap.dedent("""
     import json, sys, time
@@ -174,7 +201,7 @@ def main() -> None:  # noqa: C901, PLR0915 - one script, one run
                     help="seconds per 30 Hz Ray frame segment (it may not keep up: kept short)")
     ap.add_argument("--settle", type=float, default=3.0, help="seconds of quiet after start-up")
     ap.add_argument("--sim-seconds", type=float, default=10.0, help="lockstep simulated seconds")
-    ap.add_argument("--transport", choices=("unix", "zmq"),
+    ap.add_argument("--transport", choices=("sockets", "zmq"),
                     help="the runtime's sockets (default: the platform's, as a run picks them)")
     args = ap.parse_args()
     if args.transport:
@@ -211,6 +238,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     from fsactors.runtime.inprocess import InProcess
     from fsactors.runtime.mission_run import RunOptions, build_graph
     from fsactors.runtime.ray_host import init_ray
+    from fsactors.runtime.sockets import PeerAddress
 
     def log(text: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
@@ -248,17 +276,21 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
             self.oneway: list[float] = []
             self.stop_flag = False
 
-        def start(self) -> int:
-            self.inbox = tp.open_inbox(self.kind, self.ipc_dir, f"echo-{self.kind}")
-            self.out = tp.open_outlets(self.kind, self.ipc_dir)
+        def start(self, bench_tcp: tuple[str, int] | None) -> tuple[int, Any]:
+            """(pid, this echo's TCP address or None); ``bench_tcp``: the bench's (link tcp)."""
+            self.inbox, self.out = open_link(self.kind, self.ipc_dir, f"echo-{self.kind}")
+            addr = None
+            if self.kind == "tcp":
+                addr = self.inbox.listen_tcp("127.0.0.1")
+                self.out.set_peers({"bench-tcp": PeerAddress("bench", bench_tcp)})
             self.codec = tp.Codec()
             self.thread = threading.Thread(target=self._loop, daemon=True)
             self.thread.start()
-            return os.getpid()
+            return os.getpid(), addr
 
         def _loop(self) -> None:
             while not self.stop_flag:
-                parts = self.inbox.recv(200)
+                parts = recv_retrying(self.inbox, self.out, 0.2)
                 if parts is None:
                     continue
                 msg = self.codec.loads(parts[3])
@@ -297,13 +329,14 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     class DpChain:
         """One wall-clock graph on the real runtime (Driver + HostActors)."""
 
-        def __init__(self, name: str, colocated: bool = False, frame: bool = False):
+        def __init__(self, name: str, colocated: bool = False, frame: bool = False,
+                     **run_kw: Any):
             self.name = name
             self.graph, self.data = chain_graph(name, colocated, frame)
             self.out_dir = tmp / f"out-{name}"
             self.out_dir.mkdir()
             self.run = make_run(self.graph, run_dir=str(self.out_dir),
-                                extra={"bench_kinds": me.RegisterBenchKinds()})
+                                extra={"bench_kinds": me.RegisterBenchKinds()}, **run_kw)
             self.driver = Driver(self.graph, self.data, self.run)
             self.windows: list[tuple[float, float]] = []
             self.rate = 30 if frame else 100
@@ -387,19 +420,26 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     for _ in range(6):
         nxt = Hop.remote(nxt)
         hops.insert(0, nxt)
-    echoes = {k: Echo.remote(str(tmp), k) for k in tp.TRANSPORTS}
+    b_links = {k: open_link(k, tmp, f"bench-{k}") for k in LINKS}
+    b_tcp = b_links["tcp"][0].listen_tcp("127.0.0.1")
+    echoes = {k: Echo.remote(str(tmp), k) for k in LINKS}
     hop_pids = ray.get([h.pid.remote() for h in hops])
-    echo_pids = ray.get([e.start.remote() for e in echoes.values()])
+    started = ray.get([e.start.remote(b_tcp) for e in echoes.values()])
+    echo_pids = [pid for pid, _ in started]
+    b_links["tcp"][1].set_peers({"echo-tcp": PeerAddress("echo", started[-1][1])})
     chain = DpChain("chain")
+    # the same chain on the other transport, in the same rounds: the ratio is what counts here
+    alt = DpChain("chainalt", transport="zmq" if chain.run.transport != "zmq" else "sockets")
     colo = DpChain("colo", colocated=True)
     chain.start()
+    alt.start()
     colo.start()
     res["actors_start_s"] = round(time.perf_counter() - t, 2)
     log(f"6 Ray actors, echo, chain ({len(chain.pids)} hosts), co-located ({len(colo.pids)}) "
         f"up in {res['actors_start_s']} s")
 
-    b_inbox = {k: tp.open_inbox(k, tmp, f"bench-{k}") for k in tp.TRANSPORTS}
-    b_out = {k: tp.open_outlets(k, tmp) for k in tp.TRANSPORTS}
+    b_inbox = {k: v[0] for k, v in b_links.items()}
+    b_out = {k: v[1] for k, v in b_links.items()}
     b_codec = tp.Codec()
 
     def dp_pingpong(kind: str, n: int) -> list[float]:
@@ -409,7 +449,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
             t1 = time.perf_counter()
             b_out[kind].send(f"echo-{kind}", [b"D", b"bench/ping", tp.pack_step(i),
                                               b_codec.dumps(msg)])
-            parts = b_inbox[kind].recv(5000)
+            parts = recv_retrying(b_inbox[kind], b_out[kind], 5.0)
             if parts is None:
                 raise RuntimeError("echo actor did not answer within 5 s")
             b_codec.loads(parts[3])
@@ -427,7 +467,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
 
     small = ControlCommand(stamp=0.0, trace=(("src", 0.0),), steer=1.0)
     all_groups = {"ray_chain": hop_pids + [driver_pid], "ray_actors": hop_pids,
-                  "chain": chain.pids, "colo": colo.pids, "echo": echo_pids, "driver": [driver_pid]}
+                  "chain": chain.pids, "alt": alt.pids, "colo": colo.pids, "echo": echo_pids, "driver": [driver_pid]}
 
     # settle (a fresh Ray is still busy for a moment), then warm up: first calls, connects
     time.sleep(args.settle)
@@ -437,19 +477,20 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
         e.take.remote()
     ray_chain(hops, 0.5, 100, small, {})
     chain.segment(0.5, {}, keep=False)
+    alt.segment(0.5, {}, keep=False)
     colo.segment(0.5, {}, keep=False)
 
     acc: dict[str, list] = {k: [] for k in ("ray_hop", "wakeup", *(f"dp_{x}_{k}" for x in (
-        "rtt", "oneway") for k in tp.TRANSPORTS))}
+        "rtt", "oneway") for k in LINKS))}
     ray_chain_rounds: list[list[float]] = []
-    cpu_acc: dict[str, list[dict[str, float]]] = {k: [] for k in ("ray_chain", "chain", "colo", "idle")}
+    cpu_acc: dict[str, list[dict[str, float]]] = {k: [] for k in ("ray_chain", "chain", "alt", "colo", "idle")}
     ray_chain_sent = 0
     # --- phase 1: small messages, interleaved rounds -------------------------------------------
     for r in range(args.rounds):
         log(f"round {r + 1}/{args.rounds}: back-to-back hops")
         for _ in range(4):
             acc["ray_hop"] += ray_calls(100)
-            for k in tp.TRANSPORTS:
+            for k in LINKS:
                 acc[f"dp_rtt_{k}"] += dp_pingpong(k, 250)
         for k, e in echoes.items():
             acc[f"dp_oneway_{k}"] += ray.get(e.take.remote())
@@ -459,6 +500,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
         ray_chain_sent += n
         cpu_acc["ray_chain"].append(cpu.pct)
         cpu_acc["chain"].append(chain.segment(args.seconds, all_groups).pct)
+        cpu_acc["alt"].append(alt.segment(args.seconds, all_groups).pct)
         cpu_acc["colo"].append(colo.segment(args.seconds, all_groups).pct)
         acc["wakeup"] += timer_lateness(args.seconds)
         with Cpu(all_groups) as cpu:
@@ -466,6 +508,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
         cpu_acc["idle"].append(cpu.pct)
 
     chain_lat, _, chain_sent = chain.stop()
+    alt_lat, _, alt_sent = alt.stop()
     colo_lat, _, colo_sent = colo.stop()
     ray.get([e.stop.remote() for e in echoes.values()])
 
@@ -490,7 +533,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     frame_lat, frame_reused, frame_sent = fchain.stop()
     for h in hops:
         ray.kill(h)
-    for k in tp.TRANSPORTS:
+    for k in LINKS:
         b_inbox[k].close()
         b_out[k].close()
     b_codec.close()
@@ -519,7 +562,6 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     flat = lambda xs: [x for w in xs for x in w]  # noqa: E731
     rh = pct(acc["ray_hop"], 1e6)
     chosen = chain.run.transport
-    other = next(k for k in tp.TRANSPORTS if k != chosen)
     dpo = pct(acc[f"dp_oneway_{chosen}"], 1e6)
     dpr = pct(acc[f"dp_rtt_{chosen}"], 1e6)
     res["transport"] = chosen
@@ -533,9 +575,11 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     rows = {
         "ray_hop": (rh, "us", None), "dataplane_hop": (dpo, "us", None),
         "dataplane_rtt": (dpr, "us", None),
-        f"dataplane_hop_{other}": (pct(acc[f"dp_oneway_{other}"], 1e6), "us", None),
+        **{f"dataplane_hop_{k}": (pct(acc[f"dp_oneway_{k}"], 1e6), "us", None)
+           for k in LINKS if k != chosen},
         "ray_chain6": (rc, "ms", mean_cpu("ray_chain", "ray_chain")),
         "chain6": (c6, "ms", mean_cpu("chain", "chain")),
+        f"chain6_{alt.run.transport}": (pct(flat(alt_lat), 1e3), "ms", mean_cpu("alt", "alt")),
         "colocated_chain6": (co, "ms", mean_cpu("colo", "colo")),
         "frame_chain6": (fr, "ms", mean_cpu("frame", "chain")),
         "ray_frame_chain6": (rfr, "ms", mean_cpu("ray_frame", "ray_chain")),
@@ -549,6 +593,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
             res[f"{name}_cpu_pct"] = cpu
     res.update({
         "ray_chain6_sent": ray_chain_sent, "chain6_sent": chain_sent,
+        f"chain6_{alt.run.transport}_sent": alt_sent,
         "colocated_chain6_sent": colo_sent, "frame_chain6_sent_approx": frame_sent,
         "ray_frame_chain6_sent": ray_frame_sent,
         "frame_chain6_slot_reused": frame_reused,
@@ -623,9 +668,11 @@ def _print(res: dict[str, Any]) -> None:
         ("dataplane_hop", "us", f"data plane 1 hop, one-way ({res['transport']})"),
         ("dataplane_rtt", "us", "data plane echo round trip"),
         *((f"dataplane_hop_{k}", "us", f"  the same on {k} (for comparison)")
-          for k in ("unix", "zmq") if k != res["transport"]),
+          for k in LINKS if k != res["transport"]),
         ("ray_chain6", "ms", "Ray 6-actor chain @100 Hz (6 actors+driver)"),
         ("chain6", "ms", "runtime 6-hop chain @100 Hz (7 hosts)"),
+        *((f"chain6_{k}", "ms", f"  the same on {k} (for comparison)")
+          for k in ("sockets", "zmq") if k != res["transport"]),
         ("colocated_chain6", "ms", "runtime co-located 7 nodes @100 Hz (1 host)"),
         ("frame_chain6", "ms", "runtime 1280x720x3 frame, 6 hops @30 Hz"),
         ("ray_frame_chain6", "ms", "Ray frame as argument, 6 actors @30 Hz"),

@@ -85,6 +85,8 @@ def test_gateway_on_incar_mission_completes(dual):
     assert run["placement"]["gateway"] == incar
     assert {g: n for g, n in run["placement"].items() if g != "gateway"} == {
         "core": head, "master": head, "sim": head}
+    assert run["dataplane"]["tcp"] == "all"  # every link over TCP, as between two computers
+    assert all(a and a.startswith("127.0.0.1:") for a in run["dataplane"]["tcp_addresses"].values())
     assert run["completed"] and run["final_as_state"] == "finished"
     assert not run["ebs_triggered"] and run["events"] == []
     assert len(run["laps"]) == 1

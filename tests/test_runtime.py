@@ -61,6 +61,19 @@ def test_lockstep_is_deterministic_and_seed_changes_noise(tmp_path):
     assert {x[1] for x in t1 if x[0] == 0} == {"src/out", "r1/out", "r2/out", "m/out", "sink/seen"}
 
 
+def test_the_same_run_over_tcp_and_over_zmq_gives_the_same_trace(tmp_path):
+    """Every transport the runtime has (here: TCP between every two hosts, as between the car's
+    computers, and ZeroMQ) delivers the lockstep run the Unix sockets deliver."""
+    g, data = graph(tmp_path, CHAIN)
+    kw = dict(sim_time_s=0.3, trace=True, seed=5, record=("m/out",))
+    base, tcp, zmq = (run_graph(g, data, **kw, **extra)
+                      for extra in ({}, {"tcp": "all"}, {"transport": "zmq"}))
+    assert base.host_info["a"]["address"].tcp is None
+    assert tcp.host_info["a"]["address"].tcp[0] == "127.0.0.1"
+    assert len(base.trace) > 100 and base.trace == tcp.trace == zmq.trace
+    assert base.counts == tcp.counts == zmq.counts
+
+
 def test_latest_policy_drops_and_queue_depth(tmp_path):
     g, data = graph(tmp_path, """
     nodes:
@@ -114,6 +127,39 @@ def test_large_frames_travel_by_shared_memory(tmp_path):
     assert not frame.flags.writeable  # a view of the publisher's shared memory, not a copy
     assert res.counts["r2/out"] == 16
     assert int(frame[0, 0, 0]) == 16
+
+
+def test_a_frame_for_a_host_on_another_machine_goes_inline(tmp_path):
+    """Shared memory does not cross machines: a host on another Ray node gets the frame's bytes
+    (the same pickle anywhere), a host on this node only the handle."""
+    import pickle
+
+    from fsactors.messages import StereoFrame
+    from fsactors.runtime.driver import cleanup_run, make_run
+    from fsactors.runtime.host import NodeHost
+    from fsactors.runtime.sockets import PeerAddress, machine_id
+
+    g, _ = graph(tmp_path, """
+    nodes:
+      cam: {kind: source, group: a, params: {rate_hz: 30, frame_shape: [720, 1280, 3]}}
+      r1: {kind: relay, group: b, inputs: {in: cam/out}}
+      r2: {kind: relay, group: c, inputs: {in: cam/out}}
+    """)
+    run = make_run(g)
+    host = NodeHost(g, "a", run)
+    try:
+        host.configure()
+        host.set_peers({"b": PeerAddress("the-in-car-pc"), "c": PeerAddress(machine_id())})
+        frame = np.full((720, 1280, 3), 7, np.uint8)
+        host._publish("cam/out", StereoFrame(stamp=0.1, left=frame), 3)  # noqa: SLF001
+        far, near = (host._to_hosts[h][3] for h in ("b", "c"))  # noqa: SLF001
+        assert int(pickle.loads(far).left[5, 5, 1]) == 7 and len(far) > frame.nbytes
+        assert len(near) < 10_000
+        with pytest.raises(pickle.UnpicklingError):  # a shared-memory handle
+            pickle.loads(near)
+    finally:
+        host.shutdown()
+        cleanup_run(run)
 
 
 def test_driver_gets_every_topic_and_heartbeats_at_10_hz_when_recording(tmp_path):

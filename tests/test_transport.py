@@ -1,4 +1,5 @@
-"""The data plane's sockets, both transports: framing, slow joiners, large frames, order,
+"""The data plane's sockets, both transports (and the sockets transport's TCP between machines,
+here on loopback): framing, foreign frames and connections, slow joiners, large frames, order,
 restarted peers, a receiver that does not read, a sender that dies."""
 
 from __future__ import annotations
@@ -13,10 +14,24 @@ import time
 import pytest
 import zmq
 
-from fsactors.runtime import seqpacket
+from fsactors.runtime import sockets
 from fsactors.runtime import transport as tp
 
-KINDS = [k for k in tp.TRANSPORTS if k != "unix" or seqpacket.supported()]
+KINDS = [k for k in tp.TRANSPORTS if k != "sockets" or sockets.supported()]
+MODES = KINDS + (["tcp"] if "sockets" in KINDS else [])  # tcp: the sockets transport's TCP
+TOKEN = b"0123456789abcdef"
+
+
+def open_pair(mode: str, tmp_path, host: str = "h", n_out: int = 1):
+    """An inbox for ``host`` and ``n_out`` outlets that reach it (over TCP for ``tcp``)."""
+    kind = "sockets" if mode == "tcp" else mode
+    inbox = tp.open_inbox(kind, tmp_path, host, TOKEN)
+    outs = [tp.open_outlets(kind, tmp_path, TOKEN) for _ in range(n_out)]
+    if mode == "tcp":
+        where = {host: sockets.PeerAddress("other-node", inbox.listen_tcp("127.0.0.1"))}
+        for out in outs:
+            out.set_peers(where)
+    return inbox, outs
 
 
 def recv_all(inbox, n: int, out=None, timeout_s: float = 5.0) -> list[list[bytes]]:
@@ -32,13 +47,13 @@ def recv_all(inbox, n: int, out=None, timeout_s: float = 5.0) -> list[list[bytes
     return got
 
 
-@pytest.mark.parametrize("kind", KINDS)
-def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tmp_path, kind):
+@pytest.mark.parametrize("mode", MODES)
+def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tmp_path, mode):
     parts = [b"R", b"D", b"ekf/state", b"\x01" * 8, b"x" * 3000, b"E", b"ekf", b""]
     assert tp.unpack_parts(tp.pack_parts(parts)) == parts
     assert tp.unpack_parts(tp.pack_parts(parts, b"\x00"), 1) == parts
-    inbox, out = tp.open_inbox(kind, tmp_path, "h"), tp.open_outlets(kind, tmp_path)
-    if kind == "zmq":
+    inbox, (out,) = open_pair(mode, tmp_path)
+    if mode == "zmq":
         rogue = zmq.Context.instance().socket(zmq.PUSH)
         rogue.connect(tp.endpoint(tmp_path, "h"))
         rogue.send(b"\xff\xff\xff\x7fnot ours")  # claims 2^31 parts
@@ -48,6 +63,11 @@ def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tm
         rogue.send(b"\x00\xff\xff\xff\x7fnot ours")
     try:
         assert inbox.recv(2000) is None and inbox.bad_frames == 1
+        if mode == "tcp":  # a connection without the run's token is dropped, nothing read
+            intruder = socket.create_connection(inbox.tcp_address)
+            intruder.sendall(b"\x10\x00\x00\x00\x00" + b"not the token..")
+            assert recv_all(inbox, 1, timeout_s=0.5) == [] and inbox.refused == 1
+            intruder.close()
         out.send("h", parts)
         assert inbox.recv(2000) == parts
         assert inbox.recv(0) is None  # nothing queued: no wait
@@ -75,17 +95,17 @@ def test_what_is_sent_before_the_inbox_exists_arrives_in_order(tmp_path, kind):
         inbox.close()
 
 
-@pytest.mark.parametrize("kind", KINDS)
-def test_large_frames_and_the_order_of_each_sender(tmp_path, kind):
-    inbox = tp.open_inbox(kind, tmp_path, "h")
-    outs = [tp.open_outlets(kind, tmp_path) for _ in range(2)]
-    big = os.urandom(seqpacket.PACKET * 5 + 123)  # split into packets on the unix transport
+@pytest.mark.parametrize("mode", MODES)
+def test_large_frames_and_the_order_of_each_sender(tmp_path, mode):
+    inbox, outs = open_pair(mode, tmp_path, n_out=2)
+    big = os.urandom(sockets.PACKET * 5 + 123)  # in packets on Unix sockets, streamed on TCP
     try:
         for i in range(40):
             for k, out in enumerate(outs):
                 body = big if i % 7 == 3 else b"s" * i
                 out.send("h", [str(k).encode(), str(i).encode(), body])
-        got = recv_all(inbox, 80)
+        got = recv_all(inbox, 80, outs[0])
+        got += recv_all(inbox, 80 - len(got), outs[1])
         assert len(got) == 80
         for k in (b"0", b"1"):
             mine = [p for p in got if p[0] == k]
@@ -98,14 +118,15 @@ def test_large_frames_and_the_order_of_each_sender(tmp_path, kind):
         inbox.close()
 
 
-@pytest.mark.parametrize("kind", KINDS)
-def test_a_restarted_peer_gets_what_is_sent_after_it_is_back(tmp_path, kind):
-    out = tp.open_outlets(kind, tmp_path)
-    inbox = tp.open_inbox(kind, tmp_path, "h")
+@pytest.mark.parametrize("mode", MODES)
+def test_a_restarted_peer_gets_what_is_sent_after_it_is_back(tmp_path, mode):
+    inbox, (out,) = open_pair(mode, tmp_path)
     out.send("h", [b"before"])
-    assert recv_all(inbox, 1) == [[b"before"]]
-    inbox.close()  # the host dies; its next incarnation binds the same path
-    inbox = tp.open_inbox(kind, tmp_path, "h")
+    assert recv_all(inbox, 1, out) == [[b"before"]]
+    inbox.close()  # the host dies; its next incarnation binds the same path (TCP: a new port)
+    inbox, _ = open_pair(mode, tmp_path, n_out=0)
+    if mode == "tcp":  # the driver tells everyone where the new incarnation listens
+        out.set_peers({"h": sockets.PeerAddress("other-node", inbox.listen_tcp("127.0.0.1"))})
     try:
         got: list[list[bytes]] = []
         deadline = time.monotonic() + 5.0
@@ -124,10 +145,9 @@ def test_a_restarted_peer_gets_what_is_sent_after_it_is_back(tmp_path, kind):
         inbox.close()
 
 
-@pytest.mark.skipif("unix" not in KINDS, reason="no SOCK_SEQPACKET here")
-def test_a_receiver_that_does_not_read_never_blocks_the_sender(tmp_path):
-    inbox = tp.open_inbox("unix", tmp_path, "h")
-    out = tp.open_outlets("unix", tmp_path)
+@pytest.mark.parametrize("mode", [m for m in MODES if m != "zmq"])
+def test_a_receiver_that_does_not_read_never_blocks_the_sender(tmp_path, mode):
+    inbox, (out,) = open_pair(mode, tmp_path)
     body = b"z" * 60_000
     n = 600  # ~36 MB: more than the connection's send buffer holds
     try:
@@ -144,13 +164,13 @@ def test_a_receiver_that_does_not_read_never_blocks_the_sender(tmp_path):
         inbox.close()
 
 
-@pytest.mark.skipif("unix" not in KINDS, reason="no SOCK_SEQPACKET here")
+@pytest.mark.skipif("sockets" not in KINDS, reason="no SOCK_SEQPACKET here")
 def test_what_a_killed_sender_sent_is_still_read(tmp_path):
-    inbox = tp.open_inbox("unix", tmp_path, "h")
+    inbox = tp.open_inbox("sockets", tmp_path, "h")
     code = textwrap.dedent(f"""
         import os
         from fsactors.runtime import transport as tp
-        out = tp.open_outlets("unix", {str(tmp_path)!r})
+        out = tp.open_outlets("sockets", {str(tmp_path)!r})
         for i in range(50):
             out.send("h", [str(i).encode(), b"x" * 200_000])
         print(out.queued(), flush=True)
@@ -174,4 +194,4 @@ def test_the_transport_is_chosen_once_per_run(monkeypatch):
     with pytest.raises(ValueError, match="FSACTORS_TRANSPORT"):
         tp.default_transport()
     monkeypatch.delenv("FSACTORS_TRANSPORT")
-    assert tp.default_transport() == ("unix" if seqpacket.supported() else "zmq")
+    assert tp.default_transport() == ("sockets" if sockets.supported() else "zmq")

@@ -30,6 +30,7 @@ from fsactors.runtime.config import Graph
 from fsactors.runtime.host import DRIVER, HB_PREFIX, Fault, RunInfo
 from fsactors.runtime.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray
+from fsactors.runtime.sockets import PeerAddress, machine_id
 
 log = logging.getLogger("fsactors.driver")
 RESOURCE_SCALE = 0.01  # a config's {incar: 1} means "on the incar computer": request 1 % of it
@@ -101,8 +102,9 @@ class Driver:
         self.step = 0
         self.t = 0.0
         self._fired: set[Fault] = set()
-        self.inbox = tp.open_inbox(run.transport, run.ipc_dir, DRIVER)
-        self.out = tp.open_outlets(run.transport, run.ipc_dir)
+        self.inbox = tp.open_inbox(run.transport, run.ipc_dir, DRIVER, run.token.encode())
+        self.out: Any = None  # in start(), once the driver's Ray node is known
+        self.where: dict[str, PeerAddress] = {}  # where each host and the driver listen
         self.codec = tp.Codec()
         self._done: dict[int, set[str]] = {}  # step -> hosts that finished it
         self._step_trace: dict[int, dict[str, Any]] = {}
@@ -132,21 +134,39 @@ class Driver:
                                              and (f.on_node or f.at_s >= since - 1e-9)))
         actor = self._actor(group, run)
         info = ray.get(actor.configure.remote(first_step), timeout=120)
-        ray.get(actor.start.remote(), timeout=60)
+        self.where[group] = info["address"]
+        self.out.set_peers({group: info["address"]})
+        ray.get(actor.start.remote(None, self.where), timeout=60)
         return HostHandle(group, actor, actor.serve.remote(), info, first_step=first_step)
 
     def start(self) -> None:
         """Create, configure and start every host (in parallel)."""
         init_ray()
         t0 = time.perf_counter()
+        machines = {n["NodeManagerHostname"] for n in ray.nodes() if n["Alive"]}
+        if not self.run.tcp and len(machines) > 1:
+            self.run.tcp = "machines"  # hosts on the other computer are reached over TCP
+        tcp = self.inbox.listen_tcp(ray.util.get_node_ip_address()) if self.run.tcp else None
+        self.out = tp.open_outlets(self.run.transport, self.run.ipc_dir, self.run.token.encode(),
+                                   tcp_everywhere=self.run.tcp == "all")
+        self.where[DRIVER] = PeerAddress(machine_id(), tcp)
         res = {group: self._actor(group, self.run) for group in self.graph.groups}
         infos = ray.get([a.configure.remote() for a in res.values()], timeout=300)
+        self.where.update((g, info["address"]) for g, info in zip(res, infos))
+        self.out.set_peers(self.where)
         if self.run.clock == "wall":  # the run clock starts once every host is configured
             self.run.wall_t0 = time.time() + WALL_START_LEAD_S
-        ray.get([a.start.remote(self.run.wall_t0) for a in res.values()], timeout=60)
+        ray.get([a.start.remote(self.run.wall_t0, self.where) for a in res.values()], timeout=60)
         for (group, actor), info in zip(res.items(), infos):
             self.hosts[group] = HostHandle(group, actor, actor.serve.remote(), info)
         log.info("started %d hosts in %.1f s", len(self.hosts), time.perf_counter() - t0)
+
+    def dataplane(self) -> dict[str, Any]:
+        """The transport, when TCP was used, and each host's (and the driver's) TCP address
+        (None: Unix sockets or ZeroMQ only)."""
+        return {"transport": self.run.transport, "tcp": self.run.tcp,
+                "tcp_addresses": {g: (f"{a.tcp[0]}:{a.tcp[1]}" if a.tcp else None)
+                                  for g, a in sorted(self.where.items())}}
 
     def placement(self) -> dict[str, str]:
         """Group → Ray node id it runs on."""
@@ -197,7 +217,8 @@ class Driver:
     def pump(self, timeout_ms: float) -> bool:
         """Dispatch what arrives within ``timeout_ms``, then everything queued behind it; False
         if nothing came."""
-        retry = self.out.retry_in_ms()  # sent messages wait for a peer: retry them soon
+        retry = self.out.retry_in_ms() if self.out is not None else None  # sent messages wait
+        # for a peer: retry them soon
         parts = self.inbox.recv(timeout_ms if retry is None else min(timeout_ms, retry))
         if retry is not None:
             self.out.flush()
@@ -276,7 +297,8 @@ class Driver:
             new = self._spawn(g, first_step=first)
             new.restarts = h.restarts + 1
             self.hosts[g] = new
-            self._control({"op": "alive", "group": g, "step": first})
+            self._control({"op": "alive", "group": g, "step": first,
+                           "address": self.where[g]})
             self.stats.events.append(Event(self.t, self.step, g, "restarted", f"#{new.restarts}"))
 
     # --- lockstep ------------------------------------------------------------------------------
@@ -388,7 +410,8 @@ class Driver:
                 ray.kill(h.actor, no_restart=True)
             except Exception:  # noqa: BLE001
                 pass
-        self.out.close()
+        if self.out is not None:
+            self.out.close()
         self.inbox.close()
         self.codec.close()
 

@@ -27,6 +27,7 @@ import dataclasses
 import math
 import os
 import pickle
+import secrets
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -49,6 +50,7 @@ from fsactors.runtime import transport as tp
 from fsactors.runtime.config import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 from fsactors.runtime.mcap_records import RecordEncoder, recorded_by_driver
+from fsactors.runtime.sockets import PeerAddress, machine_id
 
 DRIVER = "_driver"
 HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
@@ -129,6 +131,11 @@ class RunInfo:
     record_period_s: float = 0.1  # run-clock s between a recording host's batches of records
     done_every: int = 4  # lockstep: steps a host reports done together (driver.Driver.window)
     transport: str = field(default_factory=tp.default_transport)  # one of tp.TRANSPORTS
+    # TCP between hosts on different machines ("machines", set by the driver for a cluster
+    # that spans more than one), between every two ("all": FSACTORS_DATAPLANE_TCP=all, to try
+    # the car's two-computer data plane on one machine) or never ("")
+    tcp: str = field(default_factory=lambda: os.environ.get("FSACTORS_DATAPLANE_TCP", ""))
+    token: str = field(default_factory=lambda: secrets.token_hex(16))  # TCP connections show it
     trace: bool = False  # send a digest of every message with DONE
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
     heartbeat_period_s: float = 0.02  # wall mode
@@ -259,11 +266,14 @@ class NodeHost:
         self._records_due = 0.0  # run-clock time of the next batch of records
         self.driver_records: frozenset[str] = frozenset()  # topics the driver records itself
         self.group_nodes = {g: set(ns) for g, ns in graph.groups.items()}
+        self.off_machine: set[str] = set()  # hosts on other machines: no shared memory there
 
     # --- setup ---------------------------------------------------------------------------------
 
-    def configure(self) -> dict[str, Any]:
-        """Create and configure the nodes, bind the inbox. Returns info for the driver."""
+    def configure(self, ip: str = "127.0.0.1") -> dict[str, Any]:
+        """Create and configure the nodes, bind the inbox (also on TCP at ``ip`` when the run
+        spans machines). Returns info for the driver, with the host's ``address``
+        (:class:`PeerAddress`)."""
         g, spec = self.graph, self.graph.spec
         floor = self.run.extra.get("wall_heartbeat_floor_s", 0.3) if self.run.clock == "wall" else 0.0
         nodes_info = {
@@ -343,9 +353,21 @@ class NodeHost:
                 topic = f"{name}/{port}"
                 if record == "all" or topic in record or topic in self.driver_records:
                     self.remote_hosts.setdefault(topic, set()).add(DRIVER)
-        self.inbox = tp.open_inbox(self.run.transport, self.run.ipc_dir, self.group)
-        self.out = tp.open_outlets(self.run.transport, self.run.ipc_dir)
-        return {"group": self.group, "nodes": self.names, "pid": os.getpid()}
+        token = self.run.token.encode()
+        self.inbox = tp.open_inbox(self.run.transport, self.run.ipc_dir, self.group, token)
+        self.out = tp.open_outlets(self.run.transport, self.run.ipc_dir, token,
+                                   tcp_everywhere=self.run.tcp == "all")
+        tcp = self.inbox.listen_tcp(ip) if self.run.tcp else None
+        return {"group": self.group, "nodes": self.names, "pid": os.getpid(),
+                "address": PeerAddress(machine_id(), tcp)}
+
+    def set_peers(self, where: dict[str, PeerAddress]) -> None:
+        """Where the other hosts (and the driver) listen: before the loop starts, and for a
+        restarted host."""
+        self.out.set_peers(where)
+        here = machine_id()
+        self.off_machine |= {h for h, a in where.items() if a.machine != here}
+        self.off_machine -= {h for h, a in where.items() if a.machine == here}
 
     def rejoin(self, step: int) -> None:
         """This incarnation starts at ``step`` (after a restart)."""
@@ -365,11 +387,17 @@ class NodeHost:
         if hosts:
             payload, plain = self.codec.dumps_checked(msg)
             record = [b"D", topic.encode(), tp.pack_step(step), payload]
+            inline = None  # the same without shared memory, for hosts on other machines
             for h in hosts:
+                rec = record
+                if not plain and h in self.off_machine:
+                    if inline is None:
+                        inline = [*record[:3], pickle.dumps(msg, protocol=5)]
+                    rec = inline
                 if h == DRIVER:
-                    self._to_driver += record[1:]
+                    self._to_driver += rec[1:]
                 elif h not in self.dead_groups:
-                    self._to_hosts.setdefault(h, []).extend(record)
+                    self._to_hosts.setdefault(h, []).extend(rec)
             if not plain:
                 payload = None
         if self.mcap is not None and topic not in self.driver_records:
@@ -462,6 +490,8 @@ class NodeHost:
         if what == "dead":
             self.dead_groups.add(op["group"])
         elif what == "alive":
+            if "address" in op:  # where the new incarnation listens
+                self.set_peers({op["group"]: op["address"]})
             self.dead_groups.discard(op["group"])
             self.joined_step[op["group"]] = op["step"]
             for n in self.group_nodes.get(op["group"], ()):

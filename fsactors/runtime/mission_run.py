@@ -452,4 +452,5 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "cross_track_rmse_m": _cross_track_rmse(track, mon),
         "nodes": node_stats,
         "placement": driver.placement(),
+        "dataplane": driver.dataplane(),
     }

@@ -108,7 +108,7 @@ class HostActor:
         self._error: str | None = None
 
     def configure(self, first_step: int = 0) -> dict[str, Any]:
-        info = self.host.configure()
+        info = self.host.configure(ray.util.get_node_ip_address())
         if first_step:
             self.host.rejoin(first_step)
         info["node_id"] = ray.get_runtime_context().get_node_id()
@@ -116,8 +116,11 @@ class HostActor:
         gc.freeze()  # what configure built is never collected: full collections stay short
         return info
 
-    def start(self, wall_t0: float | None = None) -> bool:
-        """Start the host's loop; ``wall_t0``: the run clock's zero (time.time()), wall mode."""
+    def start(self, wall_t0: float | None = None, where: dict[str, Any] | None = None) -> bool:
+        """Start the host's loop; ``wall_t0``: the run clock's zero (time.time()), wall mode;
+        ``where``: where every host and the driver listen (host.NodeHost.set_peers)."""
+        if where:
+            self.host.set_peers(where)
         if wall_t0 is not None:
             self.run.wall_t0 = wall_t0  # the NodeHost holds this same RunInfo
         def loop() -> None:

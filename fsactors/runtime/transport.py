@@ -8,14 +8,14 @@ joiner and sends never block, and ordering is FIFO per (sender, receiver) pair, 
 lockstep protocol relies on.
 
 Two transports with that contract (:data:`TRANSPORTS`; a run picks one for all its hosts,
-:func:`default_transport`): ``unix`` (:mod:`fsactors.runtime.seqpacket`, Linux: the car's
-computers and the simulator's laptop) and ``zmq`` (PUSH/PULL, anywhere pyzmq runs). Measured in
-one run of ``bench/dataplane.py`` here: one hop 28 µs (unix) against 81 µs (zmq), the runtime's
+:func:`default_transport`): ``sockets`` (:mod:`fsactors.runtime.sockets`: Unix sockets on one
+machine, TCP between machines; Linux: the car's computers and the simulator's laptop) and
+``zmq`` (PUSH/PULL ``ipc``, one machine, anywhere pyzmq runs). Measured in one run of
+``bench/dataplane.py`` here: one hop 28 µs (Unix sockets) against 81 µs (zmq), the runtime's
 6-hop chain at 100 Hz 1.31 against 2.15 ms (a run before), because ZeroMQ passes every message
 through an I/O thread on both sides. Against the others measured for the first choice (raw
 shared memory ~20 µs, iceoryx2 ~50 µs, zenoh ~100 µs per hop): no daemon, router or discovery
-to run, nothing to install, and iceoryx2 had no aarch64 (Jetson) wheel. Both are single-machine:
-a run's hosts share one ``ipc`` directory.
+to run, nothing to install, and iceoryx2 had no aarch64 (Jetson) wheel.
 
 Large arrays (≥ ``SHM_THRESHOLD`` bytes, e.g. camera frames) are not copied into the socket: the
 publisher writes them once into a shared-memory ring and sends a handle; receivers map the segment
@@ -279,6 +279,12 @@ class ZmqOutlets:
     def flush(self) -> None:
         pass
 
+    def set_peers(self, where: dict[str, Any]) -> None:
+        """Only one machine: every host on this node (the ``sockets`` transport spans nodes)."""
+        if any(getattr(a, "tcp", None) for a in where.values()):
+            raise ValueError("the zmq transport reaches hosts on this machine only: use the "
+                             "sockets transport (FSACTORS_TRANSPORT=sockets) across machines")
+
     def close(self) -> None:
         for s in self._socks.values():
             s.close()
@@ -325,32 +331,39 @@ def unpack_tick(b: bytes) -> tuple[int, float]:
     return _TICK.unpack(b)
 
 
-TRANSPORTS = ("unix", "zmq")
+TRANSPORTS = ("sockets", "zmq")
 
 
 def default_transport() -> str:
-    """``FSACTORS_TRANSPORT`` if set, else ``unix`` where the platform has it (Linux), else
-    ``zmq``."""
-    from fsactors.runtime import seqpacket
+    """``FSACTORS_TRANSPORT`` if set, else ``sockets`` where the platform has Unix
+    ``SOCK_SEQPACKET`` (Linux), else ``zmq``."""
+    from fsactors.runtime import sockets
 
     kind = os.environ.get("FSACTORS_TRANSPORT", "")
     if kind and kind not in TRANSPORTS:
         raise ValueError(f"FSACTORS_TRANSPORT={kind!r}: expected one of {', '.join(TRANSPORTS)}")
-    return kind or ("unix" if seqpacket.supported() else "zmq")
+    return kind or ("sockets" if sockets.supported() else "zmq")
 
 
-def open_inbox(kind: str, ipc_dir: str | Path, host: str) -> Any:
-    """The inbox of ``host`` on transport ``kind`` (see :data:`TRANSPORTS`)."""
-    from fsactors.runtime import seqpacket
+def open_inbox(kind: str, ipc_dir: str | Path, host: str, token: bytes = b"") -> Any:
+    """The inbox of ``host`` on transport ``kind`` (see :data:`TRANSPORTS`); ``token``: the
+    run's, which a TCP connection must present (``sockets``)."""
+    from fsactors.runtime import sockets
 
-    return seqpacket.SeqInbox(ipc_dir, host) if kind == "unix" else ZmqInbox(ipc_dir, host)
+    if kind == "sockets":
+        return sockets.SockInbox(ipc_dir, host, token)
+    return ZmqInbox(ipc_dir, host)
 
 
-def open_outlets(kind: str, ipc_dir: str | Path) -> Any:
-    """A host's outlets on transport ``kind``."""
-    from fsactors.runtime import seqpacket
+def open_outlets(kind: str, ipc_dir: str | Path, token: bytes = b"",
+                 tcp_everywhere: bool = False) -> Any:
+    """A host's outlets on transport ``kind`` (``sockets``: hosts on other machines over TCP,
+    or every host with ``tcp_everywhere``)."""
+    from fsactors.runtime import sockets
 
-    return seqpacket.SeqOutlets(ipc_dir) if kind == "unix" else ZmqOutlets(ipc_dir)
+    if kind == "sockets":
+        return sockets.SockOutlets(ipc_dir, token, tcp_everywhere)
+    return ZmqOutlets(ipc_dir)
 
 
 def ipc_dir_for(run_id: str, base: str | None = None) -> Path:

@@ -1,6 +1,7 @@
 """Dual computer on one machine: two ``ray start`` nodes (a head with {"onboard": 1}, a second node
 with {"incar": 1}), then (1) an acceleration run to completion and (2) an acceleration run in which
-the incar node is killed while driving. Prints one JSON line with what both runs reported.
+the incar node is killed while driving. Prints one JSON line with what both runs reported. The
+data plane runs as between two machines (TCP between every two hosts, FSACTORS_DATAPLANE_TCP).
 
 Own process (it needs its own Ray); own temp dir (argv[1], or a fresh one under /tmp). Every process
 it started is ended by PID and the temp dir removed, whatever happens. Never ``ray stop``.
@@ -38,6 +39,8 @@ os.environ["RAY_AUTH_MODE"] = "token"
 os.environ.pop("RAY_ADDRESS", None)
 os.environ.pop("FSACTORS_RAY_CLUSTER", None)  # loopback (ray_host sets RAY_ENABLE_..._CLUSTER=0)
 os.environ["FSACTORS_IPC_DIR"] = f"{tmp}/ipc"  # the runs' data-plane sockets, removed with tmp
+# the data plane as between two machines: TCP (with the run's token) between every two hosts
+os.environ["FSACTORS_DATAPLANE_TCP"] = "all"
 
 import psutil  # noqa: E402
 
@@ -161,7 +164,7 @@ def mission(address: str, out: Path, kill_incar: bool, state: dict) -> dict:
         state["after_kill_wall_s"] = round(time.perf_counter() - state.pop("kill_wall"), 1)
     keep = ("completed", "final_as_state", "ebs_triggered", "estop_request_t_s", "ebs_reaction_ms",
             "emergency_reason", "events", "placement", "sim_time_s", "laps", "stop_distance_m",
-            "as_history", "final_master_state", "wall_time_s")
+            "as_history", "final_master_state", "wall_time_s", "dataplane")
     return {**{k: report.get(k) for k in keep}, **state}
 
 

@@ -1,0 +1,435 @@
+"""The data plane's own sockets: Unix ``SOCK_SEQPACKET`` on one machine, TCP between machines.
+
+Same contract as the ZeroMQ pair in :mod:`fsactors.runtime.transport` (an inbox at a path
+derived from the host's name, outlets that connect on first use, queue until the peer is up and
+reconnect to a restarted peer, FIFO per sender and receiver, sends that never block), but a send
+is one system call from the sending thread straight into the receiver's queue and a receive one
+call from the receiving thread: ZeroMQ hands each message to its I/O thread on both sides, two
+more thread wake-ups per hop, which on this VM cost more than the hop. Measured here (diagnostic,
+six stages in Ray actors at 100 Hz): 0.90-0.92 ms through six ZeroMQ hops, 0.33-0.36 ms through
+six of these.
+
+On one machine a frame (:func:`~fsactors.runtime.transport.pack_parts`) travels as packets of at
+most ``PACKET`` bytes, each led by one byte: ``LAST`` for the packet that ends a frame, ``MORE``
+for the others. Between machines (the dual-computer car: the CAN gateway's host on the in-car PC)
+the inbox also listens on TCP at its machine's address and a frame travels as its length (uint32)
+and the same bytes; a connection's first frame must be the run's token (random, handed to every
+host through Ray's authenticated channel), or the connection is dropped and counted.
+
+What the kernel will not take now (the receiver is not reading, or not there yet) waits in the
+outlet and is retried on the next send and whenever the owner calls :meth:`SockOutlets.flush`
+(:meth:`SockOutlets.retry_in_ms` says when that is worth it). Data sent on a Unix socket stays
+readable after its sender dies, so a killed host loses only what still waited in its outlet.
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import functools
+import logging
+import math
+import select
+import socket
+import struct
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from fsactors.runtime.transport import pack_parts, unpack_parts
+
+PACKET = 1 << 16  # bytes per packet, flag byte included
+SNDBUF = 4 << 20  # asked per connection (the kernel caps it at net.core.wmem_max)
+TCP_READ = 1 << 18  # bytes per TCP read
+LAST, MORE = b"\x00", b"\x01"
+_MORE = MORE[0]
+_LEN = struct.Struct("<I")
+RETRY_CONNECT_S = 0.02  # between connection attempts to a peer that is not up
+RETRY_FULL_S = 0.001  # between attempts to send to a peer whose queue is full
+LINGER_S = 0.5  # what close() waits for queued messages to go
+log = logging.getLogger(__name__)
+
+
+@functools.cache
+def supported() -> bool:
+    """Whether this platform has Unix ``SOCK_SEQPACKET`` sockets (Linux: yes; macOS: no)."""
+    try:
+        a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    except (AttributeError, OSError):
+        return False
+    a.close()
+    b.close()
+    return True
+
+
+@functools.cache
+def machine_id() -> str:
+    """This machine (host name and boot id): hosts on one machine share Unix sockets and
+    shared memory, whatever Ray node they run on."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        boot = ""
+    return f"{socket.gethostname()}:{boot}"
+
+
+@dataclass(frozen=True)
+class PeerAddress:
+    """Where a host listens: its machine (:func:`machine_id`), and its TCP (ip, port) if it
+    listens on TCP."""
+
+    machine: str = ""
+    tcp: tuple[str, int] | None = None
+
+
+class _Conn:
+    __slots__ = ("sock", "stream", "buf", "authed", "partial")
+
+    def __init__(self, sock: socket.socket, stream: bool):
+        self.sock, self.stream = sock, stream
+        self.buf = bytearray()  # TCP: bytes received, not yet a whole frame
+        self.authed = not stream  # TCP: after its first frame, the token
+        self.partial: list[bytes] | None = None  # Unix: packets of an unfinished frame
+
+
+class SockInbox:
+    """The sockets a host receives everything on: a Unix listener, a TCP one if asked."""
+
+    def __init__(self, ipc_dir: str | Path, host: str, token: bytes = b""):
+        self.path = Path(ipc_dir) / f"{host}.sock"
+        if self.path.exists():
+            self.path.unlink()  # a previous incarnation of this host
+        self._token = token
+        self._epoll = select.epoll()
+        self._listeners: dict[int, tuple[socket.socket, bool]] = {}  # fd -> (socket, stream)
+        unix = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        unix.bind(str(self.path))
+        self._listen(unix, stream=False)
+        self.tcp_address: tuple[str, int] | None = None
+        self._conns: dict[int, _Conn] = {}
+        self._frames: collections.deque[bytes] = collections.deque()  # complete, not returned
+        self.bad_frames = 0  # frames that were not pack_parts frames (dropped)
+        self.refused = 0  # TCP connections that did not open with the token (dropped)
+
+    def _listen(self, sock: socket.socket, stream: bool) -> None:
+        sock.listen(128)
+        sock.setblocking(False)
+        self._listeners[sock.fileno()] = (sock, stream)
+        self._epoll.register(sock.fileno(), select.EPOLLIN)
+
+    def listen_tcp(self, ip: str) -> tuple[str, int]:
+        """Also listen on TCP at ``ip`` (a port the kernel picks); returns (ip, port)."""
+        if not self._token:
+            raise ValueError("a TCP inbox needs the run's token")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.bind((ip, 0))
+        self._listen(sock, stream=True)
+        self.tcp_address = sock.getsockname()[:2]
+        return self.tcp_address
+
+    def recv(self, timeout_ms: float | None) -> list[bytes] | None:
+        """One message's parts, or None after ``timeout_ms`` (None: block; 0: only what is
+        queued) or for a frame that is not a data-plane frame (counted in ``bad_frames``)."""
+        if not self._frames:
+            self._wait(timeout_ms)
+            if not self._frames:
+                return None
+        frame = self._frames.popleft()  # led by its last packet's flag byte
+        try:
+            return unpack_parts(frame, 1)
+        except ValueError as e:  # nothing of ours sends these: count, say so once, go on
+            self.bad_frames += 1
+            if self.bad_frames == 1:
+                log.warning("inbox %s: %s", self.path, e)
+            return None
+
+    def _wait(self, timeout_ms: float | None) -> None:
+        """Read what the ready connections hold until a frame is complete or time is up."""
+        if timeout_ms is None:
+            deadline = None
+        elif timeout_ms <= 0:
+            deadline = 0.0
+        else:  # round up as poll's milliseconds did: a short wait must not spin
+            deadline = time.monotonic() + math.ceil(timeout_ms) / 1e3
+        while True:
+            if deadline is None:
+                wait = -1.0
+            elif deadline == 0.0:
+                wait = 0.0
+            else:
+                wait = max(0.0, deadline - time.monotonic())
+            for fd, _ in self._epoll.poll(wait):
+                conn = self._conns.get(fd)
+                if conn is None:
+                    if fd in self._listeners:
+                        self._accept(fd)
+                elif conn.stream:
+                    self._read_stream(fd, conn)
+                else:
+                    self._read(fd, conn)
+            if self._frames or wait == 0.0:
+                return
+
+    def _accept(self, fd: int) -> None:
+        listener, stream = self._listeners[fd]
+        while True:
+            try:
+                sock, _ = listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            sock.setblocking(False)
+            if stream:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._conns[sock.fileno()] = _Conn(sock, stream)
+            self._epoll.register(sock.fileno(), select.EPOLLIN)
+
+    def _drop(self, fd: int) -> None:
+        self._epoll.unregister(fd)
+        self._conns.pop(fd).sock.close()
+
+    def _read(self, fd: int, conn: _Conn) -> None:
+        """Packets from one Unix connection until a frame is complete (to ``_frames``) or none
+        is left; one frame per call, so a sender that is done costs no failing ``recv``."""
+        while True:
+            try:
+                packet = conn.sock.recv(PACKET)
+            except BlockingIOError:
+                return
+            except OSError:  # reset by a dying peer: what it sent before was read
+                packet = b""
+            if not packet:  # the peer closed (a frame it left unfinished is dropped)
+                self._drop(fd)
+                return
+            if packet[0] == _MORE:
+                if conn.partial is None:
+                    conn.partial = [LAST]
+                conn.partial.append(packet[1:])
+                continue
+            if conn.partial is None:
+                self._frames.append(packet)
+            else:
+                conn.partial.append(packet[1:])
+                self._frames.append(b"".join(conn.partial))
+                conn.partial = None
+            return
+
+    def _read_stream(self, fd: int, conn: _Conn) -> None:
+        """What one TCP connection holds, cut into frames (length, then the frame)."""
+        try:
+            data = conn.sock.recv(TCP_READ)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self._drop(fd)
+            return
+        buf = conn.buf
+        buf += data
+        i = 0
+        while len(buf) - i >= 4:
+            (n,) = _LEN.unpack_from(buf, i)
+            if len(buf) - i - 4 < n:
+                break
+            frame = bytes(buf[i + 4:i + 4 + n])
+            i += 4 + n
+            if conn.authed:
+                self._frames.append(frame)
+            elif frame == LAST + self._token:
+                conn.authed = True
+            else:  # not one of this run's hosts
+                self.refused += 1
+                log.warning("inbox %s: a TCP connection without the run's token, dropped",
+                            self.path)
+                self._drop(fd)
+                return
+        del buf[:i]
+
+    def close(self) -> None:
+        for conn in self._conns.values():
+            conn.sock.close()
+        self._conns.clear()
+        for sock, _ in self._listeners.values():
+            sock.close()
+        self._listeners.clear()
+        self._epoll.close()
+
+
+class _Peer:
+    """One connection to a remote host and the frames it could not take yet."""
+
+    __slots__ = ("sock", "stream", "queue", "sent", "retry_at")
+
+    def __init__(self, stream: bool) -> None:
+        self.sock: socket.socket | None = None
+        self.stream = stream  # TCP: frames as one length-prefixed buffer each
+        self.queue: collections.deque[list[bytes]] = collections.deque()  # frames as packets
+        self.sent = 0  # Unix: packets of queue[0] sent; TCP: bytes of its one buffer
+        self.retry_at = 0.0  # monotonic time of the next attempt
+
+
+class SockOutlets:
+    """Connections to remote hosts, made on first use: over Unix sockets, or over TCP to a host
+    the directory (:meth:`set_peers`) places on another machine (or on every one with
+    ``tcp_everywhere``, for tests and benchmarks)."""
+
+    def __init__(self, ipc_dir: str | Path, token: bytes = b"", tcp_everywhere: bool = False):
+        self.ipc_dir = Path(ipc_dir)
+        self.machine = machine_id()
+        self._token, self._everywhere = token, tcp_everywhere
+        self._peers: dict[str, _Peer] = {}
+        self._waiting: set[str] = set()  # hosts with queued frames
+        self._where: dict[str, PeerAddress] = {}
+
+    def set_peers(self, where: dict[str, PeerAddress]) -> None:
+        """Where the hosts listen; a host that moved gets a new connection."""
+        for host, addr in where.items():
+            if self._where.get(host) == addr:
+                continue
+            self._where[host] = addr
+            peer = self._peers.get(host)
+            if peer is None:
+                continue
+            self._reset(peer)  # a new incarnation: connect again
+            if peer.stream != self._is_tcp(host):  # ... on the other kind of socket
+                token = self._pack(LAST + self._token, True)
+                peer.stream = not peer.stream
+                peer.queue = collections.deque(self._repack(p, peer.stream)
+                                               for p in peer.queue if p != token)
+
+    def _is_tcp(self, host: str) -> bool:
+        addr = self._where.get(host)
+        return addr is not None and addr.tcp is not None and (
+            self._everywhere or addr.machine != self.machine)
+
+    @staticmethod
+    def _pack(frame: bytes, stream: bool) -> list[bytes]:
+        """A frame (led by its flag byte) as what goes on the wire."""
+        if stream:
+            return [_LEN.pack(len(frame)) + frame]
+        if len(frame) <= PACKET:
+            return [frame]
+        body = memoryview(frame)[1:]  # split: each packet gets its own flag byte
+        step = PACKET - 1
+        packets = [MORE + body[i:i + step] for i in range(0, len(body), step)]
+        packets[-1] = LAST + packets[-1][1:]
+        return packets
+
+    @classmethod
+    def _repack(cls, packets: list[bytes], stream: bool) -> list[bytes]:
+        if stream:  # from packets
+            frame = LAST + b"".join(p[1:] for p in packets)
+        else:  # from one length-prefixed buffer
+            frame = packets[0][4:]
+        return cls._pack(frame, stream)
+
+    def send(self, host: str, parts: list[bytes]) -> None:
+        """Send ``parts`` to ``host`` now, or queue them (behind what waits) for a retry."""
+        frame = pack_parts(parts, LAST)
+        peer = self._peers.get(host)
+        if peer is not None and peer.sock is not None and not peer.queue \
+                and not peer.stream and len(frame) <= PACKET:
+            try:  # the common case: one packet, nothing waiting
+                peer.sock.send(frame, socket.MSG_NOSIGNAL)
+                return
+            except OSError:  # full, or gone: _drain sorts it out
+                pass
+        if peer is None:
+            peer = self._peers[host] = _Peer(self._is_tcp(host))
+        peer.queue.append(self._pack(frame, peer.stream))
+        if len(peer.queue) == 1 or time.monotonic() >= peer.retry_at:
+            self._drain(host, peer)
+        if peer.queue:
+            self._waiting.add(host)
+
+    def _drain(self, host: str, peer: _Peer) -> None:
+        """Send the peer's queue in order until done or the kernel says wait."""
+        if peer.sock is None and not self._connect(host, peer):
+            return
+        sock = peer.sock
+        while peer.queue:
+            packets = peer.queue[0]
+            try:
+                if peer.stream:
+                    buf = packets[0]
+                    while peer.sent < len(buf):
+                        peer.sent += sock.send(memoryview(buf)[peer.sent:], socket.MSG_NOSIGNAL)
+                else:
+                    while peer.sent < len(packets):
+                        sock.send(packets[peer.sent], socket.MSG_NOSIGNAL)
+                        peer.sent += 1
+            except BlockingIOError:  # its queue is full (or TCP still connecting): soon
+                peer.retry_at = time.monotonic() + RETRY_FULL_S
+                return
+            except OSError:  # the peer went away: reconnect (to its next incarnation)
+                self._reset(peer)
+                return
+            peer.queue.popleft()
+            peer.sent = 0
+        self._waiting.discard(host)
+
+    def _reset(self, peer: _Peer) -> None:
+        """Close the peer's connection; a frame half sent on it went with it."""
+        if peer.sock is not None:
+            peer.sock.close()
+            peer.sock = None
+        if peer.sent:
+            peer.queue.popleft()
+            peer.sent = 0
+        peer.retry_at = time.monotonic() + RETRY_CONNECT_S
+
+    def _connect(self, host: str, peer: _Peer) -> bool:
+        if peer.stream:
+            ip, port = self._where[host].tcp
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.setblocking(False)
+            err = sock.connect_ex((ip, port))  # completes in the background
+            if err not in (0, errno.EINPROGRESS):
+                sock.close()
+                peer.retry_at = time.monotonic() + RETRY_CONNECT_S
+                return False
+            peer.queue.appendleft(self._pack(LAST + self._token, True))  # its first frame
+        else:
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SNDBUF)
+            sock.setblocking(False)
+            try:
+                sock.connect(str(self.ipc_dir / f"{host}.sock"))
+            except OSError:  # not bound yet, or not listening (dead, or its backlog is full)
+                sock.close()
+                peer.retry_at = time.monotonic() + RETRY_CONNECT_S
+                return False
+        peer.sock = sock
+        return True
+
+    def queued(self) -> int:
+        """Frames waiting here (not yet taken by the kernel: lost if this process dies)."""
+        return sum(len(self._peers[h].queue) for h in self._waiting)
+
+    def retry_in_ms(self) -> float | None:
+        """Milliseconds until queued messages are worth another try; None if none wait."""
+        if not self._waiting:
+            return None
+        due = min(self._peers[h].retry_at for h in self._waiting)
+        return max(0.0, (due - time.monotonic()) * 1e3)
+
+    def flush(self) -> None:
+        """Try again to send what waits (call when :meth:`retry_in_ms` is due)."""
+        now = time.monotonic()
+        for host in list(self._waiting):
+            peer = self._peers[host]
+            if now >= peer.retry_at:
+                self._drain(host, peer)
+
+    def close(self) -> None:
+        """Send what waits for up to ``LINGER_S``, then close (what is sent stays readable)."""
+        end = time.monotonic() + LINGER_S
+        while (wait := self.retry_in_ms()) is not None and time.monotonic() < end:
+            time.sleep(min(wait, 5.0) / 1e3)
+            self.flush()
+        for peer in self._peers.values():
+            if peer.sock is not None:
+                peer.sock.close()
+        self._peers.clear()
+        self._waiting.clear()
