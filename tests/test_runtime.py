@@ -154,9 +154,7 @@ def test_a_frame_for_a_host_on_another_machine_goes_inline(tmp_path):
         host._publish("cam/out", StereoFrame(stamp=0.1, left=frame), 3)  # noqa: SLF001
         far, near = (host._to_hosts[h][3] for h in ("b", "c"))  # noqa: SLF001
         assert int(pickle.loads(far).left[5, 5, 1]) == 7 and len(far) > frame.nbytes
-        assert len(near) < 10_000
-        with pytest.raises(pickle.UnpicklingError):  # a shared-memory handle
-            pickle.loads(near)
+        assert len(near) < 10_000 and host.codec.loads_checked(near)[1] is False  # a handle
     finally:
         host.shutdown()
         cleanup_run(run)
@@ -202,9 +200,10 @@ def test_codec_pickles_plainly_unless_a_frame_goes_by_shared_memory():
         assert len(data) < 10_000  # the image stayed in shared memory
         got, plain = rx.loads_checked(data)
         assert not plain and int(got.left[5, 5, 2]) == 7 and not got.left.flags.writeable
-        with pytest.raises(pickle.UnpicklingError):
-            pickle.loads(data)
-        with pytest.raises(pickle.UnpicklingError, match="truncated"):  # not taken for shm
+        # re-published, the view keeps its segment: the same handle, no second copy
+        assert tx.dumps_checked(got) == (data, False)
+        assert frame.left.flags.writeable  # the sender's own array was not touched
+        with pytest.raises(pickle.UnpicklingError, match="truncated"):
             rx.loads_checked(data[:3])
     finally:
         rx.close()

@@ -452,10 +452,7 @@ class NodeHost:
 
     def _on_data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
         topic, step = topic_b.decode(), tp.unpack_step(step_b)
-        try:  # a plain pickle (the codec's own test, inlined: this is every message's path)
-            msg = pickle.loads(payload)
-        except pickle.UnpicklingError:  # an array in shared memory
-            msg = self.codec.loads(payload)
+        msg = pickle.loads(payload)  # (Codec.loads: frames come as views of shared memory)
         if topic.startswith(HB_PREFIX):
             for slot in self.hb_local:
                 for hb in msg:

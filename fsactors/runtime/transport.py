@@ -33,7 +33,6 @@ multipart and 10 µs as one frame.
 
 from __future__ import annotations
 
-import io
 import logging
 import math
 import os
@@ -136,38 +135,41 @@ class ShmViews:
             self._segments.pop(name).close()
 
 
-class _Pickler(pickle.Pickler):
-    def __init__(self, f: io.BytesIO, ring: ShmRing | None, views: ShmViews | None):
-        super().__init__(f, protocol=5)
-        self._ring, self._views = ring, views
+class _Shared:
+    """Stands for an array in shared memory inside a pickle: it unpickles as a read-only view
+    of the segment (:func:`_attach`), so a message with frames is an ordinary pickle that plain
+    ``pickle.loads`` reads (C speed both ways; the persistent-id hooks this replaces called
+    Python once per object of every frame message, both ways, ~2-3x the cost)."""
 
-    def persistent_id(self, obj: Any) -> Any:
-        if type(obj) is np.ndarray and obj.nbytes >= SHM_THRESHOLD and self._ring is not None:
-            handle = self._views.handle(obj) if self._views is not None else None
-            return handle or self._ring.put(obj)
-        return None
+    __slots__ = ("handle",)
+
+    def __init__(self, handle: tuple[str, tuple[int, ...], str]):
+        self.handle = handle
+
+    def __reduce__(self) -> tuple[Any, tuple[str, tuple[int, ...], str]]:
+        return _attach, self.handle
 
 
-class _Unpickler(pickle.Unpickler):
-    def __init__(self, f: io.BytesIO, views: ShmViews):
-        super().__init__(f)
-        self._views = views
+VIEWS = ShmViews()  # this process's views of the segments it received
+_attached = 0  # views made so far (loads_checked: whether a pickle held any)
 
-    def persistent_load(self, pid: Any) -> Any:
-        name, shape, dtype = pid
-        return self._views.view(name, shape, dtype)
+
+def _attach(name: str, shape: tuple[int, ...], dtype: str) -> np.ndarray:
+    global _attached
+    _attached += 1
+    return VIEWS.view(name, shape, dtype)
 
 
 def _big_arrays(msg: Any) -> bool:
     """Whether a message (or a tuple of them) has a top-level field holding an array for shared
-    memory (camera frames); the others take plain C pickling, ~2.5x faster than a Pickler with a persistent-id
-    hook. (A big array nested deeper is pickled inline: correct, only copied.)"""
+    memory (camera frames). (A big array nested deeper, or in an object without ``__dict__``,
+    is pickled inline: correct, only copied.)"""
     if type(msg) is tuple:  # a batch (a host's heartbeats)
         return any(_big_arrays(x) for x in msg)
     try:
         values = vars(msg).values()
     except TypeError:  # no __dict__
-        return True
+        return False
     for v in values:  # (a loop: a generator costs more on every message's path)
         if type(v) is np.ndarray and v.nbytes >= SHM_THRESHOLD:
             return True
@@ -179,33 +181,41 @@ class Codec:
 
     def __init__(self, shm_prefix: str | None = None):
         self.ring = ShmRing(shm_prefix) if shm_prefix else None
-        self.views = ShmViews()
+        self.views = VIEWS
 
     def dumps(self, msg: Any) -> bytes:
         return self.dumps_checked(msg)[0]
 
     def dumps_checked(self, msg: Any) -> tuple[bytes, bool]:
-        """(data, plain): ``plain`` when ``data`` is an ordinary pickle (no array in shared
-        memory)."""
+        """(data, plain): ``plain`` when ``data`` holds no array in shared memory (so it
+        unpickles anywhere, any time)."""
         if self.ring is None or not _big_arrays(msg):
             return pickle.dumps(msg, protocol=5), True
-        f = io.BytesIO()
-        _Pickler(f, self.ring, self.views).dump(msg)
-        return f.getvalue(), False
+        return pickle.dumps(self._shared(msg), protocol=5), False
+
+    def _shared(self, msg: Any) -> Any:
+        """A shallow copy of ``msg`` whose big arrays stand for themselves in shared memory
+        (written once into this host's ring; a view received from another host keeps its
+        handle, so a frame crosses any number of hops with one copy)."""
+        if type(msg) is tuple:
+            return tuple(self._shared(x) if _big_arrays(x) else x for x in msg)
+        copy = object.__new__(type(msg))
+        fields = copy.__dict__
+        for k, v in vars(msg).items():
+            if type(v) is np.ndarray and v.nbytes >= SHM_THRESHOLD:
+                v = _Shared(VIEWS.handle(v) or self.ring.put(v))
+            fields[k] = v
+        return copy
 
     def loads(self, data: bytes) -> Any:
-        return self.loads_checked(data)[0]
+        return pickle.loads(data)
 
     def loads_checked(self, data: bytes) -> tuple[Any, bool]:
-        """(message, plain): ``plain`` when ``data`` is an ordinary pickle (no shared-memory
-        array in it), so ``pickle.loads(data)`` gives the message anywhere."""
-        try:
-            return pickle.loads(data), True
-        except pickle.UnpicklingError as e:  # a persistent id: an array in shared memory
-            if "persistent" not in str(e):
-                raise
-        u = _Unpickler(io.BytesIO(data), self.views)
-        return u.load(), False
+        """(message, plain): ``plain`` when ``data`` held no shared-memory array, so
+        ``pickle.loads(data)`` gives the message anywhere."""
+        before = _attached
+        msg = pickle.loads(data)
+        return msg, _attached == before
 
     def close(self) -> None:
         self.views.close()
