@@ -195,3 +195,12 @@ def test_the_transport_is_chosen_once_per_run(monkeypatch):
         tp.default_transport()
     monkeypatch.delenv("FSACTORS_TRANSPORT")
     assert tp.default_transport() == ("sockets" if sockets.supported() else "zmq")
+
+
+def test_zmq_refuses_to_span_machines(tmp_path):
+    inbox = tp.open_inbox("zmq", tmp_path, "h")
+    try:
+        with pytest.raises(ValueError, match="this machine only"):
+            inbox.listen_tcp("127.0.0.1")
+    finally:
+        inbox.close()

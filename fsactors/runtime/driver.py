@@ -3,7 +3,8 @@
 Ray does placement (custom resources ``onboard``/``incar``), lifecycle calls, death detection
 and restarts; messages never travel through Ray (see :mod:`fsactors.runtime.transport`).
 
-In lockstep the driver sends ``TICK(k)`` to every live host and waits for each ``DONE(k)``. A host
+In lockstep the driver keeps every live host ``TICK``-ed up to ``window`` steps ahead and
+completes step k once each host has reported it done (``DONE``, in batches). A host
 whose actor died (noticed through its pending ``serve`` call) or that stays silent past
 ``hang_timeout_s`` of wall time (then killed) is declared dead to the others, so the step
 completes and simulated time goes on without it: the AS then sees the failure the way the car

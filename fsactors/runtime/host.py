@@ -10,14 +10,15 @@ topological order. Before a node runs step ``k`` the host waits for ``END(k, u)`
 remote upstream ``u`` (forward edges) and ``END(k-1, u)`` for feedback edges; every data message
 carries the producer's step, so a node consumes exactly the messages of steps ``≤ k`` (forward) or
 ``≤ k-1`` (feedback), in per-producer FIFO order. After each node the host sends ``END(k, node)`` to
-the hosts that consume it; after all, its heartbeats and ``DONE(k)`` to the driver. No message is
+the hosts that consume it (the last node's with the heartbeats); it tells the driver its steps
+done every ``done_every`` steps (``DONE``), or at once when no tick is left. No message is
 delivered "whenever it happens to arrive", so the same seed gives the same trace.
 
 Wall mode: messages are delivered as they arrive, timers follow the wall clock.
 
 Recording (``RunInfo.record_mcap``): the host encodes what its nodes publish as MCAP records
 (:mod:`fsactors.runtime.mcap_records`) and sends them to the driver every ``record_period_s`` of
-run clock (with that step's DONE in lockstep), and what is left when it stops.
+run clock (simulated time in lockstep), and what is left when it stops.
 """
 
 from __future__ import annotations
@@ -136,7 +137,7 @@ class RunInfo:
     # the car's two-computer data plane on one machine) or never ("")
     tcp: str = field(default_factory=lambda: os.environ.get("FSACTORS_DATAPLANE_TCP", ""))
     token: str = field(default_factory=lambda: secrets.token_hex(16))  # TCP connections show it
-    trace: bool = False  # send a digest of every message with DONE
+    trace: bool = False  # send a digest of every message with the steps done
     wall_t0: float = 0.0  # time.time() at run start (wall mode)
     heartbeat_period_s: float = 0.02  # wall mode
     driver_heartbeat_period_s: float = 0.1  # heartbeats for the driver (recording, dashboard)
@@ -433,8 +434,8 @@ class NodeHost:
         driver ``B`` then (topic, step, payload) triples (a run sends it ~10⁴ messages per
         simulated second when it records every topic); to a host ``R`` then its records in
         order. Called after each node's turn, so a crash of a later node loses none of an
-        earlier one's messages; one send per receiver and turn (not one per message and END
-        marker) halves the hosts' time in zmq."""
+        earlier one's messages (the last node's go with the heartbeats); one send per receiver
+        and turn (not one per message and END marker) halved the hosts' time in the sockets."""
         if self._to_driver:
             self.out.send(DRIVER, [b"B", *self._to_driver])
             self._to_driver = []

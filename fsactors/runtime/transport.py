@@ -12,8 +12,8 @@ Two transports with that contract (:data:`TRANSPORTS`; a run picks one for all i
 machine, TCP between machines; Linux: the car's computers and the simulator's laptop) and
 ``zmq`` (PUSH/PULL ``ipc``, one machine, anywhere pyzmq runs). Measured in one run of
 ``bench/dataplane.py`` here: one hop 28 µs (Unix sockets) against 81 µs (zmq), the runtime's
-6-hop chain at 100 Hz 1.31 against 2.15 ms (a run before), because ZeroMQ passes every message
-through an I/O thread on both sides. Against the others measured for the first choice (raw
+6-hop chain at 100 Hz 1.58 against 2.22 ms and 20 against 26 % of a core (another run, the
+same rounds), because ZeroMQ passes every message through an I/O thread on both sides. Against the others measured for the first choice (raw
 shared memory ~20 µs, iceoryx2 ~50 µs, zenoh ~100 µs per hop): no daemon, router or discovery
 to run, nothing to install, and iceoryx2 had no aarch64 (Jetson) wheel.
 
@@ -24,8 +24,9 @@ crosses any number of hops with one copy in total.
 
 Wire messages: a list of parts ``[kind, ...]`` with kind ``R`` a host's batch for another host,
 records ``D`` data (topic, step, message) and ``E`` end of a node's step (node, step) in the
-order they were made; ``B`` a host's batch for the driver, (topic, step, payload)*; ``T`` tick
-(step, t); ``K`` step done (host, step, info); ``C`` control (pickled dict). The parts travel as *one* frame
+order they were made; ``B`` a host's batch for the driver, (topic, step, payload)*; ``T`` ticks
+(step, t)*; ``K`` steps done (host, pickled [(step, info)]); ``M`` a host's MCAP records
+(summary, records); ``C`` control (pickled dict). The parts travel as *one* frame
 (:func:`pack_parts`: a count, the lengths, then the parts): libzmq and pyzmq cost ~3.5 µs per
 frame of a multipart message here, so an 8-part batch took 29 µs to send and receive as
 multipart and 10 µs as one frame.
@@ -239,6 +240,10 @@ class ZmqInbox:
         self.poller = zmq.Poller()
         self.poller.register(self.sock, zmq.POLLIN)
 
+    def listen_tcp(self, ip: str) -> tuple[str, int]:
+        raise ValueError("the zmq transport reaches hosts on this machine only: use the "
+                         "sockets transport (FSACTORS_TRANSPORT=sockets) across machines")
+
     def recv(self, timeout_ms: float | None) -> list[bytes] | None:
         """One message's parts, or None after ``timeout_ms`` (None: block) or for a frame
         that is not a data-plane frame (counted in ``bad_frames``)."""
@@ -290,10 +295,7 @@ class ZmqOutlets:
         pass
 
     def set_peers(self, where: dict[str, Any]) -> None:
-        """Only one machine: every host on this node (the ``sockets`` transport spans nodes)."""
-        if any(getattr(a, "tcp", None) for a in where.values()):
-            raise ValueError("the zmq transport reaches hosts on this machine only: use the "
-                             "sockets transport (FSACTORS_TRANSPORT=sockets) across machines")
+        """Nothing to do: every host is on this machine (ZmqInbox.listen_tcp refuses others)."""
 
     def close(self) -> None:
         for s in self._socks.values():
