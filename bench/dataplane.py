@@ -488,9 +488,9 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     # --- phase 1: small messages, interleaved rounds -------------------------------------------
     for r in range(args.rounds):
         log(f"round {r + 1}/{args.rounds}: back-to-back hops")
-        for _ in range(4):
+        for i in range(4):
             acc["ray_hop"] += ray_calls(100)
-            for k in LINKS:
+            for k in LINKS[i % 3:] + LINKS[:i % 3]:  # each link first in turn
                 acc[f"dp_rtt_{k}"] += dp_pingpong(k, 250)
         for k, e in echoes.items():
             acc[f"dp_oneway_{k}"] += ray.get(e.take.remote())
