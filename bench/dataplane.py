@@ -103,13 +103,11 @@ TOKEN = b"bench-token-0123"
 def recv_retrying(inbox: Any, out: Any, timeout_s: float) -> Any:
     """``inbox.recv`` for up to ``timeout_s``, sending meanwhile what waits in ``out`` (as a
     host's pump does: a TCP connection may still be opening)."""
+    from fsactors.runtime.transport import recv_sending
+
     deadline = time.monotonic() + timeout_s
     while True:
-        wait = out.retry_in_ms()
-        left = (deadline - time.monotonic()) * 1e3
-        parts = inbox.recv(left if wait is None else min(left, max(wait, 0.5)))
-        if wait is not None:
-            out.flush()
+        parts = recv_sending(inbox, out, (deadline - time.monotonic()) * 1e3)
         if parts is not None or time.monotonic() >= deadline:
             return parts
 

@@ -218,11 +218,7 @@ class Driver:
     def pump(self, timeout_ms: float) -> bool:
         """Dispatch what arrives within ``timeout_ms``, then everything queued behind it; False
         if nothing came."""
-        retry = self.out.retry_in_ms() if self.out is not None else None  # sent messages wait
-        # for a peer: retry them soon
-        parts = self.inbox.recv(timeout_ms if retry is None else min(timeout_ms, retry))
-        if retry is not None:
-            self.out.flush()
+        parts = tp.recv_sending(self.inbox, self.out, timeout_ms)
         if parts is None:  # idle for timeout_ms
             if self.on_drained is not None and timeout_ms > 0:
                 self.on_drained(True)

@@ -503,12 +503,7 @@ class NodeHost:
     def pump(self, timeout_ms: float | None) -> bool:
         """Receive and dispatch one message (then everything already queued). False on timeout
         (sooner than ``timeout_ms`` while sent messages wait for a peer: they are retried)."""
-        retry = self.out.retry_in_ms()
-        if retry is not None:
-            timeout_ms = retry if timeout_ms is None else min(timeout_ms, retry)
-        parts = self.inbox.recv(timeout_ms)
-        if retry is not None:
-            self.out.flush()
+        parts = tp.recv_sending(self.inbox, self.out, timeout_ms)
         if parts is None:
             return False
         self._dispatch(parts)

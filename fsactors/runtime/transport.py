@@ -13,9 +13,10 @@ machine, TCP between machines; Linux: the car's computers and the simulator's la
 ``zmq`` (PUSH/PULL ``ipc``, one machine, anywhere pyzmq runs). Measured in one run of
 ``bench/dataplane.py`` here: one hop 28 µs (Unix sockets) against 81 µs (zmq), the runtime's
 6-hop chain at 100 Hz 1.58 against 2.22 ms and 20 against 26 % of a core (another run, the
-same rounds), because ZeroMQ passes every message through an I/O thread on both sides. Against the others measured for the first choice (raw
-shared memory ~20 µs, iceoryx2 ~50 µs, zenoh ~100 µs per hop): no daemon, router or discovery
-to run, nothing to install, and iceoryx2 had no aarch64 (Jetson) wheel.
+same rounds), because ZeroMQ passes every message through an I/O thread on both sides. Against
+the others measured for the first choice (raw shared memory ~20 µs, iceoryx2 ~50 µs, zenoh
+~100 µs per hop): no daemon, router or discovery to run, nothing to install, and iceoryx2 had
+no aarch64 (Jetson) wheel.
 
 Large arrays (≥ ``SHM_THRESHOLD`` bytes, e.g. camera frames) are not copied into the socket: the
 publisher writes them once into a shared-memory ring and sends a handle; receivers map the segment
@@ -104,7 +105,6 @@ class ShmViews:
 
     def __init__(self) -> None:
         self._segments: dict[str, shared_memory.SharedMemory] = {}
-        self._handles: weakref.WeakValueDictionary[int, Any] = weakref.WeakValueDictionary()
         self._handle_of: dict[int, tuple[str, tuple[int, ...], str]] = {}
         self._live: dict[str, int] = {}  # segment -> number of views alive
 
@@ -355,6 +355,19 @@ def default_transport() -> str:
     if kind and kind not in TRANSPORTS:
         raise ValueError(f"FSACTORS_TRANSPORT={kind!r}: expected one of {', '.join(TRANSPORTS)}")
     return kind or ("sockets" if sockets.supported() else "zmq")
+
+
+def recv_sending(inbox: Any, out: Any, timeout_ms: float | None) -> list[bytes] | None:
+    """``inbox.recv(timeout_ms)``, but waiting no longer than until what waits in ``out`` (a
+    peer not up, or not reading) is due for another try, which it then makes: every owner of
+    an inbox and outlets pumps through this."""
+    retry = out.retry_in_ms() if out is not None else None
+    if retry is not None:
+        timeout_ms = retry if timeout_ms is None else min(timeout_ms, retry)
+    parts = inbox.recv(timeout_ms)
+    if retry is not None:
+        out.flush()
+    return parts
 
 
 def open_inbox(kind: str, ipc_dir: str | Path, host: str, token: bytes = b"") -> Any:
