@@ -10,7 +10,7 @@ topological order. Before a node runs step ``k`` the host waits for ``END(k, u)`
 remote upstream ``u`` (forward edges) and ``END(k-1, u)`` for feedback edges; every data message
 carries the producer's step, so a node consumes exactly the messages of steps ``≤ k`` (forward) or
 ``≤ k-1`` (feedback), in per-producer FIFO order. After each node the host sends ``END(k, node)`` to
-the hosts that consume it (the last node's with the heartbeats); it tells the driver its steps
+the hosts that consume it, then builds and sends the heartbeats; it tells the driver its steps
 done every ``done_every`` steps (``DONE``), or at once when no tick is left. No message is
 delivered "whenever it happens to arrive", so the same seed gives the same trace.
 
@@ -434,8 +434,9 @@ class NodeHost:
         driver ``B`` then (topic, step, payload) triples (a run sends it ~10⁴ messages per
         simulated second when it records every topic); to a host ``R`` then its records in
         order. Called after each node's turn, so a crash of a later node loses none of an
-        earlier one's messages (the last node's go with the heartbeats); one send per receiver
-        and turn (not one per message and END marker) halved the hosts' time in the sockets."""
+        earlier one's messages, and the host downstream starts before this one has built its
+        heartbeats; one send per receiver and turn (not one per message and END marker) halved
+        the hosts' time in the sockets."""
         if self._to_driver:
             self.out.send(DRIVER, [b"B", *self._to_driver])
             self._to_driver = []
@@ -546,8 +547,7 @@ class NodeHost:
     def do_step(self, step: int, t: float) -> None:
         self.step, self.now = step, t
         self._apply_ops(t)
-        last = len(self.slots) - 1
-        for i, slot in enumerate(self.slots):
+        for slot in self.slots:
             while not self._ready(slot, step) and not self.stopped:
                 self.pump(100)
             if self.stopped:
@@ -556,8 +556,7 @@ class NodeHost:
             targets = self.end_targets.get(slot.name)
             if targets:
                 self._send_end(slot.name, step, targets)
-            if i < last:  # the last node's messages go out with the heartbeats
-                self._flush_out()
+            self._flush_out()
         self._publish_heartbeats(step, t)
         self._flush_out()
         records = self._records(t)
