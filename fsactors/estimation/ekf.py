@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy import linalg
+from scipy.linalg import lapack
 from scipy.stats import chi2
 
 PAPER_STEP_S = 0.1
@@ -150,6 +151,7 @@ class BicycleEkf:
         self.p_floor = p_floor
         self._gate = {m: chi2.ppf(gate_prob, m) for m in (1, 2)}
         self._kf = _BicycleEkf(wheelbase)
+        self._eye = np.eye(4)
         self._q: dict[float, np.ndarray] = {}  # Q per prediction step dt (s), of self.noise
         self.counters = EkfCounters()
         self.t: float | None = None  # filter time (s); None until initialised
@@ -296,11 +298,10 @@ class BicycleEkf:
                       steer: float | None = None) -> bool:
         """Speed from the rear wheels: median of the rear wheel speeds (rpm) times the wheel radius
         (for two wheels, their mean). ``steer`` (rad) becomes the held steering input."""
-        rpm = np.array([rl_rpm, rr_rpm], float)
-        if not np.isfinite(rpm).all():
+        if not (math.isfinite(rl_rpm) and math.isfinite(rr_rpm)):
             self.counters.invalid["speed"] += 1
             return False
-        v = float(np.median(rpm)) * 2 * math.pi / 60 * self.wheel_radius
+        v = (float(rl_rpm) + float(rr_rpm)) / 2 * 2 * math.pi / 60 * self.wheel_radius
         if self.t is None:
             self._v_hint = v
             self.set_inputs(steer=steer)
@@ -342,27 +343,55 @@ class BicycleEkf:
         y = z - hx(kf.x)
         if angle:
             y = wrap_angle(y)
+        if len(z) == 1:
+            return self._update_scalar(sensor, float(y[0]), H[0], float(R[0, 0]), force)
         S = H @ kf.P @ H.T + R
-        d2 = float(y[0] ** 2 / S[0, 0]) if len(z) == 1 else float(y @ np.linalg.solve(S, y))
-        if not math.isfinite(d2):
-            self.counters.invalid[sensor] += 1
-            return False
-        if d2 > self._gate[len(z)] and not force:
-            self.counters.gated[sensor] += 1
+        d2 = float(y @ np.linalg.solve(S, y))
+        if not self._gated(sensor, d2, len(z), force):
             return False
         residual = (lambda a, b: wrap_angle(a - b)) if angle else np.subtract
         kf.update(z, lambda _x: H, hx, R=R, residual=residual)
-        kf.x[2] = wrap_angle(kf.x[2])
-        self._condition()
-        self.counters.accepted[sensor] += 1
+        self._accept(sensor)
         return True
 
+    def _update_scalar(self, sensor: str, y: float, h: np.ndarray, r: float,
+                       force: bool) -> bool:
+        """A scalar measurement (innovation ``y``, row ``h`` of H, variance ``r``): filterpy's
+        equations (gain, Joseph-form covariance) on vectors, S computed once for the gate and
+        the gain. The IMU's 400 Hz yaw rate comes this way."""
+        kf = self._kf
+        pht = kf.P @ h
+        s = float(h @ pht) + r
+        if not self._gated(sensor, y * y / s, 1, force):
+            return False
+        k = pht / s
+        kf.x = kf.x + k * y
+        i_kh = self._eye - np.multiply.outer(k, h)  # (np.outer's product, one call)
+        kf.P = i_kh @ kf.P @ i_kh.T + r * np.multiply.outer(k, k)
+        self._accept(sensor)
+        return True
+
+    def _gated(self, sensor: str, d2: float, dim: int, force: bool) -> bool:
+        """False (counted) if the Mahalanobis distance² ``d2`` is not finite or, unless
+        ``force``, outside the gate."""
+        if not math.isfinite(d2):
+            self.counters.invalid[sensor] += 1
+            return False
+        if d2 > self._gate[dim] and not force:
+            self.counters.gated[sensor] += 1
+            return False
+        return True
+
+    def _accept(self, sensor: str) -> None:
+        self._kf.x[2] = wrap_angle(self._kf.x[2])
+        self._condition()
+        self.counters.accepted[sensor] += 1
+
     def _condition(self) -> None:
-        """Keep P symmetric positive definite (symmetrise; eigenvalue floor if Cholesky fails)."""
+        """Keep P symmetric positive definite (symmetrise; eigenvalue floor if Cholesky fails:
+        LAPACK's potrf, as numpy's cholesky, without its Python wrapper)."""
         P = 0.5 * (self._kf.P + self._kf.P.T)
-        try:
-            np.linalg.cholesky(P)
-        except np.linalg.LinAlgError:
+        if lapack.dpotrf(P)[1] != 0:
             w, V = np.linalg.eigh(P)
             P = (V * np.maximum(w, self.p_floor)) @ V.T
         self._kf.P = P
