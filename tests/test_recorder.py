@@ -637,3 +637,22 @@ def test_point_lists_are_converted_once_per_content():
     assert changed is not first and json.loads(fx.dumps(changed))[0]["x"] == 9.0
     again = recent.get(orig, 0.02)  # pushed out by the two since (size 2): made anew
     assert again is not first and fx.dumps(again) == fx.dumps(first)
+
+
+def test_recording_benchmark_probe_patches_the_runtime(tmp_path):
+    """bench/recording.py measures the hosts' share through bench/hostprobe, which the Ray
+    workers import at start-up: its patches must still find what they wrap (a renamed transport
+    class once left it silently doing nothing)."""
+    code = textwrap.dedent("""
+        import json
+        from fsactors.runtime import host, sockets, transport
+        print(json.dumps([host.NodeHost._records.__name__, host.NodeHost.shutdown.__name__,
+                          transport.ZmqOutlets.send.__name__, sockets.SockOutlets.send.__name__]))
+    """)
+    env = {**os.environ, "FSACTORS_RECORDING_PROBE": str(tmp_path),
+           "PYTHONPATH": os.pathsep.join([str(ROOT / "bench" / "hostprobe"), str(ROOT)])}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.splitlines()[-1]) == [
+        "_probe_records", "_probe_shutdown", "probe", "probe"]

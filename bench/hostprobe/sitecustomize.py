@@ -7,12 +7,12 @@ for
 
 * encoding what the host published as MCAP records (``NodeHost._records``: conversion,
   pickling, framing, the summary);
-* sending them: each send of records (with a step's DONE message, or alone) times the share
-  of its bytes that are records;
+* sending them: each send of a batch of records (an ``M`` frame to the driver), on either
+  transport's outlets;
 * thinning the heartbeats for the recording.
 
-Not counted: queueing each published message for the encoding (a list append) and the zmq I/O
-thread's time for the extra bytes. Also kept: the wall time of each batch's encoding (how long
+Not counted: queueing each published message for the encoding (a list append), and on the zmq
+transport its I/O thread's time for the extra bytes. Also kept: the wall time of each batch's encoding (how long
 it holds the host's loop up). At shutdown each host writes ``<run id>-<group>.json``
 (``{"group", "pid", "recording_cpu_s", "batch_ms"}``) into that folder.
 """
@@ -25,13 +25,15 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
     from pathlib import Path
 
     from fsactors.runtime import host as _host
+    from fsactors.runtime import sockets as _sk
     from fsactors.runtime import transport as _tp
     from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 
     _OUT = Path(os.environ["FSACTORS_RECORDING_PROBE"])
     _state = {"on": False, "cpu_s": 0.0, "batch_ms": []}
     _init, _records = _host.NodeHost.__init__, _host.NodeHost._records
-    _shutdown, _send, _keep = _host.NodeHost.shutdown, _tp.Outlets.send, HeartbeatThinner.keep
+    _shutdown, _keep = _host.NodeHost.shutdown, HeartbeatThinner.keep
+    OUTLETS = (_tp.ZmqOutlets, _sk.SockOutlets)  # whichever the run's transport is
 
     def _probe_init(self, graph, group, run):
         _init(self, graph, group, run)
@@ -47,14 +49,14 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
             _state["batch_ms"].append(1e3 * (time.perf_counter() - w))
         return out
 
-    def _probe_send(self, host, parts):
-        head = 4 if parts[:1] == [b"K"] else 1 if parts[:1] == [b"M"] else None
-        if not (_state["on"] and host == _host.DRIVER and head and len(parts) > head):
-            return _send(self, host, parts)
-        t = time.thread_time()
-        _send(self, host, parts)
-        dt = time.thread_time() - t
-        _state["cpu_s"] += dt * sum(map(len, parts[head:])) / sum(map(len, parts))
+    def _probe_send(send):
+        def probe(self, host, parts):
+            if not (_state["on"] and host == _host.DRIVER and parts[:1] == [b"M"]):
+                return send(self, host, parts)
+            t = time.thread_time()
+            send(self, host, parts)
+            _state["cpu_s"] += time.thread_time() - t
+        return probe
 
     def _probe_keep(self, hb, t_s):
         if not _state["on"]:
@@ -72,5 +74,6 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
                  "batch_ms": _state["batch_ms"]}))
 
     _host.NodeHost.__init__, _host.NodeHost._records = _probe_init, _probe_records
-    _host.NodeHost.shutdown, _tp.Outlets.send, HeartbeatThinner.keep = \
-        _probe_shutdown, _probe_send, _probe_keep
+    _host.NodeHost.shutdown, HeartbeatThinner.keep = _probe_shutdown, _probe_keep
+    for _cls in OUTLETS:
+        _cls.send = _probe_send(_cls.send)
