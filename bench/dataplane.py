@@ -27,7 +27,10 @@ What is measured (latencies are one-way unless they say "call"):
 - ``idle``: CPU while nothing is sent (Ray chain actors; data-plane hosts, which keep their
   heartbeat loop running).
 - ``lockstep_rtf``: simulated seconds per wall second of ``configs/missions/skidpad.yaml`` on
-  Ray (``run_graph``, start excluded) and in one process (``InProcess``).
+  Ray (a ``Driver``, start excluded) and in one process (``InProcess``); with the CPU that
+  stepping loop takes per simulated second (``lockstep_cpu_s_per_sim_s``: the hosts and the
+  driver; in one process, that process), and what it allows on this machine's cores however
+  the hosts overlap (``lockstep_rtf_cpu_bound`` = cores / that CPU).
 
 CPU is % of one core (user + system, psutil, per process). The machine is shared and noisy: the
 figures are what one run measured.
@@ -232,7 +235,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     from fsactors.messages import ControlCommand
     from fsactors.runtime import transport as tp
     from fsactors.runtime.config import load_merged, validate_graph
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run, run_graph
+    from fsactors.runtime.driver import Driver, cleanup_run, make_run
     from fsactors.runtime.inprocess import InProcess
     from fsactors.runtime.mission_run import RunOptions, build_graph
     from fsactors.runtime.ray_host import init_ray
@@ -540,18 +543,31 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     log(f"lockstep: skidpad in one process, {args.sim_seconds:g} s simulated")
     g, data = build_graph(RunOptions(mission="skidpad"))
     ip = InProcess(data, g.path)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     try:
         ip.run_for(args.sim_seconds)
-        ip_wall = time.perf_counter() - t
+        ip_wall, ip_cpu = time.perf_counter() - t, time.process_time() - c
         ip_sim = ip.step * ip.run.step_s
     finally:
         ip.close()
     log(f"lockstep: skidpad on Ray ({len(g.groups)} host actors)")
     t = time.perf_counter()
-    rr = run_graph(g, data, sim_time_s=args.sim_seconds)
+    run = make_run(g)
+    driver = Driver(g, data, run)
+    try:
+        driver.start()
+        lpids = [h.info["pid"] for h in driver.hosts.values()]
+        with Cpu({"hosts": lpids, "driver": [driver_pid]}) as lcpu:
+            driver.run_lockstep(lambda _d: False, args.sim_seconds)
+    finally:
+        driver.shutdown()
+        cleanup_run(run)
     ray_total = time.perf_counter() - t
-    ray_sim = rr.stats.steps * g.spec.clock.step_s
+    ray_sim = driver.stats.steps * g.spec.clock.step_s
+    # CPU (core-seconds) per simulated second of the stepping loop: on N cores the loop cannot
+    # run faster than N / this, however its hosts overlap
+    lock_cpu = {k: lcpu.pct[k] / 100.0 * driver.stats.wall_s / max(ray_sim, 1e-9)
+                for k in ("hosts", "driver")}
 
     # --- figures --------------------------------------------------------------------------------
     def mean_cpu(key: str, group: str) -> float:
@@ -612,11 +628,16 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
         "idle_driver_cpu_pct": mean_cpu("idle", "driver"),
         "idle_total_cpu_pct": mean_cpu("idle", "total"),
         "wakeup_late_over_5ms_pct": round(100.0 * float(np.mean(wake > 0.005)), 2),
-        "lockstep_rtf": round(ray_sim / max(rr.stats.wall_s, 1e-9), 3),
+        "lockstep_rtf": round(ray_sim / max(driver.stats.wall_s, 1e-9), 3),
+        "lockstep_cpu_s_per_sim_s": round(lock_cpu["hosts"] + lock_cpu["driver"], 3),
+        "lockstep_hosts_cpu_s_per_sim_s": round(lock_cpu["hosts"], 3),
+        "lockstep_inprocess_cpu_s_per_sim_s": round(ip_cpu / max(ip_sim, 1e-9), 3),
+        "lockstep_rtf_cpu_bound": round(
+            (os.cpu_count() or 1) / max(lock_cpu["hosts"] + lock_cpu["driver"], 1e-9), 2),
         "lockstep_rtf_inprocess": round(ip_sim / max(ip_wall, 1e-9), 3),
         "lockstep_sim_s": round(ray_sim, 3),
         "lockstep_inprocess_sim_s": round(ip_sim, 3),
-        "lockstep_ray_start_and_stop_s": round(ray_total - rr.stats.wall_s, 2),
+        "lockstep_ray_start_and_stop_s": round(ray_total - driver.stats.wall_s, 2),
         "lockstep_hosts": len(g.groups),
         "rounds": args.rounds, "seconds_per_segment": args.seconds,
         "frame_seconds_per_segment": args.frame_seconds,
@@ -689,7 +710,8 @@ def _print(res: dict[str, Any]) -> None:
               "idle_ray_actors6_cpu_pct", "idle_chain_hosts7_cpu_pct", "idle_colocated_host_cpu_pct",
               "idle_driver_cpu_pct", "idle_total_cpu_pct", "wakeup_late_over_5ms_pct",
               "frame_chain6_slot_reused", "frame_ring_horizon_ms",
-              "lockstep_rtf", "lockstep_rtf_inprocess", "lockstep_sim_s",
+              "lockstep_rtf", "lockstep_rtf_inprocess", "lockstep_cpu_s_per_sim_s",
+              "lockstep_inprocess_cpu_s_per_sim_s", "lockstep_rtf_cpu_bound", "lockstep_sim_s",
               "lockstep_ray_start_and_stop_s", "ray_init_s", "actors_start_s", "bench_wall_s"):
         print(f"{k:<50}{res.get(k)!s:>10}")
 
