@@ -204,3 +204,36 @@ def test_zmq_refuses_to_span_machines(tmp_path):
             inbox.listen_tcp("127.0.0.1")
     finally:
         inbox.close()
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_buffered_gives_what_a_receive_read_along_without_waiting(tmp_path, mode):
+    """A host pumps one receive, then ``buffered`` (what that receive read with it): every
+    message comes once, in each sender's order, and a foreign frame among them is counted."""
+    inbox, outs = open_pair(mode, tmp_path, n_out=2)
+    try:
+        assert inbox.buffered() is None  # nothing, and no wait
+        for i in range(3):
+            for k, out in enumerate(outs):
+                out.send("h", [b"%d" % k, b"%d" % i])
+        time.sleep(0.2)  # all six in the kernel before the first receive
+        got = []
+        deadline = time.monotonic() + 5.0
+        while len(got) < 6 and time.monotonic() < deadline:
+            parts = inbox.recv(20)
+            while parts is not None:
+                got.append(parts)
+                parts = inbox.buffered()
+        assert sorted(got) == sorted([[b"%d" % k, b"%d" % i] for k in range(2) for i in range(3)])
+        for k in range(2):
+            assert [p[1] for p in got if p[0] == b"%d" % k] == [b"0", b"1", b"2"]
+        assert inbox.buffered() is None and inbox.recv(0) is None
+    finally:
+        for out in outs:
+            out.close()
+        inbox.close()
+    if mode == "sockets":  # a foreign frame read along with a good one: skipped and counted
+        inbox = tp.open_inbox("sockets", tmp_path, "g", TOKEN)
+        inbox._frames.extend([sockets.LAST + b"not a frame", tp.pack_parts([b"ok"], sockets.LAST)])
+        assert inbox.buffered() == [b"ok"] and inbox.bad_frames == 1
+        inbox.close()

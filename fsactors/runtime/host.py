@@ -502,17 +502,17 @@ class NodeHost:
             self._pending_ops.append((op["node"], op["action"]))
 
     def pump(self, timeout_ms: float | None) -> bool:
-        """Receive and dispatch one message (then everything already queued). False on timeout
-        (sooner than ``timeout_ms`` while sent messages wait for a peer: they are retried)."""
+        """Receive and dispatch one message, then what that receive read with it (no second
+        wait on the kernel per message: what arrives meanwhile is the next call's). False on
+        timeout (sooner than ``timeout_ms`` while sent messages wait for a peer: they are
+        retried)."""
         parts = tp.recv_sending(self.inbox, self.out, timeout_ms)
         if parts is None:
             return False
-        self._dispatch(parts)
-        while True:
-            parts = self.inbox.recv(0)
-            if parts is None:
-                return True
+        while parts is not None:
             self._dispatch(parts)
+            parts = self.inbox.buffered()
+        return True
 
     # --- lockstep ------------------------------------------------------------------------------
 

@@ -134,7 +134,20 @@ class SockInbox:
             self._wait(timeout_ms)
             if not self._frames:
                 return None
-        frame = self._frames.popleft()  # led by its last packet's flag byte
+        return self._parts(self._frames.popleft())
+
+    def buffered(self) -> list[bytes] | None:
+        """The next message already read from the sockets, or None: no system call (what has
+        arrived since the last ``recv`` waits for the next one)."""
+        while self._frames:
+            parts = self._parts(self._frames.popleft())
+            if parts is not None:
+                return parts
+        return None
+
+    def _parts(self, frame: bytes) -> list[bytes] | None:
+        """A frame (led by its last packet's flag byte) as its parts; None for a frame that is
+        not a data-plane frame (counted)."""
         try:
             return unpack_parts(frame, 1)
         except ValueError as e:  # nothing of ours sends these: count, say so once, go on

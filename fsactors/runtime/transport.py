@@ -265,6 +265,10 @@ class ZmqInbox:
                 log.warning("inbox %s: %s", self.sock.LAST_ENDPOINT, e)
             return None
 
+    def buffered(self) -> list[bytes] | None:
+        """The next message already queued (libzmq's own queue: no poll), or None."""
+        return self.recv(0)
+
     def close(self) -> None:
         self.sock.close(0)
 
