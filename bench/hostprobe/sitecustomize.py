@@ -12,8 +12,8 @@ for
 * thinning the heartbeats for the recording.
 
 Not counted: queueing each published message for the encoding (a list append), and on the zmq
-transport its I/O thread's time for the extra bytes. Also kept: the wall time of each batch's encoding (how long
-it holds the host's loop up). At shutdown each host writes ``<run id>-<group>.json``
+transport its I/O thread's time for the extra bytes. Also kept: the wall time of each batch's
+encoding (how long it holds the host's loop up). At shutdown each host writes ``<run id>-<group>.json``
 (``{"group", "pid", "recording_cpu_s", "batch_ms"}``) into that folder.
 """
 

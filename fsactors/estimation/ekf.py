@@ -104,9 +104,8 @@ class _BicycleEkf(ExtendedKalmanFilter):
 
     ``predict`` and ``update`` are filterpy's equations, operation for operation (so the same
     results to the last bit), without the copies it keeps for inspection (priors, posteriors,
-    ``z``), which nothing here reads, and with a 1x1 innovation covariance inverted by one
-    division (LAPACK's inverse of a 1x1 matrix is that division). The node runs ~700 of these
-    per simulated second (IMU at 400 Hz): this halves the filter's time."""
+    ``z``), which nothing here reads. ``update`` takes the 2-D GNSS fixes; scalar measurements
+    go through :meth:`BicycleEkf._update_scalar`."""
 
     def __init__(self, wheelbase: float):
         super().__init__(dim_x=4, dim_z=2)
@@ -124,7 +123,7 @@ class _BicycleEkf(ExtendedKalmanFilter):
         H = HJacobian(self.x)
         PHT = np.dot(self.P, H.T)
         self.S = np.dot(H, PHT) + R
-        self.SI = np.array([[1.0 / self.S[0, 0]]]) if self.S.shape == (1, 1) else linalg.inv(self.S)
+        self.SI = linalg.inv(self.S)
         self.K = PHT.dot(self.SI)
         self.y = residual(z, Hx(self.x))
         self.x = self.x + np.dot(self.K, self.y)

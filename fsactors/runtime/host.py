@@ -559,9 +559,8 @@ class NodeHost:
             self._flush_out()
         self._publish_heartbeats(step, t)
         self._flush_out()
-        records = self._records(t)
-        if records:
-            self.out.send(DRIVER, [b"M", *records])
+        if self.mcap is not None:
+            self._send_records(t)
         self._done.append((step, {"trace": self._trace} if self.run.trace else {}))
         self._trace = []
         if not self.ticks or (step + 1) % self.run.done_every == 0:
