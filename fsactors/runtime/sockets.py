@@ -13,8 +13,13 @@ On one machine a frame (:func:`~fsactors.runtime.transport.pack_parts`) travels 
 most ``PACKET`` bytes, each led by one byte: ``LAST`` for the packet that ends a frame, ``MORE``
 for the others. Between machines (the dual-computer car: the CAN gateway's host on the in-car PC)
 the inbox also listens on TCP at its machine's address and a frame travels as its length (uint32)
-and the same bytes; a connection's first frame must be the run's token (random, handed to every
-host through Ray's authenticated channel), or the connection is dropped and counted.
+and the same bytes. Authenticated frames are pickles, so the run's token (random, handed to every
+host through Ray's authenticated channel) is the only barrier, and it comes first: a new TCP
+connection must send it as its first frame, of the token's length, within ``HELLO_S``, and
+nothing else is read from it before; at most ``MAX_UNAUTHED`` connections may be waiting for
+theirs (beyond that a new one is closed at once), and no frame, even after the token, may declare
+more than ``MAX_FRAME`` bytes. A connection that breaks any of this is closed and counted in
+``refused``.
 
 What the kernel will not take now (the receiver is not reading, or not there yet) waits in the
 outlet and is retried on the next send and whenever the owner calls :meth:`SockOutlets.flush`
@@ -27,6 +32,7 @@ from __future__ import annotations
 import collections
 import errno
 import functools
+import hmac
 import logging
 import math
 import select
@@ -47,6 +53,12 @@ _LEN = struct.Struct("<I")
 RETRY_CONNECT_S = 0.02  # between connection attempts to a peer that is not up
 RETRY_FULL_S = 0.001  # between attempts to send to a peer whose queue is full
 LINGER_S = 0.5  # what close() waits for queued messages to go
+HELLO_S = 1.0  # a new TCP connection's time to present the token
+HELLO_TOKEN_MAX = 255  # bytes: the first frame stays small
+MAX_UNAUTHED = 16  # TCP connections waiting for their token at once
+# The largest frame a peer may declare: a batch of a step's records holds a few camera frames
+# (a 1280x720 side-by-side stereo frame is 5.5 MB) pickled inline between machines.
+MAX_FRAME = 64 << 20
 log = logging.getLogger(__name__)
 
 
@@ -83,13 +95,14 @@ class PeerAddress:
 
 
 class _Conn:
-    __slots__ = ("sock", "stream", "buf", "authed", "partial")
+    __slots__ = ("sock", "stream", "buf", "authed", "partial", "partial_len")
 
     def __init__(self, sock: socket.socket, stream: bool):
         self.sock, self.stream = sock, stream
         self.buf = bytearray()  # TCP: bytes received, not yet a whole frame
         self.authed = not stream  # TCP: after its first frame, the token
         self.partial: list[bytes] | None = None  # Unix: packets of an unfinished frame
+        self.partial_len = 0  # Unix: their bytes
 
 
 class SockInbox:
@@ -109,7 +122,9 @@ class SockInbox:
         self._conns: dict[int, _Conn] = {}
         self._frames: collections.deque[bytes] = collections.deque()  # complete, not returned
         self.bad_frames = 0  # frames that were not pack_parts frames (dropped)
-        self.refused = 0  # TCP connections that did not open with the token (dropped)
+        self.refused = 0  # connections closed for breaking the protocol (module docstring)
+        self._hello_due: dict[int, float] = {}  # TCP fd -> monotonic deadline of its token
+        self._hello = _LEN.pack(1 + len(token)) + LAST + token  # what a TCP peer sends first
 
     def _listen(self, sock: socket.socket, stream: bool) -> None:
         sock.listen(128)
@@ -119,8 +134,8 @@ class SockInbox:
 
     def listen_tcp(self, ip: str) -> tuple[str, int]:
         """Also listen on TCP at ``ip`` (a port the kernel picks); returns (ip, port)."""
-        if not self._token:
-            raise ValueError("a TCP inbox needs the run's token")
+        if not self._token or len(self._token) > HELLO_TOKEN_MAX:
+            raise ValueError(f"a TCP inbox needs the run's token (1-{HELLO_TOKEN_MAX} bytes)")
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         sock.bind((ip, 0))
         self._listen(sock, stream=True)
@@ -157,7 +172,8 @@ class SockInbox:
             return None
 
     def _wait(self, timeout_ms: float | None) -> None:
-        """Read what the ready connections hold until a frame is complete or time is up."""
+        """Read what the ready connections hold until a frame is complete or time is up
+        (closing, meanwhile, TCP connections whose token is overdue)."""
         if timeout_ms is None:
             deadline = None
         elif timeout_ms <= 0:
@@ -171,15 +187,23 @@ class SockInbox:
                 wait = 0.0
             else:
                 wait = max(0.0, deadline - time.monotonic())
-            for fd, _ in self._epoll.poll(wait):
+            poll = wait
+            if self._hello_due:  # wake up for the first one due (deadlines come in order)
+                due = max(0.0, next(iter(self._hello_due.values())) - time.monotonic())
+                poll = due if wait < 0 else min(wait, due)
+            for fd, _ in self._epoll.poll(poll):
                 conn = self._conns.get(fd)
                 if conn is None:
                     if fd in self._listeners:
                         self._accept(fd)
+                elif not conn.authed:
+                    self._read_hello(fd, conn)
                 elif conn.stream:
                     self._read_stream(fd, conn)
                 else:
                     self._read(fd, conn)
+            if self._hello_due:
+                self._expire_hellos()
             if self._frames or wait == 0.0:
                 return
 
@@ -190,15 +214,63 @@ class SockInbox:
                 sock, _ = listener.accept()
             except (BlockingIOError, InterruptedError):
                 return
+            if stream and len(self._hello_due) >= MAX_UNAUTHED:
+                sock.close()
+                self._refuse(f"more than {MAX_UNAUTHED} TCP connections without the token")
+                continue
             sock.setblocking(False)
             if stream:
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._hello_due[sock.fileno()] = time.monotonic() + HELLO_S
             self._conns[sock.fileno()] = _Conn(sock, stream)
             self._epoll.register(sock.fileno(), select.EPOLLIN)
 
     def _drop(self, fd: int) -> None:
         self._epoll.unregister(fd)
+        self._hello_due.pop(fd, None)
         self._conns.pop(fd).sock.close()
+
+    def _refuse(self, why: str, fd: int | None = None) -> None:
+        """Count a connection that broke the protocol (and close it); say so the first time."""
+        self.refused += 1
+        if self.refused == 1:
+            log.warning("inbox %s: %s: connection closed (further ones only counted)",
+                        self.path, why)
+        if fd is not None:
+            self._drop(fd)
+
+    def _expire_hellos(self) -> None:
+        now = time.monotonic()
+        for fd, due in list(self._hello_due.items()):
+            if due > now:
+                return
+            self._refuse(f"no token within {HELLO_S} s", fd)
+
+    def _read_hello(self, fd: int, conn: _Conn) -> None:
+        """A new TCP connection's first frame, and not a byte more: its length, which must be
+        the token frame's, then the frame, which must be the token."""
+        buf, size = conn.buf, len(self._hello)
+        while len(buf) < size:
+            try:
+                data = conn.sock.recv((4 if len(buf) < 4 else size) - len(buf))
+            except BlockingIOError:
+                return
+            except OSError:
+                data = b""
+            if not data:
+                self._drop(fd)
+                return
+            buf += data
+            if len(buf) == 4 and buf != self._hello[:4]:
+                self._refuse(f"a first TCP frame of {_LEN.unpack_from(buf)[0]} bytes", fd)
+                return
+        if not hmac.compare_digest(bytes(buf), self._hello):
+            self._refuse("a TCP connection without the run's token", fd)
+            return
+        buf.clear()
+        conn.authed = True
+        del self._hello_due[fd]
+        self._read_stream(fd, conn)  # what it sent along
 
     def _read(self, fd: int, conn: _Conn) -> None:
         """Packets from one Unix connection until a frame is complete (to ``_frames``) or none
@@ -215,8 +287,12 @@ class SockInbox:
                 return
             if packet[0] == _MORE:
                 if conn.partial is None:
-                    conn.partial = [LAST]
+                    conn.partial, conn.partial_len = [LAST], 0
                 conn.partial.append(packet[1:])
+                conn.partial_len += len(packet)
+                if conn.partial_len > MAX_FRAME:
+                    self._refuse(f"a frame of more than {MAX_FRAME} bytes", fd)
+                    return
                 continue
             if conn.partial is None:
                 self._frames.append(packet)
@@ -227,7 +303,8 @@ class SockInbox:
             return
 
     def _read_stream(self, fd: int, conn: _Conn) -> None:
-        """What one TCP connection holds, cut into frames (length, then the frame)."""
+        """What one authenticated TCP connection holds, cut into frames (length, then the
+        frame)."""
         try:
             data = conn.sock.recv(TCP_READ)
         except BlockingIOError:
@@ -242,26 +319,20 @@ class SockInbox:
         i = 0
         while len(buf) - i >= 4:
             (n,) = _LEN.unpack_from(buf, i)
+            if n > MAX_FRAME:
+                self._refuse(f"a TCP frame of {n} bytes", fd)
+                return
             if len(buf) - i - 4 < n:
                 break
-            frame = bytes(buf[i + 4:i + 4 + n])
+            self._frames.append(bytes(buf[i + 4:i + 4 + n]))
             i += 4 + n
-            if conn.authed:
-                self._frames.append(frame)
-            elif frame == LAST + self._token:
-                conn.authed = True
-            else:  # not one of this run's hosts
-                self.refused += 1
-                log.warning("inbox %s: a TCP connection without the run's token, dropped",
-                            self.path)
-                self._drop(fd)
-                return
         del buf[:i]
 
     def close(self) -> None:
         for conn in self._conns.values():
             conn.sock.close()
         self._conns.clear()
+        self._hello_due.clear()
         for sock, _ in self._listeners.values():
             sock.close()
         self._listeners.clear()
