@@ -259,13 +259,20 @@ def test_wall_clock_delivers_on_arrival(tmp_path):
 
 
 def test_ray_listens_on_loopback_with_token_auth(ray_cluster):
+    """The cluster's nodes are on loopback and Ray itself checks the run's token: it accepts
+    the one in the run's token file and refuses another (tests/test_loopback.py checks the
+    sockets of a real run, without this suite's environment)."""
     import os
+
+    from ray._private.authentication.authentication_utils import (is_token_auth_enabled,
+                                                                  validate_request_token)
 
     nodes = ray_cluster.nodes()
     assert {n["NodeManagerAddress"] for n in nodes} == {"127.0.0.1"}
-    assert os.environ.get("RAY_AUTH_MODE", "token") == "token"
-    token = os.environ["RAY_AUTH_TOKEN_PATH"]
-    assert open(token).read().strip()
+    assert is_token_auth_enabled()
+    token = open(os.environ["RAY_AUTH_TOKEN_PATH"]).read().strip()
+    assert validate_request_token(f"Bearer {token}")
+    assert not validate_request_token(f"Bearer {'0' * len(token)}")
 
 
 def test_a_host_builds_no_heartbeats_when_nobody_takes_them(tmp_path):

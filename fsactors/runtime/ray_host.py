@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import atexit
 import gc
+import ipaddress
 import os
 import secrets
 import shutil
@@ -17,13 +18,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-# Ray turns 127.0.0.1 into the machine's routable address unless it believes clusters are off;
-# a laptop, a test run or two nodes on one computer stay on loopback. Set FSACTORS_RAY_CLUSTER=1
-# on a real multi-computer car (before anything imports Ray) to bind the car's network instead.
-if os.environ.get("FSACTORS_RAY_CLUSTER") != "1":
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-
-import ray  # noqa: E402
+import ray
+import ray._private.ray_constants as ray_constants
 
 from fsactors.runtime.config import Graph, validate_graph
 from fsactors.runtime.host import NodeHost, RunInfo
@@ -66,6 +62,30 @@ def _remove_ray_tmp(tmp: str) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
 
 
+def bind_interface(address: str | None = None) -> str | None:
+    """Choose where this process's Ray listens, before it starts: loopback on one machine;
+    across computers (``FSACTORS_RAY_CLUSTER=1``, or ``address`` naming another machine) the
+    interface ``FSACTORS_RAY_NODE_IP`` names, else the one Ray finds towards the cluster.
+    Returns the node address to give ``ray.init`` (None: Ray's choice)."""
+    host = (address or "").rpartition(":")[0].strip("[]")
+    cluster = os.environ.get("FSACTORS_RAY_CLUSTER") == "1" or bool(host) and not _is_loopback(host)
+    # Ray read this when it was imported, which may have been before fsactors.runtime set it
+    # (a program that imports Ray first): its servers and agents follow this value, its
+    # children the environment.
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "1" if cluster else "0"
+    ray_constants.ENABLE_RAY_CLUSTER = cluster
+    if not cluster:
+        return "127.0.0.1"
+    return os.environ.get("FSACTORS_RAY_NODE_IP") or None
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False  # unresolvable: init_ray's reachability check reports it
+
+
 def init_ray(address: str | None = None, num_cpus: int | None = None,
              resources: dict[str, float] | None = None, namespace: str = "fsactors",
              include_dashboard: bool = False) -> None:
@@ -74,22 +94,24 @@ def init_ray(address: str | None = None, num_cpus: int | None = None,
     if ray.is_initialized():
         return
     prepare_ray_env()
+    node_ip = bind_interface(address)
     if address:
         host, _, port = address.rpartition(":")
         try:  # ray.init retries an unreachable address for a long time: fail fast instead
             socket.create_connection((host or "127.0.0.1", int(port)), timeout=3).close()
         except (OSError, ValueError) as e:
             raise ConnectionError(f"no Ray cluster at {address}: {e}") from None
-        ray.init(address=address, namespace=namespace, log_to_driver=False)
+        ray.init(address=address, namespace=namespace, log_to_driver=False,
+                 _node_ip_address=node_ip)
         return
     ray.init(
         address="local",
         num_cpus=num_cpus or os.cpu_count() or 2,
         resources=resources or LOCAL_RESOURCES,
         include_dashboard=include_dashboard,
-        dashboard_host="127.0.0.1",
+        dashboard_host=node_ip or "127.0.0.1",
         namespace=namespace,
-        _node_ip_address="127.0.0.1",
+        _node_ip_address=node_ip or "127.0.0.1",
         _system_config=FAST_HEALTH,
         log_to_driver=bool(os.environ.get("FSACTORS_DEBUG")),
     )
