@@ -63,10 +63,12 @@ def _remove_ray_tmp(tmp: str) -> None:
 
 
 def bind_interface(address: str | None = None) -> str | None:
-    """Choose where this process's Ray listens, before it starts: loopback on one machine;
-    across computers (``FSACTORS_RAY_CLUSTER=1``, or ``address`` naming another machine) the
-    interface ``FSACTORS_RAY_NODE_IP`` names, else the one Ray finds towards the cluster.
-    Returns the node address to give ``ray.init`` (None: Ray's choice)."""
+    """Choose where this process's Ray listens, before it starts: loopback on one machine.
+    Across computers (``FSACTORS_RAY_CLUSTER=1``, or ``address`` naming another machine) Ray
+    announces the interface ``FSACTORS_RAY_NODE_IP`` names (else the one it finds towards the
+    cluster), and the data plane's TCP listens there; Ray's own servers then listen on every
+    interface (Ray binds loopback or all), guarded by the cluster's token. Returns the node
+    address to give ``ray.init`` (None: Ray's choice)."""
     host = (address or "").rpartition(":")[0].strip("[]")
     cluster = os.environ.get("FSACTORS_RAY_CLUSTER") == "1" or bool(host) and not _is_loopback(host)
     # Ray read this when it was imported, which may have been before fsactors.runtime set it
