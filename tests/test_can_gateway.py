@@ -26,6 +26,7 @@ from fsactors.hw.adsdv_codec import (
     Ai2VcuSteer,
     Direction,
     EbsStatus,
+    EncodeError,
     Vcu2AiBrake,
     Vcu2AiDriveR,
     Vcu2AiSpeeds,
@@ -47,6 +48,7 @@ from fsactors.messages import (
     VcuStatus,
     WheelSpeeds,
 )
+from fsactors.vehicle import VehicleParams
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
 from polling import wait_until  # noqa: E402
@@ -427,6 +429,72 @@ def test_adapter_reports_a_dead_bus() -> None:
 def test_open_bus_rejects_unknown_interfaces() -> None:
     with pytest.raises(ValueError, match="unsupported CAN interface"):
         open_bus("kvaser", "0")
+
+
+# --- values the DBC cannot carry -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("vehicle, vcu_limits", [
+    (VehicleParams(motor_rpm_max=5000.0), True),  # the VCU reports no motor-speed limit
+    (VehicleParams(steer_max=math.radians(40.0)), False),  # nor, here, its ANGLE_MAX
+    (VehicleParams(axle_torque_max=300.0), False),  # nor its AXLE_TRQ_MAX
+])
+def test_a_value_the_dbc_cannot_carry_sends_the_estop_not_an_exception(vehicle, vcu_limits):
+    core = GatewayCore(vehicle)  # built in code, past the vehicle loader's checks
+    feed(core, 0.0, Vcu2AiStatus(as_state=3, ami_state=Ami.AUTOCROSS), Vcu2AiSpeeds(0, 0, 0, 0))
+    if vcu_limits:
+        feed(core, 0.0, Vcu2AiSteer(0.0, 21.0, 0.0), Vcu2AiDriveR(0.0, 0.0, 195.0))
+    cmd = ControlCommand(stamp=3.0, steer=0.69, accel=4.0, target_speed=40.0)
+    alive(core, 3.0, cmd)
+    o = out(core, 3.0)  # the first actuation: no EncodeError
+    assert o[Ai2VcuStatus].estop_request
+    assert (o[Ai2VcuDriveF], o[Ai2VcuDriveR]) == (Ai2VcuDriveF(0.0, 0.0), Ai2VcuDriveR(0.0, 0.0))
+    assert (o[Ai2VcuSteer].steer_request_deg, o[Ai2VcuBrake].hyd_press_f_req_pct) == (0.0, 0.0)
+    h = core.health()
+    assert h["encode_errors"] == 1 and h["estop"] and "not encodable" in h["estop_reason"]
+    alive(core, 3.01, cmd)
+    assert out(core, 3.01)[Ai2VcuStatus].estop_request  # latched: idle frames from now on
+    assert core.health()["encode_errors"] == 1
+
+
+def test_the_tx_thread_outlives_an_encode_error_and_puts_the_estop_on_the_bus(monkeypatch):
+    ch = f"test_tx_guard_{os.getpid()}"
+    peer = can.Bus(interface="virtual", channel=ch)
+    core = GatewayCore()
+    adapter = CanBusAdapter(core, "virtual", ch)
+    encode = core._codec.encode
+
+    def broken(msg, stamp=0.0):  # injected into the TX path: Drive_R never encodes
+        if isinstance(msg, Ai2VcuDriveR):
+            raise EncodeError("injected")
+        return encode(msg, stamp)
+
+    monkeypatch.setattr(core._codec, "encode", broken)
+    adapter.start()
+    try:
+        seen: dict[int, list[bytes]] = {}
+
+        def estop_frames_seen() -> bool:
+            while (m := peer.recv(0.01)) is not None:
+                seen.setdefault(m.arbitration_id, []).append(bytes(m.data))
+            return len(seen.get(0x510, ())) >= 20
+
+        assert wait_until(estop_frames_seen)
+        assert adapter._tx_thread.is_alive()
+        h, ch_ = adapter.health(), core.health()
+        assert h["tx_errors"] >= 20 and ch_["encode_errors"] >= 20
+        assert "injected" in h["last_bus_error"] and ch_["estop"]
+        for data in seen[0x510]:
+            assert VCU.decode(CanFrame(0x510, data, 0.0)).estop_request
+        for data in seen[0x512]:
+            assert VCU.decode(CanFrame(0x512, data, 0.0)) == Ai2VcuDriveR(0.0, 0.0)
+        monkeypatch.setattr(core._codec, "encode", encode)  # mended: the period's own frames
+        n = adapter.health()["tx_errors"]
+        assert wait_until(lambda: adapter.health()["tx_frames"] >= h["tx_frames"] + 50)
+        assert adapter.health()["tx_errors"] <= n + 1 and adapter._tx_thread.is_alive()
+    finally:
+        adapter.close()
+        peer.shutdown()
 
 
 def test_node_with_a_real_bus_interface() -> None:

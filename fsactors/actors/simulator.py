@@ -25,7 +25,7 @@ from fsactors.messages import (
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.sensors import load_sensors_config
 from fsactors.sim.world import FAULTS, OperatorScript, SimWorld
-from fsactors.vehicle import load_vehicle
+from fsactors.vehicle import VehicleRef, load_vehicle
 
 SENSOR_PORTS = {ImuSample: "imu", SerialChunk: "gnss_serial", MagHeading: "heading",
                 ConeObservations: "cones"}
@@ -34,7 +34,7 @@ SENSOR_PORTS = {ImuSample: "imu", SerialChunk: "gnss_serial", MagHeading: "headi
 class SimulatorParams(Params):
     mission: str = "skidpad"
     track: str = "default"  # see fsactors.sim.scenario.resolve_track
-    vehicle: str = "ads-dv"
+    vehicle: VehicleRef = "ads-dv"
     sensors: str = "default"  # configs/sensors.yaml, or a path
     perception: bool = True  # modelled cone perception (off when the vision pipeline runs)
     physics_hz: float = Field(400.0, ge=200.0, le=5000.0)

@@ -352,6 +352,15 @@ def _cached_dbc(path: str) -> cantools.db.Database:
     return load_dbc(path)
 
 
+def signal_range(message: str, signal: str, dbc_path: str | Path = DBC_PATH) -> tuple[float, float]:
+    """The declared [minimum, maximum] of ``message.signal`` in the DBC (physical units; an
+    undeclared bound is infinite). KeyError if the DBC has no such signal."""
+    sig = _cached_dbc(str(Path(dbc_path).resolve())).get_message_by_name(message) \
+        .get_signal_by_name(signal)
+    return (-math.inf if sig.minimum is None else sig.minimum,
+            math.inf if sig.maximum is None else sig.maximum)
+
+
 class AdsDvCodec:
     """Encode the messages one side sends, decode the ones it receives (both directions decode).
 

@@ -18,7 +18,8 @@ clock, the caller's); ``tick(now)`` is to be called every 10 ms. The rules it en
   clamped to the VCU's ANGLE_MAX.
 * ESTOP_REQUEST latches on :meth:`request_estop` or on the watchdog: in AS_DRIVING, no fresh
   command for ``cmd_timeout_s``, no master heartbeat for ``master_timeout_s``, no VCU2AI_Status
-  for ``vcu_timeout_s`` or the bus reported down. Only :meth:`reset_estop` in AS_OFF clears it.
+  for ``vcu_timeout_s`` or the bus reported down; and on a frame the DBC cannot carry (counted;
+  that period sends :meth:`safe_frames`). Only :meth:`reset_estop` in AS_OFF clears it.
 
 Thread-safe (one lock), so a bus adapter's RX and TX threads may share it with the node.
 """
@@ -39,6 +40,7 @@ from fsactors.hw.adsdv_codec import (
     Ai2VcuSteer,
     Direction,
     EbsStatus,
+    EncodeError,
     MalformedFrameError,
     UnknownFrameError,
     Vcu2AiBrake,
@@ -114,7 +116,7 @@ class GatewayCore:
         self._last_tick: float | None = None
         self._n = dict(frames_rx=0, bad_frames=0, unknown_frames=0, ignored_frames=0,
                        error_frames=0, bad_commands=0, bus_errors=0, handshake_toggles=0,
-                       ticks=0)
+                       encode_errors=0, ticks=0)
         self._last_error = ""
 
     # --- inputs ----------------------------------------------------------------------------------
@@ -215,34 +217,57 @@ class GatewayCore:
     # --- outputs ---------------------------------------------------------------------------------
 
     def tick(self, now: float) -> list[CanFrame]:
-        """The five AI2VCU frames for this 10 ms period (Status, Drive_F, Drive_R, Steer, Brake)."""
+        """The five AI2VCU frames for this 10 ms period (Status, Drive_F, Drive_R, Steer, Brake).
+        A value the DBC cannot carry never raises: it is counted (``encode_errors``), latches
+        the E-stop request, and the period sends :meth:`safe_frames` instead."""
         with self._lock:
             self._last_tick = now
             self._n["ticks"] += 1
             state = self._as_state()
             self._watchdog(state, now)
             self._update_mission_direction(state)
-            front, rear, steer_deg, brake_pct = self._actuation(state, now)
-            rear_rpm = (self._speeds.rl_rpm + self._speeds.rr_rpm) / 2 if self._speeds else 0.0
-            v_kmh = rear_rpm * 2 * math.pi / 60 * self.vehicle.wheel_radius * 3.6
-            status = Ai2VcuStatus(
-                handshake=self._hs_echo,
-                estop_request=self._estop_reason is not None,
-                mission_status=self._mission_out,
-                direction_request=self._direction,
-                lap_counter=int(_clip(self._mission.lap if self._mission else 0, 0, 15)),
-                veh_speed_actual_kmh=int(_clip(round(v_kmh), 0, 255)),
-                veh_speed_demand_kmh=int(_clip(round(self._cmd.target_speed * 3.6), 0, 255))
-                if self._cmd else 0,
-            )
+            try:
+                return self._frames(state, now)
+            except EncodeError as e:
+                self._n["encode_errors"] += 1
+                self._last_error = str(e)
+                self.request_estop(f"frame not encodable: {e}", now)
+                return self.safe_frames(now)
+
+    def safe_frames(self, now: float) -> list[CanFrame]:
+        """The E-stop command as this gateway sends it once the E-stop is latched: Status with
+        ESTOP_REQUEST (handshake echoed), zero torque and motor speed, zero steer, no hydraulic
+        brake (the VCU's EBS brakes); made of values every DBC range holds."""
+        with self._lock:
             enc = self._codec.encode
-            return [
-                enc(status, now),
-                enc(Ai2VcuDriveF(*front), now),
-                enc(Ai2VcuDriveR(*rear), now),
-                enc(Ai2VcuSteer(steer_deg), now),
-                enc(Ai2VcuBrake(brake_pct, brake_pct), now),
-            ]
+            status = Ai2VcuStatus(handshake=self._hs_echo, estop_request=True,
+                                  mission_status=self._mission_out,
+                                  direction_request=self._direction)
+            return [enc(status, now), enc(Ai2VcuDriveF(), now), enc(Ai2VcuDriveR(), now),
+                    enc(Ai2VcuSteer(), now), enc(Ai2VcuBrake(), now)]
+
+    def _frames(self, state: AsState, now: float) -> list[CanFrame]:
+        front, rear, steer_deg, brake_pct = self._actuation(state, now)
+        rear_rpm = (self._speeds.rl_rpm + self._speeds.rr_rpm) / 2 if self._speeds else 0.0
+        v_kmh = rear_rpm * 2 * math.pi / 60 * self.vehicle.wheel_radius * 3.6
+        status = Ai2VcuStatus(
+            handshake=self._hs_echo,
+            estop_request=self._estop_reason is not None,
+            mission_status=self._mission_out,
+            direction_request=self._direction,
+            lap_counter=int(_clip(self._mission.lap if self._mission else 0, 0, 15)),
+            veh_speed_actual_kmh=int(_clip(round(v_kmh), 0, 255)),
+            veh_speed_demand_kmh=int(_clip(round(self._cmd.target_speed * 3.6), 0, 255))
+            if self._cmd else 0,
+        )
+        enc = self._codec.encode
+        return [
+            enc(status, now),
+            enc(Ai2VcuDriveF(*front), now),
+            enc(Ai2VcuDriveR(*rear), now),
+            enc(Ai2VcuSteer(steer_deg), now),
+            enc(Ai2VcuBrake(brake_pct, brake_pct), now),
+        ]
 
     def vcu_status(self, now: float) -> VcuStatus:
         """The VCU's state as last received; ``bus_ok`` False if stale or the bus is down."""

@@ -5,7 +5,10 @@ received frame to ``core.on_frame`` from a :class:`can.Notifier` thread, and run
 thread that calls ``core.tick`` every ``period_s`` (10 ms, on absolute deadlines) and sends the
 frames, never waiting on the dataflow. Send errors are counted and reported to the core; after
 ``down_after`` consecutive failed periods the bus is reported down (``core.bus_error(down=True)``)
-until a send succeeds again. All times given to the core come from ``clock`` (seconds).
+until a send succeeds again. A period that fails otherwise (the core raised) is counted in
+``tx_errors`` and sends the core's E-stop frames instead: the TX thread never dies, since without
+it only the VCU's comms-loss timeout would stop the car. All times given to the core come from
+``clock`` (seconds).
 
 ``udp_multicast`` with ``loopback=True`` (:class:`LoopbackMulticastBus`) keeps a simulated bus
 on this host: bound to the group address, a member on the loopback interface only, sent with
@@ -14,7 +17,9 @@ TTL 0. Every member receives every frame, its own included: filter by arbitratio
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import logging
 import socket
 import threading
 import time
@@ -36,6 +41,7 @@ from fsactors.messages import CanFrame
 INTERFACES = ("virtual", "udp_multicast", "socketcan", "slcan", "pcan")
 LOOPBACK_IP = "127.0.0.1"
 _IP_MULTICAST_ALL = 49  # linux/in.h (not in the socket module): 0 = only groups this socket joined
+log = logging.getLogger(__name__)
 
 
 def open_bus(interface: str, channel: str, bitrate: int = 500_000, *, loopback: bool = False,
@@ -148,7 +154,10 @@ class CanBusAdapter:
         self._notifier: can.Notifier | None = None
         self._lock = threading.Lock()
         self.tx_times: deque[float] = deque(maxlen=20_000)  # clock() at each period's send
-        self._n = dict(tx_frames=0, send_errors=0, overruns=0, refused=0, foreign_rx=0)
+        self._n = dict(tx_frames=0, send_errors=0, overruns=0, refused=0, foreign_rx=0,
+                       tx_errors=0)
+        # sent when a period fails: made now, so they need nothing of the core then
+        self._estop_frames = core.safe_frames(self.clock())
         self._fail_streak = 0
         self._down = False
         self._last_error = ""
@@ -210,21 +219,39 @@ class CanBusAdapter:
                     self._n["overruns"] += 1
                 deadline = now
             deadline += self.period_s
-            self._send_period(now)
+            try:
+                self._send_period(now)
+            except Exception as e:  # noqa: BLE001 - whatever it was, the bus gets the E-stop
+                with self._lock:
+                    self._n["tx_errors"] += 1
+                    self._last_error = f"TX period failed: {e!r}"
+                    first = self._n["tx_errors"] == 1
+                if first:
+                    log.exception("CAN TX period failed; sending the E-stop frames")
+                sent, failed = self._send([dataclasses.replace(f, timestamp=now)
+                                           for f in self._estop_frames])
+                with self._lock:
+                    self._n["tx_frames"] += sent
+                    self._n["send_errors"] += failed
 
-    def _send_period(self, now: float) -> None:
+    def _send(self, frames: list[CanFrame]) -> tuple[int, int]:
+        """Send ``frames`` (never a reserved ID); (sent, failed)."""
         sent = failed = 0
-        for frame in self.core.tick(now):
+        for frame in frames:
             if is_reserved(frame.arbitration_id):
                 self._count("refused")
                 continue
             try:
                 self.bus.send(to_can_message(frame), timeout=self.period_s / 2)
                 sent += 1
-            except (can.CanError, OSError) as e:
+            except Exception as e:  # noqa: BLE001 - can.CanError, OSError or an interface's own
                 failed += 1
                 with self._lock:
                     self._last_error = f"send failed: {e!r}"
+        return sent, failed
+
+    def _send_period(self, now: float) -> None:
+        sent, failed = self._send(self.core.tick(now))
         with self._lock:
             self.tx_times.append(now)
             self._n["tx_frames"] += sent
