@@ -37,6 +37,7 @@ import time
 
 import numpy as np
 
+from fsactors.actors.awareness import AwarenessNode
 from fsactors.actors.base import NodeContext
 from fsactors.actors.controller import ControllerNode
 from fsactors.actors.mapper import MapperNode
@@ -123,6 +124,7 @@ class TruthCones:
         self.range = sensor_range
         self.closed_track = track.closed
         self.far_boundaries = None  # every cone is where it is: no far, range-biased looks
+        self.map = None  # awareness sees the boundaries only (no orange gates)
         self.seen = [np.zeros(len(track.left), bool), np.zeros(len(track.right), bool)]
 
     def update(self, car: Car, t: float, laps: int):
@@ -150,7 +152,7 @@ class ModelledCones:
         self.period, self.latency = 1.0 / params.rate_hz, params.latency_s
         self.mapper = _started(MapperNode("mapper", mapper_params), seed)
         self.pending: collections.deque = collections.deque()
-        self.next_frame, self.latest, self.far_boundaries = 0.0, None, None
+        self.next_frame, self.latest, self.far_boundaries, self.map = 0.0, None, None, None
 
     def update(self, car: Car, t: float, laps: int):
         self.mapper.on_input("state", car.state(t), t)
@@ -165,6 +167,8 @@ class ModelledCones:
                     self.latest = msg
                 elif port == "far_boundaries":
                     self.far_boundaries = msg
+                elif port == "map":
+                    self.map = msg
                 elif port == "layout":
                     layout = dict(msg.values)
         return self.latest, layout
@@ -182,9 +186,12 @@ def _prefix(seen: np.ndarray) -> int:
     return int(np.argmin(seen)) if not seen.all() else len(seen)
 
 
-def drive(track: Track, mission: str, perception: str, seed: int, args, laps: int | None = None
-          ) -> dict:
-    """One run of ``mission`` on ``track``; the referee's summary plus the oracle ratios."""
+def drive(track: Track, mission: str, perception: str, seed: int, args, laps: int | None = None,
+          awareness: bool = False) -> dict:
+    """One run of ``mission`` on ``track``; the referee's summary plus the oracle ratios.
+    ``awareness``: the planner takes laps and finish from the awareness node (the AS's own lap
+    counting, fed the state, the map and the boundaries) instead of the referee's laps; the row
+    adds ``as_laps`` and ``as_finish`` (the awareness's finish)."""
     params = mission_params(mission)
     pp = dict(params["planner"], **({"total_laps": laps} if laps else {}))
     cp = dict(params.get("controller", {}), feedforward=not args.no_ff)
@@ -195,11 +202,20 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
     cones = (TruthCones(track, args.range) if perception == "truth"
              else ModelledCones(track, seed, params["mapper"]))
     referee = Referee(track, mission, laps=laps)
+    aware = None
+    if awareness:
+        ap = dict(params["awareness"], **({"laps": laps} if laps else {}))
+        aware = _started(AwarenessNode("awareness", ap), seed)
+    aw_msg, sent = MapAwareness(stamp=0.0), {}
     car = Car(*track.start_pose, wheelbase=planner.params.wheelbase)
     t, step, xte, a_lat = 0.0, 0, [], []
     while not (referee.finished or referee.dnf_reason) and t < referee.timeout_s:
         state = car.state(t)
         boundaries, layout = cones.update(car, t, len(referee.laps))
+        if aware is not None:
+            aw_msg = _aware(aware, sent, state, cones.map, boundaries, t)
+        else:
+            aw_msg = MapAwareness(stamp=t, laps_completed=len(referee.laps))
         if step % 10 == 0:  # the planner at 10 Hz
             planner.on_input("state", state, t)
             if layout:
@@ -208,8 +224,7 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
                 planner.on_input("boundaries", boundaries, t)
             if cones.far_boundaries is not None:
                 planner.on_input("far_boundaries", cones.far_boundaries, t)
-            planner.on_input("awareness", MapAwareness(stamp=t, laps_completed=len(referee.laps)),
-                             t)
+            planner.on_input("awareness", aw_msg, t)
             planner.on_timer(t)
             for _, path in planner.drain():
                 ctrl.on_input("path", path, t)
@@ -223,6 +238,8 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
         t, step = t + DT, step + 1
         referee.update(t, car.x, car.y, car.yaw, car.v)
     row = referee.summary()
+    if aware is not None:
+        row.update(as_laps=aw_msg.laps_completed, as_finish=aw_msg.finish_reached)
     lap_s = [lap["time_s"] for lap in row["laps"]]
     oracle = oracles(track, mission, planner.limits)
     if mission == "trackdrive" and lap_s:
@@ -241,6 +258,19 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
                p99_lat_accel=float(np.percentile(a_lat, 99)),
                xte_rmse=float(np.sqrt(np.mean(np.square(xte)))) if xte else float("nan"))
     return row
+
+
+def _aware(node, sent: dict, state: VehicleState, cone_map, boundaries, t: float
+           ) -> MapAwareness:
+    """The awareness node's output for ``state``, after giving it the latest map and boundaries
+    if they are new (``sent``: what it was given last, per port)."""
+    for port, msg in (("map", cone_map), ("boundaries", boundaries)):
+        if msg is not None and sent.get(port) is not msg:
+            sent[port] = msg
+            node.on_input(port, msg, t)
+    node.on_input("state", state, t)
+    (_, out), = node.drain()
+    return out
 
 
 def _nodes(mission: str):

@@ -138,3 +138,75 @@ def test_node_emits_awareness_with_trace():
     assert msgs[-1].laps_completed == 1 and msgs[-1].finish_reached  # autocross: one lap
     assert dict(msgs[-1].trace)["camera"] == pytest.approx(0.1)
     assert node.health()["gate_known"]
+
+
+def _laps_along(tr, pts):
+    """Feed the points as poses (heading along the path); the laps after each."""
+    return [s[0] for s in drive(tr, pts)]
+
+
+def test_laps_close_on_the_cars_own_track_without_orange_cones():
+    """No orange cones (most real layouts): a start line is laid across the mapped lane where
+    the car has driven ``lap_line_m``, and each later forward crossing after a loop counts a
+    lap; the trackdrive finishes after 10, the autocross after one."""
+    circ = random_circuit(7)
+    c = circ.centerline[::4]  # 1 m steps, from the start
+    n = len(c)
+    tr = MapAwarenessTracker("trackdrive", lap_line_m=10.0)
+    tr.set_boundaries(circ.left, circ.right, False)  # loop not yet closed by the mapper
+    laps = _laps_along(tr, np.vstack([c] * 10 + [c[:15]]))
+    assert tr.lap_mode == "loop" and tr.start_gate is None
+    g = tr.lap_line
+    d, along = g.p2 - g.p1, np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(c, axis=0).T))])
+    k = [i for i, q in enumerate(c[:20]) if abs(d[0] * (q - g.p1)[1] - d[1] * (q - g.p1)[0]) < 1e-6]
+    assert len(k) == 1 and 10.0 <= along[k[0]] < 11.5  # laid where the car had driven 10 m
+    width = np.hypot(*(tr.lap_line.p1 - tr.lap_line.p2))
+    assert 2.5 < width < 4.0  # across the 3 m lane, not beyond its cones
+    first = laps.index(1)
+    assert first in (n + k[0], n + k[0] + 1)  # at the line (laid through a pose), a loop on
+    assert max(laps) == 10 and laps.index(10) == first + 9 * n
+    assert tr.state.finish_reached
+    ax = MapAwarenessTracker("autocross")
+    ax.set_boundaries(circ.left, circ.right, True)
+    states = drive(ax, np.vstack([c, c[:15]]))
+    assert states[n + 8][0] == 0 and states[n + 13][0] == 1 and states[n + 13][2]
+    near = [i for i, s in enumerate(states) if s[3]]
+    assert near and n - 2 <= near[0] < n + 10  # within 10 m before the line
+
+
+def test_laid_line_ignores_a_loop_too_short_and_crossings_before_it():
+    """A figure that comes back over the laid line after less than ``min_lap_m`` (a car backing
+    round a short detour) counts nothing; orange gates, when the car crosses one first, keep
+    counting as before and no line is laid."""
+    tr = MapAwarenessTracker("autocross", lap_line_m=10.0, min_lap_m=100.0)
+    out = np.array([(x, 0.0) for x in np.arange(0.0, 20.0, 1.0)])
+    th = np.linspace(-math.pi / 2, 1.5 * math.pi, 40)
+    loop = np.column_stack([20 + 6 * np.cos(th), 6 + 6 * np.sin(th)])  # 38 m, back to (20, 0)
+    back = np.array([(x, 0.0) for x in np.arange(20.0, 0.0, -1.0)])  # driving the other way
+    laps = _laps_along(tr, np.vstack([out, loop, back, out[:12]]))
+    assert tr.lap_line is not None and max(laps) == 0
+    circ = random_circuit(3)
+    c = circ.centerline[::4]
+    g = MapAwarenessTracker("autocross")
+    x0, y0, yaw = circ.start_pose
+    g.update(x0, y0, yaw)
+    g.set_cones(circ.orange, np.full(2, ConeColor.LARGE_ORANGE))
+    approach = np.array([(x0 + k * math.cos(yaw), y0 + k * math.sin(yaw)) for k in range(6)])
+    laps = _laps_along(g, np.vstack([approach, c, c[:5]]))
+    assert g.lap_mode == "gate" and g.lap_line is None and laps[-1] == 1
+
+
+def test_an_orange_gate_mapped_only_after_the_start_closes_the_first_lap():
+    """The orange cones were missed at the start and are mapped on the way round: the first
+    crossing of their gate, a loop after the start, closes lap 1 (it is not taken for the
+    start)."""
+    circ = random_circuit(5)
+    c = circ.centerline[::4]
+    x0, y0, yaw = circ.start_pose
+    tr = MapAwarenessTracker("autocross", lap_line_m=200.0)  # no line laid before the gate
+    tr.update(x0, y0, yaw)
+    approach = np.array([(x0 + k * math.cos(yaw), y0 + k * math.sin(yaw)) for k in range(6)])
+    drive(tr, np.vstack([approach, c[: len(c) // 2]]))
+    tr.set_cones(circ.orange, np.full(2, ConeColor.LARGE_ORANGE))
+    laps = _laps_along(tr, np.vstack([c[len(c) // 2:], c[:5]]))
+    assert tr.lap_mode == "gate" and laps[-1] == 1 and tr.state.finish_reached

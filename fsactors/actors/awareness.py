@@ -17,6 +17,11 @@ class AwarenessParams(Params):
     laps: int | None = Field(None, ge=1, le=100)  # default: the mission's (trackdrive 10, ...)
     near_finish_m: float = Field(10.0, gt=0.0, le=100.0)
     track_margin_m: float = Field(0.5, ge=0.0, le=5.0)
+    # without an orange gate: the start line is laid where the car has driven this far from the
+    # start (FS staging is 6 m behind the timekeeping line), and a lap needs this much driving
+    # (or half the mapped loop, once closed) before the line counts again; m
+    lap_line_m: float = Field(10.0, ge=0.0, le=100.0)
+    min_lap_m: float = Field(100.0, gt=0.0, le=5000.0)
     # skidpad circle centres in the map frame (m), e.g. from the aligned layout
     right_center: tuple[float, float] | None = None
     left_center: tuple[float, float] | None = None
@@ -38,7 +43,8 @@ class AwarenessNode(Node):
 
     def on_configure(self) -> None:
         p = self.params
-        self.tracker = MapAwarenessTracker(p.mission, p.laps, p.near_finish_m, p.track_margin_m)
+        self.tracker = MapAwarenessTracker(p.mission, p.laps, p.near_finish_m, p.track_margin_m,
+                                           lap_line_m=p.lap_line_m, min_lap_m=p.min_lap_m)
         if p.right_center is not None and p.left_center is not None:
             self.tracker.set_skidpad(p.right_center, p.left_center)
         self._latest: dict[str, Any] = {}
@@ -64,5 +70,6 @@ class AwarenessNode(Node):
 
     def health(self) -> dict[str, Any]:
         t = self.tracker
-        return {"gate_known": t.start_gate is not None, "laps": t.state.laps_completed,
+        return {"gate_known": t.start_gate is not None, "lap_mode": t.lap_mode or "undecided",
+                "laps": t.state.laps_completed,
                 "out_of_track": t.state.out_of_track}

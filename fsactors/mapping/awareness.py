@@ -2,7 +2,12 @@
 
 Laps are counted by crossing the start/finish gate (the line between the big orange cones) in
 the driving direction; the car starts behind the line, so the first crossing starts lap 1, the
-first lap is the recon (discovery) lap and the later ones are timed. Acceleration has a start
+first lap is the recon (discovery) lap and the later ones are timed. Without orange cones (many
+real layouts have none; a real car may miss them) laps close on the car's own track: once it has
+driven ``lap_line_m`` from the start with no orange gate crossed, a start line is laid across the
+mapped lane where the car is (past the rules' staging distance, so on or after the timekeeping
+line), and a lap is counted at each forward crossing of it after the car has driven round the
+loop (``min_lap_m``, or half the mapped loop once the mapper closed it). Acceleration has a start
 and a finish gate (finish assumed 75 m down the lane until its cones are mapped). Skidpad
 counts crossings of the central section (the segment between the two circle centres, near its
 midpoint, in the entry direction): 1–2 → right circle, 3–4 → left circle, 5 → exit; laps 2 and 4
@@ -114,6 +119,12 @@ def _polyline_side(p: np.ndarray, line: np.ndarray, closed: bool) -> tuple[float
 
 
 START_STILL_M = 0.3  # the start pose follows the estimate until the car has moved this far (m)
+LAP_LINE_HALF_M = (1.5, 4.0)  # the laid start line reaches this far each side of the car (m)
+
+
+def _loop_length(line: np.ndarray) -> float:
+    """Perimeter (m) of a closed polyline."""
+    return float(np.hypot(*(np.roll(line, -1, axis=0) - line).T).sum())
 
 
 @dataclass
@@ -137,11 +148,19 @@ class MapAwarenessTracker:
 
     def __init__(self, mission: str = "trackdrive", laps: int | None = None,
                  near_finish_m: float = 10.0, track_margin_m: float = 0.5,
-                 central_halfwidth_m: float = 3.0):
+                 central_halfwidth_m: float = 3.0, lap_line_m: float = 10.0,
+                 min_lap_m: float = 100.0):
         self.mission = mission
         self.laps_total = laps if laps is not None else LAPS.get(mission, 1)
         self.near_finish_m, self.track_margin_m = near_finish_m, track_margin_m
         self.central_halfwidth_m = central_halfwidth_m
+        self.lap_line_m, self.min_lap_m = lap_line_m, min_lap_m
+        # how laps are counted: "" until decided, "gate" (orange gate) or "loop" (laid line)
+        self.lap_mode = ""
+        self.lap_line: Gate | None = None
+        self._loop_laps = 0
+        self._line_at_m = 0.0  # distance driven when the laid line was last counted (or laid)
+        self._line_due = False
         self.state = AwarenessState()
         self.start_pose: tuple[float, float, float] | None = None
         self.start_gate: Gate | None = None
@@ -205,9 +224,9 @@ class MapAwarenessTracker:
 
     def _circuit_step(self, a: np.ndarray, b: np.ndarray) -> None:
         st, g = self.state, self.start_gate
-        if g is None:
-            return
         if self.mission == "acceleration":
+            if g is None:
+                return
             fin = self._finish()
             if self._crossings == 0 and g.crossed(a, b):
                 self._crossings = 1
@@ -220,15 +239,57 @@ class MapAwarenessTracker:
                 fin is not None and self._crossings >= 1
                 and fin.distance_ahead(b) < self.near_finish_m)
             return
-        if g.crossed(a, b):
+        if g is not None and self.lap_mode != "loop" and g.crossed(a, b):
+            if self._crossings == 0 and st.distance_m >= self.min_lap_m:
+                self._crossings = 1  # mapped only after the car had passed it at the start
             self._crossings += 1
-        st.laps_completed = max(0, self._crossings - 1)
+            self.lap_mode = "gate"
+        if self.lap_mode != "gate":
+            self._loop_step(a, b)
+        if self.lap_mode == "loop":
+            st.laps_completed, g = self._loop_laps, self.lap_line
+        else:
+            st.laps_completed, g = max(0, self._crossings - 1), g or self.lap_line
         st.lap_kind = "recon" if st.laps_completed == 0 else "timed"
         st.finish_reached = st.laps_completed >= self.laps_total
-        last_lap = st.laps_completed == self.laps_total - 1 and self._crossings >= 1
+        started = self._crossings >= 1 or self._line_due
+        last_lap = st.laps_completed == self.laps_total - 1 and started
         st.near_finish = st.finish_reached or (
-            last_lap and 0.0 < g.distance_ahead(b) < self.near_finish_m
+            last_lap and g is not None and 0.0 < g.distance_ahead(b) < self.near_finish_m
             and np.hypot(*(b - 0.5 * (g.p1 + g.p2))) < self.near_finish_m + 3.0)
+
+    def _loop_step(self, a: np.ndarray, b: np.ndarray) -> None:
+        """Lap counting on the car's own track (no orange gate crossed): lay the start line
+        across the lane once the car has driven ``lap_line_m``; count a lap at each forward
+        crossing after the car has driven round the loop."""
+        st = self.state
+        if self.lap_line is None:
+            if st.distance_m >= self.lap_line_m:
+                self.lap_line = self._lay_line(a, b)
+                self._line_at_m = st.distance_m
+            return
+        driven = st.distance_m - self._line_at_m
+        loop_m = self.min_lap_m
+        if self._bounds is not None and self._bounds[2]:
+            loop_m = min(loop_m, 0.5 * _loop_length(self._bounds[0]))
+        self._line_due = driven >= loop_m - self.near_finish_m  # the line may be near ahead
+        if driven >= loop_m and self.lap_line.crossed(a, b):
+            self._loop_laps += 1
+            self._line_at_m = st.distance_m
+            self.lap_mode = "loop"
+
+    def _lay_line(self, a: np.ndarray, b: np.ndarray) -> Gate:
+        """The lane's lateral line at ``b`` across the move a → b: to the mapped boundaries on
+        each side (clamped to ``LAP_LINE_HALF_M``), crossed along the move."""
+        f = (b - a) / max(float(np.hypot(*(b - a))), 1e-9)
+        n = np.array([-f[1], f[0]])  # left
+        lo, hi = LAP_LINE_HALF_M
+        reach = [0.5 * (lo + hi)] * 2
+        if self._bounds is not None:
+            left, right, closed = self._bounds
+            reach = [float(np.clip(_polyline_side(b, line, closed)[0], lo, hi))
+                     for line in (left, right)]
+        return Gate(b + reach[0] * n, b - reach[1] * n, f)
 
     def _skidpad_step(self, a: np.ndarray, b: np.ndarray) -> None:
         if self._skid is None or self.start_pose is None:
