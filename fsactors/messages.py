@@ -21,12 +21,20 @@ import dataclasses
 import enum
 import functools
 import hashlib
+import math
+import re
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
 Trace = tuple[tuple[str, float], ...]
+
+#: the largest magnitude any float of the vocabulary may take (positions, times, counters):
+#: no quantity of a run comes near it, and squares and products of a few stay far from float
+#: overflow, so a value past it is corruption, not data
+MAX_ABS = 1e12
+_MAX_SQ = MAX_ABS * MAX_ABS
 
 
 def merge_traces(*msgs: Any) -> Trace:
@@ -105,10 +113,22 @@ class Lifecycle(enum.Enum):
 
 @dataclass(frozen=True)
 class Message:
-    """Base of every message."""
+    """Base of every message.
+
+    ``LIMITS``: the physical range ``(lo, hi)`` of some float (or int) fields, inclusive, for
+    :meth:`problem`; every other float field, float tuple and float array must be finite and
+    within ±``MAX_ABS`` (arrays: their Euclidean norm), except the ``NAN_FIELDS``."""
 
     stamp: float
     trace: Trace = ()
+
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {}
+
+    def problem(self) -> str:
+        """What makes this message unusable ("" if nothing): a stamp (own or in the trace)
+        that is not finite, or a value outside its range. Cheap enough to run on every
+        delivery (a few microseconds)."""
+        return _problem(self)
 
 
 # --- sensors -----------------------------------------------------------------------------------
@@ -144,6 +164,10 @@ class ImuSample(Message):
     gyro: tuple[float, float, float] = (0.0, 0.0, 0.0)
     accel: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
+    # past any automotive MEMS range (±2000 °/s ≈ ±35 rad/s, ±16 g ≈ ±157 m/s²)
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {"gyro": (-50.0, 50.0),
+                                                         "accel": (-200.0, 200.0)}
+
 
 @dataclass(frozen=True)
 class MagHeading(Message):
@@ -151,6 +175,8 @@ class MagHeading(Message):
 
     yaw: float = 0.0
     sigma: float = 0.0
+
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {"sigma": (0.0, 2 * math.pi)}
 
 
 @dataclass(frozen=True)
@@ -163,7 +189,8 @@ class SerialChunk(Message):
 
 @dataclass(frozen=True)
 class GnssFix(Message):
-    """A GNSS position. ``east``/``north``/``up`` in the map frame (metres from the first fix)."""
+    """A GNSS position. ``east``/``north``/``up`` in the map frame (metres from the first fix).
+    ``h_acc_m`` (1-sigma, m) is infinite exactly when there is no fix."""
 
     lat_deg: float = 0.0
     lon_deg: float = 0.0
@@ -177,6 +204,20 @@ class GnssFix(Message):
     speed_mps: float = 0.0
     course_rad: float = 0.0
 
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "lat_deg": (-90.0, 90.0), "lon_deg": (-180.0, 180.0),
+        "alt_m": (-11_000.0, 100_000.0),  # ellipsoidal: the ocean floor to the edge of space
+        # a map frame is fixed near the car: farther than the Earth's diameter is no position
+        "east": (-2e7, 2e7), "north": (-2e7, 2e7), "up": (-2e7, 2e7),
+        "h_acc_m": (1e-3, math.inf),  # receivers report accuracy in mm
+        "num_sv": (0, 255), "speed_mps": (0.0, 300.0)}
+
+    def problem(self) -> str:
+        why = _problem(self)
+        if not why and (self.h_acc_m == math.inf) != (self.fix == FixType.NONE):
+            why = f"h_acc_m {self.h_acc_m!r} with fix {FixType(self.fix).name}"
+        return why
+
 
 @dataclass(frozen=True)
 class WheelSpeeds(Message):
@@ -188,6 +229,11 @@ class WheelSpeeds(Message):
     rl_rpm: float = 0.0
     rr_rpm: float = 0.0
     steer_rad: float = 0.0
+
+    # wheel rpm: thrice the ADS-DV's top speed; steering: a bicycle wheel angle short of ±90°
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        **{w: (-5000.0, 5000.0) for w in ("fl_rpm", "fr_rpm", "rl_rpm", "rr_rpm")},
+        "steer_rad": (-1.5, 1.5)}
 
 
 # --- CAN -----------------------------------------------------------------------------------------
@@ -225,6 +271,8 @@ class VcuStatus(Message):
     steer_angle_max_rad: float = np.deg2rad(21.0)
     faults: frozenset[str] = frozenset()
     bus_ok: bool = True
+
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {"steer_angle_max_rad": (0.0, 1.5)}
 
 
 # --- perception ----------------------------------------------------------------------------------
@@ -341,6 +389,9 @@ class ControlCommand(Message):
     accel: float = 0.0
     target_speed: float = 0.0
 
+    # 10 g either way; steering is clamped to the vehicle's limit by those that act on it
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {"accel": (-100.0, 100.0)}
+
 
 # --- AS, health ----------------------------------------------------------------------------------
 
@@ -393,6 +444,8 @@ class Heartbeat(Message):
     errors: int = 0
     nan_outputs: int = 0
     last_error: str = ""
+    rejected: int = 0  # inputs refused on delivery (stamp outside the window, bad value)
+    last_rejected: str = ""  # the input and why, for the latest of them
     input_age_s: tuple[tuple[str, float], ...] = ()
     stale_inputs: tuple[str, ...] = ()
     extra: tuple[tuple[str, Any], ...] = ()
@@ -488,6 +541,61 @@ def _nan_checked_fields(cls: type) -> tuple[str, ...]:
     """The fields of message class ``cls`` that :func:`has_nan` looks at."""
     allowed = getattr(cls, "NAN_FIELDS", frozenset())
     return tuple(f.name for f in dataclasses.fields(cls) if f.name not in allowed)
+
+
+_FLOAT_TUPLE = re.compile(r"tuple\[float(, float)*(, \.\.\.)?\]")
+_SCALAR, _TUPLE, _ARRAY = 0, 1, 2
+
+
+@functools.cache
+def _checks(cls: type) -> tuple[tuple[str, int, float, float], ...]:
+    """What :func:`_problem` checks in messages of class ``cls``: (field, kind, lo, hi), from
+    the fields' annotations (float, int with a limit, tuple of floats, numpy array)."""
+    limits = cls.LIMITS
+    skip = getattr(cls, "NAN_FIELDS", frozenset()) | {"stamp", "trace"}
+    out = []
+    for f in dataclasses.fields(cls):
+        t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+        if f.name in skip:
+            continue
+        if t == "float" or (t == "int" and f.name in limits):
+            kind = _SCALAR
+        elif _FLOAT_TUPLE.fullmatch(t):
+            kind = _TUPLE
+        elif "np.ndarray" in t:
+            kind = _ARRAY
+        else:
+            continue
+        out.append((f.name, kind, *limits.get(f.name, (-MAX_ABS, MAX_ABS))))
+    return tuple(out)
+
+
+def _problem(msg: Message) -> str:
+    """:meth:`Message.problem` for the fields :func:`_checks` lists (comparisons written so
+    that NaN fails them)."""
+    try:
+        s = msg.stamp
+        if not -MAX_ABS <= s <= MAX_ABS:
+            return f"stamp {s!r}"
+        for sensor, ts in msg.trace:
+            if not -MAX_ABS <= ts <= MAX_ABS:
+                return f"trace stamp {ts!r} of {sensor!r}"
+        for name, kind, lo, hi in _checks(type(msg)):
+            v = getattr(msg, name)
+            if kind == _SCALAR:
+                if not lo <= v <= hi:
+                    return f"{name} {v!r} outside [{lo:g}, {hi:g}]"
+            elif kind == _TUPLE:
+                for e in v:
+                    if not lo <= e <= hi:
+                        return f"{name} {e!r} outside [{lo:g}, {hi:g}]"
+            elif v is not None and v.dtype.kind == "f":
+                r = v.ravel()
+                if not r.dot(r) <= _MAX_SQ:  # one BLAS call: NaN, inf and the huge all fail it
+                    return f"{name}: not finite or beyond ±{MAX_ABS:g}"
+    except (TypeError, ValueError, AttributeError) as e:  # a field of the wrong type
+        return f"malformed {type(msg).__name__}: {type(e).__name__}: {e}"
+    return ""
 
 
 def has_nan(msg: Any) -> bool:

@@ -91,6 +91,8 @@ class HealthView:
                 "input_rates_hz": {}, "drops": hb.drops if hb else 0,
                 "errors": (hb.errors + hb.nan_outputs) if hb else 0,
                 "last_error": hb.last_error if hb else "",
+                "rejected": hb.rejected if hb else 0,
+                "last_rejected": hb.last_rejected if hb else "",
             })
         ms, mst = d.latest.get("master/as_status"), d.latest.get("master/mission")
         truth, ref = d.latest.get("sim/truth"), d.latest.get("sim/referee")

@@ -57,6 +57,15 @@ DRIVER = "_driver"
 HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
 
 
+# The run-clock window a delivered message's stamp must lie in (s): a little ahead (the clocks of
+# two computers, a producer's own latency compensation), and not so old that it can only be a
+# stuck or replayed sample. Outside it the message is rejected and counted, never delivered.
+STAMP_AHEAD_S = 1.0
+STAMP_MAX_AGE_S = 10.0
+# Messages an input buffers at most (or its queue depth if larger): in lockstep a buffer holds
+# a few steps' messages, in wall mode those of one pump; past it the oldest go, counted as drops.
+INPUT_BUFFER_CAP = 4096
+
 HOST_FAULTS = ("crash", "hang", "nan")  # applied by the host at ``at_s``
 NODE_FAULTS = ("gnss_dropout", "can_burst")  # last ``duration_s``, handed to ``Node.on_fault``
 FAULT_SYNTAX = ("NODE:KIND@SECONDS or NODE:KIND@START+DURATION, "
@@ -146,8 +155,23 @@ class RunInfo:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def rejection(msg: Any, now: float) -> str:
+    """Why ``msg`` may not be delivered at run-clock time ``now`` (s), "" if it may: its stamp
+    outside [now - STAMP_MAX_AGE_S, now + STAMP_AHEAD_S], or what :meth:`Message.problem`
+    finds."""
+    try:
+        s = msg.stamp
+        if not now - STAMP_MAX_AGE_S <= s <= now + STAMP_AHEAD_S:
+            return (f"stamp {s!r} outside [{now - STAMP_MAX_AGE_S:.3f}, "
+                    f"{now + STAMP_AHEAD_S:.3f}] s of the run clock")
+        return msg.problem()
+    except Exception as e:  # noqa: BLE001 - not a message at all (a foreign peer's object)
+        return f"not a message: {type(msg).__name__} ({type(e).__name__})"
+
+
 class _InputState:
-    __slots__ = ("name", "spec", "buf", "last_rx", "count", "control", "pending", "feedback")
+    __slots__ = ("name", "spec", "buf", "last_rx", "count", "control", "pending", "feedback",
+                 "cap")
 
     def __init__(self, name: str, spec: InputSpec | None, control: bool = False,
                  feedback: bool | None = None):
@@ -159,6 +183,15 @@ class _InputState:
         self.count = 0
         self.control = control
         self.pending: Message | None = None  # latest message kept while the node is inactive
+        self.cap = max(INPUT_BUFFER_CAP, spec.depth if spec is not None else 0)
+
+    def push(self, entry: tuple[int, Message], slot: "_Slot") -> None:
+        """Buffer ``entry`` (producer step, message); a full buffer drops its oldest."""
+        buf = self.buf
+        if len(buf) >= self.cap:
+            buf.popleft()
+            slot.drops += 1
+        buf.append(entry)
 
 
 class _Slot:
@@ -176,6 +209,8 @@ class _Slot:
         self.errors = 0
         self.nan_outputs = 0
         self.last_error = ""
+        self.rejected = 0
+        self.last_rejected = ""
         self.hb_seq = 0
         self.faults_seen = (0, 0)  # (errors, nan) at the last heartbeat
         self.fault: Fault | None = None
@@ -382,7 +417,7 @@ class NodeHost:
         if self.run.trace:
             self._trace.append((topic, msg.stamp, digest(msg)))
         for slot, inp in self.local_subs.get(topic, ()):
-            slot.inputs[inp].buf.append((step, msg))
+            slot.inputs[inp].push((step, msg), slot)
         hosts = self.remote_hosts.get(topic)
         payload = None
         if hosts:
@@ -457,11 +492,12 @@ class NodeHost:
         msg = pickle.loads(payload)  # (Codec.loads: frames come as views of shared memory)
         if topic.startswith(HB_PREFIX):
             for slot in self.hb_local:
+                st = slot.inputs[HEARTBEAT_INPUT]
                 for hb in msg:
-                    slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
+                    st.push((step, hb), slot)
             return
         for slot, inp in self.local_subs.get(topic, ()):
-            slot.inputs[inp].buf.append((step, msg))
+            slot.inputs[inp].push((step, msg), slot)
 
     def _on_end(self, node_b: bytes, step_b: bytes) -> None:
         node, step = node_b.decode(), tp.unpack_step(step_b)
@@ -669,6 +705,11 @@ class NodeHost:
         for st in slot.inputs.values():
             limit = None if step is None else (step - 1 if st.feedback else step)
             for msg in self._take(st, limit, slot):
+                why = rejection(msg, t)
+                if why:  # never reaches the node, never holds the others up
+                    slot.rejected += 1
+                    slot.last_rejected = f"{st.name}: {why}"
+                    continue
                 st.count += 1
                 st.last_rx = t
                 if st.name == "lifecycle" and isinstance(msg, LifecycleCommand):
@@ -716,6 +757,7 @@ class NodeHost:
             ok=not new_faults and not stale and slot.node.lifecycle is not Lifecycle.FAILED,
             proc_p50_ms=slot.pct_cache[0], proc_p99_ms=slot.pct_cache[1], drops=slot.drops,
             errors=slot.errors, nan_outputs=slot.nan_outputs, last_error=slot.last_error,
+            rejected=slot.rejected, last_rejected=slot.last_rejected,
             input_age_s=tuple(ages), stale_inputs=tuple(stale), extra=extra,
         )
 
@@ -730,8 +772,9 @@ class NodeHost:
             return
         hbs = tuple(self.heartbeat(s, t) for s in self.slots)
         for slot in self.hb_local:
+            st = slot.inputs[HEARTBEAT_INPUT]
             for hb in hbs:
-                slot.inputs[HEARTBEAT_INPUT].buf.append((step, hb))
+                st.push((step, hb), slot)
         targets = self.hb_targets - self.dead_groups
         topic, at = (HB_PREFIX + self.group).encode(), tp.pack_step(step)
         if DRIVER in targets or self.mcap is not None:  # thinned for the driver and the
@@ -802,6 +845,7 @@ class NodeHost:
             s.name: {
                 "lifecycle": s.node.lifecycle.value, "errors": s.errors, "drops": s.drops,
                 "nan_outputs": s.nan_outputs, "last_error": s.last_error,
+                "rejected": s.rejected, "last_rejected": s.last_rejected,
                 "inputs": {n: st.count for n, st in s.inputs.items() if not st.control},
                 "health": _health(s.node),
             }
