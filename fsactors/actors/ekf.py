@@ -16,6 +16,9 @@ from fsactors.estimation.enu import EnuFrame
 from fsactors.messages import (ControlCommand, FixType, GnssFix, ImuSample, MagHeading, Message,
                                VehicleState, WheelSpeeds, merge_traces)
 
+# measurements waiting for their turn (lag_s of every sensor: ~600 at 1 s); past it the oldest go
+PENDING_MAX = 4096
+
 
 class EkfParams(Params):
     rate_hz: float = Field(100.0, gt=0.0, le=1000.0)
@@ -32,6 +35,17 @@ class EkfParams(Params):
     # measurements wait this long and are then fused in stamp order; the published state is
     # the filter predicted to the current time.
     lag_s: float = Field(0.0, ge=0.0, le=1.0)  # 0: fuse on arrival
+    # Inputs stamped more than this ahead of the run clock, or older, are rejected (s): a stamp
+    # far ahead would move the filter past every later sample
+    max_ahead_s: float = Field(0.2, gt=0.0, le=10.0)
+    max_age_s: float = Field(1.0, gt=0.0, le=60.0)
+    # physical ranges the filter clamps its inputs to (steer: the largest ANGLE_MAX an ADS-DV
+    # VCU reports, 30 deg in the 2026 DBC) or rejects measurements past (speed, yaw rate)
+    steer_max: float = Field(math.radians(30.0), gt=0.0, lt=math.pi / 2)  # rad
+    accel_max: float = Field(20.0, gt=0.0, le=100.0)  # m/s²
+    v_max: float = Field(50.0, gt=0.0, le=150.0)  # m/s
+    yaw_rate_max: float = Field(10.0, gt=0.0, le=50.0)  # rad/s
+    max_gap_s: float = Field(5.0, gt=0.0, le=60.0)  # longest prediction; longer resets
 
 
 class EkfNode(Node):
@@ -54,7 +68,9 @@ class EkfNode(Node):
         p = self.params
         noise = EkfNoise.paper() if p.noise == "paper" else EkfNoise.tuned()
         self.ekf = BicycleEkf(p.wheelbase, p.wheel_radius, noise, gate_prob=p.gate_prob,
-                              dropout_after_s=p.dropout_after_s)
+                              dropout_after_s=p.dropout_after_s, steer_max=p.steer_max,
+                              accel_max=p.accel_max, v_max=p.v_max, yaw_rate_max=p.yaw_rate_max,
+                              max_gap_s=p.max_gap_s)
         self._latest: dict[str, Message] = {}
         self._enu: EnuFrame | None = None
         self._gyro_z: float | None = None
@@ -62,13 +78,22 @@ class EkfNode(Node):
         self.rejected_fixes = 0
         self._pending: list[tuple[float, int, str, Message]] = []
         self._seq = 0
+        self.rejected: dict[str, int] = {}  # per input: stamp not finite or outside the window
+        self.dropped = 0  # waiting measurements dropped past PENDING_MAX
 
     def on_input(self, port: str, msg: Message, now: float) -> None:
+        p = self.params
+        if not now - p.max_age_s <= msg.stamp <= now + p.max_ahead_s:  # NaN fails too
+            self.rejected[port] = self.rejected.get(port, 0) + 1
+            return
         self._latest[port] = msg
         self._t_seen = max(self._t_seen, msg.stamp)
         self._seq += 1
         heapq.heappush(self._pending, (msg.stamp, self._seq, port, msg))
-        self._fuse(now - self.params.lag_s)
+        if len(self._pending) > PENDING_MAX:
+            heapq.heappop(self._pending)
+            self.dropped += 1
+        self._fuse(now - p.lag_s)
 
     def _fuse(self, until: float) -> None:
         """Fuse the waiting measurements stamped up to ``until``, oldest first."""
@@ -112,6 +137,9 @@ class EkfNode(Node):
 
     def on_timer(self, now: float) -> None:
         self._fuse(now - self.params.lag_s)
+        ekf = self.ekf
+        if ekf.initialized and now - ekf.t > ekf.max_gap_s:
+            ekf.reset(f"no measurement for {now - ekf.t:.3g} s")
         self._publish(now)
 
     def _publish(self, t: float) -> None:
@@ -134,4 +162,5 @@ class EkfNode(Node):
                                 pos_sigma=0.05, yaw_sigma=np.radians(2.0))
 
     def health(self) -> dict[str, Any]:
-        return {**self.ekf.health(), "rejected_fixes": self.rejected_fixes}
+        return {**self.ekf.health(), "rejected_fixes": self.rejected_fixes,
+                "rejected": dict(sorted(self.rejected.items())), "dropped": self.dropped}

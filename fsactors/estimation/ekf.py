@@ -19,7 +19,14 @@ magnetometer yaw; speed ``v`` (median of the rear wheel speeds); IMU yaw rate
 
 Noise defaults are the paper's: its Q is the per-step covariance at ``t_s = 0.1 s``
 ``diag(0.2², 0.2², (3°)², (0.5 km/h)²)``, here scaled by ``dt/0.1`` for other step lengths;
-R is ``diag(0.2², 0.2², (10°)², (0.5 km/h)², (5°/60 per s)²)``. Measured on the simulated lap of
+R is ``diag(0.2², 0.2², (10°)², (0.5 km/h)², (5°/60 per s)²)``.
+
+No value can freeze or blow up the filter: the held inputs are clamped to physical ranges
+(steering to the vehicle's limit, acceleration), speed and yaw-rate measurements past theirs
+and samples with a non-finite stamp are rejected (counted ``invalid``), the speed state is
+held within ``±v_max``, and a prediction never spans more than ``max_gap_s``: a longer gap
+(every sensor silent, or a stamp far ahead) resets the filter, counted in ``resets`` with the
+reason, and the next GNSS fix initialises it again. Measured on the simulated lap of
 ``tests/test_ekf.py`` (see ``bench/estimation.py``), the paper's 0.2 m position process noise
 makes the filter copy every fix (no gain over raw RTK), so :meth:`EkfNoise.tuned` is what the
 node uses by default; :meth:`EkfNoise.paper` keeps the printed values.
@@ -141,9 +148,18 @@ class BicycleEkf:
     def __init__(self, wheelbase: float = 1.53, wheel_radius: float = 0.2575,
                  noise: EkfNoise | None = None, gate_prob: float = 0.9999,
                  max_step_s: float = 0.02, dropout_after_s: float = 0.5,
-                 gnss_regate_n: int = 10, p_floor: float = 1e-9):
+                 gnss_regate_n: int = 10, p_floor: float = 1e-9,
+                 steer_max: float = math.radians(30.0), accel_max: float = 20.0,
+                 v_max: float = 50.0, yaw_rate_max: float = 10.0, max_gap_s: float = 5.0):
         self.noise = noise or EkfNoise.tuned()
         self.wheel_radius = wheel_radius
+        # physical ranges: steering (rad) and acceleration (m/s²) inputs are clamped to them,
+        # speed (m/s) and yaw-rate (rad/s) measurements past them rejected
+        self.steer_max, self.accel_max = steer_max, accel_max
+        self.v_max, self.yaw_rate_max = v_max, yaw_rate_max
+        self.max_gap_s = max_gap_s  # s: the longest prediction; a longer gap resets
+        self.resets = 0
+        self.last_reset = ""
         self.max_step_s = max_step_s
         self.dropout_after_s = dropout_after_s
         self.gnss_regate_n = gnss_regate_n
@@ -187,10 +203,12 @@ class BicycleEkf:
         return float(self._kf.x[3] * math.tan(self.steer) / self.wheelbase)
 
     def gnss_age_s(self, now: float | None = None) -> float:
-        """Seconds since the last accepted GNSS fix (inf before the first)."""
-        if self.last_gnss_t is None:
+        """Seconds since the last accepted GNSS fix (inf before the first, or with no ``now``
+        while the filter is not initialised)."""
+        ref = self.t if now is None else now
+        if self.last_gnss_t is None or ref is None:
             return math.inf
-        return (self.t if now is None else now) - self.last_gnss_t
+        return ref - self.last_gnss_t
 
     def dropout(self, now: float | None = None) -> bool:
         """True when no GNSS fix was accepted for ``dropout_after_s``."""
@@ -207,18 +225,33 @@ class BicycleEkf:
         self.t = float(t)
 
     def set_inputs(self, accel: float | None = None, steer: float | None = None) -> None:
-        """Hold new inputs (m/s², rad) for the prediction; NaN inputs are ignored."""
+        """Hold new inputs (m/s², rad) for the prediction, clamped to ``±accel_max`` and
+        ``±steer_max``; NaN inputs are ignored."""
         if accel is not None and math.isfinite(accel):
-            self.accel = float(accel)
+            self.accel = min(max(float(accel), -self.accel_max), self.accel_max)
         if steer is not None and math.isfinite(steer):
-            self.steer = float(steer)
+            self.steer = min(max(float(steer), -self.steer_max), self.steer_max)
+
+    def reset(self, why: str) -> None:
+        """Forget the state (counted in ``resets``, ``why`` kept): the next GNSS fix
+        initialises the filter again."""
+        self.t = None
+        self._yaw_hint = self._v_hint = None
+        self.resets += 1
+        self.last_reset = why
 
     def predict_to(self, t: float) -> bool:
-        """Propagate to time ``t`` (s) in steps of at most ``max_step_s``. False if ``t`` is
-        older than the filter time (nothing changes)."""
+        """Propagate to time ``t`` (s) in steps of at most ``max_step_s``. False, and nothing
+        changes, if ``t`` is not finite or older than the filter time; False after a
+        :meth:`reset` if ``t`` is more than ``max_gap_s`` ahead."""
+        if not math.isfinite(t):
+            return False
         if self.t is None:
             return True
         if t < self.t:
+            return False
+        if t - self.t > self.max_gap_s:
+            self.reset(f"prediction of {t - self.t:.3g} s > max_gap_s {self.max_gap_s:g} s")
             return False
         kf, n = self._kf, self.noise
         while t - self.t > 1e-12:
@@ -233,27 +266,33 @@ class BicycleEkf:
             kf.P = 0.5 * (kf.P + kf.P.T)  # F P Fᵀ + Q stays PD; only symmetrise
             self.t += dt
         self.t = float(t)
+        if not -self.v_max <= kf.x[3] <= self.v_max:
+            kf.x[3] = min(max(kf.x[3], -self.v_max), self.v_max)
         return True
 
     def predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """State and covariance propagated to ``t`` without changing the filter."""
-        saved = (self._kf.x.copy(), self._kf.P.copy(), self.t)
+        """State and covariance propagated to ``t`` (at most ``max_gap_s`` ahead) without
+        changing the filter."""
+        saved = (self._kf.x.copy(), self._kf.P.copy(), self.t, self.resets, self.last_reset)
         try:
-            self.predict_to(max(t, self.t if self.t is not None else t))
+            if self.t is not None and math.isfinite(t):
+                self.predict_to(min(max(t, self.t), self.t + self.max_gap_s))
             return self._kf.x.copy(), self._kf.P.copy()
         finally:
-            self._kf.x, self._kf.P, self.t = saved
+            self._kf.x, self._kf.P, self.t, self.resets, self.last_reset = saved
 
     # --- measurements --------------------------------------------------------------------------
 
     def update_gnss(self, t: float, east: float, north: float, h_acc: float | None = None) -> bool:
         """GNSS position in the map frame (m); ``h_acc`` (1-sigma horizontal accuracy, m) sets R.
         The first valid fix initialises the filter."""
-        if not (math.isfinite(east) and math.isfinite(north)):
+        if not (math.isfinite(t) and math.isfinite(east) and math.isfinite(north)):
             self.counters.invalid["gnss"] += 1
             return False
         given = h_acc is not None and math.isfinite(h_acc) and h_acc > 0
         sigma = h_acc if given else self.noise.r_pos
+        if self.t is not None and t - self.t > self.max_gap_s:
+            self.predict_to(t)  # resets: this fix starts the filter again
         if self.t is None:
             v_known = self._v_hint is not None
             self.initialize(t, east, north, self._yaw_hint, self._v_hint or 0.0, pos_sigma=sigma,
@@ -282,7 +321,7 @@ class BicycleEkf:
 
     def update_heading(self, t: float, yaw: float, sigma: float | None = None) -> bool:
         """Magnetometer yaw in the map frame (rad, CCW from east) with its 1-sigma."""
-        if not math.isfinite(yaw):
+        if not (math.isfinite(t) and math.isfinite(yaw)):
             self.counters.invalid["heading"] += 1
             return False
         if self.t is None:
@@ -297,10 +336,10 @@ class BicycleEkf:
                       steer: float | None = None) -> bool:
         """Speed from the rear wheels: median of the rear wheel speeds (rpm) times the wheel radius
         (for two wheels, their mean). ``steer`` (rad) becomes the held steering input."""
-        if not (math.isfinite(rl_rpm) and math.isfinite(rr_rpm)):
+        v = (float(rl_rpm) + float(rr_rpm)) / 2 * 2 * math.pi / 60 * self.wheel_radius
+        if not (math.isfinite(t) and -self.v_max <= v <= self.v_max):  # NaN fails too
             self.counters.invalid["speed"] += 1
             return False
-        v = (float(rl_rpm) + float(rr_rpm)) / 2 * 2 * math.pi / 60 * self.wheel_radius
         if self.t is None:
             self._v_hint = v
             self.set_inputs(steer=steer)
@@ -308,7 +347,8 @@ class BicycleEkf:
         if t < self.t:
             self.counters.stale["speed"] += 1
             return False
-        self.predict_to(t)
+        if not self.predict_to(t):
+            return False
         self.set_inputs(steer=steer)
         H = np.array([[0.0, 0.0, 0.0, 1.0]])
         return self._update("speed", t, np.array([v]), H, lambda s: s[3:4],
@@ -317,7 +357,7 @@ class BicycleEkf:
     def update_yaw_rate(self, t: float, omega: float) -> bool:
         """IMU yaw rate (rad/s) against ``h(x) = v·tan(δ)/l`` with the held steering δ; R adds
         the steering noise propagated through h."""
-        if not math.isfinite(omega):
+        if not (math.isfinite(t) and -self.yaw_rate_max <= omega <= self.yaw_rate_max):
             self.counters.invalid["yaw_rate"] += 1
             return False
         if self.t is None:
@@ -337,7 +377,8 @@ class BicycleEkf:
         if t < self.t:
             self.counters.stale[sensor] += 1
             return False
-        self.predict_to(t)
+        if not self.predict_to(t):  # a gap past max_gap_s: the filter was reset
+            return False
         kf = self._kf
         y = z - hx(kf.x)
         if angle:
@@ -406,4 +447,6 @@ class BicycleEkf:
             "dropout": self.dropout(now),
             "gnss_dropouts": self.gnss_dropouts,
             "max_gnss_gap_s": round(self.max_gnss_gap_s, 3),
+            "resets": self.resets,
+            "last_reset": self.last_reset,
         }
