@@ -112,7 +112,7 @@ def test_nav_pvt_speed_and_course_in_map_frame():
     assert f.speed_mps == pytest.approx(7.25, abs=1e-3)
     assert f.course_rad == pytest.approx(math.radians(100.0), abs=1e-6)  # CCW from east
     raw = UBXMessage("NAV", "NAV-PVT", GET, fixType=3, gnssFixOk=1, lat=REF[0], lon=REF[1],
-                     height=100_000, headMot=90.0, gSpeed=1000).serialize()
+                     height=100_000, hAcc=20, headMot=90.0, gSpeed=1000).serialize()
     f, = p.feed(raw, 0.0)
     assert f.course_rad == pytest.approx(0.0, abs=1e-9)  # heading 90° (east) = map yaw 0
 
@@ -349,7 +349,7 @@ def test_simulated_receiver_through_gnss_node_matches_truth():
 
     cfg = SensorsConfig(**{k: {"enabled": k == "gnss"} for k in ("imu", "mag", "wheels",
                                                                   "perception")},
-                        gnss={"protocol": "ubx+nmea", "sigma_fixed_m": 1e-6})
+                        gnss={"protocol": "ubx+nmea", "sigma_fixed_m": 1e-3})
     g = cfg.gnss
     suite = SensorSuite(cfg, np.random.default_rng(0))
     node = GnssNode("gnss", {"ref_lat_deg": g.ref_lat_deg, "ref_lon_deg": g.ref_lon_deg,

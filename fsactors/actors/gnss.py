@@ -89,6 +89,7 @@ class GnssNode(Node):
             "h_acc_m": f.h_acc_m if f and math.isfinite(f.h_acc_m) else None,
             "fixes": s.fixes,
             "parse_errors": s.parse_errors,
+            "invalid_fixes": s.invalid_fixes,  # out-of-range position, bad accuracy
             "skipped_bytes": s.skipped_bytes,
         }
         if self.reader is not None:

@@ -163,6 +163,7 @@ class ParserStats:
     parse_errors: int = 0  # framed messages rejected (checksum, bad header, bad field)
     skipped_bytes: int = 0  # bytes outside any message (garbage, unsupported protocols)
     duplicate_epochs: int = 0  # NMEA messages not reported because NAV-PVT covers the epoch
+    invalid_fixes: int = 0  # well-formed fixes refused: position or accuracy out of range
 
 
 class GnssParser:
@@ -334,14 +335,20 @@ class GnssParser:
                           num_sv=0, speed=speed, course=course)
 
     def _make(self, stamp: float, lat: Any, lon: Any, alt: float, fix: FixType, *, h_acc: float,
-              num_sv: int, speed: float, course: float) -> GnssFix:
+              num_sv: int, speed: float, course: float) -> GnssFix | None:
+        """The fix, or None (counted in ``invalid_fixes``, ``last_error`` says why) when its
+        latitude is outside [-90, 90]°, its longitude outside [-180, 180]°, a value is not
+        finite or its accuracy not positive."""
         if fix is FixType.NONE or lat == "" or lon == "":
             fix, lat, lon, east, north, up = FixType.NONE, 0.0, 0.0, 0.0, 0.0, 0.0
             h_acc = float("inf")
         else:
             lat, lon = float(lat), float(lon)
-            if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
-                raise ValueError(f"non-finite position {lat}, {lon}, {alt}")
+            why = _fix_problem(lat, lon, alt, h_acc, speed, course)
+            if why:
+                self.stats.invalid_fixes += 1
+                self.last_error = f"invalid {fix.name} fix: {why}"
+                return None
             if self.enu is None:
                 r_lat, r_lon, r_alt = self._ref
                 self.enu = LocalEnu(lat if r_lat is None else r_lat,
@@ -352,6 +359,22 @@ class GnssParser:
         return GnssFix(stamp=stamp, trace=((self.sensor, stamp),), lat_deg=lat, lon_deg=lon,
                        alt_m=alt if fix else 0.0, east=east, north=north, up=up, fix=fix,
                        h_acc_m=h_acc, num_sv=num_sv, speed_mps=speed, course_rad=course)
+
+
+def _fix_problem(lat: float, lon: float, alt: float, h_acc: float, speed: float,
+                 course: float) -> str:
+    """What is wrong with a fix's values ("" if nothing); comparisons fail on NaN."""
+    if not -90.0 <= lat <= 90.0:
+        return f"latitude {lat!r} deg outside [-90, 90]"
+    if not -180.0 <= lon <= 180.0:
+        return f"longitude {lon!r} deg outside [-180, 180]"
+    if not math.isfinite(alt):
+        return f"height {alt!r} m"
+    if not 0.0 < h_acc < math.inf:
+        return f"accuracy {h_acc!r} m not finite and positive"
+    if not (math.isfinite(speed) and math.isfinite(course)):
+        return f"speed {speed!r} m/s, course {course!r} rad"
+    return ""
 
 
 # --- serial reader -------------------------------------------------------------------------------
@@ -421,6 +444,7 @@ class SerialGnss:
             "fix_age_s": round(now - f.stamp, 3) if f else None,
             "h_acc_m": f.h_acc_m if f and math.isfinite(f.h_acc_m) else None,
             "parse_errors": self.parser.stats.parse_errors,
+            "invalid_fixes": self.parser.stats.invalid_fixes,
             "skipped_bytes": self.parser.stats.skipped_bytes,
             "last_io_error": self.last_io_error,
         }
