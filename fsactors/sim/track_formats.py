@@ -16,6 +16,7 @@ the file's start pose) takes its centre line, gates and stop zone from the rule 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 from pathlib import Path
@@ -40,6 +41,24 @@ PACSIM_NONCONES = ("timekeeping", "invisible")
 FSSIM_WHEELBASE_M = 1.53
 GATE_CLUSTER_M = 7.0  # big orange cones closer than this belong to one gate
 RULE_MATCH_M = 0.3  # median cone offset accepted as "the file is the FS rule layout"
+DUPLICATE_M = 0.05  # cones closer than this are one cone listed twice (e.g. a loop's closing cone)
+# a file's own cone order is kept unless two consecutive cones are farther apart than this many
+# times the median spacing (and CHAIN_GAP_MIN_M): lists in driving order survive hairpins that
+# a nearest-neighbour chain would cut across
+CHAIN_GAP_FACTOR = 3.0
+CHAIN_GAP_MIN_M = 7.0
+START_GATE_AHEAD_M = 1.0  # no timing line in the file: the start line this far ahead of base_link
+START_GATE_HALF_M = 2.0  # its half-length where a boundary has no cone
+# rule layout fit: initial guesses around the start pose (m along its heading, rad), the trimming
+# of the iterations (pairs farther than this are outliers by the end), the timing lines' weight
+RULE_FIT_SHIFTS_M = np.arange(-6.0, 6.01, 1.0)
+RULE_FIT_TURNS = np.radians([-10.0, -5.0, 0.0, 5.0, 10.0])
+RULE_FIT_COARSE_ITERS = 5
+RULE_FIT_KEEP = 3
+RULE_FIT_ITERS = 30
+RULE_FIT_INLIER_M = 0.6
+RULE_FIT_GATE_WEIGHT = 10.0
+RULE_BOUNDARY_M = 2.0  # a file cone this close to a rule boundary cone lies on that boundary
 
 
 class TrackFormatError(ValueError):
@@ -262,16 +281,14 @@ def _assemble(p: Path, kind: str, cones, colors, start, left, right, closed, pos
     if len(cones) == 0:
         raise TrackFormatError(f"{p}: no cones")
     name = p.stem
-    rule = _match_rule_layout(kind, cones, start)
-    if rule is not None:
-        order_l = _order_like(left, rule.left)
-        order_r = _order_like(right, rule.right)
-        gates = [T.orient_gate(a, b, _forward_at(rule.centerline, (a + b) / 2)) for a, b in posts] or rule.gates
-        return Track(name, kind, cones, colors, start, gates, False, rule.centerline, order_l, order_r,
-                     rule.stop_zone, {**meta, "rule_layout": True})
+    keep = _unique(cones)
+    cones, colors = cones[keep], colors[keep]
+    left, right = left[_unique(left)], right[_unique(right)]
+    fit = _match_rule_layout(kind, cones, start, _gate_mids(posts, cones, colors, start))
+    if fit is not None:
+        return _rule_track(name, kind, cones, colors, start, posts, meta, *fit)
     sx, sy, syaw = start
-    left = T.order_boundary(left, (sx, sy), syaw) if len(left) else left
-    right = T.order_boundary(right, (sx, sy), syaw) if len(right) else right
+    left, right = _order(left, start), _order(right, start)
     if closed is None:
         closed = _looks_closed(left) and _looks_closed(right)
     if len(left) < 2 or len(right) < 2:
@@ -285,6 +302,8 @@ def _assemble(p: Path, kind: str, cones, colors, start, left, right, closed, pos
         gates = [T.orient_gate(a, b, _forward_at(centerline, (a + b) / 2)) for a, b in posts]
     else:
         gates = _gates_from_big_orange(cones[colors == ConeColor.LARGE_ORANGE], centerline)
+    if not gates:
+        gates, meta = [_start_gate(start, left, right)], {**meta, "start_gate": True}
     gates = _sort_gates(gates, centerline)
     if closed and gates:  # the lap and the boundaries start at the start/finish gate
         g, fwd = (gates[0][0] + gates[0][1]) / 2, T.gate_forward(gates[0])
@@ -294,22 +313,176 @@ def _assemble(p: Path, kind: str, cones, colors, start, left, right, closed, pos
     return Track(name, kind, cones, colors, start, gates, bool(closed), centerline, left, right, None, meta)
 
 
-def _match_rule_layout(kind: str, cones: np.ndarray, start) -> Track | None:
-    if kind not in ("skidpad", "acceleration"):
+def _rule_layout(kind: str) -> Track:
+    return T.skidpad() if kind == "skidpad" else T.acceleration()
+
+
+def _rot(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+
+def _kabsch(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and shift t minimising sum w |R p + t - q|^2 (weighted Kabsch, no mirror)."""
+    w = w / w.sum()
+    mp, mq = w @ P, w @ Q
+    H = (P - mp).T @ ((Q - mq) * w[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return R, mq - R @ mp
+
+
+def _match_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) -> tuple | None:
+    """Fit the FS rule geometry of ``kind`` (:func:`~fsactors.sim.tracks.rule_geometry`) to the
+    file's cones, colours aside (formats colour and group the skidpad's rings differently): ICP
+    of the cones onto the rule's lines by weighted Kabsch, trimmed of outliers, the file's
+    timing-line midpoints ``mids`` (G,2) paired with the rule's, from initial guesses around the
+    start pose (a file's start need not be the rule generator's). Returns ``(R, t, median)``, the
+    map taking file coordinates into the rule frame and the cones' median distance to the rule
+    lines (m), or None when that median is over RULE_MATCH_M (not the rule layout)."""
+    if kind not in ("skidpad", "acceleration") or len(cones) < 6:
         return None
-    ref = T.skidpad() if kind == "skidpad" else T.acceleration()
-    rx, ry, ryaw = ref.start_pose
-    moved = T.transform(T.transform(ref, -rx, -ry, 0.0), 0.0, 0.0, -ryaw)
-    moved = T.transform(moved, start[0], start[1], start[2])
-    d, _ = cKDTree(moved.cones_xy).query(cones)
-    return moved if np.median(d) < RULE_MATCH_M else None
+    circles, segs, rule_mids = T.rule_geometry(kind)
+    rx, ry, ryaw = _rule_layout(kind).start_pose
+    sx, sy, syaw = start
+    heading = np.array([math.cos(syaw), math.sin(syaw)])
+    mids = mids[np.argsort((mids - [sx, sy]) @ heading)]
+    paired = len(mids) == len(rule_mids)
+    P = np.vstack([cones, mids]) if paired else cones
+    gate_w = np.full(len(mids), RULE_FIT_GATE_WEIGHT)
+
+    def icp(R, t, iters, it0=0):
+        for it in range(it0, it0 + iters):
+            Q, d = T.nearest_on_lines(cones @ R.T + t, circles, segs)
+            w = (d < max(RULE_FIT_INLIER_M, 3.0 * 0.8**it)).astype(float)
+            if w.sum() < 3:
+                break
+            if paired:
+                Q, w = np.vstack([Q, rule_mids]), np.r_[w, gate_w]
+            R_new, t_new = _kabsch(P, Q, w)
+            done = np.abs(R_new - R).max() < 1e-12 and np.abs(t_new - t).max() < 1e-10
+            R, t = R_new, t_new
+            if done:
+                break
+        d = T.nearest_on_lines(cones @ R.T + t, circles, segs)[1]
+        cost = float(np.mean(np.minimum(d, 1.0) ** 2))
+        if paired:
+            cost += float(np.mean(np.sum((mids @ R.T + t - rule_mids) ** 2, axis=1)))
+        return cost, R, t, d
+
+    # a few iterations from every guess, then the best guesses to convergence; the start pose
+    # itself first: where the cones leave the fit free (a lane without timing lines, along its
+    # length) the tie keeps it
+    coarse = []
+    for turn in RULE_FIT_TURNS[np.argsort(np.abs(RULE_FIT_TURNS), kind="stable")]:
+        R0 = _rot(ryaw - syaw - turn)
+        for shift in RULE_FIT_SHIFTS_M[np.argsort(np.abs(RULE_FIT_SHIFTS_M), kind="stable")]:
+            t0 = np.array([rx, ry]) - R0 @ (np.array([sx, sy]) + shift * heading)
+            coarse.append(icp(R0, t0, RULE_FIT_COARSE_ITERS)[:3])
+    order = sorted(range(len(coarse)), key=lambda i: (round(coarse[i][0], 9), i))
+    best = None
+    for i in order[:RULE_FIT_KEEP]:
+        cand = icp(coarse[i][1], coarse[i][2], RULE_FIT_ITERS, RULE_FIT_COARSE_ITERS)
+        if best is None or cand[0] < best[0] - 1e-9:
+            best = cand
+    _, R, t, d = best
+    median = float(np.median(d))
+    return (R, t, median) if median < RULE_MATCH_M else None
 
 
-def _order_like(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    if len(points) == 0:
-        return points
-    _, idx = cKDTree(ref).query(points)
-    return points[np.argsort(idx, kind="stable")]
+def _rule_track(name: str, kind: str, cones, colors, start, posts, meta, R, t, median) -> Track:
+    """The file's cones with the rule layout's driving geometry placed on them by the fit
+    ``rule = R @ file + t``: centre line (extended back to a start behind the rule's), the
+    file's timing lines (else the rule's), the stop zone (ending at the file's last exit cone
+    where the file's exit lane is shorter than the rule's) and the boundaries (the file's cones
+    on the rule's left and right boundaries, in the rule's order)."""
+    ref = _rule_layout(kind)
+    zone = ref.stop_zone.copy()
+    half, x0 = float(np.abs(zone[:, 1]).max()), float(zone[:, 0].min())
+
+    def exit_end(xy):  # the last cone along the exit lane (rule frame)
+        x = xy[(np.abs(xy[:, 1]) < half + 1.0) & (xy[:, 0] > x0), 0]
+        return float(x.max()) if len(x) else math.inf
+
+    file_end = exit_end(cones @ R.T + t)
+    if x0 + 2.0 < file_end < exit_end(ref.cones_xy) - 0.5:
+        zone[:, 0] = np.minimum(zone[:, 0], file_end)
+    ref = dataclasses.replace(ref, stop_zone=zone)
+    back = -R.T @ t
+    placed = T.transform(ref, float(back[0]), float(back[1]), -math.atan2(R[1, 0], R[0, 0]))
+    line = placed.centerline
+    u = (line[1] - line[0]) / np.linalg.norm(line[1] - line[0])
+    behind = float((np.asarray(start[:2]) - line[0]) @ u)
+    if behind < -0.01:
+        line = np.vstack([line[0] + np.outer(np.arange(behind, 0.0, 0.5), u), line])
+    rule_b = [placed.left, placed.right, placed.cones_of(ConeColor.ORANGE, ConeColor.LARGE_ORANGE)]
+    labels = np.concatenate([np.full(len(b), k) for k, b in enumerate(rule_b)])
+    d, j = cKDTree(np.vstack(rule_b)).query(cones)
+    on = d < RULE_BOUNDARY_M
+    left, right = (cones[on & (labels[j] == k)][np.argsort(j[on & (labels[j] == k)], kind="stable")]
+                   for k in (0, 1))
+    if len(posts) == len(ref.gates):
+        gates = _sort_gates([T.orient_gate(a, b, _forward_at(line, (a + b) / 2)) for a, b in posts], line)
+    else:
+        gates = placed.gates
+    meta = {**meta, "rule_layout": True, "rule_fit_median_m": round(median, 4)}
+    return Track(name, kind, cones, colors, start, gates, False, line, left, right,
+                 placed.stop_zone, meta)
+
+
+def _gate_mids(posts, cones, colors, start) -> np.ndarray:
+    """Midpoints (G,2) of the file's timing lines: its posts, else its big orange gates (split
+    left/right of the start heading)."""
+    if not posts:
+        sx, sy, syaw = start
+        heading_line = np.array([[sx, sy], [sx + math.cos(syaw), sy + math.sin(syaw)]])
+        posts = _gates_from_big_orange(cones[colors == ConeColor.LARGE_ORANGE], heading_line)
+    return np.array([(a + b) / 2 for a, b in posts]).reshape(-1, 2)
+
+
+def _unique(xy: np.ndarray) -> np.ndarray:
+    """Indices of the points (N,2) that are not within DUPLICATE_M of an earlier one, in order."""
+    if len(xy) < 2:
+        return np.arange(len(xy))
+    dup = np.zeros(len(xy), bool)
+    for i, j in sorted(cKDTree(xy).query_pairs(DUPLICATE_M)):
+        if not dup[i]:
+            dup[j] = True
+    return np.flatnonzero(~dup)
+
+
+def _order(b: np.ndarray, start) -> np.ndarray:
+    """A boundary in driving order: the file's own order where it reads as a chain of cones
+    (see CHAIN_GAP_FACTOR), else a nearest-neighbour chain from the start; then reversed if it
+    runs against the start heading at the cone nearest the start."""
+    if len(b) < 3:
+        return b
+    sx, sy, syaw = start
+    gaps = np.linalg.norm(np.diff(b, axis=0), axis=1)
+    if gaps.max() > max(CHAIN_GAP_FACTOR * np.median(gaps), CHAIN_GAP_MIN_M):
+        b = T.order_boundary(b, (sx, sy), syaw)
+    i = int(np.argmin(np.linalg.norm(b - [sx, sy], axis=1)))
+    k0, k1 = max(i - 2, 0), min(i + 2, len(b) - 1)
+    if (b[k1] - b[k0]) @ [math.cos(syaw), math.sin(syaw)] < 0:
+        b = b[::-1].copy()
+    return b
+
+
+def _start_gate(start, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A start line START_GATE_AHEAD_M ahead of the start pose, across the lane: its posts at
+    the nearest cone's lateral offset each side (START_GATE_HALF_M without cones)."""
+    sx, sy, syaw = start
+    fwd = np.array([math.cos(syaw), math.sin(syaw)])
+    lat = T.rot90(fwd)
+    mid = np.array([sx, sy]) + START_GATE_AHEAD_M * fwd
+
+    def reach(b: np.ndarray, sign: float) -> float:
+        if len(b) == 0:
+            return START_GATE_HALF_M
+        off = (b[int(np.argmin(np.linalg.norm(b - mid, axis=1)))] - mid) @ lat * sign
+        return float(off) if off > 0.5 else START_GATE_HALF_M
+
+    return mid + reach(left, 1.0) * lat, mid - reach(right, -1.0) * lat
 
 
 def _start_after(b: np.ndarray, g: np.ndarray, fwd: np.ndarray) -> np.ndarray:
