@@ -208,3 +208,90 @@ def test_predict_and_update_are_filterpys_to_the_last_bit():
         for f in (ours, ref):
             f.update(z, lambda _x, H=H: H, lambda s, H=H: H @ s, R=R)
         assert np.array_equal(ours.x, ref.x) and np.array_equal(ours.P, ref.P), k
+
+
+# --- no input can freeze or blow up the filter ------------------------------------------------
+
+
+def _moving_ekf() -> BicycleEkf:
+    """A filter initialised at the origin, driving east at 5 m/s."""
+    ekf = BicycleEkf()
+    rpm = 5.0 / (2 * math.pi * ekf.wheel_radius) * 60
+    ekf.update_wheels(0.0, rpm, rpm)
+    ekf.update_gnss(0.0, 0.0, 0.0, 0.02)
+    return ekf
+
+
+@pytest.mark.parametrize("t", [math.inf, -math.inf, math.nan])
+def test_predict_to_a_non_finite_time_returns_at_once_and_changes_nothing(t):
+    ekf = _moving_ekf()
+    x, t0 = ekf.x, ekf.t
+    assert ekf.predict_to(t) is False
+    assert ekf.t == t0 and np.array_equal(ekf.x, x)
+    assert ekf.update_gnss(t, 1.0, 0.0, 0.02) is False and ekf.update_yaw_rate(t, 0.0) is False
+    assert ekf.update_wheels(t, 0.0, 0.0) is False and ekf.update_heading(t, 0.0) is False
+    assert ekf.t == t0 and ekf.health()["invalid"] == {"gnss": 1, "heading": 1, "speed": 1,
+                                                       "yaw_rate": 1}
+
+
+def test_a_stamp_far_ahead_resets_in_bounded_time_and_the_next_fix_starts_again():
+    import time
+
+    ekf = _moving_ekf()
+    t0 = time.perf_counter()
+    assert ekf.update_yaw_rate(1000.0, 0.0) is False  # 1000 s ahead: no 50 000 steps
+    assert time.perf_counter() - t0 < 0.05
+    assert not ekf.initialized and ekf.resets == 1 and "max_gap_s" in ekf.last_reset
+    assert ekf.health()["resets"] == 1 and ekf.health()["gnss_age_s"] is None
+    assert ekf.update_gnss(1000.1, 3.0, 4.0, 0.02) and ekf.t == 1000.1
+    assert ekf.x[:2] == pytest.approx([3.0, 4.0])
+    # the longest allowed prediction still runs, in steps of max_step_s
+    assert ekf.predict_to(ekf.t + ekf.max_gap_s) and ekf.resets == 1
+
+
+def test_inputs_are_clamped_so_the_state_stays_finite_and_bounded():
+    ekf = _moving_ekf()
+    ekf.set_inputs(accel=1e300, steer=math.pi / 2)
+    assert ekf.accel == ekf.accel_max and ekf.steer == ekf.steer_max
+    ekf.predict_to(0.1)
+    assert np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()
+    # 0.1 s at 5 m/s + 2 m/s after 0.1 s of 20 m/s²: no 1e7 m jump
+    assert math.hypot(*ekf.x[:2]) < 0.8
+    ekf.predict_to(4.0)
+    assert abs(ekf.x[3]) <= ekf.v_max and np.isfinite(ekf.x).all()
+    ekf.set_inputs(accel=-1e300, steer=-1e300)
+    assert ekf.accel == -ekf.accel_max and ekf.steer == -ekf.steer_max
+
+
+def test_speed_and_yaw_rate_past_their_physical_range_are_rejected():
+    ekf = _moving_ekf()
+    v = ekf.x[3]
+    assert ekf.update_wheels(0.1, 1e6, 1e6) is False
+    assert ekf.update_yaw_rate(0.1, 1e3) is False and ekf.update_yaw_rate(0.1, -math.inf) is False
+    h = ekf.health()["invalid"]
+    assert h["speed"] == 1 and h["yaw_rate"] == 2 and ekf.x[3] == v
+
+
+def test_node_rejects_stale_future_and_nan_stamps_and_keeps_fusing():
+    """A NaN-stamped fix once froze fusion: every later sample queued behind it, unbounded."""
+    node = EkfNode("ekf", {"lag_s": 0.08})
+    node.configure(NodeContext())
+    node.activate()
+    bad = {"nan": math.nan, "ahead": 1000.0, "old": -50.0}
+    for k in range(200):
+        t = 0.01 * k
+        node.on_input("wheels", WheelSpeeds(stamp=t, rl_rpm=100.0, rr_rpm=100.0), t)
+        if k % 10 == 0:
+            node.on_input("gnss", GnssFix(stamp=t, east=2.7 * t, fix=FixType.RTK_FIXED,
+                                          h_acc_m=0.02), t)
+        if k == 50:
+            for stamp in bad.values():
+                node.on_input("gnss", GnssFix(stamp=stamp, fix=FixType.RTK_FIXED,
+                                              h_acc_m=0.02), t)
+        node.on_timer(t)
+    assert node.health()["rejected"] == {"gnss": 3}
+    assert len(node._pending) < 20  # noqa: SLF001 - what waits for lag_s, no more
+    assert node.ekf.counters.accepted["gnss"] >= 18  # fused to the end
+    states = [m for _, m in node.drain()]
+    # from the first fix fused (lag_s after it) on, one state per timer call
+    assert len(states) == 192 and states[-1].x == pytest.approx(2.7 * 1.99, abs=0.3)

@@ -367,3 +367,37 @@ def test_simulated_receiver_through_gnss_node_matches_truth():
         assert (f.east, f.north) == pytest.approx((100.0 + 5.0 * f.stamp, -30.0), abs=0.012)
         assert f.speed_mps == pytest.approx(5.0, abs=0.2)
     assert node.parser.stats.duplicate_epochs == 20 and node.parser.stats.parse_errors == 0
+
+
+# --- out-of-range fixes ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("lat, lon, why", [(150.0, 8.5, "latitude"), (99.0, 8.5, "latitude"),
+                                           (-90.5, 8.5, "latitude"), (49.3, 200.0, "longitude")])
+def test_nav_pvt_with_a_position_off_the_globe_is_refused_and_counted(lat, lon, why):
+    p = GnssParser(*REF)
+    bad = nav_pvt(lat, lon, 100.0, UTC, fix=FixType.RTK_FIXED, h_acc_m=0.02)
+    good = _pvt(1.0, east=2.0)
+    fixes = p.feed(bad + good, 0.5)
+    assert [f.east for f in fixes] == [pytest.approx(2.0, abs=0.01)]  # the next one still comes
+    assert p.stats.invalid_fixes == 1 and p.stats.parse_errors == 0
+    assert why in p.last_error and "RTK_FIXED" in p.last_error
+
+
+@pytest.mark.parametrize("hdop", [float("nan"), float("inf")])
+def test_gga_with_a_non_finite_hdop_is_refused_not_given_a_nan_accuracy(hdop):
+    p = GnssParser(*REF)
+    lat, lon, h = LocalEnu(*REF).to_geodetic(1.0, 2.0, 0.0)
+    assert p.feed(nmea_gga(lat, lon, h, UTC, fix=FixType.RTK_FIXED, hdop=hdop), 0.0) == []
+    assert p.stats.invalid_fixes == 1 and "accuracy" in p.last_error
+    f, = p.feed(nmea_gga(lat, lon, h, UTC.replace(second=1), fix=FixType.RTK_FIXED), 1.0)
+    assert f.h_acc_m == pytest.approx(0.02)
+
+
+def test_gnss_node_reports_invalid_fixes_in_its_health():
+    node = GnssNode("gnss", {"ref_lat_deg": REF[0], "ref_lon_deg": REF[1], "ref_alt_m": REF[2]})
+    node.configure(NodeContext())
+    node.activate()
+    bad = nav_pvt(99.0, REF[1], 100.0, UTC, fix=FixType.RTK_FIXED, h_acc_m=0.02)
+    node.on_input("serial", SerialChunk(stamp=0.0, data=bad + _pvt(0.1)), now=0.0)
+    assert len(node.drain()) == 1 and node.health()["invalid_fixes"] == 1
