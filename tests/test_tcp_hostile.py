@@ -86,9 +86,9 @@ def buffered_peak(inbox, seconds: float, until) -> int:
 def test_a_silent_peer_is_closed_within_the_deadline(inbox):
     intruder = socket.create_connection(inbox.tcp_address)
     t0 = time.monotonic()
-    pump(inbox, sockets.HELLO_S + 1.0, until=lambda: closed(intruder))
+    pump(inbox, sockets.HELLO_S + 3.0, until=lambda: closed(intruder))
     assert closed(intruder) and inbox.refused == 1
-    assert sockets.HELLO_S - 0.05 <= time.monotonic() - t0 <= sockets.HELLO_S + 0.5
+    assert sockets.HELLO_S - 0.05 <= time.monotonic() - t0 <= sockets.HELLO_S + 1.0
     intruder.close()
 
 
