@@ -499,6 +499,8 @@ class RefereeStatus(Message):
     stopped: bool = False
     distance_m: float = 0.0
     hit_xy: tuple[tuple[float, float], ...] = ()  # map-frame positions (m) of the cones hit
+    # (kind "cone" | "off_course", t s, x m, y m): the cone's position, or where the car left
+    penalties: tuple[tuple[str, float, float, float], ...] = ()
 
 
 # --- helpers -------------------------------------------------------------------------------------

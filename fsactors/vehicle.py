@@ -22,6 +22,9 @@ class VehicleParams(BaseModel):
 
     wheelbase: float = Field(1.53, gt=0.5, lt=5.0)
     track: float = Field(1.2, gt=0.5, lt=3.0)
+    # body footprint (the referee's cone contact), a rectangle centred on the wheelbase midpoint
+    length: float = Field(2.0, gt=0.5, lt=10.0)
+    width: float = Field(1.4, gt=0.5, lt=3.0)
     cg_to_rear: float = Field(0.765, gt=0.0, lt=5.0)  # rear axle (base_link) to centre of mass
     wheel_radius: float = Field(0.2575, gt=0.1, lt=0.5)
     mass: float = Field(320.0, gt=50.0, lt=2000.0)

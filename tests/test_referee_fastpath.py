@@ -5,7 +5,6 @@ coarse steps, the two must agree bit for bit after every update."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -27,7 +26,7 @@ P = VehicleParams()
 def _state(r) -> tuple:
     return (r.t, r.t0, r.distance_m, tuple(r._crossings), tuple(map(repr, r.laps)), r.off_course,
             r._off, r._off_since, r.dnf_reason, r.stopped, r.stopped_in_zone, r._finish_time,
-            r._side_sum, r._side_n, r._hit.tobytes(), r.finished)
+            r._side_sum, r._side_n, r._hit.tobytes(), r.finished, tuple(r.penalties))
 
 
 def _drive(track, seed: int, *, dt: float, v_max: float, weave_m: float, t_max: float,
@@ -89,14 +88,12 @@ def test_fast_referee_matches_reference_bit_for_bit(name, dt, v_max, weave):
             n += 1
         assert n > 100
         assert fast.summary() == ref.summary()
-        # the reference predates RefereeStatus.hit_xy: compare the rest, and hit_xy to its hits
-        status = fast.status()
-        assert dataclasses.replace(status, hit_xy=()) == ref.status()
-        assert status.hit_xy == tuple(map(tuple, track.cones_xy[ref._hit].tolist()))
+        assert fast.status() == ref.status()
 
 
 def test_fast_referee_exercises_hits_crossings_and_excursions():
-    """The random drives above are not vacuous: they hit cones, cross gates, leave the track."""
+    """The random drives above are not vacuous: they hit cones, cross gates, leave the track
+    (every wheel out), and each penalty is listed once with its time and place."""
     hits = crossings = off = 0
     for name in ("acceleration", "circuit"):
         make, mission = TRACKS[name]
@@ -105,6 +102,9 @@ def test_fast_referee_exercises_hits_crossings_and_excursions():
         for t, x, y, yaw, v in _drive(track, 1, dt=0.0025, v_max=30.0, weave_m=3.0, t_max=20.0):
             r.update(t, x, y, yaw, v)
         hits, crossings, off = hits + r.cones_hit, crossings + len(r._crossings), off + r.off_course
+        kinds = [k for k, *_ in r.penalties]
+        assert kinds.count("cone") == r.cones_hit and kinds.count("off_course") == r.off_course
+        assert {(x, y) for k, _, x, y in r.penalties if k == "cone"} == set(r.status().hit_xy)
     assert hits > 0 and crossings > 0 and off > 0
 
 

@@ -2,6 +2,8 @@
 # VCU reports it (the 2026 DBC allows 30 deg: the VCU's ANGLE_MAX is authoritative at run time).
 wheelbase: 1.53
 track: 1.2
+length: 2.0   # body footprint for cone contact, centred on the wheelbase midpoint
+width: 1.4
 cg_to_rear: 0.765
 wheel_radius: 0.2575
 mass: 320.0

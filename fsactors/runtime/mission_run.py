@@ -434,6 +434,8 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "cones_hit": ref.cones_hit if ref is not None else 0,
         "cones_hit_xy": [[round(x, 2), round(y, 2)] for x, y in ref.hit_xy] if ref is not None else [],
         "off_course": ref.off_course if ref is not None else 0,
+        "penalties": [{"kind": k, "t": round(t, 3), "x": round(x, 2), "y": round(y, 2)}
+                      for k, t, x, y in ref.penalties] if ref is not None else [],
         "dnf": bool(ref.dnf) if ref is not None else False,
         "dnf_reason": ref.dnf_reason if ref is not None else "",
         "ebs_triggered": mon.vcu_emergency_t is not None,

@@ -1,8 +1,10 @@
 """Competition logic for simulated runs (after PacSim's referee): lap times from gate crossings,
 cones hit, off-course events, DNF, standstill and the stop zone.
 
-The car is judged by its body rectangle (``BODY_LENGTH_M`` x ``BODY_WIDTH_M``, centred on the
-wheelbase midpoint) and that centre's path; poses are base_link in the map frame (m, rad).
+The car is judged by its footprint from the vehicle parameters: the body rectangle (``length`` x
+``width``, centred on the wheelbase midpoint; that centre's path crosses the timing lines) and
+the four wheels (rear axle at base_link, front axle ``wheelbase`` ahead, ``track`` apart); poses
+are base_link in the map frame (m, rad).
 
 * Laps: a crossing of a timekeeping gate counts only in the driving direction (``gate_forward``);
   its time is interpolated between updates. Circuits: the first crossing of ``gates[0]`` starts
@@ -12,9 +14,12 @@ wheelbase midpoint) and that centre's path; poses are base_link in the map frame
   the side of the line the car drove on, and a wrong circle is a DNF.
 * Cones: a cone within ``CONE_RADIUS_M`` of the body rectangle is hit, once per cone
   (DOO +2 s; skidpad +0.2 s).
-* Off-course: the body centre more than ``OFF_COURSE_TOL_M`` (half a car width) beyond the local
-  boundary (the nearest cones either side of the driving line); each excursion +10 s. Staying off
-  for ``DNF_OFF_S`` or going ``DNF_AWAY_M`` from the track is a DNF, as is the timeout.
+* Off-course (FS rules: all four wheels outside the track boundary): every wheel beyond the lane
+  edge at its nearest driving-line point (the nearest cones either side of the line), or past
+  the end of an open line; each excursion +10 s. Staying off for ``DNF_OFF_S`` or the body
+  centre going ``DNF_AWAY_M`` from the line is a DNF, as is the timeout.
+* Each penalty is kept with where and when (:attr:`Referee.penalties`: kind ``cone`` at the
+  cone's position, ``off_course`` where the body centre was as the last wheel left).
 * Finished: every lap done, then stopped (v < ``STOP_SPEED``) inside the stop zone if the track
   has one (else after the finish).
 """
@@ -29,12 +34,10 @@ from scipy.spatial import cKDTree
 from fsactors.messages import RefereeStatus
 from fsactors.sim import tracks as T
 from fsactors.sim.tracks import Track
-from fsactors.sim.vehicle import BODY_LENGTH_M, BODY_WIDTH_M
 from fsactors.vehicle import VehicleParams
 
 CONE_RADIUS_M = 0.11
 STOP_SPEED = 0.05  # m/s
-OFF_COURSE_TOL_M = 0.7  # half the car width
 DNF_OFF_S = 5.0
 DNF_AWAY_M = 15.0
 GATE_MARGIN_M = 1.0  # gates are extended by this much beyond each post for crossing detection
@@ -65,7 +68,12 @@ class Referee:
             raise ValueError(f"unknown mission {self.mission!r}; expected one of {sorted(LAPS)}")
         if not track.gates or (self.mission == "acceleration" and len(track.gates) < 2):
             raise ValueError(f"track {track.name!r} lacks the timekeeping gates {self.mission} needs")
-        self.wheelbase = (vehicle or VehicleParams()).wheelbase
+        veh = vehicle or VehicleParams()
+        self.wheelbase = veh.wheelbase
+        self._half_body = (0.5 * veh.length, 0.5 * veh.width)
+        # wheel contact points in base_link (m), in the order they are checked
+        self._wheels = ((veh.wheelbase, 0.5 * veh.track), (veh.wheelbase, -0.5 * veh.track),
+                        (0.0, 0.5 * veh.track), (0.0, -0.5 * veh.track))
         self.laps_required = laps if laps is not None else LAPS[self.mission]
         self.timeout_s = timeout_s if timeout_s is not None else TIMEOUT_S[self.mission]
         self._gates = [_extend(g) for g in track.gates]
@@ -76,9 +84,11 @@ class Referee:
         self._cones = track.cones_xy
         self._hit = np.zeros(len(self._cones), bool)
         self._hit_xy: tuple[tuple[float, float], ...] = ()  # of the hit cones, in index order
+        self.penalties: list[tuple[str, float, float, float]] = []  # (kind, t, x, y)
+        self._penalties: tuple[tuple[str, float, float, float], ...] = ()
         # fast-path tables (see the per-step section): 2-vector scratch for BLAS dots, the gates
         # this mission checks, the skidpad timing axis, the line points with their tangent and
-        # half-width + tolerance, a cone grid and a lazily filled line-candidate grid
+        # half-widths, a cone grid and a lazily filled line-candidate grid
         self._dot_u, self._dot_w = np.zeros(2), np.zeros(2)
         self._gate_segs = [
             (gi, float(p1[0]), float(p1[1]), float((p2 - p1)[0]), float((p2 - p1)[1]),
@@ -90,14 +100,12 @@ class Referee:
         mid, axis = (g1 + g2) / 2, (g1 - g2) / np.linalg.norm(g1 - g2)
         self._skid_axis = (float(mid[0]), float(mid[1]), float(axis[0]), float(axis[1]))
         self._line_pt = [
-            (float(p[0]), float(p[1]), float(tn[0]), float(tn[1]),
-             float(hl + OFF_COURSE_TOL_M), float(hr + OFF_COURSE_TOL_M))
+            (float(p[0]), float(p[1]), float(tn[0]), float(tn[1]), float(hl), float(hr))
             for p, tn, hl, hr in zip(self._line, self._tan, self._hl, self._hr)
         ]
         self._line_cell = 0.5  # m
         self._line_cells: dict[tuple[int, int], list[tuple[int, float, float]]] = {}
-        self._cone_cell = 1.05 * (math.hypot(0.5 * BODY_LENGTH_M, 0.5 * BODY_WIDTH_M)
-                                  + CONE_RADIUS_M)
+        self._cone_cell = 1.05 * (math.hypot(*self._half_body) + CONE_RADIUS_M)
         self._cone_grid: dict[tuple[int, int], list[tuple[int, float, float]]] | None = None
         if len(self._cones):
             self._cone_grid = {}
@@ -163,8 +171,8 @@ class Referee:
         else:
             self.distance_m += 0.0
         self._gate_crossings(prev, c, t_prev, t)
-        self._cones_hit(c, yaw)
-        self._off_course(c, t)
+        self._cones_hit(c, yaw, t)
+        self._off_course(x, y, yaw, c, t)
         self.stopped = v < STOP_SPEED
         if self.stopped and self._all_laps_done():
             zone = self.track.stop_zone
@@ -224,7 +232,7 @@ class Referee:
             self._side_sum, self._side_n = 0.0, 0
         self.laps.append(lap)
 
-    def _cones_hit(self, c: tuple[float, float], yaw: float) -> None:
+    def _cones_hit(self, c: tuple[float, float], yaw: float, t: float) -> None:
         """Cones within CONE_RADIUS_M of the body rectangle. Candidates come from a grid whose
         cells are wider than the reach of the body (half-diagonal + cone radius), so the 3x3
         cells around the body centre hold every cone the exact test below can accept."""
@@ -240,10 +248,11 @@ class Referee:
                                for e in g.get((kx, ky), ())]
         if not self._cone_cand:
             return
-        a, b = 0.5 * BODY_LENGTH_M, 0.5 * BODY_WIDTH_M
+        a, b = self._half_body
         r2 = CONE_RADIUS_M**2
         cs, sn = math.cos(yaw), math.sin(yaw)
         hit = self._hit
+        new = []
         for i, qx, qy in self._cone_cand:
             rx, ry = qx - cx, qy - cy
             dx = abs(rx * cs + ry * sn) - a
@@ -252,7 +261,14 @@ class Referee:
             dy = dy if dy > 0.0 else 0.0
             if dx * dx + dy * dy <= r2 and not hit[i]:
                 hit[i] = True
-                self._hit_xy = tuple(map(tuple, self._cones[hit].tolist()))
+                new.append((i, qx, qy))
+        if new:
+            self._hit_xy = tuple(map(tuple, self._cones[hit].tolist()))
+            self._penalize([("cone", t, qx, qy) for _, qx, qy in sorted(new)])
+
+    def _penalize(self, entries: list[tuple[str, float, float, float]]) -> None:
+        self.penalties.extend(entries)
+        self._penalties = tuple(self.penalties)
 
     def _line_candidates(self, key: tuple[int, int]) -> list[tuple[int, float, float]]:
         """Driving-line points that can be nearest to a point of grid cell ``key``: those whose
@@ -296,28 +312,38 @@ class Referee:
             return float(d), int(i)
         return d, bi
 
-    def _off_course(self, c: tuple[float, float], t: float) -> None:
-        cx, cy = c
-        d, i = self._nearest_line(cx, cy)
+    def _wheel_outside(self, wx: float, wy: float) -> bool:
+        """Whether a wheel at (wx, wy) is beyond the lane edge at its nearest line point, or past
+        the end of an open line."""
+        _, i = self._nearest_line(wx, wy)
         lx, ly, t0, t1, hl, hr = self._line_pt[i]
-        rx, ry = cx - lx, cy - ly
+        rx, ry = wx - lx, wy - ly
         # lat = rel @ rot90(tan[i]); the BLAS dot only where rounding could flip a decision
         lat = rx * -t1 + ry * t0
         eps = 1e-9 * (1.0 + abs(rx) + abs(ry))
         if abs(lat) <= eps or abs(abs(lat) - hl) <= eps or abs(abs(lat) - hr) <= eps:
             lat = self._dot(rx, ry, -t1, t0)
-        beyond_end = False
         if not self.track.closed and i == len(self._line) - 1:
             along = rx * t0 + ry * t1
-            if abs(along - OFF_COURSE_TOL_M) <= eps:
+            if abs(along) <= eps:
                 along = self._dot(rx, ry, t0, t1)
-            beyond_end = along > OFF_COURSE_TOL_M
-        off = beyond_end or abs(lat) > (hl if lat > 0 else hr)
+            if along > 0.0:
+                return True
+        return abs(lat) > (hl if lat > 0 else hr)
+
+    def _off_course(self, x: float, y: float, yaw: float, c: tuple[float, float], t: float) -> None:
+        cs, sn = math.cos(yaw), math.sin(yaw)
+        off = True
+        for ox, oy in self._wheels:  # off only if every wheel is: stop at the first inside
+            if not self._wheel_outside(x + ox * cs - oy * sn, y + ox * sn + oy * cs):
+                off = False
+                break
         if off and not self._off:
             self.off_course += 1
             self._off_since = t
+            self._penalize([("off_course", t, c[0], c[1])])
         self._off = off
-        if off and (t - self._off_since >= DNF_OFF_S or d > DNF_AWAY_M):
+        if off and (t - self._off_since >= DNF_OFF_S or self._nearest_line(*c)[0] > DNF_AWAY_M):
             self.dnf_reason = "left the track"
 
     # --- results ----------------------------------------------------------------------------
@@ -351,12 +377,14 @@ class Referee:
             stopped=self.stopped,
             distance_m=self.distance_m,
             hit_xy=self._hit_xy,
+            penalties=self._penalties,
         )
 
     def summary(self) -> dict:
         """Results as plain data: laps [{index, time_s, timed[, circle]}], cones_hit,
-        cones_hit_idx, off_course, penalties_s, timed_s (sum of timed laps), score_time_s
-        (timed_s + penalties), dnf, dnf_reason, finished, stopped, stopped_in_zone, distance_m."""
+        cones_hit_idx, off_course, penalties [{kind, t, x, y}], penalties_s, timed_s (sum of
+        timed laps), score_time_s (timed_s + penalties), dnf, dnf_reason, finished, stopped,
+        stopped_in_zone, distance_m."""
         timed = sum(lap["time_s"] for lap in self.laps if lap["timed"])
         return {
             "mission": self.mission,
@@ -364,6 +392,7 @@ class Referee:
             "cones_hit": self.cones_hit,
             "cones_hit_idx": np.flatnonzero(self._hit).tolist(),
             "off_course": self.off_course,
+            "penalties": [{"kind": k, "t": tt, "x": px, "y": py} for k, tt, px, py in self.penalties],
             "penalties_s": self.penalties_s,
             "timed_s": timed,
             "score_time_s": timed + self.penalties_s,

@@ -1,6 +1,7 @@
-"""The referee as it was before the pure-Python fast path (numpy per update, KD-tree queries):
-the reference that tests/test_referee_fastpath.py compares fsactors.sim.referee.Referee against,
-bit for bit. Kept verbatim apart from the class name; do not "optimise" it."""
+"""The referee in its numpy formulation (numpy per update, KD-tree queries): the reference that
+tests/test_referee_fastpath.py compares fsactors.sim.referee.Referee against, bit for bit. It
+follows the referee's rules (a change of rules changes both), never its optimisations: do not
+"optimise" it."""
 from __future__ import annotations
 
 import math
@@ -12,12 +13,10 @@ from fsactors.messages import RefereeStatus
 from fsactors.sim import tracks as T
 from fsactors.sim.tracks import Track
 from fsactors.sim.referee import (CONE_RADIUS_M, DNF_AWAY_M, DNF_OFF_S, GATE_MARGIN_M,
-                                   HALF_WIDTH_WINDOW_M, LAPS, OFF_COURSE_TOL_M, PENALTY_CONE_DEFAULT_S,
+                                   HALF_WIDTH_WINDOW_M, LAPS, PENALTY_CONE_DEFAULT_S,
                                    PENALTY_CONE_S, PENALTY_OFF_COURSE_S, SKIDPAD_CIRCLES, STOP_SPEED,
                                    TIMEOUT_S)
-from fsactors.sim.vehicle import BODY_LENGTH_M, BODY_WIDTH_M
 from fsactors.vehicle import VehicleParams
-
 
 
 class ReferenceReferee:
@@ -38,7 +37,11 @@ class ReferenceReferee:
             raise ValueError(f"unknown mission {self.mission!r}; expected one of {sorted(LAPS)}")
         if not track.gates or (self.mission == "acceleration" and len(track.gates) < 2):
             raise ValueError(f"track {track.name!r} lacks the timekeeping gates {self.mission} needs")
-        self.wheelbase = (vehicle or VehicleParams()).wheelbase
+        veh = vehicle or VehicleParams()
+        self.wheelbase = veh.wheelbase
+        self._half_body = (0.5 * veh.length, 0.5 * veh.width)
+        self._wheel_offsets = np.array([[veh.wheelbase, 0.5 * veh.track], [veh.wheelbase, -0.5 * veh.track],
+                                        [0.0, 0.5 * veh.track], [0.0, -0.5 * veh.track]])
         self.laps_required = laps if laps is not None else LAPS[self.mission]
         self.timeout_s = timeout_s if timeout_s is not None else TIMEOUT_S[self.mission]
         self._gates = [_extend(g) for g in track.gates]
@@ -49,6 +52,7 @@ class ReferenceReferee:
         self._cones = track.cones_xy
         self._cone_tree = cKDTree(self._cones) if len(self._cones) else None
         self._hit = np.zeros(len(self._cones), bool)
+        self.penalties: list[tuple[str, float, float, float]] = []
         # run state
         self.t0: float | None = None
         self.t = 0.0
@@ -86,8 +90,8 @@ class ReferenceReferee:
             return
         self.distance_m += float(np.linalg.norm(c - prev))
         self._gate_crossings(prev, c, t_prev, t)
-        self._cones_hit(c, yaw)
-        self._off_course(c, t)
+        self._cones_hit(c, yaw, t)
+        self._off_course(x, y, yaw, c, t)
         self.stopped = v < STOP_SPEED
         if self.stopped and self._all_laps_done():
             zone = self.track.stop_zone
@@ -136,10 +140,10 @@ class ReferenceReferee:
             self._side_sum, self._side_n = 0.0, 0
         self.laps.append(lap)
 
-    def _cones_hit(self, c: np.ndarray, yaw: float) -> None:
+    def _cones_hit(self, c: np.ndarray, yaw: float, t: float) -> None:
         if self._cone_tree is None:
             return
-        a, b = 0.5 * BODY_LENGTH_M, 0.5 * BODY_WIDTH_M
+        a, b = self._half_body
         near = self._cone_tree.query_ball_point(c, math.hypot(a, b) + CONE_RADIUS_M)
         if not near:
             return
@@ -149,21 +153,30 @@ class ReferenceReferee:
         lx = np.abs(rel[:, 0] * cs + rel[:, 1] * sn)
         ly = np.abs(-rel[:, 0] * sn + rel[:, 1] * cs)
         dx, dy = np.maximum(lx - a, 0.0), np.maximum(ly - b, 0.0)
-        self._hit[idx[dx * dx + dy * dy <= CONE_RADIUS_M**2]] = True
+        touched = idx[dx * dx + dy * dy <= CONE_RADIUS_M**2]
+        new = np.sort(touched[~self._hit[touched]])
+        self._hit[new] = True
+        self.penalties += [("cone", t, float(self._cones[i, 0]), float(self._cones[i, 1])) for i in new]
 
-    def _off_course(self, c: np.ndarray, t: float) -> None:
-        d, i = self._line_tree.query(c)
-        rel = c - self._line[i]
-        lat = float(rel @ T.rot90(self._tan[i]))
-        along = float(rel @ self._tan[i])
-        beyond_end = not self.track.closed and i == len(self._line) - 1 and along > OFF_COURSE_TOL_M
-        limit = self._hl[i] if lat > 0 else self._hr[i]
-        off = beyond_end or abs(lat) > limit + OFF_COURSE_TOL_M
+    def _off_course(self, x: float, y: float, yaw: float, c: np.ndarray, t: float) -> None:
+        cs, sn = math.cos(yaw), math.sin(yaw)
+        ox, oy = self._wheel_offsets[:, 0], self._wheel_offsets[:, 1]
+        wheels = np.c_[x + ox * cs - oy * sn, y + ox * sn + oy * cs]
+        _, idx = self._line_tree.query(wheels)
+        outside = []
+        for w, i in zip(wheels, idx):
+            rel = w - self._line[i]
+            lat = float(rel @ T.rot90(self._tan[i]))
+            along = float(rel @ self._tan[i])
+            beyond_end = not self.track.closed and i == len(self._line) - 1 and along > 0.0
+            outside.append(beyond_end or abs(lat) > (self._hl[i] if lat > 0 else self._hr[i]))
+        off = all(outside)
         if off and not self._off:
             self.off_course += 1
             self._off_since = t
+            self.penalties.append(("off_course", t, float(c[0]), float(c[1])))
         self._off = off
-        if off and (t - self._off_since >= DNF_OFF_S or d > DNF_AWAY_M):
+        if off and (t - self._off_since >= DNF_OFF_S or self._line_tree.query(c)[0] > DNF_AWAY_M):
             self.dnf_reason = "left the track"
 
     # --- results ----------------------------------------------------------------------------
@@ -196,6 +209,8 @@ class ReferenceReferee:
             finished=self.finished,
             stopped=self.stopped,
             distance_m=self.distance_m,
+            hit_xy=tuple(map(tuple, self._cones[self._hit].tolist())),
+            penalties=tuple(self.penalties),
         )
 
     def summary(self) -> dict:
@@ -209,6 +224,7 @@ class ReferenceReferee:
             "cones_hit": self.cones_hit,
             "cones_hit_idx": np.flatnonzero(self._hit).tolist(),
             "off_course": self.off_course,
+            "penalties": [{"kind": k, "t": tt, "x": px, "y": py} for k, tt, px, py in self.penalties],
             "penalties_s": self.penalties_s,
             "timed_s": timed,
             "score_time_s": timed + self.penalties_s,
