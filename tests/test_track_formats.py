@@ -9,7 +9,8 @@ import pytest
 
 from fsactors.messages import ConeColor
 from fsactors.sim.track_formats import TrackFormatError, load_track, save_track
-from fsactors.sim.tracks import acceleration, arc_length, gate_forward, generate, skidpad, transform
+from fsactors.sim.tracks import (Track, acceleration, arc_length, gate_forward, generate, skidpad,
+                                  tangents, transform)
 
 DATA = Path(__file__).parent / "data" / "tracks"
 CONFIGS = Path(__file__).parent.parent / "configs" / "tracks"
@@ -172,3 +173,151 @@ def test_bad_yaml_and_unknown_files(tmp_path):
         load_track(tmp_path / "missing.csv")
     with pytest.raises(ValueError, match="fmt"):
         save_track(skidpad(), tmp_path / "x.yaml")
+
+
+# --- layouts as other simulators ship them (issue 24) --------------------------------------------
+
+SHARED_TRACKS = Path(__file__).resolve().parents[2] / "shared" / "tracks"
+
+
+def _circle_centre(xy: np.ndarray) -> np.ndarray:
+    """Least-squares (Kasa) centre of points on one circle."""
+    A = np.c_[2 * xy, np.ones(len(xy))]
+    sol, *_ = np.linalg.lstsq(A, (xy**2).sum(axis=1), rcond=None)
+    return sol[:2]
+
+
+def _along_start(tr, xy) -> float:
+    sx, sy, syaw = tr.start_pose
+    return float((np.asarray(xy) - [sx, sy]) @ [math.cos(syaw), math.sin(syaw)])
+
+
+def test_fssim_circuit_closed_by_a_repeated_cone_runs_forward():
+    """FSSIM lists each boundary in driving order and closes it by repeating its first cone,
+    here the cone beside the car: the duplicate made the nearest-neighbour chain run backwards
+    (centre line and timing line reversed, so the referee timed no lap)."""
+    tr = load_track(DATA / "fssim_circuit.yaml", "autocross")
+    ref = generate(4, "autocross")
+    assert tr.closed and tr.kind == "autocross"
+    assert len(tr.cones_xy) == len(ref.cones_xy)  # the repeated cones are one cone each
+    (p1, p2), = tr.gates
+    heading = np.array([math.cos(tr.start_pose[2]), math.sin(tr.start_pose[2])])
+    assert gate_forward((p1, p2)) @ heading > 0.99 and 5.0 < _along_start(tr, (p1 + p2) / 2) < 7.0
+    assert (tr.centerline[1] - tr.centerline[0]) @ heading > 0
+    lap = arc_length(ref.centerline, closed=True)[-1]
+    assert arc_length(tr.centerline, closed=True)[-1] == pytest.approx(lap, rel=0.02)
+
+
+@pytest.mark.parametrize("turn", [0.0, 2.3])
+def test_pacsim_acceleration_is_the_rule_layout_with_its_own_gates(tmp_path, turn):
+    """The acceleration lane as PacSim ships it: 3.8 m wide, the start 1.98 m before the first
+    of two timekeeping gates, invisible helpers and a braking zone ending at 150 m. It is the
+    rule layout (the cones off its lines by 0.15 m), timed on the file's gates, the centre line
+    down the lane's middle from the car, the stop zone ending where the file's lane ends."""
+    path = DATA / "pacsim_acceleration.yaml"
+    if turn:
+        path = save_track(transform(load_track(path), 10.0, -4.0, turn), tmp_path / "acc.yaml", "pacsim")
+    tr = transform(load_track(path, "acceleration"), 0.0, 0.0, 0.0)
+    if turn:  # back into the file's own frame to compare
+        tr = transform(transform(tr, -10.0, 4.0, 0.0), 0.0, 0.0, -turn)
+    assert tr.meta["rule_layout"] and tr.meta["rule_fit_median_m"] == pytest.approx(0.15, abs=0.01)
+    assert [((a + b) / 2).round(6).tolist() for a, b in tr.gates] == [[0.0, 0.0], [75.0, 0.0]]
+    assert all(gate_forward(g) == pytest.approx([1.0, 0.0], abs=1e-6) for g in tr.gates)
+    assert np.abs(tr.centerline[:, 1]).max() < 1e-6
+    assert tr.centerline[0, 0] <= tr.start_pose[0] + 0.5 and tr.centerline[-1, 0] > 150.0
+    assert tr.stop_zone[:, 0].min() == pytest.approx(75.0, abs=1e-6)
+    assert tr.stop_zone[:, 0].max() == pytest.approx(150.0, abs=1e-6)
+    assert len(tr.left) == len(tr.right) == 14
+
+
+def test_pacsim_skidpad_is_placed_from_its_cones():
+    """The skidpad as PacSim ships it (rings 0.15 m outside the lane, cones placed from the top
+    of each ring, lanes holding either colour, the start 16.68 m before the centre) in a turned
+    and shifted frame: the rule layout fitted to the cones puts its circles on the cones'
+    circles, not where the start pose alone would (1.68 m short)."""
+    tr = load_track(DATA / "pacsim_skidpad.yaml", "skidpad")
+    assert tr.meta["rule_layout"] and tr.kind == "skidpad"
+    yaw = tr.start_pose[2]
+    assert yaw == pytest.approx(0.6)
+    c, s = math.cos(yaw), math.sin(yaw)
+    # the cones' own circles: the two inner rings (16 cones each)
+    inner = [tr.cones_xy[np.abs(np.linalg.norm(tr.cones_xy - k, axis=1) - 7.475) < 0.05]
+             for k in ([35.0 + s * 9.125, -12.0 - c * 9.125], [35.0 - s * 9.125, -12.0 + c * 9.125])]
+    assert [len(q) for q in inner] == [16, 16]
+    centres = [_circle_centre(q) for q in inner]  # right circle, left circle
+    # the placed centre line: its two loops' centres
+    line = tr.centerline
+    n = int(round(2 * math.pi * 9.125 / 0.5))
+    first = int(np.argmin(np.linalg.norm(line - (centres[0] + centres[1]) / 2, axis=1)))
+    loops = [line[first:first + n], line[first + 2 * n:first + 3 * n]]
+    for loop, centre in zip(loops, centres):
+        assert np.linalg.norm(_circle_centre(loop) - centre) < 0.03
+    # timing line from the file's posts, crossed along the entry; the car starts on the line
+    (p1, p2), = tr.gates
+    assert np.linalg.norm((p1 + p2) / 2 - (centres[0] + centres[1]) / 2) < 0.03
+    assert gate_forward((p1, p2)) @ [c, s] > 0.999
+    assert np.linalg.norm(line[0] - tr.start_pose[:2]) < 0.01
+    # the stop zone ends at the file's last exit cones (21 m past the centre line, not 25)
+    assert max(_along_start(tr, q) for q in tr.stop_zone) == pytest.approx(16.68 + 21.0, abs=0.02)
+
+
+@pytest.mark.parametrize("kind", ["skidpad", "acceleration"])
+def test_rule_fit_recovers_the_layout_from_noisy_cones_and_a_rough_start(kind):
+    """Whatever the frame: cones with 3 cm of noise, the start pose off by up to 4 m along and
+    8 deg across; the fit places the layout within a few cm, and a circuit is no rule layout."""
+    from fsactors.sim import track_formats as F
+
+    rng = np.random.default_rng(5)
+    make = skidpad if kind == "skidpad" else acceleration
+    for _ in range(4):
+        x, y, yaw = rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-math.pi, math.pi)
+        tr = transform(make(), x, y, yaw)
+        cones = tr.cones_xy + rng.normal(0, 0.03, tr.cones_xy.shape)
+        sx, sy, syaw = tr.start_pose
+        along, turn = rng.uniform(-4, 4), math.radians(rng.uniform(-8, 8))
+        start = (sx + along * math.cos(syaw), sy + along * math.sin(syaw), syaw + turn)
+        mids = np.array([(a + b) / 2 for a, b in tr.gates])
+        fit = F._match_rule_layout(kind, cones, start, mids)
+        assert fit is not None
+        R, t, median = fit
+        truth = make()  # the rule frame: where the moved layout must map back to
+        assert np.abs(tr.centerline @ R.T + t - truth.centerline).max() < 0.05
+        assert median < 0.05
+    circuit = generate(3)
+    assert F._match_rule_layout(kind, circuit.cones_xy, circuit.start_pose, np.zeros((0, 2))) is None
+
+
+def test_a_file_without_a_timing_line_is_timed_at_its_start(tmp_path):
+    """No timekeeping posts and no big orange cones: the lap starts and ends at a line across
+    the lane just ahead of the start pose."""
+    tr = generate(6, "autocross")
+    keep = np.isin(tr.cones_color, [ConeColor.BLUE, ConeColor.YELLOW])
+    bare = Track(tr.name, tr.kind, tr.cones_xy[keep], tr.cones_color[keep], tr.start_pose, [], True,
+                 tr.centerline, tr.left, tr.right)
+    heading = np.array([math.cos(tr.start_pose[2]), math.sin(tr.start_pose[2])])
+    for fmt, ext in (("eufs", "csv"), ("fssim", "yaml"), ("pacsim", "yaml")):
+        back = load_track(save_track(bare, tmp_path / f"bare_{fmt}.{ext}", fmt), "autocross")
+        (p1, p2), = back.gates
+        assert back.meta["start_gate"]
+        assert _along_start(back, (p1 + p2) / 2) == pytest.approx(1.0, abs=1e-6)
+        assert gate_forward((p1, p2)) @ heading > 0.999
+        assert np.linalg.norm(p1 - p2) == pytest.approx(tr.meta["width_m"], abs=0.6)
+
+
+@pytest.mark.skipif(not SHARED_TRACKS.is_dir(), reason="no development-set layouts here")
+def test_development_set_layouts_run_along_their_start_heading():
+    """Every real layout of the development set: the centre line and the timing line run along
+    the start heading (FSS22_V1's lanes hairpin: its own cone order is kept where a
+    nearest-neighbour chain cut across and reversed the lap)."""
+    files = sorted(SHARED_TRACKS.glob("*.yaml"))
+    assert files
+    for f in files:
+        tr = load_track(f, "autocross")
+        sx, sy, syaw = tr.start_pose
+        heading = np.array([math.cos(syaw), math.sin(syaw)])
+        i = int(np.argmin(np.linalg.norm(tr.centerline - [sx, sy], axis=1)))
+        assert tangents(tr.centerline, True)[i] @ heading > 0.9, f.name
+        assert gate_forward(tr.gates[0]) @ heading > 0.9, f.name
+        assert 0.0 < _along_start(tr, sum(tr.gates[0]) / 2) < 15.0, f.name
+        gaps = np.linalg.norm(np.diff(np.vstack([tr.centerline, tr.centerline[:1]]), axis=0), axis=1)
+        assert gaps.max() < 1.0, f.name  # one unbroken loop

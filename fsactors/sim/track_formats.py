@@ -55,7 +55,7 @@ RULE_FIT_SHIFTS_M = np.arange(-6.0, 6.01, 1.0)
 RULE_FIT_TURNS = np.radians([-10.0, -5.0, 0.0, 5.0, 10.0])
 RULE_FIT_COARSE_ITERS = 5
 RULE_FIT_KEEP = 3
-RULE_FIT_ITERS = 30
+RULE_FIT_ITERS = 100
 RULE_FIT_INLIER_M = 0.6
 RULE_FIT_GATE_WEIGHT = 10.0
 RULE_BOUNDARY_M = 2.0  # a file cone this close to a rule boundary cone lies on that boundary
@@ -282,6 +282,7 @@ def _assemble(p: Path, kind: str, cones, colors, start, left, right, closed, pos
         raise TrackFormatError(f"{p}: no cones")
     name = p.stem
     keep = _unique(cones)
+    meta = {**meta, "duplicate_cones": len(cones) - len(keep)}  # dropped, for track_checks
     cones, colors = cones[keep], colors[keep]
     left, right = left[_unique(left)], right[_unique(right)]
     fit = _match_rule_layout(kind, cones, start, _gate_mids(posts, cones, colors, start))
