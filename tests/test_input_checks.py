@@ -107,10 +107,10 @@ def test_check_costs_a_few_microseconds_per_message():
         assert rejection(msg, 1.0) == ""
         best = math.inf
         for _ in range(5):
-            t0 = time.perf_counter()
+            t0 = time.process_time()  # CPU time: what the check costs, not the neighbours
             for _ in range(n):
                 rejection(msg, 1.0)
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, time.process_time() - t0)
         cost_us[name] = best / n * 1e6
     print("check per message (us):", {k: round(v, 2) for k, v in cost_us.items()})
     # scalars cost well under a microsecond each, arrays ~1-2 us each (the Path has four);
