@@ -3,11 +3,13 @@ off-course, DNF and the stop zone. The car is the simulator's bicycle model foll
 centre line with pure pursuit; all timing is on the simulated clock."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fsactors.sim.referee import Referee
+from fsactors.sim.track_formats import load_track
 from fsactors.sim.tracks import acceleration, arc_length, generate, skidpad, transform
 from fsactors.sim.vehicle import BicycleModel
 from fsactors.vehicle import VehicleParams
@@ -216,3 +218,103 @@ def test_plot_run_writes_a_png(tmp_path):
     img = mpimg.imread(out)
     assert img.ndim == 3 and img.shape[0] > 300 and img.shape[1] > 300
     assert img[..., :3].std() > 0.05  # not a blank canvas
+
+
+# --- layouts as other simulators ship them; the footprint; penalties with place and time ------
+
+DATA = Path(__file__).parent / "data" / "tracks"
+
+
+def test_fssim_circuit_lap_is_timed_on_its_timekeeping_line():
+    """FSSIM's circuit closed by a repeated cone (the referee timed no lap when the loader ran
+    it backwards): one lap from the start 8 m behind the line, timed at the line, then a stop."""
+    tr = load_track(DATA / "fssim_circuit.yaml", "autocross")
+    back = int(round(8.5 / 0.5))
+    line = np.vstack([tr.centerline[-back:], tr.centerline, tr.centerline[:80]])
+    lap_len = arc_length(tr.centerline, closed=True)[-1]
+    ref, _ = drive(tr, line, 8.0, back * 0.5 + lap_len + 20.0, t_max=150, mission="autocross")
+    s = ref.summary()
+    assert s["finished"] and len(s["laps"]) == 1, s
+    assert s["laps"][0]["time_s"] == pytest.approx(lap_len / 8.0, rel=0.05)
+    assert s["cones_hit"] == 0 and s["off_course"] == 0 and s["penalties"] == []
+
+
+def test_pacsim_acceleration_run_is_timed_between_its_gates():
+    """PacSim's acceleration file (start 1.98 m before the first of two gates): the run is timed
+    from gate to gate and the car stops in the braking zone, which ends at the file's 150 m."""
+    tr = load_track(DATA / "pacsim_acceleration.yaml", "acceleration")
+    ref, traj = drive(tr, tr.centerline, 14.0, 120.0, look=6.0)
+    s = ref.summary()
+    assert s["finished"] and s["stopped_in_zone"] and len(s["laps"]) == 1, s
+    x = traj[:, 0] + 0.5 * P.wheelbase
+    t = (np.arange(len(traj)) + 1) * DT
+    assert s["laps"][0]["time_s"] == pytest.approx(np.interp(75.0, x, t) - np.interp(0.0, x, t), abs=0.03)
+    assert s["cones_hit"] == 0 and s["off_course"] == 0
+    assert max(ref._line_pt, key=lambda p: abs(p[1]))[1] == pytest.approx(0.0, abs=1e-9)  # the lane's middle
+
+
+def test_pacsim_skidpad_four_laps_on_the_fitted_layout():
+    """PacSim's skidpad (start 16.68 m before the centre, turned and shifted): driven along the
+    layout placed from its cones, four laps in order, no cone, no excursion, stopped in the zone
+    (the referee's cross-track error grew from the first metre when the layout was placed by
+    the start pose alone)."""
+    tr = load_track(DATA / "pacsim_skidpad.yaml", "skidpad")
+    line = tr.centerline
+    ref, _ = drive(tr, line, 5.0, arc_length(line)[-1] - 7.0)
+    s = ref.summary()
+    assert s["finished"] and s["stopped_in_zone"], s
+    assert [lap["circle"] for lap in s["laps"]] == ["right", "right", "left", "left"]
+    assert s["cones_hit"] == 0 and s["off_course"] == 0 and not s["dnf"]
+
+
+def _side_pose(lateral: float) -> tuple[float, float]:
+    """base_link (x, y) of a car heading +x whose wheelbase midpoint is ``lateral`` m left of the
+    acceleration lane's centre at x = 32.5 (between two cones)."""
+    return 32.5 - 0.5 * P.wheelbase, lateral
+
+
+def test_off_course_only_when_all_four_wheels_are_outside_the_lane():
+    """The lane edge is 1.75 m left of the centre line: with the body centre 2.3 m out the
+    right-hand wheels (0.6 m to its right) are still inside; at 2.45 m all four are out, which
+    is one excursion, listed where the car was."""
+    tr = acceleration()
+    for lateral, off in ((2.3, 0), (2.45, 1)):
+        ref = Referee(tr)
+        x, y = _side_pose(lateral)
+        ref.update(0.0, x, y, 0.0, 3.0)
+        ref.update(0.1, x + 0.3, y, 0.0, 3.0)
+        assert ref.off_course == off, lateral
+        assert [k for k, *_ in ref.penalties] == ["off_course"] * off
+    assert ref.penalties[0][1:] == pytest.approx((0.0, 32.5, 2.45))
+    # a car with a wider track keeps its inner wheels in the lane where the default one is out
+    wide = Referee(tr, vehicle=VehicleParams(track=2.0))
+    wide.update(0.0, *_side_pose(2.7), 0.0, 3.0)
+    narrow = Referee(tr)
+    narrow.update(0.0, *_side_pose(2.7), 0.0, 3.0)
+    assert wide.off_course == 0 and narrow.off_course == 1
+
+
+def test_cone_hit_is_judged_on_the_vehicle_footprint():
+    """A cone 1.3 m ahead of the body centre: inside a 3 m long footprint (+ the cone's radius),
+    clear of the 2 m default one; the hit is listed with its time and the cone's position."""
+    tr = acceleration()
+    cone = tr.cones_xy[0]  # blue at (5, 1.75)
+    x = cone[0] - 1.3 - 0.5 * P.wheelbase
+    long_car, default = Referee(tr, vehicle=VehicleParams(length=3.0)), Referee(tr)
+    for r in (long_car, default):
+        r.update(0.5, x, cone[1], 0.0, 0.0)
+    assert long_car.cones_hit == 1 and default.cones_hit == 0
+    assert long_car.penalties == [("cone", 0.5, 5.0, pytest.approx(1.75))]
+    assert long_car.summary()["penalties"] == [{"kind": "cone", "t": 0.5, "x": 5.0, "y": 1.75}]
+    assert long_car.status().penalties == (("cone", 0.5, 5.0, 1.75),)
+
+
+def test_penalties_do_not_change_finished():
+    """Penalties are carried beside the result: a run through the cones still finishes."""
+    tr = acceleration()
+    ref, _ = drive(tr, tr.centerline, 10.0, arc_length(tr.centerline)[-1] - 40.0, look=6.0, offset=1.4)
+    s = ref.summary()
+    assert s["finished"] and s["cones_hit"] > 10
+    assert [p["kind"] for p in s["penalties"]] == ["cone"] * s["cones_hit"]
+    times = [p["t"] for p in s["penalties"]]
+    assert times == sorted(times) and all(p["y"] == pytest.approx(1.75) for p in s["penalties"])
