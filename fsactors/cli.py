@@ -1,15 +1,82 @@
-"""The ``fsactors`` command."""
+"""The ``fsactors`` command. Every error in its input is one line on stderr, ``error: <option or
+file and field>: <what is wrong>``, and exit status 2, before anything starts."""
 
 from __future__ import annotations
 
 import json
 import sys
+import time
+from enum import Enum
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
+from typer.core import TyperGroup
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+from fsactors.runtime.config import list_missions
+
+
+class _OneLineErrors(TyperGroup):
+    """Usage errors (an unknown option, a value outside its range or choices) as one line and
+    exit 2, like every other error of the command, instead of typer's usage box."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **extra: Any) -> Any:
+        try:
+            rv = super().main(*args, standalone_mode=False, **extra)
+        except typer.TyperException as e:  # typer's click: UsageError, BadParameter, ...
+            if type(e).__name__ == "NoArgsIsHelpError":  # as typer tells it apart: the help
+                e.show()
+            else:
+                typer.echo(f"error: {_one_line(e)}", err=True)
+            rv = e.exit_code
+        except typer.Abort:
+            typer.echo("aborted", err=True)
+            rv = 1
+        if not standalone_mode:
+            return rv
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _one_line(e: typer.TyperException) -> str:
+    """``<option>: <what is wrong>`` for a bad value, typer's own message otherwise."""
+    param = getattr(e, "param", None)
+    if isinstance(e, typer.BadParameter) and param is not None and e.message:
+        name = param.opts[0] if param.param_type_name == "option" else param.human_readable_name
+        msg = f"{name}: {e.message.removeprefix('Value error, ')}"  # pydantic's, via typer
+    else:
+        msg = e.format_message()
+    return " ".join(msg.split())
+
+
+def host_port(value: str) -> str:
+    """``HOST:PORT`` (port 1..65535), checked when the option is read."""
+    host, sep, port = value.rpartition(":")
+    if not sep or not host or any(c.isspace() for c in host):
+        raise typer.BadParameter(f"expected HOST:PORT, got {value!r}")
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise typer.BadParameter(f"port must be 1..65535, got {port!r}")
+    return value
+
+
+Mission = Enum("Mission", [(m, m) for m in list_missions()], type=str)  # type: ignore[misc]
+
+
+class Hardware(str, Enum):
+    sim = "sim"
+    car = "car"
+
+
+class Perception(str, Enum):
+    model = "model"
+    vision = "vision"
+
+
+class Clock(str, Enum):
+    lockstep = "lockstep"
+    wall = "wall"
+
+
+app = typer.Typer(cls=_OneLineErrors, add_completion=False, no_args_is_help=True,
                   help="Formula Student Driverless AS on Ray actors: run missions, check graphs.")
 
 
@@ -20,30 +87,51 @@ def _fail(msg: str) -> None:
 
 @app.command()
 def start(
-    mission: str = typer.Option("skidpad", help="acceleration|skidpad|autocross|trackdrive|ebs_test|inspection"),
+    mission: Mission = typer.Option("skidpad", help="the mission (see 'fsactors missions')"),
     track: Optional[str] = typer.Option(None, help="track file (EUFS CSV, FSSIM/PacSim YAML), "
                                                    "skidpad, acceleration or generated[:SEED]"),
-    seed: int = typer.Option(0, help="seed of sensor noise and generated tracks"),
+    seed: int = typer.Option(0, min=0, help="seed of sensor noise and generated tracks"),
     out: Optional[Path] = typer.Option(None, help="output folder (default runs/<timestamp>/)"),
-    hardware: str = typer.Option("sim", help="sim (simulator) or car (real drivers)"),
-    perception: str = typer.Option("model", help="model (modelled cone perception) or vision "
-                                   "(inspection perceives nothing: either runs it)"),
-    clock: str = typer.Option("lockstep", help="lockstep (simulated time) or wall"),
+    hardware: Hardware = typer.Option(Hardware.sim, help="sim (simulator) or car (real drivers)"),
+    perception: Perception = typer.Option(Perception.model, help="model (modelled cone perception) "
+                                          "or vision (inspection perceives nothing: either runs it)"),
+    clock: Clock = typer.Option(Clock.lockstep, help="lockstep (simulated time) or wall"),
     fault: list[str] = typer.Option([], help="inject NODE:crash|hang|nan@SECONDS or sim:gnss_dropout|can_burst@START+SECONDS (repeatable)"),
-    address: Optional[str] = typer.Option(None, help="join a running Ray cluster at HOST:PORT"),
-    max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds"),
+    address: Optional[str] = typer.Option(None, parser=host_port,
+                                          help="join a running Ray cluster at HOST:PORT"),
+    max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds (> 0)"),
     trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),
     record: bool = typer.Option(True, help="record every topic to run.mcap (opens in Foxglove)"),
     dashboard: bool = typer.Option(False, help="serve the health dashboard on 127.0.0.1"),
-    dashboard_port: int = typer.Option(8600, help="port of the dashboard and its /api/health"),
-    linger: float = typer.Option(0.0, help="keep the dashboard up this many seconds after the run"),
+    dashboard_port: int = typer.Option(8600, min=1, max=65535,
+                                       help="port of the dashboard and its /api/health"),
+    linger: float = typer.Option(0.0, help="keep the dashboard up this many seconds after the run (>= 0)"),
     graph: Optional[Path] = typer.Option(None, help="run this graph file instead of the mission's"),
     quiet: bool = typer.Option(False, help="no progress output"),
 ) -> None:
     """Run a mission and write report.json to the output folder."""
+    from fsactors.runtime.mission_run import RunOptions
+    from fsactors.runtime.preflight import start_problems
+
+    opts = RunOptions(mission=mission.value, track=track, seed=seed,
+                      out=out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"),
+                      hardware=hardware.value, perception=perception.value, clock=clock.value,
+                      faults=tuple(fault), address=address, max_time_s=max_time, trace=trace,
+                      record=record, graph_file=graph, dashboard=dashboard,
+                      dashboard_port=dashboard_port, dashboard_linger_s=linger)
+    problems = start_problems(opts)
+    for p in problems:
+        typer.echo(f"error: {p}", err=True)
+    if problems:
+        raise typer.Exit(2)
+    _run(opts, quiet)
+
+
+def _run(opts: Any, quiet: bool) -> None:
+    """Start the checked run (this is where Ray starts), show its progress, print the summary."""
     from rich.console import Console
 
-    from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
+    from fsactors.runtime.mission_run import RunError, run_mission
     from fsactors.runtime.ray_host import init_ray
 
     console = Console(stderr=True)
@@ -58,26 +146,19 @@ def start(
                 f"v={p['speed']:5.2f} m/s")
         console.print(line, end="\r" if tty else "\n", highlight=False)
 
-    opts = RunOptions(mission=mission, track=track, seed=seed, out=out, hardware=hardware,
-                      perception=perception, clock=clock, faults=tuple(fault), address=address,
-                      max_time_s=max_time, trace=trace, record=record, graph_file=graph,
-                      dashboard=dashboard, dashboard_port=dashboard_port,
-                      dashboard_linger_s=linger)
     try:
-        if address:
+        if opts.address:
             try:
-                init_ray(address=address)
+                init_ray(address=opts.address)
             except Exception as e:  # noqa: BLE001 - any failure to join is the same to the user
-                _fail(f"cannot reach the Ray cluster at {address}: {e}")
+                _fail(f"--address: cannot reach the Ray cluster at {opts.address}: {e}")
         report = run_mission(opts, progress)
     except RunError as e:
         _fail(str(e))
-    except FileNotFoundError as e:
-        _fail(str(e))
     if not quiet:
         console.print()
-    if dashboard:
-        typer.echo(f"dashboard was at http://127.0.0.1:{dashboard_port}/", err=True)
+    if opts.dashboard:
+        typer.echo(f"dashboard was at http://127.0.0.1:{opts.dashboard_port}/", err=True)
     summary = {k: report[k] for k in ("mission", "completed", "final_as_state", "laps", "cones_hit",
                                       "off_course", "ebs_triggered", "ebs_reaction_ms",
                                       "sim_time_s", "wall_time_s", "realtime_factor")}
@@ -96,21 +177,22 @@ def missions() -> None:
 
 @app.command()
 def validate(file: Path) -> None:
-    """Check a graph file; print one line per problem and exit 2 if there is any."""
-    from fsactors.runtime.config import ConfigError, load_graph
+    """Check a graph file as 'start --graph FILE' resolves it (its mission's speed cap and nodes,
+    the track and layout files it names); one line per problem and exit 2 if there is any."""
+    from fsactors.runtime.preflight import validate_problems
 
-    try:
-        g = load_graph(file)
-    except ConfigError as e:
-        for p in e.problems:
-            typer.echo(p, err=True)
+    g, problems = validate_problems(file)
+    for p in problems:
+        typer.echo(f"error: {p}", err=True)
+    if g is None:
         raise typer.Exit(2)
     typer.echo(f"{file}: ok ({len(g.order)} nodes in {len(g.groups)} actors: {', '.join(g.order)})")
 
 
 @app.command()
 def health(
-    address: str = typer.Option("127.0.0.1:8600", help="the dashboard of a running system"),
+    address: str = typer.Option("127.0.0.1:8600", parser=host_port,
+                                help="the dashboard of a running system"),
     as_json: bool = typer.Option(False, "--json", help="print the raw JSON"),
 ) -> None:
     """Print the health of a running system (what the dashboard shows) in the terminal."""
@@ -121,8 +203,8 @@ def health(
     try:
         with urllib.request.urlopen(url, timeout=5) as r:
             snap = json.loads(r.read())
-    except (urllib.error.URLError, OSError) as e:
-        _fail(f"no fsactors dashboard at {address} ({e}); start one with 'fsactors start --dashboard'")
+    except (urllib.error.URLError, OSError, ValueError) as e:  # ValueError: not JSON, bad URL
+        _fail(f"--address: no fsactors dashboard at {address} ({e}); start one with 'fsactors start --dashboard'")
     if as_json:
         typer.echo(json.dumps(snap, indent=1))
         return
@@ -155,12 +237,10 @@ def replay_cmd(
 
 @app.command()
 def dashboard(
-    address: str = typer.Option(..., help="the Ray cluster (HOST:PORT of its GCS)"),
-    port: int = typer.Option(8600, help="where to serve the dashboard (127.0.0.1)"),
+    address: str = typer.Option(..., parser=host_port, help="the Ray cluster (HOST:PORT of its GCS)"),
+    port: int = typer.Option(8600, min=1, max=65535, help="where to serve the dashboard (127.0.0.1)"),
 ) -> None:
     """Serve the health dashboard for a running cluster (its actors, from Ray's state API)."""
-    import time as _time
-
     from fsactors.runtime.dashboard import Dashboard
     from fsactors.runtime.health_view import ClusterView
     from fsactors.runtime.ray_host import init_ray
@@ -168,15 +248,15 @@ def dashboard(
     try:
         init_ray(address=address)
     except Exception as e:  # noqa: BLE001 - any failure to join is the same to the user
-        _fail(f"cannot reach the Ray cluster at {address}: {e}")
+        _fail(f"--address: cannot reach the Ray cluster at {address}: {e}")
     try:
         dash = Dashboard(ClusterView().snapshot, port=port).start()
     except OSError as e:
-        _fail(f"cannot serve on 127.0.0.1:{port}: {e}")
+        _fail(f"--port: cannot serve on 127.0.0.1:{port}: {e}")
     typer.echo(f"dashboard: {dash.url}  (Ctrl-C to stop)")
     try:
         while True:
-            _time.sleep(1.0)
+            time.sleep(1.0)
     except KeyboardInterrupt:
         dash.stop()
 
@@ -186,4 +266,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(app())
+    app()

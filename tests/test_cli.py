@@ -22,7 +22,7 @@ def test_missions_lists_all_six():
 
 def test_errors_are_one_line_and_exit_2(tmp_path):
     cases = [
-        (["start", "--mission", "nosuch"], "unknown mission 'nosuch'"),
+        (["start", "--mission", "nosuch"], "--mission: 'nosuch' is not one of"),
         (["start", "--track", str(tmp_path / "none.csv")], "track file not found"),
         (["start", "--fault", "ekf"], "NODE:KIND@SECONDS"),
         (["start", "--address", "127.0.0.1:1"], "cannot reach the Ray cluster"),

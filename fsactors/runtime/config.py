@@ -82,7 +82,11 @@ def read_yaml(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError([f"{path}: file not found"])
     try:
-        data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)  # noqa: S506 (safe loader)
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError([f"{path}: unreadable, not a YAML text file ({e})"]) from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (safe loader)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark else ""
@@ -117,6 +121,11 @@ def load_merged(path: Path, _chain: tuple[Path, ...] = ()) -> tuple[dict[str, An
     parents = data.pop("extends", None) or []
     if isinstance(parents, str):
         parents = [parents]
+    if not isinstance(parents, list) or not all(isinstance(p, str) for p in parents):
+        raise ConfigError([f"{path}: field 'extends': must be a file name or a list of them, "
+                           f"not {parents!r}"])
+    if not isinstance(data.get("nodes") or {}, dict):
+        raise ConfigError([f"{path}: field 'nodes': must be a mapping of node names"])
     merged: dict[str, Any] = {}
     origin: dict[str, Path] = {}
     for parent in parents:
@@ -124,7 +133,7 @@ def load_merged(path: Path, _chain: tuple[Path, ...] = ()) -> tuple[dict[str, An
         merged = deep_merge(merged, pdata)
         origin.update(porigin)
     merged = deep_merge(merged, data)
-    for name in (data.get("nodes") or {}) if isinstance(data.get("nodes"), dict) else ():
+    for name in data.get("nodes") or {}:
         origin[name] = path
     return merged, origin
 
@@ -356,7 +365,12 @@ def load_graph(path: str | Path, overlays: list[dict[str, Any]] | None = None) -
 
 
 def mission_path(mission: str) -> Path:
-    """The graph file of a mission name (``configs/missions/<name>.yaml``)."""
+    """The graph file of a mission name (``configs/missions/<name>.yaml``); ConfigError for a
+    name that is not one (a path such as ``../missions/skidpad`` included)."""
+    known = list_missions()
+    if mission not in known:
+        raise ConfigError([f"unknown mission {mission!r} (known: {', '.join(known)}); "
+                           "see 'fsactors missions'"])
     return MISSIONS_DIR / f"{mission}.yaml"
 
 

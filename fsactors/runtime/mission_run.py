@@ -8,7 +8,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -18,8 +18,10 @@ AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
 from fsactors.messages import AsState, Message
 from fsactors.missions import get_mission
 from fsactors.runtime.config import CONFIG_DIR, ConfigError, Graph, deep_merge, load_merged, mission_path, validate_graph
-from fsactors.runtime.driver import Driver, cleanup_run, make_run
 from fsactors.runtime.host import Fault
+
+if TYPE_CHECKING:
+    from fsactors.runtime.driver import Driver
 
 OVERLAYS_DIR = CONFIG_DIR / "overlays"
 MONITORED = ("master/as_status", "master/mission", "sim/referee", "sim/truth", "ekf/state",
@@ -237,6 +239,9 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         if f.on_node and f.kind not in kinds:
             raise RunError(f"--fault {f.kind}: node {f.node!r} does not support it "
                            f"(supports: {', '.join(kinds) or 'none'})")
+    # Ray is imported only here, once the run starts: the CLI's pre-flight builds the graph first
+    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+
     mission = get_mission(graph.spec.mission or opts.mission)
     out = Path(opts.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
