@@ -87,7 +87,7 @@ def _fail(msg: str) -> None:
 
 @app.command()
 def start(
-    mission: Mission = typer.Option("skidpad", help="the mission (see 'fsactors missions')"),
+    mission: Mission = typer.Option("skidpad", help="the mission"),
     track: Optional[str] = typer.Option(None, help="track file (EUFS CSV, FSSIM/PacSim YAML), "
                                                    "skidpad, acceleration or generated[:SEED]"),
     seed: int = typer.Option(0, min=0, help="seed of sensor noise and generated tracks"),
@@ -97,7 +97,7 @@ def start(
                                           "or vision (inspection perceives nothing: either runs it)"),
     clock: Clock = typer.Option(Clock.lockstep, help="lockstep (simulated time) or wall"),
     fault: list[str] = typer.Option([], help="inject NODE:crash|hang|nan@SECONDS or sim:gnss_dropout|can_burst@START+SECONDS (repeatable)"),
-    address: Optional[str] = typer.Option(None, parser=host_port,
+    address: Optional[str] = typer.Option(None, parser=host_port, metavar="HOST:PORT",
                                           help="join a running Ray cluster at HOST:PORT"),
     max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds (> 0)"),
     trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),
@@ -191,7 +191,7 @@ def validate(file: Path) -> None:
 
 @app.command()
 def health(
-    address: str = typer.Option("127.0.0.1:8600", parser=host_port,
+    address: str = typer.Option("127.0.0.1:8600", parser=host_port, metavar="HOST:PORT",
                                 help="the dashboard of a running system"),
     as_json: bool = typer.Option(False, "--json", help="print the raw JSON"),
 ) -> None:
@@ -237,7 +237,7 @@ def replay_cmd(
 
 @app.command()
 def dashboard(
-    address: str = typer.Option(..., parser=host_port, help="the Ray cluster (HOST:PORT of its GCS)"),
+    address: str = typer.Option(..., parser=host_port, metavar="HOST:PORT", help="the Ray cluster (HOST:PORT of its GCS)"),
     port: int = typer.Option(8600, min=1, max=65535, help="where to serve the dashboard (127.0.0.1)"),
 ) -> None:
     """Serve the health dashboard for a running cluster (its actors, from Ray's state API)."""

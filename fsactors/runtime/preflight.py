@@ -14,6 +14,7 @@ import contextlib
 import math
 import tempfile
 from pathlib import Path
+
 from fsactors.missions import NAMES as MISSION_NAMES
 from fsactors.runtime.config import ConfigError, Graph, load_graph, load_merged
 from fsactors.runtime.host import Fault
