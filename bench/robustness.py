@@ -1,0 +1,385 @@
+"""Robustness benchmark: every mission on every layout and seed it is judged on, each a real
+mission through ``run_mission`` (the path of ``fsactors start``: the whole graph on Ray, lockstep
+clock, ``record=False``), with penalties and lap times against the oracle.
+
+    .venv/bin/python bench/robustness.py --json PATH [--tracks DIR] [--only SUBSTRING]
+        [--limit N] [--jobs N] [--resume] [--list] [--out DIR]
+
+The combinations (``--list`` prints them), each named ``CATEGORY/MISSION/TRACK/PERCEPTION/sSEED``:
+
+- ``rule``: the FS rule skidpad and acceleration × ``RULE_SEEDS`` (sensor noise);
+- ``generated``: ``generated:SEED`` for ``GENERATED_LAYOUTS`` as autocross and as trackdrive (the
+  generator's kind differs) × ``GENERATED_NOISE_SEEDS``;
+- ``layout``: every track file (``.csv``, ``.yaml``, ``.yml``; format auto-detected by
+  ``load_track``) in ``../shared/tracks/`` beside the repository and in ``--tracks DIR``, as
+  autocross and trackdrive × ``LAYOUT_SEEDS``; a file whose name says skidpad or acceleration
+  runs as that mission instead;
+- ``vision``: the rule skidpad and ``VISION_AUTOCROSS`` with ``--perception vision`` ×
+  ``VISION_SEEDS``.
+
+Per run: finished (the report's ``completed``), final AS state, DNF and emergency reasons, laps
+(s), cones hit, off course (with the report's positions), cross-track RMSE (m, truth vs. the true
+centre line while v > 1 m/s), the oracle times (``bench/missions.oracles``: the planner's
+speed-profile solver on the true centre line with the planner's limits) and the ratios:
+``lap_ratio_discovery`` = lap 1 / the oracle from a standing start at the car's start pose timed
+between the same gate crossings (``discovery_runup``: like for like; ``lap_ratio_discovery_gate``
+against a standing start at the line, favourable), ``lap_ratio_later_max`` = the slowest of
+trackdrive's laps 2.. / the flying lap (``global``), ``lap_ratio_skidpad`` = mean timed lap /
+``timed_lap_runup``, ``lap_ratio_acceleration`` = run / ``run_runup``; ``wall_s``: the run's
+wall time here (graph, Ray actors, stepping, report; Ray's own start for the first run of a
+process). A run that raises is recorded with its ``error``.
+
+Totals (also per category under ``by_category``): ``runs``, ``all_finished``, ``cones_hit_total``,
+``off_course_total``, ``lap_ratio_discovery_max`` and ``lap_ratio_later_max`` (over the circuit
+runs that have the lap; None where none has), ``failed_runs``. ``failures``: each run that
+errored, did not finish, hit a cone, went off course or missed a target of ``TARGETS`` (timed
+laps against the oracle on every circuit; skidpad and acceleration no slower than before), with
+what it missed.
+
+The JSON is rewritten after every run, so an interrupted benchmark keeps what it measured;
+``--resume`` keeps the runs already in it (retrying those that errored) and runs the rest.
+Ray is started once per process (``--jobs N``: N worker processes, each with its own Ray in its
+own ``RAY_TMPDIR``, removed at the end).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import multiprocessing as mp
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from missions import _fmt, run_one  # bench/missions.py: one mission run and its oracle ratios
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED_TRACKS = ROOT.parent / "shared" / "tracks"
+TRACK_SUFFIXES = (".csv", ".yaml", ".yml")
+RULE_MISSIONS = ("skidpad", "acceleration")
+CIRCUITS = ("autocross", "trackdrive")
+RULE_SEEDS = tuple(range(20))
+GENERATED_LAYOUTS = tuple(range(100, 120))
+GENERATED_NOISE_SEEDS = (0, 1)
+LAYOUT_SEEDS = (0, 1, 2)
+VISION_SEEDS = (0, 1, 2)
+VISION_AUTOCROSS = "generated:100"
+CATEGORIES = ("rule", "generated", "layout", "vision")
+# ratios to the oracle (see the module docstring); skidpad mean timed lap and acceleration run (s)
+# no slower than the stack's before this benchmark (6.1-6.5 s, 7.44 s)
+TARGETS = {"lap_ratio_discovery": 1.15, "lap_ratio_later_max": 1.05,
+           "skidpad_timed_lap_s": 6.5, "acceleration_s": 7.445}
+
+
+class LayoutError(ValueError):
+    """A track folder or file the benchmark cannot use (one line for the user)."""
+
+
+@dataclass(frozen=True)
+class Combo:
+    """One run: ``track`` is ``run_mission``'s track spec, ``label`` its short name."""
+
+    category: str
+    mission: str
+    track: str
+    label: str
+    seed: int
+    perception: str = "model"
+
+    @property
+    def name(self) -> str:
+        return f"{self.category}/{self.mission}/{self.label}/{self.perception}/s{self.seed}"
+
+
+def layout_files(dirs: list[Path]) -> list[tuple[Path, str]]:
+    """(file, kind of its layout) for every track file in ``dirs``, each loaded once to check it;
+    raises :class:`LayoutError` for a missing folder, an unreadable file or two files of one
+    name."""
+    from fsactors.sim.track_formats import TrackFormatError, load_track
+
+    found: dict[str, Path] = {}
+    out = []
+    for d in dirs:
+        if not d.is_dir():
+            raise LayoutError(f"--tracks {d}: not a folder")
+        for p in sorted(f for f in d.iterdir() if f.suffix.lower() in TRACK_SUFFIXES):
+            if p.name in found:  # the name is the run's name: two would be indistinguishable
+                raise LayoutError(f"{p}: a track of this name is also in {found[p.name].parent}")
+            try:
+                kind = load_track(p).kind
+            except TrackFormatError as e:
+                raise LayoutError(str(e)) from None
+            found[p.name] = p
+            out.append((p.resolve(), kind))
+    return out
+
+
+def combos(layouts: list[tuple[Path, str]]) -> list[Combo]:
+    """Every combination of the benchmark (see the module docstring), in run order."""
+    out = [Combo("rule", m, m, m, s) for m in RULE_MISSIONS for s in RULE_SEEDS]
+    out += [Combo("generated", m, f"generated:{g}", f"generated:{g}", s)
+            for g in GENERATED_LAYOUTS for m in CIRCUITS for s in GENERATED_NOISE_SEEDS]
+    for path, kind in layouts:
+        missions = (kind,) if kind in RULE_MISSIONS else CIRCUITS
+        out += [Combo("layout", m, str(path), path.name, s) for m in missions for s in LAYOUT_SEEDS]
+    out += [Combo("vision", m, t, t, s, "vision")
+            for m, t in (("skidpad", "skidpad"), ("autocross", VISION_AUTOCROSS))
+            for s in VISION_SEEDS]
+    return out
+
+
+def _ratio(t: float | None, oracle: dict[str, float], key: str) -> float | None:
+    return round(t / oracle[key], 3) if t is not None and key in oracle else None
+
+
+def result_row(c: Combo, row: dict[str, Any], report: dict[str, Any] | None,
+               wall_s: float) -> dict[str, Any]:
+    """The benchmark's figures of one run, from ``missions.run_one``'s row and the run's
+    report.json (None where it wrote none)."""
+    res: dict[str, Any] = {"name": c.name, **asdict(c), "wall_s": round(wall_s, 1)}
+    if "error" in row:
+        return {**res, "error": row["error"]}
+    laps = row["laps_s"]
+    orc = row.get("oracle_s", {})
+    res.update({
+        "finished": bool(row["completed"]), "final_as_state": row["final_as_state"],
+        "dnf_reason": row["dnf_reason"], "emergency_reason": row["emergency_reason"],
+        "laps_s": laps, "cones_hit": row["cones_hit"], "off_course": row["off_course"],
+        "cones_hit_xy": (report or {}).get("cones_hit_xy", []),
+        "penalties": (report or {}).get("penalties", []),
+        "cross_track_rmse_m": row["cross_track_rmse_m"], "oracle_s": orc,
+        "sim_time_s": row["sim_time_s"], "run_wall_s": row["wall_time_s"],
+        "realtime_factor": row["realtime_factor"], "peak_rss_mib": row["peak_rss_mib"],
+    })
+    if c.mission == "skidpad":
+        res["skidpad_timed_lap_s"] = row.get("mean_timed_lap_s")
+        res["lap_ratio_skidpad"] = _ratio(res["skidpad_timed_lap_s"], orc, "timed_lap_runup")
+    elif c.mission == "acceleration":
+        res["acceleration_s"] = laps[0] if laps else None
+        res["lap_ratio_acceleration"] = _ratio(res["acceleration_s"], orc, "run_runup")
+    elif c.mission in CIRCUITS:
+        first = laps[0] if laps else None
+        res["lap_ratio_discovery"] = _ratio(first, orc, "discovery_runup")
+        res["lap_ratio_discovery_gate"] = _ratio(first, orc, "discovery")
+        later = laps[1:] if c.mission == "trackdrive" else []
+        res["lap_ratio_later_max"] = _ratio(max(later), orc, "global") if later else None
+        res["lap_ratio_later_mean"] = _ratio(float(np.mean(later)), orc, "global") if later else None
+    return res
+
+
+def problems(r: dict[str, Any]) -> list[str]:
+    """What a run missed (empty: a clean run)."""
+    if "error" in r:
+        return [f"error: {r['error']}"]
+    out = []
+    if not r["finished"]:
+        why = r["dnf_reason"] or r["emergency_reason"]
+        out.append(f"not finished (AS {r['final_as_state']}{': ' + why if why else ''})")
+    if r["cones_hit"]:
+        out.append(f"{r['cones_hit']} cone(s) hit at {r['cones_hit_xy']}")
+    if r["off_course"]:
+        where = [(p["x"], p["y"]) for p in r["penalties"] if p.get("kind") == "off_course"]
+        out.append(f"off course {r['off_course']}x" + (f" at {where}" if where else ""))
+    for key, limit in TARGETS.items():
+        if r.get(key) is not None and r[key] > limit:
+            out.append(f"{key} {r[key]} > {limit}")
+    return out
+
+
+def _max(rows: list[dict[str, Any]], key: str) -> float | None:
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return max(vals) if vals else None
+
+
+def totals(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The headline figures over ``rows`` (a run that errored counts as not finished)."""
+    ok = [r for r in rows if "error" not in r]
+    return {"runs": len(rows),
+            "all_finished": bool(rows) and len(ok) == len(rows) and all(r["finished"] for r in ok),
+            "cones_hit_total": sum(r["cones_hit"] for r in ok),
+            "off_course_total": sum(r["off_course"] for r in ok),
+            "lap_ratio_discovery_max": _max(ok, "lap_ratio_discovery"),
+            "lap_ratio_later_max": _max(ok, "lap_ratio_later_max"),
+            "failed_runs": sum(1 for r in rows if problems(r))}
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Totals, per-category totals and the failures list of ``rows``."""
+    by_cat = {c: totals([r for r in rows if r["category"] == c]) for c in CATEGORIES}
+    return {"totals": totals(rows), "by_category": {c: t for c, t in by_cat.items() if t["runs"]},
+            "failures": [{"name": r["name"], "problems": p} for r in rows if (p := problems(r))]}
+
+
+def run_combo(c: Combo, out_root: str) -> dict[str, Any]:
+    """Run one combination (in this process's Ray, started by the first run) and return its
+    row; its report stays under ``out_root``."""
+    out = Path(out_root) / c.name.replace("/", "__").replace(":", "-")
+    t0 = time.perf_counter()
+    try:
+        row = run_one(c.mission, c.seed, out, track=c.track, perception=c.perception)
+    except Exception as e:  # a crashed run is one of the benchmark's results, not its end
+        row = {"error": f"{type(e).__name__}: {e}"}
+    wall = time.perf_counter() - t0
+    report = out / f"{c.mission}_lockstep_{c.perception}" / "report.json"
+    rep = json.loads(report.read_text()) if report.is_file() else None
+    return result_row(c, row, rep, wall)
+
+
+def own_ray_tmp(root: str) -> str:
+    """Give this process its own Ray temp dir (and token) under ``root``."""
+    from fsactors.runtime.ray_host import prepare_ray_env
+
+    tmp = tempfile.mkdtemp(prefix="ray-", dir=root)
+    os.environ["RAY_TMPDIR"] = tmp
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(Path(tmp) / "auth_token")
+    return prepare_ray_env(tmp)
+
+
+def _shutdown_ray() -> None:
+    if "ray" in sys.modules:
+        sys.modules["ray"].shutdown()
+
+
+def _worker_init(root: str) -> None:
+    """A ``--jobs`` worker: its own Ray temp dir, Ray shut down when the worker exits (pool
+    workers leave through multiprocessing's exit, which runs its finalizers, not atexit)."""
+    from multiprocessing.util import Finalize
+
+    own_ray_tmp(root)
+    Finalize(None, _shutdown_ray, exitpriority=10)
+
+
+class Results:
+    """The benchmark's JSON, rewritten (atomically) after every run."""
+
+    def __init__(self, path: Path | None, resume: bool):
+        self.path = path
+        old = json.loads(path.read_text()) if resume and path and path.is_file() else {}
+        # a run that errored is retried: its error is the harness's, not a result
+        self.rows = {r["name"]: r for r in old.get("runs", []) if "error" not in r}
+
+    def add(self, row: dict[str, Any]) -> None:
+        self.rows[row["name"]] = row
+        self.write()
+
+    def write(self) -> None:
+        if self.path is None:
+            return
+        rows = list(self.rows.values())
+        doc = {"host": platform.node(), "cpus": os.cpu_count(), "record": False,
+               "clock": "lockstep", "targets": TARGETS, **summary(rows), "runs": rows}
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text(json.dumps(doc, indent=2, default=str))
+        os.replace(tmp, self.path)
+
+
+HEAD = ["run", "done", "AS", "laps s", "cones", "off", "ratio disc (gate) / later", "xte m",
+        "wall s"]
+
+
+def table_row(r: dict[str, Any]) -> list[str]:
+    if "error" in r:
+        return [r["name"], "error", r["error"][:60]] + [""] * (len(HEAD) - 3)
+    laps = r["laps_s"]
+    lap_s = (" ".join(f"{t:.2f}" for t in laps) if len(laps) <= 3 else
+             f"{laps[0]:.2f} | {np.mean(laps[1:]):.2f}x{len(laps) - 1}")
+    if r["mission"] in CIRCUITS:
+        ratio = (f"{_fmt(r['lap_ratio_discovery'], 3)} ({_fmt(r['lap_ratio_discovery_gate'], 3)})"
+                 f" / {_fmt(r['lap_ratio_later_max'], 3)}")
+    else:
+        ratio = _fmt(r.get(f"lap_ratio_{r['mission']}"), 3)
+    return [r["name"], "yes" if r["finished"] else "NO", r["final_as_state"], lap_s or "-",
+            str(r["cones_hit"]), str(r["off_course"]), ratio, _fmt(r["cross_track_rmse_m"], 3),
+            _fmt(r["wall_s"], 1)]
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    body = [table_row(r) for r in rows]
+    w = [max(len(x) for x in col) for col in zip(HEAD, *body)]
+    for line in [HEAD] + body:
+        print("  ".join(x.ljust(n) for x, n in zip(line, w)))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, help="write the figures as JSON here (after every run)")
+    ap.add_argument("--tracks", type=Path, help="another folder of track files (any format)")
+    ap.add_argument("--only", help="run only the combinations whose name contains this")
+    ap.add_argument("--limit", type=int, help="run at most this many combinations")
+    ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (worker processes)")
+    ap.add_argument("--resume", action="store_true", help="skip the runs already in --json")
+    ap.add_argument("--list", action="store_true", help="print the combinations, run nothing")
+    ap.add_argument("--out", help="keep the runs' report.json here (default: a temp folder)")
+    args = ap.parse_args()
+    if args.jobs < 1 or (args.limit is not None and args.limit < 0):
+        ap.error("--jobs must be >= 1 and --limit >= 0")
+    if args.resume and not args.json:
+        ap.error("--resume needs --json")
+    dirs = [SHARED_TRACKS] if SHARED_TRACKS.is_dir() else []
+    if not dirs:
+        print(f"note: no development layouts ({SHARED_TRACKS} missing)", file=sys.stderr)
+    try:
+        chosen = combos(layout_files(dirs + ([args.tracks] if args.tracks else [])))
+    except LayoutError as e:
+        ap.exit(2, f"robustness: {e}\n")
+    if args.only:
+        chosen = [c for c in chosen if args.only in c.name]
+    results = Results(args.json, args.resume)
+    fresh = [c for c in chosen if c.name not in results.rows]
+    todo = fresh[:args.limit]
+    if args.list:
+        for c in todo:
+            print(c.name)
+        counts = Counter(c.category for c in todo)
+        print(f"{len(todo)} runs: " + ", ".join(f"{k} {counts[k]}" for k in CATEGORIES))
+        return
+    print(f"{len(todo)} runs ({len(chosen) - len(fresh)} already in {args.json})", flush=True)
+    tmp_root = tempfile.mkdtemp(prefix="fsa-robust-")
+    out_root = args.out or str(Path(tmp_root) / "runs")
+    done: list[dict[str, Any]] = []
+
+    def record(row: dict[str, Any]) -> None:
+        done.append(row)
+        results.add(row)
+        print("  ".join(table_row(row)), flush=True)
+
+    try:
+        if args.jobs == 1:
+            own_ray_tmp(tmp_root)
+            for c in todo:
+                record(run_combo(c, out_root))
+        else:
+            with cf.ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn"),
+                                        initializer=_worker_init, initargs=(tmp_root,)) as pool:
+                futures = {pool.submit(run_combo, c, out_root): c for c in todo}
+                for f in cf.as_completed(futures):
+                    try:
+                        record(f.result())
+                    except Exception as e:  # the worker died (run_combo itself catches)
+                        record(result_row(futures[f], {"error": f"{type(e).__name__}: {e}"},
+                                          None, 0.0))
+    finally:
+        _shutdown_ray()
+        shutil.rmtree(tmp_root, ignore_errors=True)
+    print()
+    print_table(done)
+    res = summary(list(results.rows.values()))
+    print(f"\n{'total':26s} value")
+    for k, v in res["totals"].items():
+        print(f"{k:26s} {v}")
+    for f in res["failures"]:
+        print(f"FAIL {f['name']}: " + "; ".join(f["problems"]))
+
+
+if __name__ == "__main__":
+    main()
