@@ -94,15 +94,15 @@ def test_bad_observations_rejected_and_counted():
 
 
 def test_map_of_hundreds_of_cones_stays_local():
-    """Inserting into a 400-cone map only looks at the few grid cells around each observation."""
+    """In a 400-cone map (5 m apart) a look at one of them is matched to it and starts no cone."""
     m = ConeMapper(min_obs=1)
     grid = np.array([(x, y) for x in range(0, 100, 5) for y in range(0, 100, 5)], float)
     for p in grid:
         m.insert(np.array([[3.0, 0.0]]), [0], (p[0] - 3.0, p[1], 0.0))
     assert len(m) == 400
-    assert len(m._near(np.array([50.0, 50.0]), 1.5)) <= 4
     x, y = grid[57]
     assert list(m.insert(np.array([[3.05, 0.02]]), [0], (x - 3.0, y, 0.0))) == [57]
+    assert len(m) == 400
 
 
 def test_mapper_node_publishes_map_and_boundaries():

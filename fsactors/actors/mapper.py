@@ -39,6 +39,11 @@ class MapperParams(Params):
     near_window_m: float = Field(1.5, gt=0.0, le=50.0)
     use_cov: bool = False
     min_obs: int = Field(2, ge=1, le=100)
+    # caps that bound a frame's cost in clutter (see fsactors.mapping.cone_map): observations
+    # mapped per frame (the nearest), new cones per frame (the nearest), cones in the map
+    max_obs: int = Field(300, ge=1, le=10000)
+    max_new: int = Field(32, ge=1, le=1000)
+    max_cones: int = Field(2000, ge=10, le=100000)
     # m: once the loop is closed, the boundaries are ordered from the cones seen from within
     # this distance (every cone of a closed lap has been passed; one seen only from farther is a
     # range-biased ghost or duplicate, and a single one kinks the global line); all cones while
@@ -113,7 +118,8 @@ class MapperNode(Node):
         p = self.params
         return ConeMapper(p.radial0, p.radial_per_m, p.lateral0, p.lateral_per_m,
                           max_range=max_range, use_cov=p.use_cov,
-                          near_window_m=p.near_window_m, min_obs=p.min_obs)
+                          near_window_m=p.near_window_m, min_obs=p.min_obs, max_obs=p.max_obs,
+                          max_new=p.max_new, max_cones=p.max_cones)
 
     def set_layout(self, xy: np.ndarray, color: np.ndarray, left: np.ndarray,
                    right: np.ndarray) -> None:
@@ -238,7 +244,8 @@ class MapperNode(Node):
     def health(self) -> dict[str, Any]:
         return {"cones": self.mapper.count(),
                 "rejected_obs": self.mapper.rejected, "merged": self.mapper.merged,
-                "pruned": self.mapper.pruned,
+                "pruned": self.mapper.pruned, "capped_obs": self.mapper.capped,
+                "evicted": self.mapper.evicted,
                 "frames_without_state": self.frames_without_state, "bad_frames": self.bad_frames,
                 "loop_closed": self._loop_closed, "aligned": self.alignment is not None,
                 "failed_alignments": self.failed_alignments,
