@@ -264,5 +264,24 @@ def test_the_entry_points_in_their_own_process(tmp_path, entry, args, fragment):
     assert not list(tmp.iterdir()), list(tmp.iterdir())
 
 
+def test_the_project_layouts_pass_the_track_checks():
+    """No false alarm on the layouts the project runs: the rule layouts, generated circuits and
+    the track files of the test data, each for the missions it serves."""
+    from fsactors.sim import tracks
+    from fsactors.sim.track_checks import track_problems
+    from fsactors.sim.track_formats import load_track
+
+    runs = [(tracks.acceleration(), m) for m in ("acceleration", "ebs_test", "inspection")]
+    runs += [(tracks.skidpad(), "skidpad")]
+    runs += [(tracks.generate(seed, m), m) for seed in range(2) for m in ("autocross", "trackdrive")]
+    for p in sorted((ROOT / "tests" / "data" / "tracks").glob("*.*")):
+        if p.suffix in (".csv", ".yaml"):
+            t = load_track(p)
+            runs += [(t, m) for m in (("autocross", "trackdrive") if t.closed else (t.kind,))]
+    assert len(runs) > 15
+    for track, mission in runs:
+        assert track_problems(track, mission) == [], (track.name, mission)
+
+
 if __name__ == "__main__":
     print(json.dumps(_run_cases(Path(sys.argv[1]))))
