@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fsactors.messages import ConeColor
+
 
 @dataclass(frozen=True)
 class Circuit:
@@ -175,3 +177,18 @@ def ordering_score(ordering, tid) -> tuple[int, int]:
         good += len(pairs & truth)
         total += len(truth)
     return good, total
+
+
+def cluttered_frame(cones_xy: np.ndarray, cones_color: np.ndarray,
+                    pose: tuple[float, float, float], n: int, model, rng: np.random.Generator,
+                    reach_m: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
+    """One frame of ``n`` detections (base_link xy (n,2), colours (n,)) from ``pose``: the
+    cones that ``model`` (a :class:`~fsactors.mapping.perception_model.PerceptionErrorModel`)
+    sees, the rest false detections spread uniformly over its field of view between its
+    ``min_range`` and ``reach_m``, of random colours (a detector in clutter)."""
+    xy, color, _, _ = model.observe(cones_xy, cones_color, pose, rng)
+    k = max(0, n - len(xy))
+    r = rng.uniform(model.min_range, reach_m, k)
+    b = rng.uniform(-model.fov_half, model.fov_half, k)
+    false = np.column_stack([r * np.cos(b), r * np.sin(b)])
+    return np.vstack([xy, false])[:n], np.r_[color, rng.integers(0, len(ConeColor), k)][:n].astype(np.int64)
