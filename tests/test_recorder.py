@@ -587,11 +587,11 @@ def test_a_run_records_on_its_hosts_and_the_frames_on_the_driver(tmp_path):
     assert 61 <= counts["src/out"] <= 64  # steps 0..60, hosts up to 3 steps ahead
     assert 40 <= counts["r/out"] < counts["src/out"]  # r's host was down for a few steps
     assert counts["r/out"] == counts["sink/seen"]
-    # what r's killed host had not sent is lost: at most its last record period (0.1 s)
+    # r's host sends its records as it crashes: every step before the crash is kept
     r_times = sorted(t for topic, t, _ in read_raw(tmp_path / "run.mcap") if topic == "r/out")
     before = [t for t in r_times if t < 0.3 - 1e-9]
     assert before == [round(0.01 * k, 2) for k in range(len(before))]  # no gap before the loss
-    assert before[-1] >= 0.3 - driver.run.record_period_s - 0.01 - 1e-9
+    assert before[-1] >= 0.3 - 0.01 - 1e-9
     for node in ("src", "r", "sink", "cam"):  # 10 Hz per node (and on each change)
         assert 6 <= counts[f"{node}/heartbeat"] <= 12, node
     images = sum(1 for topic, *_ in iter_records(tmp_path / "run.mcap") if topic == "/cam/out")

@@ -218,6 +218,10 @@ def test_crash_is_detected_and_others_continue(tmp_path):
     assert ("b", "died") in events
     assert res.stats.steps == 51  # simulated time went on without the dead host
     assert res.counts["m/out"] == 20  # steps 0..19; then m's trigger input falls silent
+    # the dead host's nodes keep their last stats, marked; the others' are the final ones
+    assert set(res.node_stats) == {"src", "r1", "r2", "m", "sink"}
+    assert {n for n, s in res.node_stats.items() if not s["host_alive"]} == {"r2", "sink"}
+    assert res.node_stats["r2"]["inputs"]["in"] <= 20 < res.node_stats["r1"]["inputs"]["in"]
 
 
 def test_hang_is_detected_by_timeout(tmp_path):

@@ -70,6 +70,7 @@ class DriverStats:
 
 
 TICK_WINDOW = 8  # lockstep: steps the hosts may run ahead of the driver
+STATS_PERIOD_S = 1.0  # wall s between the driver's requests for each host's node stats
 
 
 class Driver:
@@ -110,6 +111,11 @@ class Driver:
         self._done: dict[int, set[str]] = {}  # step -> hosts that finished it
         self._step_trace: dict[int, dict[str, Any]] = {}
         self.next_tick = 0  # the next step to send a TICK for
+        # each host's latest node stats (HostActor.stats), kept for the report when it dies,
+        # and the request for the next ones
+        self.last_stats: dict[str, dict[str, Any]] = {}
+        self._stats_asked: dict[str, Any] = {}
+        self._stats_due = 0.0
         self.window = window
         run.done_every = max(1, window // 2)  # the hosts report steps done in half windows
 
@@ -239,6 +245,27 @@ class Driver:
         ready, _ = ray.wait(list(live), num_returns=len(live), timeout=0)
         return [live[r] for r in ready]
 
+    def _poll_stats(self) -> None:
+        """Keep each live host's node stats at most ``STATS_PERIOD_S`` old in ``last_stats``,
+        without waiting: a request is taken when it is answered (a host that died since may
+        have answered), the next one sent after the period."""
+        if self._stats_asked:
+            ready, _ = ray.wait(list(self._stats_asked.values()),
+                                num_returns=len(self._stats_asked), timeout=0)
+            for g, ref in list(self._stats_asked.items()):
+                if ref in ready:
+                    del self._stats_asked[g]
+                    try:
+                        self.last_stats[g] = ray.get(ref)
+                    except Exception:  # noqa: BLE001 - died meanwhile: keep the last ones
+                        pass
+        now = time.monotonic()
+        if now >= self._stats_due:
+            self._stats_due = now + STATS_PERIOD_S
+            for g, h in self.hosts.items():
+                if h.alive and g not in self._stats_asked:
+                    self._stats_asked[g] = h.actor.stats.remote()
+
     def _declare_dead(self, group: str, what: str, detail: str = "") -> None:
         h = self.hosts[group]
         h.alive = False
@@ -268,11 +295,24 @@ class Driver:
             except Exception:  # noqa: BLE001 - unresponsive or dead: treat as hung
                 busy = ("?", float("inf"))
             if busy is not None and busy[1] > self.hang_timeout_s:
+                self._take_records(h)
                 try:
                     ray.kill(h.actor, no_restart=True)
                 except Exception:  # noqa: BLE001 - already gone
                     pass
                 self._declare_dead(g, "hung", f"node {busy[0]} stuck for {busy[1]:.1f} s")
+
+    def _take_records(self, h: HostHandle) -> None:
+        """A hung host's MCAP records not yet sent (its loop is stuck in a node callback, not
+        recording), so the recording keeps what led up to the hang."""
+        if self.on_records is None or not self.run.record_mcap:
+            return
+        try:
+            records = ray.get(h.actor.take_records.remote(), timeout=2.0)
+        except Exception:  # noqa: BLE001 - unresponsive: its last period is lost
+            return
+        if records:
+            self.on_records(*records)
 
     def _restart_dead(self) -> None:
         for g, h in list(self.hosts.items()):
@@ -347,10 +387,13 @@ class Driver:
                      progress: Callable[["Driver"], None] | None = None) -> None:
         t0 = time.perf_counter()
         last = math.floor(max_sim_time_s / self.run.step_s + 1e-9)
+        self._poll_stats()
         while self.step <= last:
             self.step_once(last)
-            if progress is not None and self.step % 25 == 0:
-                progress(self)
+            if self.step % 25 == 0:
+                self._poll_stats()
+                if progress is not None:
+                    progress(self)
             if until(self):
                 break
         self.stats.wall_s += time.perf_counter() - t0
@@ -362,6 +405,7 @@ class Driver:
         """Watch a wall-clock run for ``max_time_s`` seconds from now (or until ``until``)."""
         t0 = time.perf_counter()
         last = 0.0
+        self._poll_stats()
         while True:
             self.t = time.time() - self.run.wall_t0
             if time.perf_counter() - t0 > max_time_s or until(self):
@@ -370,6 +414,7 @@ class Driver:
             for g in self._dead_hosts():
                 self._declare_dead(g, "died", self._reason(g))
             self._restart_dead()
+            self._poll_stats()
             if progress is not None and self.t - last > 0.25:
                 last = self.t
                 progress(self)
@@ -383,13 +428,17 @@ class Driver:
         ray.get(h.actor.lifecycle.remote(node, action), timeout=30)
 
     def host_stats(self) -> dict[str, Any]:
-        out = {}
+        """Node → its stats: the live hosts' now, a dead host's the last it gave (at most
+        ``STATS_PERIOD_S`` before it died), marked ``"host_alive": False``."""
+        out: dict[str, Any] = {}
         for g, h in self.hosts.items():
             if h.alive:
                 try:
-                    out.update(ray.get(h.actor.stats.remote(), timeout=10))
-                except Exception:  # noqa: BLE001 - a host died meanwhile
+                    self.last_stats[g] = ray.get(h.actor.stats.remote(), timeout=10)
+                except Exception:  # noqa: BLE001 - a host died meanwhile: its last ones
                     pass
+            for node, st in self.last_stats.get(g, {}).items():
+                out[node] = {**st, "host_alive": h.alive}
         return out
 
     def shutdown(self) -> None:

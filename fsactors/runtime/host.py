@@ -655,6 +655,8 @@ class NodeHost:
             return
         slot.fault = None
         if f.kind == "crash":
+            if self.mcap is not None:  # a flight recorder's last write: up to this step
+                self._send_records()
             os._exit(17)
         elif f.kind == "hang":
             self.in_callback = (slot.name, time.monotonic())

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ from fsactors.messages import AsState, Message
 from fsactors.missions import get_mission
 from fsactors.runtime.config import CONFIG_DIR, ConfigError, Graph, deep_merge, load_merged, mission_path, validate_graph
 from fsactors.runtime.host import Fault
+from fsactors.runtime.interrupt import Interrupt
 
 if TYPE_CHECKING:
     from fsactors.runtime.driver import Driver
@@ -63,6 +65,9 @@ class RunOptions:
     dashboard: bool = False  # serve the health dashboard while the run goes
     dashboard_port: int = 8600
     dashboard_linger_s: float = 0.0  # keep showing the final state this long after the run
+    # on SIGINT/SIGTERM while driving, the AS requests the E-stop before the run stops (None:
+    # on the car; the simulator just stops)
+    estop_on_interrupt: bool | None = None
     graph_file: Path | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -242,6 +247,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     # Ray is imported only here, once the run starts: the CLI's pre-flight builds the graph first
     from fsactors.runtime.driver import Driver, cleanup_run, make_run
 
+    if opts.dashboard:
+        _check_port_free(opts.dashboard_port)
     mission = get_mission(graph.spec.mission or opts.mission)
     out = Path(opts.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
@@ -277,20 +284,31 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                     on_drained=recorder.on_drained if recorder is not None else None,
                     on_records=recorder.append if recorder is not None else None)
     dashboard = None
-    if opts.dashboard:
-        from fsactors.runtime.dashboard import Dashboard
-        from fsactors.runtime.health_view import HealthView
-        from fsactors.runtime.ray_host import init_ray
-
-        init_ray(address=opts.address, include_dashboard=True)
-        try:
-            dashboard = Dashboard(HealthView(driver, monitor).snapshot,
-                                  port=opts.dashboard_port).start()
-        except OSError as e:
-            raise RunError(f"cannot serve the dashboard on 127.0.0.1:{opts.dashboard_port}: {e}") from None
     stopped_since: list[float] = []
+    interrupt = Interrupt()
+    estop_first = (opts.hardware == "car" if opts.estop_on_interrupt is None
+                   else opts.estop_on_interrupt)
+    master = next((n for n, s in graph.spec.nodes.items() if s.kind == "master"), None)
+    interrupted: dict[str, Any] = {}
+
+    def stop_after_signal(d: Driver) -> bool:
+        """After SIGINT/SIGTERM: stop now; or, where the AS must first request the E-stop (the
+        car) while it drives, once it has: the master is deactivated, so its heartbeat stops
+        and the gateway's watchdog requests the E-stop, as when the master dies (or once
+        ``ESTOP_WAIT_S`` passed)."""
+        interrupted.setdefault("t_s", round(d.t, 3))
+        driving = AsState.DRIVING in (monitor.as_state, monitor.vcu_state)
+        if "estop_asked_t_s" not in interrupted:
+            if not (estop_first and driving and master is not None):
+                return True
+            interrupted["estop_asked_t_s"] = round(d.t, 3)
+            d.lifecycle(master, "deactivate")
+        return (monitor.estop_request_t is not None or monitor.vcu_emergency_t is not None
+                or time.monotonic() - interrupt.at > ESTOP_WAIT_S)
 
     def until(d: Driver) -> bool:
+        if interrupt.signal is not None:
+            return stop_after_signal(d)
         truth = d.latest.get("sim/truth")
         ref = d.latest.get("sim/referee")
         if ref is not None and ref.dnf:
@@ -315,38 +333,80 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                   "speed": truth.v if truth else 0.0})
 
     wall0 = time.perf_counter()
-    try:
+    node_stats: dict[str, Any] = {}
+    with interrupt:  # a signal while starting aborts the start; while driving, ends the run
         try:
-            if opts.address:  # join the cluster (else the driver starts a local one)
-                from fsactors.runtime.ray_host import init_ray
+            from fsactors.runtime.ray_host import init_ray
 
-                init_ray(address=opts.address)
+            try:  # join the cluster at opts.address, or start a local one
+                init_ray(address=opts.address, include_dashboard=opts.dashboard)
+            except ConnectionError as e:
+                raise RunError(f"cannot reach the Ray cluster: {e}") from None
+            interrupt.install()  # again: ray.init put its own SIGTERM handler (an exit)
+            if opts.dashboard:
+                from fsactors.runtime.dashboard import Dashboard
+                from fsactors.runtime.health_view import HealthView
+
+                try:
+                    dashboard = Dashboard(HealthView(driver, monitor).snapshot,
+                                          port=opts.dashboard_port).start()
+                except OSError as e:
+                    raise RunError(f"cannot serve the dashboard on 127.0.0.1:"
+                                   f"{opts.dashboard_port}: {e}") from None
             driver.start()
-        except ConnectionError as e:
-            raise RunError(f"cannot reach the Ray cluster: {e}") from None
-        if run.clock == "wall":
-            driver.run_wall(until, max_time, show)
-        else:
-            driver.run_lockstep(until, max_time, show)
-        node_stats = driver.host_stats()
-    finally:
-        driver.shutdown()
-        cleanup_run(run)
-        if recorder is not None:
-            recorder.close()
-        if dashboard is not None:
-            time.sleep(opts.dashboard_linger_s)
-            dashboard.stop()
+            interrupt.phase = "drive"
+            if run.clock == "wall":
+                driver.run_wall(until, max_time, show)
+            else:
+                driver.run_lockstep(until, max_time, show)
+            interrupt.phase = "stop"
+            node_stats = driver.host_stats()
+        except KeyboardInterrupt:
+            if interrupt.signal is None:  # not one of the run's signals
+                raise
+        finally:
+            interrupt.phase = "stop"
+            driver.shutdown()
+            cleanup_run(run)
+            if recorder is not None:
+                recorder.close()
+            if interrupt.at is not None:  # the hosts stopped, the recording closed
+                interrupted["stopped_after_s"] = round(time.monotonic() - interrupt.at, 3)
+            if dashboard is not None:
+                time.sleep(0.0 if interrupt.signal else opts.dashboard_linger_s)
+                dashboard.stop()
     wall = time.perf_counter() - wall0
     track = _sim_track(graph, opts)
-    text = json.dumps(_report(opts, graph, mission, driver, monitor, wall, node_stats, faults,
-                              track), indent=2)
+    rep = _report(opts, graph, mission, driver, monitor, wall, node_stats, faults, track)
+    if interrupt.signal is not None:
+        rep["completed"] = False
+        rep["interrupted"] = {"signal": interrupt.signal, "t_s": None, **interrupted}
+    else:
+        rep["interrupted"] = None
+    text = json.dumps(rep, indent=2)
     (out / "report.json").write_text(text)
     report = json.loads(text)  # the caller gets exactly what the file says
-    _plot(track, monitor, out, report)
+    if interrupt.signal is None:  # asked to stop: the report now, no plots
+        _plot(track, monitor, out, report)
     if opts.trace:
         (out / "trace.json").write_text(json.dumps(driver.trace))
     return report
+
+
+ESTOP_WAIT_S = 1.0  # wall s an interrupted run on the car waits for its E-stop request
+
+
+def _check_port_free(port: int) -> None:
+    """RunError unless the dashboard can listen on 127.0.0.1:``port``, checked before Ray
+    starts (what a busy port would otherwise leave behind: Ray's processes and temp folder)."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the dashboard's server
+        try:
+            s.bind(("127.0.0.1", port))
+        except (OSError, OverflowError) as e:
+            why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+            raise RunError(f"--dashboard-port {port}: cannot serve the dashboard on "
+                           f"127.0.0.1:{port}: {why}") from None
 
 
 RECOVERY_S = 0.5  # s after a fault's window still counted as its effect on localisation

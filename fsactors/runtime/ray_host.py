@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import psutil
 import ray
 import ray._private.ray_constants as ray_constants
 
@@ -25,6 +26,7 @@ from fsactors.runtime.config import Graph, validate_graph
 from fsactors.runtime.host import NodeHost, RunInfo
 
 LOCAL_RESOURCES = {"onboard": 1000.0, "incar": 1000.0}
+RAY_EXIT_WAIT_S = 2.0  # the most a process waits at exit for the Ray processes it started
 # Loss of a node is noticed in ~1 s instead of ~15-65 s (measured.md).
 FAST_HEALTH = {
     "health_check_period_ms": 200,
@@ -57,8 +59,14 @@ def prepare_ray_env(tmpdir: str | None = None) -> str:
 
 
 def _remove_ray_tmp(tmp: str) -> None:
+    """Shut Ray down and remove its temp dir (the auth token with it) once the processes it
+    started, which write their logs there until they exit, are gone."""
     if ray.is_initialized():
-        ray.shutdown()  # its processes stop writing their session logs there
+        ray.shutdown()
+    try:
+        psutil.wait_procs(psutil.Process().children(recursive=True), timeout=RAY_EXIT_WAIT_S)
+    except psutil.Error:
+        pass
     shutil.rmtree(tmp, ignore_errors=True)
 
 
@@ -162,6 +170,11 @@ class HostActor:
                     self.host.run_lockstep()
             except Exception as e:  # noqa: BLE001 - reported through serve()
                 self._error = f"{type(e).__name__}: {e}"
+                if self.host.mcap is not None:  # the recording keeps what led up to it
+                    try:
+                        self.host._send_records()  # noqa: SLF001
+                    except Exception:  # noqa: BLE001 - the data plane itself failed
+                        pass
             finally:
                 if prof is not None:
                     prof.disable()
@@ -185,6 +198,11 @@ class HostActor:
 
     def stats(self) -> dict[str, Any]:
         return self.host.stats()
+
+    def take_records(self) -> list[bytes]:
+        """The MCAP records not yet sent (``[summary, records]`` or ``[]``), for the driver
+        before it kills this host as hung: its loop is stuck in a node callback then."""
+        return self.host._records() if self.host.mcap is not None else []  # noqa: SLF001
 
     def lifecycle(self, node: str, action: str) -> None:
         """Queue activate/deactivate for ``node``; applied at the next step boundary."""

@@ -25,9 +25,12 @@ Crash safety: the file is written without chunks and flushed to the OS after eve
 for a while: :meth:`Recorder.on_drained` as the driver's ``on_drained``), so a crash of the
 process (even SIGKILL) leaves a valid MCAP prefix holding every message written and flushed;
 only the summary/footer is missing, which the readers here tolerate. A killed driver loses at
-most what it received in its last ``FLUSH_PERIOD_S`` (held in its queue or the file's buffer); a
-killed host loses at most what its nodes published in its last ``record_period_s`` (0.1 s),
-not yet sent. ``fsync=True`` also survives a power cut, at a cost per flush.
+most what it received in its last ``FLUSH_PERIOD_S`` (held in its queue or the file's buffer).
+A host that dies of an injected crash or whose loop fails sends its records first, and the
+driver takes a hung host's before it kills it, so those lose nothing before the step they die
+in; a host killed from outside (SIGKILL, a segfault) loses at most what its nodes published in
+its last ``record_period_s`` (0.1 s), not yet sent. ``fsync=True`` also survives a power cut,
+at a cost per flush. A run stopped by SIGINT/SIGTERM closes the file as on any other end.
 
 Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
 are recorded at ``heartbeat_period_s`` per node, and at once whenever a node's ``ok`` flag or

@@ -1,0 +1,106 @@
+"""SIGINT (Ctrl-C) or SIGTERM to a run that drives: it stops at once, writes report.json marked
+interrupted, closes run.mcap (readable with its summary) and removes its temp folders (Ray's,
+with the auth token, and the data plane's sockets).
+
+Each case is a real run in a subprocess with a clean environment; its temp folders go to a
+TMPDIR of the test's own, which must be empty afterwards. SIGINT goes to the ``fsactors start``
+command on the simulator; SIGTERM to a run that, as on the car, requests the E-stop first.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+ROOT = Path(__file__).resolve().parent.parent
+# the run stops, its recording closed, within STOP_S of the signal (the issue's bound); the
+# process, which then shuts Ray's processes down, exits within EXIT_S (a shared 2-core machine)
+STOP_S = 2.0
+EXIT_S = 8.0
+CAR_LIKE = """
+import sys
+from pathlib import Path
+from fsactors.runtime.mission_run import RunOptions, run_mission
+def progress(p):
+    print(f"t={p['t']:.2f} AS={p['as']}", file=sys.stderr, flush=True)
+run_mission(RunOptions(mission="skidpad", out=Path(sys.argv[1]), estop_on_interrupt=True), progress)
+"""
+
+
+def _start(case: str, out: Path, tmp: Path) -> subprocess.Popen:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("RAY_", "FSACTORS_"))}
+    env.update(TMPDIR=str(tmp), FSACTORS_IPC_DIR=str(tmp))
+    if case == "cli":
+        cmd = [sys.executable, "-m", "fsactors.cli", "start", "--mission", "skidpad",
+               "--out", str(out)]
+    else:
+        cmd = [sys.executable, "-c", CAR_LIKE, str(out)]
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("sig,case", [(signal.SIGINT, "cli"), (signal.SIGTERM, "car_like")])
+def test_a_signal_stops_a_driving_run_cleanly(sig, case):
+    tmp = Path(tempfile.mkdtemp(prefix="fsa-sig-", dir="/tmp"))  # short: Ray's socket paths
+    out = tmp / "out"
+    try:
+        proc = _start(case, out, tmp)
+        lines: list[str] = []
+        driving = threading.Event()
+
+        def read() -> None:
+            for line in proc.stderr:
+                lines.append(line)
+                if "AS=driving" in line:
+                    driving.set()
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        if not driving.wait(300):
+            proc.kill()
+            pytest.fail("the run never drove:\n" + "".join(lines[-40:]))
+        sent = time.monotonic()
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            pytest.fail(f"still running 60 s after {sig.name}")
+        exit_s = time.monotonic() - sent
+        reader.join(5)
+        assert exit_s < EXIT_S, "".join(lines[-30:])
+
+        report = json.loads((out / "report.json").read_text())
+        stop = report["interrupted"]
+        assert stop["signal"] == sig.name and not report["completed"]
+        assert stop["stopped_after_s"] < STOP_S
+        assert report["sim_time_s"] - 0.1 <= stop["t_s"] <= report["sim_time_s"]
+        assert report["final_master_state"] in ("driving", "emergency")
+        if case == "car_like":  # the AS asked for the E-stop, and the gateway sent it
+            assert stop["estop_asked_t_s"] == stop["t_s"]
+            assert report["estop_request_t_s"] is not None
+            assert 0 <= report["estop_request_t_s"] - stop["estop_asked_t_s"] <= 0.3
+        else:
+            assert "estop_asked_t_s" not in stop and report["estop_request_t_s"] is None
+
+        with open(out / "run.mcap", "rb") as f:  # closed: summary and footer written
+            summary = make_reader(f).get_summary()
+            assert summary is not None and summary.statistics.message_count > 1000
+            last_ns = max(m.log_time for _, _, m in make_reader(f).iter_messages())
+        assert last_ns / 1e9 >= stop["t_s"] - 0.2  # recorded up to the signal
+
+        left = sorted(p.name for p in tmp.iterdir() if p.name != "out")
+        assert not left, f"left behind in TMPDIR: {left}"
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
