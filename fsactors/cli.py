@@ -8,13 +8,15 @@ import sys
 import time
 from enum import Enum
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 from typer.core import TyperGroup
 
 from fsactors.runtime.config import list_missions
 
+if TYPE_CHECKING:
+    from fsactors.runtime.mission_run import RunOptions
 
 class _OneLineErrors(TyperGroup):
     """Usage errors (an unknown option, a value outside its range or choices) as one line and
@@ -127,7 +129,7 @@ def start(
     _run(opts, quiet)
 
 
-def _run(opts: Any, quiet: bool) -> None:
+def _run(opts: RunOptions, quiet: bool) -> None:
     """Start the checked run (this is where Ray starts), show its progress, print the summary."""
     from rich.console import Console
 
