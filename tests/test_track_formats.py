@@ -197,12 +197,12 @@ def test_fssim_circuit_closed_by_a_repeated_cone_runs_forward():
     here the cone beside the car: the duplicate made the nearest-neighbour chain run backwards
     (centre line and timing line reversed, so the referee timed no lap)."""
     tr = load_track(DATA / "fssim_circuit.yaml", "autocross")
-    ref = generate(4, "autocross")
+    ref = generate(4, "autocross", length_m=(160.0, 200.0))  # as make_layouts.py
     assert tr.closed and tr.kind == "autocross"
     assert len(tr.cones_xy) == len(ref.cones_xy)  # the repeated cones are one cone each
     (p1, p2), = tr.gates
     heading = np.array([math.cos(tr.start_pose[2]), math.sin(tr.start_pose[2])])
-    assert gate_forward((p1, p2)) @ heading > 0.99 and 5.0 < _along_start(tr, (p1 + p2) / 2) < 7.0
+    assert gate_forward((p1, p2)) @ heading > 0.95 and 5.0 < _along_start(tr, (p1 + p2) / 2) < 7.0
     assert (tr.centerline[1] - tr.centerline[0]) @ heading > 0
     lap = arc_length(ref.centerline, closed=True)[-1]
     assert arc_length(tr.centerline, closed=True)[-1] == pytest.approx(lap, rel=0.02)

@@ -35,7 +35,7 @@ def _cone(x: float, y: float, cls: str) -> dict:
 
 
 def fssim_circuit() -> dict:
-    tr = generate(4, "autocross")
+    tr = generate(4, "autocross", length_m=(160.0, 200.0))
     sx, sy, syaw = tr.start_pose
     wing = np.array([sx, sy]) + (1.53 + 0.5) * np.array([math.cos(syaw), math.sin(syaw)])
     tr = transform(transform(tr, -wing[0], -wing[1], 0.0), 0.0, 0.0, -syaw)

@@ -1,0 +1,46 @@
+"""Layouts as other simulators ship them, end to end in one process (the whole mission graph on
+the lockstep clock, no Ray): the AS finishes on its own lap count and the referee times the
+same lap on the file's timekeeping line (issue 24: an FSSIM circuit whose lap the referee never
+timed, PacSim's acceleration lane whose run it never timed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from fsactors.messages import AsState
+
+pytestmark = pytest.mark.slow
+
+DATA = Path(__file__).parent / "data" / "tracks"
+
+
+def _run(mission: str, track: Path, seed: int, max_s: float) -> dict:
+    """Run until the AS is finished (or in emergency); the last message of every topic."""
+    from fsactors.runtime.inprocess import InProcess
+    from fsactors.runtime.mission_run import RunOptions, build_graph
+
+    g, data = build_graph(RunOptions(mission=mission, track=str(track), seed=seed))
+    latest: dict = {}
+    run = InProcess(data, g.path, on_message=lambda topic, msg: latest.__setitem__(topic, msg))
+    try:
+        run.run_for(max_s, until=lambda r: getattr(latest.get("master/as_status"), "state", None)
+                    in (AsState.FINISHED, AsState.EMERGENCY))
+    finally:
+        run.close()
+    return latest
+
+
+@pytest.mark.parametrize("mission,name,lap_s", [
+    ("autocross", "fssim_circuit.yaml", (15.0, 40.0)),
+    ("acceleration", "pacsim_acceleration.yaml", (6.0, 8.5)),
+])
+def test_the_as_and_the_referee_count_the_same_lap_on_the_files_line(mission, name, lap_s):
+    latest = _run(mission, DATA / name, seed=1, max_s=90.0)
+    assert latest["master/as_status"].state is AsState.FINISHED
+    ref = latest["sim/referee"]
+    assert len(ref.laps) == 1 and ref.laps[0][1] and lap_s[0] < ref.laps[0][0] < lap_s[1], ref.laps
+    assert ref.finished and not ref.dnf
+    assert ref.cones_hit == 0 and ref.off_course == 0 and ref.penalties == ()
+    assert latest["awareness/awareness"].laps_completed == 1
