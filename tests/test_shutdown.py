@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -22,6 +23,8 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
+from fsactors.runtime.interrupt import Interrupt
 
 ROOT = Path(__file__).resolve().parent.parent
 # the run stops, its recording closed, within STOP_S of the signal (the issue's bound); the
@@ -36,6 +39,53 @@ def progress(p):
     print(f"t={p['t']:.2f} AS={p['as']}", file=sys.stderr, flush=True)
 run_mission(RunOptions(mission="skidpad", out=Path(sys.argv[1]), estop_on_interrupt=True), progress)
 """
+
+
+def test_interrupt_aborts_a_start_asks_a_drive_to_stop_and_ignores_the_teardown():
+    """The handler's three phases (signals sent to this process), and the handlers restored."""
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    with Interrupt() as it:
+        with pytest.raises(KeyboardInterrupt):  # starting: abort
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)
+        assert it.signal == "SIGTERM" and it.at is not None
+        it.signal = None
+        it.phase = "drive"
+        os.kill(os.getpid(), signal.SIGINT)  # driving: the loop is asked to stop
+        time.sleep(0.05)
+        assert it.signal == "SIGINT"
+        with pytest.raises(KeyboardInterrupt):  # and a second signal aborts
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+        it.phase = "stop"
+        os.kill(os.getpid(), signal.SIGTERM)  # tearing down: ignored
+        time.sleep(0.05)
+        assert it.signal == "SIGINT"
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
+def test_a_busy_dashboard_port_is_refused_before_ray_starts(tmp_path):
+    """One line, exit 2, in seconds, and nothing left in TMPDIR (Ray never started)."""
+    tmp = Path(tempfile.mkdtemp(prefix="fsa-port-", dir="/tmp"))
+    busy = socket.socket()
+    try:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("RAY_", "FSACTORS_"))}
+        env.update(TMPDIR=str(tmp), FSACTORS_IPC_DIR=str(tmp))
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "fsactors.cli", "start", "--dashboard",
+                            "--dashboard-port", str(port), "--out", str(tmp_path / "out")],
+                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, r.stderr[-2000:]
+        assert time.monotonic() - t0 < 15
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"--dashboard-port {port}" in lines[0], r.stderr
+        assert not list(tmp.iterdir())
+    finally:
+        busy.close()
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _start(case: str, out: Path, tmp: Path) -> subprocess.Popen:
