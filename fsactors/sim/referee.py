@@ -155,7 +155,8 @@ class Referee:
             raise ValueError(f"referee: non-finite input {(t, x, y, yaw, v)}")
         if self.t0 is not None and t < self.t:
             raise ValueError(f"referee: time went backwards ({t} < {self.t})")
-        c = (x + 0.5 * self.wheelbase * math.cos(yaw), y + 0.5 * self.wheelbase * math.sin(yaw))
+        cs, sn = math.cos(yaw), math.sin(yaw)
+        c = (x + 0.5 * self.wheelbase * cs, y + 0.5 * self.wheelbase * sn)
         if self.t0 is None:
             self.t0, self._prev, self.t = t, c, t
         prev, t_prev = self._prev, self.t
@@ -171,8 +172,8 @@ class Referee:
         else:
             self.distance_m += 0.0
         self._gate_crossings(prev, c, t_prev, t)
-        self._cones_hit(c, yaw, t)
-        self._off_course(x, y, yaw, c, t)
+        self._cones_hit(c, cs, sn, t)
+        self._off_course(x, y, cs, sn, c, t)
         self.stopped = v < STOP_SPEED
         if self.stopped and self._all_laps_done():
             zone = self.track.stop_zone
@@ -232,7 +233,7 @@ class Referee:
             self._side_sum, self._side_n = 0.0, 0
         self.laps.append(lap)
 
-    def _cones_hit(self, c: tuple[float, float], yaw: float, t: float) -> None:
+    def _cones_hit(self, c: tuple[float, float], cs: float, sn: float, t: float) -> None:
         """Cones within CONE_RADIUS_M of the body rectangle. Candidates come from a grid whose
         cells are wider than the reach of the body (half-diagonal + cone radius), so the 3x3
         cells around the body centre hold every cone the exact test below can accept."""
@@ -250,7 +251,6 @@ class Referee:
             return
         a, b = self._half_body
         r2 = CONE_RADIUS_M**2
-        cs, sn = math.cos(yaw), math.sin(yaw)
         hit = self._hit
         new = []
         for i, qx, qy in self._cone_cand:
@@ -331,8 +331,9 @@ class Referee:
                 return True
         return abs(lat) > (hl if lat > 0 else hr)
 
-    def _off_course(self, x: float, y: float, yaw: float, c: tuple[float, float], t: float) -> None:
-        cs, sn = math.cos(yaw), math.sin(yaw)
+    def _off_course(self, x: float, y: float, cs: float, sn: float, c: tuple[float, float],
+                    t: float) -> None:
+        """``cs``, ``sn``: cosine and sine of the heading."""
         off = True
         for ox, oy in self._wheels:  # off only if every wheel is: stop at the first inside
             if not self._wheel_outside(x + ox * cs - oy * sn, y + ox * sn + oy * cs):
