@@ -4,6 +4,7 @@ file and field>: <what is wrong>``, and exit status 2, before anything starts.""
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import time
 from enum import Enum
@@ -163,8 +164,11 @@ def _run(opts: RunOptions, quiet: bool) -> None:
         typer.echo(f"dashboard was at http://127.0.0.1:{opts.dashboard_port}/", err=True)
     summary = {k: report[k] for k in ("mission", "completed", "final_as_state", "laps", "cones_hit",
                                       "off_course", "ebs_triggered", "ebs_reaction_ms",
-                                      "sim_time_s", "wall_time_s", "realtime_factor")}
+                                      "sim_time_s", "wall_time_s", "realtime_factor",
+                                      "interrupted")}
     typer.echo(json.dumps(summary, indent=1))
+    if report["interrupted"]:  # the shell's code for a command ended by that signal
+        raise typer.Exit(128 + signal.Signals[report["interrupted"]["signal"]].value)
     raise typer.Exit(0 if report["completed"] else 1)
 
 

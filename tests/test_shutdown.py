@@ -130,6 +130,7 @@ def test_a_signal_stops_a_driving_run_cleanly(sig, case):
         exit_s = time.monotonic() - sent
         reader.join(5)
         assert exit_s < EXIT_S, "".join(lines[-30:])
+        assert proc.returncode == (128 + sig.value if case == "cli" else 0)
 
         report = json.loads((out / "report.json").read_text())
         stop = report["interrupted"]

@@ -445,7 +445,8 @@ class Driver:
         self._control({"op": "stop"})
         refs = [h.actor.stop.remote() for h in self.hosts.values() if h.alive]
         try:
-            ray.get(refs, timeout=20)
+            if refs:  # (none: a start that was interrupted, maybe before Ray ran)
+                ray.get(refs, timeout=20)
         except Exception:  # noqa: BLE001 - stop what can be stopped
             pass
         if self.run.record_mcap:  # the hosts' last records, sent as they stopped

@@ -302,7 +302,10 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             if not (estop_first and driving and master is not None):
                 return True
             interrupted["estop_asked_t_s"] = round(d.t, 3)
-            d.lifecycle(master, "deactivate")
+            try:
+                d.lifecycle(master, "deactivate")
+            except Exception:  # noqa: BLE001 - its host is gone: the gateway's watchdog acts
+                pass
         return (monitor.estop_request_t is not None or monitor.vcu_emergency_t is not None
                 or time.monotonic() - interrupt.at > ESTOP_WAIT_S)
 
