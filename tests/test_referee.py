@@ -239,10 +239,13 @@ def test_fssim_circuit_lap_is_timed_on_its_timekeeping_line():
     assert s["cones_hit"] == 0 and s["off_course"] == 0 and s["penalties"] == []
 
 
-def test_pacsim_acceleration_run_is_timed_between_its_gates():
-    """PacSim's acceleration file (start 1.98 m before the first of two gates): the run is timed
-    from gate to gate and the car stops in the braking zone, which ends at the file's 150 m."""
-    tr = load_track(DATA / "pacsim_acceleration.yaml", "acceleration")
+@pytest.mark.parametrize("name", ["pacsim_acceleration.yaml", "fssim_acceleration.yaml"])
+def test_acceleration_file_run_is_timed_between_its_gates(name):
+    """PacSim's acceleration file (start 1.98 m before the first of two gates; the referee timed
+    nothing when the loader ran its lane backwards) and FSSIM's (turned 5 deg off the lane): the
+    run is timed from gate to gate and the car stops in the braking zone (PacSim's ends at 150
+    m)."""
+    tr = load_track(DATA / name, "acceleration")
     ref, traj = drive(tr, tr.centerline, 14.0, 120.0, look=6.0)
     s = ref.summary()
     assert s["finished"] and s["stopped_in_zone"] and len(s["laps"]) == 1, s
@@ -253,12 +256,13 @@ def test_pacsim_acceleration_run_is_timed_between_its_gates():
     assert max(ref._line_pt, key=lambda p: abs(p[1]))[1] == pytest.approx(0.0, abs=1e-9)  # the lane's middle
 
 
-def test_pacsim_skidpad_four_laps_on_the_fitted_layout():
-    """PacSim's skidpad (start 16.68 m before the centre, turned and shifted): driven along the
-    layout placed from its cones, four laps in order, no cone, no excursion, stopped in the zone
-    (the referee's cross-track error grew from the first metre when the layout was placed by
-    the start pose alone)."""
-    tr = load_track(DATA / "pacsim_skidpad.yaml", "skidpad")
+@pytest.mark.parametrize("name", ["pacsim_skidpad.yaml", "fssim_skidpad.yaml"])
+def test_skidpad_file_four_laps_on_the_fitted_layout(name):
+    """PacSim's skidpad (start 16.68 m before the centre, turned and shifted) and FSSIM's (its
+    colours the other way round): driven along the layout placed from its cones, four laps in
+    order, no cone, no excursion, stopped in the zone (the referee's cross-track error grew from
+    the first metre, and the run ended in a DNF, when the layout was placed by the start pose)."""
+    tr = load_track(DATA / name, "skidpad")
     line = tr.centerline
     ref, _ = drive(tr, line, 5.0, arc_length(line)[-1] - 7.0)
     s = ref.summary()

@@ -261,6 +261,24 @@ def test_pacsim_skidpad_is_placed_from_its_cones():
     assert max(_along_start(tr, q) for q in tr.stop_zone) == pytest.approx(16.68 + 21.0, abs=0.02)
 
 
+def test_fssim_rule_layouts_are_recognised_whatever_their_colours_and_start():
+    """FSSIM's acceleration (front wing 2 m behind the line, 5 deg off the lane) and skidpad
+    (colours the other way round, front wing 16.5 m before the centre): both the rule layout on
+    the file's timekeeping posts, the centre line reaching back to the car's start."""
+    acc = load_track(DATA / "fssim_acceleration.yaml", "acceleration")
+    assert acc.meta["rule_layout"] and len(acc.cones_xy) == 14 * 2 + 41 + 8  # one closing cone
+    assert [((a + b) / 2).round(6).tolist() for a, b in acc.gates] == [[0.0, 0.0], [75.0, 0.0]]
+    assert acc.centerline[0] == pytest.approx([acc.start_pose[0], 0.0], abs=0.01)
+    assert np.abs(acc.centerline[:, 1]).max() < 1e-6 and acc.stop_zone[:, 0].max() == pytest.approx(175.0)
+    skid = load_track(DATA / "fssim_skidpad.yaml", "skidpad")
+    assert skid.meta["rule_layout"] and skid.start_pose[0] == pytest.approx(-16.5 - 2.03)
+    ref = skidpad()
+    n_entry = int(np.argmin(np.linalg.norm(ref.centerline, axis=1)))
+    assert np.abs(skid.centerline[-len(ref.centerline) + n_entry:] - ref.centerline[n_entry:]).max() < 0.01
+    assert skid.centerline[0] == pytest.approx([-18.53, 0.0], abs=0.01)
+    assert skid.stop_zone[:, 0].max() == pytest.approx(21.0, abs=0.01)  # its last exit cones
+
+
 @pytest.mark.parametrize("kind", ["skidpad", "acceleration"])
 def test_rule_fit_recovers_the_layout_from_noisy_cones_and_a_rough_start(kind):
     """Whatever the frame: cones with 3 cm of noise, the start pose off by up to 4 m along and

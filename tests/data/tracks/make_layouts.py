@@ -14,6 +14,11 @@ from the repository root: ``.venv/bin/python tests/data/tracks/make_layouts.py``
   ring from the top, entry and exit lanes 3.3 m wide) with the start 16.68 m before the
   centre, the lanes holding cones of either colour (``left`` holds the left circle's outer
   yellow ring), the whole layout rotated by 0.6 rad and shifted by (35, -12) m.
+* ``fssim_acceleration.yaml``, ``fssim_skidpad.yaml``: the same rule layouts as FSSIM lists
+  them: the front wing 2 m behind the start line turned 5 deg off the lane, the braking zone to
+  175 m with a repeated closing cone; the skidpad's colours the other way round (``cones_left``
+  blue: the left circle's outer ring and the right circle's inner ring), the front wing 16.5 m
+  before the centre.
 """
 
 from __future__ import annotations
@@ -107,8 +112,44 @@ def pacsim_skidpad(yaw: float = 0.6, shift: tuple[float, float] = (35.0, -12.0))
     }}
 
 
+def _xy(points) -> list:
+    return [[round(float(x), 6), round(float(y), 6)] for x, y in points]
+
+
+def fssim_acceleration() -> dict:
+    xs = range(5, 75, 5)
+    return {
+        "cones_left": _xy((x, 1.9) for x in xs), "cones_right": _xy((x, -1.9) for x in xs),
+        "cones_orange": _xy([(x, s) for x in range(80, 180, 5) for s in (1.9, -1.9)]
+                            + [(175, 0.0), (175, 1.9)]),
+        "cones_orange_big": _xy((x, s) for x in (-0.3, 0.3, 74.7, 75.3) for s in (1.9, -1.9)),
+        "starting_pose_front_wing": [-2.0, 0.0, 0.087],
+        "tk_device": _xy([(0, 2.4), (0, -2.4), (75, 2.4), (75, -2.4)]),
+    }
+
+
+def fssim_skidpad() -> dict:
+    def ring(cy: float, r: float, a0: float) -> np.ndarray:
+        a = a0 + 2 * math.pi * np.arange(16) / 16
+        return np.c_[r * np.cos(a), cy + r * np.sin(a)]
+
+    left_outer = [q for q in ring(9.125, 10.775, -math.pi / 2) if q[1] > 1.5]
+    right_outer = [q for q in ring(-9.125, 10.775, math.pi / 2) if q[1] < -1.5]
+    return {
+        "cones_left": _xy(left_outer + list(ring(-9.125, 7.475, math.pi / 2))),
+        "cones_right": _xy(list(ring(9.125, 7.475, -math.pi / 2)) + right_outer),
+        "cones_orange": _xy([(x, s) for x in (-11.25, -15.0, 11.0, 16.0, 21.0) for s in (1.65, -1.65)]
+                            + [(21.0, 0.0), (21.0, 1.65)]),
+        "cones_orange_big": _xy([(-1.3, 2.0), (-1.3, -2.0), (1.3, 2.0), (1.3, -2.0)]),
+        "starting_pose_front_wing": [-16.5, 0.0, 0.0],
+        "tk_device": _xy([(0.0, 2.5), (0.0, -2.5)]),
+    }
+
+
 def main() -> None:
     for name, doc in (("fssim_circuit.yaml", fssim_circuit()),
+                      ("fssim_acceleration.yaml", fssim_acceleration()),
+                      ("fssim_skidpad.yaml", fssim_skidpad()),
                       ("pacsim_acceleration.yaml", pacsim_acceleration()),
                       ("pacsim_skidpad.yaml", pacsim_skidpad())):
         head = "# written by make_layouts.py (see its docstring)\n"
