@@ -6,11 +6,14 @@ path, fmt)`` writes one (``fmt`` in ``"eufs" | "fssim" | "pacsim"``). All positi
 metres; yaw in radians, CCW from +x. A malformed file raises :class:`TrackFormatError` naming the
 file and the line (CSV) or key (YAML).
 
-Derived geometry: boundaries are ordered by a nearest-neighbour chain from the start pose;
-closed circuits get a centre line from the midpoints of the paired boundaries; gates come from
-time-keeping posts when the file has them, else from clusters of big orange cones. A file whose
-name says ``skidpad`` or ``acceleration`` and whose cones match that FS rule layout (placed at
-the file's start pose) takes its centre line, gates and stop zone from the rule layout.
+Derived geometry: cones listed twice are one cone; boundaries keep the file's order where it
+reads as a chain of cones (else a nearest-neighbour chain from the start pose) and run along the
+start heading; closed circuits get a centre line from the midpoints of the paired boundaries;
+gates come from time-keeping posts when the file has them, else from clusters of big orange
+cones, else a start line at the start pose. A skidpad or acceleration file (by name or ``kind``)
+whose cones fit that FS rule layout (:func:`_match_rule_layout`: the rule's lines fitted to the
+cones, the start pose only the first guess) takes its centre line, gates and stop zone from the
+rule layout placed by that fit.
 """
 
 from __future__ import annotations
