@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from fsactors.runtime.interrupt import Interrupt
+from fsactors.runtime.interrupt import RETRY_S, Interrupt
 
 ROOT = Path(__file__).resolve().parent.parent
 # the run stops, its recording closed, within STOP_S of the signal (the bound); the
@@ -62,6 +62,17 @@ def test_interrupt_aborts_a_start_asks_a_drive_to_stop_and_ignores_the_teardown(
         time.sleep(0.05)
         assert it.signal == "SIGINT"
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
+def test_a_start_is_aborted_again_when_the_first_raise_was_lost():
+    with Interrupt():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+        except KeyboardInterrupt:
+            pass  # as Python does where it ignores exceptions (an at-fork hook)
+        with pytest.raises(KeyboardInterrupt):
+            time.sleep(RETRY_S * 3)
 
 
 def test_a_busy_dashboard_port_is_refused_before_ray_starts(tmp_path):

@@ -1,7 +1,8 @@
 """SIGINT (Ctrl-C) and SIGTERM during a run: stop it cleanly instead of dying in the middle.
 
 While the run starts, a signal aborts the start (``KeyboardInterrupt`` from wherever the main
-thread is, a Ray call included). While it drives, the first signal only asks it to stop: the
+thread is, a Ray call included; raised again every ``RETRY_S`` while the start goes on, since
+one that lands where Python ignores exceptions, such as an at-fork hook, is lost). While it drives, the first signal only asks it to stop: the
 driving loop sees :attr:`Interrupt.signal` at its next step and ends, so the hosts stop, the
 recording closes and the report is written as on any other end. A second signal while it still
 drives (the loop stuck in a call) aborts it. While the run is being torn down, signals are
@@ -10,12 +11,14 @@ ignored: the teardown is bounded and is what removes the run's temp folders.
 
 from __future__ import annotations
 
+import _thread
 import signal
 import threading
 import time
 from typing import Any
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+RETRY_S = 1.0  # s between the raises that abort a start
 
 
 class Interrupt:
@@ -28,6 +31,7 @@ class Interrupt:
         self.signal: str | None = None
         self.at: float | None = None
         self._previous: dict[int, Any] = {}
+        self._retry: threading.Timer | None = None
 
     def install(self) -> None:
         """Take both signals (again: ``ray.init`` puts a SIGTERM handler of its own)."""
@@ -42,14 +46,25 @@ class Interrupt:
         for s, old in self._previous.items():
             signal.signal(s, old)
         self._previous.clear()
+        if self._retry is not None:
+            self._retry.cancel()
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         first = self.signal is None
         if first:
             self.signal = signal.Signals(signum).name
             self.at = time.monotonic()
-        if self.phase == "start" or (self.phase == "drive" and not first):
+        if self.phase == "start":
+            self._retry = threading.Timer(RETRY_S, self._raise_again, (signum,))
+            self._retry.daemon = True
+            self._retry.start()
             raise KeyboardInterrupt(self.signal)
+        if self.phase == "drive" and not first:
+            raise KeyboardInterrupt(self.signal)
+
+    def _raise_again(self, signum: int) -> None:
+        if self.phase == "start" and self._previous:
+            _thread.interrupt_main(signum)  # this handler again, in the main thread
 
     def __enter__(self) -> "Interrupt":
         self.install()

@@ -365,6 +365,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             interrupt.phase = "stop"
             node_stats = driver.host_stats()
         except KeyboardInterrupt:
+            interrupt.phase = "stop"  # first: no further raise from its handler
             if interrupt.signal is None:  # not one of the run's signals
                 raise
         finally:
