@@ -322,3 +322,25 @@ def test_penalties_do_not_change_finished():
     assert [p["kind"] for p in s["penalties"]] == ["cone"] * s["cones_hit"]
     times = [p["t"] for p in s["penalties"]]
     assert times == sorted(times) and all(p["y"] == pytest.approx(1.75) for p in s["penalties"])
+
+
+SHARED_TRACKS = Path(__file__).resolve().parents[2] / "shared" / "tracks"
+
+
+@pytest.mark.skipif(not SHARED_TRACKS.is_dir(), reason="no development-set layouts here")
+def test_development_set_laps_are_timed_on_their_timekeeping_lines():
+    """Each real layout (PacSim format) driven once round its centre line from the start pose:
+    the referee times the one lap at the file's timekeeping line (the lap length over the
+    speed), and the car never has all four wheels out of the lane."""
+    for f in sorted(SHARED_TRACKS.glob("*.yaml")):
+        tr = load_track(f, "autocross")
+        sx, sy, _ = tr.start_pose
+        i0 = int(np.argmin(np.linalg.norm(tr.centerline - [sx, sy], axis=1)))
+        line = np.vstack([[sx, sy], tr.centerline[i0:], tr.centerline, tr.centerline[:80]])
+        lap = arc_length(tr.centerline, closed=True)[-1]
+        to_line = arc_length(line[:len(tr.centerline) - i0 + 1])[-1]
+        ref, _ = drive(tr, line, 6.0, to_line + lap + 20.0, t_max=200, mission="autocross", look=3.0)
+        s = ref.summary()
+        assert s["finished"] and len(s["laps"]) == 1, (f.name, s)
+        assert s["laps"][0]["time_s"] == pytest.approx(lap / 6.0, rel=0.02), f.name
+        assert s["off_course"] == 0, f.name
