@@ -26,8 +26,8 @@ between the same gate crossings (``discovery_runup``: like for like; ``lap_ratio
 against a standing start at the line, favourable), ``lap_ratio_later_max`` = the slowest of
 trackdrive's laps 2.. / the flying lap (``global``), ``lap_ratio_skidpad`` = mean timed lap /
 ``timed_lap_runup``, ``lap_ratio_acceleration`` = run / ``run_runup``; ``wall_s``: the run's
-wall time here (graph, Ray actors, stepping, report; Ray's own start for the first run of a
-process). A run that raises is recorded with its ``error``.
+wall time here (graph, Ray actors, stepping, report and plots; Ray itself is started before
+the first run). A run that raises is recorded with its ``error``.
 
 Totals (also per category under ``by_category``): ``runs``, ``all_finished``, ``cones_hit_total``,
 ``off_course_total``, ``lap_ratio_discovery_max`` and ``lap_ratio_later_max`` (over the circuit
@@ -38,8 +38,8 @@ what it missed.
 
 The JSON is rewritten after every run, so an interrupted benchmark keeps what it measured;
 ``--resume`` keeps the runs already in it (retrying those that errored) and runs the rest.
-Ray is started once per process (``--jobs N``: N worker processes, each with its own Ray in its
-own ``RAY_TMPDIR``, removed at the end).
+Ray is started once, in its own ``RAY_TMPDIR`` (removed at the end); ``--jobs N``: N worker
+processes run the missions, each a driver of that one Ray.
 """
 
 from __future__ import annotations
@@ -162,7 +162,8 @@ def result_row(c: Combo, row: dict[str, Any], report: dict[str, Any] | None,
         "realtime_factor": row["realtime_factor"], "peak_rss_mib": row["peak_rss_mib"],
     })
     if c.mission == "skidpad":
-        res["skidpad_timed_lap_s"] = row.get("mean_timed_lap_s")
+        t = row.get("mean_timed_lap_s")
+        res["skidpad_timed_lap_s"] = round(t, 3) if t is not None else None
         res["lap_ratio_skidpad"] = _ratio(res["skidpad_timed_lap_s"], orc, "timed_lap_runup")
     elif c.mission == "acceleration":
         res["acceleration_s"] = laps[0] if laps else None
@@ -221,8 +222,8 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def run_combo(c: Combo, out_root: str) -> dict[str, Any]:
-    """Run one combination (in this process's Ray, started by the first run) and return its
-    row; its report stays under ``out_root``."""
+    """Run one combination (on the Ray this process is connected to) and return its row; its
+    report stays under ``out_root``."""
     out = Path(out_root) / c.name.replace("/", "__").replace(":", "-")
     t0 = time.perf_counter()
     try:
@@ -235,14 +236,19 @@ def run_combo(c: Combo, out_root: str) -> dict[str, Any]:
     return result_row(c, row, rep, wall)
 
 
-def own_ray_tmp(root: str) -> str:
-    """Give this process its own Ray temp dir (and token) under ``root``."""
-    from fsactors.runtime.ray_host import prepare_ray_env
+def start_ray(root: str) -> str:
+    """Start the benchmark's one local Ray, in its own temp dir (and token) under ``root``;
+    returns its address, which the ``--jobs`` workers join (they inherit the environment)."""
+    import ray
+
+    from fsactors.runtime.ray_host import init_ray, prepare_ray_env
 
     tmp = tempfile.mkdtemp(prefix="ray-", dir=root)
     os.environ["RAY_TMPDIR"] = tmp
     os.environ["RAY_AUTH_TOKEN_PATH"] = str(Path(tmp) / "auth_token")
-    return prepare_ray_env(tmp)
+    prepare_ray_env(tmp)
+    init_ray()
+    return ray.get_runtime_context().gcs_address
 
 
 def _shutdown_ray() -> None:
@@ -250,12 +256,15 @@ def _shutdown_ray() -> None:
         sys.modules["ray"].shutdown()
 
 
-def _worker_init(root: str) -> None:
-    """A ``--jobs`` worker: its own Ray temp dir, Ray shut down when the worker exits (pool
-    workers leave through multiprocessing's exit, which runs its finalizers, not atexit)."""
+def _worker_init(address: str) -> None:
+    """A ``--jobs`` worker joins the benchmark's Ray (its runs' actors are named per run) and
+    leaves it when it exits (pool workers leave through multiprocessing's exit, which runs its
+    finalizers, not atexit)."""
     from multiprocessing.util import Finalize
 
-    own_ray_tmp(root)
+    from fsactors.runtime.ray_host import init_ray
+
+    init_ray(address=address)
     Finalize(None, _shutdown_ray, exitpriority=10)
 
 
@@ -291,7 +300,7 @@ def table_row(r: dict[str, Any]) -> list[str]:
     if "error" in r:
         return [r["name"], "error", r["error"][:60]] + [""] * (len(HEAD) - 3)
     laps = r["laps_s"]
-    lap_s = (" ".join(f"{t:.2f}" for t in laps) if len(laps) <= 3 else
+    lap_s = (" ".join(f"{t:.2f}" for t in laps) if len(laps) <= 4 else
              f"{laps[0]:.2f} | {np.mean(laps[1:]):.2f}x{len(laps) - 1}")
     if r["mission"] in CIRCUITS:
         ratio = (f"{_fmt(r['lap_ratio_discovery'], 3)} ({_fmt(r['lap_ratio_discovery_gate'], 3)})"
@@ -343,6 +352,10 @@ def main() -> None:
         counts = Counter(c.category for c in todo)
         print(f"{len(todo)} runs: " + ", ".join(f"{k} {counts[k]}" for k in CATEGORIES))
         return
+    try:  # a path that cannot be written fails now, not after the first run
+        results.write()
+    except OSError as e:
+        ap.exit(2, f"robustness: --json {args.json}: {e.strerror or e}\n")
     print(f"{len(todo)} runs ({len(chosen) - len(fresh)} already in {args.json})", flush=True)
     tmp_root = tempfile.mkdtemp(prefix="fsa-robust-")
     out_root = args.out or str(Path(tmp_root) / "runs")
@@ -354,13 +367,13 @@ def main() -> None:
         print("  ".join(table_row(row)), flush=True)
 
     try:
+        address = start_ray(tmp_root)
         if args.jobs == 1:
-            own_ray_tmp(tmp_root)
             for c in todo:
                 record(run_combo(c, out_root))
         else:
             with cf.ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn"),
-                                        initializer=_worker_init, initargs=(tmp_root,)) as pool:
+                                        initializer=_worker_init, initargs=(address,)) as pool:
                 futures = {pool.submit(run_combo, c, out_root): c for c in todo}
                 for f in cf.as_completed(futures):
                     try:

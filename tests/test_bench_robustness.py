@@ -153,3 +153,21 @@ def test_cli_lists_and_rejects_bad_folder(extra, tmp_path):
                          text=True, timeout=120)
     assert out.returncode == 2 and out.stderr.strip().count("\n") == 0
     assert "not a folder" in out.stderr
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "robustness.py"), "--json",
+                          str(tmp_path / "no" / "r.json"), "--only", "rule/skidpad", "--limit", "1"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "r.json" in out.stderr and not out.stdout
+
+
+def test_parallel_workers_join_the_one_ray(ray_cluster):
+    """--jobs: every worker process joins the benchmark's Ray (a worker that cannot would
+    break the pool), in the benchmark's RAY_TMPDIR."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+    import os
+
+    address = ray_cluster.get_runtime_context().gcs_address
+    with cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn"),
+                                initializer=rb._worker_init, initargs=(address,)) as pool:
+        dirs = set(pool.map(os.getenv, ["RAY_TMPDIR"] * 4, chunksize=1))
+    assert dirs == {os.environ["RAY_TMPDIR"]}
