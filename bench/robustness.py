@@ -119,6 +119,8 @@ def layout_files(dirs: list[Path]) -> list[tuple[Path, str]]:
                 kind = load_track(p).kind
             except TrackFormatError as e:
                 raise LayoutError(str(e)) from None
+            except ValueError as e:  # geometry the loader cannot build from the file's cones
+                raise LayoutError(f"{p}: {e}") from None
             found[p.name] = p
             out.append((p.resolve(), kind))
     return out
@@ -173,8 +175,9 @@ def result_row(c: Combo, row: dict[str, Any], report: dict[str, Any] | None,
         res["lap_ratio_discovery"] = _ratio(first, orc, "discovery_runup")
         res["lap_ratio_discovery_gate"] = _ratio(first, orc, "discovery")
         later = laps[1:] if c.mission == "trackdrive" else []
-        res["lap_ratio_later_max"] = _ratio(max(later), orc, "global") if later else None
-        res["lap_ratio_later_mean"] = _ratio(float(np.mean(later)), orc, "global") if later else None
+        worst, mean = (max(later), float(np.mean(later))) if later else (None, None)
+        res["lap_ratio_later_max"] = _ratio(worst, orc, "global")
+        res["lap_ratio_later_mean"] = _ratio(mean, orc, "global")
     return res
 
 
@@ -343,7 +346,10 @@ def main() -> None:
         ap.exit(2, f"robustness: {e}\n")
     if args.only:
         chosen = [c for c in chosen if args.only in c.name]
-    results = Results(args.json, args.resume)
+    try:
+        results = Results(args.json, args.resume)
+    except (OSError, ValueError) as e:
+        ap.exit(2, f"robustness: --resume: cannot read {args.json}: {e}\n")
     fresh = [c for c in chosen if c.name not in results.rows]
     todo = fresh[:args.limit]
     if args.list:

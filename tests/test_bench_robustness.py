@@ -89,7 +89,8 @@ def test_totals_and_failures_on_fake_runs():
     rows = [
         rb.result_row(C("rule", "skidpad", "skidpad", "skidpad", 0),
                       _run_one_row([8.0, 6.2, 6.3, 6.2, 6.3, 5.0], mean_timed_lap_s=6.25,
-                                   oracle_s={"timed_lap": 5.9, "timed_lap_runup": 6.0}), None, 31.0),
+                                   oracle_s={"timed_lap": 5.9, "timed_lap_runup": 6.0}),
+                      None, 31.0),
         rb.result_row(C("rule", "acceleration", "acceleration", "acceleration", 1),
                       _run_one_row([7.5], oracle_s={"run": 6.0, "run_runup": 6.5}), None, 25.0),
         rb.result_row(C("layout", "trackdrive", "/x/f.yaml", "f.yaml", 0),
@@ -153,10 +154,13 @@ def test_cli_lists_and_rejects_bad_folder(extra, tmp_path):
                          text=True, timeout=120)
     assert out.returncode == 2 and out.stderr.strip().count("\n") == 0
     assert "not a folder" in out.stderr
-    out = subprocess.run([sys.executable, str(ROOT / "bench" / "robustness.py"), "--json",
-                          str(tmp_path / "no" / "r.json"), "--only", "rule/skidpad", "--limit", "1"],
+    out = subprocess.run(cmd[:2] + ["--json", str(tmp_path / "no" / "r.json"), "--limit", "1"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "r.json" in out.stderr and not out.stdout
+    (tmp_path / "cut.json").write_text('{"runs": [{"name"')  # not JSON
+    out = subprocess.run(cmd[:2] + ["--json", str(tmp_path / "cut.json"), "--resume"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "cannot read" in out.stderr and not out.stdout
 
 
 def test_parallel_workers_join_the_one_ray(ray_cluster):
