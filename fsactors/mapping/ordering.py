@@ -12,6 +12,10 @@ sector (hairpin). A chain that still stops is resumed along the other boundary's
 closes its loop when, after ``min_loop_m`` of travel, its first cone is the nearest cone in the
 area.
 
+Colour-unknown cones first get a side from the lane's geometry where a walk across the lane's
+triangles reaches them (:func:`fsactors.mapping.sides.assign_sides`); the rest, such as colourless
+clutter beside the track, are ignored.
+
 Measured (``bench/estimation.py``: 20 random circuits and 20 hairpin ovals, 10 % of the cones
 removed, 0.2 m noise): 99.8 % of the boundary segments correct.
 
@@ -27,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fsactors.mapping.sides import assign_sides
 from fsactors.messages import ConeColor
 
 ORANGES = (ConeColor.ORANGE, ConeColor.LARGE_ORANGE)
@@ -46,6 +51,9 @@ class SearchArea:
     start_half_angle: float = math.radians(85.0)  # first cone: a sector beside/ahead of start
     start_radius: float = 10.0  # orange start cones are looked for this near the start pose
     guide_radius: float = 6.0  # resuming along the other boundary: at most this far across
+    # colour-unknown cones take a side where they form a lane this wide (m; FS: at least 3 m)
+    width_min: float = 2.5
+    width_max: float = 6.5
 
 
 SEARCH_AREAS: dict[str, SearchArea] = {
@@ -204,7 +212,8 @@ class _Chain:
 
 def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, float, float],
                 area: SearchArea | None = None, include_start: bool = False) -> Ordering:
-    """Order the blue (left) and yellow (right) cones of a map. ``start_pose`` = (x, y, yaw) of
+    """Order the blue (left) and yellow (right) cones of a map, with the colour-unknown ones the
+    lane's geometry gives a side (see the module doc). ``start_pose`` = (x, y, yaw) of
     the car at the start (map frame); the orange cones near it, if any, seed each side. A side
     whose chain stops early is resumed along the other side's chain (long gaps, one-sided
     visibility). ``include_start``: each side's orange seed cone leads its boundary (it is a
@@ -217,6 +226,7 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
     color = np.where(finite, color, -1)
     xy = np.where(finite[:, None], xy, 0.0)
     area = area or SearchArea()
+    color = assign_sides(xy, color, start_pose, area.width_min, area.width_max)
     ch = _Chainer(xy, color, area)
     x0, y0, yaw0 = start_pose
     u0 = np.array([math.cos(yaw0), math.sin(yaw0)])
