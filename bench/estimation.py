@@ -1,9 +1,11 @@
 """Estimation and mapping benchmark: EKF accuracy per GNSS mode, map accuracy, ordering,
-alignment, and latencies. ``python bench/estimation.py [--json PATH]`` (< 1 min)."""
+alignment, and latencies (the cone map's also in clutter). ``python bench/estimation.py
+[--json PATH]`` (< 1 min)."""
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import time
@@ -17,8 +19,9 @@ from fsactors.mapping.alignment import align_layout
 from fsactors.mapping.cone_map import ConeMapper
 from fsactors.mapping.ordering import order_cones
 from fsactors.mapping.perception_model import PerceptionErrorModel
-from fsactors.mapping.synthetic import (acceleration_layout, hairpin_oval, observe_boundaries,
-                                        ordering_score, random_circuit, skidpad_layout)
+from fsactors.mapping.synthetic import (acceleration_layout, cluttered_frame, hairpin_oval,
+                                        observe_boundaries, ordering_score, random_circuit,
+                                        skidpad_layout)
 
 
 def rms(a) -> float:
@@ -69,6 +72,51 @@ def map_lap(seed: int):
     frame_us = float(np.median([t for t, _ in lat]) * 1e6)
     per_obs_us = float(sum(t for t, _ in lat) / max(1, sum(n for _, n in lat)) * 1e6)
     return rms(d), frame_us, per_obs_us
+
+
+def map_clutter(repeats: int = 7, fresh_frames: int = 100) -> dict:
+    """The cone map in clutter: a ~200-cone circuit mapped over one lap, then from one pose on it
+    one frame of 300 detections (the cones in view, the rest false; median of ``repeats``, each
+    into a copy of the map), one of 5000, the same 5000 three times, and ``fresh_frames``
+    frames of 300 new false detections each (the slowest frame, the map's slots after them)."""
+    circ = random_circuit(0, radius=64.0)
+    cones = np.vstack([circ.left, circ.right, circ.orange])
+    col = np.r_[np.zeros(len(circ.left)), np.ones(len(circ.right)), [3, 3]].astype(np.int64)
+    model, rng, mapper = PerceptionErrorModel(), np.random.default_rng(0), ConeMapper()
+    c = circ.centerline
+    poses = []
+    for i in range(0, len(c), 2):
+        tang = c[(i + 1) % len(c)] - c[i - 1]
+        poses.append((c[i, 0], c[i, 1], math.atan2(tang[1], tang[0])))
+    for pose in poses:
+        xy, cl, cov, _ = model.observe(cones, col, pose, rng)
+        mapper.insert(xy, cl, pose, cov)
+    pose = poses[len(poses) // 3]
+
+    def once(frame, times=1):
+        runs = []
+        for _ in range(repeats):
+            m = copy.deepcopy(mapper)
+            t0 = time.perf_counter()
+            for _ in range(times):
+                m.insert(*frame, pose)
+            runs.append(time.perf_counter() - t0)
+        return float(np.median(runs) * 1e3)
+
+    out = {"map_cones": mapper.count(),
+           "map_insert_300_ms": once(cluttered_frame(cones, col, pose, 300, model, rng))}
+    big = cluttered_frame(cones, col, pose, 5000, model, rng)
+    out["map_insert_5000_ms"] = once(big)
+    out["map_insert_5000_x3_ms"] = once(big, 3)
+    m, worst = copy.deepcopy(mapper), 0.0
+    for _ in range(fresh_frames):
+        frame = cluttered_frame(cones, col, pose, 300, model, rng)
+        t0 = time.perf_counter()
+        m.insert(*frame, pose)
+        worst = max(worst, time.perf_counter() - t0)
+    out["map_clutter_worst_frame_ms"] = worst * 1e3
+    out["map_clutter_slots"] = len(m)
+    return out
 
 
 def ordering_accuracy():
@@ -135,6 +183,7 @@ def main() -> None:
         "ekf_predict_update_us": float(np.median(lat)),
         "map_insert_frame_us": float(np.median([m[1] for m in maps])),
         "map_insert_per_cone_us": float(np.median([m[2] for m in maps])),
+        **map_clutter(),
         "ordering_200_ms": ordering_time_ms(200),
         "ordering_ms": {n: ordering_time_ms(n) for n in (100, 200, 400, 800)},
     }
