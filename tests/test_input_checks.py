@@ -220,3 +220,16 @@ def test_an_input_buffer_is_bounded_and_counts_what_it_drops(skidpad):
         st.buf.clear()
         st.buf.extend(saved)
         slot.drops = drops
+
+
+def test_the_health_table_shows_rejections():
+    from rich.console import Console
+
+    from fsactors.runtime.dashboard import format_health_table
+
+    node = {"name": "ekf", "group": "core", "status": "ok", "drops": 0, "errors": 0,
+            "last_error": "", "rejected": 7, "last_rejected": "gnss: stamp nan outside"}
+    console = Console(record=True, width=200)
+    console.print(format_health_table({"nodes": [node]}))
+    text = console.export_text()
+    assert "rejected" in text and " 7 " in text and "gnss: stamp nan" in text

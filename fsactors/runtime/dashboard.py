@@ -15,7 +15,8 @@ Snapshot schema (filled by the runtime from Ray's state API and the heartbeats):
      "actors":  [{"name", "state": ALIVE|DEAD|RESTARTING|PENDING, "node", "pid", "restarts",
                   "computer": onboard|incar}],
      "nodes":   [{"name", "group", "status": ok|warn|fail, "heartbeat_age_s", "proc_p50_ms",
-                  "proc_p99_ms", "input_rates_hz": {input: Hz}, "drops", "errors", "last_error"}],
+                  "proc_p99_ms", "input_rates_hz": {input: Hz}, "drops", "errors", "last_error",
+                  "rejected", "last_rejected"}],
      "latency": [{"path", "p50_ms", "p99_ms"}],
      "faults":  [{"t", "node", "what"}]}
 
@@ -164,7 +165,7 @@ def format_health_table(snapshot: dict[str, Any]) -> Group:
 
     nodes = Table(title="nodes", expand=False)
     for col in ("node", "group", "status", "hb age s", "p50 ms", "p99 ms", "inputs Hz",
-                "drops", "errors", "last error"):
+                "drops", "errors", "rejected", "last error"):
         nodes.add_column(col)
     for n in snapshot.get("nodes", []):
         st = str(n.get("status", "?"))
@@ -172,7 +173,8 @@ def format_health_table(snapshot: dict[str, Any]) -> Group:
         nodes.add_row(str(n.get("name", "?")), str(n.get("group", "")), Text(st, STYLE.get(st, "")),
                       _fmt(n.get("heartbeat_age_s"), ".2f"), _fmt(n.get("proc_p50_ms"), ".2f"),
                       _fmt(n.get("proc_p99_ms"), ".2f"), rates, _fmt(n.get("drops"), "d"),
-                      _fmt(n.get("errors"), "d"), str(n.get("last_error") or ""))
+                      _fmt(n.get("errors"), "d"), _fmt(n.get("rejected"), "d"),
+                      str(n.get("last_error") or n.get("last_rejected") or ""))
 
     actors = Table(title="actors")
     for col in ("actor", "state", "computer", "ray node", "pid", "restarts"):

@@ -16,6 +16,10 @@ delivered "whenever it happens to arrive", so the same seed gives the same trace
 
 Wall mode: messages are delivered as they arrive, timers follow the wall clock.
 
+Either way every message is checked as it is delivered (:func:`rejection`: its stamp within a
+window of the run clock, its values valid for its type); one that fails never reaches the node,
+is counted in the node's heartbeat (``rejected``, ``last_rejected``) and holds nothing up.
+
 Recording (``RunInfo.record_mcap``): the host encodes what its nodes publish as MCAP records
 (:mod:`fsactors.runtime.mcap_records`) and sends them to the driver every ``record_period_s`` of
 run clock (simulated time in lockstep), and what is left when it stops.
