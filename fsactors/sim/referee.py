@@ -252,7 +252,7 @@ class Referee:
         a, b = self._half_body
         r2 = CONE_RADIUS_M**2
         hit = self._hit
-        new = []
+        new = None
         for i, qx, qy in self._cone_cand:
             rx, ry = qx - cx, qy - cy
             dx = abs(rx * cs + ry * sn) - a
@@ -261,7 +261,7 @@ class Referee:
             dy = dy if dy > 0.0 else 0.0
             if dx * dx + dy * dy <= r2 and not hit[i]:
                 hit[i] = True
-                new.append((i, qx, qy))
+                new = (new or []) + [(i, qx, qy)]
         if new:
             self._hit_xy = tuple(map(tuple, self._cones[hit].tolist()))
             self._penalize([("cone", t, qx, qy) for _, qx, qy in sorted(new)])
