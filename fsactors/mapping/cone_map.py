@@ -42,9 +42,9 @@ averaged.
   30 Hz), and the map to ``max_cones`` slots; once they are taken, a removed cone's slot (and
   id) is reused, then the weakest unconfirmed cone (fewest observations, oldest first) not
   matched in the frame is evicted (with ``min_obs = 1`` none is unconfirmed: new cones wait).
-  What a cap drops is counted (``capped``, ``evicted``). Normal frames (at most ~12
-  observations in range, ~6 new cones, ~6 cones near an observation, a few hundred slots per
-  lap) never reach them, so a frame's cost is bounded and the maps are those of the
+  What a cap drops is counted (``capped``, ``evicted``). The caps bound a frame's cost and the
+  map's size; normal frames (at most ~12 observations in range, ~6 new cones, ~6 cones near an
+  observation, a few hundred slots per lap) never reach them, so their maps are those of the
   algorithm above.
 
 The first vehicle state is kept as ``reference`` (the paper's world reference); positions are
@@ -183,18 +183,19 @@ class ConeMapper:
         self._start_cones(slots, d[new], pts[new], weights[new], color[new])
         assigned[new] = slots
         self._visible = assigned[assigned >= 0]
-        seen = np.unique(self._visible)
-        self._note_apart(seen)
-        self._merge_near(seen)
-        self._prune((x, y, c, s), self._visible)
+        seen = np.sort(self._visible)  # one observation per cone
+        pos, merged = self.xy, self.merged
+        self._note_apart(seen, pos)
+        self._merge_near(seen, pos)
+        self._prune((x, y, c, s), self._visible, pos if self.merged == merged else self.xy)
         return assigned
 
     def _nearest(self, mask: np.ndarray, d: np.ndarray, cap: int) -> np.ndarray:
         """``mask`` cut to its ``cap`` nearest observations (by range ``d``); counts the rest
         in ``capped``."""
-        idx = np.flatnonzero(mask)
-        if len(idx) <= cap:
+        if np.count_nonzero(mask) <= cap:
             return mask
+        idx = np.flatnonzero(mask)
         self.capped += len(idx) - cap
         out = np.zeros_like(mask)
         out[idx[np.argsort(d[idx], kind="stable")[:cap]]] = True
@@ -211,10 +212,9 @@ class ConeMapper:
         # observation (and so within max_range + reach of the car) can be in its gate
         reach = math.hypot(self.radial0 + self.radial_per_m * self.max_range + e_max,
                            self.lateral0 + self.lateral_per_m * self.max_range + e_max)
-        cones = self._alive()
-        pos = self._pos(cones)
-        local = np.hypot(*(pos - origin).T) <= (self.max_range + reach) * (1 + 1e-9)
-        cones, pos = cones[local], pos[local]
+        pos = self.xy
+        cones = np.flatnonzero(np.hypot(*(pos - origin).T) <= (self.max_range + reach) * (1 + 1e-9))
+        pos = pos[cones]
         if not len(obs) or not len(cones):
             return assigned
         a = self.radial0 + self.radial_per_m * d[obs]
@@ -247,13 +247,6 @@ class ConeMapper:
         cell (per axis)."""
         dc = np.abs(np.floor(p / self.cell_m) - np.floor(centre / self.cell_m))
         return np.max(dc, axis=1) <= cells
-
-    def _alive(self) -> np.ndarray:
-        """Indices of the cones in the map (removed ones keep their index, with no weight)."""
-        return np.flatnonzero(self._wsum[: self._n] > 0)
-
-    def _pos(self, j) -> np.ndarray:
-        return self._wxy[j] / self._wsum[j, None]
 
     def _slots(self, want: int, keep: np.ndarray) -> np.ndarray:
         """Up to ``want`` indices for new cones: fresh ones while the map has fewer than
@@ -289,9 +282,11 @@ class ConeMapper:
         for r, j in enumerate(slots.tolist()):
             self._obs[j] = rows[r: r + 1]
 
-    def _prune(self, pose: tuple[float, float, float, float], seen: np.ndarray) -> None:
+    def _prune(self, pose: tuple[float, float, float, float], seen: np.ndarray,
+               pos: np.ndarray) -> None:
         """Count a miss for each cone only ever seen from far that lies in the near view of
-        ``pose`` = (x, y, cos yaw, sin yaw) and was not matched; remove it at ``prune_misses``."""
+        ``pose`` = (x, y, cos yaw, sin yaw) and was not matched; remove it at ``prune_misses``.
+        ``pos``: the cones' positions (N,2)."""
         if self.prune_misses <= 0:
             return
         x, y, c, s = pose
@@ -300,7 +295,7 @@ class ConeMapper:
         candidate = self._wsum[: self._n] > 0
         candidate[seen] = False
         j = np.flatnonzero(candidate & (self._dmin[: self._n] > hi))
-        dx, dy = (self._pos(j) - (x, y)).T
+        dx, dy = (pos[j] - (x, y)).T
         d = np.hypot(dx, dy)
         j = j[(lo <= d) & (d <= hi) & ((c * dx + s * dy) >= self.prune_cos * d)]
         self._miss[j] += 1
@@ -330,7 +325,7 @@ class ConeMapper:
                            np.flatnonzero(keep).astype(np.int64), votes.sum(axis=1)[keep],
                            visible[keep], self._dmin[:n][keep].copy())
 
-    def _note_apart(self, seen: np.ndarray) -> None:
+    def _note_apart(self, seen: np.ndarray, pos: np.ndarray) -> None:
         """Count, for each pair of cones matched in this frame within merging distance of each
         other, the frames that saw both; at ``apart_frames`` they are two cones for good (one
         such frame can be a far look's wrong association)."""
@@ -341,7 +336,7 @@ class ConeMapper:
             self._dead.clear()
         if len(seen) < 2:
             return
-        cells = np.floor(self._pos(seen) / self.cell_m)
+        cells = np.floor(pos[seen] / self.cell_m)
         reach = math.ceil((self.merge_m + self.cone_per_m * self.max_range) / self.cell_m)
         j, k = np.nonzero(np.abs(cells[:, None, :] - cells[None, :, :]).max(axis=2) <= reach)
         keys = seen[j[j < k]] * PAIR_KEY + seen[k[j < k]]  # ascending: seen is sorted
@@ -352,28 +347,32 @@ class ConeMapper:
         before[found] = self._pair_n[at[found]]
         n = np.minimum(before + 1, max(self.apart_frames, 1))
         self._pair_n[at[found]] = n[found]
-        self._pairs = np.insert(self._pairs, at[~found], keys[~found])
-        self._pair_n = np.insert(self._pair_n, at[~found], n[~found])
+        if not found.all():
+            keys_all = np.concatenate([self._pairs, keys[~found]])
+            order = np.argsort(keys_all, kind="stable")
+            self._pairs = keys_all[order]
+            self._pair_n = np.concatenate([self._pair_n, n[~found]])[order]
         for key in keys[(n >= self.apart_frames) & (before < n)].tolist():
             j, k = divmod(key, PAIR_KEY)
             self._apart[j].add(k)
             self._apart[k].add(j)
 
-    def _merge_near(self, seen: np.ndarray) -> None:
+    def _merge_near(self, seen: np.ndarray, pos: np.ndarray) -> None:
         """Fold any other cone of the same colour closer than ``merge_m`` (plus both cones'
         range allowance) into each cone of ``seen`` (a duplicate started by a far, badly ranged
         observation), unless the two were matched in this frame or kept apart by
         :meth:`_note_apart`: then each is a cone of its own. The absorbed cone keeps no
-        observations. The cones of ``seen`` take their turns in index order."""
+        observations. The cones of ``seen`` take their turns in index order. ``pos``: the cones'
+        positions (N,2)."""
         if not len(seen):
             return
         # a fold needs the two within ``radius`` (which the grid's cell square holds whole)
         radius = self.merge_m + self.cone_per_m * self.max_range
-        ps = self._pos(seen)
+        ps = pos[seen]
         unseen = self._wsum[: self._n] > 0
         unseen[seen] = False
         cones = np.flatnonzero(unseen)
-        pc = self._pos(cones)
+        pc = pos[cones]
         box = np.all((pc >= ps.min(axis=0) - radius) & (pc <= ps.max(axis=0) + radius), axis=1)
         cones, pc = cones[box], pc[box]
         if not len(cones):
@@ -382,26 +381,24 @@ class ConeMapper:
         j = np.repeat(seen, [len(n) for n in near])
         k = cones[np.concatenate(near).astype(np.int64)]
         limit = self.merge_m + self.cone_per_m * np.maximum(self._dmin[j], self._dmin[k])
-        fold = (np.hypot(*(self._pos(k) - self._pos(j)).T) <= limit) & self._same_colors(j, k)
+        fold = (np.hypot(*(pos[k] - pos[j]).T) <= limit) & self._same_colors(j, k)
         if not fold.any():
             return
-        cones = self._alive()
-        pos, cells = self._pos(cones), math.ceil(radius / self.cell_m)
+        cells = math.ceil(radius / self.cell_m)
         for jj in np.unique(j[fold]).tolist():
             if any(kk not in self._apart[jj] for kk in k[fold & (j == jj)].tolist()):
-                self._fold_into(jj, cones, pos, cells, unseen)
+                self._fold_into(jj, pos, cells, unseen)
 
-    def _fold_into(self, j: int, cones: np.ndarray, pos: np.ndarray, cells: int,
-                   unseen: np.ndarray) -> None:
+    def _fold_into(self, j: int, pos: np.ndarray, cells: int, unseen: np.ndarray) -> None:
         """:meth:`_merge_near` for cone ``j``: its unseen neighbours (mask ``unseen`` (N,)) in
         grid order (cell by cell, as the hash grid listed them), each tested against ``j`` as it
-        is after the folds before it."""
-        p = self._pos(j)
-        nb = self._within_cells(pos, p, cells)
-        cand, cp = cones[nb], np.floor(pos[nb] / self.cell_m)
+        is after the folds before it. ``pos``: the cones' positions (N,2) before the folds."""
+        p = pos[j]
+        cand = np.flatnonzero(unseen & (self._wsum[: self._n] > 0))  # not folded already
+        cand = cand[self._within_cells(pos[cand], p, cells)]
+        cp = np.floor(pos[cand] / self.cell_m)
         cand = cand[np.lexsort((cand, cp[:, 1], cp[:, 0]))]
-        cand = cand[unseen[cand] & (self._wsum[cand] > 0)]  # not folded into an earlier cone
-        pk, dk = self._pos(cand), self._dmin[cand]
+        pk, dk = pos[cand], self._dmin[cand]
         known = self._votes[cand, : ConeColor.UNKNOWN]
         k_any, k_arg = known.any(axis=1), known.argmax(axis=1)
         start = 0
@@ -425,7 +422,7 @@ class ConeMapper:
             self._remove(k)
             self.merged += 1
             self._refresh(j)
-            p = self._pos(j)
+            p = self._wxy[j] / self._wsum[j]
 
     def _remove(self, k: int) -> None:
         """Take cone ``k`` out of the map (it keeps its index, with no observations)."""

@@ -191,4 +191,5 @@ def cluttered_frame(cones_xy: np.ndarray, cones_color: np.ndarray,
     r = rng.uniform(model.min_range, reach_m, k)
     b = rng.uniform(-model.fov_half, model.fov_half, k)
     false = np.column_stack([r * np.cos(b), r * np.sin(b)])
-    return np.vstack([xy, false])[:n], np.r_[color, rng.integers(0, len(ConeColor), k)][:n].astype(np.int64)
+    colors = np.r_[color, rng.integers(0, len(ConeColor), k)].astype(np.int64)
+    return np.vstack([xy, false])[:n], colors[:n]
