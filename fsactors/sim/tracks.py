@@ -17,19 +17,15 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 from fsactors.messages import ConeColor
+# the rule layouts' dimensions and lines live with the mapping cores (the mapper aligns them too)
+from fsactors.mapping.rule_layouts import (ACCEL_BRAKE_LEN, ACCEL_LANE_WIDTH, ACCEL_LENGTH,  # noqa: F401
+                                           SKIDPAD_EXIT_LEN, SKIDPAD_R_CENTER, SKIDPAD_R_INNER,
+                                           SKIDPAD_R_OUTER, SKIDPAD_START_DIST, nearest_on_lines,
+                                           rule_geometry)
 
 KINDS = ("skidpad", "acceleration", "autocross", "trackdrive", "custom")
 FRONT_OVERHANG_M = 0.5  # front axle to front wing (ADS-DV, approximate)
 
-# skidpad (FS rules D4): inner circle Ø15.25 m, 3 m lane, centre line radius 9.125 m
-SKIDPAD_R_CENTER = 9.125
-SKIDPAD_R_INNER = 7.625
-SKIDPAD_R_OUTER = 10.625
-SKIDPAD_START_DIST = 15.0  # base_link behind the timing line at the start (m)
-SKIDPAD_EXIT_LEN = 25.0  # exit lane length after the timing line (m)
-
-ACCEL_LENGTH = 75.0  # start line to finish line (m)
-ACCEL_BRAKE_LEN = 100.0  # braking / exit zone after the finish line (m)
 START_LINE_GAP = 0.3  # front wing behind the start line at a standing start (m)
 
 # generator limits
@@ -325,7 +321,8 @@ def skidpad(name: str = "skidpad") -> Track:
                  centerline, left, right, stop_zone)
 
 
-def acceleration(lane_width: float = 3.5, wheelbase: float = 1.53, name: str = "acceleration") -> Track:
+def acceleration(lane_width: float = ACCEL_LANE_WIDTH, wheelbase: float = 1.53,
+                 name: str = "acceleration") -> Track:
     """The FS acceleration run along +x: start line at x = 0, finish at 75 m, then a 100 m braking
     zone (orange cones) that is the stop zone. Blue cones left (y > 0), yellow right, every 5 m;
     big orange pairs at the start and finish lines. The car starts with its front wing 0.3 m
@@ -353,46 +350,6 @@ def acceleration(lane_width: float = 3.5, wheelbase: float = 1.53, name: str = "
     return Track(name, "acceleration", cones, colors, (x0, 0.0, 0.0), gates, False,
                  np.c_[cl_x, np.zeros_like(cl_x)], np.vstack([behind[:1], left]),
                  np.vstack([behind[1:], right]), stop_zone)
-
-
-def rule_geometry(kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The lines an FS rule layout's cones stand on, in the frame of :func:`skidpad` /
-    :func:`acceleration`: circles (K,3) ``[cx, cy, r]``, segments (M,4) ``[ax, ay, bx, by]``
-    and the midpoints (G,2) of the timing lines in driving order (all m). Skidpad: the inner
-    and outer circle of both circles and the entry/exit lane edges; acceleration: the two lane
-    edges. Where the cones stand along these lines is free (files space them differently), so a
-    layout is fitted to the lines (:func:`nearest_on_lines`), not to the generator's cones."""
-    if kind == "skidpad":
-        circles = np.array([[0.0, cy, r] for cy in (-SKIDPAD_R_CENTER, SKIDPAD_R_CENTER)
-                            for r in (SKIDPAD_R_INNER, SKIDPAD_R_OUTER)])
-        h = SKIDPAD_R_CENTER - SKIDPAD_R_INNER
-        segs = np.array([[x0, s * h, x1, s * h] for x0, x1 in ((-SKIDPAD_START_DIST - 5.0, -SKIDPAD_R_INNER),
-                                                               (SKIDPAD_R_INNER, SKIDPAD_EXIT_LEN))
-                         for s in (1.0, -1.0)])
-        return circles, segs, np.zeros((1, 2))
-    if kind == "acceleration":
-        h = float(acceleration().gates[0][0][1])
-        end = ACCEL_LENGTH + ACCEL_BRAKE_LEN + 5.0
-        segs = np.array([[-10.0, h, end, h], [-10.0, -h, end, -h]])
-        return np.zeros((0, 3)), segs, np.array([[0.0, 0.0], [ACCEL_LENGTH, 0.0]])
-    raise ValueError(f"no FS rule geometry for kind {kind!r}")
-
-
-def nearest_on_lines(q: np.ndarray, circles: np.ndarray, segs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For points (N,2): the nearest point (N,2) on any of the circles / segments of
-    :func:`rule_geometry`, and the distance (N,) to it."""
-    q = np.asarray(q, float).reshape(-1, 2)
-    v = q[None] - circles[:, None, :2]  # (K,N,2)
-    n = np.maximum(np.sqrt(np.einsum("knj,knj->kn", v, v)), 1e-12)
-    on_circle = circles[:, None, :2] + circles[:, None, 2:] * v / n[..., None]
-    a, ab = segs[:, None, :2], (segs[:, 2:] - segs[:, :2])[:, None, :]  # (M,1,2)
-    u = np.clip(np.einsum("mnj,mnj->mn", q[None] - a, ab) / np.einsum("mnj,mnj->mn", ab, ab), 0.0, 1.0)
-    c = np.concatenate([on_circle, a + u[..., None] * ab])  # (K+M, N, 2)
-    e = c - q[None]
-    d = np.sqrt(np.einsum("knj,knj->kn", e, e))
-    k = np.argmin(d, axis=0)
-    idx = np.arange(len(q))
-    return c[k, idx], d[k, idx]
 
 
 # --- generated circuits --------------------------------------------------------------------------
