@@ -169,10 +169,11 @@ class ConeMapper:
         pts = np.column_stack([x + c * xy_base[:, 0] - s * xy_base[:, 1],
                                y + s * xy_base[:, 0] + c * xy_base[:, 1]])
         assigned = self._associate(pts, d, ok, (x, y))
+        looks = np.column_stack([d, pts, weights])  # what a cone keeps of each observation
         matched = np.flatnonzero(assigned >= 0)
         for i in matched.tolist():
             j = int(assigned[i])
-            self._add_observation(j, d[i], pts[i], weights[i])
+            self._add_observation(j, looks[i: i + 1])
             self._votes[j, color[i]] += 1
             self._dmin[j] = min(self._dmin[j], d[i])
         new = np.flatnonzero(self._nearest(ok & (assigned < 0), d, self.max_new))
@@ -180,7 +181,7 @@ class ConeMapper:
         self.capped += len(new) - len(slots)
         new = new[np.argsort(d[new], kind="stable")[: len(slots)]]
         new.sort()  # new cones are numbered in observation order
-        self._start_cones(slots, d[new], pts[new], weights[new], color[new])
+        self._start_cones(slots, looks[new], color[new])
         assigned[new] = slots
         self._visible = assigned[assigned >= 0]
         seen = np.sort(self._visible)  # one observation per cone
@@ -271,16 +272,15 @@ class ConeMapper:
         self._miss[out[fresh:]] = 0
         return np.sort(np.array(out, np.int64))
 
-    def _start_cones(self, slots: np.ndarray, d: np.ndarray, pts: np.ndarray, w: np.ndarray,
-                     color: np.ndarray) -> None:
-        """Start one cone per observation in ``slots`` (its weighted mean is that one look)."""
-        self._wsum[slots] = w
-        self._wxy[slots] = w[:, None] * pts
+    def _start_cones(self, slots: np.ndarray, looks: np.ndarray, color: np.ndarray) -> None:
+        """Start one cone per look (M,4: d, x, y, w) in ``slots`` (its weighted mean is that
+        one look)."""
+        self._wsum[slots] = looks[:, 3]
+        self._wxy[slots] = looks[:, 3:] * looks[:, 1:3]
         self._votes[slots, color] += 1
-        self._dmin[slots] = d
-        rows = np.column_stack([d, pts, w])
+        self._dmin[slots] = looks[:, 0]
         for r, j in enumerate(slots.tolist()):
-            self._obs[j] = rows[r: r + 1]
+            self._obs[j] = looks[r: r + 1]
 
     def _prune(self, pose: tuple[float, float, float, float], seen: np.ndarray,
                pos: np.ndarray) -> None:
@@ -449,14 +449,14 @@ class ConeMapper:
         self._wsum[j] = a[:, 3].sum()
         self._wxy[j] = a[:, 3] @ a[:, 1:3]
 
-    def _add_observation(self, j: int, d: float, p: np.ndarray, w: float) -> None:
-        """Fold one observation into cone ``j``: the weighted mean over its observations within
-        ``near_window_m`` of the nearest one (all observations when None), at most its
-        ``max_looks`` nearest."""
-        self._obs[j] = np.vstack([self._obs[j], (d, p[0], p[1], w)])
+    def _add_observation(self, j: int, look: np.ndarray) -> None:
+        """Fold one observation (1,4: d, x, y, w) into cone ``j``: the weighted mean over its
+        observations within ``near_window_m`` of the nearest one (all observations when None),
+        at most its ``max_looks`` nearest."""
+        self._obs[j] = np.concatenate([self._obs[j], look])
         if self.near_window_m is None and len(self._obs[j]) <= self.max_looks:
-            self._wsum[j] += w
-            self._wxy[j] += w * p
+            self._wsum[j] += look[0, 3]
+            self._wxy[j] += look[0, 3] * look[0, 1:3]
         else:
             self._refresh(j)
 
