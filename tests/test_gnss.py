@@ -384,6 +384,13 @@ def test_nav_pvt_with_a_position_off_the_globe_is_refused_and_counted(lat, lon, 
     assert why in p.last_error and "RTK_FIXED" in p.last_error
 
 
+def test_simulated_receiver_reports_at_least_a_millimetre_so_no_fix_is_refused():
+    p = GnssParser(*REF)
+    lat, lon, h = LocalEnu(*REF).to_geodetic(1.0, 2.0, 0.0)
+    f, = p.feed(nav_pvt(lat, lon, h, UTC, fix=FixType.RTK_FIXED, h_acc_m=1e-4), 0.0)
+    assert f.h_acc_m == pytest.approx(1e-3) and p.stats.invalid_fixes == 0
+
+
 @pytest.mark.parametrize("hdop", [float("nan"), float("inf")])
 def test_gga_with_a_non_finite_hdop_is_refused_not_given_a_nan_accuracy(hdop):
     p = GnssParser(*REF)

@@ -62,7 +62,8 @@ def nav_pvt(lat_deg: float, lon_deg: float, height_m: float, utc: datetime, *, f
     ok = fix is not FixType.NONE
     gps = utc + timedelta(seconds=GPS_LEAP_S) - GPS_EPOCH
     itow_ms = round(gps.total_seconds() * 1000) % (7 * 86400 * 1000)
-    h_acc_mm = min(round(h_acc_m * 1000), _U4_MAX) if ok else _U4_MAX
+    # a receiver never reports 0 mm (the driver refuses it as no accuracy): 1 mm at the least
+    h_acc_mm = min(max(round(h_acc_m * 1000), 1), _U4_MAX) if ok else _U4_MAX
     carr = {FixType.RTK_FLOAT: 1, FixType.RTK_FIXED: 2}.get(fix, 0)
     flags = int(ok) | int(fix >= FixType.DGPS) << 1 | carr << 6
     valid = 0b0111  # validDate, validTime, fullyResolved
