@@ -171,3 +171,24 @@ def test_mapper_node_reports_what_the_caps_dropped():
     health = node.health()
     assert health["capped_obs"] == 80 - 10 and health["evicted"] == 0
     assert len(node.mapper) == 10
+
+
+def test_a_full_map_reuses_removed_slots_then_evicts_weak_cones():
+    """At ``max_cones``: the last fresh slots, then a removed cone's, then the weakest
+    unconfirmed cones' (fewest looks, oldest first); never one slot for two cones, never a
+    confirmed cone or one matched in the frame."""
+    m = ConeMapper(max_cones=12, max_new=32, min_obs=2, merge_m=0.0, cone_per_m=0.0,
+                   prune_misses=0)
+    row = np.column_stack([np.full(10, 3.0), np.arange(10) - 4.5])  # 1 m apart, 3 m ahead
+    m.insert(row, np.zeros(10, np.int64), (0.0, 0.0, 0.0))
+    m.insert(row[:4], np.zeros(4, np.int64), (0.0, 0.0, 0.0))  # cones 0-3 confirmed
+    m._remove(5)  # as a merge or the ghost pruning does
+    far = np.column_stack([np.full(5, 7.0), np.arange(5) - 2.0])
+    out = m.insert(far, np.zeros(5, np.int64), (0.0, 0.0, 0.0))
+    assert sorted(out.tolist()) == [4, 5, 6, 10, 11]  # fresh 10, 11; removed 5; evicted 4, 6
+    assert len(m) == 12 and m.evicted == 2 and m.capped == 0
+    assert m.count() == 4 and np.allclose(m.snapshot().xy[:, 0], 3.0)
+    out = m.insert(np.vstack([row[:1], far + (-2.0, 0.5)]), np.zeros(6, np.int64),
+                   (0.0, 0.0, 0.0))
+    assert out[0] == 0 and sorted(out[1:].tolist()) == [4, 5, 6, 7, 8]  # the oldest weak ones
+    assert len(m) == 12 and m.evicted == 7 and m.count() == 4

@@ -254,11 +254,8 @@ class ConeMapper:
         ``max_cones``, then those of removed cones, then those of evicted weak cones
         (unconfirmed, fewest observations, oldest first; never one in ``keep``)."""
         fresh = min(want, self.max_cones - self._n)
-        out = [self._new() for _ in range(fresh)]
-        if fresh == want:
-            return np.array(out, np.int64)
         free = np.flatnonzero(self._wsum[: self._n] <= 0)[: want - fresh]
-        out += free.tolist()
+        out = [self._new() for _ in range(fresh)] + free.tolist()
         short = want - len(out)
         if short > 0:
             n_obs = self._votes[: self._n].sum(axis=1)
