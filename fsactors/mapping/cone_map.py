@@ -365,16 +365,17 @@ class ConeMapper:
             return
         # a fold needs the two within ``radius`` (which the grid's cell square holds whole)
         radius = self.merge_m + self.cone_per_m * self.max_range
+        search = radius * (1 + 1e-9)  # rounding must not lose a cone at the limit
         ps = pos[seen]
         unseen = self._wsum[: self._n] > 0
         unseen[seen] = False
         cones = np.flatnonzero(unseen)
         pc = pos[cones]
-        box = np.all((pc >= ps.min(axis=0) - radius) & (pc <= ps.max(axis=0) + radius), axis=1)
+        box = np.all((pc >= ps.min(axis=0) - search) & (pc <= ps.max(axis=0) + search), axis=1)
         cones, pc = cones[box], pc[box]
         if not len(cones):
             return
-        near = cKDTree(pc).query_ball_point(ps, radius * (1 + 1e-9))
+        near = cKDTree(pc).query_ball_point(ps, search)
         j = np.repeat(seen, [len(n) for n in near])
         k = cones[np.concatenate(near).astype(np.int64)]
         limit = self.merge_m + self.cone_per_m * np.maximum(self._dmin[j], self._dmin[k])
