@@ -11,7 +11,8 @@ else the side on which it makes a lane of plausible width with the other boundar
 ``width_min`` from that boundary's last cones, FS tracks being at least 3 m wide; at most
 ``width_max`` across from its course, the boundary's last step turned as it last turned) within a
 step of at most ``step_max`` along its own boundary (FS: cones at most 5 m apart along a side);
-where both sides are plausible, the one whose width is nearer the lane's width at A–B. The walk
+where both sides are plausible, the one whose width is nearer the lane's width at A–B, unless
+only the other lets the walk go on at the next triangle (a bend's turn reversing). The walk
 stops where neither side is plausible (the mapped lane ends; only clutter lies ahead, which forms
 no lane with the track), at the edge of the map, or back at its first cross-section (the loop).
 
@@ -58,11 +59,23 @@ def assign_sides(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, flo
     left, right = [a], [b]
     seen = {(a, b)}
     simplices, neighbors = tri.simplices.tolist(), tri.neighbors.tolist()
+    def dead_end(go_left: bool) -> bool:
+        """Whether putting c on that side leaves no plausible side for the next triangle."""
+        kept, dropped = (b, a) if go_left else (a, b)
+        nxt = neighbors[s][simplices[s].index(dropped)]
+        if nxt < 0:
+            return False  # the map's edge: not the choice's fault
+        d = next(v for v in simplices[nxt] if v != c and v != kept)
+        trial = (left + [c], right) if go_left else (left, right + [c])
+        return walk.side_of(d, *trial) is None
+
     while s >= 0 and len(seen) <= 2 * len(usable):
         c = next(v for v in simplices[s] if v != a and v != b)
         go_left = walk.side_of(c, left, right)
         if go_left is None:
             break
+        if walk.tied and dead_end(go_left) and not dead_end(not go_left):
+            go_left = not go_left  # both sides fit here; only the other leads on
         dropped = a if go_left else b  # the cone the new cross-section leaves behind
         (left if go_left else right).append(c)
         a, b = left[-1], right[-1]
@@ -81,7 +94,9 @@ def assign_sides(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, flo
 def _first_section(pts, tri, start_pose, width_min, width_max, reach):
     """The lane's first cross-section ahead of the start: ((left, right) vertex indices, the
     triangle past it, -1 if none), the edge of plausible width across the car's heading line
-    whose midpoint is nearest ahead (at most ``reach``, at least 1 m behind); None if none."""
+    whose midpoint is nearest ahead (at most ``reach``, at least 1 m behind), preferring edges
+    within 45 degrees of square to the heading (staggered cones also join diagonally); None if
+    none."""
     x0, y0, yaw = start_pose
     f = np.array([math.cos(yaw), math.sin(yaw)])
     rel = pts - (x0, y0)
@@ -90,11 +105,14 @@ def _first_section(pts, tri, start_pose, width_min, width_max, reach):
     owner = np.tile(np.arange(len(tri.simplices)), 3)
     third = np.concatenate([tri.simplices[:, (k + 2) % 3] for k in range(3)])
     i, j = edges[:, 0], edges[:, 1]
-    across = lat[i] * lat[j] < 0
+    # one cone each side of the heading line, neither on it (the car stands in the lane)
+    across = (lat[i] * lat[j] < 0) & (np.minimum(abs(lat[i]), abs(lat[j])) >= 0.25 * width_min)
     a, b = np.where(lat[i] > 0, i, j), np.where(lat[i] > 0, j, i)
     width = np.hypot(*(pts[a] - pts[b]).T)
     along = (0.5 * (pts[a] + pts[b]) - (x0, y0)) @ f
     ok = across & (width >= width_min) & (width <= width_max) & (along >= -1.0) & (along <= reach)
+    square = ok & (abs((pts[a] - pts[b]) @ f) <= math.sqrt(0.5) * width)
+    ok = square if square.any() else ok
     if not ok.any():
         return None
     k = int(np.flatnonzero(ok)[np.argmin(along[ok])])
@@ -111,6 +129,7 @@ class _Walk:
     def __init__(self, pts, col, heading, width_min, width_max, step_max):
         self.pts, self.col, self.heading = pts, col, heading
         self.width_min, self.width_max, self.step_max = width_min, width_max, step_max
+        self.tied = False  # whether the last decision had both sides plausible
 
     def course(self, chain: list) -> tuple[float, float]:
         """Where a boundary goes on from its last cone (unit vector): its last step turned by
@@ -132,6 +151,7 @@ class _Walk:
     def side_of(self, c: int, left: list, right: list) -> bool | None:
         """Whether cone c goes on the ``left`` (True) or ``right`` (False) boundary (the walk's
         cone indices so far); None when neither is plausible."""
+        self.tied = False
         if self.col[c] in (BLUE, YELLOW):  # a colour seen is trusted
             return self.col[c] == BLUE
         p = self.pts
@@ -142,6 +162,7 @@ class _Walk:
         lat_r = -(lx * (cy - ay) - ly * (cx - ax))
         as_left = self._lane(c, right, lat_l, ax, ay)
         as_right = self._lane(c, left, lat_r, bx, by)
+        self.tied = as_left and as_right
         if as_left and as_right:
             width = 0.5 * ((rx * (ay - by) - ry * (ax - bx)) - (lx * (by - ay) - ly * (bx - ax)))
             return abs(lat_l - width) <= abs(lat_r - width)
