@@ -87,6 +87,9 @@ def test_gateway_on_incar_mission_completes(dual):
         "core": head, "master": head, "sim": head}
     assert run["dataplane"]["tcp"] == "all"  # every link over TCP, as between two computers
     assert all(a and a.startswith("127.0.0.1:") for a in run["dataplane"]["tcp_addresses"].values())
+    # every host's inbox counters reach the report: no frame dropped, no connection refused
+    assert run["dataplane"]["inbox"] == {g: {"bad_frames": 0, "refused": 0}
+                                         for g in ("core", "gateway", "master", "sim")}
     assert run["completed"] and run["final_as_state"] == "finished"
     assert not run["ebs_triggered"] and run["events"] == []
     assert len(run["laps"]) == 1

@@ -114,6 +114,7 @@ class Driver:
         # each host's latest node stats (HostActor.stats), kept for the report when it dies,
         # and the request for the next ones
         self.last_stats: dict[str, dict[str, Any]] = {}
+        self.last_inbox: dict[str, dict[str, int]] = {}  # group -> its inbox's counters
         self._stats_asked: dict[str, Any] = {}
         self._stats_due = 0.0
         self.window = window
@@ -169,9 +170,11 @@ class Driver:
         log.info("started %d hosts in %.1f s", len(self.hosts), time.perf_counter() - t0)
 
     def dataplane(self) -> dict[str, Any]:
-        """The transport, when TCP was used, and each host's (and the driver's) TCP address
-        (None: Unix sockets or ZeroMQ only)."""
+        """The transport, when TCP was used, each host's (and the driver's) TCP address (None:
+        Unix sockets or ZeroMQ only), and each host's inbox counters as last asked (foreign
+        frames dropped, connections refused: see sockets.py)."""
         return {"transport": self.run.transport, "tcp": self.run.tcp,
+                "inbox": dict(sorted(self.last_inbox.items())),
                 "tcp_addresses": {g: (f"{a.tcp[0]}:{a.tcp[1]}" if a.tcp else None)
                                   for g, a in sorted(self.where.items())}}
 
@@ -256,7 +259,7 @@ class Driver:
                 if ref in ready:
                     del self._stats_asked[g]
                     try:
-                        self.last_stats[g] = ray.get(ref)
+                        self.last_stats[g], self.last_inbox[g] = ray.get(ref)
                     except Exception:  # noqa: BLE001 - died meanwhile: keep the last ones
                         pass
         now = time.monotonic()
@@ -434,7 +437,7 @@ class Driver:
         for g, h in self.hosts.items():
             if h.alive:
                 try:
-                    self.last_stats[g] = ray.get(h.actor.stats.remote(), timeout=10)
+                    self.last_stats[g], self.last_inbox[g] = ray.get(h.actor.stats.remote(), timeout=10)
                 except Exception:  # noqa: BLE001 - a host died meanwhile: its last ones
                     pass
             for node, st in self.last_stats.get(g, {}).items():

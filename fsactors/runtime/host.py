@@ -845,6 +845,10 @@ class NodeHost:
             self.inbox.close()
         self.codec.close()
 
+    def inbox_stats(self) -> dict[str, int]:
+        """This host's data-plane inbox: frames dropped as foreign, connections refused."""
+        return {"bad_frames": self.inbox.bad_frames, "refused": self.inbox.refused}
+
     def stats(self) -> dict[str, Any]:
         """Per-node counters for the driver and the dashboard."""
         return {

@@ -196,8 +196,9 @@ class HostActor:
         cb = self.host.in_callback
         return (cb[0], time.monotonic() - cb[1]) if cb else None
 
-    def stats(self) -> dict[str, Any]:
-        return self.host.stats()
+    def stats(self) -> tuple[dict[str, Any], dict[str, int]]:
+        """(per-node counters, the host's inbox counters)."""
+        return self.host.stats(), self.host.inbox_stats()
 
     def take_records(self) -> list[bytes]:
         """The MCAP records not yet sent (``[summary, records]`` or ``[]``), for the driver

@@ -237,6 +237,7 @@ class ZmqInbox:
         self.sock.setsockopt(zmq.LINGER, 0)
         self.sock.bind(endpoint(ipc_dir, host))
         self.bad_frames = 0  # frames that were not pack_parts frames (dropped)
+        self.refused = 0  # (ipc only: no connection to refuse; kept so both inboxes report alike)
         self.poller = zmq.Poller()
         self.poller.register(self.sock, zmq.POLLIN)
 
