@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import os
-
-# Keep Ray on loopback (set before anything imports Ray; see fsactors.runtime.ray_host).
-os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 import shutil
 import tempfile
 from pathlib import Path
