@@ -12,7 +12,9 @@ else the side on which it makes a lane of plausible width with the other boundar
 ``width_max`` across from its course, the boundary's last step turned as it last turned) within a
 step of at most ``step_max`` along its own boundary (FS: cones at most 5 m apart along a side);
 where both sides are plausible, the one whose width is nearer the lane's width at A–B, unless
-only the other lets the walk go on at the next triangle (a bend's turn reversing). The walk
+only the other lets the walk go on at the next triangle (a bend's turn reversing). A colourless
+cone the walk cannot go on past (at the map's frontier, where clutter beside the lane can look
+like its next cone) is left out and ends the walk. The walk
 stops where neither side is plausible (the mapped lane ends; only clutter lies ahead, which forms
 no lane with the track), at the edge of the map, or back at its first cross-section (the loop).
 
@@ -60,11 +62,12 @@ def assign_sides(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, flo
     seen = {(a, b)}
     simplices, neighbors = tri.simplices.tolist(), tri.neighbors.tolist()
     def dead_end(go_left: bool) -> bool:
-        """Whether putting c on that side leaves no plausible side for the next triangle."""
+        """Whether putting c on that side leaves no plausible side for the next triangle (or
+        none: the map's edge)."""
         kept, dropped = (b, a) if go_left else (a, b)
         nxt = neighbors[s][simplices[s].index(dropped)]
         if nxt < 0:
-            return False  # the map's edge: not the choice's fault
+            return True
         d = next(v for v in simplices[nxt] if v != c and v != kept)
         trial = (left + [c], right) if go_left else (left, right + [c])
         return walk.side_of(d, *trial) is None
@@ -76,6 +79,8 @@ def assign_sides(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, flo
             break
         if walk.tied and dead_end(go_left) and not dead_end(not go_left):
             go_left = not go_left  # both sides fit here; only the other leads on
+        elif walk.col[c] != BLUE and walk.col[c] != YELLOW and dead_end(go_left):
+            break  # a colourless cone the lane does not go on past: clutter, or the frontier
         dropped = a if go_left else b  # the cone the new cross-section leaves behind
         (left if go_left else right).append(c)
         a, b = left[-1], right[-1]
