@@ -226,6 +226,21 @@ def _percentiles(values: list[float]) -> dict[str, float] | None:
             "n": int(a.size)}
 
 
+def fault_problems(graph: Graph, faults: tuple[Fault, ...] | list[Fault]) -> list[str]:
+    """Faults that name no node of the graph, or a kind their node cannot play: a line each."""
+    problems = []
+    for f in faults:
+        if f.node not in graph.spec.nodes:
+            problems.append(f"--fault: names no node of this graph: {f.node!r} "
+                            f"(nodes: {', '.join(graph.order)})")
+            continue
+        kinds = graph.node_class(f.node).fault_kinds
+        if f.on_node and f.kind not in kinds:
+            problems.append(f"--fault: {f.kind}: node {f.node!r} does not support it "
+                            f"(supports: {', '.join(kinds) or 'none'})")
+    return problems
+
+
 def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run one mission; returns the report (also written to ``opts.out/report.json``)."""
     try:
@@ -236,14 +251,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         graph, data = build_graph(opts)
     except ConfigError as e:
         raise RunError("invalid graph:\n" + "\n".join(e.problems)) from None
-    for f in faults:
-        if f.node not in graph.spec.nodes:
-            raise RunError(f"--fault names no node of this graph: {f.node!r} "
-                           f"(nodes: {', '.join(graph.order)})")
-        kinds = graph.node_class(f.node).fault_kinds
-        if f.on_node and f.kind not in kinds:
-            raise RunError(f"--fault {f.kind}: node {f.node!r} does not support it "
-                           f"(supports: {', '.join(kinds) or 'none'})")
+    if problems := fault_problems(graph, faults):
+        raise RunError(problems[0])
     # Ray is imported only here, once the run starts: the CLI's pre-flight builds the graph first
     from fsactors.runtime.driver import Driver, cleanup_run, make_run
 

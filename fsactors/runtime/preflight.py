@@ -18,7 +18,7 @@ from pathlib import Path
 from fsactors.missions import NAMES as MISSION_NAMES
 from fsactors.runtime.config import ConfigError, Graph, load_graph, load_merged
 from fsactors.runtime.host import Fault
-from fsactors.runtime.mission_run import RunError, RunOptions, build_graph
+from fsactors.runtime.mission_run import RunError, RunOptions, build_graph, fault_problems
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.track_checks import track_problems
 from fsactors.sim.track_formats import TrackFormatError, load_track
@@ -48,7 +48,7 @@ def start_problems(opts: RunOptions) -> list[str]:
         return e.problems
     except RunError as e:
         return [str(e)]
-    problems = _fault_problems(graph, faults)
+    problems = fault_problems(graph, faults)
     problems += referenced_file_problems(graph, opts.seed, sim_track_label="--track" if opts.track else None)
     if not problems:
         problems += _out_problems(opts.out)
@@ -153,21 +153,6 @@ def _mapper_path(layout_path: str) -> Path:
 
     path = Path(layout_path)
     return path if path.is_absolute() or path.is_file() else REPO_ROOT / path
-
-
-def _fault_problems(graph: Graph, faults: list[Fault]) -> list[str]:
-    """Faults that name no node of the graph, or a kind their node cannot play."""
-    problems = []
-    for f in faults:
-        if f.node not in graph.spec.nodes:
-            problems.append(f"--fault: names no node of this graph: {f.node!r} "
-                            f"(nodes: {', '.join(graph.order)})")
-            continue
-        kinds = graph.node_class(f.node).fault_kinds
-        if f.on_node and f.kind not in kinds:
-            problems.append(f"--fault: {f.kind}: node {f.node!r} does not support it "
-                            f"(supports: {', '.join(kinds) or 'none'})")
-    return problems
 
 
 def _out_problems(out: Path | None) -> list[str]:
