@@ -131,6 +131,8 @@ def test_bad_options_give_one_clear_error(tmp_path):
         run(tmp_path, mission="skidpad", faults=("camera:crash@1",))
     with pytest.raises(RunError, match="node 'ekf' does not support it"):
         run(tmp_path, mission="skidpad", faults=("ekf:gnss_dropout@10+2",))
+    with pytest.raises(RunError, match="--seed: must be >= 0"):
+        run(tmp_path, mission="trackdrive", seed=-1)
 
 
 def test_each_mission_graph_has_the_nodes_its_rules_need():

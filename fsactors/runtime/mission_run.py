@@ -243,6 +243,8 @@ def fault_problems(graph: Graph, faults: tuple[Fault, ...] | list[Fault]) -> lis
 
 def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run one mission; returns the report (also written to ``opts.out/report.json``)."""
+    if opts.seed < 0:  # numpy's generators refuse one, deep inside a node
+        raise RunError(f"--seed: must be >= 0, not {opts.seed}")
     try:
         faults = tuple(Fault.parse(f) for f in opts.faults)
     except ValueError as e:
