@@ -89,11 +89,25 @@ def assign_sides(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, flo
         seen.add((a, b))
         s = neighbors[s][simplices[s].index(dropped)]  # the triangle past the new section
     col = out[usable]
-    for chain, value in ((right, YELLOW), (left, BLUE)):
+    for chain, other, value in ((right, left, YELLOW), (left, right, BLUE)):
         ch = np.asarray(chain, np.int64)
-        col[ch[col[ch] == UNKNOWN]] = value
+        ch = ch[col[ch] == UNKNOWN]
+        # a cone nearer the other boundary than the narrowest lane is a ghost in the lane
+        # (the map's, e.g. a far, range-biased look), not a boundary cone
+        ch = ch[_to_polyline(pts_arr[ch], pts_arr[np.asarray(other, np.int64)]) >= width_min]
+        col[ch] = value
     out[usable] = col
     return out
+
+
+def _to_polyline(p: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Distance (m) from each point (N,2) to the polyline (M,2) (its points if M < 2)."""
+    if len(line) < 2:
+        return np.hypot(*(p[:, None, :] - line[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+    a, seg = line[:-1], np.diff(line, axis=0)
+    t = np.einsum("nmk,mk->nm", p[:, None, :] - a[None], seg) / np.einsum("mk,mk->m", seg, seg)
+    foot = a[None] + np.clip(t, 0.0, 1.0)[..., None] * seg[None]
+    return np.hypot(*(p[:, None, :] - foot).transpose(2, 0, 1)).min(axis=1)
 
 
 def _first_section(pts, tri, start_pose, width_min, width_max, reach):
