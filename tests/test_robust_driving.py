@@ -113,13 +113,12 @@ def _drive(track: Track, mission: str = "autocross") -> dict:
     return driving.drive(track, mission, "model", 1, args, awareness=True)
 
 
-def _no_orange_case() -> Track:
-    """A development-set layout without orange cones (most of them: the AS had no finish), or a
-    generated autocross with its orange cones removed."""
-    for p in DEV_SET:
-        t = load_track(p)
-        if not np.isin(t.cones_color, (ConeColor.ORANGE, ConeColor.LARGE_ORANGE)).any():
-            return t
+def _issue_layout() -> Track:
+    """The issue's failing layout (a recent FSG, no orange cones: the AS had no finish) from the
+    development set, or a generated autocross with its orange cones removed."""
+    path = SHARED / "pacsim_FSG21.yaml"
+    if path.is_file():
+        return load_track(path)
     return without_orange(generate(7, "autocross"))
 
 
@@ -127,16 +126,19 @@ def test_autocross_without_orange_cones_finishes_on_the_cars_own_lap_count():
     """The issue's failure: a layout with no orange cones, the AS never saw its finish and drove
     on for 300 s. Now the lap closes on the car's own track: one lap timed by the referee,
     counted by the AS, the car stopped (finished), no penalty."""
-    row = _drive(_no_orange_case())
+    track = _issue_layout()
+    assert not np.isin(track.cones_color, (ConeColor.ORANGE, ConeColor.LARGE_ORANGE)).any()
+    row = _drive(track)
     assert row["as_laps"] == 1 and row["as_finish"]
     assert row["finished"] and len(row["laps"]) == 1, row["dnf_reason"]
     assert row["cones_hit"] == 0 and row["off_course"] == 0
 
 
-def test_autocross_among_colourless_clutter_hits_no_cone():
-    """A layout whose test site holds 150 colourless cones 3-15 m outside the lane (the issue's
-    failing layout carried ~190): driven and finished with no cone hit and never off course."""
-    track = load_track(DEV_SET[0]) if DEV_SET else generate(7, "autocross")
-    row = _drive(cluttered(track))
+@pytest.mark.parametrize("variant", [cluttered, colourless])
+def test_autocross_among_clutter_or_without_colours_hits_no_cone(variant):
+    """The same layout with 150 colourless cones 3-15 m outside the lane (the issue's cluttered
+    layout carried ~190), and with every cone's colour unknown (the AS did not move: no
+    boundaries): driven and finished with no cone hit and never off course."""
+    row = _drive(variant(_issue_layout()))
     assert row["finished"] and row["as_finish"], row["dnf_reason"]
     assert row["cones_hit"] == 0 and row["off_course"] == 0
