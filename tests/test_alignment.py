@@ -1,12 +1,19 @@
 """Global map alignment of the skidpad and acceleration layouts from the first cones seen."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fsactors.mapping.alignment import align_layout, kabsch, paper_transform
+from fsactors.mapping.alignment import (align_from_prior, align_layout, align_to_lines, kabsch,
+                                        paper_transform, skidpad_lines)
 from fsactors.mapping.synthetic import acceleration_layout, skidpad_layout
+from fsactors.sim.track_formats import load_track
+
+REPO = Path(__file__).resolve().parents[1]
+PACSIM_SKIDPAD = REPO / "tests" / "data" / "tracks" / "pacsim_skidpad.yaml"
+OWN_SKIDPAD = REPO / "configs" / "tracks" / "skidpad.csv"
 
 
 def first_view(layout, seed, reach=12.0, noise=0.1):
@@ -84,7 +91,8 @@ def test_no_orange_pair_is_an_error():
         align_layout(obs, col, layout.xy, layout.color, method="icp")
 
 
-def test_mapper_node_uses_the_aligned_layout():
+@pytest.mark.parametrize("seed", [0, -3])  # any run seed: a negative one failed every alignment
+def test_mapper_node_uses_the_aligned_layout(seed):
     import math as m
 
     from fsactors.actors.base import NodeContext
@@ -93,7 +101,7 @@ def test_mapper_node_uses_the_aligned_layout():
 
     lay = acceleration_layout()
     node = MapperNode("mapper", {"mission": "acceleration", "min_obs": 1, "realign_every": 1})
-    node.configure(NodeContext(seed=0))
+    node.configure(NodeContext(seed=seed))
     left = lay.xy[(lay.color == 0)]
     right = lay.xy[(lay.color == 1)]
     node.set_layout(lay.xy, lay.color, left, right)
@@ -117,3 +125,83 @@ def test_mapper_node_uses_the_aligned_layout():
     assert len(bnd.left) == len(left)
     err = np.hypot(*(bnd.left - to_map(left)).T)
     assert np.sqrt(np.mean(err[left[:, 0] <= 75.0] ** 2)) < 0.1
+
+
+def _rot(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+
+# the skidpad's circle centres (right, left) in each file's frame: the rule frame for the
+# project's own file; PacSim's turned by 0.6 rad and shifted by (35, -12) m (make_layouts.py)
+CENTRES = {OWN_SKIDPAD: np.array([[0.0, -9.125], [0.0, 9.125]]),
+           PACSIM_SKIDPAD: np.array([[0.0, -9.125], [0.0, 9.125]]) @ _rot(0.6).T + (35.0, -12.0)}
+
+
+def mapped_skidpad(path: Path, seed: int, noise: float = 0.1, p_miss: float = 0.15,
+                   n_false: int = 4):
+    """A skidpad file's cones as a mapper could hold them, in a random map frame: noisy, some
+    missed, a few false cones around the car; with the car's start pose (map frame, heading
+    off by up to 2 deg) and the true circle centres (map frame)."""
+    rng = np.random.default_rng(seed)
+    tr = load_track(path)
+    R, off = _rot(rng.uniform(-np.pi, np.pi)), rng.normal(0.0, 20.0, 2)
+    kept = rng.random(len(tr.cones_xy)) > p_miss
+    obs = tr.cones_xy[kept] @ R.T + off + rng.normal(0.0, noise, (kept.sum(), 2))
+    sx, sy, syaw = tr.start_pose
+    start = np.array([sx, sy]) @ R.T + off
+    false = start + rng.uniform(-12.0, 12.0, (n_false, 2))
+    yaw = syaw + math.atan2(R[1, 0], R[0, 0]) + math.radians(rng.uniform(-2.0, 2.0))
+    return np.vstack([obs, false]), tr.cones_color[kept], (*start, yaw), CENTRES[path] @ R.T + off
+
+
+def prior(car_start, layout_start):
+    """``layout = A0 @ map + t0`` putting the car's start pose on the layout file's."""
+    (mx, my, myaw), (lx, ly, lyaw) = car_start, layout_start
+    A0 = _rot(lyaw - myaw)
+    return A0, np.array([lx, ly]) - A0 @ [mx, my]
+
+
+@pytest.mark.parametrize("path", [PACSIM_SKIDPAD, OWN_SKIDPAD], ids=["pacsim", "own"])
+def test_skidpad_lines_place_the_circles_from_any_files_cones(path):
+    """Issue 24: the project's skidpad file aligned onto PacSim's skidpad (its start 16.68 m
+    before the centre, not 15 m; its rings 0.15 m outside the lane, spaced otherwise) left the
+    circles ~1.2 m short along the entry, cone to cone. Fitted by the rule's lines, the circle
+    centres land within 0.1 m, on PacSim's cones and on the project's own alike."""
+    layout = load_track(OWN_SKIDPAD)
+    lines = skidpad_lines(layout.cones_xy, layout.start_pose)
+    np.testing.assert_allclose(lines.centres, CENTRES[OWN_SKIDPAD], atol=1e-6)
+    for seed in range(5):
+        obs, color, start, truth = mapped_skidpad(path, seed)
+        A0, t0 = prior(start, layout.start_pose)
+        al = align_to_lines(obs, lines, A0, t0)
+        err = np.hypot(*(al.to_map(lines.centres) - truth).T)
+        assert err.max() < 0.1, (seed, err)
+        if path == PACSIM_SKIDPAD:  # the cone-to-cone fit this replaces
+            old = align_from_prior(obs[:len(color)], color, layout.cones_xy, layout.cones_color, A0, t0)
+            assert np.hypot(*(old.to_map(lines.centres) - truth).T).max() > 0.5
+
+
+def test_line_alignment_leaves_out_cones_seen_only_from_afar():
+    """Far looks are seen short: the cones more than 8 m ahead of the start, seen only from
+    there and placed 5 % of their range short, pull the circles back by over 0.1 m; given the
+    ranges they were seen from, the fit leaves them out and the centres stay within 0.1 m."""
+    layout = load_track(OWN_SKIDPAD)
+    lines = skidpad_lines(layout.cones_xy, layout.start_pose)
+    obs, _, start, truth = mapped_skidpad(OWN_SKIDPAD, 0, n_false=0)
+    rel = obs - start[:2]
+    far = rel @ [math.cos(start[2]), math.sin(start[2])] > 8.0
+    short = obs - 0.05 * rel * far[:, None]
+    seen_from = np.where(far, np.hypot(*rel.T), 2.0)
+    A0, t0 = prior(start, layout.start_pose)
+    pulled = align_to_lines(short, lines, A0, t0)
+    assert np.hypot(*(pulled.to_map(lines.centres) - truth).T).max() > 0.1
+    kept = align_to_lines(short, lines, A0, t0, seen_from)
+    assert np.hypot(*(kept.to_map(lines.centres) - truth).T).max() < 0.1
+    with pytest.raises(ValueError, match="cones"):
+        align_to_lines(short, lines, A0, t0, np.full(len(short), 8.0))
+
+
+def test_a_layout_that_is_not_the_rule_skidpad_has_no_skidpad_lines():
+    acc = load_track(REPO / "tests" / "data" / "tracks" / "pacsim_acceleration.yaml")
+    with pytest.raises(ValueError, match="not the rule skidpad"):
+        skidpad_lines(acc.cones_xy, acc.start_pose)

@@ -13,7 +13,8 @@ import numpy as np
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
-from fsactors.mapping.alignment import Alignment, align_from_prior, align_layout
+from fsactors.mapping.alignment import (Alignment, LayoutLines, align_from_prior, align_layout,
+                                        align_to_lines, skidpad_lines)
 from fsactors.mapping.cone_map import ConeMapper
 from fsactors.mapping.ordering import SEARCH_AREAS, SearchArea, order_cones
 from fsactors.messages import (ConeMap, ConeObservations, ParamUpdate, TrackBoundaries,
@@ -59,7 +60,9 @@ class MapperParams(Params):
     # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
     layout_path: str | None = None
     # prior: the layout's start pose against the car's start pose, refined by ICP (default:
-    # settles the skidpad's mirror symmetry; needs a layout file with a start pose, else kabsch);
+    # settles the skidpad's mirror symmetry; needs a layout file with a start pose, else kabsch;
+    # the skidpad's file, when it is the rule skidpad, by its circles and lane edges, whatever
+    # cone placement the simulator's or the venue's file has);
     # kabsch / paper: from the orange cones alone
     align_method: Literal["prior", "kabsch", "paper"] = "prior"
     realign_every: int = Field(10, ge=1, le=10000)  # frames between alignments
@@ -99,7 +102,10 @@ class MapperNode(Node):
         self._start_pose: tuple[float, float, float] | None = None
         self._frames = 0
         self._layout_frozen = False
+        self._layout_sent = False
         self.failed_alignments = 0
+        self.alignment_error: str | None = None  # why the latest alignment failed
+        self._lines: LayoutLines | None = None
         self.unconfirmed_orderings = 0  # closed-loop frames ordered from all cones (see _ordered)
         if p.layout_path:
             try:
@@ -113,6 +119,11 @@ class MapperNode(Node):
             tr = load_track(path)
             self.set_layout(tr.cones_xy, tr.cones_color, tr.left, tr.right)
             self._layout_start = tr.start_pose
+            if p.mission == "skidpad":  # aligned by the rule's lines (any file's cone placement)
+                try:
+                    self._lines = skidpad_lines(tr.cones_xy, tr.start_pose)
+                except ValueError as e:  # not the rule skidpad: its own cones, as other layouts
+                    self.alignment_error = f"{path}: {e}"
 
     def _new_map(self, max_range: float) -> ConeMapper:
         p = self.params
@@ -199,21 +210,27 @@ class MapperNode(Node):
             return
         xy, color, _, _ = self._layout
         try:
-            if self.params.align_method == "prior" and self._layout_start is not None:
+            if self.params.align_method == "prior" and self._lines is not None:
+                self.alignment = align_to_lines(snap.xy, self._lines, *self._prior(), snap.nearest)
+            elif self.params.align_method == "prior" and self._layout_start is not None:
                 A0, t0 = self._prior()
                 self.alignment = align_from_prior(snap.xy, snap.color, xy, color, A0, t0)
             else:
                 method = "kabsch" if self.params.align_method == "prior" else self.params.align_method
                 self.alignment = align_layout(snap.xy, snap.color, xy, color, method=method,
                                               seed=self.ctx.seed)
-        except ValueError:
+        except ValueError as e:
             self.failed_alignments += 1
+            self.alignment_error = str(e)
             return
         ref, st = self.mapper.reference, self._state
+        # frozen once the car is far enough down the entry, but only after a first alignment was
+        # handed on (one that comes late beats none: the start pose alone guesses the circles)
         if ref is not None and np.hypot(st.x - ref[0], st.y - ref[1]) > self.params.layout_freeze_m:
-            self._layout_frozen = True
+            self._layout_frozen = self._layout_sent
         if not self._layout_frozen:
             self.emit("layout", ParamUpdate(stamp=stamp, trace=trace, values=self._layout_values()))
+            self._layout_sent = True
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         """``layout = A0 @ map + t0`` putting the car's start pose (its latest state while it has
@@ -234,8 +251,11 @@ class MapperNode(Node):
         t_inv = -a_inv @ np.asarray(a.t, float)
         values: list[tuple[str, Any]] = [("layout_transform", np.hstack([a_inv, t_inv[:, None]]).tolist())]
         if self.params.mission == "skidpad":
-            right, left = (tuple(map(float, c)) for c in a.to_map(SKIDPAD_CENTRES))
-            entry = a_inv @ np.array([1.0, 0.0])
+            lines = self._lines  # the circles as fitted to the layout file, else its rule frame's
+            centres, entry = ((SKIDPAD_CENTRES, (1.0, 0.0)) if lines is None
+                              else (lines.centres, lines.entry))
+            right, left = (tuple(map(float, c)) for c in a.to_map(centres))
+            entry = a_inv @ np.asarray(entry, float)
             values += [("right_center", right), ("left_center", left),
                        ("skidpad_centers", (right, left)),
                        ("entry_yaw", float(np.arctan2(entry[1], entry[0])))]
@@ -249,4 +269,6 @@ class MapperNode(Node):
                 "frames_without_state": self.frames_without_state, "bad_frames": self.bad_frames,
                 "loop_closed": self._loop_closed, "aligned": self.alignment is not None,
                 "failed_alignments": self.failed_alignments,
+                "alignment_method": self.alignment.method if self.alignment else None,
+                "alignment_error": self.alignment_error,
                 "unconfirmed_orderings": self.unconfirmed_orderings}

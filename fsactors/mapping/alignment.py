@@ -20,6 +20,14 @@ pulled 7 cm towards the car's path; RMS error of the layout in the map frame): s
 first 14 m seen, kabsch 0.079 m, paper 0.61 m; acceleration lane to the finish from the first
 40 m, kabsch 0.086 m, paper 2.0 m (the random search over a non-rigid T trades the far cones for
 the near ones). ``"kabsch"`` is the default.
+
+A rule layout (the skidpad) is better aligned by its *lines* than by one file's cones: where
+the cones stand along the circles and lane edges differs between files (another simulator's
+skidpad spaces its rings and lanes otherwise, and colours them otherwise), so a cone-to-cone
+fit of the project's own file onto such cones locks on the wrong neighbours.
+:func:`skidpad_lines` places the rule's circles and lane edges on a layout file's own cones, and
+:func:`align_to_lines` fits the mapped cones onto them, colours aside (trimmed point-to-line
+ICP from guesses around the start-pose prior).
 """
 
 from __future__ import annotations
@@ -31,9 +39,25 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fsactors.mapping.rule_layouts import (SKIDPAD_R_CENTER, SKIDPAD_START_DIST, nearest_on_lines,
+                                           rule_geometry)
 from fsactors.messages import ConeColor
 
 ORANGES = (ConeColor.ORANGE, ConeColor.LARGE_ORANGE)
+# line alignment: initial guesses around the prior (m along the entry); a few steps from each,
+# the best few to convergence; the trimming (pairs farther than max(LINE_INLIER_M, 3 m * 0.8^step)
+# are outliers at that step); distances capped in the cost (m)
+LINE_SHIFTS_M = np.arange(-6.0, 6.01, 1.0)
+LINE_COARSE_ITERS = 5
+LINE_KEEP = 3
+LINE_ITERS = 60
+LINE_INLIER_M = 0.5
+LINE_COST_CAP_M = 1.0
+LINE_MIN_CONES = 6
+# m: only cones seen from within this range are fitted (the far looks are range-biased, seen
+# short and scattered by a metre and more, and a few of them snap the fit onto the wrong ring)
+LINE_SEEN_WITHIN_M = 4.0
+LAYOUT_LINES_MEDIAN_M = 0.3  # a layout's median cone offset from the rule lines it is fitted to
 
 
 @dataclass(frozen=True)
@@ -148,7 +172,7 @@ def align_layout(obs_xy: np.ndarray, obs_color: np.ndarray, layout_xy: np.ndarra
     if best is None:
         raise ValueError("no pair of observed orange cones matches the layout's orange cones")
     _, R, t, oij, lkm = best
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed & 0xFFFF_FFFF_FFFF_FFFF)  # any int: negative run seeds too
     if method == "paper":  # T between the map and the layout shifted by the pair's translation
         T = paper_transform(obs[list(oij)], lay.xy[list(lkm)] - t)
         return _refine_random(lay, obs, col, T, t, rng, iters, inlier_m)
@@ -223,3 +247,122 @@ def align_from_prior(obs_xy: np.ndarray, obs_color: np.ndarray, layout_xy: np.nd
         if done:
             break
     return Alignment(A, t, "prior+icp", inliers=n, score=score(lay, obs, col, A, t))
+
+
+@dataclass(frozen=True)
+class LayoutLines:
+    """A rule layout's lines in a layout file's frame (m): circles (K,3) ``[cx, cy, r]``,
+    segments (M,4) ``[ax, ay, bx, by]`` (see :func:`~fsactors.mapping.rule_layouts.rule_geometry`),
+    the unit vector (2,) of the entry direction and, on the skidpad, the circle centres (2,2),
+    right then left."""
+
+    circles: np.ndarray
+    segs: np.ndarray
+    entry: np.ndarray
+    centres: np.ndarray
+
+
+def _kabsch_batch(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per guess g: the rotation R (G,2,2) and shift t (G,2) minimising Σ_i w[g,i]·|R p + t − q|²
+    for the point pairs P, Q (G,N,2) (weighted Kabsch, no mirror)."""
+    w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+    mp, mq = np.einsum("gn,gnj->gj", w, P), np.einsum("gn,gnj->gj", w, Q)
+    H = np.einsum("gn,gni,gnj->gij", w, P - mp[:, None], Q - mq[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    V, Ut = np.swapaxes(Vt, 1, 2), np.swapaxes(U, 1, 2)
+    D = np.tile(np.eye(2), (len(H), 1, 1))
+    D[:, 1, 1] = np.where(np.linalg.det(V @ Ut) < 0, -1.0, 1.0)
+    R = V @ D @ Ut
+    return R, mq - np.einsum("gij,gj->gi", R, mp)
+
+
+def _line_fit(pts, circles, segs, A, t, iters, it0=0):
+    """Trimmed ICP of the points (N,2) onto the lines from each guess ``lines = A[g] @ pts +
+    t[g]`` (A (G,2,2), t (G,2)): each step pairs every point with its nearest point on the
+    lines, keeps the pairs within the shrinking gate and refits by Kabsch (a guess with fewer than
+    3 pairs stays). Returns (the mean squared capped distance (G,), A, t, distances (G,N))."""
+    G = len(A)
+
+    def nearest(A, t):
+        placed = np.einsum("gij,nj->gni", A, pts) + t[:, None]
+        q, d = nearest_on_lines(placed.reshape(-1, 2), circles, segs)
+        return q.reshape(G, -1, 2), d.reshape(G, -1)
+
+    P = np.broadcast_to(pts, (G, *pts.shape))
+    for it in range(it0, it0 + iters):
+        q, d = nearest(A, t)
+        m = d < max(LINE_INLIER_M, 3.0 * 0.8**it)
+        ok, w = m.sum(axis=1) >= 3, m.astype(float)
+        A_new, t_new = _kabsch_batch(P, q, w)
+        A_new, t_new = np.where(ok[:, None, None], A_new, A), np.where(ok[:, None], t_new, t)
+        done = np.abs(A_new - A).max() < 1e-9 and np.abs(t_new - t).max() < 1e-7
+        A, t = A_new, t_new
+        if done:
+            break
+    d = nearest(A, t)[1]
+    return np.mean(np.minimum(d, LINE_COST_CAP_M) ** 2, axis=1), A, t, d
+
+
+def _fit_lines(pts, circles, segs, A0, t0, along) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rigid ``lines = R @ pts + t`` that best puts the points on the lines, from guesses
+    around the prior ``(A0, t0)``, shifted by LINE_SHIFTS_M along ``along`` (a unit vector in
+    the lines' frame). The prior itself first: where the points leave the fit free (lane cones
+    alone say nothing about the position along the lane) the tie keeps it. Returns (R, t,
+    distances of the points to the lines)."""
+    shifts = LINE_SHIFTS_M[np.argsort(np.abs(LINE_SHIFTS_M), kind="stable")]
+    A = np.tile(np.asarray(A0, float), (len(shifts), 1, 1))
+    t = np.asarray(t0, float) + np.outer(shifts, along)
+    cost, A, t, _ = _line_fit(pts, circles, segs, A, t, LINE_COARSE_ITERS)
+    keep = np.array(sorted(range(len(cost)), key=lambda i: (round(float(cost[i]), 9), i))[:LINE_KEEP])
+    cost, A, t, d = _line_fit(pts, circles, segs, A[keep], t[keep], LINE_ITERS, LINE_COARSE_ITERS)
+    best = min(range(len(cost)), key=lambda i: (round(float(cost[i]), 9), i))
+    return A[best], t[best], d[best]
+
+
+def skidpad_lines(layout_xy: np.ndarray, layout_start: tuple[float, float, float]) -> LayoutLines:
+    """The FS skidpad's circles and lane edges placed on a skidpad layout's own cones (its
+    frame), colours aside, from its start pose against the rule's. ValueError when the layout is
+    not the rule skidpad (median cone offset from the lines over LAYOUT_LINES_MEDIAN_M)."""
+    xy = np.asarray(layout_xy, float).reshape(-1, 2)
+    xy = xy[np.isfinite(xy).all(axis=1)]
+    if len(xy) < LINE_MIN_CONES:
+        raise ValueError(f"a skidpad layout needs at least {LINE_MIN_CONES} cones, got {len(xy)}")
+    circles, segs, _ = rule_geometry("skidpad")
+    lx, ly, lyaw = layout_start
+    a = -lyaw  # the rule's entry runs along +x
+    A0 = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    t0 = np.array([-SKIDPAD_START_DIST, 0.0]) - A0 @ [lx, ly]
+    R, t, d = _fit_lines(xy, circles, segs, A0, t0, np.array([1.0, 0.0]))
+    median = float(np.median(d))
+    if median > LAYOUT_LINES_MEDIAN_M:
+        raise ValueError(f"the layout's cones lie {median:.2f} m (median) from the FS skidpad's "
+                         f"lines: not the rule skidpad")
+
+    def back(p):  # rule frame -> layout frame
+        return (np.asarray(p, float) - t) @ R
+
+    ends = np.hstack([back(segs[:, :2]), back(segs[:, 2:])])
+    centres = back(np.array([[0.0, -SKIDPAD_R_CENTER], [0.0, SKIDPAD_R_CENTER]]))
+    return LayoutLines(np.c_[back(circles[:, :2]), circles[:, 2]], ends, R.T @ [1.0, 0.0], centres)
+
+
+def align_to_lines(obs_xy: np.ndarray, lines: LayoutLines, A0: np.ndarray, t0: np.ndarray,
+                   seen_from_m: np.ndarray | None = None) -> Alignment:
+    """Align a rule layout's lines to observed map-frame cones, colours aside, from the prior
+    ``layout = A0 @ map + t0`` (the start poses, see :func:`align_from_prior`; it also settles
+    the skidpad's 180° symmetry). Trimmed ICP onto the lines, so cones missed, false cones and
+    another file's spacing along the lines do not pull the fit. Returns the map → layout
+    transform (``inliers``: cones within LINE_INLIER_M of a line; ``score``: the mean squared
+    distance, capped at LINE_COST_CAP_M). ``seen_from_m`` (N,): the nearest range each cone was
+    seen from; cones seen only from beyond LINE_SEEN_WITHIN_M are left out. ValueError with
+    fewer than LINE_MIN_CONES cones."""
+    obs = np.asarray(obs_xy, float).reshape(-1, 2)
+    ok = np.isfinite(obs).all(axis=1)
+    if seen_from_m is not None:
+        ok &= np.asarray(seen_from_m, float).reshape(-1) <= LINE_SEEN_WITHIN_M
+    obs = obs[ok]
+    if len(obs) < LINE_MIN_CONES:
+        raise ValueError(f"only {len(obs)} cones mapped, the line alignment needs {LINE_MIN_CONES}")
+    R, t, d = _fit_lines(obs, lines.circles, lines.segs, A0, t0, lines.entry)
+    return Alignment(R, t, "lines", inliers=int((d < LINE_INLIER_M).sum()),
+                     score=float(np.mean(np.minimum(d, LINE_COST_CAP_M) ** 2)))
