@@ -41,10 +41,7 @@ class HealthView:
         groups = {h.actor._actor_id.hex(): g for g, h in d.hosts.items()}  # noqa: SLF001
         restarts = {g: h.restarts for g, h in d.hosts.items()}
         try:
-            from ray.util.state import list_actors
-
-            rows = list_actors(filters=[("ray_namespace", "=", "fsactors")], limit=1000,
-                               raise_on_missing_output=False)
+            rows = _list_actors("fsactors")
             actors = []
             for a in rows:
                 group = groups.get(a.actor_id)
@@ -130,10 +127,7 @@ class ClusterView:
         self.wall0 = time.time()
 
     def snapshot(self) -> dict[str, Any]:
-        from ray.util.state import list_actors
-
-        rows = list_actors(filters=[("ray_namespace", "=", self.namespace)], limit=1000,
-                           raise_on_missing_output=False)
+        rows = _list_actors(self.namespace)
         actors = [{"name": (a.name or a.class_name or "").split(":")[1] if ":" in (a.name or "")
                    else (a.name or a.class_name), "state": a.state, "node": (a.node_id or "")[:12],
                    "pid": a.pid, "restarts": 0, "computer": ""} for a in rows]
@@ -142,3 +136,15 @@ class ClusterView:
                 "as": {"state": "UNKNOWN", "substate": "", "mission": "", "lap": 0,
                        "lap_times_s": [], "speed_mps": None},
                 "actors": actors, "nodes": [], "latency": [], "faults": []}
+
+
+def _list_actors(namespace: str) -> list[Any]:
+    """The actors of ``namespace`` from the state API of the cluster this process joined: its
+    GCS named, since Ray's own search for one fails where several clusters run on a machine
+    (several runs, a test suite beside a run)."""
+    import ray
+    from ray.util.state import list_actors
+
+    return list_actors(address=ray.get_runtime_context().gcs_address,
+                       filters=[("ray_namespace", "=", namespace)], limit=1000,
+                       raise_on_missing_output=False)
