@@ -16,14 +16,16 @@ pytestmark = pytest.mark.slow
 DATA = Path(__file__).parent / "data" / "tracks"
 
 
-def _run(mission: str, track: Path, seed: int, max_s: float) -> dict:
-    """Run until the AS is finished (or in emergency); the last message of every topic."""
+def _run(mission: str, track: Path, seed: int, max_s: float, noise_seed: int | None = None) -> dict:
+    """Run until the AS is finished (or in emergency); the last message of every topic.
+    ``noise_seed``: the run's seed (sensor noise), else the run's default."""
     from fsactors.runtime.inprocess import InProcess
     from fsactors.runtime.mission_run import RunOptions, build_graph
 
     g, data = build_graph(RunOptions(mission=mission, track=str(track), seed=seed))
     latest: dict = {}
-    run = InProcess(data, g.path, on_message=lambda topic, msg: latest.__setitem__(topic, msg))
+    run = InProcess(data, g.path, on_message=lambda topic, msg: latest.__setitem__(topic, msg),
+                    **({} if noise_seed is None else {"seed": noise_seed}))
     try:
         run.run_for(max_s, until=lambda r: getattr(latest.get("master/as_status"), "state", None)
                     in (AsState.FINISHED, AsState.EMERGENCY))
@@ -44,3 +46,17 @@ def test_the_as_and_the_referee_count_the_same_lap_on_the_files_line(mission, na
     assert ref.finished and not ref.dnf
     assert ref.cones_hit == 0 and ref.off_course == 0 and ref.penalties == ()
     assert latest["awareness/awareness"].laps_completed == 1
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_pacsim_skidpad_is_driven_on_the_circles_fitted_to_its_cones(seed):
+    """Issue 24: PacSim's skidpad (start 16.68 m before the centre, rings spaced otherwise, the
+    lanes holding either colour) with the project's own layout aligned cone to cone put the
+    circles ~1.2 m short along the entry: 18 cones hit. Aligned by the rule's lines: four laps
+    at the rule skidpad's pace, no cone."""
+    latest = _run("skidpad", DATA / "pacsim_skidpad.yaml", seed=seed, max_s=90.0, noise_seed=seed)
+    assert latest["master/as_status"].state is AsState.FINISHED
+    ref = latest["sim/referee"]
+    assert len(ref.laps) == 4 and all(6.0 < t < 6.6 for t, _ in ref.laps), ref.laps
+    assert ref.finished and not ref.dnf
+    assert ref.cones_hit == 0 and ref.off_course == 0 and ref.penalties == (), ref.penalties

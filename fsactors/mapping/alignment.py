@@ -56,7 +56,7 @@ LINE_COST_CAP_M = 1.0
 LINE_MIN_CONES = 6
 # m: only cones seen from within this range are fitted (the far looks are range-biased, seen
 # short and scattered by a metre and more, and a few of them snap the fit onto the wrong ring)
-LINE_SEEN_WITHIN_M = 4.0
+LINE_SEEN_WITHIN_M = 4.5
 LAYOUT_LINES_MEDIAN_M = 0.3  # a layout's median cone offset from the rule lines it is fitted to
 
 
