@@ -16,27 +16,14 @@ from fsactors.actors.base import NodeContext
 from fsactors.actors.mapper import MapperNode
 from fsactors.mapping.cone_map import ConeMapper
 from fsactors.mapping.perception_model import PerceptionErrorModel
-from fsactors.mapping.synthetic import cluttered_frame, random_circuit, skidpad_layout
-from fsactors.messages import ConeColor, ConeObservations, VehicleState
+from fsactors.mapping.synthetic import (circuit_cones, cluttered_frame, lap_poses, random_circuit,
+                                        skidpad_layout)
+from fsactors.messages import ConeObservations, VehicleState
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
 from cone_map_reference import ReferenceConeMapper  # noqa: E402
 
 NO_CAPS = dict(max_obs=10**6, max_new=10**6, max_candidates=10**6, max_cones=10**6)
-
-
-def circuit_cones(circ):
-    xy = np.vstack([circ.left, circ.right, circ.orange])
-    col = np.r_[np.full(len(circ.left), ConeColor.BLUE), np.full(len(circ.right), ConeColor.YELLOW),
-                np.full(len(circ.orange), ConeColor.LARGE_ORANGE)].astype(np.int64)
-    return xy, col
-
-
-def lap_poses(circ, step=1):
-    c = circ.centerline
-    for i in range(0, len(c), step):
-        t = c[(i + 1) % len(c)] - c[i - 1]
-        yield float(c[i, 0]), float(c[i, 1]), math.atan2(t[1], t[0])
 
 
 def skidpad_poses():

@@ -10,22 +10,8 @@ from fsactors.actors.base import NodeContext
 from fsactors.actors.mapper import MapperNode
 from fsactors.mapping.cone_map import ConeMapper
 from fsactors.mapping.perception_model import PerceptionErrorModel
-from fsactors.mapping.synthetic import random_circuit
+from fsactors.mapping.synthetic import circuit_cones, lap_poses, random_circuit
 from fsactors.messages import ConeColor, ConeMap, ConeObservations, TrackBoundaries, VehicleState
-
-
-def circuit_cones(circ):
-    xy = np.vstack([circ.left, circ.right, circ.orange])
-    col = np.r_[np.full(len(circ.left), ConeColor.BLUE), np.full(len(circ.right), ConeColor.YELLOW),
-                np.full(len(circ.orange), ConeColor.LARGE_ORANGE)].astype(np.int64)
-    return xy, col
-
-
-def lap_poses(circ, step=1):
-    c = circ.centerline
-    for i in range(0, len(c), step):
-        t = c[(i + 1) % len(c)] - c[i - 1]
-        yield float(c[i, 0]), float(c[i, 1]), math.atan2(t[1], t[0])
 
 
 def test_error_model_matches_the_paper():

@@ -64,6 +64,22 @@ def random_circuit(seed: int, radius: float = 40.0, **kw) -> Circuit:
     return make_circuit(np.column_stack([r * np.cos(th), r * np.sin(th)]), **kw)
 
 
+def circuit_cones(circ: Circuit) -> tuple[np.ndarray, np.ndarray]:
+    """Every cone of a circuit (left, right, orange) as (xy (N, 2) m, colour codes (N,))."""
+    xy = np.vstack([circ.left, circ.right, circ.orange])
+    col = np.r_[np.full(len(circ.left), ConeColor.BLUE), np.full(len(circ.right), ConeColor.YELLOW),
+                np.full(len(circ.orange), ConeColor.LARGE_ORANGE)].astype(np.int64)
+    return xy, col
+
+
+def lap_poses(circ: Circuit, step: int = 1):
+    """(x m, y m, yaw rad) along the centre line, every ``step``-th point, heading along it."""
+    c = circ.centerline
+    for i in range(0, len(c), step):
+        t = c[(i + 1) % len(c)] - c[i - 1]
+        yield float(c[i, 0]), float(c[i, 1]), math.atan2(t[1], t[0])
+
+
 def hairpin_oval(straight: float = 40.0, end_radius: float = 5.0, **kw) -> Circuit:
     """A stadium whose two ends are 180° hairpins of centre-line radius ``end_radius``."""
     pts = []
