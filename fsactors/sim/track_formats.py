@@ -29,6 +29,7 @@ import yaml
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial import cKDTree
 
+from fsactors.mapping.rule_layouts import nearest_on_lines, rule_geometry
 from fsactors.messages import ConeColor
 from fsactors.sim import tracks as T
 from fsactors.sim.tracks import Track
@@ -337,7 +338,7 @@ def _kabsch(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _match_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) -> tuple | None:
-    """Fit the FS rule geometry of ``kind`` (:func:`~fsactors.sim.tracks.rule_geometry`) to the
+    """Fit the FS rule geometry of ``kind`` (:func:`~fsactors.mapping.rule_layouts.rule_geometry`) to the
     file's cones, colours aside (formats colour and group the skidpad's rings differently): ICP
     of the cones onto the rule's lines by weighted Kabsch, trimmed of outliers, the file's
     timing-line midpoints ``mids`` (G,2) paired with the rule's, from initial guesses around the
@@ -346,7 +347,7 @@ def _match_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) ->
     lines (m), or None when that median is over RULE_MATCH_M (not the rule layout)."""
     if kind not in ("skidpad", "acceleration") or len(cones) < 6:
         return None
-    circles, segs, rule_mids = T.rule_geometry(kind)
+    circles, segs, rule_mids = rule_geometry(kind)
     rx, ry, ryaw = _rule_layout(kind).start_pose
     sx, sy, syaw = start
     heading = np.array([math.cos(syaw), math.sin(syaw)])
@@ -357,7 +358,7 @@ def _match_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) ->
 
     def icp(R, t, iters, it0=0):
         for it in range(it0, it0 + iters):
-            Q, d = T.nearest_on_lines(cones @ R.T + t, circles, segs)
+            Q, d = nearest_on_lines(cones @ R.T + t, circles, segs)
             w = (d < max(RULE_FIT_INLIER_M, 3.0 * 0.8**it)).astype(float)
             if w.sum() < 3:
                 break
@@ -368,7 +369,7 @@ def _match_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) ->
             R, t = R_new, t_new
             if done:
                 break
-        d = T.nearest_on_lines(cones @ R.T + t, circles, segs)[1]
+        d = nearest_on_lines(cones @ R.T + t, circles, segs)[1]
         cost = float(np.mean(np.minimum(d, 1.0) ** 2))
         if paired:
             cost += float(np.mean(np.sum((mids @ R.T + t - rule_mids) ** 2, axis=1)))

@@ -20,8 +20,7 @@ from fsactors.messages import ConeColor
 # the rule layouts' dimensions and lines live with the mapping cores (the mapper aligns them too)
 from fsactors.mapping.rule_layouts import (ACCEL_BRAKE_LEN, ACCEL_LANE_WIDTH, ACCEL_LENGTH,  # noqa: F401
                                            SKIDPAD_EXIT_LEN, SKIDPAD_R_CENTER, SKIDPAD_R_INNER,
-                                           SKIDPAD_R_OUTER, SKIDPAD_START_DIST, nearest_on_lines,
-                                           rule_geometry)
+                                           SKIDPAD_R_OUTER, SKIDPAD_START_DIST)
 
 KINDS = ("skidpad", "acceleration", "autocross", "trackdrive", "custom")
 FRONT_OVERHANG_M = 0.5  # front axle to front wing (ADS-DV, approximate)
