@@ -2,9 +2,10 @@
 
 While the run starts, a signal aborts the start (``KeyboardInterrupt`` from wherever the main
 thread is, a Ray call included; raised again every ``RETRY_S`` while the start goes on, since
-one that lands where Python ignores exceptions, such as an at-fork hook, is lost). While it drives, the first signal only asks it to stop: the
-driving loop sees :attr:`Interrupt.signal` at its next step and ends, so the hosts stop, the
-recording closes and the report is written as on any other end. A second signal while it still
+one that lands where Python ignores exceptions, such as an at-fork hook, is lost). While it
+drives, the first signal only asks it to stop: the driving loop sees :attr:`Interrupt.signal` at
+its next step and ends, so the hosts stop, the recording closes and the report is written as on
+any other end. A second signal while it still
 drives (the loop stuck in a call) aborts it. While the run is being torn down, signals are
 ignored: the teardown is bounded and is what removes the run's temp folders.
 """
