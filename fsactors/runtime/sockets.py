@@ -246,19 +246,27 @@ class SockInbox:
                 return
             self._refuse(f"no token within {HELLO_S} s", fd)
 
+    def _recv(self, fd: int, conn: _Conn, size: int) -> bytes | None:
+        """Up to ``size`` bytes from one connection; None when it has nothing now, or when the
+        peer closed or reset it (dropped then: what it sent before was read)."""
+        try:
+            data = conn.sock.recv(size)
+        except BlockingIOError:
+            return None
+        except OSError:  # reset by a dying peer
+            data = b""
+        if not data:
+            self._drop(fd)
+            return None
+        return data
+
     def _read_hello(self, fd: int, conn: _Conn) -> None:
         """A new TCP connection's first frame, and not a byte more: its length, which must be
         the token frame's, then the frame, which must be the token."""
         buf, size = conn.buf, len(self._hello)
         while len(buf) < size:
-            try:
-                data = conn.sock.recv((4 if len(buf) < 4 else size) - len(buf))
-            except BlockingIOError:
-                return
-            except OSError:
-                data = b""
-            if not data:
-                self._drop(fd)
+            data = self._recv(fd, conn, (4 if len(buf) < 4 else size) - len(buf))
+            if data is None:
                 return
             buf += data
             if len(buf) == 4 and buf != self._hello[:4]:
@@ -276,14 +284,8 @@ class SockInbox:
         """Packets from one Unix connection until a frame is complete (to ``_frames``) or none
         is left; one frame per call, so a sender that is done costs no failing ``recv``."""
         while True:
-            try:
-                packet = conn.sock.recv(PACKET)
-            except BlockingIOError:
-                return
-            except OSError:  # reset by a dying peer: what it sent before was read
-                packet = b""
-            if not packet:  # the peer closed (a frame it left unfinished is dropped)
-                self._drop(fd)
+            packet = self._recv(fd, conn, PACKET)
+            if packet is None:  # (closed: a frame it left unfinished is dropped)
                 return
             if packet[0] == _MORE:
                 if conn.partial is None:
@@ -305,14 +307,8 @@ class SockInbox:
     def _read_stream(self, fd: int, conn: _Conn) -> None:
         """What one authenticated TCP connection holds, cut into frames (length, then the
         frame)."""
-        try:
-            data = conn.sock.recv(TCP_READ)
-        except BlockingIOError:
-            return
-        except OSError:
-            data = b""
-        if not data:
-            self._drop(fd)
+        data = self._recv(fd, conn, TCP_READ)
+        if data is None:
             return
         buf = conn.buf
         buf += data
