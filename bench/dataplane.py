@@ -54,13 +54,13 @@ from typing import Any
 
 import numpy as np
 
-from fsactors.actors import NODE_KINDS, Input, Node
+from fsactors.actors import Input, Node, register_node
 from fsactors.messages import Message
 
 # --- the part the actors import (module ``dataplane``) -----------------------------------------
 
 SINK_KIND = "bench_wall_sink"
-NODE_KINDS.setdefault(SINK_KIND, "dataplane:WallSinkNode")
+register_node(SINK_KIND, "dataplane:WallSinkNode")
 
 
 class RegisterBenchKinds:

@@ -32,7 +32,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from fsactors.actors import NODE_KINDS, Input, node_class
+from fsactors.actors import Input, NodeKindError, node_class
 from fsactors.messages import LifecycleCommand, Message, ParamUpdate
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent.parent / "configs"
@@ -269,14 +269,10 @@ def validate_graph(data: dict[str, Any], path: Path, origin: dict[str, Path] | N
     for name, ns in spec.nodes.items():
         if "/" in name or not name:
             problems.append(f"{where(name)}: node {name!r}: invalid name (no '/')")
-        if ns.kind not in NODE_KINDS:
-            known = ", ".join(sorted(NODE_KINDS))
-            problems.append(f"{where(name)}: node {name!r}: field 'kind': unknown node kind {ns.kind!r} (known: {known})")
-            continue
         try:
             cls = node_class(ns.kind)
-        except ImportError as e:
-            problems.append(f"{where(name)}: node {name!r}: kind {ns.kind!r} cannot be loaded: {e}")
+        except NodeKindError as e:
+            problems.append(f"{where(name)}: node {name!r}: field 'kind': {e}")
             continue
         classes[name] = cls
         try:
