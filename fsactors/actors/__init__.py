@@ -47,6 +47,7 @@ _BUILTIN: dict[str, str] = {
     "frame_source": "fsactors.actors.testing:FrameSourceNode",
     "sink": "fsactors.actors.testing:SinkNode",
     "merge": "fsactors.actors.testing:MergeNode",
+    "pose_source": "fsactors.actors.testing:PoseSourceNode",
 }
 _registered: dict[str, str | type[Node]] = {}
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]*")

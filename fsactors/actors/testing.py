@@ -1,4 +1,5 @@
-"""Small nodes for tests and benchmarks of the runtime (not part of a mission)."""
+"""Small nodes for tests and benchmarks of the runtime and of nodes of one's own (not part of a
+mission)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pydantic import Field
 from fsactors.actors.base import Input, Node, Params
 from dataclasses import dataclass
 
-from fsactors.messages import ControlCommand, Message, StereoFrame, merge_traces
+from fsactors.messages import ControlCommand, Message, StereoFrame, VehicleState, merge_traces
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,29 @@ class FrameSourceNode(SourceNode):
     kind = "frame_source"
     Params = FrameSourceParams
     outputs = {"out": StereoFrame}
+
+
+class PoseSourceParams(Params):
+    x: float = 0.0  # m, map frame, at run time 0
+    y: float = 0.0
+    yaw: float = 0.0  # rad, CCW from +x
+    v: float = Field(0.0, ge=0.0, le=50.0)  # m/s, straight along yaw
+    rate_hz: float = Field(100.0, gt=0, le=1000)
+
+
+class PoseSourceNode(Node):
+    """Emits the :class:`VehicleState` of a car driving straight at constant speed (or standing)
+    on its timer: a stand-in for the EKF when testing a planner or a controller."""
+
+    kind = "pose_source"
+    Params = PoseSourceParams
+    outputs = {"state": VehicleState}
+
+    def on_timer(self, now: float) -> None:
+        p = self.params
+        d = p.v * now
+        self.emit("state", VehicleState(stamp=now, trace=(("imu", now),), x=p.x + d * np.cos(p.yaw),
+                                        y=p.y + d * np.sin(p.yaw), yaw=p.yaw, v=p.v))
 
 
 class RelayParams(Params):
