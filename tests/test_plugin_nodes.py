@@ -1,7 +1,7 @@
 """Node kinds from outside fsactors: ``package.module:Class``, the ``fsactors.nodes`` entry
-points, ``register_node``; what a kind that names no usable class says; ``fsactors nodes``; and
-an outside node on Ray, validated, activated, watched, crashed, restarted and recorded as the
-project's own are."""
+points, ``register_node``; what a kind that names no usable class says; ``fsactors nodes``; an
+outside node on Ray, validated, activated, watched, crashed, restarted and recorded as the
+project's own are; and track readers from the ``fsactors.track_formats`` entry points."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from fsactors.actors import (ENTRY_POINT_GROUP, NodeKindError, node_class, node_
                              register_node)
 from fsactors.actors.testing import SinkNode
 from fsactors.runtime.config import ConfigError, load_merged, validate_graph
+from fsactors.sim.track_formats import READER_GROUP, TrackFormatError, load_track
 
 OUTSIDE = "tests.helpers.outside_node:Scale"
 
@@ -31,16 +32,28 @@ def plugins(tmp_path, monkeypatch):
             kind = "echo"
         """))
     (tmp_path / "broken_nodes.py").write_text("raise RuntimeError('needs a GPU')\n")
+    (tmp_path / "fake_tracks.py").write_text(textwrap.dedent("""
+        from fsactors.sim.tracks import skidpad
+
+        def read(path, kind):
+            if path.read_text() != "skidpad":
+                raise KeyError(path.read_text())
+            return skidpad(name=f"{kind} from {path.name}")
+
+        def not_a_track(path, kind):
+            return "skidpad"
+        """))
     dist = tmp_path / "fake_nodes-0.1.dist-info"
     dist.mkdir()
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-nodes\nVersion: 0.1\n")
     (dist / "entry_points.txt").write_text(
         f"[{ENTRY_POINT_GROUP}]\necho = fake_nodes:Echo\nbroken = broken_nodes:Node\n"
-        "malformed = fake_nodes\n")
+        "malformed = fake_nodes\n"
+        f"[{READER_GROUP}]\ntrk = fake_tracks:read\nstr = fake_tracks:not_a_track\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     importlib.invalidate_caches()
     yield
-    for mod in ("fake_nodes", "broken_nodes"):
+    for mod in ("fake_nodes", "broken_nodes", "fake_tracks"):
         sys.modules.pop(mod, None)
 
 
@@ -133,6 +146,23 @@ def test_fsactors_nodes_lists_every_kind_and_shows_one_in_detail(plugins):
     bad = runner.invoke(app, ["nodes", "nosuch_module:Node"])
     assert bad.exit_code == 2 and bad.output.strip() == \
         "error: node kind 'nosuch_module:Node': no module 'nosuch_module'"
+
+
+def test_an_installed_package_reads_track_files_by_their_extension(plugins, tmp_path):
+    (tmp_path / "a.trk").write_text("skidpad")
+    assert load_track(tmp_path / "a.trk").name == "custom from a.trk"
+    assert load_track(tmp_path / "a.trk", kind="skidpad").name == "skidpad from a.trk"
+    (tmp_path / "b.trk").write_text("oval")
+    with pytest.raises(TrackFormatError, match=r"b.trk: the 'trk' track reader "
+                                               r"fake_tracks:read failed: KeyError: 'oval'"):
+        load_track(tmp_path / "b.trk")
+    (tmp_path / "c.str").write_text("skidpad")
+    with pytest.raises(TrackFormatError, match="returned str, not a Track"):
+        load_track(tmp_path / "c.str")
+    (tmp_path / "d.txt").write_text("skidpad")
+    with pytest.raises(TrackFormatError, match=r"unknown extension '.txt' \(expected one of "
+                                               r"csv, yaml, yml, str, trk\)"):
+        load_track(tmp_path / "d.txt")
 
 
 @pytest.mark.usefixtures("ray_cluster")

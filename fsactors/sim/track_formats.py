@@ -1,7 +1,9 @@
 """Track files teams already use: EUFS/FSDS CSV, FSSIM YAML and PacSim YAML.
 
 ``load_track(path)`` detects the format (``.csv`` → EUFS; YAML with ``track:`` → PacSim, with
-``cones_left`` → FSSIM) and returns a :class:`~fsactors.sim.tracks.Track`; ``save_track(track,
+``cones_left`` → FSSIM; another extension → the reader an installed package declares for it in
+the entry-point group ``fsactors.track_formats``, named by the extension without its dot:
+``json = "my_tracks:read"``, a callable ``(path, kind) -> Track``) and returns a :class:`~fsactors.sim.tracks.Track`; ``save_track(track,
 path, fmt)`` writes one (``fmt`` in ``"eufs" | "fssim" | "pacsim"``). All positions are map-frame
 metres; yaw in radians, CCW from +x. A malformed file raises :class:`TrackFormatError` naming the
 file and the line (CSV) or key (YAML).
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import importlib.metadata
 import io
 import math
 from pathlib import Path
@@ -35,6 +38,7 @@ from fsactors.sim import tracks as T
 from fsactors.sim.tracks import Track
 
 FORMATS = ("eufs", "fssim", "pacsim")
+READER_GROUP = "fsactors.track_formats"  # entry points: file extension (no dot) -> reader
 EUFS_HEADER = ["tag", "x", "y", "direction", "x_variance", "y_variance", "xy_covariance"]
 EUFS_TAGS = {"blue": ConeColor.BLUE, "yellow": ConeColor.YELLOW, "orange": ConeColor.ORANGE,
              "big_orange": ConeColor.LARGE_ORANGE, "unknown": ConeColor.UNKNOWN}
@@ -79,29 +83,50 @@ def load_track(path: str | Path, kind: str | None = None) -> Track:
     p = Path(path)
     if not p.is_file():
         raise TrackFormatError(f"{p}: no such file")
+    kind = kind or _guess_kind(p.stem)
+    if p.suffix.lower() not in (".csv", ".yaml", ".yml"):
+        return _load_plugin(p, kind)
     try:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise TrackFormatError(f"{p}: unreadable ({e})") from e
-    kind = kind or _guess_kind(p.stem)
     if p.suffix.lower() == ".csv":
         return _load_eufs(p, text, kind)
-    if p.suffix.lower() in (".yaml", ".yml"):
-        try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            where = f"line {mark.line + 1}" if mark else "?"
-            raise TrackFormatError(f"{p}: {where}: invalid YAML ({getattr(e, 'problem', e)})") from e
-        if not isinstance(doc, dict):
-            raise TrackFormatError(f"{p}: top level must be a mapping")
-        if "track" in doc:
-            return _load_pacsim(p, doc, kind)
-        if "cones_left" in doc or "cones_right" in doc:
-            return _load_fssim(p, doc, kind)
-        raise TrackFormatError(f"{p}: neither a PacSim ('track') nor an FSSIM ('cones_left') file; "
-                               f"keys: {sorted(doc)[:8]}")
-    raise TrackFormatError(f"{p}: unknown extension {p.suffix!r} (expected .csv, .yaml, .yml)")
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark else "?"
+        raise TrackFormatError(f"{p}: {where}: invalid YAML ({getattr(e, 'problem', e)})") from e
+    if not isinstance(doc, dict):
+        raise TrackFormatError(f"{p}: top level must be a mapping")
+    if "track" in doc:
+        return _load_pacsim(p, doc, kind)
+    if "cones_left" in doc or "cones_right" in doc:
+        return _load_fssim(p, doc, kind)
+    raise TrackFormatError(f"{p}: neither a PacSim ('track') nor an FSSIM ('cones_left') file; "
+                           f"keys: {sorted(doc)[:8]}")
+
+
+def _load_plugin(p: Path, kind: str) -> Track:
+    """The track from the reader an installed package declares for ``p``'s extension."""
+    ext = p.suffix.lower().removeprefix(".")
+    readers = {ep.name.lower(): ep for ep in importlib.metadata.entry_points(group=READER_GROUP)}
+    ep = readers.get(ext)
+    if ep is None:
+        known = ", ".join(["csv", "yaml", "yml", *sorted(readers)])
+        raise TrackFormatError(f"{p}: unknown extension {p.suffix!r} (expected one of {known})")
+    try:
+        track = ep.load()(p, kind)
+    except TrackFormatError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a broken reader is a bad track file to the user
+        raise TrackFormatError(f"{p}: the {ext!r} track reader {ep.value} failed: "
+                               f"{type(e).__name__}: {e}") from None
+    if not isinstance(track, Track):
+        raise TrackFormatError(f"{p}: the {ext!r} track reader {ep.value} returned "
+                               f"{type(track).__name__}, not a Track")
+    return track
 
 
 def _guess_kind(stem: str) -> str:
