@@ -201,47 +201,18 @@ def nodes(kind: Optional[str] = typer.Argument(None, help="one kind in detail (a
     """List the node kinds (built in and from installed packages) with their inputs, outputs and
     parameters."""
     from rich.console import Console
-    from rich.table import Column, Table
 
-    from fsactors.actors import NodeKindError, node_kinds
-    from fsactors.actors.catalog import describe
+    from fsactors.actors import NodeKindError
+    from fsactors.actors.catalog import describe, detail, overview
 
-    console = Console()
-    if kind is not None:
-        try:
-            info = describe(kind)
-        except NodeKindError as e:
-            _fail(str(e))
-        target = "" if info.target == info.kind else f"  {info.target}"
-        console.print(f"[bold]{info.kind}[/bold]{target}\n{info.summary}", highlight=False)
-        flags = [f"timer {info.timer_hz} Hz" if info.timer_hz else "",
-                 "" if info.autostart else "starts inactive (activated by the master)",
-                 f"faults: {', '.join(info.fault_kinds)}" if info.fault_kinds else ""]
-        if any(flags):
-            console.print("; ".join(f for f in flags if f), highlight=False)
-        ports = Table("input", "type", "required", "doc", title="inputs", title_justify="left")
-        for p in info.inputs:
-            ports.add_row(p.name, p.type, "yes" if p.required else "no", p.doc)
-        outs = Table("output", "type", title="outputs", title_justify="left")
-        for p in info.outputs:
-            outs.add_row(p.name, p.type)
-        params = Table("parameter", "type", "default", "range", "description", title="parameters",
-                       title_justify="left")
-        for p in info.params:
-            params.add_row(p.name, p.type, p.default, p.bounds, p.description)
-        console.print(ports, outs, params)
+    if kind is None:
+        Console().print(overview())
         return
-    table = Table("kind", Column("class", overflow="fold"), "inputs", "outputs", "parameters",
-                  caption="'fsactors nodes KIND': types, defaults and ranges")
-    for name in node_kinds():
-        try:
-            info = describe(name)
-        except NodeKindError as e:  # a broken installed plug-in: show it, list the others
-            table.add_row(name, f"[red]{e}[/red]", "", "", "")
-            continue
-        table.add_row(name, info.target, ", ".join(p.name for p in info.inputs),
-                      ", ".join(p.name for p in info.outputs), ", ".join(p.name for p in info.params))
-    console.print(table)
+    try:
+        info = describe(kind)
+    except NodeKindError as e:
+        _fail(str(e))
+    Console().print(*detail(info))
 
 
 @app.command()

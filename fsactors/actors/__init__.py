@@ -57,9 +57,6 @@ _TARGET = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 class NodeKindError(LookupError):
     """A ``kind`` that names no usable node class; the message says why, in one line."""
 
-    def __str__(self) -> str:
-        return str(self.args[0])
-
 
 def register_node(kind: str, target: str | type[Node]) -> None:
     """Name a node class in this process: ``target`` is a class or ``"module:Class"`` (imported

@@ -1,5 +1,6 @@
-"""What a node kind declares, as plain rows (for ``fsactors nodes``): its ports from the class's
-``inputs``/``outputs`` and its parameters from the pydantic ``Params`` model."""
+"""What a node kind declares (for ``fsactors nodes``): its ports from the class's
+``inputs``/``outputs`` and its parameters from the pydantic ``Params`` model, as plain rows and
+as rich tables."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import typing
 from dataclasses import dataclass
 
 from pydantic.fields import FieldInfo
+from rich.table import Column, Table
+from rich.text import Text
 
-from fsactors.actors import Node, node_class
+from fsactors.actors import Node, NodeKindError, node_class, node_kinds
 
 _BOUNDS = (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="))  # pydantic's Field bounds
 
@@ -75,3 +78,42 @@ def _param(name: str, f: FieldInfo) -> Param:
     bounds = [f"{op} {getattr(m, attr)}" for m in f.metadata for attr, op in _BOUNDS
               if getattr(m, attr, None) is not None]
     return Param(name, type_name(f.annotation), default, ", ".join(bounds), f.description or "")
+
+
+def overview() -> Table:
+    """One row per kind :func:`~fsactors.actors.node_kinds` knows: class, port and parameter
+    names; a kind that cannot be loaded shows why instead."""
+    table = Table("kind", Column("class", overflow="fold"), "inputs", "outputs", "parameters",
+                  caption="'fsactors nodes KIND': types, defaults and ranges")
+    for name in node_kinds():
+        try:
+            info = describe(name)
+        except NodeKindError as e:  # a broken installed plug-in: show it, list the others
+            table.add_row(name, Text(str(e), style="red"))
+            continue
+        table.add_row(*map(Text, (name, info.target, ", ".join(p.name for p in info.inputs),
+                                  ", ".join(p.name for p in info.outputs),
+                                  ", ".join(p.name for p in info.params))))
+    return table
+
+
+def detail(info: KindInfo) -> list[Text | Table]:
+    """A heading (kind, class, summary, timer, lifecycle, faults) and the tables of its inputs,
+    outputs and parameters (those it has)."""
+    notes = [f"timer {info.timer_hz} Hz" if info.timer_hz else "",
+             "" if info.autostart else "starts inactive (activated by the master)",
+             f"faults: {', '.join(info.fault_kinds)}" if info.fault_kinds else ""]
+    head = Text(info.kind, style="bold")
+    head.append("" if info.target == info.kind else f"  {info.target}", style="")
+    head.append(f"\n{info.summary}" + "".join(f"\n{n}" for n in notes if n))
+    ports = Table("input", "type", "required", "doc", title="inputs", title_justify="left")
+    for p in info.inputs:
+        ports.add_row(*map(Text, (p.name, p.type, "yes" if p.required else "no", p.doc)))
+    outs = Table("output", "type", title="outputs", title_justify="left")
+    for p in info.outputs:
+        outs.add_row(Text(p.name), Text(p.type))
+    params = Table("parameter", "type", "default", "range", "description", title="parameters",
+                   title_justify="left")
+    for p in info.params:
+        params.add_row(*map(Text, (p.name, p.type, p.default, p.bounds, p.description)))
+    return [head, *(t for t in (ports, outs, params) if t.row_count)]
