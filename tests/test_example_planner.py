@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from fsactors.messages import AsState
+from fsactors.sim.tracks import point_in_polygon, skidpad
 
 pytestmark = pytest.mark.slow
 
@@ -85,6 +86,8 @@ def test_my_planner_drives_the_skidpad(installed):
     assert all(8.0 < t < 8.8 for t, _ in ref.laps), ref.laps
     assert ref.finished and not ref.dnf
     assert ref.cones_hit == 0 and ref.off_course == 0 and ref.penalties == ()
+    car = latest["sim/truth"]
+    assert car.v < 0.1 and point_in_polygon((car.x, car.y), skidpad().stop_zone), car
 
 
 def test_the_examples_own_tests_pass(installed):

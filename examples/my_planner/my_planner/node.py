@@ -26,7 +26,8 @@ class MyPlannerParams(Params):
     a_lat_max: float = Field(6.0, gt=0.0, le=20.0, description="lateral acceleration limit, m/s²")
     decel: float = Field(3.0, gt=0.0, le=10.0, description="braking to the stop, m/s²")
     entry_m: float = Field(15.0, ge=1.0, le=50.0, description="start to centre point, m")
-    stop_m: float = Field(12.0, ge=1.0, le=30.0, description="centre point to the stop, m")
+    stop_m: float = Field(18.0, ge=1.0, le=30.0,
+                          description="centre point to the stop, m (the stop zone: 12 to 25 m)")
     spacing: float = Field(0.25, ge=0.05, le=2.0, description="between waypoints, m")
     rate_hz: float = Field(10.0, gt=0.0, le=100.0, description="how often the path is sent, Hz")
 
