@@ -1,16 +1,29 @@
-"""Cone ordering on synthetic circuits with missing cones, noise, hairpins, one-sided views."""
+"""Cone ordering on synthetic circuits with missing cones, noise, hairpins, one-sided views; the
+same chains as the reference implementation (tests/helpers/ordering_reference.py) on random
+maps, the development set and the rule layouts."""
 
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fsactors.mapping.ordering import SEARCH_AREAS, order_cones
 from fsactors.mapping.synthetic import hairpin_oval, random_circuit
+from fsactors.sim.track_formats import load_track
+from fsactors.sim.tracks import acceleration, generate, skidpad
 from fsactors.mapping.synthetic import observe_boundaries as observed
 from fsactors.mapping.synthetic import ordering_score as score
 from fsactors.messages import ConeColor
+
+sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from ordering_reference import order_cones as reference_order  # noqa: E402
+
+DEV_SET = sorted((Path(__file__).resolve().parents[2] / "shared" / "tracks").glob("*.yaml"))
 
 
 @pytest.mark.parametrize("kind", ["random", "hairpin"])
@@ -105,3 +118,56 @@ def test_include_start_leads_each_boundary_with_its_orange_start_cone():
     assert list(led.left) == [0, 2, 4] and list(led.right) == [1, 3, 5]
     only_orange = order_cones(xy[:2], col[:2], (0.0, 0.0, 0.0), include_start=True)
     assert list(only_orange.left) == [0] and list(only_orange.right) == [1]
+
+
+def _same_as_reference(xy, col, pose, area=None):
+    for include_start in (False, True):
+        got = order_cones(xy, col, pose, area, include_start=include_start)
+        ref = reference_order(xy, col, pose, area, include_start=include_start)
+        assert got.left.tolist() == ref.left.tolist()
+        assert got.right.tolist() == ref.right.tolist()
+        assert (got.left_closed, got.right_closed) == (ref.left_closed, ref.right_closed)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), hairpin=st.booleans(), drop=st.floats(0.0, 0.3),
+       noise=st.floats(0.0, 0.4), unknown=st.floats(0.0, 1.0), clutter=st.integers(0, 80),
+       seen_m=st.sampled_from([None, 15.0, 40.0]), mission=st.sampled_from(sorted(SEARCH_AREAS)))
+def test_same_chains_as_the_reference_on_random_maps(seed, hairpin, drop, noise, unknown,
+                                                      clutter, seen_m, mission):
+    """Random circuits and hairpins with missing cones, noise, colour-unknown cones, colourless
+    clutter, partial maps (the cones within ``seen_m`` of the start) and every mission's search
+    area: the neighbour lists give exactly the reference's chains."""
+    circ = (hairpin_oval(30 + seed % 20, 5.0 + seed % 3) if hairpin
+            else random_circuit(seed % 50))
+    xy, col, _ = observed(circ, seed, drop=drop, noise=noise)
+    rng = np.random.default_rng(seed)
+    col = np.where((rng.random(len(col)) < unknown) & (col < 2), ConeColor.UNKNOWN, col)
+    lo, hi = xy.min(axis=0) - 10.0, xy.max(axis=0) + 10.0
+    xy = np.vstack([xy, rng.uniform(lo, hi, (clutter, 2))])
+    col = np.r_[col, np.full(clutter, ConeColor.UNKNOWN)].astype(np.int64)
+    if seen_m is not None:
+        keep = np.hypot(*(xy - circ.start_pose[:2]).T) < seen_m
+        xy, col = xy[keep], col[keep]
+    _same_as_reference(xy, col, circ.start_pose, SEARCH_AREAS[mission])
+
+
+@pytest.mark.parametrize("path", DEV_SET, ids=lambda p: p.stem)
+def test_same_chains_as_the_reference_on_the_development_set(path):
+    track = load_track(path)
+    colourless = np.where(track.cones_color < 2, ConeColor.UNKNOWN, track.cones_color)
+    for col in (track.cones_color, colourless):
+        _same_as_reference(track.cones_xy, col, track.start_pose, SEARCH_AREAS["autocross"])
+
+
+def test_same_chains_as_the_reference_on_the_benchmark_layouts():
+    """bench/driving.py's tracks (generated circuits 1 and 2, the rule skidpad and acceleration,
+    exact cone positions: equal distances abound) and bench/estimation.py's 200-cone circuit."""
+    for track, mission in ((generate(1, "trackdrive"), "trackdrive"),
+                           (generate(2, "trackdrive"), "trackdrive"),
+                           (skidpad(), "skidpad"), (acceleration(), "acceleration")):
+        _same_as_reference(track.cones_xy, track.cones_color, track.start_pose,
+                           SEARCH_AREAS[mission])
+    circ = random_circuit(1, radius=100 * 4.0 / (2 * math.pi))
+    xy, col, _ = observed(circ, 1, drop=0.0, noise=0.05)
+    _same_as_reference(xy, col, circ.start_pose)

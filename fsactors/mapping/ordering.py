@@ -19,12 +19,15 @@ clutter beside the track, are ignored.
 Measured (``bench/estimation.py``: 20 random circuits and 20 hairpin ovals, 10 % of the cones
 removed, 0.2 m noise): 99.8 % of the boundary segments correct.
 
-Each step is a KD-tree ball query (cKDTree on all cones, built once), so ordering ``n`` cones is
-O(n log n). Map frame, metres, yaw CCW from +x.
+Each cone's neighbours of its own colour within the plain search area's reach come from one
+batched KD-tree ball query (cKDTree on all cones, built once), nearest first; a step scans the
+nearest few in plain Python, and only the retries' larger areas query the tree again. Ordering
+``n`` cones is O(n log n). Map frame, metres, yaw CCW from +x.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -84,30 +87,77 @@ def _rotate(u: np.ndarray, angle: float) -> np.ndarray:
     return np.array([c * u[0] - s * u[1], s * u[0] + c * u[1]])
 
 
+class _Neighbours:
+    """For each cone of a chain colour (blue, yellow), the cones of its colour within ``reach`` m
+    (the plain search area's, which finds nearly every next cone): (index, dx, dy, distance)
+    from it, nearest first (equal distances in the KD-tree's order, as a ball query returns
+    them). A search area is then a short scalar loop over the nearest few cones, not a query
+    and a dozen array operations; wider areas (retries) query the tree."""
+
+    def __init__(self, xy: np.ndarray, color: np.ndarray, tree: cKDTree, reach: float):
+        self.xy, self.color, self.tree, self.reach = xy, color, tree, reach
+        own = np.flatnonzero(np.isin(color, (ConeColor.BLUE, ConeColor.YELLOW)))
+        slot = np.full(len(xy), -1, np.int64)
+        slot[own] = np.arange(len(own))
+        self.slot = slot.tolist()  # cone -> its row (-1: not a chain colour)
+        found = tree.query_ball_point(xy[own], reach, return_sorted=False) if len(own) else []
+        counts = np.fromiter(map(len, found), np.int64, len(own))
+        nb = np.fromiter(itertools.chain.from_iterable(found), np.int64, int(counts.sum()))
+        at = np.repeat(np.arange(len(own)), counts)
+        mine = color[nb] == color[own[at]]
+        nb, at = nb[mine], at[mine]
+        rel = xy[nb] - xy[own[at]]
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        order = np.lexsort((dist, at))  # stable: ties stay in the tree's order
+        flat = list(zip(nb[order].tolist(), rel[order, 0].tolist(), rel[order, 1].tolist(),
+                        dist[order].tolist()))
+        ends = np.searchsorted(at[order], np.arange(len(own) + 1)).tolist()
+        self.rows = [flat[i:j] for i, j in zip(ends, ends[1:])]
+
+    def around(self, k: int | None, p: np.ndarray, want: int, r: float) -> list:
+        """(index, dx, dy, distance) of the cones of colour ``want`` within ``r`` m of the apex
+        ``p`` (cone ``k``, or None for a point that is no cone), nearest first; beyond
+        ``reach`` the row may hold more, farther ones."""
+        if k is not None and r <= self.reach and self.color[k] == want:
+            return self.rows[self.slot[k]]
+        nb = np.asarray(self.tree.query_ball_point(p, r), np.int64)
+        nb = nb[self.color[nb] == want] if len(nb) else nb
+        rel = self.xy[nb] - p
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        order = np.argsort(dist, kind="stable")
+        return list(zip(nb[order].tolist(), rel[order, 0].tolist(), rel[order, 1].tolist(),
+                        dist[order].tolist()))
+
+
 class _Chainer:
     def __init__(self, xy: np.ndarray, color: np.ndarray, area: SearchArea):
         self.xy, self.color, self.area = xy, color, area
         self.tree = cKDTree(xy) if len(xy) else None
+        self.near = (_Neighbours(xy, color, self.tree, area.length / math.cos(area.half_angle))
+                     if len(xy) else None)
 
-    def candidates(self, p, u, length, half_angle, want, used, sector=False):
-        """Indices of unused cones of colour ``want`` in the triangle at ``p`` along ``u``
-        (``length`` deep), or in the circular sector of radius ``length``; nearest first."""
-        if self.tree is None:
-            return []
+    def first(self, k, p, u, length, half_angle, want, used, sector=False):
+        """The nearest unused cone of colour ``want`` in the triangle with apex at ``p`` (cone
+        ``k``, or None for a point that is no cone) along the unit vector ``u``, ``length``
+        deep, or in the circular sector of radius ``length``: (index, dx, dy, distance from
+        ``p``), or None if there is none."""
+        if self.near is None:
+            return None
         r = length if sector else length / math.cos(half_angle)
-        idx = np.asarray(self.tree.query_ball_point(p, r), np.int64)
-        if not len(idx):
-            return []
-        idx = idx[(self.color[idx] == want) & ~used[idx]]
-        rel = self.xy[idx] - p
-        fwd = rel @ u
-        lat = np.abs(rel[:, 0] * -u[1] + rel[:, 1] * u[0])
-        dist = np.hypot(rel[:, 0], rel[:, 1])
-        if sector:
-            ok = (dist > 0.1) & (np.arctan2(lat, fwd) <= half_angle)
-        else:
-            ok = (fwd > 0.1) & (fwd <= length) & (lat <= fwd * math.tan(half_angle))
-        return list(idx[ok][np.argsort(dist[ok])])
+        ux, uy, tan = float(u[0]), float(u[1]), math.tan(half_angle)
+        for j, dx, dy, d in self.near.around(k, p, want, r):
+            if d > r:
+                break
+            if used[j]:
+                continue
+            fwd = dx * ux + dy * uy
+            lat = abs(dx * -uy + dy * ux)
+            if sector:
+                if d > 0.1 and math.atan2(lat, fwd) <= half_angle:
+                    return j, dx, dy, d
+            elif 0.1 < fwd <= length and lat <= fwd * tan:
+                return j, dx, dy, d
+        return None
 
     def opposite_direction(self, p, u, want):
         """Local direction of the other boundary near ``p`` (principal axis of its cones within
@@ -148,20 +198,21 @@ class _Chainer:
             first_ok = bool(st.cones) and st.travelled >= a.min_loop_m
             if first_ok:
                 st.used[st.cones[0]] = False  # the first cone may close the loop
+            last = st.cones[-1] if st.cones else None
             nxt = None
-            for area in self._attempts(p, st.u, st.turn, st.want, bool(st.cones)):
-                c = self.candidates(p, *area[:3], st.want, st.used, sector=area[3])
-                if c:
-                    nxt = c[0]
+            for u, length, half_angle, sector in self._attempts(p, st.u, st.turn, st.want,
+                                                                bool(st.cones)):
+                nxt = self.first(last, p, u, length, half_angle, st.want, st.used, sector)
+                if nxt is not None:
                     break
             if first_ok:
                 st.used[st.cones[0]] = True
             if nxt is None:
                 return
-            if first_ok and nxt == st.cones[0]:
+            if first_ok and nxt[0] == st.cones[0]:
                 st.closed = True
                 return
-            st.append(nxt, self.xy)
+            st.append(*nxt)
 
     def resume(self, st: "_Chain", guide: np.ndarray, max_steps: int = 8) -> bool:
         """Restart a stopped chain along the other boundary's chain ``guide``: walk the guide
@@ -181,7 +232,9 @@ class _Chainer:
             idx = idx[(self.xy[idx] - p) @ u > 0.5] if len(idx) else idx
             if len(idx):
                 st.u = u
-                st.append(int(idx[np.argmin(np.hypot(*(self.xy[idx] - g).T))]), self.xy)
+                j = int(idx[np.argmin(np.hypot(*(self.xy[idx] - g).T))])
+                step = self.xy[j] - p
+                st.append(j, float(step[0]), float(step[1]), float(np.hypot(*step)))
                 return True
         return False
 
@@ -197,15 +250,15 @@ class _Chain:
     closed: bool = False
     turn: float = 0.0  # heading change between the last two segments, rad
 
-    def append(self, j: int, xy: np.ndarray) -> None:
+    def append(self, j: int, dx: float, dy: float, n: float) -> None:
+        """Add cone ``j``, ``(dx, dy)`` from the chain's last cone, ``n`` m away."""
         if self.cones:
-            step = xy[j] - xy[self.cones[-1]]
-            n = float(np.hypot(*step))
-            u = step / max(n, 1e-9)
-            self.turn = math.atan2(self.u[0] * u[1] - self.u[1] * u[0], self.u @ u) \
+            ux, uy = dx / max(n, 1e-9), dy / max(n, 1e-9)
+            vx, vy = float(self.u[0]), float(self.u[1])
+            self.turn = math.atan2(vx * uy - vy * ux, vx * ux + vy * uy) \
                 if len(self.cones) > 1 else 0.0
             self.travelled += n
-            self.u = u
+            self.u = np.array([ux, uy])
         self.cones.append(int(j))
         self.used[j] = True
 
