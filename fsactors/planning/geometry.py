@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
+
+BRUTE_FORCE_PAIRS = 4096  # up to this many point pairs a distance table beats building a tree
 
 
 def as_points(xy: object, name: str = "points") -> np.ndarray:
@@ -21,6 +24,9 @@ def drop_duplicates(xy: np.ndarray, tol: float = 1e-3) -> np.ndarray:
     """Remove consecutive points closer than ``tol`` (m) to the previously kept one."""
     if len(xy) < 2:
         return xy
+    step = xy[1:] - xy[:-1]
+    if (np.hypot(step[:, 0], step[:, 1]) >= tol).all():
+        return xy  # no step is short: the loop below would keep every point
     keep = [0]
     for i in range(1, len(xy)):
         if np.hypot(*(xy[i] - xy[keep[-1]])) >= tol:
@@ -33,15 +39,36 @@ def arc_length(xy: np.ndarray) -> np.ndarray:
     segment is not included (``polyline_length`` gives the full loop)."""
     if len(xy) == 0:
         return np.zeros(0)
-    seg = np.hypot(*np.diff(xy, axis=0).T)
+    step = xy[1:] - xy[:-1]
+    seg = np.hypot(step[:, 0], step[:, 1])
     return np.concatenate(([0.0], np.cumsum(seg)))
+
+
+def grid(length: float, n: int) -> np.ndarray:
+    """``np.linspace(0.0, length, n + 1)`` (``length`` ≥ 0, ``n`` ≥ 1): the same numbers (its
+    steps ``k · length / n``, the last exactly ``length``) without its generic set-up, which
+    costs more than the samples of a local line."""
+    step = length / n
+    out = np.arange(n + 1, dtype=float)
+    out = out * step if step != 0.0 else out / n * length  # (a step that underflows)
+    out[-1] = length
+    return out
+
+
+def median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array (the middle value, or the mean of the middle two),
+    without its generic reduction set-up."""
+    s = np.sort(x)
+    m = len(s) // 2
+    return float(s[m]) if len(s) % 2 else float((s[m - 1] + s[m]) / 2)
 
 
 def polyline_length(xy: np.ndarray, closed: bool = False) -> float:
     """Length of a polyline (m), including the closing segment when ``closed``."""
     if len(xy) < 2:
         return 0.0
-    total = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    step = xy[1:] - xy[:-1]
+    total = float(np.hypot(step[:, 0], step[:, 1]).sum())
     if closed:
         total += float(np.hypot(*(xy[0] - xy[-1])))
     return total
@@ -78,7 +105,7 @@ def resample(xy: np.ndarray, spacing: float, closed: bool = False) -> np.ndarray
     pts = np.vstack([xy, xy[:1]]) if closed else xy
     s = arc_length(pts)
     n = max(int(np.ceil(s[-1] / spacing)), 1)
-    su = np.linspace(0.0, s[-1], n + 1)
+    su = grid(float(s[-1]), n)
     out = np.column_stack([np.interp(su, s, pts[:, 0]), np.interp(su, s, pts[:, 1])])
     return out[:-1] if closed else out
 
@@ -101,15 +128,16 @@ def crossings(
     that starts on a boundary does not count as crossing it)."""
     if len(a) == 0 or len(c) == 0:
         return np.zeros(len(a), bool)
-    r = (b - a)[:, None, :]
-    s = (d - c)[None, :, :]
-    q = c[None, :, :] - a[:, None, :]
-    denom = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
+    # (N,1) against (M,): one 2-D array per coordinate, no strided (N,M,2) temporaries
+    rx, ry = (b[:, 0] - a[:, 0])[:, None], (b[:, 1] - a[:, 1])[:, None]
+    sx, sy = d[:, 0] - c[:, 0], d[:, 1] - c[:, 1]
+    qx, qy = c[:, 0] - a[:, 0, None], c[:, 1] - a[:, 1, None]
+    denom = rx * sy - ry * sx
     ok = np.abs(denom) > 1e-12
     safe = np.where(ok, denom, 1.0)
-    t = (q[..., 0] * s[..., 1] - q[..., 1] * s[..., 0]) / safe
-    u = (q[..., 0] * r[..., 1] - q[..., 1] * r[..., 0]) / safe
-    length = np.hypot(*(b - a).T)[:, None]
+    t = (qx * sy - qy * sx) / safe
+    u = (qx * ry - qy * rx) / safe
+    length = np.hypot(rx, ry)
     tm = np.where(length > 1e-12, margin / np.maximum(length, 1e-12), 1.0)
     hit = ok & (t > tm) & (t < 1.0 - tm) & (u >= 0.0) & (u <= 1.0)
     return hit.any(axis=1)
@@ -138,3 +166,17 @@ def project(xy: np.ndarray, s: np.ndarray, p: np.ndarray, lo: int, hi: int, clos
     m = int(np.argmin(dist))
     seg_len = np.sqrt(L2[m])
     return float(s[idx[m]] + t[m] * seg_len), float(dist[m]), int(idx[m])
+
+
+def nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each of ``queries`` (Q,2), the distance to the nearest of ``points`` (P,2, P ≥ 1) and
+    its index, as ``cKDTree(points).query(queries)`` gives them (the same squared sums and
+    square roots). A local line's sets are a few dozen points, where building a tree costs
+    more than a table of all pairs; larger sets use the tree."""
+    if len(points) * len(queries) > BRUTE_FORCE_PAIRS:
+        return cKDTree(points).query(queries)
+    dx = queries[:, None, 0] - points[None, :, 0]
+    dy = queries[:, None, 1] - points[None, :, 1]
+    d2 = dx * dx + dy * dy
+    j = np.argmin(d2, axis=1)
+    return np.sqrt(d2[np.arange(len(queries)), j]), j

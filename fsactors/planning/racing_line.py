@@ -20,8 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline, splev, splprep
-from scipy.spatial import cKDTree
+from scipy.interpolate import CubicSpline, PPoly, splev, splprep
+from scipy.linalg.lapack import dgtsv
 
 from fsactors.planning.geometry import (
     arc_length,
@@ -29,6 +29,9 @@ from fsactors.planning.geometry import (
     crossings,
     curvature,
     drop_duplicates,
+    grid,
+    median,
+    nearest,
     polyline_length,
     resample,
     segments,
@@ -80,19 +83,46 @@ def boundary_spline(cones: np.ndarray, closed: bool, step: float) -> np.ndarray:
     if closed:
         pts = np.vstack([pts, pts[:1]])
     u = arc_length(pts)
-    spline = CubicSpline(u, pts, bc_type="periodic" if closed else "natural")
     n = max(int(np.ceil(u[-1] / step)), 2)
-    uu = np.linspace(0.0, u[-1], n + 1)
-    out = spline(uu)
-    return out[:-1] if closed else out
+    uu = grid(float(u[-1]), n)
+    if closed:
+        return CubicSpline(u, pts, bc_type="periodic")(uu)[:-1]
+    return natural_spline(u, pts)(uu)
+
+
+def natural_spline(u: np.ndarray, pts: np.ndarray) -> PPoly:
+    """``CubicSpline(u, pts, bc_type="natural")`` (``u`` (N,) increasing, ``pts`` (N,2), N ≥ 3)
+    without its input checks and generic set-up, which cost several times the fit of a local
+    line's ten-odd cones: the same tridiagonal system for the slopes, solved by the same LAPACK
+    routine (gtsv), and the same Hermite coefficients, so the same numbers."""
+    dx = u[1:] - u[:-1]
+    dxr = dx[:, None]
+    slope = (pts[1:] - pts[:-1]) / dxr
+    n = len(u)
+    diag = np.empty(n)
+    diag[1:-1] = 2 * (dx[:-1] + dx[1:])
+    diag[0], diag[-1] = 2 * dx[0], 2 * dx[-1]  # natural ends: zero second derivative
+    upper = np.concatenate((dx[:1], dx[:-1]))
+    lower = np.concatenate((dx[1:], dx[-1:]))
+    rhs = np.empty((n, 2))
+    rhs[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    rhs[0], rhs[-1] = 3 * (pts[1] - pts[0]), 3 * (pts[-1] - pts[-2])
+    *_, s, info = dgtsv(lower, diag, upper, rhs, True, True, True, True)
+    if info != 0:
+        raise ValueError(f"natural_spline: singular slope system (gtsv info {info})")
+    t = (s[:-1] + s[1:] - 2 * slope) / dxr
+    c = np.stack((t / dxr, (slope - s[:-1]) / dxr - t, s[:-1], pts[:-1]))
+    return PPoly.construct_fast(c, u)
 
 
 def _normals(xy: np.ndarray, closed: bool) -> np.ndarray:
     """Unit left normals (N,2) of a polyline."""
     if closed:
         t = np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)
-    else:
-        t = np.gradient(xy, axis=0)
+    else:  # np.gradient's differences: central inside, one-sided at the ends
+        t = np.empty_like(xy)
+        t[1:-1] = (xy[2:] - xy[:-2]) / 2.0
+        t[0], t[-1] = xy[1] - xy[0], xy[-1] - xy[-2]
     t /= np.maximum(np.hypot(*t.T), 1e-12)[:, None]
     return np.column_stack([-t[:, 1], t[:, 0]])
 
@@ -116,7 +146,7 @@ def _smooth(mid: np.ndarray, closed: bool, params: LineParams) -> np.ndarray:
             break
         budget *= 0.25
     n = max(int(np.ceil(u[-1] / params.spacing)), 2)
-    uu = np.linspace(0.0, u[-1], n + 1)
+    uu = grid(float(u[-1]), n)
     out = np.column_stack(splev(uu, tck))
     return out[:-1] if closed else out
 
@@ -133,36 +163,35 @@ def _midpoints(
     """Midpoints along ``ref``: paired with ``other`` where valid, offset otherwise."""
     normal = _normals(ref, closed)
     inward = -normal if ref_is_left else normal
-    valid = np.zeros(len(ref), bool)
-    mid = np.zeros_like(ref)
     half = 0.5 * params.track_width
-    if len(other) >= 2:
-        dist, j = cKDTree(other).query(ref)
-        valid = dist <= 2.5 * params.track_width
-        if not closed:
-            valid &= (j > 0) & (j < len(other) - 1)
-        # The partner must be near a real cone (not on a spline bridging missing cones) ...
-        if len(other_cones) >= 2:
-            gap = float(np.median(np.hypot(*np.diff(other_cones, axis=0).T)))
-            near_cone, _ = cKDTree(other_cones).query(other[j])
-            valid &= near_cone <= max(gap, params.track_width)
-        # ... on the inner side of the reference boundary ...
-        valid &= ((other[j] - ref) * inward).sum(axis=1) > 0.0
-        idx = np.flatnonzero(valid)
-        bad = np.zeros(len(idx), bool)
-        for wall in walls:  # ... and the pair must not cross a boundary (hairpins).
-            c, d = segments(wall, closed)
-            bad |= crossings(ref[idx], other[j[idx]], c, d, params.cross_margin)
-        valid[idx[bad]] = False
-        if valid.sum() >= 3:
-            width = float(np.median(dist[valid]))
-            f = params.max_width_factor
-            valid &= (dist <= f * width) & (dist >= width / f)
-            half = 0.5 * width
-        mid[valid] = 0.5 * (ref[valid] + other[j[valid]])
-    n_rejected = int((~valid).sum()) if len(other) >= 2 else 0
-    mid[~valid] = ref[~valid] + half * inward[~valid]
-    return mid, int((~valid).sum()), n_rejected
+    if len(other) < 2:
+        return ref + half * inward, len(ref), 0
+    dist, j = nearest(other, ref)
+    partner = other[j]
+    valid = dist <= 2.5 * params.track_width
+    if not closed:
+        valid &= (j > 0) & (j < len(other) - 1)
+    # The partner must be near a real cone (not on a spline bridging missing cones) ...
+    if len(other_cones) >= 2:
+        step = other_cones[1:] - other_cones[:-1]
+        gap = median(np.hypot(step[:, 0], step[:, 1]))
+        near_cone, _ = nearest(other_cones, partner)
+        valid &= near_cone <= max(gap, params.track_width)
+    # ... on the inner side of the reference boundary ...
+    across = partner - ref
+    valid &= across[:, 0] * inward[:, 0] + across[:, 1] * inward[:, 1] > 0.0
+    idx = np.flatnonzero(valid)
+    c, d = _wall_segments(walls, closed)  # ... and the pair must not cross a boundary
+    valid[idx[crossings(ref[idx], partner[idx], c, d, params.cross_margin)]] = False
+    if np.count_nonzero(valid) >= 3:
+        width = median(dist[valid])
+        f = params.max_width_factor
+        valid &= (dist <= f * width) & (dist >= width / f)
+        half = 0.5 * width
+    offset = ~valid
+    mid = np.where(valid[:, None], 0.5 * (ref + partner), ref + half * inward)
+    n_offset = int(np.count_nonzero(offset))
+    return mid, n_offset, n_offset
 
 
 def racing_line(
@@ -198,13 +227,16 @@ def racing_line(
     )
 
 
+def _wall_segments(walls, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points of the segments of both cone boundaries, one array each (a
+    boundary of fewer than three cones is never closed)."""
+    ends = [segments(wall, closed and len(wall) >= 3) for wall in walls]
+    return np.concatenate([c for c, _ in ends]), np.concatenate([d for _, d in ends])
+
+
 def _crossing_segments(xy: np.ndarray, walls, closed: bool) -> np.ndarray:
     a, b = segments(xy, closed)
-    bad = np.zeros(len(a), bool)
-    for wall in walls:
-        c, d = segments(wall, closed and len(wall) >= 3)
-        bad |= crossings(a, b, c, d)
-    return bad
+    return crossings(a, b, *_wall_segments(walls, closed))
 
 
 def _enforce_inside(xy, mid, walls, closed: bool, params: LineParams) -> np.ndarray:
@@ -212,9 +244,10 @@ def _enforce_inside(xy, mid, walls, closed: bool, params: LineParams) -> np.ndar
     crossed a boundary, and cut an open line before its first remaining crossing."""
     if len(xy) < 2:
         return xy
-    if _crossing_segments(xy, walls, closed).any():
-        xy = resample(drop_duplicates(mid, 0.5 * params.sample), params.spacing, closed)
     bad = _crossing_segments(xy, walls, closed)
+    if bad.any():
+        xy = resample(drop_duplicates(mid, 0.5 * params.sample), params.spacing, closed)
+        bad = _crossing_segments(xy, walls, closed)
     if bad.any() and not closed:
         xy = xy[: int(np.argmax(bad)) + 1]
     return xy
@@ -263,8 +296,9 @@ def local_racing_line(
     if len(line.xy) == 0:
         return EMPTY
     heading = np.array([np.cos(pose[2]), np.sin(pose[2])])
-    ahead = (line.xy - car) @ heading
-    k = int(np.argmin(np.hypot(*(line.xy - car).T)))
+    rel = line.xy - car
+    ahead = rel @ heading
+    k = int(np.argmin(np.hypot(rel[:, 0], rel[:, 1])))
     keep = (line.s >= line.s[k] + join) & (ahead > 0.0)
     if not keep.any():
         return EMPTY
@@ -282,6 +316,6 @@ def local_racing_line(
     # it meets the midline take the midline's curvature, else a car a few cm off a noisy
     # midline would brake for a phantom bend 2 m ahead of it
     near = s <= float(np.hypot(*(line.xy[j0] - car))) + params.spacing
-    _, j = cKDTree(line.xy).query(xy[near])
+    _, j = nearest(line.xy, xy[near])
     kappa[near] = line.curvature[j]
     return RacingLine(xy, s, kappa, False, line.n_offset, line.n_rejected)

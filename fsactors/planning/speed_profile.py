@@ -17,6 +17,7 @@ a local horizon). Speeds in m/s, accelerations m/s², lengths m.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +56,8 @@ class Profile:
 
 
 def _steer_rate_limit(s, kappa, lim: SpeedLimits, closed: bool, total: float) -> np.ndarray:
-    delta = np.clip(np.arctan(lim.wheelbase * kappa), -lim.steer_max, lim.steer_max)
+    delta = np.minimum(np.maximum(np.arctan(lim.wheelbase * kappa), -lim.steer_max),
+                       lim.steer_max)  # np.clip, without its wrapper
     h = 0.5 * lim.rate_window
     if closed:
         ss = np.concatenate([s - total, s, s + total])
@@ -70,10 +72,14 @@ def _steer_rate_limit(s, kappa, lim: SpeedLimits, closed: bool, total: float) ->
 
 
 def _forward(v: np.ndarray, ds: np.ndarray, a: float) -> None:
-    for i in range(1, len(v)):
-        cap = np.sqrt(v[i - 1] ** 2 + 2.0 * a * ds[i - 1])
-        if v[i] > cap:
-            v[i] = cap
+    """In place: ``v[i] = min(v[i], sqrt(v[i-1]² + 2 a ds[i-1]))`` in order (Python floats: the
+    same IEEE operations as on numpy scalars, without their per-element cost)."""
+    vs, steps = v.tolist(), ds.tolist()
+    for i in range(1, len(vs)):
+        cap = math.sqrt(vs[i - 1] ** 2 + 2.0 * a * steps[i - 1])
+        if vs[i] > cap:
+            vs[i] = cap
+    v[:] = vs
 
 
 def speed_profile(
@@ -97,7 +103,7 @@ def speed_profile(
     if kappa.shape != (n,) or not np.isfinite(kappa).all():
         raise ValueError(f"curvature must be finite with shape ({n},), got {kappa.shape}")
     s = arc_length(xy)
-    ds = np.diff(s)
+    ds = s[1:] - s[:-1]
     total = s[-1] + (float(np.hypot(*(xy[0] - xy[-1]))) if closed else 0.0)
     with np.errstate(divide="ignore"):
         v_lat = np.sqrt(limits.a_lat_max / np.abs(kappa))
