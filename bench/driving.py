@@ -21,7 +21,7 @@ ones start it standing at the gate, which the car crosses already moving (favour
 discovery ≤ 1.30, global ≤ 1.10, zero cones, skidpad timed lap ≤ 6.5 s. Also cross-track RMSE
 (against the path the controller follows), peak and 99th-percentile lateral acceleration (the
 worst run's), and the per-call cost of the planner (a discovery line from a 200-cone map, with
-the far looks) and the controller.
+the far looks: ``planner_ms`` p50, ``planner_p95_ms``; target ≤ 5 ms) and the controller.
 
     .venv/bin/python bench/driving.py [--json PATH] [--lookahead speed|speed_error] [--no-ff]
         [--seeds 1 2] [--range 15]
@@ -311,7 +311,8 @@ def time_planner(n_cones: int = 200, reps: int = 50):
     t0 = time.perf_counter()
     planner.on_timer(10.0)
     t_global = time.perf_counter() - t0
-    return 1e3 * float(np.median(ts)), 1e3 * t_global
+    p50, p95 = np.percentile(ts, [50, 95])
+    return 1e3 * float(p50), 1e3 * float(p95), 1e3 * t_global
 
 
 def time_controller(reps: int = 2000):
@@ -372,10 +373,11 @@ def main() -> None:
                               laps=2))
         runs.append(drive(skidpad(), "skidpad", perception, 0, args))
         runs.append(drive(acceleration(), "acceleration", perception, 0, args))
-    planner_ms, global_ms = time_planner()
+    planner_ms, planner_p95_ms, global_ms = time_planner()
     res = {"lookahead": args.lookahead or "mission config", "feedforward": not args.no_ff,
            "truth_range_m": args.range, **_summary(runs), "planner_ms": planner_ms,
-           "planner_global_once_ms": global_ms, "controller_ms": time_controller()}
+           "planner_p95_ms": planner_p95_ms, "planner_global_once_ms": global_ms,
+           "controller_ms": time_controller()}
     print(f"{'mission':13s} {'track':13s} {'percept':7s} {'laps (s)':26s} {'ratios':30s} "
           f"{'cones':>5s} {'off':>3s} {'xte m':>6s} {'a_lat':>5s} done")
     for r in runs:

@@ -129,13 +129,19 @@ def ordering_accuracy():
     return 100.0 * good / total
 
 
-def ordering_time_ms(n_cones: int, repeats: int = 5) -> float:
+def ordering_time_ms(n_cones: int, repeats: int = 11) -> tuple[float, float]:
+    """Ordering a clean ``n_cones`` circuit map (5 cm noise): p50 and p95 of ``repeats`` calls
+    (ms), after one untimed call."""
     circ = random_circuit(1, radius=(n_cones / 2) * 4.0 / (2 * math.pi))
     xy, col, _ = observe_boundaries(circ, 1, drop=0.0, noise=0.05)
-    t0 = time.perf_counter()
+    order_cones(xy, col, circ.start_pose)
+    ts = []
     for _ in range(repeats):
+        t0 = time.perf_counter()
         order_cones(xy, col, circ.start_pose)
-    return (time.perf_counter() - t0) / repeats * 1e3
+        ts.append(time.perf_counter() - t0)
+    p50, p95 = np.percentile(ts, [50, 95]) * 1e3
+    return float(p50), float(p95)
 
 
 def alignment(method: str, seeds: int = 10):
@@ -184,8 +190,8 @@ def main() -> None:
         "map_insert_frame_us": float(np.median([m[1] for m in maps])),
         "map_insert_per_cone_us": float(np.median([m[2] for m in maps])),
         **map_clutter(),
-        "ordering_200_ms": ordering_time_ms(200),
-        "ordering_ms": {n: ordering_time_ms(n) for n in (100, 200, 400, 800)},
+        **dict(zip(("ordering_200_ms", "ordering_200_p95_ms"), ordering_time_ms(200))),
+        "ordering_ms": {n: ordering_time_ms(n, 5)[0] for n in (100, 200, 400, 800)},
     }
     print(f"{'figure':<34}{'value':>12}")
     for k, v in res.items():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-BRUTE_FORCE_PAIRS = 4096  # up to this many point pairs a distance table beats building a tree
+BRUTE_FORCE_PAIRS = 12_000  # up to this many point pairs a distance table beats building a tree
 
 
 def as_points(xy: object, name: str = "points") -> np.ndarray:
