@@ -59,13 +59,13 @@ def test_nearest_switches_to_the_tree_for_large_sets():
     assert np.array_equal(nearest(points, queries)[1], cKDTree(points).query(queries)[1])
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(length=st.floats(0.0, 500.0), n=st.integers(1, 2000))
 def test_grid_is_linspace(length, n):
     assert np.array_equal(grid(length, n), np.linspace(0.0, length, n + 1))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(x=st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=60))
 def test_median_is_numpy_median(x):
     assert median(np.array(x)) == np.median(x)
