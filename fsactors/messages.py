@@ -170,6 +170,44 @@ class ImuSample(Message):
 
 
 @dataclass(frozen=True)
+class ImuBatch(Message):
+    """The IMU samples of one step, oldest first: sample times ``stamps`` (N,) s, body-frame
+    angular rate ``gyro`` (N,3) rad/s and specific force ``accel`` (N,3) m/s² (frames as
+    :class:`ImuSample`). ``stamp`` is the newest sample's time; one message carries a 400 Hz
+    IMU's samples of a 10 ms step, so the data plane moves a quarter of the messages."""
+
+    stamps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gyro: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    accel: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def samples(self) -> tuple[ImuSample, ...]:
+        """The batch as single samples, each traced to its own sample time."""
+        return tuple(ImuSample(stamp=t, trace=(("imu", t),), gyro=tuple(g), accel=tuple(a))
+                     for t, g, a in zip(self.stamps.tolist(), self.gyro.tolist(),
+                                        self.accel.tolist()))
+
+    def problem(self) -> str:
+        why = _problem(self)
+        if why:
+            return why
+        n = len(self.stamps)
+        if self.stamps.shape != (n,) or self.gyro.shape != (n, 3) or self.accel.shape != (n, 3):
+            return (f"shapes stamps {self.stamps.shape}, gyro {self.gyro.shape}, accel "
+                    f"{self.accel.shape}: expected (N,), (N, 3), (N, 3)")
+        for name, (lo, hi) in ImuSample.LIMITS.items():  # NaN fails the comparison too
+            v = getattr(self, name)
+            if n and not (v.min() >= lo and v.max() <= hi):
+                bad = v[~((v >= lo) & (v <= hi))][0]
+                return f"{name} {float(bad)!r} outside [{lo:g}, {hi:g}]"
+        if n and not (np.diff(self.stamps).min(initial=0.0) >= 0.0 and self.stamps[-1] == self.stamp):
+            return "stamps must rise, the newest equal to stamp"
+        return ""
+
+
+@dataclass(frozen=True)
 class MagHeading(Message):
     """Magnetometer heading: yaw in the map frame (rad, CCW from east) and its 1-sigma."""
 

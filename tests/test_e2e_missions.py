@@ -53,10 +53,10 @@ def test_skidpad_completes(tmp_path):
     ahead = TICK_WINDOW - 1
     assert steps <= counts["master/as_status"] <= steps + ahead
     assert steps <= counts["sim/truth"] <= steps + ahead
-    # 400 Hz with 2.5 ms dead time: steps 0..N-1 release 400·(N-1)·0.01 - 1 samples, and the
-    # hosts may have run up to ``ahead`` steps past the last completed one
-    n_imu = 400 * (steps - 1) * 0.01 - 1
-    assert n_imu - 1 <= counts["sim/imu"] <= n_imu + 4 * ahead + 1
+    # the IMU's samples travel as one batch per step: steps 1..N-1 send one each (step 0 has
+    # no time behind it), and the hosts may have run up to ``ahead`` steps past the last
+    # completed one
+    assert steps - 1 <= counts["sim/imu"] <= steps - 1 + ahead
 
 
 def test_ebs_test_ends_in_emergency_with_stop_distance(tmp_path):

@@ -10,7 +10,7 @@ from fsactors.actors.ekf import EkfNode
 from fsactors.estimation.ekf import BicycleEkf, jacobian, propagate, wrap_angle
 from fsactors.estimation.enu import EnuFrame
 from fsactors.estimation.synthetic import GNSS_SIGMA_M, bicycle_lap, sensor_events
-from fsactors.messages import (FixType, GnssFix, ImuSample, MagHeading, VehicleState,
+from fsactors.messages import (FixType, GnssFix, ImuBatch, MagHeading, VehicleState,
                                WheelSpeeds)
 
 LAP = bicycle_lap(duration_s=30.0)
@@ -132,6 +132,15 @@ def test_heading_innovation_wraps_across_pi():
     assert ekf.counters.gated["heading"] == 0
 
 
+def imu_batch(stamps, gyro_z=0.0, accel_x=0.0) -> ImuBatch:
+    """IMU samples at ``stamps`` (s) with the given yaw rate and forward specific force."""
+    ts = np.asarray(stamps, float)
+    gyro, accel = np.zeros((len(ts), 3)), np.zeros((len(ts), 3))
+    gyro[:, 2], accel[:, 0], accel[:, 2] = gyro_z, accel_x, 9.81
+    return ImuBatch(stamp=float(ts[-1]), trace=(("imu", float(ts[-1])),), stamps=ts, gyro=gyro,
+                    accel=accel)
+
+
 def test_node_publishes_state_with_trace_and_health():
     node = EkfNode("ekf", {"accel_source": "imu"})
     node.configure(NodeContext(seed=1))
@@ -140,7 +149,7 @@ def test_node_publishes_state_with_trace_and_health():
     assert node.drain() == []  # nothing before the first fix
     for k in range(50):
         t = k * 0.01
-        node.on_input("imu", ImuSample(stamp=t, trace=(("imu", t),), gyro=(0, 0, 0)), t)
+        node.on_input("imu", imu_batch([t]), t)
         node.on_input("wheels", WheelSpeeds(stamp=t, trace=(("wheels", t),), rl_rpm=185.4,
                                             rr_rpm=185.4), t)
         if k % 10 == 0:
@@ -161,6 +170,34 @@ def test_node_publishes_state_with_trace_and_health():
     node.on_timer(0.5)
     st = node.drain()[-1][1]
     assert (st.x, st.y, st.yaw) == pytest.approx((100.0, -3.0, 1.0), abs=1e-6)
+
+
+@pytest.mark.parametrize("lag_s", [0.0, 0.08])
+def test_node_fuses_a_batch_sample_by_sample(lag_s):
+    """An IMU batch is fused as its samples one after the other would be: one batch per 10 ms
+    step or a batch per sample, the states are identical; a sample outside the stamp window is
+    rejected on its own."""
+
+    def states(batched: bool):
+        node = EkfNode("ekf", {"accel_source": "imu", "lag_s": lag_s})
+        node.configure(NodeContext(seed=1))
+        node.activate()
+        node.on_params({"x0": 0.0, "y0": 0.0, "yaw0": 0.0, "v0": 2.0})
+        for k in range(1, 60):
+            now = k * 0.01
+            ts = now - 0.0075 + 0.0025 * np.arange(4)
+            gz, ax = 0.2 * math.sin(now), 0.5 * math.cos(now)
+            batches = [imu_batch(ts, gz, ax)] if batched else [imu_batch([t], gz, ax) for t in ts]
+            for b in batches:
+                node.on_input("imu", b, now)
+            node.on_input("wheels", WheelSpeeds(stamp=now - 0.01, rl_rpm=74.2, rr_rpm=74.2), now)
+            node.on_timer(now)
+        node.on_input("imu", imu_batch([-0.5, 0.595]), 0.6)  # -0.5: older than max_age_s
+        return [(st.x, st.y, st.yaw, st.v, st.yaw_rate) for _, st in node.drain()], node
+
+    (a, node_a), (b, node_b) = states(True), states(False)
+    assert len(a) == 59 and a == b
+    assert node_a.health()["rejected"] == {"imu": 1} == node_b.health()["rejected"]
 
 
 def test_node_latlon_fixes_become_local_enu():

@@ -25,7 +25,7 @@ from fsactors.actors.ekf import EkfNode
 from fsactors.actors.mapper import MapperNode
 from fsactors.actors.planner import PlannerNode
 from fsactors.messages import (Ami, AsState, AsStatus, CanFrame, CanFrames, ConeObservations,
-                               ControlCommand, EmergencyRequest, FixType, GnssFix, ImuSample,
+                               ControlCommand, EmergencyRequest, FixType, GnssFix, ImuBatch,
                                MagHeading, MapAwareness, MissionStatus, MissionStatusCode,
                                TrackBoundaries, VehicleState, WheelSpeeds)
 from fsactors.runtime.host import rejection
@@ -72,6 +72,13 @@ def deliver(node, port: str, msg, now: float) -> None:
         node.on_input(port, msg, now)
 
 
+def restamp(msg, stamp: float):
+    """``msg`` stamped ``stamp``; an IMU batch's samples move with it."""
+    if isinstance(msg, ImuBatch):
+        return dataclasses.replace(msg, stamp=stamp, stamps=msg.stamps + (stamp - msg.stamp))
+    return dataclasses.replace(msg, stamp=stamp)
+
+
 def drive(node, events, extra=None, t0: float = 1.0) -> tuple[list, float]:
     """Feed ``events`` (port, stamp offset, message) one step apart from run-clock time ``t0``
     (s), the node's timer after each; ``extra(now)`` yields plausible (port, message) pairs
@@ -81,7 +88,7 @@ def drive(node, events, extra=None, t0: float = 1.0) -> tuple[list, float]:
     for k, (port, offset, msg) in enumerate(events):
         now = t0 + k * STEP_S
         batch = list(extra(now)) if extra else []
-        batch.append((port, dataclasses.replace(msg, stamp=now + offset)))
+        batch.append((port, restamp(msg, now + offset)))
         for p, m in batch:
             t0 = time.perf_counter()
             deliver(node, p, m, now)
@@ -122,9 +129,9 @@ def driving(now: float) -> VehicleState:
 # --- EKF --------------------------------------------------------------------------------------
 
 EKF_EVENTS = st.one_of(
-    event("imu", st.builds(ImuSample, stamp=st.just(0.0),
-                           gyro=st.tuples(num(-1, 1), num(-1, 1), num(-2, 2)),
-                           accel=st.tuples(num(-10, 10), num(-10, 10), num(9, 11)))),
+    event("imu", st.integers(1, 4).flatmap(lambda n: st.builds(
+        ImuBatch, stamp=st.just(0.0), stamps=st.just(0.0025 * np.arange(1 - n, 1)),
+        gyro=floats_array((n, 3), -2, 2), accel=floats_array((n, 3), -10, 11)))),
     event("gnss", st.builds(GnssFix, stamp=st.just(0.0), east=num(-50, 50), north=num(-50, 50),
                             lat_deg=num(-90, 90), lon_deg=num(-180, 180),
                             fix=st.sampled_from(FixType), h_acc_m=num(0.01, 3.0))),

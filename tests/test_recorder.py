@@ -54,6 +54,9 @@ def sample_messages(rng: np.random.Generator) -> list[tuple[str, m.Message]]:
         ("can/rx", m.CanFrames(stamp=0.5, frames=(m.CanFrame(0x520, b"\x01\xff", 0.49),))),
         ("gateway/vcu", m.VcuStatus(stamp=0.5, as_state=m.AsState.READY, faults=frozenset({"b", "a"}))),
         ("master/as", m.AsStatus(stamp=0.6, state=m.AsState.DRIVING, substate="lap", mission="trackdrive")),
+        ("sim/imu", m.ImuBatch(stamp=0.6, trace=(("imu", 0.6),), stamps=np.array([0.5975, 0.6]),
+                               gyro=np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.31]]),
+                               accel=np.array([[1.0, 0.2, 9.8], [1.1, 0.2, 9.8]]))),
     ]
 
 
@@ -132,6 +135,8 @@ def test_every_payload_matches_its_schema_and_has_the_right_numbers(tmp_path):
     assert base64.b64decode(got["/can/rx"][0][1]["frames"][0]["data"]) == b"\x01\xff"
     vcu = got["/gateway/vcu"][0][1]
     assert vcu["as_state"] == "READY" and vcu["faults"] == ["a", "b"]
+    imu = got["/sim/imu"][0][1]  # a step's IMU samples: arrays as rows, one per sample
+    assert imu["stamps"] == [0.5975, 0.6] and imu["gyro"][1] == [0.0, 0.0, 0.31]
 
 
 def test_raw_channel_gives_back_identical_messages(tmp_path):

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fsactors.hw.gnss import GnssParser
-from fsactors.messages import (ConeObservations, FixType, GnssFix, ImuSample, MagHeading,
-                               SerialChunk, WheelSpeeds, digest)
+from fsactors.messages import (ConeObservations, FixType, GnssFix, ImuBatch, ImuSample,
+                               MagHeading, SerialChunk, WheelSpeeds, digest)
 from fsactors.sim.sensors import (SENSORS_YAML, SensorsConfig, SensorSuite, Truth,
                                   kinematic_wheel_rpm, load_sensors_config)
 from fsactors.vehicle import VehicleParams
@@ -27,14 +27,19 @@ def config(only: set[str], **sections) -> SensorsConfig:
 
 
 def run(suite: SensorSuite, t_end: float, dt: float, truth_at=None):
-    """Step the suite on a simulated clock; returns [(release time, message)]."""
+    """Step the suite on a simulated clock; returns [(release time, message)], the IMU's
+    batches as their single samples."""
     out = []
     n = round(t_end / dt)
     for k in range(n + 1):
         t = k * dt
         tr = truth_at(t) if truth_at else Truth(x=0.0, y=0.0, yaw=0.0)
-        out += [(t, m) for m in suite.sample(t, tr)]
+        out += [(t, s) for m in suite.sample(t, tr) for s in singles(m)]
     return out
+
+
+def singles(m):
+    return m.samples() if isinstance(m, ImuBatch) else (m,)
 
 
 def test_yaml_config_loads_and_matches_the_defaults():
@@ -136,7 +141,7 @@ def test_imu_bias_random_walk_grows_as_sqrt_time():
     for seed in range(150):
         s = SensorSuite(suite.params, np.random.default_rng(seed))
         out = s.sample(0.0, Truth(0, 0, 0)) + s.sample(1.0, Truth(0, 0, 0))
-        finals.append(out[-1].gyro[2])
+        finals.append(out[-1].gyro[-1, 2])
     # bias after 1 s (400 steps): σ = 0.01 rad/s
     assert np.std(finals) == pytest.approx(0.01, rel=0.2)
     assert abs(np.mean(finals)) < 3 * 0.01 / math.sqrt(150)
@@ -254,6 +259,41 @@ def test_suite_includes_modelled_perception_on_the_camera_schedule():
     assert len(obs) == 28  # 30 Hz, stamps ≤ 1.0 − 0.1 s dead time
     assert obs[1].stamp == pytest.approx(1 / 30) and obs[0].trace == (("camera", 0.0),)
     assert SensorSuite(config({"perception"}), np.random.default_rng(1)).sensors == []
+
+
+def wavy(t: float) -> Truth:
+    """A car weaving across the yaw wrap at ±π, its wheels and steering changing."""
+    return Truth(x=5.0 * t, y=math.sin(t), yaw=math.remainder(3.0 + 1.5 * t, 2 * math.pi),
+                 v=5.0 + math.sin(t), yaw_rate=0.3 * math.cos(t), ax=0.2, ay=0.5,
+                 steer=0.05 * math.sin(3 * t),
+                 wheel_rpm=(300 + t, 301 - t, 299.4 + 10 * math.sin(t), 0.3 * math.sin(9 * t)))
+
+
+def test_a_step_of_many_instants_gives_what_its_instants_one_by_one_give():
+    """The simulator passes a step's physics substeps at once: every message, bit for bit,
+    is what the same instants passed one call each give (the noise is drawn in the same order
+    across the 4096-number blocks, the truth interpolated the same way; bias random walk and
+    Gauss-Markov GNSS on, perception between substeps), and each step sends its IMU samples
+    as one batch."""
+    cones = (np.array([[x, y] for x in range(2, 60, 3) for y in (-2.0, 2.0)]),
+             np.array([0, 1] * 20))
+    cfg = SensorsConfig(imu={"gyro_bias_rw": 0.01, "accel_bias_rw": 0.02},
+                        gnss={"correlation_time_s": 0.5, "dropouts": [(0.7, 0.3)]})
+    single = SensorSuite(cfg, np.random.default_rng(3), cones=cones)
+    stepped = SensorSuite(cfg, np.random.default_rng(3), cones=cones)
+    a, b, batches = [], [], []
+    for k in range(1, 301):  # 3 s: 1200 IMU samples, the block boundary after 341 of them
+        times = [(k - 1) * 0.01 + (i + 1) * 0.0025 for i in range(4)]
+        for t in times:
+            a += [digest(s) for m in single.sample(t, wavy(t)) for s in singles(m)]
+        out = stepped.step(times, [wavy(t).row() for t in times])
+        batches += [m for m in out if isinstance(m, ImuBatch)]
+        b += [digest(s) for m in out for s in singles(m)]
+    assert sorted(a) == sorted(b) and len(a) > 1500
+    assert len(batches) == 300 and all(len(m) == 4 for m in batches[1:])
+    assert all(m.problem() == "" and m.stamp == m.stamps[-1] for m in batches)
+    assert np.array_equal(np.concatenate([m.stamps for m in batches]),
+                          np.arange(1, 1200) / 400.0)  # the sample at 3.0 s is not out yet
 
 
 def test_kinematic_wheel_rpm():

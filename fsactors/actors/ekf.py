@@ -13,7 +13,7 @@ from pydantic import Field
 from fsactors.actors.base import Input, Node, Params
 from fsactors.estimation.ekf import BicycleEkf, EkfNoise
 from fsactors.estimation.enu import EnuFrame
-from fsactors.messages import (ControlCommand, FixType, GnssFix, ImuSample, MagHeading, Message,
+from fsactors.messages import (ControlCommand, FixType, GnssFix, ImuBatch, MagHeading, Message,
                                VehicleState, WheelSpeeds, merge_traces)
 
 # measurements waiting for their turn (lag_s of every sensor: ~600 at 1 s); past it the oldest go
@@ -56,7 +56,7 @@ class EkfNode(Node):
     kind = "ekf"
     Params = EkfParams
     inputs = {
-        "imu": Input(ImuSample, doc="yaw rate measurement; accel x if accel_source=imu"),
+        "imu": Input(ImuBatch, doc="yaw rate measurements; accel x if accel_source=imu"),
         "gnss": Input(GnssFix),
         "wheels": Input(WheelSpeeds, doc="rear wheel rpm → speed; measured steering"),
         "heading": Input(MagHeading, required=False),
@@ -82,31 +82,44 @@ class EkfNode(Node):
         self.dropped = 0  # waiting measurements dropped past PENDING_MAX
 
     def on_input(self, port: str, msg: Message, now: float) -> None:
+        if port == "imu":  # each sample in turn, as if it had come on its own
+            for t, gz, ax in zip(msg.stamps.tolist(), msg.gyro[:, 2].tolist(),
+                                 msg.accel[:, 0].tolist()):
+                if self._queue(port, t, (gz, ax), now):
+                    self._latest[port] = msg
+        elif self._queue(port, msg.stamp, msg, now):
+            self._latest[port] = msg
+
+    def _queue(self, port: str, t: float, what: Any, now: float) -> bool:
+        """Queue measurement ``what`` of ``port`` stamped ``t`` (s) and fuse what is due; False
+        (and counted) when its stamp is outside the window around ``now``."""
         p = self.params
-        if not now - p.max_age_s <= msg.stamp <= now + p.max_ahead_s:  # NaN fails too
+        if not now - p.max_age_s <= t <= now + p.max_ahead_s:  # NaN fails too
             self.rejected[port] = self.rejected.get(port, 0) + 1
-            return
-        self._latest[port] = msg
-        self._t_seen = max(self._t_seen, msg.stamp)
+            return False
+        self._t_seen = max(self._t_seen, t)
         self._seq += 1
-        heapq.heappush(self._pending, (msg.stamp, self._seq, port, msg))
+        heapq.heappush(self._pending, (t, self._seq, port, what))
         if len(self._pending) > PENDING_MAX:
             heapq.heappop(self._pending)
             self.dropped += 1
         self._fuse(now - p.lag_s)
+        return True
 
     def _fuse(self, until: float) -> None:
         """Fuse the waiting measurements stamped up to ``until``, oldest first."""
         while self._pending and self._pending[0][0] <= until:
-            _, _, port, msg = heapq.heappop(self._pending)
-            self._update(port, msg)
+            t, _, port, what = heapq.heappop(self._pending)
+            self._update(port, t, what)
 
-    def _update(self, port: str, msg: Message) -> None:
-        ekf, t = self.ekf, msg.stamp
+    def _update(self, port: str, t: float, msg: Any) -> None:
+        """Fuse ``msg`` of ``port`` stamped ``t`` (s); an IMU sample is (gyro z rad/s,
+        accel x m/s²)."""
+        ekf = self.ekf
         if port == "imu":
-            self._gyro_z = float(msg.gyro[2])
+            self._gyro_z, accel_x = msg
             if self.params.accel_source == "imu" or "command" not in self._latest:
-                ekf.set_inputs(accel=float(msg.accel[0]))
+                ekf.set_inputs(accel=accel_x)
             ekf.update_yaw_rate(t, self._gyro_z)
         elif port == "command" and self.params.accel_source == "command":
             ekf.set_inputs(accel=msg.accel)

@@ -1,10 +1,10 @@
 """Simulator node: the world the AS drives in, stepped by the run clock.
 
 Input ``can_tx``: the AI's CAN frames (a feedback edge: frames sent during one step reach the
-VCU at the next). Outputs: the VCU's frames (``can_rx``), the sensors (``imu``, ``gnss_serial``
-as receiver bytes for the real GNSS driver, ``heading``, modelled ``cones``), ``truth`` and the
-``referee``'s view. Injected faults (:meth:`SimulatorNode.on_fault`): ``gnss_dropout``,
-``can_burst``.
+VCU at the next). Outputs: the VCU's frames (``can_rx``), the sensors (``imu``, one batch of
+samples per step; ``gnss_serial`` as receiver bytes for the real GNSS driver, ``heading``,
+modelled ``cones``), ``truth`` and the ``referee``'s view. Injected faults
+(:meth:`SimulatorNode.on_fault`): ``gnss_dropout``, ``can_burst``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from fsactors.messages import (
     CanFrames,
     ParamUpdate,
     ConeObservations,
-    ImuSample,
+    ImuBatch,
     MagHeading,
     RefereeStatus,
     SerialChunk,
@@ -27,7 +27,7 @@ from fsactors.sim.sensors import load_sensors_config
 from fsactors.sim.world import FAULTS, OperatorScript, SimWorld
 from fsactors.vehicle import VehicleRef, load_vehicle
 
-SENSOR_PORTS = {ImuSample: "imu", SerialChunk: "gnss_serial", MagHeading: "heading",
+SENSOR_PORTS = {ImuBatch: "imu", SerialChunk: "gnss_serial", MagHeading: "heading",
                 ConeObservations: "cones"}
 
 
@@ -48,7 +48,7 @@ class SimulatorNode(Node):
     fault_kinds = FAULTS
     inputs = {"can_tx": Input(CanFrames, required=False, doc="AI2VCU frames (feedback edge)")}
     outputs = {
-        "can_rx": CanFrames, "imu": ImuSample, "gnss_serial": SerialChunk, "heading": MagHeading,
+        "can_rx": CanFrames, "imu": ImuBatch, "gnss_serial": SerialChunk, "heading": MagHeading,
         "cones": ConeObservations, "truth": VehicleTruth, "referee": RefereeStatus,
         "track": ParamUpdate,  # the track's cones, once, for the synthetic camera
     }

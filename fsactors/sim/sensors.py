@@ -2,10 +2,14 @@
 with a rate, a dead time (latency) and noise, configured by ``configs/sensors.yaml``.
 
 Every sensor samples at ``k / rate_hz`` (run-clock seconds, k integer). A sample taken at ``ts``
-measures the truth at ``ts`` (linearly interpolated between the two :meth:`SensorSuite.sample`
-calls around it), is stamped ``ts`` with the trace ``((sensor, ts),)``, and is returned by the
-first call whose ``t >= ts + latency_s``. Frames: map = local ENU, yaw CCW from east; body
-(base_link) x forward, y left, z up. All randomness comes from the generator given to the suite.
+measures the truth at ``ts`` (linearly interpolated between the two instants around it that the
+simulator passed to :meth:`SensorSuite.step`), is stamped ``ts`` with the trace
+``((sensor, ts),)``, and is returned by the first step that reaches ``ts + latency_s``. A step
+(the simulator's 10 ms, with the truth at each physics substep) generates each sensor's samples
+at once with numpy; the IMU's travel as one :class:`ImuBatch` per step. Frames: map = local ENU,
+yaw CCW from east; body (base_link) x forward, y left, z up. All randomness comes from the
+generator given to the suite, each sensor drawing its numbers in the same order however the
+samples are grouped into steps.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from fsactors.hw.gnss import LocalEnu
-from fsactors.messages import (FixType, GnssFix, ImuSample, MagHeading, Message, SerialChunk,
+from fsactors.messages import (FixType, GnssFix, ImuBatch, MagHeading, Message, SerialChunk,
                                WheelSpeeds)
 from fsactors.sim.gnss_writer import GnssWriter
 from fsactors.sim.perception_model import ConePerceptionModel, PerceptionParams
@@ -30,7 +34,14 @@ from fsactors.vehicle import VehicleParams
 SENSORS_YAML = Path(__file__).resolve().parents[2] / "configs" / "sensors.yaml"
 _EPS = 1e-9  # s, tolerance of the sample/release schedule against float round-off
 
+TWO_PI = 2 * math.pi
 Vec3 = tuple[float, float, float]
+
+#: the columns of a truth row (:meth:`Truth.row`, :meth:`SensorSuite.step`)
+TRUTH_COLUMNS = ("x", "y", "yaw", "v", "yaw_rate", "ax", "ay", "steer",
+                 "fl_rpm", "fr_rpm", "rl_rpm", "rr_rpm")
+X, Y, YAW, V, YAW_RATE, AX, AY, STEER = range(8)
+RPM = slice(8, 12)
 
 
 @dataclass(frozen=True)
@@ -49,9 +60,10 @@ class Truth:
     steer: float = 0.0
     wheel_rpm: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
-    def is_finite(self) -> bool:
-        return all(map(math.isfinite, (self.x, self.y, self.yaw, self.v, self.yaw_rate, self.ax,
-                                       self.ay, self.steer, *self.wheel_rpm)))
+    def row(self) -> tuple[float, ...]:
+        """The values in the order of :data:`TRUTH_COLUMNS`."""
+        return (self.x, self.y, self.yaw, self.v, self.yaw_rate, self.ax, self.ay, self.steer,
+                *self.wheel_rpm)
 
 
 def in_windows(t: float, windows: list[tuple[float, float]]) -> bool:
@@ -69,18 +81,6 @@ def kinematic_wheel_rpm(v: float, yaw_rate: float, steer: float,
     to_rpm = 60.0 / (2 * math.pi * vehicle.wheel_radius)
     return (math.hypot(vx_l, vy_f) * to_rpm, math.hypot(vx_r, vy_f) * to_rpm,
             abs(vx_l) * to_rpm, abs(vx_r) * to_rpm)
-
-
-def _interp(a: Truth, b: Truth, w: float) -> Truth:
-    """Truth a + w·(b − a), yaw along the shorter arc."""
-    ra, rb = a.wheel_rpm, b.wheel_rpm
-    return Truth(a.x + w * (b.x - a.x), a.y + w * (b.y - a.y),
-                 a.yaw + w * math.remainder(b.yaw - a.yaw, 2 * math.pi),
-                 a.v + w * (b.v - a.v), a.yaw_rate + w * (b.yaw_rate - a.yaw_rate),
-                 a.ax + w * (b.ax - a.ax), a.ay + w * (b.ay - a.ay),
-                 a.steer + w * (b.steer - a.steer),
-                 (ra[0] + w * (rb[0] - ra[0]), ra[1] + w * (rb[1] - ra[1]),
-                  ra[2] + w * (rb[2] - ra[2]), ra[3] + w * (rb[3] - ra[3])))
 
 
 # --- parameters ----------------------------------------------------------------------------------
@@ -195,8 +195,39 @@ def load_sensors_config(path: str | Path = SENSORS_YAML) -> SensorsConfig:
 # --- sensors -------------------------------------------------------------------------------------
 
 
+def _remainder_2pi(d: np.ndarray) -> np.ndarray:
+    """``math.remainder(d, 2π)`` elementwise: exact for |d| < 3π, the range of a difference of
+    two wrapped angles (d − 2πn is then exact for n ∈ {−1, 0, 1})."""
+    return d - TWO_PI * np.round(d / TWO_PI)
+
+
+def truth_at(ts: np.ndarray, times: np.ndarray, x: np.ndarray, t_prev: float | None,
+             x_prev: np.ndarray | None) -> np.ndarray:
+    """Truth rows (m, 12) at sample times ``ts`` (m,): the row of the first call time ``t`` with
+    ``ts <= t + ε``, linearly interpolated towards the call before it (``t_prev``/``x_prev``
+    before the first of ``times``; none before the first call ever), yaw along the shorter arc."""
+    i = np.searchsorted(times + _EPS, ts)
+    b, tb = x[i], times[i]
+    interp = tb - ts > _EPS
+    if x_prev is None:
+        interp &= i > 0
+    if not interp.any():
+        return b
+    j = np.flatnonzero(interp)
+    ij = i[j]
+    ta = np.concatenate(([t_prev if t_prev is not None else 0.0], times))[ij]
+    a = np.vstack([x_prev if x_prev is not None else x[:1], x])[ij]
+    w = np.clip((ts[j] - ta) / (tb[j] - ta), 0.0, 1.0)[:, None]
+    d = b[j] - a
+    d[:, YAW] = _remainder_2pi(d[:, YAW])
+    b = b.copy()
+    b[j] = a + w * d
+    return b
+
+
 class _Sensor:
-    """Sampling schedule and dead-time queue of one sensor; subclasses implement measure()."""
+    """Sampling schedule, noise stream and dead-time queue of one sensor; subclasses implement
+    :meth:`measure` for the samples of a step."""
 
     name = ""
 
@@ -204,29 +235,50 @@ class _Sensor:
         self.rate_hz, self.latency_s, self.rng = rate_hz, latency_s, rng
         self._next_k: int | None = None
         self._pending: collections.deque[tuple[float, Message]] = collections.deque()
-        self._normals: list[float] = []
+        self._normals = np.zeros(0)
         self._ni = 0
 
-    def normals(self, k: int) -> list[float]:
-        """k standard-normal draws (taken from ``rng`` in blocks: same seed, same stream)."""
-        if self._ni + k > len(self._normals):
-            self._normals, self._ni = self.rng.standard_normal(max(4096, k)).tolist(), 0
-        out = self._normals[self._ni : self._ni + k]
-        self._ni += k
+    def normals(self, rows: int, cols: int) -> np.ndarray:
+        """(rows, cols) standard-normal draws, the same numbers as ``rows`` draws of ``cols`` one
+        after the other: ``rng`` is read in blocks of 4096 and a block's tail too short for a
+        row is skipped, so the stream does not depend on how samples are grouped into steps."""
+        out = np.empty((rows, cols))
+        r = 0
+        while r < rows:
+            fit = (len(self._normals) - self._ni) // cols
+            if fit == 0:
+                self._normals, self._ni = self.rng.standard_normal(max(4096, cols)), 0
+                fit = len(self._normals) // cols
+            take = min(fit, rows - r)
+            out[r:r + take] = self._normals[self._ni:self._ni + take * cols].reshape(take, cols)
+            self._ni += take * cols
+            r += take
         return out
 
-    def due(self, t: float) -> list[float]:
-        """Sample times not yet taken up to ``t``; the first call starts at the first tick >= t."""
+    def due(self, t_first: float, t: float) -> np.ndarray:
+        """Sample times (s) not yet taken up to ``t``; the first call starts at the first tick
+        at or after its ``t_first``."""
+        rate = self.rate_hz
         if self._next_k is None:
-            self._next_k = math.ceil(t * self.rate_hz - _EPS * self.rate_hz)
-        out = []
-        while self._next_k / self.rate_hz <= t + _EPS:
-            out.append(self._next_k / self.rate_hz)
-            self._next_k += 1
-        return out
+            self._next_k = math.ceil(t_first * rate - _EPS * rate)
+        last = math.floor((t + _EPS) * rate)
+        while last / rate > t + _EPS:
+            last -= 1
+        while (last + 1) / rate <= t + _EPS:
+            last += 1
+        k0, self._next_k = self._next_k, max(self._next_k, last + 1)
+        return np.arange(k0, last + 1) / rate
 
-    def push(self, ts: float, truth: Truth) -> None:
-        msg = self.measure(ts, truth)
+    def sample(self, times: np.ndarray, x: np.ndarray, t_prev: float | None,
+               x_prev: np.ndarray | None) -> list[Message]:
+        """Take the samples due up to the last of ``times`` (truth rows ``x``) and return the
+        messages whose dead time has passed by then, oldest first."""
+        ts = self.due(float(times[0]), float(times[-1]))
+        if len(ts):
+            self.measure(ts, truth_at(ts, times, x, t_prev, x_prev))
+        return self.release(float(times[-1]))
+
+    def queue(self, ts: float, msg: Message | None) -> None:
         if msg is not None:
             self._pending.append((ts + self.latency_s, msg))
 
@@ -236,7 +288,8 @@ class _Sensor:
             out.append(self._pending.popleft()[1])
         return out
 
-    def measure(self, ts: float, truth: Truth) -> Message | None:
+    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
+        """Measure truth rows ``x`` (m, 12) at sample times ``ts`` (m,) and :meth:`queue` them."""
         raise NotImplementedError
 
 
@@ -255,7 +308,7 @@ class GnssSensor(_Sensor):
         self.p = p
         self.writer = GnssWriter(p.ref_lat_deg, p.ref_lon_deg, p.ref_alt_m, p.protocol)
         self.enu: LocalEnu = self.writer.enu
-        self._z = self.normals(3)  # unit-variance error state (east, north, up)
+        self._z = self.normals(1, 3)[0].tolist()  # unit-variance error state (east, north, up)
         self._phi = math.exp(-1.0 / (p.rate_hz * p.correlation_time_s)) \
             if p.correlation_time_s > 0 else 0.0
         self.silent: list[tuple[float, float]] = []  # (t_start, duration) s
@@ -275,13 +328,18 @@ class GnssSensor(_Sensor):
         """Send nothing for the samples taken in [start_s, start_s + duration_s) (s)."""
         self.silent.append((start_s, duration_s))
 
-    def measure(self, ts: float, truth: Truth) -> Message | None:
+    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
+        # the error state is a recursion: one sample after the other
+        for t, row, n in zip(ts.tolist(), x.tolist(), self.normals(len(ts), 4).tolist()):
+            self.queue(t, self._measure_one(t, row, n))
+
+    def _measure_one(self, ts: float, row: list[float], n: list[float]) -> Message | None:
         p = self.p
         phi = self._phi
-        n = self.normals(4)
         k = math.sqrt(1.0 - phi * phi)
         self._z = [phi * z + k * w for z, w in zip(self._z, n)]
-        speed = truth.v + p.speed_sigma_mps * n[3]
+        x, y, yaw, v = row[X], row[Y], row[YAW], row[V]
+        speed = v + p.speed_sigma_mps * n[3]
         trace = ((self.name, ts),)
         if in_windows(ts, self.silent):  # after the noise draws: the stream stays the same
             self.silenced += 1
@@ -293,47 +351,68 @@ class GnssSensor(_Sensor):
         else:
             mode = self.mode_at(ts)
             fix, sigma = self.FIX[mode], getattr(p, self.SIGMA_FIELD[mode])
-            c, s = math.cos(truth.yaw), math.sin(truth.yaw)
+            c, s = math.cos(yaw), math.sin(yaw)
             ax, ay = p.antenna_xy
-            east = truth.x + c * ax - s * ay + sigma * self._z[0]
-            north = truth.y + s * ax + c * ay + sigma * self._z[1]
+            east = x + c * ax - s * ay + sigma * self._z[0]
+            north = y + s * ax + c * ay + sigma * self._z[1]
             up = 2.0 * sigma * self._z[2]
             h_acc = sigma
         if p.output == "serial":
             data = self.writer.encode(ts, east, north, up, fix=fix, h_acc_m=h_acc,
                                       num_sv=p.num_sv, speed_mps=max(speed, 0.0),
-                                      course_rad=truth.yaw)
+                                      course_rad=yaw)
             return SerialChunk(stamp=ts, trace=trace, data=data, port=self.name)
         if fix is FixType.NONE:
             return GnssFix(stamp=ts, trace=trace)
         lat, lon, alt = (float(v) for v in self.enu.to_geodetic(east, north, up))
         return GnssFix(stamp=ts, trace=trace, lat_deg=lat, lon_deg=lon, alt_m=alt, east=east,
                        north=north, up=up, fix=fix, h_acc_m=h_acc, num_sv=p.num_sv,
-                       speed_mps=max(speed, 0.0), course_rad=truth.yaw)
+                       speed_mps=max(speed, 0.0), course_rad=yaw)
 
 
 class ImuSensor(_Sensor):
-    """IMU at base_link on flat ground: gyro (0, 0, yaw rate), specific force (ax, ay, g)."""
+    """IMU at base_link on flat ground: gyro (0, 0, yaw rate), specific force (ax, ay, g). The
+    samples released by one :meth:`SensorSuite.step` travel as one :class:`ImuBatch`."""
 
     name = "imu"
 
     def __init__(self, p: ImuParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
-        self.bias = [*p.gyro_bias, *p.accel_bias]  # gyro x, y, z (rad/s), accel x, y, z (m/s²)
+        # gyro x, y, z (rad/s), accel x, y, z (m/s²)
+        self.bias = np.array([*p.gyro_bias, *p.accel_bias], float)
+        self._rw = np.repeat([p.gyro_bias_rw, p.accel_bias_rw], 3) * math.sqrt(1.0 / p.rate_hz)
+        self._sigma = np.repeat([p.gyro_noise_std, p.accel_noise_std], 3)
+        self._truth_cols = np.array([YAW_RATE, AX, AY])
+        self._ts = np.zeros(0)
+        self._meas = np.zeros((0, 6))  # taken, not yet released: gyro xyz, accel xyz
 
-    def measure(self, ts: float, truth: Truth) -> Message:
-        p, b = self.p, self.bias
-        if p.gyro_bias_rw or p.accel_bias_rw:
-            dt = math.sqrt(1.0 / p.rate_hz)
-            rw = (p.gyro_bias_rw * dt,) * 3 + (p.accel_bias_rw * dt,) * 3
-            b[:] = [bi + r * w for bi, r, w in zip(b, rw, self.normals(6))]
-        n = self.normals(6)
-        sg, sa = p.gyro_noise_std, p.accel_noise_std
-        gx, gy, gz = b[0] + sg * n[0], b[1] + sg * n[1], b[2] + sg * n[2]
-        ax, ay, az = b[3] + sa * n[3], b[4] + sa * n[4], b[5] + sa * n[5]
-        return ImuSample(stamp=ts, trace=((self.name, ts),), gyro=(gx, gy, gz + truth.yaw_rate),
-                         accel=(ax + truth.ax, ay + truth.ay, az + p.gravity))
+    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
+        m = len(ts)
+        if self._rw.any():  # per sample a bias step, then the white noise
+            draws = self.normals(2 * m, 6)
+            bias = np.cumsum(np.vstack([self.bias, self._rw * draws[0::2]]), axis=0)[1:]
+            self.bias = bias[-1].copy()
+            noise = draws[1::2]
+        else:
+            bias, noise = self.bias, self.normals(m, 6)
+        meas = bias + self._sigma * noise
+        meas[:, 2] += x[:, YAW_RATE]
+        meas[:, 3] += x[:, AX]
+        meas[:, 4] += x[:, AY]
+        meas[:, 5] += self.p.gravity
+        self._ts = np.concatenate((self._ts, ts))
+        self._meas = np.vstack((self._meas, meas))
+
+    def release(self, t: float) -> list[Message]:
+        n = int(np.count_nonzero(self._ts + self.latency_s <= t + _EPS))
+        if n == 0:
+            return []
+        ts, meas = self._ts[:n], self._meas[:n]
+        self._ts, self._meas = self._ts[n:], self._meas[n:]
+        newest = float(ts[-1])
+        return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=ts,
+                         gyro=meas[:, :3], accel=meas[:, 3:])]
 
 
 class MagSensor(_Sensor):
@@ -343,14 +422,18 @@ class MagSensor(_Sensor):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
 
-    def measure(self, ts: float, truth: Truth) -> Message:
-        yaw = truth.yaw + self.p.yaw_bias + self.p.yaw_noise_std * self.normals(1)[0]
-        return MagHeading(stamp=ts, trace=((self.name, ts),),
-                          yaw=math.remainder(yaw, 2 * math.pi), sigma=self.p.yaw_noise_std)
+    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
+        p = self.p
+        yaw = x[:, YAW] + p.yaw_bias + p.yaw_noise_std * self.normals(len(ts), 1)[:, 0]
+        for t, y in zip(ts.tolist(), yaw.tolist()):
+            self.queue(t, MagHeading(stamp=t, trace=((self.name, t),),
+                                     yaw=math.remainder(y, 2 * math.pi), sigma=p.yaw_noise_std))
 
 
-def _quantise(v: float, step: float) -> float:
-    return round(v / step) * step if step > 0 else v
+def _quantise(v: np.ndarray, step: float) -> np.ndarray:
+    """v rounded to multiples of ``step`` (half to even; 0: as is). A zero is +0.0, as an
+    integer count of steps gives it: NumPy's rounding keeps the sign of -0.3's -0.0."""
+    return (np.round(v / step) + 0.0) * step if step > 0 else v
 
 
 class WheelSensor(_Sensor):
@@ -360,14 +443,15 @@ class WheelSensor(_Sensor):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
 
-    def measure(self, ts: float, truth: Truth) -> Message:
+    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
         p = self.p
-        noise = self.normals(5)
-        fl, fr, rl, rr = (min(max(_quantise(r + p.rpm_noise_std * n, p.rpm_resolution), 0.0),
-                              p.rpm_max) for r, n in zip(truth.wheel_rpm, noise))
-        steer = _quantise(truth.steer + p.steer_noise_std * noise[4], p.steer_resolution_rad)
-        return WheelSpeeds(stamp=ts, trace=((self.name, ts),), fl_rpm=fl, fr_rpm=fr, rl_rpm=rl,
-                           rr_rpm=rr, steer_rad=steer)
+        noise = self.normals(len(ts), 5)
+        rpm = _quantise(x[:, RPM] + p.rpm_noise_std * noise[:, :4], p.rpm_resolution)
+        rpm = np.minimum(np.maximum(rpm, 0.0), p.rpm_max)
+        steer = _quantise(x[:, STEER] + p.steer_noise_std * noise[:, 4], p.steer_resolution_rad)
+        for t, (fl, fr, rl, rr), st in zip(ts.tolist(), rpm.tolist(), steer.tolist()):
+            self.queue(t, WheelSpeeds(stamp=t, trace=((self.name, t),), fl_rpm=fl, fr_rpm=fr,
+                                      rl_rpm=rl, rr_rpm=rr, steer_rad=st))
 
 
 class PerceptionSensor(_Sensor):
@@ -380,8 +464,9 @@ class PerceptionSensor(_Sensor):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.model = ConePerceptionModel(p, cones[0], cones[1], rng, sensor=self.name)
 
-    def measure(self, ts: float, truth: Truth) -> Message:
-        return self.model.observe(truth.x, truth.y, truth.yaw, ts)
+    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
+        for t, (px, py, yaw) in zip(ts.tolist(), x[:, :3].tolist()):
+            self.queue(t, self.model.observe(px, py, yaw, t))
 
 
 class SensorSuite:
@@ -409,34 +494,31 @@ class SensorSuite:
         if params.perception.enabled and cones is not None:
             self.sensors.append(PerceptionSensor(params.perception, cones, g_cam))
         self._t_prev: float | None = None
-        self._truth_prev: Truth | None = None
+        self._x_prev: np.ndarray | None = None
 
     def sample(self, t: float, truth: Truth) -> list[Message]:
-        """Take every sample due in (t_prev, t] at the truth interpolated to its time, and
-        return the messages whose dead time has passed by ``t``, ordered by stamp."""
-        if not math.isfinite(t):
-            raise ValueError(f"sensor time must be finite, got {t}")
-        if not truth.is_finite():
-            raise ValueError(f"truth holds NaN or inf at t={t}: {truth}")
-        if self._t_prev is not None and t < self._t_prev:
-            raise ValueError(f"sensor time went backwards: {t} < {self._t_prev}")
-        prev, t_prev = self._truth_prev, self._t_prev
-        at: dict[float, Truth] = {}  # sensors sharing a sample time share its truth
-        out: list[Message] = []
-        for s in self.sensors:
-            for ts in s.due(t):
-                tr = at.get(ts)
-                if tr is None:
-                    if prev is None or t_prev is None or t - ts <= _EPS:
-                        tr = truth
-                    else:
-                        w = min(max((ts - t_prev) / (t - t_prev), 0.0), 1.0)
-                        tr = _interp(prev, truth, w)
-                    at[ts] = tr
-                s.push(ts, tr)
-            out.extend(s.release(t))
-        self._t_prev, self._truth_prev = t, truth
-        if len(out) > 1:  # most calls release one message (the IMU's) or none
-            order = {s.name: i for i, s in enumerate(self.sensors)}
-            out.sort(key=lambda m: (m.stamp, order[m.trace[0][0]]))
-        return out
+        """:meth:`step` over one instant ``t`` (s)."""
+        return self.step((t,), (truth.row(),))
+
+    def step(self, times, truths) -> list[Message]:
+        """Take every sample due in (last call's time, ``times[-1]``] at the truth interpolated
+        to its time between the instants ``times`` (s, rising) with truth rows ``truths``
+        ((n, 12): :data:`TRUTH_COLUMNS`), and return the messages whose dead time has passed by
+        ``times[-1]``, ordered by stamp (then by sensor, in the order of :attr:`sensors`)."""
+        ts = np.asarray(times, dtype=float).reshape(-1)
+        x = np.asarray(truths, dtype=float).reshape(len(ts), len(TRUTH_COLUMNS))
+        if not len(ts):
+            return []
+        if not np.isfinite(ts).all():
+            raise ValueError(f"sensor time must be finite, got {ts.tolist()}")
+        if not np.isfinite(x).all():
+            raise ValueError(f"truth holds NaN or inf at t={ts.tolist()}: {x.tolist()}")
+        if (self._t_prev is not None and ts[0] < self._t_prev) or (np.diff(ts) < 0).any():
+            raise ValueError(f"sensor time went backwards: {ts.tolist()} after {self._t_prev}")
+        out: list[tuple[float, int, Message]] = []
+        for i, s in enumerate(self.sensors):
+            out.extend((m.stamp, i, m) for m in s.sample(ts, x, self._t_prev, self._x_prev))
+        self._t_prev, self._x_prev = float(ts[-1]), x[-1]
+        if len(out) > 1:
+            out.sort(key=lambda e: e[:2])  # stable: a sensor's own messages keep their order
+        return [m for _, _, m in out]

@@ -25,7 +25,7 @@ from fsactors.messages import (
     WheelSpeeds,
 )
 from fsactors.sim.referee import LAPS, Referee
-from fsactors.sim.sensors import SensorsConfig, SensorSuite, Truth, in_windows
+from fsactors.sim.sensors import SensorsConfig, SensorSuite, in_windows
 from fsactors.sim.tracks import Track
 from fsactors.sim.vcu import MalformedBurst, SimVcu
 from fsactors.sim.vehicle import BicycleModel
@@ -181,6 +181,7 @@ class SimWorld:
         if dt > 0:
             n = max(1, math.ceil(dt * self.physics_hz - 1e-9))
             h = dt / n
+            times, truths = [], []
             for i in range(n):
                 t_sub = self.t + (i + 1) * h
                 pose = (self.car.state.x, self.car.state.y, self.car.state.yaw)
@@ -190,10 +191,12 @@ class SimWorld:
                 if self.jacked:
                     s = self.car.state
                     s.x, s.y, s.yaw = pose
-                messages.extend(self._sense(t_sub))
+                times.append(t_sub)
+                truths.append(self._truth_row())
                 if self.referee is not None and not self.jacked:
                     s = self.car.state
                     self.referee.update(t_sub, s.x, s.y, s.yaw, s.v)
+            messages = self._sense(times, truths)
         self.t = now
         self.max_speed = max(self.max_speed, self.car.state.v)
         frames = self.vcu.step(now, self._wheel_meas, self._steer_meas)
@@ -207,16 +210,17 @@ class SimWorld:
                           self.referee.status() if self.referee is not None else None,
                           self.vcu.as_state, events)
 
-    def _truth(self) -> Truth:
+    def _truth_row(self) -> tuple[float, ...]:
+        """The car's truth now, as a row of :data:`fsactors.sim.sensors.TRUTH_COLUMNS`."""
         car = self.car
         s = car.state
-        yaw_rate = 0.0 if self.jacked else car.yaw_rate
-        return Truth(x=s.x, y=s.y, yaw=s.yaw, v=0.0 if self.jacked else s.v, yaw_rate=yaw_rate,
-                     ax=0.0 if self.jacked else car.ax, ay=0.0 if self.jacked else car.ay,
-                     steer=s.steer, wheel_rpm=car.wheel_rpm())
+        if self.jacked:  # on stands: the wheels turn, the body does not move
+            return (s.x, s.y, s.yaw, 0.0, 0.0, 0.0, 0.0, s.steer, *car.wheel_rpm())
+        return (s.x, s.y, s.yaw, s.v, car.yaw_rate, car.ax, car.ay, s.steer, *car.wheel_rpm())
 
-    def _sense(self, t: float) -> list[Message]:
-        out = self.sensors.sample(t, self._truth())
+    def _sense(self, times: list[float], truths: list[tuple[float, ...]]) -> list[Message]:
+        """The sensors over one step: the truth at each physics substep ``times`` (s)."""
+        out = self.sensors.step(times, truths)
         for m in out:
             if isinstance(m, WheelSpeeds):  # wheel sensors feed the VCU, which reports over CAN
                 self._wheel_meas = (m.fl_rpm, m.fr_rpm, m.rl_rpm, m.rr_rpm)
