@@ -14,7 +14,9 @@ samples are grouped into steps.
 
 from __future__ import annotations
 
+import bisect
 import collections
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -195,92 +197,106 @@ def load_sensors_config(path: str | Path = SENSORS_YAML) -> SensorsConfig:
 # --- sensors -------------------------------------------------------------------------------------
 
 
-def _remainder_2pi(d: np.ndarray) -> np.ndarray:
-    """``math.remainder(d, 2π)`` elementwise: exact for |d| < 3π, the range of a difference of
-    two wrapped angles (d − 2πn is then exact for n ∈ {−1, 0, 1})."""
-    return d - TWO_PI * np.round(d / TWO_PI)
+class Instants:
+    """The instants of one :meth:`SensorSuite.step`: times ``t`` (s, rising) with truth rows
+    ``x`` (:data:`TRUTH_COLUMNS`), and the last instant of the step before (``t_prev``,
+    ``x_prev``; None before the first step)."""
 
+    __slots__ = ("t", "x", "t_eps", "t_prev", "x_prev")
 
-def truth_at(ts: np.ndarray, times: np.ndarray, x: np.ndarray, t_prev: float | None,
-             x_prev: np.ndarray | None) -> np.ndarray:
-    """Truth rows (m, 12) at sample times ``ts`` (m,): the row of the first call time ``t`` with
-    ``ts <= t + ε``, linearly interpolated towards the call before it (``t_prev``/``x_prev``
-    before the first of ``times``; none before the first call ever), yaw along the shorter arc."""
-    i = np.searchsorted(times + _EPS, ts)
-    b, tb = x[i], times[i]
-    interp = tb - ts > _EPS
-    if x_prev is None:
-        interp &= i > 0
-    if not interp.any():
-        return b
-    j = np.flatnonzero(interp)
-    ij = i[j]
-    ta = np.concatenate(([t_prev if t_prev is not None else 0.0], times))[ij]
-    a = np.vstack([x_prev if x_prev is not None else x[:1], x])[ij]
-    w = np.clip((ts[j] - ta) / (tb[j] - ta), 0.0, 1.0)[:, None]
-    d = b[j] - a
-    d[:, YAW] = _remainder_2pi(d[:, YAW])
-    b = b.copy()
-    b[j] = a + w * d
-    return b
+    def __init__(self, t: list[float], x: list[tuple[float, ...]], t_prev: float | None,
+                 x_prev: tuple[float, ...] | None):
+        self.t, self.x, self.t_prev, self.x_prev = t, x, t_prev, x_prev
+        self.t_eps = [ti + _EPS for ti in t]
+
+    def truth_at(self, ts: float) -> tuple[float, ...]:
+        """The truth row at sample time ``ts``: the row of the first instant ``t`` with
+        ``ts <= t + ε``, linearly interpolated towards the instant before it (none before the
+        first step ever), yaw along the shorter arc."""
+        i = bisect.bisect_left(self.t_eps, ts)
+        t, b = self.t[i], self.x[i]
+        if t - ts <= _EPS:
+            return b
+        if i:
+            ta, a = self.t[i - 1], self.x[i - 1]
+        elif self.x_prev is not None:
+            ta, a = self.t_prev, self.x_prev
+        else:
+            return b
+        w = min(max((ts - ta) / (t - ta), 0.0), 1.0)
+        out = [ai + w * (bi - ai) for ai, bi in zip(a, b)]
+        out[YAW] = a[YAW] + w * math.remainder(b[YAW] - a[YAW], TWO_PI)
+        return tuple(out)
 
 
 class _Sensor:
-    """Sampling schedule, noise stream and dead-time queue of one sensor; subclasses implement
-    :meth:`measure` for the samples of a step."""
+    """Sampling schedule, noise and dead-time queue of one sensor. Subclasses set ``draws``
+    (standard normals per sample), turn each block of them into per-sample noise terms with
+    numpy (:meth:`prepare`) and measure one sample from its truth row and terms
+    (:meth:`measure`)."""
 
     name = ""
+    draws = 0
 
     def __init__(self, rate_hz: float, latency_s: float, rng: np.random.Generator):
         self.rate_hz, self.latency_s, self.rng = rate_hz, latency_s, rng
         self._next_k: int | None = None
         self._pending: collections.deque[tuple[float, Message]] = collections.deque()
-        self._normals = np.zeros(0)
-        self._ni = 0
+        self._block = np.zeros(0)
+        self._bi = 0  # numbers of the block used
+        self._terms: list = []
+        self._ti = 0
 
-    def normals(self, rows: int, cols: int) -> np.ndarray:
-        """(rows, cols) standard-normal draws, the same numbers as ``rows`` draws of ``cols`` one
-        after the other: ``rng`` is read in blocks of 4096 and a block's tail too short for a
-        row is skipped, so the stream does not depend on how samples are grouped into steps."""
-        out = np.empty((rows, cols))
-        r = 0
-        while r < rows:
-            fit = (len(self._normals) - self._ni) // cols
-            if fit == 0:
-                self._normals, self._ni = self.rng.standard_normal(max(4096, cols)), 0
-                fit = len(self._normals) // cols
-            take = min(fit, rows - r)
-            out[r:r + take] = self._normals[self._ni:self._ni + take * cols].reshape(take, cols)
-            self._ni += take * cols
-            r += take
+    def normals(self, k: int) -> np.ndarray:
+        """The next ``k`` standard normals of the stream: ``rng`` is read in blocks of 4096 and
+        a block's tail shorter than ``k`` is skipped, so the numbers depend only on the order
+        of the draws, never on how samples are grouped into steps."""
+        if self._bi + k > len(self._block):
+            self._block, self._bi = self.rng.standard_normal(max(4096, k)), 0
+        out = self._block[self._bi:self._bi + k]
+        self._bi += k
         return out
 
-    def due(self, t_first: float, t: float) -> np.ndarray:
-        """Sample times (s) not yet taken up to ``t``; the first call starts at the first tick
-        at or after its ``t_first``."""
+    def _next_terms(self):
+        """The noise terms of the next sample, from the current block's rows (all of them
+        prepared at once when the block is first reached)."""
+        if self._ti == len(self._terms):
+            k = self.draws
+            if self._bi + k > len(self._block):
+                self._block, self._bi = self.rng.standard_normal(max(4096, k)), 0
+            rows = (len(self._block) - self._bi) // k
+            self._terms = self.prepare(self._block[self._bi:self._bi + rows * k].reshape(rows, k))
+            self._bi += rows * k
+            self._ti = 0
+        self._ti += 1
+        return self._terms[self._ti - 1]
+
+    def prepare(self, draws: np.ndarray) -> list:
+        """Per-sample noise terms of the draws (rows, ``draws``) of consecutive samples."""
+        return draws.tolist()
+
+    def due(self, t_first: float, t: float) -> range:
+        """Sample indices k (time k / rate_hz) not yet taken up to ``t``; the first call starts
+        at the first tick at or after its ``t_first``."""
         rate = self.rate_hz
         if self._next_k is None:
             self._next_k = math.ceil(t_first * rate - _EPS * rate)
-        last = math.floor((t + _EPS) * rate)
-        while last / rate > t + _EPS:
-            last -= 1
-        while (last + 1) / rate <= t + _EPS:
-            last += 1
-        k0, self._next_k = self._next_k, max(self._next_k, last + 1)
-        return np.arange(k0, last + 1) / rate
+        k0 = k = self._next_k
+        while k / rate <= t + _EPS:
+            k += 1
+        self._next_k = k
+        return range(k0, k)
 
-    def sample(self, times: np.ndarray, x: np.ndarray, t_prev: float | None,
-               x_prev: np.ndarray | None) -> list[Message]:
-        """Take the samples due up to the last of ``times`` (truth rows ``x``) and return the
-        messages whose dead time has passed by then, oldest first."""
-        ts = self.due(float(times[0]), float(times[-1]))
-        if len(ts):
-            self.measure(ts, truth_at(ts, times, x, t_prev, x_prev))
-        return self.release(float(times[-1]))
-
-    def queue(self, ts: float, msg: Message | None) -> None:
-        if msg is not None:
-            self._pending.append((ts + self.latency_s, msg))
+    def sample(self, step: Instants) -> list[Message]:
+        """Take the samples due up to the step's last instant and return the messages whose
+        dead time has passed by then, oldest first."""
+        rate = self.rate_hz
+        for k in self.due(step.t[0], step.t[-1]):
+            ts = k / rate
+            msg = self.measure(ts, step.truth_at(ts), self._next_terms())
+            if msg is not None:
+                self._pending.append((ts + self.latency_s, msg))
+        return self.release(step.t[-1])
 
     def release(self, t: float) -> list[Message]:
         out = []
@@ -288,8 +304,8 @@ class _Sensor:
             out.append(self._pending.popleft()[1])
         return out
 
-    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
-        """Measure truth rows ``x`` (m, 12) at sample times ``ts`` (m,) and :meth:`queue` them."""
+    def measure(self, ts: float, x: tuple[float, ...], terms) -> Message | None:
+        """The sample taken at ``ts`` (s) of truth row ``x`` with its noise ``terms``."""
         raise NotImplementedError
 
 
@@ -298,6 +314,7 @@ class GnssSensor(_Sensor):
     injected silence (:meth:`silence`: the receiver sends nothing)."""
 
     name = "gnss"
+    draws = 4  # error state east, north, up; speed
     SIGMA_FIELD = {"fixed": "sigma_fixed_m", "float": "sigma_float_m",
                    "standalone": "sigma_standalone_m"}
     FIX = {"fixed": FixType.RTK_FIXED, "float": FixType.RTK_FLOAT,
@@ -308,7 +325,7 @@ class GnssSensor(_Sensor):
         self.p = p
         self.writer = GnssWriter(p.ref_lat_deg, p.ref_lon_deg, p.ref_alt_m, p.protocol)
         self.enu: LocalEnu = self.writer.enu
-        self._z = self.normals(1, 3)[0].tolist()  # unit-variance error state (east, north, up)
+        self._z = self.normals(3).tolist()  # unit-variance error state (east, north, up)
         self._phi = math.exp(-1.0 / (p.rate_hz * p.correlation_time_s)) \
             if p.correlation_time_s > 0 else 0.0
         self.silent: list[tuple[float, float]] = []  # (t_start, duration) s
@@ -328,18 +345,13 @@ class GnssSensor(_Sensor):
         """Send nothing for the samples taken in [start_s, start_s + duration_s) (s)."""
         self.silent.append((start_s, duration_s))
 
-    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
-        # the error state is a recursion: one sample after the other
-        for t, row, n in zip(ts.tolist(), x.tolist(), self.normals(len(ts), 4).tolist()):
-            self.queue(t, self._measure_one(t, row, n))
-
-    def _measure_one(self, ts: float, row: list[float], n: list[float]) -> Message | None:
+    def measure(self, ts: float, x: tuple[float, ...], n: list[float]) -> Message | None:
         p = self.p
         phi = self._phi
         k = math.sqrt(1.0 - phi * phi)
-        self._z = [phi * z + k * w for z, w in zip(self._z, n)]
-        x, y, yaw, v = row[X], row[Y], row[YAW], row[V]
-        speed = v + p.speed_sigma_mps * n[3]
+        self._z = [phi * z + k * w for z, w in zip(self._z, n)]  # a recursion: sample by sample
+        yaw = x[YAW]
+        speed = x[V] + p.speed_sigma_mps * n[3]
         trace = ((self.name, ts),)
         if in_windows(ts, self.silent):  # after the noise draws: the stream stays the same
             self.silenced += 1
@@ -353,8 +365,8 @@ class GnssSensor(_Sensor):
             fix, sigma = self.FIX[mode], getattr(p, self.SIGMA_FIELD[mode])
             c, s = math.cos(yaw), math.sin(yaw)
             ax, ay = p.antenna_xy
-            east = x + c * ax - s * ay + sigma * self._z[0]
-            north = y + s * ax + c * ay + sigma * self._z[1]
+            east = x[X] + c * ax - s * ay + sigma * self._z[0]
+            north = x[Y] + s * ax + c * ay + sigma * self._z[1]
             up = 2.0 * sigma * self._z[2]
             h_acc = sigma
         if p.output == "serial":
@@ -383,79 +395,81 @@ class ImuSensor(_Sensor):
         self.bias = np.array([*p.gyro_bias, *p.accel_bias], float)
         self._rw = np.repeat([p.gyro_bias_rw, p.accel_bias_rw], 3) * math.sqrt(1.0 / p.rate_hz)
         self._sigma = np.repeat([p.gyro_noise_std, p.accel_noise_std], 3)
-        self._truth_cols = np.array([YAW_RATE, AX, AY])
-        self._ts = np.zeros(0)
-        self._meas = np.zeros((0, 6))  # taken, not yet released: gyro xyz, accel xyz
+        # per sample: a bias step (with a random walk), then the white noise
+        self.draws = 12 if self._rw.any() else 6
+        self._rows: list[tuple[float, ...]] = []  # taken, not yet released: (ts, gyro, accel)
 
-    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
-        m = len(ts)
-        if self._rw.any():  # per sample a bias step, then the white noise
-            draws = self.normals(2 * m, 6)
-            bias = np.cumsum(np.vstack([self.bias, self._rw * draws[0::2]]), axis=0)[1:]
+    def prepare(self, draws: np.ndarray) -> list:
+        """bias + σ·noise of each sample (the bias walked sample by sample: a running sum)."""
+        if self.draws == 12:
+            bias = np.cumsum(np.vstack([self.bias, self._rw * draws[:, :6]]), axis=0)[1:]
             self.bias = bias[-1].copy()
-            noise = draws[1::2]
-        else:
-            bias, noise = self.bias, self.normals(m, 6)
-        meas = bias + self._sigma * noise
-        meas[:, 2] += x[:, YAW_RATE]
-        meas[:, 3] += x[:, AX]
-        meas[:, 4] += x[:, AY]
-        meas[:, 5] += self.p.gravity
-        self._ts = np.concatenate((self._ts, ts))
-        self._meas = np.vstack((self._meas, meas))
+            return (bias + self._sigma * draws[:, 6:]).tolist()
+        return (self.bias + self._sigma * draws).tolist()
 
-    def release(self, t: float) -> list[Message]:
-        n = int(np.count_nonzero(self._ts + self.latency_s <= t + _EPS))
+    def measure(self, ts: float, x: tuple[float, ...], e: list[float]) -> None:
+        self._rows.append((ts, e[0], e[1], e[2] + x[YAW_RATE], e[3] + x[AX], e[4] + x[AY],
+                           e[5] + self.p.gravity))
+
+    def sample(self, step: Instants) -> list[Message]:
+        super().sample(step)
+        t = step.t[-1] + _EPS
+        n = 0
+        while n < len(self._rows) and self._rows[n][0] + self.latency_s <= t:
+            n += 1
         if n == 0:
             return []
-        ts, meas = self._ts[:n], self._meas[:n]
-        self._ts, self._meas = self._ts[n:], self._meas[n:]
-        newest = float(ts[-1])
-        return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=ts,
-                         gyro=meas[:, :3], accel=meas[:, 3:])]
+        rows, self._rows = np.array(self._rows[:n]), self._rows[n:]
+        newest = float(rows[-1, 0])
+        return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=rows[:, 0],
+                         gyro=rows[:, 1:4], accel=rows[:, 4:7])]
 
 
 class MagSensor(_Sensor):
     name = "mag"
+    draws = 1
 
     def __init__(self, p: MagParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
 
-    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
-        p = self.p
-        yaw = x[:, YAW] + p.yaw_bias + p.yaw_noise_std * self.normals(len(ts), 1)[:, 0]
-        for t, y in zip(ts.tolist(), yaw.tolist()):
-            self.queue(t, MagHeading(stamp=t, trace=((self.name, t),),
-                                     yaw=math.remainder(y, 2 * math.pi), sigma=p.yaw_noise_std))
+    def prepare(self, draws: np.ndarray) -> list:
+        return (self.p.yaw_noise_std * draws[:, 0]).tolist()
+
+    def measure(self, ts: float, x: tuple[float, ...], e: float) -> Message:
+        yaw = x[YAW] + self.p.yaw_bias + e
+        return MagHeading(stamp=ts, trace=((self.name, ts),),
+                          yaw=math.remainder(yaw, TWO_PI), sigma=self.p.yaw_noise_std)
 
 
-def _quantise(v: np.ndarray, step: float) -> np.ndarray:
-    """v rounded to multiples of ``step`` (half to even; 0: as is). A zero is +0.0, as an
-    integer count of steps gives it: NumPy's rounding keeps the sign of -0.3's -0.0."""
-    return (np.round(v / step) + 0.0) * step if step > 0 else v
+def _quantise(v: float, step: float) -> float:
+    return round(v / step) * step if step > 0 else v
 
 
 class WheelSensor(_Sensor):
     name = "wheels"
+    draws = 5
 
     def __init__(self, p: WheelParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
 
-    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
+    def prepare(self, draws: np.ndarray) -> list:
+        return (draws * np.repeat([self.p.rpm_noise_std, self.p.steer_noise_std], [4, 1])).tolist()
+
+    def measure(self, ts: float, x: tuple[float, ...], e: list[float]) -> Message:
         p = self.p
-        noise = self.normals(len(ts), 5)
-        rpm = _quantise(x[:, RPM] + p.rpm_noise_std * noise[:, :4], p.rpm_resolution)
-        rpm = np.minimum(np.maximum(rpm, 0.0), p.rpm_max)
-        steer = _quantise(x[:, STEER] + p.steer_noise_std * noise[:, 4], p.steer_resolution_rad)
-        for t, (fl, fr, rl, rr), st in zip(ts.tolist(), rpm.tolist(), steer.tolist()):
-            self.queue(t, WheelSpeeds(stamp=t, trace=((self.name, t),), fl_rpm=fl, fr_rpm=fr,
-                                      rl_rpm=rl, rr_rpm=rr, steer_rad=st))
+        res, top = p.rpm_resolution, p.rpm_max
+        fl, fr, rl, rr = [min(max(_quantise(r + n, res), 0.0), top)
+                          for r, n in zip(x[RPM], e)]
+        steer = _quantise(x[STEER] + e[4], p.steer_resolution_rad)
+        return WheelSpeeds(stamp=ts, trace=((self.name, ts),), fl_rpm=fl, fr_rpm=fr, rl_rpm=rl,
+                           rr_rpm=rr, steer_rad=steer)
 
 
 class PerceptionSensor(_Sensor):
-    """Modelled cone perception (:class:`ConePerceptionModel`) on the camera's schedule."""
+    """Modelled cone perception (:class:`ConePerceptionModel`, which draws its own numbers) on
+    the camera's schedule."""
 
     name = "camera"
 
@@ -464,9 +478,11 @@ class PerceptionSensor(_Sensor):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.model = ConePerceptionModel(p, cones[0], cones[1], rng, sensor=self.name)
 
-    def measure(self, ts: np.ndarray, x: np.ndarray) -> None:
-        for t, (px, py, yaw) in zip(ts.tolist(), x[:, :3].tolist()):
-            self.queue(t, self.model.observe(px, py, yaw, t))
+    def _next_terms(self) -> None:
+        return None
+
+    def measure(self, ts: float, x: tuple[float, ...], terms: None) -> Message:
+        return self.model.observe(x[X], x[Y], x[YAW], ts)
 
 
 class SensorSuite:
@@ -494,31 +510,34 @@ class SensorSuite:
         if params.perception.enabled and cones is not None:
             self.sensors.append(PerceptionSensor(params.perception, cones, g_cam))
         self._t_prev: float | None = None
-        self._x_prev: np.ndarray | None = None
+        self._x_prev: tuple[float, ...] | None = None
 
     def sample(self, t: float, truth: Truth) -> list[Message]:
         """:meth:`step` over one instant ``t`` (s)."""
-        return self.step((t,), (truth.row(),))
+        return self.step([t], [truth.row()])
 
-    def step(self, times, truths) -> list[Message]:
+    def step(self, times: list[float], truths: list[tuple[float, ...]]) -> list[Message]:
         """Take every sample due in (last call's time, ``times[-1]``] at the truth interpolated
         to its time between the instants ``times`` (s, rising) with truth rows ``truths``
-        ((n, 12): :data:`TRUTH_COLUMNS`), and return the messages whose dead time has passed by
+        (:data:`TRUTH_COLUMNS`), and return the messages whose dead time has passed by
         ``times[-1]``, ordered by stamp (then by sensor, in the order of :attr:`sensors`)."""
-        ts = np.asarray(times, dtype=float).reshape(-1)
-        x = np.asarray(truths, dtype=float).reshape(len(ts), len(TRUTH_COLUMNS))
-        if not len(ts):
+        if not times:
             return []
-        if not np.isfinite(ts).all():
-            raise ValueError(f"sensor time must be finite, got {ts.tolist()}")
-        if not np.isfinite(x).all():
-            raise ValueError(f"truth holds NaN or inf at t={ts.tolist()}: {x.tolist()}")
-        if (self._t_prev is not None and ts[0] < self._t_prev) or (np.diff(ts) < 0).any():
-            raise ValueError(f"sensor time went backwards: {ts.tolist()} after {self._t_prev}")
+        if len(truths) != len(times) or any(len(x) != len(TRUTH_COLUMNS) for x in truths):
+            raise ValueError(f"{len(times)} instants need as many truth rows of "
+                             f"{len(TRUTH_COLUMNS)} values, got {[len(x) for x in truths]}")
+        if not all(map(math.isfinite, times)):
+            raise ValueError(f"sensor time must be finite, got {times}")
+        if not all(map(math.isfinite, itertools.chain.from_iterable(truths))):
+            raise ValueError(f"truth holds NaN or inf at t={times}: {truths}")
+        prev = self._t_prev if self._t_prev is not None else -math.inf
+        if any(b < a for a, b in zip([prev, *times], times)):
+            raise ValueError(f"sensor time went backwards: {times} after {self._t_prev}")
+        step = Instants(times, truths, self._t_prev, self._x_prev)
         out: list[tuple[float, int, Message]] = []
         for i, s in enumerate(self.sensors):
-            out.extend((m.stamp, i, m) for m in s.sample(ts, x, self._t_prev, self._x_prev))
-        self._t_prev, self._x_prev = float(ts[-1]), x[-1]
+            out.extend((m.stamp, i, m) for m in s.sample(step))
+        self._t_prev, self._x_prev = times[-1], truths[-1]
         if len(out) > 1:
             out.sort(key=lambda e: e[:2])  # stable: a sensor's own messages keep their order
         return [m for _, _, m in out]

@@ -83,13 +83,6 @@ class BicycleModel:
 
     # --- dynamics ---------------------------------------------------------------------------
 
-    def _axle_force(self, torque_nm: float, motor_limit_rpm: float, motor_rpm: float) -> float:
-        """Force (N) at the contact patch of one axle under speed-limited torque control."""
-        torque = min(max(torque_nm, 0.0), self.p.axle_torque_max)
-        limit = min(max(motor_limit_rpm, 0.0), self.p.motor_rpm_max)
-        gain = max(-1.0, min(1.0, (limit - motor_rpm) / SPEED_LIMIT_BAND_RPM))
-        return torque * gain / self.p.wheel_radius
-
     def step(
         self,
         dt: float,
@@ -106,7 +99,7 @@ class BicycleModel:
         acts only if ``"front"`` is in ``driven_axles``. ``motor_speed_max_rpm`` is the motor-speed
         limit of both axles. ``brake_pct`` in [0, 100]. Non-finite requests raise ValueError."""
         req = (dt, front_torque_nm, rear_torque_nm, motor_speed_max_rpm, brake_pct, steer_request_rad)
-        if not all(math.isfinite(r) for r in req):
+        if not all(map(math.isfinite, req)):
             raise ValueError(f"non-finite vehicle request: {req}")
         if dt < 0:
             raise ValueError(f"dt must be >= 0, got {dt}")
@@ -117,35 +110,50 @@ class BicycleModel:
         p, s = self.p, self.state
         steer_target = min(max(steer_request_rad, -p.steer_max), p.steer_max)
         brake_decel = min(max(brake_pct, 0.0), 100.0) / 100.0 * p.brake_decel_max
-        v0 = s.v
+        decel = brake_decel + (p.ebs_decel if ebs_active else 0.0)
+        # the substep loop reads its constants from locals (each written as the model's
+        # formulas group them, so every substep computes the same floats)
+        max_ds = p.steer_rate_max * h
+        rpm_per_mps = 2 * math.pi * p.wheel_radius
+        ratio, mass, drag, wheelbase = p.motor_ratio, p.mass, p.drag_coeff, p.wheelbase
+        rolling = p.rolling_coeff * G
+        # each driving axle's motor is a speed controller saturated at its clamped torque: the
+        # force at the contact patch is torque · gain / r, gain tapering from +1 to -1 across
+        # the band around the rpm limit
+        torques = [] if ebs_active else [
+            min(max(t, 0.0), p.axle_torque_max)
+            for t, axle in ((rear_torque_nm, "rear"), (front_torque_nm, "front"))
+            if axle in p.driven_axles]
+        limit = min(max(motor_speed_max_rpm, 0.0), p.motor_rpm_max)
+        radius = p.wheel_radius
+        x, y, yaw, v, steer = s.x, s.y, s.yaw, s.v, s.steer
+        v0 = v
         for _ in range(n):
             # steering actuator: rate-limited towards the clamped request
-            ds = steer_target - s.steer
-            max_ds = p.steer_rate_max * h
-            s.steer += min(max(ds, -max_ds), max_ds)
+            ds = steer_target - steer
+            steer += min(max(ds, -max_ds), max_ds)
             # longitudinal
-            motor_rpm = s.v / (2 * math.pi * p.wheel_radius) * 60.0 * p.motor_ratio
+            motor_rpm = v / rpm_per_mps * 60.0 * ratio
             force = 0.0
-            if not ebs_active:
-                if "rear" in p.driven_axles:
-                    force += self._axle_force(rear_torque_nm, motor_speed_max_rpm, motor_rpm)
-                if "front" in p.driven_axles:
-                    force += self._axle_force(front_torque_nm, motor_speed_max_rpm, motor_rpm)
-            decel = brake_decel + (p.ebs_decel if ebs_active else 0.0)
-            resist = p.drag_coeff * s.v * s.v / p.mass + p.rolling_coeff * G
-            a_drive = force / p.mass
-            if s.v <= 0.0 and a_drive <= resist + decel:
-                a, v_new = 0.0, 0.0  # at rest: brakes and resistances hold, nothing reverses
+            if torques:
+                gain = max(-1.0, min(1.0, (limit - motor_rpm) / SPEED_LIMIT_BAND_RPM))
+                for torque in torques:
+                    force += torque * gain / radius
+            resist = drag * v * v / mass + rolling
+            a_drive = force / mass
+            if v <= 0.0 and a_drive <= resist + decel:
+                v_new = 0.0  # at rest: brakes and resistances hold, nothing reverses
             else:
                 a = a_drive - resist - decel
-                v_new = max(0.0, s.v + a * h)
-            v_mid = 0.5 * (s.v + v_new)
-            yaw_rate = v_mid * math.tan(s.steer) / p.wheelbase
-            yaw_mid = s.yaw + 0.5 * yaw_rate * h
-            s.x += v_mid * math.cos(yaw_mid) * h
-            s.y += v_mid * math.sin(yaw_mid) * h
-            s.yaw = math.remainder(s.yaw + yaw_rate * h, 2 * math.pi)
-            s.v = v_new
+                v_new = max(0.0, v + a * h)
+            v_mid = 0.5 * (v + v_new)
+            yaw_rate = v_mid * math.tan(steer) / wheelbase
+            yaw_mid = yaw + 0.5 * yaw_rate * h
+            x += v_mid * math.cos(yaw_mid) * h
+            y += v_mid * math.sin(yaw_mid) * h
+            yaw = math.remainder(yaw + yaw_rate * h, 2 * math.pi)
+            v = v_new
+        s.x, s.y, s.yaw, s.v, s.steer = x, y, yaw, v, steer
         self._ax = (s.v - v0) / dt
         return s
 
