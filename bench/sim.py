@@ -4,10 +4,17 @@ simulated sensor and modelled perception, and the rendering rate of a 1280x720 c
 The car follows the centre line of a generated trackdrive circuit (a small pure-pursuit law in
 this file) at ~8 m/s, stepped at ``--step-hz`` (lockstep), with the default ``configs/sensors.yaml``
 (GNSS as UBX bytes, IMU 400 Hz, magnetometer, wheel speeds, modelled cone perception 30 Hz).
-Real-time factors are the best of ``--repeats`` runs (the machine is shared and noisy).
+The clock runs only in the simulator's code (vehicle step, truth, sensors), not in the
+follower that stands in for the AS. Real-time factors are the best of ``--repeats`` runs (the
+machine is shared and noisy).
+
+``--base REV`` compares with another commit: this script runs on a temporary git worktree of
+REV and on this tree in turn (``--repeats`` child runs each, interleaved, no camera), and the
+table gets a column per tree and their ratio; the JSON has each figure as ``NAME`` and
+``NAME_base``.
 
     .venv/bin/python bench/sim.py [--json PATH] [--seconds S] [--repeats N] [--step-hz HZ]
-                                  [--frames N]
+                                  [--frames N] [--base REV]
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -64,19 +72,23 @@ def bench_vehicle(seconds: float, step_hz: float, with_sensors: bool) -> dict[st
     dt = 1.0 / step_hz
     n = round(seconds * step_hz)
     counts: dict[str, int] = {}
-    t0 = time.perf_counter()
+    motor_rpm = 8.0 / (2 * math.pi * car.p.wheel_radius) * 60 * car.p.motor_ratio
+    wall = 0.0
     for k in range(1, n + 1):
         s = car.state
         steer = follow.steer(s.x, s.y, s.yaw)
-        motor_rpm = 8.0 / (2 * math.pi * car.p.wheel_radius) * 60 * car.p.motor_ratio
+        t0 = time.perf_counter()
         car.step(dt, 0.0, 150.0, motor_rpm, 0.0, steer, False)
         if with_sensors:
             s = car.state
             truth = Truth(s.x, s.y, s.yaw, s.v, car.yaw_rate, car.ax, car.ay, s.steer,
                           car.wheel_rpm())
-            for m in suite.sample(k * dt, truth):
+            out = suite.sample(k * dt, truth)
+            wall += time.perf_counter() - t0
+            for m in out:
                 counts[type(m).__name__] = counts.get(type(m).__name__, 0) + 1
-    wall = time.perf_counter() - t0
+        else:
+            wall += time.perf_counter() - t0
     out = {"rtf": seconds / wall, "final_speed_mps": car.state.v, "track": name}
     out.update({f"msgs_{k}": float(v) for k, v in sorted(counts.items())})
     return out
@@ -124,14 +136,59 @@ def bench_camera(frames: int) -> dict[str, float | str]:
     return out
 
 
+RTF_KEYS = ("sensors_alone_rtf", "vehicle_only_rtf", "vehicle_rtf")
+
+
+def compare_with_base(args: argparse.Namespace) -> dict[str, float | str] | None:
+    """The real-time factors of this tree and of ``args.base`` (best of ``args.repeats`` child
+    runs each, interleaved); None (after one line on stderr) if the base cannot be built."""
+    from abtree import ROOT, BaseTreeError, base_tree, run_in
+
+    child = ["--seconds", str(args.seconds), "--step-hz", str(args.step_hz), "--repeats", "1",
+             "--frames", "0"]
+    runs: dict[str, list[dict]] = {"base": [], "this": []}
+    try:
+        with base_tree(args.base) as (tree, commit):
+            for _ in range(args.repeats):
+                runs["base"].append(run_in(tree, Path(__file__), child))
+                runs["this"].append(run_in(ROOT, Path(__file__), child))
+    except BaseTreeError as err:
+        print(f"--base {args.base}: {err}", file=sys.stderr)
+        return None
+    res: dict[str, float | str] = {"step_hz": args.step_hz, "sim_seconds": args.seconds,
+                                   "base": commit}
+    for key in RTF_KEYS:
+        res[key] = max(r[key] for r in runs["this"])
+        res[f"{key}_base"] = max(r[key] for r in runs["base"])
+    return res
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the figures to this JSON file")
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
     ap.add_argument("--repeats", type=int, default=3, help="runs per figure (best is kept)")
     ap.add_argument("--step-hz", type=float, default=100.0, help="lockstep rate")
-    ap.add_argument("--frames", type=int, default=20, help="rendered camera frames")
+    ap.add_argument("--frames", type=int, default=20, help="rendered camera frames (0: none)")
+    ap.add_argument("--base", metavar="REV", help="compare with this commit (e.g. "
+                    "1f0220d, the code before issue 27's work)")
     args = ap.parse_args()
+    if args.seconds <= 0 or args.repeats < 1 or args.step_hz <= 0 or args.frames < 0:
+        print("--seconds and --step-hz must be > 0, --repeats >= 1, --frames >= 0",
+              file=sys.stderr)
+        return 2
+    if args.base:
+        ab = compare_with_base(args)
+        if ab is None:
+            return 2
+        print(f"{'figure':<20} {'base ' + str(ab['base'])[:8]:>14} {'this tree':>10} {'ratio':>6}")
+        for key in RTF_KEYS:
+            a, b = ab[f"{key}_base"], ab[key]
+            print(f"{key:<20} {a:>14.1f} {b:>10.1f} {b / a:>6.2f}")
+        print(f"target vehicle_rtf >= 100x: {'met' if ab['vehicle_rtf'] >= 100 else 'NOT met'}")
+        if args.json:
+            Path(args.json).write_text(json.dumps(ab, indent=2))
+        return 0
     res: dict[str, float | str] = {"step_hz": args.step_hz, "sim_seconds": args.seconds}
     best = lambda fn: max((fn() for _ in range(args.repeats)), key=lambda r: r["rtf"])  # noqa: E731
     res["sensors_alone_rtf"] = best(lambda: bench_sensors_alone(args.seconds, args.step_hz))["rtf"]
@@ -144,7 +201,8 @@ def main() -> int:
         res["final_speed_mps"] = full["final_speed_mps"]
     except ImportError as err:
         res["vehicle_error"] = f"fsactors.sim.vehicle missing: {err}"
-    res.update(bench_camera(args.frames))
+    if args.frames:
+        res.update(bench_camera(args.frames))
     width = max(map(len, res))
     for k, v in res.items():
         print(f"{k:<{width}}  {v:.1f}" if isinstance(v, float) else f"{k:<{width}}  {v}")
