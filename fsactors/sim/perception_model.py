@@ -18,6 +18,7 @@ white noise of ``bearing_noise_deg``. Covariances are the second moment of this 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -102,6 +103,12 @@ class ConePerceptionModel:
         return p.detect_prob_near / (1.0 + np.exp((np.asarray(d) - p.detect_range_50_m)
                                                   / p.detect_falloff_m))
 
+    @staticmethod
+    @functools.lru_cache(maxsize=64)
+    def _nearer(n: int) -> np.ndarray:
+        """(n, n) bool, [i, j]: cone i is nearer than cone j (in a nearest-first list)."""
+        return np.arange(n)[:, None] < np.arange(n)[None, :]
+
     def visible(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Indices of cones in the field of view and range, with their camera range (m) and
         bearing (rad, CCW from base_link x), occluded ones removed if enabled."""
@@ -122,9 +129,9 @@ class ConePerceptionModel:
         if p.occlusion and len(idx) > 1:
             half = np.arctan2(p.cone_radius_m, rng_)  # angular half-width of each cone
             sep = np.abs(np.remainder(brg[None, :] - brg[:, None] + np.pi, 2 * np.pi) - np.pi)
-            nearer = np.arange(len(idx))[:, None] < np.arange(len(idx))[None, :]
-            hidden = (nearer & (sep < half[:, None])).any(axis=0)  # [i, j]: i hides j
-            idx, rng_, brg = idx[~hidden], rng_[~hidden], brg[~hidden]
+            nearer = self._nearer(len(idx))
+            shown = ~(nearer & (sep < half[:, None])).any(axis=0)  # [i, j]: i hides j
+            idx, rng_, brg = idx[shown], rng_[shown], brg[shown]
         return idx, rng_, brg
 
     def observe(self, x: float, y: float, yaw: float, stamp: float) -> ConeObservations:
@@ -136,7 +143,10 @@ class ConePerceptionModel:
         u = g.random((2, len(idx)))  # detection, colour confusion
         z = g.standard_normal((2, len(idx)))  # range, bearing
         hit = u[0] < self.detect_prob(d)
-        idx, d, brg, u, z = idx[hit], d[hit], brg[hit], u[1, hit], z[:, hit]
+        if hit.all():  # near cones mostly: no copies
+            u = u[1]
+        else:
+            idx, d, brg, u, z = idx[hit], d[hit], brg[hit], u[1, hit], z[:, hit]
         true_color = self.cones_color[idx]
         s = self.range_scale(d)
         bias = self.colour_bias(d, true_color)
@@ -144,17 +154,22 @@ class ConePerceptionModel:
         d_est = d + np.maximum(err, -0.9 * d)
         sig_b = math.radians(p.bearing_noise_deg)
         b_est = brg + sig_b * z[1]
-        xy = np.column_stack([p.camera_xy[0] + d_est * np.cos(b_est),
-                              p.camera_xy[1] + d_est * np.sin(b_est)])
+        n = len(idx)
+        xy = np.empty((n, 2))
+        xy[:, 0] = p.camera_xy[0] + d_est * np.cos(b_est)
+        xy[:, 1] = p.camera_xy[1] + d_est * np.sin(b_est)
         color = np.where(u < p.p_swap + p.p_unknown, _SWAP_LUT[true_color], true_color)
         color[u < p.p_unknown] = ConeColor.UNKNOWN
         # second moment of the error: radial E[e²] = (s·μ + c)² + s²σ², tangential
         # E[(d + e)²]·σ_b² (the bearing error acts at the estimated range)
-        var_r = (s * self.u_mean + bias) ** 2 + (s * self.u_sigma) ** 2
-        var_t = ((d + s * self.u_mean + bias) ** 2 + (s * self.u_sigma) ** 2) * sig_b**2 + 1e-6
+        s_mean, s_var = s * self.u_mean, (s * self.u_sigma) ** 2
+        var_r = (s_mean + bias) ** 2 + s_var
+        var_t = ((d + s_mean + bias) ** 2 + s_var) * sig_b**2 + 1e-6
         cb, sb = np.cos(brg), np.sin(brg)  # R·diag(var_r, var_t)·Rᵀ, R the ray rotation
-        cxy = (var_r - var_t) * cb * sb
-        cov = np.stack([var_r * cb**2 + var_t * sb**2, cxy,
-                        cxy, var_r * sb**2 + var_t * cb**2], axis=1).reshape(-1, 2, 2)
+        cb2, sb2 = cb**2, sb**2
+        cov = np.empty((n, 2, 2))
+        cov[:, 0, 0] = var_r * cb2 + var_t * sb2
+        cov[:, 0, 1] = cov[:, 1, 0] = (var_r - var_t) * cb * sb
+        cov[:, 1, 1] = var_r * sb2 + var_t * cb2
         return ConeObservations(stamp=stamp, trace=((self.sensor, stamp),), xy=xy,
                                 color=color, cov=cov)
