@@ -12,7 +12,7 @@ from fsactors.actors.base import Node
 from fsactors.actors.simulator import SimulatorNode
 from fsactors.estimation.ekf import BicycleEkf
 from fsactors.hw.can_gateway import GatewayCore
-from fsactors.messages import SerialChunk
+from fsactors.messages import SerialChunk, digest
 from fsactors.runtime.config import load_merged, validate_graph
 from fsactors.runtime.driver import cleanup_run, make_run
 from fsactors.runtime.host import Fault, NodeHost
@@ -88,8 +88,8 @@ def test_gnss_dropout_sends_no_bytes_in_the_window_and_nothing_else_changes():
     for (_, a), (_, b) in zip(_steps(plain, 4.0), _steps(faulty, 4.0)):
         gnss["plain"] += [m for m in a.messages if isinstance(m, SerialChunk)]
         gnss["faulty"] += [m for m in b.messages if isinstance(m, SerialChunk)]
-        others = [m for m in b.messages if not isinstance(m, SerialChunk)]
-        assert others == [m for m in a.messages if not isinstance(m, SerialChunk)]
+        others = [digest(m) for m in b.messages if not isinstance(m, SerialChunk)]
+        assert others == [digest(m) for m in a.messages if not isinstance(m, SerialChunk)]
     stamps = [round(m.stamp, 3) for m in gnss["faulty"]]
     assert not [t for t in stamps if 1.0 <= t < 3.0]  # 10 Hz: samples 1.0 .. 2.9 not sent
     assert 0.9 in stamps and 3.0 in stamps
