@@ -32,6 +32,8 @@ _SWAP = {ConeColor.BLUE: ConeColor.YELLOW, ConeColor.YELLOW: ConeColor.BLUE,
          ConeColor.ORANGE: ConeColor.LARGE_ORANGE, ConeColor.LARGE_ORANGE: ConeColor.ORANGE,
          ConeColor.UNKNOWN: ConeColor.UNKNOWN}
 _SWAP_LUT = np.array([_SWAP[ConeColor(i)] for i in range(len(ConeColor))], np.int64)
+# plain ints: numpy compares and assigns an IntEnum member through a slow generic path
+_BLUE, _UNKNOWN = int(ConeColor.BLUE), int(ConeColor.UNKNOWN)
 
 
 class PerceptionParams(BaseModel):
@@ -95,7 +97,7 @@ class ConePerceptionModel:
         p = self.params
         bump = -p.blue_extra_short_m * np.exp(-((np.asarray(d) - p.blue_bias_center_m)
                                                 / p.blue_bias_width_m) ** 2)
-        return np.where(np.asarray(color) == ConeColor.BLUE, bump, 0.0)
+        return np.where(np.asarray(color) == _BLUE, bump, 0.0)
 
     def detect_prob(self, d: np.ndarray) -> np.ndarray:
         """Probability (0..1) that a visible, unoccluded cone at range d (m) is detected."""
@@ -159,7 +161,7 @@ class ConePerceptionModel:
         xy[:, 0] = p.camera_xy[0] + d_est * np.cos(b_est)
         xy[:, 1] = p.camera_xy[1] + d_est * np.sin(b_est)
         color = np.where(u < p.p_swap + p.p_unknown, _SWAP_LUT[true_color], true_color)
-        color[u < p.p_unknown] = ConeColor.UNKNOWN
+        color[u < p.p_unknown] = _UNKNOWN
         # second moment of the error: radial E[e²] = (s·μ + c)² + s²σ², tangential
         # E[(d + e)²]·σ_b² (the bearing error acts at the estimated range)
         s_mean, s_var = s * self.u_mean, (s * self.u_sigma) ** 2
