@@ -4,12 +4,14 @@ with a rate, a dead time (latency) and noise, configured by ``configs/sensors.ya
 Every sensor samples at ``k / rate_hz`` (run-clock seconds, k integer). A sample taken at ``ts``
 measures the truth at ``ts`` (linearly interpolated between the two instants around it that the
 simulator passed to :meth:`SensorSuite.step`), is stamped ``ts`` with the trace
-``((sensor, ts),)``, and is returned by the first step that reaches ``ts + latency_s``. A step
-(the simulator's 10 ms, with the truth at each physics substep) generates each sensor's samples
-at once with numpy; the IMU's travel as one :class:`ImuBatch` per step. Frames: map = local ENU,
-yaw CCW from east; body (base_link) x forward, y left, z up. All randomness comes from the
-generator given to the suite, each sensor drawing its numbers in the same order however the
-samples are grouped into steps.
+``((sensor, ts),)``, and is returned by the first step that reaches ``ts + latency_s``. The
+simulator hands over a whole step (10 ms, the truth at each physics substep) at once; the IMU's
+samples released in it travel as one :class:`ImuBatch`. The noise is drawn and scaled with
+numpy a block of 4096 normals at a time, so a sample is a few float operations on its truth
+(a step holds 1-4 samples per sensor: arrays that small cost more in call overhead than they
+save). Frames: map = local ENU, yaw CCW from east; body (base_link) x forward, y left, z up.
+All randomness comes from the generator given to the suite, each sensor drawing its numbers in
+the same order however the instants are grouped into steps.
 """
 
 from __future__ import annotations
@@ -247,23 +249,25 @@ class _Sensor:
         self._terms: list = []
         self._ti = 0
 
-    def normals(self, k: int) -> np.ndarray:
-        """The next ``k`` standard normals of the stream: ``rng`` is read in blocks of 4096 and
-        a block's tail shorter than ``k`` is skipped, so the numbers depend only on the order
-        of the draws, never on how samples are grouped into steps."""
+    def _room(self, k: int) -> None:
+        """Make sure ``k`` unused normals are in the block: ``rng`` is read in blocks of 4096
+        and a block's tail shorter than ``k`` is skipped, so the numbers depend only on the
+        order of the draws, never on how samples are grouped into steps."""
         if self._bi + k > len(self._block):
             self._block, self._bi = self.rng.standard_normal(max(4096, k)), 0
-        out = self._block[self._bi:self._bi + k]
+
+    def normals(self, k: int) -> np.ndarray:
+        """The next ``k`` standard normals of the stream."""
+        self._room(k)
         self._bi += k
-        return out
+        return self._block[self._bi - k:self._bi]
 
     def _next_terms(self):
         """The noise terms of the next sample, from the current block's rows (all of them
         prepared at once when the block is first reached)."""
         if self._ti == len(self._terms):
             k = self.draws
-            if self._bi + k > len(self._block):
-                self._block, self._bi = self.rng.standard_normal(max(4096, k)), 0
+            self._room(k)
             rows = (len(self._block) - self._bi) // k
             self._terms = self.prepare(self._block[self._bi:self._bi + rows * k].reshape(rows, k))
             self._bi += rows * k
