@@ -2,15 +2,23 @@
 with a rate, a dead time (latency) and noise, configured by ``configs/sensors.yaml``.
 
 Every sensor samples at ``k / rate_hz`` (run-clock seconds, k integer). A sample taken at ``ts``
-measures the truth at ``ts`` (linearly interpolated between the two :meth:`SensorSuite.sample`
-calls around it), is stamped ``ts`` with the trace ``((sensor, ts),)``, and is returned by the
-first call whose ``t >= ts + latency_s``. Frames: map = local ENU, yaw CCW from east; body
-(base_link) x forward, y left, z up. All randomness comes from the generator given to the suite.
+measures the truth at ``ts`` (linearly interpolated between the two instants around it that the
+simulator passed to :meth:`SensorSuite.step`), is stamped ``ts`` with the trace
+``((sensor, ts),)``, and is returned by the first step that reaches ``ts + latency_s``. The
+simulator hands over a whole step (10 ms, the truth at each physics substep) at once; the IMU's
+samples released in it travel as one :class:`ImuBatch`. The noise is drawn and scaled with
+numpy a block of 4096 normals at a time, so a sample is a few float operations on its truth
+(a step holds 1-4 samples per sensor: arrays that small cost more in call overhead than they
+save). Frames: map = local ENU, yaw CCW from east; body (base_link) x forward, y left, z up.
+All randomness comes from the generator given to the suite, each sensor drawing its numbers in
+the same order however the instants are grouped into steps.
 """
 
 from __future__ import annotations
 
+import bisect
 import collections
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +29,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from fsactors.hw.gnss import LocalEnu
-from fsactors.messages import (FixType, GnssFix, ImuSample, MagHeading, Message, SerialChunk,
+from fsactors.messages import (FixType, GnssFix, ImuBatch, MagHeading, Message, SerialChunk,
                                WheelSpeeds)
 from fsactors.sim.gnss_writer import GnssWriter
 from fsactors.sim.perception_model import ConePerceptionModel, PerceptionParams
@@ -30,7 +38,14 @@ from fsactors.vehicle import VehicleParams
 SENSORS_YAML = Path(__file__).resolve().parents[2] / "configs" / "sensors.yaml"
 _EPS = 1e-9  # s, tolerance of the sample/release schedule against float round-off
 
+TWO_PI = 2 * math.pi
 Vec3 = tuple[float, float, float]
+
+#: the columns of a truth row (:meth:`Truth.row`, :meth:`SensorSuite.step`)
+TRUTH_COLUMNS = ("x", "y", "yaw", "v", "yaw_rate", "ax", "ay", "steer",
+                 "fl_rpm", "fr_rpm", "rl_rpm", "rr_rpm")
+X, Y, YAW, V, YAW_RATE, AX, AY, STEER = range(8)
+RPM = slice(8, 12)
 
 
 @dataclass(frozen=True)
@@ -49,9 +64,10 @@ class Truth:
     steer: float = 0.0
     wheel_rpm: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
-    def is_finite(self) -> bool:
-        return all(map(math.isfinite, (self.x, self.y, self.yaw, self.v, self.yaw_rate, self.ax,
-                                       self.ay, self.steer, *self.wheel_rpm)))
+    def row(self) -> tuple[float, ...]:
+        """The values in the order of :data:`TRUTH_COLUMNS`."""
+        return (self.x, self.y, self.yaw, self.v, self.yaw_rate, self.ax, self.ay, self.steer,
+                *self.wheel_rpm)
 
 
 def in_windows(t: float, windows: list[tuple[float, float]]) -> bool:
@@ -69,18 +85,6 @@ def kinematic_wheel_rpm(v: float, yaw_rate: float, steer: float,
     to_rpm = 60.0 / (2 * math.pi * vehicle.wheel_radius)
     return (math.hypot(vx_l, vy_f) * to_rpm, math.hypot(vx_r, vy_f) * to_rpm,
             abs(vx_l) * to_rpm, abs(vx_r) * to_rpm)
-
-
-def _interp(a: Truth, b: Truth, w: float) -> Truth:
-    """Truth a + w·(b − a), yaw along the shorter arc."""
-    ra, rb = a.wheel_rpm, b.wheel_rpm
-    return Truth(a.x + w * (b.x - a.x), a.y + w * (b.y - a.y),
-                 a.yaw + w * math.remainder(b.yaw - a.yaw, 2 * math.pi),
-                 a.v + w * (b.v - a.v), a.yaw_rate + w * (b.yaw_rate - a.yaw_rate),
-                 a.ax + w * (b.ax - a.ax), a.ay + w * (b.ay - a.ay),
-                 a.steer + w * (b.steer - a.steer),
-                 (ra[0] + w * (rb[0] - ra[0]), ra[1] + w * (rb[1] - ra[1]),
-                  ra[2] + w * (rb[2] - ra[2]), ra[3] + w * (rb[3] - ra[3])))
 
 
 # --- parameters ----------------------------------------------------------------------------------
@@ -195,40 +199,108 @@ def load_sensors_config(path: str | Path = SENSORS_YAML) -> SensorsConfig:
 # --- sensors -------------------------------------------------------------------------------------
 
 
+class Instants:
+    """The instants of one :meth:`SensorSuite.step`: times ``t`` (s, rising) with truth rows
+    ``x`` (:data:`TRUTH_COLUMNS`), and the last instant of the step before (``t_prev``,
+    ``x_prev``; None before the first step)."""
+
+    __slots__ = ("t", "x", "t_eps", "t_prev", "x_prev")
+
+    def __init__(self, t: list[float], x: list[tuple[float, ...]], t_prev: float | None,
+                 x_prev: tuple[float, ...] | None):
+        self.t, self.x, self.t_prev, self.x_prev = t, x, t_prev, x_prev
+        self.t_eps = [ti + _EPS for ti in t]
+
+    def truth_at(self, ts: float) -> tuple[float, ...]:
+        """The truth row at sample time ``ts``: the row of the first instant ``t`` with
+        ``ts <= t + ε``, linearly interpolated towards the instant before it (none before the
+        first step ever), yaw along the shorter arc."""
+        i = bisect.bisect_left(self.t_eps, ts)
+        t, b = self.t[i], self.x[i]
+        if t - ts <= _EPS:
+            return b
+        if i:
+            ta, a = self.t[i - 1], self.x[i - 1]
+        elif self.x_prev is not None:
+            ta, a = self.t_prev, self.x_prev
+        else:
+            return b
+        w = min(max((ts - ta) / (t - ta), 0.0), 1.0)
+        out = [ai + w * (bi - ai) for ai, bi in zip(a, b)]
+        out[YAW] = a[YAW] + w * math.remainder(b[YAW] - a[YAW], TWO_PI)
+        return tuple(out)
+
+
 class _Sensor:
-    """Sampling schedule and dead-time queue of one sensor; subclasses implement measure()."""
+    """Sampling schedule, noise and dead-time queue of one sensor. Subclasses set ``draws``
+    (standard normals per sample), turn each block of them into per-sample noise terms with
+    numpy (:meth:`prepare`) and measure one sample from its truth row and terms
+    (:meth:`measure`)."""
 
     name = ""
+    draws = 0
 
     def __init__(self, rate_hz: float, latency_s: float, rng: np.random.Generator):
         self.rate_hz, self.latency_s, self.rng = rate_hz, latency_s, rng
         self._next_k: int | None = None
         self._pending: collections.deque[tuple[float, Message]] = collections.deque()
-        self._normals: list[float] = []
-        self._ni = 0
+        self._block = np.zeros(0)
+        self._bi = 0  # numbers of the block used
+        self._terms: list = []
+        self._ti = 0
 
-    def normals(self, k: int) -> list[float]:
-        """k standard-normal draws (taken from ``rng`` in blocks: same seed, same stream)."""
-        if self._ni + k > len(self._normals):
-            self._normals, self._ni = self.rng.standard_normal(max(4096, k)).tolist(), 0
-        out = self._normals[self._ni : self._ni + k]
-        self._ni += k
-        return out
+    def _room(self, k: int) -> None:
+        """Make sure ``k`` unused normals are in the block: ``rng`` is read in blocks of 4096
+        and a block's tail shorter than ``k`` is skipped, so the numbers depend only on the
+        order of the draws, never on how samples are grouped into steps."""
+        if self._bi + k > len(self._block):
+            self._block, self._bi = self.rng.standard_normal(max(4096, k)), 0
 
-    def due(self, t: float) -> list[float]:
-        """Sample times not yet taken up to ``t``; the first call starts at the first tick >= t."""
+    def normals(self, k: int) -> np.ndarray:
+        """The next ``k`` standard normals of the stream."""
+        self._room(k)
+        self._bi += k
+        return self._block[self._bi - k:self._bi]
+
+    def _next_terms(self):
+        """The noise terms of the next sample, from the current block's rows (all of them
+        prepared at once when the block is first reached)."""
+        if self._ti == len(self._terms):
+            k = self.draws
+            self._room(k)
+            rows = (len(self._block) - self._bi) // k
+            self._terms = self.prepare(self._block[self._bi:self._bi + rows * k].reshape(rows, k))
+            self._bi += rows * k
+            self._ti = 0
+        self._ti += 1
+        return self._terms[self._ti - 1]
+
+    def prepare(self, draws: np.ndarray) -> list:
+        """Per-sample noise terms of the draws (rows, ``draws``) of consecutive samples."""
+        return draws.tolist()
+
+    def due(self, t_first: float, t: float) -> range:
+        """Sample indices k (time k / rate_hz) not yet taken up to ``t``; the first call starts
+        at the first tick at or after its ``t_first``."""
+        rate = self.rate_hz
         if self._next_k is None:
-            self._next_k = math.ceil(t * self.rate_hz - _EPS * self.rate_hz)
-        out = []
-        while self._next_k / self.rate_hz <= t + _EPS:
-            out.append(self._next_k / self.rate_hz)
-            self._next_k += 1
-        return out
+            self._next_k = math.ceil(t_first * rate - _EPS * rate)
+        k0 = k = self._next_k
+        while k / rate <= t + _EPS:
+            k += 1
+        self._next_k = k
+        return range(k0, k)
 
-    def push(self, ts: float, truth: Truth) -> None:
-        msg = self.measure(ts, truth)
-        if msg is not None:
-            self._pending.append((ts + self.latency_s, msg))
+    def sample(self, step: Instants) -> list[Message]:
+        """Take the samples due up to the step's last instant and return the messages whose
+        dead time has passed by then, oldest first."""
+        rate = self.rate_hz
+        for k in self.due(step.t[0], step.t[-1]):
+            ts = k / rate
+            msg = self.measure(ts, step.truth_at(ts), self._next_terms())
+            if msg is not None:
+                self._pending.append((ts + self.latency_s, msg))
+        return self.release(step.t[-1])
 
     def release(self, t: float) -> list[Message]:
         out = []
@@ -236,7 +308,8 @@ class _Sensor:
             out.append(self._pending.popleft()[1])
         return out
 
-    def measure(self, ts: float, truth: Truth) -> Message | None:
+    def measure(self, ts: float, x: tuple[float, ...], terms) -> Message | None:
+        """The sample taken at ``ts`` (s) of truth row ``x`` with its noise ``terms``."""
         raise NotImplementedError
 
 
@@ -245,6 +318,7 @@ class GnssSensor(_Sensor):
     injected silence (:meth:`silence`: the receiver sends nothing)."""
 
     name = "gnss"
+    draws = 4  # error state east, north, up; speed
     SIGMA_FIELD = {"fixed": "sigma_fixed_m", "float": "sigma_float_m",
                    "standalone": "sigma_standalone_m"}
     FIX = {"fixed": FixType.RTK_FIXED, "float": FixType.RTK_FLOAT,
@@ -255,7 +329,7 @@ class GnssSensor(_Sensor):
         self.p = p
         self.writer = GnssWriter(p.ref_lat_deg, p.ref_lon_deg, p.ref_alt_m, p.protocol)
         self.enu: LocalEnu = self.writer.enu
-        self._z = self.normals(3)  # unit-variance error state (east, north, up)
+        self._z = self.normals(3).tolist()  # unit-variance error state (east, north, up)
         self._phi = math.exp(-1.0 / (p.rate_hz * p.correlation_time_s)) \
             if p.correlation_time_s > 0 else 0.0
         self.silent: list[tuple[float, float]] = []  # (t_start, duration) s
@@ -275,13 +349,13 @@ class GnssSensor(_Sensor):
         """Send nothing for the samples taken in [start_s, start_s + duration_s) (s)."""
         self.silent.append((start_s, duration_s))
 
-    def measure(self, ts: float, truth: Truth) -> Message | None:
+    def measure(self, ts: float, x: tuple[float, ...], n: list[float]) -> Message | None:
         p = self.p
         phi = self._phi
-        n = self.normals(4)
         k = math.sqrt(1.0 - phi * phi)
-        self._z = [phi * z + k * w for z, w in zip(self._z, n)]
-        speed = truth.v + p.speed_sigma_mps * n[3]
+        self._z = [phi * z + k * w for z, w in zip(self._z, n)]  # a recursion: sample by sample
+        yaw = x[YAW]
+        speed = x[V] + p.speed_sigma_mps * n[3]
         trace = ((self.name, ts),)
         if in_windows(ts, self.silent):  # after the noise draws: the stream stays the same
             self.silenced += 1
@@ -293,60 +367,83 @@ class GnssSensor(_Sensor):
         else:
             mode = self.mode_at(ts)
             fix, sigma = self.FIX[mode], getattr(p, self.SIGMA_FIELD[mode])
-            c, s = math.cos(truth.yaw), math.sin(truth.yaw)
+            c, s = math.cos(yaw), math.sin(yaw)
             ax, ay = p.antenna_xy
-            east = truth.x + c * ax - s * ay + sigma * self._z[0]
-            north = truth.y + s * ax + c * ay + sigma * self._z[1]
+            east = x[X] + c * ax - s * ay + sigma * self._z[0]
+            north = x[Y] + s * ax + c * ay + sigma * self._z[1]
             up = 2.0 * sigma * self._z[2]
             h_acc = sigma
         if p.output == "serial":
             data = self.writer.encode(ts, east, north, up, fix=fix, h_acc_m=h_acc,
                                       num_sv=p.num_sv, speed_mps=max(speed, 0.0),
-                                      course_rad=truth.yaw)
+                                      course_rad=yaw)
             return SerialChunk(stamp=ts, trace=trace, data=data, port=self.name)
         if fix is FixType.NONE:
             return GnssFix(stamp=ts, trace=trace)
         lat, lon, alt = (float(v) for v in self.enu.to_geodetic(east, north, up))
         return GnssFix(stamp=ts, trace=trace, lat_deg=lat, lon_deg=lon, alt_m=alt, east=east,
                        north=north, up=up, fix=fix, h_acc_m=h_acc, num_sv=p.num_sv,
-                       speed_mps=max(speed, 0.0), course_rad=truth.yaw)
+                       speed_mps=max(speed, 0.0), course_rad=yaw)
 
 
 class ImuSensor(_Sensor):
-    """IMU at base_link on flat ground: gyro (0, 0, yaw rate), specific force (ax, ay, g)."""
+    """IMU at base_link on flat ground: gyro (0, 0, yaw rate), specific force (ax, ay, g). The
+    samples released by one :meth:`SensorSuite.step` travel as one :class:`ImuBatch`."""
 
     name = "imu"
 
     def __init__(self, p: ImuParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
-        self.bias = [*p.gyro_bias, *p.accel_bias]  # gyro x, y, z (rad/s), accel x, y, z (m/s²)
+        # gyro x, y, z (rad/s), accel x, y, z (m/s²)
+        self.bias = np.array([*p.gyro_bias, *p.accel_bias], float)
+        self._rw = np.repeat([p.gyro_bias_rw, p.accel_bias_rw], 3) * math.sqrt(1.0 / p.rate_hz)
+        self._sigma = np.repeat([p.gyro_noise_std, p.accel_noise_std], 3)
+        # per sample: a bias step (with a random walk), then the white noise
+        self.draws = 12 if self._rw.any() else 6
+        self._rows: list[tuple[float, ...]] = []  # taken, not yet released: (ts, gyro, accel)
 
-    def measure(self, ts: float, truth: Truth) -> Message:
-        p, b = self.p, self.bias
-        if p.gyro_bias_rw or p.accel_bias_rw:
-            dt = math.sqrt(1.0 / p.rate_hz)
-            rw = (p.gyro_bias_rw * dt,) * 3 + (p.accel_bias_rw * dt,) * 3
-            b[:] = [bi + r * w for bi, r, w in zip(b, rw, self.normals(6))]
-        n = self.normals(6)
-        sg, sa = p.gyro_noise_std, p.accel_noise_std
-        gx, gy, gz = b[0] + sg * n[0], b[1] + sg * n[1], b[2] + sg * n[2]
-        ax, ay, az = b[3] + sa * n[3], b[4] + sa * n[4], b[5] + sa * n[5]
-        return ImuSample(stamp=ts, trace=((self.name, ts),), gyro=(gx, gy, gz + truth.yaw_rate),
-                         accel=(ax + truth.ax, ay + truth.ay, az + p.gravity))
+    def prepare(self, draws: np.ndarray) -> list:
+        """bias + σ·noise of each sample (the bias walked sample by sample: a running sum)."""
+        if self.draws == 12:
+            bias = np.cumsum(np.vstack([self.bias, self._rw * draws[:, :6]]), axis=0)[1:]
+            self.bias = bias[-1].copy()
+            return (bias + self._sigma * draws[:, 6:]).tolist()
+        return (self.bias + self._sigma * draws).tolist()
+
+    def measure(self, ts: float, x: tuple[float, ...], e: list[float]) -> None:
+        self._rows.append((ts, e[0], e[1], e[2] + x[YAW_RATE], e[3] + x[AX], e[4] + x[AY],
+                           e[5] + self.p.gravity))
+
+    def sample(self, step: Instants) -> list[Message]:
+        super().sample(step)
+        t = step.t[-1] + _EPS
+        n = 0
+        while n < len(self._rows) and self._rows[n][0] + self.latency_s <= t:
+            n += 1
+        if n == 0:
+            return []
+        rows, self._rows = np.array(self._rows[:n]), self._rows[n:]
+        newest = float(rows[-1, 0])
+        return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=rows[:, 0],
+                         gyro=rows[:, 1:4], accel=rows[:, 4:7])]
 
 
 class MagSensor(_Sensor):
     name = "mag"
+    draws = 1
 
     def __init__(self, p: MagParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
 
-    def measure(self, ts: float, truth: Truth) -> Message:
-        yaw = truth.yaw + self.p.yaw_bias + self.p.yaw_noise_std * self.normals(1)[0]
+    def prepare(self, draws: np.ndarray) -> list:
+        return (self.p.yaw_noise_std * draws[:, 0]).tolist()
+
+    def measure(self, ts: float, x: tuple[float, ...], e: float) -> Message:
+        yaw = x[YAW] + self.p.yaw_bias + e
         return MagHeading(stamp=ts, trace=((self.name, ts),),
-                          yaw=math.remainder(yaw, 2 * math.pi), sigma=self.p.yaw_noise_std)
+                          yaw=math.remainder(yaw, TWO_PI), sigma=self.p.yaw_noise_std)
 
 
 def _quantise(v: float, step: float) -> float:
@@ -355,23 +452,28 @@ def _quantise(v: float, step: float) -> float:
 
 class WheelSensor(_Sensor):
     name = "wheels"
+    draws = 5
 
     def __init__(self, p: WheelParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.p = p
 
-    def measure(self, ts: float, truth: Truth) -> Message:
+    def prepare(self, draws: np.ndarray) -> list:
+        return (draws * np.repeat([self.p.rpm_noise_std, self.p.steer_noise_std], [4, 1])).tolist()
+
+    def measure(self, ts: float, x: tuple[float, ...], e: list[float]) -> Message:
         p = self.p
-        noise = self.normals(5)
-        fl, fr, rl, rr = (min(max(_quantise(r + p.rpm_noise_std * n, p.rpm_resolution), 0.0),
-                              p.rpm_max) for r, n in zip(truth.wheel_rpm, noise))
-        steer = _quantise(truth.steer + p.steer_noise_std * noise[4], p.steer_resolution_rad)
+        res, top = p.rpm_resolution, p.rpm_max
+        fl, fr, rl, rr = [min(max(_quantise(r + n, res), 0.0), top)
+                          for r, n in zip(x[RPM], e)]
+        steer = _quantise(x[STEER] + e[4], p.steer_resolution_rad)
         return WheelSpeeds(stamp=ts, trace=((self.name, ts),), fl_rpm=fl, fr_rpm=fr, rl_rpm=rl,
                            rr_rpm=rr, steer_rad=steer)
 
 
 class PerceptionSensor(_Sensor):
-    """Modelled cone perception (:class:`ConePerceptionModel`) on the camera's schedule."""
+    """Modelled cone perception (:class:`ConePerceptionModel`, which draws its own numbers) on
+    the camera's schedule."""
 
     name = "camera"
 
@@ -380,8 +482,11 @@ class PerceptionSensor(_Sensor):
         super().__init__(p.rate_hz, p.latency_s, rng)
         self.model = ConePerceptionModel(p, cones[0], cones[1], rng, sensor=self.name)
 
-    def measure(self, ts: float, truth: Truth) -> Message:
-        return self.model.observe(truth.x, truth.y, truth.yaw, ts)
+    def _next_terms(self) -> None:
+        return None
+
+    def measure(self, ts: float, x: tuple[float, ...], terms: None) -> Message:
+        return self.model.observe(x[X], x[Y], x[YAW], ts)
 
 
 class SensorSuite:
@@ -409,34 +514,34 @@ class SensorSuite:
         if params.perception.enabled and cones is not None:
             self.sensors.append(PerceptionSensor(params.perception, cones, g_cam))
         self._t_prev: float | None = None
-        self._truth_prev: Truth | None = None
+        self._x_prev: tuple[float, ...] | None = None
 
     def sample(self, t: float, truth: Truth) -> list[Message]:
-        """Take every sample due in (t_prev, t] at the truth interpolated to its time, and
-        return the messages whose dead time has passed by ``t``, ordered by stamp."""
-        if not math.isfinite(t):
-            raise ValueError(f"sensor time must be finite, got {t}")
-        if not truth.is_finite():
-            raise ValueError(f"truth holds NaN or inf at t={t}: {truth}")
-        if self._t_prev is not None and t < self._t_prev:
-            raise ValueError(f"sensor time went backwards: {t} < {self._t_prev}")
-        prev, t_prev = self._truth_prev, self._t_prev
-        at: dict[float, Truth] = {}  # sensors sharing a sample time share its truth
-        out: list[Message] = []
-        for s in self.sensors:
-            for ts in s.due(t):
-                tr = at.get(ts)
-                if tr is None:
-                    if prev is None or t_prev is None or t - ts <= _EPS:
-                        tr = truth
-                    else:
-                        w = min(max((ts - t_prev) / (t - t_prev), 0.0), 1.0)
-                        tr = _interp(prev, truth, w)
-                    at[ts] = tr
-                s.push(ts, tr)
-            out.extend(s.release(t))
-        self._t_prev, self._truth_prev = t, truth
-        if len(out) > 1:  # most calls release one message (the IMU's) or none
-            order = {s.name: i for i, s in enumerate(self.sensors)}
-            out.sort(key=lambda m: (m.stamp, order[m.trace[0][0]]))
-        return out
+        """:meth:`step` over one instant ``t`` (s)."""
+        return self.step([t], [truth.row()])
+
+    def step(self, times: list[float], truths: list[tuple[float, ...]]) -> list[Message]:
+        """Take every sample due in (last call's time, ``times[-1]``] at the truth interpolated
+        to its time between the instants ``times`` (s, rising) with truth rows ``truths``
+        (:data:`TRUTH_COLUMNS`), and return the messages whose dead time has passed by
+        ``times[-1]``, ordered by stamp (then by sensor, in the order of :attr:`sensors`)."""
+        if not times:
+            return []
+        if len(truths) != len(times) or any(len(x) != len(TRUTH_COLUMNS) for x in truths):
+            raise ValueError(f"{len(times)} instants need as many truth rows of "
+                             f"{len(TRUTH_COLUMNS)} values, got {[len(x) for x in truths]}")
+        if not all(map(math.isfinite, times)):
+            raise ValueError(f"sensor time must be finite, got {times}")
+        if not all(map(math.isfinite, itertools.chain.from_iterable(truths))):
+            raise ValueError(f"truth holds NaN or inf at t={times}: {truths}")
+        prev = self._t_prev if self._t_prev is not None else -math.inf
+        if any(b < a for a, b in zip([prev, *times], times)):
+            raise ValueError(f"sensor time went backwards: {times} after {self._t_prev}")
+        step = Instants(times, truths, self._t_prev, self._x_prev)
+        out: list[tuple[float, int, Message]] = []
+        for i, s in enumerate(self.sensors):
+            out.extend((m.stamp, i, m) for m in s.sample(step))
+        self._t_prev, self._x_prev = times[-1], truths[-1]
+        if len(out) > 1:
+            out.sort(key=lambda e: e[:2])  # stable: a sensor's own messages keep their order
+        return [m for _, _, m in out]
