@@ -44,7 +44,8 @@ from fsactors.actors.mapper import MapperNode
 from fsactors.actors.planner import PlannerNode
 from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState
 from fsactors.planning.geometry import curvature, resample
-from fsactors.runtime.mission_run import RunOptions, build_graph
+from fsactors.app.mission_run import RunOptions
+from fsactors.graph.loader import build_graph
 from fsactors.sim.perception_model import ConePerceptionModel
 from fsactors.sim.referee import Referee
 from fsactors.sim.sensors import load_sensors_config

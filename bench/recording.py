@@ -184,7 +184,7 @@ class DriverRecordingCpu:
 
     def __init__(self) -> None:
         from fsactors.runtime.driver import Driver
-        from fsactors.runtime.mission_run import MONITORED
+        from fsactors.app.mission_run import MONITORED
         from fsactors.runtime.recorder import Recorder
 
         self.cpu_s, self._depth, watched = 0.0, 0, frozenset(t.encode() for t in MONITORED)
@@ -221,7 +221,7 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
     the driver's CPU on recording (:class:`DriverRecordingCpu`) against the rest of that run's
     CPU, alone and with the hosts' share (encoding, sending and thinning what only the recorder
     takes: bench/hostprobe/sitecustomize.py)."""
-    from fsactors.runtime.mission_run import RunOptions, run_mission
+    from fsactors.app.mission_run import RunOptions, run_mission
     from fsactors.runtime.ray_host import init_ray
 
     probe = tmp / "hostprobe"  # the hosts' share (bench/hostprobe/sitecustomize.py)
@@ -338,7 +338,7 @@ def concurrent(tmp: Path, pairs: int) -> dict[str, object]:
     is the figure. Both compete for the same 2 cores, and the recorded one runs alone for its
     last seconds (it is slower), which favours it a little; the drivers' shared zmq I/O thread
     is in neither."""
-    from fsactors.runtime.mission_run import RunOptions, run_mission
+    from fsactors.app.mission_run import RunOptions, run_mission
     from fsactors.runtime.ray_host import init_ray
 
     init_ray()

@@ -14,10 +14,9 @@ from typing import TYPE_CHECKING, Any, Optional
 import typer
 from typer.core import TyperGroup
 
-from fsactors.runtime.config import list_missions
-
 if TYPE_CHECKING:
-    from fsactors.runtime.mission_run import RunOptions
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import GraphRequest
 
 class _OneLineErrors(TyperGroup):
     """Usage errors (an unknown option, a value outside its range or choices) as one line and
@@ -61,7 +60,31 @@ def host_port(value: str) -> str:
     return value
 
 
-Mission = Enum("Mission", [(m, m) for m in list_missions()], type=str)  # type: ignore[misc]
+def _add_config_dirs(dirs: Optional[list[Path]]) -> None:
+    """``--config-dir``: searched before FSACTORS_CONFIG_PATH and the package's configs (the
+    first given first)."""
+    from fsactors.configs import add_config_dir
+
+    for d in reversed(dirs or []):
+        add_config_dir(d)
+
+
+def _mission_name(value: str) -> str:
+    """A mission on the config search path (read after ``--config-dir``, an eager option)."""
+    from fsactors.graph.loader import list_missions
+
+    known = list_missions()
+    if value not in known:
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(map(repr, known))}")
+    return value
+
+
+CONFIG_DIR_OPTION = typer.Option(
+    None, "--config-dir", exists=True, file_okay=False, is_eager=True, callback=_add_config_dirs,
+    help="a folder of own missions, overlays, vehicles, cameras, tracks (repeatable; searched "
+         "before FSACTORS_CONFIG_PATH and the package's configs)")
+SET_OPTION = typer.Option([], "--set", metavar="NODE.PARAM=VALUE",
+                          help="override a parameter (or a node field) of the graph (repeatable)")
 
 
 class Hardware(str, Enum):
@@ -90,7 +113,7 @@ def _fail(msg: str) -> None:
 
 @app.command()
 def start(
-    mission: Mission = typer.Option("skidpad", help="the mission"),
+    mission: str = typer.Option("skidpad", callback=_mission_name, help="the mission (see 'fsactors missions')"),
     track: Optional[str] = typer.Option(None, help="track file (EUFS CSV, FSSIM/PacSim YAML), "
                                                    "skidpad, acceleration or generated[:SEED]"),
     seed: int = typer.Option(0, min=0, help="seed of sensor noise and generated tracks"),
@@ -111,17 +134,19 @@ def start(
     linger: float = typer.Option(0.0, help="keep the dashboard up this many seconds after the run (>= 0)"),
     graph: Optional[Path] = typer.Option(None, help="run this graph file instead of the mission's"),
     quiet: bool = typer.Option(False, help="no progress output"),
+    sets: list[str] = SET_OPTION,
+    config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
 ) -> None:
     """Run a mission and write report.json to the output folder."""
-    from fsactors.runtime.mission_run import RunOptions
-    from fsactors.runtime.preflight import start_problems
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.app.preflight import start_problems
 
-    opts = RunOptions(mission=mission.value, track=track, seed=seed,
+    opts = RunOptions(mission=mission, track=track, seed=seed,
                       out=out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"),
                       hardware=hardware.value, perception=perception.value, clock=clock.value,
                       faults=tuple(fault), address=address, max_time_s=max_time, trace=trace,
                       record=record, graph_file=graph, dashboard=dashboard,
-                      dashboard_port=dashboard_port, dashboard_linger_s=linger)
+                      dashboard_port=dashboard_port, dashboard_linger_s=linger, sets=tuple(sets))
     problems = start_problems(opts)
     for p in problems:
         typer.echo(f"error: {p}", err=True)
@@ -134,7 +159,7 @@ def _run(opts: RunOptions, quiet: bool) -> None:
     """Start the checked run (this is where Ray starts), show its progress, print the summary."""
     from rich.console import Console
 
-    from fsactors.runtime.mission_run import RunError, run_mission
+    from fsactors.app.mission_run import RunError, run_mission
     from fsactors.runtime.ray_host import init_ray
 
     console = Console(stderr=True)
@@ -173,26 +198,63 @@ def _run(opts: RunOptions, quiet: bool) -> None:
 
 
 @app.command()
-def missions() -> None:
+def missions(config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION) -> None:
     """List the missions and their graph files."""
-    from fsactors.runtime.config import list_missions, mission_path
+    from fsactors.graph.loader import list_missions, mission_path
 
     for m in list_missions():
         typer.echo(f"{m:<14} {mission_path(m)}")
 
 
-@app.command()
-def validate(file: Path) -> None:
-    """Check a graph file as 'start --graph FILE' resolves it (its mission's speed cap and nodes,
-    the track and layout files it names); one line per problem and exit 2 if there is any."""
-    from fsactors.runtime.preflight import validate_problems
+def _graph_request(graph: str, perception: Perception, sets: list[str]) -> GraphRequest:
+    """A mission name, else a graph file (with its own ``mission``, or none), as ``start`` builds it."""
+    from fsactors.graph.loader import GraphRequest, list_missions
 
-    g, problems = validate_problems(file)
+    if graph in list_missions():
+        return GraphRequest(mission=graph, perception=perception.value, sets=tuple(sets))
+    if not Path(graph).is_file():
+        _fail(f"{graph}: neither a mission (see 'fsactors missions') nor a graph file")
+    return GraphRequest(mission="", graph_file=Path(graph), perception=perception.value,
+                        sets=tuple(sets))
+
+
+@app.command()
+def validate(
+    graph: str = typer.Argument(..., metavar="MISSION|FILE", help="a mission or a graph file"),
+    perception: Perception = typer.Option(Perception.model, help="model or vision"),
+    sets: list[str] = SET_OPTION,
+    config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
+) -> None:
+    """Check a graph as 'start' resolves it (its mission's nodes, the overlays, --set, the
+    track and layout files it names); one line per problem and exit 2 if there is any."""
+    from fsactors.app.preflight import validate_problems
+
+    g, problems = validate_problems(_graph_request(graph, perception, sets))
     for p in problems:
         typer.echo(f"error: {p}", err=True)
     if g is None:
         raise typer.Exit(2)
-    typer.echo(f"{file}: ok ({len(g.order)} nodes in {len(g.groups)} actors: {', '.join(g.order)})")
+    typer.echo(f"{graph}: ok ({len(g.order)} nodes in {len(g.groups)} actors: {', '.join(g.order)})")
+
+
+@app.command()
+def explain(
+    graph: str = typer.Argument(..., metavar="MISSION|FILE", help="a mission or a graph file"),
+    key: str = typer.Argument(..., metavar="NODE.PARAM", help="e.g. planner.v_max"),
+    perception: Perception = typer.Option(Perception.model, help="model or vision"),
+    sets: list[str] = SET_OPTION,
+    config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
+) -> None:
+    """Print a parameter's value in the graph 'start' runs and where it comes from (file and
+    line, the option that set it, or its default in the node's code)."""
+    from fsactors.graph.loader import explain as explain_value
+    from fsactors.graph.spec import ConfigError
+
+    try:
+        value, origin = explain_value(_graph_request(graph, perception, sets), key)
+    except ConfigError as e:
+        _fail(e.problems[0])
+    typer.echo(f"{key} = {value!r}  ({origin})")
 
 
 @app.command()

@@ -1,5 +1,5 @@
 """Vehicle parameters (ADS-DV defaults), shared by the simulator, planning, control and the CAN
-gateway. Loaded from ``configs/vehicles/<name>.yaml`` and checked there against the ranges of
+gateway. Loaded from ``vehicles/<name>.yaml`` (config search path) and checked there against the ranges of
 the ADS-DV DBC signals that carry them, so a file the bus cannot express fails at load (one
 line naming the file and field), not at the gateway's first actuation."""
 
@@ -12,7 +12,8 @@ from typing import Annotated
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
-VEHICLES_DIR = Path(__file__).resolve().parent.parent / "configs" / "vehicles"
+from fsactors.configs import named_config
+
 
 
 class VehicleParams(BaseModel):
@@ -85,11 +86,10 @@ def dbc_problems(v: VehicleParams) -> list[str]:
 
 
 def load_vehicle(name_or_path: str | Path = "ads-dv") -> VehicleParams:
-    """Load vehicle parameters from a YAML file or a name under ``configs/vehicles``; a file
+    """Load vehicle parameters from a YAML file or a name under ``vehicles/`` on the config
+    search path (:mod:`fsactors.configs`); a file
     that cannot be used raises :class:`VehicleFileError` naming it and the field."""
-    p = Path(name_or_path)
-    if not p.suffix:
-        p = VEHICLES_DIR / f"{name_or_path}.yaml"
+    p = named_config("vehicles", name_or_path)
     if not p.is_file():
         raise VehicleFileError(f"vehicle file not found: {p}")
     try:

@@ -13,7 +13,7 @@ from fsactors.sim.track_formats import load_track
 
 REPO = Path(__file__).resolve().parents[1]
 PACSIM_SKIDPAD = REPO / "tests" / "data" / "tracks" / "pacsim_skidpad.yaml"
-OWN_SKIDPAD = REPO / "configs" / "tracks" / "skidpad.csv"
+OWN_SKIDPAD = REPO / "fsactors" / "configs" / "tracks" / "skidpad.csv"
 
 
 def first_view(layout, seed, reach=12.0, noise=0.1):

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-MISSIONS = ROOT / "configs" / "missions"
+MISSIONS = ROOT / "fsactors" / "configs" / "missions"
 OVAL = ROOT / "tests" / "data" / "tracks" / "oval_pacsim.yaml"
 PASSED = 99  # exit status of a run that got past the pre-flight (the runner stops it there)
 HEADER = "tag,x,y,direction,x_variance,y_variance,xy_covariance\n"
@@ -89,7 +89,7 @@ def cases(f: dict[str, str]) -> list[tuple[str, list[str], int, list[str]]]:
     acc = ["start", "--mission", "acceleration", *out]
     td = ["start", "--mission", "trackdrive", *out]
     bad = [
-        ("mission_as_path", ["start", "--mission", "../../configs/missions/skidpad"], ["--mission"]),
+        ("mission_as_path", ["start", "--mission", "../../fsactors/configs/missions/skidpad"], ["--mission"]),
         ("mission_unknown", ["start", "--mission", "nosuch"], ["--mission", "nosuch"]),
         ("track_missing", [*acc, "--track", f["dir"] + "/none.csv"], ["--track", "track file not found"]),
         ("track_not_a_file", [*acc, "--track", f["dir"]], ["--track", "not a file"]),

@@ -9,7 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from fsactors.runtime.config import ConfigError, list_missions, load_graph, mission_path
+from fsactors.graph.loader import list_missions, mission_path
+from fsactors.graph.spec import ConfigError
+from fsactors.graph.validate import load_graph
 
 
 def write(tmp_path: Path, text: str, name: str = "g.yaml") -> Path:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from fsactors.runtime.mission_run import RunOptions, run_mission
+from fsactors.app.mission_run import RunOptions, run_mission
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 

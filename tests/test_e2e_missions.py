@@ -8,7 +8,7 @@ import json
 import pytest
 
 from fsactors.runtime.driver import TICK_WINDOW
-from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
+from fsactors.app.mission_run import RunError, RunOptions, run_mission
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
@@ -137,14 +137,12 @@ def test_bad_options_give_one_clear_error(tmp_path):
 
 def test_each_mission_graph_has_the_nodes_its_rules_need():
     from fsactors.missions import NAMES, get_mission
-    from fsactors.runtime.mission_run import build_graph
+    from fsactors.graph.loader import build_graph
 
     for name in NAMES:
         g, _ = build_graph(RunOptions(mission=name))
         rules = get_mission(name)
         assert set(rules.needs) <= set(g.spec.nodes), name
-        if "planner" in g.params:
-            assert g.params["planner"].v_max == rules.v_max
         assert g.params["master"].mission == name
         # the vision graph of every mission validates; inspection has nothing to perceive
         vision, _ = build_graph(RunOptions(mission=name, perception="vision"))

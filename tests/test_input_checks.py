@@ -143,7 +143,8 @@ def _out_of_range(msg: m.Message) -> m.Message:
 def skidpad():
     """The skidpad graph in one process, driving (planner and controller active)."""
     from fsactors.runtime.inprocess import InProcess
-    from fsactors.runtime.mission_run import RunOptions, build_graph
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import build_graph
 
     g, data = build_graph(RunOptions(mission="skidpad"))
     latest: dict[str, m.Message] = {}

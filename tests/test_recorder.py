@@ -530,7 +530,8 @@ nodes:
 def _recorded_run(tmp_path, clock: str, sim_s: float, **run_kw):
     """RECORDED_GRAPH run on Ray with the hosts recording: (driver, recorder, messages the
     driver got per topic)."""
-    from fsactors.runtime.config import load_merged, validate_graph
+    from fsactors.graph.validate import validate_graph
+    from fsactors.graph.yaml_io import load_merged
     from fsactors.runtime.driver import Driver, cleanup_run, make_run
 
     p = tmp_path / "g.yaml"

@@ -8,7 +8,8 @@ import textwrap
 
 import pytest
 
-from fsactors.runtime.config import load_merged, validate_graph
+from fsactors.graph.validate import validate_graph
+from fsactors.graph.yaml_io import load_merged
 from fsactors.runtime.driver import Driver, cleanup_run, make_run
 from fsactors.runtime.host import Fault
 from fsactors.runtime.recorder import Recorder

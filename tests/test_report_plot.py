@@ -6,7 +6,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from fsactors.runtime.report_plot import plot_report
+from fsactors.app.report_plot import plot_report
 
 
 def circuit(n: int = 300, seed: int = 0):

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fsactors.runtime.config import load_graph, load_merged, validate_graph
+from fsactors.graph.validate import load_graph, validate_graph
+from fsactors.graph.yaml_io import load_merged
 from fsactors.runtime.driver import run_graph
 from fsactors.runtime.host import Fault
 

@@ -11,7 +11,7 @@ import pytest
 from fsactors.hw.gnss import GnssParser
 from fsactors.messages import (ConeObservations, FixType, GnssFix, ImuSample, MagHeading,
                                SerialChunk, WheelSpeeds, digest)
-from fsactors.sim.sensors import (SENSORS_YAML, SensorsConfig, SensorSuite, Truth,
+from fsactors.sim.sensors import (SensorsConfig, SensorSuite, Truth,
                                   kinematic_wheel_rpm, load_sensors_config)
 from fsactors.vehicle import VehicleParams
 
@@ -38,7 +38,7 @@ def run(suite: SensorSuite, t_end: float, dt: float, truth_at=None):
 
 
 def test_yaml_config_loads_and_matches_the_defaults():
-    cfg = load_sensors_config(SENSORS_YAML)
+    cfg = load_sensors_config()
     assert cfg == SensorsConfig()  # the file documents the defaults
     assert cfg.gnss.rate_hz == 10.0 and cfg.imu.rate_hz == 400.0 and cfg.wheels.rate_hz == 100.0
     assert cfg.perception.rate_hz == 30.0 and cfg.perception.fov_deg == 120.0

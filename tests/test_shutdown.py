@@ -34,7 +34,7 @@ EXIT_S = 8.0
 CAR_LIKE = """
 import sys
 from pathlib import Path
-from fsactors.runtime.mission_run import RunOptions, run_mission
+from fsactors.app.mission_run import RunOptions, run_mission
 def progress(p):
     print(f"t={p['t']:.2f} AS={p['as']}", file=sys.stderr, flush=True)
 run_mission(RunOptions(mission="skidpad", out=Path(sys.argv[1]), estop_on_interrupt=True), progress)

@@ -13,7 +13,7 @@ from fsactors.sim.tracks import (Track, acceleration, arc_length, gate_forward, 
                                   tangents, transform)
 
 DATA = Path(__file__).parent / "data" / "tracks"
-CONFIGS = Path(__file__).parent.parent / "configs" / "tracks"
+CONFIGS = Path(__file__).parent.parent / "fsactors" / "configs" / "tracks"
 OVAL_LAP = 2 * 20 + 2 * math.pi * 8  # centre line of the sample oval
 
 

@@ -134,7 +134,8 @@ def test_tracker_in_the_vision_graph_gets_each_frames_depth():
     tracker's declared order (frame first), so every box set finds its frame and is matched
     stereo (before this rule: no frame ever matched, and positions came from box size alone)."""
     from fsactors.runtime.inprocess import InProcess
-    from fsactors.runtime.mission_run import RunOptions, build_graph
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import build_graph
 
     g, data = build_graph(RunOptions(mission="skidpad", perception="vision"))
     assert list(data["nodes"]["tracker"]["inputs"]) == ["detections", "frame"]

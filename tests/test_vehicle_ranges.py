@@ -16,13 +16,14 @@ from pydantic import ValidationError
 from fsactors.actors.can_gateway import CanGatewayNode
 from fsactors.actors.simulator import SimulatorParams
 from fsactors.hw.adsdv_codec import signal_range
-from fsactors.vehicle import VEHICLES_DIR, VehicleFileError, load_vehicle
+from fsactors.configs import config_path
+from fsactors.vehicle import VehicleFileError, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def vehicle_file(tmp_path: Path, **over) -> Path:
-    data = yaml.safe_load((VEHICLES_DIR / "ads-dv.yaml").read_text())
+    data = yaml.safe_load(config_path("vehicles/ads-dv.yaml").read_text())
     data.update(over)
     path = tmp_path / "car.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -87,7 +88,7 @@ def test_the_cli_refuses_it_before_anything_starts(tmp_path, command) -> None:
     car = vehicle_file(tmp_path, axle_torque_max=300.0)
     graph = tmp_path / "graph.yaml"
     graph.write_text(yaml.safe_dump({
-        "extends": str(ROOT / "configs" / "missions" / "skidpad.yaml"),
+        "extends": str(ROOT / "fsactors" / "configs" / "missions" / "skidpad.yaml"),
         "nodes": {"can_gateway": {"params": {"vehicle": str(car)}}},
     }))
     args = [str(graph)] if command == "validate" else \

@@ -24,7 +24,8 @@ from fsactors.hw.canbus import CanBusAdapter, open_bus, run_port
 from fsactors.hw.gnss import GnssParser, SerialGnss
 from fsactors.messages import (Ami, AsState, CanFrame, CanFrames, MissionStatus, MissionStatusCode,
                                SerialChunk)
-from fsactors.runtime.mission_run import RunOptions, build_graph
+from fsactors.app.mission_run import RunOptions
+from fsactors.graph.loader import build_graph
 from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
 from fsactors.sim.gnss_writer import GnssWriter
 from fsactors.sim.vcu import SimVcu
@@ -229,7 +230,7 @@ def test_wall_overlay_applies_to_every_mission(mission):
     "real time needs a machine without 100 ms stalls: on the shared 2-core VM the car's "
     "watchdogs (master 30 ms, command 50 ms, VCU 100 ms) trip; FSACTORS_REALTIME_TESTS=1 runs it"))
 def test_skidpad_in_real_time_on_the_real_transports(tmp_path):
-    from fsactors.runtime.mission_run import run_mission
+    from fsactors.app.mission_run import run_mission
 
     r = run_mission(RunOptions(out=tmp_path, mission="skidpad", clock="wall", record=False))
     nodes = r["nodes"]

@@ -6,13 +6,13 @@ from __future__ import annotations
 import bisect
 import collections
 import math
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
+from fsactors.configs import data_file
 from fsactors.mapping.alignment import (Alignment, LayoutLines, align_from_prior, align_layout,
                                         align_to_lines, skidpad_lines)
 from fsactors.mapping.cone_map import ConeMapper
@@ -26,9 +26,6 @@ SKIDPAD_CENTRES = np.array([[0.0, -9.125], [0.0, 9.125]])
 
 
 POSE_HISTORY = 200  # vehicle states kept to place late frames (2 s of the 100 Hz EKF)
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
 
 class MapperParams(Params):
     mission: Literal["acceleration", "skidpad", "autocross", "trackdrive", "custom"] = "trackdrive"
@@ -113,9 +110,7 @@ class MapperNode(Node):
             except ImportError as e:
                 raise RuntimeError(f"mapper {self.name!r}: layout_path needs "
                                    f"fsactors.sim.track_formats.load_track ({e})") from e
-            path = Path(p.layout_path)
-            if not path.is_absolute() and not path.is_file():
-                path = REPO_ROOT / path
+            path = data_file(p.layout_path)
             tr = load_track(path)
             self.set_layout(tr.cones_xy, tr.cones_color, tr.left, tr.right)
             self._layout_start = tr.start_pose

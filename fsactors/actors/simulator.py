@@ -35,7 +35,7 @@ class SimulatorParams(Params):
     mission: str = "skidpad"
     track: str = "default"  # see fsactors.sim.scenario.resolve_track
     vehicle: VehicleRef = "ads-dv"
-    sensors: str = "default"  # configs/sensors.yaml, or a path
+    sensors: str = "default"  # sensors.yaml on the config search path, or a path
     perception: bool = True  # modelled cone perception (off when the vision pipeline runs)
     physics_hz: float = Field(400.0, ge=200.0, le=5000.0)
     rate_hz: float = Field(100.0, gt=0.0, le=1000.0)

@@ -6,7 +6,7 @@ range), float32 metres, NaN where unknown. A rectified pair has the right eye di
 ``baseline_m`` along +x of the left camera, so a point at depth z appears ``fx·B/z`` pixels further
 left in the right image (disparity d = u_left - u_right > 0).
 
-Camera config files (``configs/cameras/<name>.yaml``) have three sections: ``calibration``
+Camera config files (``cameras/<name>.yaml`` on the config search path) have three sections: ``calibration``
 (:class:`StereoCalibration`), ``sgbm`` (:class:`SgbmParams`) and ``mount`` (:class:`CameraMount`).
 """
 
@@ -21,7 +21,8 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-CAMERAS_DIR = Path(__file__).resolve().parent.parent.parent / "configs" / "cameras"
+from fsactors.configs import named_config
+
 
 
 class CalibrationError(ValueError):
@@ -158,13 +159,12 @@ class CameraConfig(_Model):
 
 
 def load_camera_config(name_or_path: str | Path = "zed2i") -> CameraConfig:
-    """Load a camera config from a YAML path or a name under ``configs/cameras``.
+    """Load a camera config from a YAML path or a name under ``cameras/`` on the config search
+    path (:mod:`fsactors.configs`).
 
     Raises :class:`CalibrationError` naming the file and the offending key.
     """
-    p = Path(name_or_path)
-    if not p.suffix:
-        p = CAMERAS_DIR / f"{name_or_path}.yaml"
+    p = named_config("cameras", name_or_path)
     if not p.is_file():
         raise CalibrationError(f"camera config not found: {p}")
     try:

@@ -15,7 +15,6 @@ class Mission:
     name: str
     ami: Ami
     laps: int = 0
-    v_max: float = 10.0  # m/s, the planner's speed cap for this mission
     max_time_s: float = 300.0  # simulated seconds before the run is a DNF
     expected_final: AsState = AsState.FINISHED
     needs: tuple[str, ...] = ("ekf", "mapper", "awareness", "planner", "controller")

@@ -27,7 +27,7 @@ import ray
 
 from fsactors.messages import Message
 from fsactors.runtime import transport as tp
-from fsactors.runtime.config import Graph
+from fsactors.graph.spec import Graph
 from fsactors.runtime.host import DRIVER, HB_PREFIX, Fault, RunInfo
 from fsactors.runtime.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray

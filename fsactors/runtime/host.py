@@ -52,7 +52,7 @@ from fsactors.messages import (
     has_nan,
 )
 from fsactors.runtime import transport as tp
-from fsactors.runtime.config import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
+from fsactors.graph.spec import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 from fsactors.runtime.mcap_records import RecordEncoder, recorded_by_driver
 from fsactors.runtime.sockets import PeerAddress, machine_id

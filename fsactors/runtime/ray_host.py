@@ -22,7 +22,8 @@ import psutil
 import ray
 import ray._private.ray_constants as ray_constants
 
-from fsactors.runtime.config import Graph, validate_graph
+from fsactors.graph.spec import Graph
+from fsactors.graph.validate import validate_graph
 from fsactors.runtime.host import NodeHost, RunInfo
 
 LOCAL_RESOURCES = {"onboard": 1000.0, "incar": 1000.0}

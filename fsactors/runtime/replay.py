@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from fsactors.messages import digest
-from fsactors.runtime.config import ConfigError, validate_graph
+from fsactors.graph.spec import ConfigError
+from fsactors.graph.validate import validate_graph
 from fsactors.runtime.driver import Driver, cleanup_run, make_run
 from fsactors.runtime.mcap_records import recorded_by_driver
 from fsactors.runtime.recorder import Recorder

@@ -1,5 +1,5 @@
 """Simulated sensors: RTK-GNSS, IMU, magnetometer, wheel speeds and modelled cone perception, each
-with a rate, a dead time (latency) and noise, configured by ``configs/sensors.yaml``.
+with a rate, a dead time (latency) and noise, configured by ``sensors.yaml`` (config search path).
 
 Every sensor samples at ``k / rate_hz`` (run-clock seconds, k integer). A sample taken at ``ts``
 measures the truth at ``ts`` (linearly interpolated between the two :meth:`SensorSuite.sample`
@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from fsactors.configs import config_path
 from fsactors.hw.gnss import LocalEnu
 from fsactors.messages import (FixType, GnssFix, ImuSample, MagHeading, Message, SerialChunk,
                                WheelSpeeds)
@@ -27,7 +28,6 @@ from fsactors.sim.gnss_writer import GnssWriter
 from fsactors.sim.perception_model import ConePerceptionModel, PerceptionParams
 from fsactors.vehicle import VehicleParams
 
-SENSORS_YAML = Path(__file__).resolve().parents[2] / "configs" / "sensors.yaml"
 _EPS = 1e-9  # s, tolerance of the sample/release schedule against float round-off
 
 Vec3 = tuple[float, float, float]
@@ -168,7 +168,7 @@ class WheelParams(_Model):
 
 
 class SensorsConfig(_Model):
-    """All simulated sensors (``configs/sensors.yaml``)."""
+    """All simulated sensors (``sensors.yaml``)."""
 
     gnss: GnssSensorParams = GnssSensorParams()
     imu: ImuParams = ImuParams()
@@ -177,9 +177,10 @@ class SensorsConfig(_Model):
     perception: PerceptionParams = PerceptionParams()
 
 
-def load_sensors_config(path: str | Path = SENSORS_YAML) -> SensorsConfig:
-    """Read and validate a sensors YAML; errors name the file and the field."""
-    p = Path(path)
+def load_sensors_config(path: str | Path | None = None) -> SensorsConfig:
+    """Read and validate a sensors YAML (default: ``sensors.yaml`` on the config search path);
+    errors name the file and the field."""
+    p = Path(path) if path is not None else config_path("sensors.yaml")
     try:
         data = yaml.safe_load(p.read_text()) or {}
     except (OSError, yaml.YAMLError) as err:

@@ -144,7 +144,7 @@ def start_cluster() -> str:
 
 
 def mission(address: str, out: Path, kill_incar: bool, state: dict) -> dict:
-    from fsactors.runtime.mission_run import RunOptions, run_mission
+    from fsactors.app.mission_run import RunOptions, run_mission
 
     def progress(p: dict) -> None:
         if kill_incar and "killed" not in state and p["t"] + STEP_S >= KILL_AT_S - 1e-9:

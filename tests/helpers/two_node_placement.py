@@ -19,7 +19,8 @@ prepare_ray_env(tmp)
 import ray  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
-from fsactors.runtime.config import load_merged, validate_graph  # noqa: E402
+from fsactors.graph.validate import validate_graph  # noqa: E402
+from fsactors.graph.yaml_io import load_merged  # noqa: E402
 from fsactors.runtime.driver import run_graph  # noqa: E402
 
 cluster = Cluster(initialize_head=True, head_node_args={

@@ -10,6 +10,6 @@ nodes:
   # seeds 1-5: discovery lap 1.30-1.41x the run-up oracle at 8 m, 1.15-1.20x with the far looks
   mapper: {params: {mission: trackdrive, far_range_m: 14.0}}
   awareness: {params: {mission: trackdrive}}
-  planner: {params: {mission: trackdrive}}
+  planner: {params: {mission: trackdrive, v_max: 12.0}}
   master: {params: {mission: trackdrive}}
 max_sim_time_s: 900

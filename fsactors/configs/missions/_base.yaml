@@ -2,7 +2,9 @@
 # and the estimation -> planning -> control path co-located in one actor, the master and
 # supervisor in their own (a crash of the driving stack must not take the AS state with it), and
 # the CAN gateway on the in-car computer. Missions override parameters and drop nodes they do
-# not need.
+# not need. Every node states its health contract: `critical` (a failure in AS Driving triggers
+# the EBS) and `heartbeat_timeout_s` (s of heartbeat silence after which the supervisor
+# declares it hung).
 clock: {mode: lockstep, step_s: 0.01}
 default_resources: {onboard: 1}
 groups:
@@ -19,12 +21,16 @@ nodes:
   gnss:
     kind: gnss
     group: core
+    critical: true
+    heartbeat_timeout_s: 0.03
     params: {source: dataplane, ref_lat_deg: 49.3267, ref_lon_deg: 8.5656, ref_alt_m: 100.0}
     inputs:
       serial: {from: sim/gnss_serial, policy: queue, depth: 8}
   ekf:
     kind: ekf
     group: core
+    critical: true
+    heartbeat_timeout_s: 0.03
     # accel measured, not commanded (the VCU holds torque for 3 s); fuse sensors in stamp order
     # 80 ms late (GNSS dead time 50 ms + a step), state predicted to now
     params: {accel_source: imu, lag_s: 0.08}
@@ -39,12 +45,16 @@ nodes:
   mapper:
     kind: mapper
     group: core
+    critical: true
+    heartbeat_timeout_s: 0.03
     inputs:
       cones: {from: sim/cones, policy: queue, depth: 8}
       state: ekf/state
   awareness:
     kind: awareness
     group: core
+    critical: true
+    heartbeat_timeout_s: 0.03
     inputs:
       state: ekf/state
       map: mapper/map
@@ -52,6 +62,8 @@ nodes:
   planner:
     kind: planner
     group: core
+    critical: true
+    heartbeat_timeout_s: 0.03
     inputs:
       state: ekf/state
       boundaries: mapper/boundaries
@@ -66,6 +78,8 @@ nodes:
   controller:
     kind: controller
     group: core
+    critical: true
+    heartbeat_timeout_s: 0.03
     inputs:
       state: ekf/state
       path: {from: planner/path, deadline_s: 1.0}
@@ -73,9 +87,13 @@ nodes:
   supervisor:
     kind: supervisor
     group: master
+    critical: true
+    heartbeat_timeout_s: 0.03
   master:
     kind: master
     group: master
+    critical: true
+    heartbeat_timeout_s: 0.03
     inputs:
       vcu: {from: can_gateway/vcu, feedback: true}
       wheels: {from: can_gateway/wheels, feedback: true}
@@ -85,6 +103,8 @@ nodes:
   can_gateway:
     kind: can_gateway
     group: gateway
+    critical: true
+    heartbeat_timeout_s: 0.03
     params: {interface: dataplane, cmd_timeout_s: 0.05, master_timeout_s: 0.03}
     inputs:
       command: controller/command

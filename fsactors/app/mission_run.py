@@ -7,7 +7,7 @@ import json
 import math
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -18,14 +18,14 @@ from fsactors.hw.adsdv_codec import AdsDvCodec, CodecError
 AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
 from fsactors.messages import AsState, Message
 from fsactors.missions import get_mission
-from fsactors.runtime.config import CONFIG_DIR, ConfigError, Graph, deep_merge, load_merged, mission_path, validate_graph
+from fsactors.graph.loader import GraphRequest, build_graph
+from fsactors.graph.spec import ConfigError, Graph
 from fsactors.runtime.host import Fault
 from fsactors.runtime.interrupt import Interrupt
 
 if TYPE_CHECKING:
     from fsactors.runtime.driver import Driver
 
-OVERLAYS_DIR = CONFIG_DIR / "overlays"
 MONITORED = ("master/as_status", "master/mission", "sim/referee", "sim/truth", "ekf/state",
              "planner/path", "controller/command", "can_gateway/can_tx", "sim/can_rx",
              "supervisor/health", "mapper/map", "master/emergency")
@@ -49,14 +49,11 @@ class RunError(Exception):
 
 
 @dataclass
-class RunOptions:
-    mission: str = "skidpad"
-    track: str | None = None
+class RunOptions(GraphRequest):
+    """A run: its graph (the fields of :class:`GraphRequest`) and how it runs."""
+
     seed: int = 0
     out: Path | None = None
-    hardware: str = "sim"  # sim | car
-    perception: str = "model"  # model | vision
-    clock: str = "lockstep"  # lockstep | wall
     faults: tuple[str, ...] = ()
     address: str | None = None
     max_time_s: float | None = None
@@ -68,56 +65,6 @@ class RunOptions:
     # on SIGINT/SIGTERM while driving, the AS requests the E-stop before the run stops (None:
     # on the car; the simulator just stops)
     estop_on_interrupt: bool | None = None
-    graph_file: Path | None = None
-    overrides: dict[str, Any] = field(default_factory=dict)
-
-
-def build_graph(opts: RunOptions) -> tuple[Graph, dict[str, Any]]:
-    """The validated graph of a run: the mission file plus the overlays the options ask for."""
-    path = opts.graph_file or mission_path(opts.mission)
-    if not path.is_file():
-        raise RunError(f"unknown mission {opts.mission!r} (no {path}); see 'fsactors missions'")
-    data, origin = load_merged(path)
-    overlays: list[Path] = []
-    if opts.perception == "vision":
-        if "mapper" in data.get("nodes", {}):  # inspection maps no cones: nothing to perceive
-            overlays.append(OVERLAYS_DIR / "vision.yaml")
-    elif opts.perception != "model":
-        raise RunError(f"--perception must be model or vision, not {opts.perception!r}")
-    if opts.hardware == "car":
-        overlays.append(OVERLAYS_DIR / "car.yaml")
-    elif opts.hardware != "sim":
-        raise RunError(f"--hardware must be sim or car, not {opts.hardware!r}")
-    if opts.clock == "wall" and opts.hardware == "sim":  # the simulator on the real transports
-        overlays.append(OVERLAYS_DIR / "wall.yaml")
-    elif opts.clock != "lockstep":
-        raise RunError(f"--clock must be lockstep or wall, not {opts.clock!r}")
-    for ov in overlays:
-        if not ov.is_file():
-            raise RunError(f"{ov.name}: this configuration is not available yet ({ov} missing)")
-        odata, oorigin = load_merged(ov)
-        data = deep_merge(data, odata)
-        origin.update(oorigin)
-    if opts.track:
-        if opts.track not in ("skidpad", "acceleration", "default") and not opts.track.startswith(
-                "generated") and not Path(opts.track).is_file():
-            raise RunError(f"track file not found: {opts.track}")
-        if "sim" in data.get("nodes", {}):
-            data = deep_merge(data, {"nodes": {"sim": {"params": {"track": str(opts.track)}}}})
-    if opts.overrides:
-        data = deep_merge(data, opts.overrides)
-    mission = data.get("mission") or opts.mission
-    try:
-        rules = get_mission(mission)
-    except KeyError as e:
-        raise RunError(str(e.args[0])) from None
-    missing = [n for n in rules.needs if n not in data.get("nodes", {})]
-    if missing:
-        raise RunError(f"{path}: mission {mission!r} needs node(s) {', '.join(missing)}")
-    planner = data.get("nodes", {}).get("planner")
-    if planner is not None and "v_max" not in planner.get("params", {}):
-        planner.setdefault("params", {})["v_max"] = rules.v_max  # the mission's speed cap
-    return validate_graph(data, path.resolve(), origin), data
 
 
 class _Monitor:
@@ -196,7 +143,7 @@ def _plot(track, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
     with the cone map, plus localisation and cross-track error over distance)."""
     if track is None or not mon.trajectory:
         return
-    from fsactors.runtime.report_plot import plot_report
+    from fsactors.app.report_plot import plot_report
     from fsactors.sim.plot import plot_run
 
     traj = np.asarray(mon.trajectory)

@@ -8,6 +8,6 @@ nodes:
   # mapping to 8 m with far looks to 14 m 52.9 / 48.5 s, no cones hit
   mapper: {params: {mission: autocross, far_range_m: 14.0}}
   awareness: {params: {mission: autocross}}
-  planner: {params: {mission: autocross}}
+  planner: {params: {mission: autocross, v_max: 10.0}}
   master: {params: {mission: autocross}}
 max_sim_time_s: 300

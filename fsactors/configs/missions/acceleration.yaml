@@ -7,7 +7,7 @@ nodes:
   # aligned to the first cones leaves ~0.5 deg of rotation, 1 m off at the end of the lane
   mapper: {params: {mission: acceleration}}
   awareness: {params: {mission: acceleration}}
-  planner: {params: {mission: acceleration}}
+  planner: {params: {mission: acceleration, v_max: 15.0}}
   master: {params: {mission: acceleration}}
   # at 15 m/s the speed-error lookahead (2.5-6 m) oscillates; the lookahead grows with speed here
   controller: {params: {lookahead_mode: speed, t_lookahead: 0.5, l_max: 10.0}}

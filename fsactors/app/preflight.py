@@ -3,7 +3,7 @@ own process, before Ray is imported or anything starts.
 
 Each problem is one line naming the option (``--track: ...``) or the file, node and field
 (``FILE: node 'sim': field 'params.track': ...``). The graph checked is the one a run builds
-(:func:`fsactors.runtime.mission_run.build_graph`: the mission's overlays and speed cap), and the
+(:func:`fsactors.graph.loader.build_graph`: the mission's overlays, track and ``--set``), and the
 files its parameters name are loaded with the loaders the nodes use, then checked against the
 mission (:mod:`fsactors.sim.track_checks`).
 """
@@ -15,15 +15,14 @@ import math
 import tempfile
 from pathlib import Path
 
-from fsactors.missions import NAMES as MISSION_NAMES
-from fsactors.runtime.config import ConfigError, Graph, load_graph, load_merged
+from fsactors.app.mission_run import RunOptions, fault_problems
+from fsactors.configs import data_file
+from fsactors.graph.loader import NAMED_TRACKS, GraphRequest, build_graph
+from fsactors.graph.spec import ConfigError, Graph
 from fsactors.runtime.host import Fault
-from fsactors.runtime.mission_run import RunError, RunOptions, build_graph, fault_problems
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.track_checks import track_problems
 from fsactors.sim.track_formats import TrackFormatError, load_track
-
-NAMED_TRACKS = ("skidpad", "acceleration", "default")
 
 
 def start_problems(opts: RunOptions) -> list[str]:
@@ -46,8 +45,6 @@ def start_problems(opts: RunOptions) -> list[str]:
         graph, _ = build_graph(opts)
     except ConfigError as e:
         return e.problems
-    except RunError as e:
-        return [str(e)]
     problems = fault_problems(graph, faults)
     problems += referenced_file_problems(graph, opts.seed, sim_track_label="--track" if opts.track else None)
     if not problems:
@@ -55,21 +52,14 @@ def start_problems(opts: RunOptions) -> list[str]:
     return problems
 
 
-def validate_problems(path: Path) -> tuple[Graph | None, list[str]]:
-    """Check a graph file as ``fsactors start --graph FILE`` would resolve it (a file that names
-    its ``mission`` gets that mission's speed cap and node checks; one without is checked as a
-    plain graph); returns the graph (None when it has problems) and one line per problem."""
+def validate_problems(req: GraphRequest) -> tuple[Graph | None, list[str]]:
+    """Check a graph as ``fsactors start`` resolves it (:func:`build_graph`: a graph file that
+    names its ``mission`` gets that mission's node checks; one without is checked as a plain
+    graph); returns the graph (None when it has problems) and one line per problem."""
     try:
-        data, _ = load_merged(path)
-        mission = data.get("mission")
-        if mission and mission not in MISSION_NAMES:
-            return None, [f"{path.resolve()}: field 'mission': unknown mission {mission!r} "
-                          f"(known: {', '.join(MISSION_NAMES)})"]
-        graph = build_graph(RunOptions(mission=mission, graph_file=path))[0] if mission else load_graph(path)
+        graph = build_graph(req)[0]
     except ConfigError as e:
         return None, e.problems
-    except RunError as e:
-        return None, [str(e)]
     problems = referenced_file_problems(graph, seed=0)
     return (None if problems else graph), problems
 
@@ -148,11 +138,8 @@ def _layout_problems(path: Path) -> list[str]:
 
 def _mapper_path(layout_path: str) -> Path:
     """The mapper's reading of a relative ``layout_path``: the working directory, else the
-    repository (see :class:`fsactors.actors.mapper.MapperNode`)."""
-    from fsactors.actors.mapper import REPO_ROOT
-
-    path = Path(layout_path)
-    return path if path.is_absolute() or path.is_file() else REPO_ROOT / path
+    config search path (see :class:`fsactors.actors.mapper.MapperNode`)."""
+    return data_file(layout_path)
 
 
 def _out_problems(out: Path | None) -> list[str]:

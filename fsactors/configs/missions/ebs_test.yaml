@@ -6,5 +6,5 @@ nodes:
   sim: {params: {mission: ebs_test, operator: {estop_at_speed_mps: 10.0}}}
   mapper: {params: {mission: acceleration}}
   awareness: {params: {mission: acceleration}}
-  planner: {params: {mission: acceleration}}
+  planner: {params: {mission: acceleration, v_max: 12.0}}
   master: {params: {mission: ebs_test}}

@@ -1,0 +1,123 @@
+"""The graph's schema: pydantic models of a graph file's fields, and :class:`Graph`, a validated
+graph (see :mod:`fsactors.graph` for the file format)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from fsactors.actors import Input, node_class
+from fsactors.messages import LifecycleCommand, ParamUpdate
+
+HEARTBEAT_INPUT = "heartbeat"
+# Inputs every node has, handled by the host: activate/deactivate, initial-state parameters.
+CONTROL_INPUTS: dict[str, Input] = {
+    "lifecycle": Input(LifecycleCommand, required=False),
+    "params": Input(ParamUpdate, required=False),
+}
+
+
+class ConfigError(Exception):
+    """A graph that failed validation; ``problems`` holds one line per problem."""
+
+    def __init__(self, problems: list[str]):
+        super().__init__("\n".join(problems))
+        self.problems = problems
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class InputSpec(_Strict):
+    """Where an input comes from and how it is buffered."""
+
+    source: str = Field(alias="from")
+    policy: Literal["latest", "queue"] = "latest"
+    depth: int = Field(16, ge=1, le=100_000)
+    deadline_s: float | None = Field(None, gt=0)
+    feedback: bool = False  # crosses a step boundary (breaks a cycle, e.g. controller -> sim)
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    @field_validator("source")
+    @classmethod
+    def _topic(cls, v: str) -> str:
+        node, sep, out = v.partition("/")
+        if not sep or not node or not out or "/" in out:
+            raise ValueError(f"must be 'node/output', got {v!r}")
+        return v
+
+    @property
+    def node(self) -> str:
+        return self.source.partition("/")[0]
+
+    @property
+    def output(self) -> str:
+        return self.source.partition("/")[2]
+
+
+class NodeSpec(_Strict):
+    kind: str
+    group: str | None = None
+    params: dict[str, Any] = Field(default_factory=dict)
+    inputs: dict[str, InputSpec] = Field(default_factory=dict)
+    critical: bool = True  # a failure in AS Driving triggers the EBS
+    heartbeat_timeout_s: float = Field(0.03, gt=0, le=10)
+    autostart: bool | None = None
+
+    @field_validator("inputs", mode="before")
+    @classmethod
+    def _shorthand(cls, v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: ({"from": s} if isinstance(s, str) else s) for k, s in v.items()}
+        return v
+
+
+class GroupSpec(_Strict):
+    resources: dict[str, float] = Field(default_factory=dict)
+    max_restarts: int = Field(3, ge=0, le=100)
+
+
+class ClockSpec(_Strict):
+    mode: Literal["lockstep", "wall"] = "lockstep"
+    step_s: float = Field(0.01, gt=0.0, le=0.1)
+
+
+class GraphSpec(_Strict):
+    name: str = ""
+    mission: str = ""
+    description: str = ""
+    clock: ClockSpec = Field(default_factory=ClockSpec)
+    default_resources: dict[str, float] = Field(default_factory=lambda: {"onboard": 1})
+    groups: dict[str, GroupSpec] = Field(default_factory=dict)
+    nodes: dict[str, NodeSpec]
+    max_sim_time_s: float = Field(300.0, gt=0)
+
+
+@dataclass
+class Graph:
+    """A validated graph: the spec, each node's parameters as its model, and the order."""
+
+    spec: GraphSpec
+    path: Path
+    params: dict[str, Any]  # node name -> validated Params instance
+    order: list[str]  # topological order over forward edges
+    groups: dict[str, list[str]]  # group -> node names in topological order
+    subscribers: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+    # topic -> [(node, input)]
+
+    def group_of(self, node: str) -> str:
+        return self.spec.nodes[node].group or node
+
+    def resources(self, group: str) -> dict[str, float]:
+        g = self.spec.groups.get(group)
+        return dict(g.resources) if g and g.resources else dict(self.spec.default_resources)
+
+    def node_class(self, node: str):
+        return node_class(self.spec.nodes[node].kind)
+
+
