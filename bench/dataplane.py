@@ -26,7 +26,7 @@ What is measured (latencies are one-way unless they say "call"):
 - ``wakeup``: lateness of a bare 100 Hz ``time.sleep`` loop in its own process.
 - ``idle``: CPU while nothing is sent (Ray chain actors; data-plane hosts, which keep their
   heartbeat loop running).
-- ``lockstep_rtf``: simulated seconds per wall second of ``configs/missions/skidpad.yaml`` on
+- ``lockstep_rtf``: simulated seconds per wall second of ``fsactors/configs/missions/skidpad.yaml`` on
   Ray (a ``Driver``, start excluded) and in one process (``InProcess``); with the CPU that
   stepping loop takes per simulated second (``lockstep_cpu_s_per_sim_s``: the hosts and the
   driver; in one process, that process), and what it allows on this machine's cores however

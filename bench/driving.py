@@ -9,7 +9,7 @@ the stop; the rule skidpad and acceleration layouts. Perception, both fed the tr
 
 - ``truth``: the ordered cones up to the first one not yet seen (within ``--range`` m, default
   15 as the camera model, and ±100° of the heading); the whole loop once all were seen;
-- ``model``: the simulator's cone model (configs/sensors.yaml: the paper's range error, detection
+- ``model``: the simulator's cone model (fsactors/configs/sensors.yaml: the paper's range error, detection
   fall-off, colour confusion, occlusion, 30 Hz, 100 ms latency) into the mapper node (cone map,
   ordering, loop closure; layout alignment on skidpad) with the mission's mapper parameters,
   its far looks (``far_boundaries``, where the mission maps them) to the planner as on the car.

@@ -2,7 +2,7 @@
 simulated sensor and modelled perception, and the rendering rate of a 1280x720 camera frame.
 
 The car follows the centre line of a generated trackdrive circuit (a small pure-pursuit law in
-this file) at ~8 m/s, stepped at ``--step-hz`` (lockstep), with the default ``configs/sensors.yaml``
+this file) at ~8 m/s, stepped at ``--step-hz`` (lockstep), with the default ``fsactors/configs/sensors.yaml``
 (GNSS as UBX bytes, IMU 400 Hz, magnetometer, wheel speeds, modelled cone perception 30 Hz).
 Real-time factors are the best of ``--repeats`` runs (the machine is shared and noisy).
 

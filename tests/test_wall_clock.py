@@ -1,6 +1,6 @@
 """``--clock wall``: the simulated mission in real time on the real transports (issue 10): CAN
 over python-can ``udp_multicast`` kept on this host, GNSS bytes over a pty, through the wire
-nodes of ``configs/overlays/wall.yaml`` (``fsactors.sim.bridge``, ``fsactors.actors.sim_bridge``).
+nodes of ``fsactors/configs/overlays/wall.yaml`` (``fsactors.sim.bridge``, ``fsactors.actors.sim_bridge``).
 """
 
 from __future__ import annotations

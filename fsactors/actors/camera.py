@@ -29,7 +29,7 @@ from fsactors.sim.camera import RenderParams, StereoRenderer
 class CameraParams(Params):
     source: str = "sim"  # "sim" | "zed" | device index ("0") | video file or URL
     layout: Literal["side_by_side", "mono"] = "side_by_side"  # OpenCV sources
-    camera: str = "zed2i"  # camera config: name under configs/cameras or a YAML path
+    camera: str = "zed2i"  # camera config: name under cameras/ on the config search path, or a YAML path
     depth: Literal["sgbm", "sdk", "none"] = "sgbm"
     sgbm_downscale: int | None = Field(None, ge=1, le=8)  # override the camera config's
     track: str | None = None  # sim: track file (any format fsactors.sim.track_formats reads)

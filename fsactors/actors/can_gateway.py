@@ -48,7 +48,7 @@ class CanGatewayNode(Node):
         master_timeout_s: float = Field(0.05, gt=0.0, le=1.0)
         vcu_timeout_s: float = Field(0.1, gt=0.0, le=1.0)
         r2d_hold_s: float = Field(3.0, ge=3.0, le=10.0)
-        vehicle: VehicleRef = ""  # configs/vehicles name or YAML path; "" = ADS-DV defaults
+        vehicle: VehicleRef = ""  # vehicles/ name on the config search path, or YAML path; "" = ADS-DV defaults
         udp_port: int = Field(0, ge=0, le=65535)
         udp_loopback: bool = True
 

@@ -55,6 +55,7 @@ class MapperParams(Params):
     # None: off
     far_range_m: float | None = Field(None, gt=0.5, le=50.0)
     # known layouts (skidpad, acceleration): a track file for fsactors.sim.track_formats.load_track
+    # (a path, or one on the config search path such as tracks/skidpad.csv)
     layout_path: str | None = None
     # prior: the layout's start pose against the car's start pose, refined by ICP (default:
     # settles the skidpad's mirror symmetry; needs a layout file with a start pose, else kabsch;

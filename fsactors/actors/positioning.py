@@ -19,7 +19,7 @@ from fsactors.perception.positioning import ConePositioner, PinholeCamera
 
 
 class PositioningParams(Params):
-    camera: str = "zed2i"  # camera config: name under configs/cameras or a YAML path
+    camera: str = "zed2i"  # camera config: name under cameras/ on the config search path, or a YAML path
     depth_source: Literal["stereo", "size", "fused"] = "fused"
     # per-box matching (the tracker): ~0.1 px on rendered cones; dense SGBM: ~0.25 px
     disparity_sigma_px: float = Field(0.1, gt=0.0, le=10.0)

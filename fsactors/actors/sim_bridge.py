@@ -1,6 +1,6 @@
 """Wire nodes: the simulator on the real transports in wall-clock runs (the simulator stays pure).
 
-Placed in the simulator's actor, one on each side of it (``configs/overlays/wall.yaml``):
+Placed in the simulator's actor, one on each side of it (``fsactors/configs/overlays/wall.yaml``):
 
 * ``sim_bridge_rx`` polls the CAN bus on its timer and publishes the AI's frames as ``can_tx``,
   which the simulator takes before its step: the VCU sees every frame that reached the bus up to

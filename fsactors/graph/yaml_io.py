@@ -1,5 +1,5 @@
-"""Graph files read and merged: YAML with duplicate-key detection, ``extends`` chains, ``null``
-deletes, and the file and line each value was last written at (for ``fsactors explain``)."""
+"""Graph files read and merged: YAML with duplicate-key detection, ``extends`` chains (a path
+relative to the file, else on the config search path), ``null`` deletes, and the file and line each value was last written at (for ``fsactors explain``)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from typing import Any
 
 import yaml
 
+from fsactors.configs import find_config
 from fsactors.graph.spec import ConfigError
 
 KeyPath = tuple[str, ...]  # ("nodes", "planner", "params", "v_max")
@@ -135,6 +136,15 @@ def _present(data: Any, path: KeyPath) -> bool:
     return True
 
 
+def _parent_file(child: Path, parent: str) -> Path:
+    """An ``extends`` entry: relative to the file that names it, else on the config search path
+    (``missions/skidpad.yaml`` from a user's folder)."""
+    local = child.parent / parent
+    if local.is_file():
+        return local
+    return find_config(parent) or local
+
+
 def load_layered(path: Path, _chain: tuple[Path, ...] = ()) -> Layered:
     """Load a graph file with its ``extends`` chain (parents first, then the file itself)."""
     path = path.resolve()
@@ -152,7 +162,7 @@ def load_layered(path: Path, _chain: tuple[Path, ...] = ()) -> Layered:
         raise ConfigError([f"{path}: field 'nodes': must be a mapping of node names"])
     out = Layered({}, path=path)
     for parent in parents:
-        p = load_layered(path.parent / parent, _chain + (path,))
+        p = load_layered(_parent_file(path, parent), _chain + (path,))
         out.merge(p.data, p.marks, p.origin)
     out.merge(data, marks, {name: path for name in data.get("nodes") or {}})
     return out

@@ -24,7 +24,7 @@ nodes:
       can_rx: {from: sim/can_rx, policy: queue, depth: 16}
       serial: {from: sim/gnss_serial, policy: queue, depth: 8}
   gnss:
-    # the ZED-F9P's output latency (configs/sensors.yaml gnss.latency_s): fixes are stamped at
+    # the ZED-F9P's output latency (sensors.yaml gnss.latency_s): fixes are stamped at
     # their measurement epoch, not at their arrival
     params: {source: serial, port: gnss.pty, latency_s: 0.05}
     inputs: {serial: null}
