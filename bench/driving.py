@@ -208,7 +208,7 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
         ap = dict(params["awareness"], **({"laps": laps} if laps else {}))
         aware = _started(AwarenessNode("awareness", ap), seed)
     aw_msg, sent = MapAwareness(stamp=0.0), {}
-    car = Car(*track.start_pose, wheelbase=planner.params.wheelbase)
+    car = Car(*track.start_pose, wheelbase=planner.ctx.vehicle.wheelbase)
     t, step, xte, a_lat = 0.0, 0, [], []
     while not (referee.finished or referee.dnf_reason) and t < referee.timeout_s:
         state = car.state(t)
@@ -275,8 +275,8 @@ def _aware(node, sent: dict, state: VehicleState, cone_map, boundaries, t: float
 
 
 def _nodes(mission: str):
-    return (_started(PlannerNode("planner", {"mission": mission}), 1),
-            _started(ControllerNode("controller", {"mission": mission}), 1))
+    return (_started(PlannerNode("planner", {"path_mode": mission}), 1),
+            _started(ControllerNode("controller", {"path_mode": mission}), 1))
 
 
 def time_planner(n_cones: int = 200, reps: int = 50):

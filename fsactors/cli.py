@@ -113,7 +113,8 @@ def _fail(msg: str) -> None:
 
 @app.command()
 def start(
-    mission: str = typer.Option("skidpad", callback=_mission_name, help="the mission (see 'fsactors missions')"),
+    mission: str = typer.Option("skidpad", callback=_mission_name,
+                                help="the mission (see 'fsactors missions')"),
     track: Optional[str] = typer.Option(None, help="track file (EUFS CSV, FSSIM/PacSim YAML), "
                                                    "skidpad, acceleration or generated[:SEED]"),
     seed: int = typer.Option(0, min=0, help="seed of sensor noise and generated tracks"),

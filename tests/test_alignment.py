@@ -100,7 +100,7 @@ def test_mapper_node_uses_the_aligned_layout(seed):
     from fsactors.messages import ConeObservations, VehicleState
 
     lay = acceleration_layout()
-    node = MapperNode("mapper", {"mission": "acceleration", "min_obs": 1, "realign_every": 1})
+    node = MapperNode("mapper", {"path_mode": "acceleration", "min_obs": 1, "realign_every": 1})
     node.configure(NodeContext(seed=seed))
     left = lay.xy[(lay.color == 0)]
     right = lay.xy[(lay.color == 1)]

@@ -121,7 +121,7 @@ def test_skidpad_circles_crossings_and_timed_laps():
 
 def test_node_emits_awareness_with_trace():
     circ = random_circuit(9)
-    node = AwarenessNode("aw", {"mission": "autocross"})
+    node = AwarenessNode("aw", {"path_mode": "autocross"})
     node.configure(NodeContext())
     x0, y0, yaw = circ.start_pose
     node.on_input("state", VehicleState(stamp=0.0, trace=(("gnss", 0.0),), x=x0, y=y0, yaw=yaw), 0)

@@ -171,7 +171,7 @@ STATE = st.builds(VehicleState, stamp=st.just(0.0), x=num(-30, 30), y=num(-30, 3
                 max_size=40))
 def test_mapper_node_stays_finite_and_responsive(events):
     show_seed()
-    node = started(MapperNode("mapper", {"mission": "autocross"}))
+    node = started(MapperNode("mapper", {"path_mode": "autocross"}))
     check(*drive(node, events, extra=lambda now: [("state", driving(now))]))
 
 
@@ -191,7 +191,7 @@ AWARE = st.builds(MapAwareness, stamp=st.just(0.0), laps_completed=st.integers(0
                 min_size=5, max_size=40))
 def test_planner_node_stays_finite_and_responsive(events):
     show_seed()
-    node = started(PlannerNode("planner", {"mission": "autocross", "rate_hz": 100.0}))
+    node = started(PlannerNode("planner", {"path_mode": "autocross", "rate_hz": 100.0}))
     x = np.arange(0.0, 30.0, 3.0)
     lane = TrackBoundaries(stamp=0.0, left=np.column_stack([x, np.full_like(x, 1.5)]),
                            right=np.column_stack([x, np.full_like(x, -1.5)]))

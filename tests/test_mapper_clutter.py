@@ -148,7 +148,7 @@ def test_5000_detections_bounded_map_and_time(circuit_map):
 
 
 def test_mapper_node_reports_what_the_caps_dropped():
-    node = MapperNode("mapper", {"mission": "trackdrive", "max_obs": 50, "max_new": 10})
+    node = MapperNode("mapper", {"path_mode": "trackdrive", "max_obs": 50, "max_new": 10})
     node.configure(NodeContext(seed=0))
     node.activate()
     node.on_input("state", VehicleState(stamp=0.0, x=0.0, y=0.0, yaw=0.0), 0.0)

@@ -95,7 +95,7 @@ def test_mapper_node_publishes_map_and_boundaries():
     circ = random_circuit(2)
     cones, col = circuit_cones(circ)
     model, rng = PerceptionErrorModel(p_detect=1.0, p_color_swap=0.0), np.random.default_rng(2)
-    node = MapperNode("mapper", {"mission": "trackdrive"})
+    node = MapperNode("mapper", {"path_mode": "trackdrive"})
     node.configure(NodeContext(seed=2))
     node.activate()
     x0, y0, yaw0 = circ.start_pose
@@ -124,7 +124,7 @@ def test_mapper_node_publishes_map_and_boundaries():
 def test_mapper_places_a_late_frame_where_it_was_seen():
     """A frame stamped 0.1 s before the latest state (perception latency) is placed with the
     pose at its stamp: at 15 m/s the latest pose would put the cone 1.5 m too far ahead."""
-    node = MapperNode("mapper", {"mission": "trackdrive", "min_obs": 1})
+    node = MapperNode("mapper", {"path_mode": "trackdrive", "min_obs": 1})
     node.configure(NodeContext(seed=0))
     node.activate()
     for k in range(30):  # 15 m/s along +x, states at 100 Hz
@@ -231,7 +231,7 @@ def test_after_loop_closure_the_boundaries_leave_out_cones_seen_only_from_far():
 
     results = {}
     for confirm in (4.0, None):
-        node = MapperNode("mapper", {"mission": "trackdrive", "confirm_range_m": confirm})
+        node = MapperNode("mapper", {"path_mode": "trackdrive", "confirm_range_m": confirm})
         node.configure(NodeContext(seed=2))
         node.activate()
         out = _drive_lap(node, circ, model, np.random.default_rng(2), poses[: i + 3], extra)
@@ -252,7 +252,7 @@ def test_far_looks_map_apart_until_the_loop_closes():
     poses = list(lap_poses(circ, 2)) + list(lap_poses(circ, 2))[:20]
     runs = {}
     for la in (None, 14.0):
-        node = MapperNode("mapper", {"mission": "trackdrive", "far_range_m": la})
+        node = MapperNode("mapper", {"path_mode": "trackdrive", "far_range_m": la})
         node.configure(NodeContext(seed=2))
         node.activate()
         runs[la] = _drive_lap(node, circ, model, np.random.default_rng(2), poses)

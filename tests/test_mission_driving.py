@@ -22,8 +22,8 @@ DT = 0.01
 
 
 def _nodes(mission, **pp):
-    planner = PlannerNode("planner", {"mission": mission, **pp})
-    ctrl = ControllerNode("controller", {"mission": mission})
+    planner = PlannerNode("planner", {"path_mode": mission, **pp})
+    ctrl = ControllerNode("controller", {"path_mode": mission})
     for n in (planner, ctrl):
         n.configure(NodeContext(seed=3))
     return planner, ctrl

@@ -13,10 +13,9 @@ import pytest
 import yaml
 from pydantic import ValidationError
 
-from fsactors.actors.can_gateway import CanGatewayNode
-from fsactors.actors.simulator import SimulatorParams
-from fsactors.hw.adsdv_codec import signal_range
 from fsactors.configs import config_path
+from fsactors.graph.spec import GraphSpec
+from fsactors.hw.adsdv_codec import signal_range
 from fsactors.vehicle import VehicleFileError, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,15 +71,13 @@ def test_an_unusable_file_says_where(tmp_path, text, says) -> None:
         load_vehicle(path)
 
 
-def test_node_parameters_naming_a_vehicle_are_checked(tmp_path) -> None:
+def test_the_graphs_vehicle_is_checked(tmp_path) -> None:
     path = vehicle_file(tmp_path, axle_torque_max=300.0)
     with pytest.raises(ValidationError, match="axle_torque_max"):
-        CanGatewayNode.Params(vehicle=str(path))
-    with pytest.raises(ValidationError, match="axle_torque_max"):
-        SimulatorParams(vehicle=str(path))
+        GraphSpec(vehicle=str(path), nodes={})
     with pytest.raises(ValidationError, match="vehicle file not found"):
-        CanGatewayNode.Params(vehicle=str(tmp_path / "missing.yaml"))
-    assert CanGatewayNode.Params().vehicle == ""
+        GraphSpec(vehicle=str(tmp_path / "missing.yaml"), nodes={})
+    assert GraphSpec(nodes={}).vehicle == "ads-dv"
 
 
 @pytest.mark.parametrize("command", ["validate", "start"])
@@ -89,7 +86,7 @@ def test_the_cli_refuses_it_before_anything_starts(tmp_path, command) -> None:
     graph = tmp_path / "graph.yaml"
     graph.write_text(yaml.safe_dump({
         "extends": str(ROOT / "fsactors" / "configs" / "missions" / "skidpad.yaml"),
-        "nodes": {"can_gateway": {"params": {"vehicle": str(car)}}},
+        "vehicle": str(car),
     }))
     args = [str(graph)] if command == "validate" else \
         ["--graph", str(graph), "--out", str(tmp_path / "run")]

@@ -3,17 +3,18 @@ state and the map (core: :class:`MapAwarenessTracker`)."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
 from fsactors.mapping.awareness import MapAwarenessTracker
 from fsactors.messages import ConeMap, MapAwareness, TrackBoundaries, VehicleState, merge_traces
+from fsactors.missions import PathMode, path_modes
 
 
 class AwarenessParams(Params):
-    mission: Literal["acceleration", "skidpad", "autocross", "trackdrive", "custom"] = "trackdrive"
+    path_mode: path_modes(*(m for m in PathMode if m is not PathMode.INSPECTION)) = PathMode.TRACKDRIVE
     laps: int | None = Field(None, ge=1, le=100)  # default: the mission's (trackdrive 10, ...)
     near_finish_m: float = Field(10.0, gt=0.0, le=100.0)
     track_margin_m: float = Field(0.5, ge=0.0, le=5.0)
@@ -43,7 +44,7 @@ class AwarenessNode(Node):
 
     def on_configure(self) -> None:
         p = self.params
-        self.tracker = MapAwarenessTracker(p.mission, p.laps, p.near_finish_m, p.track_margin_m,
+        self.tracker = MapAwarenessTracker(p.path_mode, p.laps, p.near_finish_m, p.track_margin_m,
                                            lap_line_m=p.lap_line_m, min_lap_m=p.min_lap_m)
         if p.right_center is not None and p.left_center is not None:
             self.tracker.set_skidpad(p.right_center, p.left_center)

@@ -23,6 +23,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from fsactors.messages import Lifecycle, Message
+from fsactors.vehicle import VehicleParams
 
 
 class Params(BaseModel):
@@ -48,6 +49,9 @@ class NodeContext:
     mission: str = ""
     run_dir: Path | None = None
     clock: str = "lockstep"  # "lockstep" | "wall"
+    # the car: the graph's vehicle file (``vehicle``); geometry, limits and actuators for
+    # every node that needs them, so no node carries its own copy
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def rng(self, node_name: str) -> np.random.Generator:

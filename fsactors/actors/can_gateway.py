@@ -31,7 +31,6 @@ from fsactors.messages import (
     WheelSpeeds,
     merge_traces,
 )
-from fsactors.vehicle import VehicleParams, VehicleRef, load_vehicle
 
 
 class CanGatewayNode(Node):
@@ -48,7 +47,6 @@ class CanGatewayNode(Node):
         master_timeout_s: float = Field(0.05, gt=0.0, le=1.0)
         vcu_timeout_s: float = Field(0.1, gt=0.0, le=1.0)
         r2d_hold_s: float = Field(3.0, ge=3.0, le=10.0)
-        vehicle: VehicleRef = ""  # vehicles/ name on the config search path, or YAML path; "" = ADS-DV defaults
         udp_port: int = Field(0, ge=0, le=65535)
         udp_loopback: bool = True
 
@@ -65,7 +63,7 @@ class CanGatewayNode(Node):
     def on_configure(self) -> None:
         p = self.params
         self.core = GatewayCore(
-            load_vehicle(p.vehicle) if p.vehicle else VehicleParams(),
+            self.ctx.vehicle,
             cmd_timeout_s=p.cmd_timeout_s, master_timeout_s=p.master_timeout_s,
             vcu_timeout_s=p.vcu_timeout_s, r2d_hold_s=p.r2d_hold_s, source=self.name,
         )

@@ -9,7 +9,6 @@ a stop (target 0, braking at ``stop_decel``). Inspection: the sweep commands of
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Literal
 
@@ -20,6 +19,7 @@ from fsactors.actors.base import Input, Node, Params
 from fsactors.control.longitudinal import SpeedController
 from fsactors.control.pure_pursuit import PurePursuit, PursuitParams
 from fsactors.messages import ControlCommand, Path, VehicleState, merge_traces
+from fsactors.missions import PathMode, path_modes
 from fsactors.planning.missions import InspectionSequence
 from fsactors.vehicle import VehicleParams
 
@@ -27,9 +27,7 @@ _V = VehicleParams()
 
 
 class ControllerParams(Params):
-    mission: Literal["skidpad", "acceleration", "autocross", "trackdrive", "inspection"] = (
-        "trackdrive"
-    )
+    path_mode: path_modes(*(m for m in PathMode if m is not PathMode.CUSTOM)) = PathMode.TRACKDRIVE
     lookahead_mode: Literal["speed", "speed_error"] = "speed_error"  # measured: pure_pursuit.py
     t_lookahead: float = Field(0.35, gt=0.0, le=5.0)  # s (mode "speed")
     l_min: float = Field(2.0, gt=0.0, le=20.0)  # m
@@ -39,9 +37,6 @@ class ControllerParams(Params):
     l_high: float = Field(6.0, gt=0.0, le=40.0)  # m
     gain: float = Field(0.5, gt=0.0, le=10.0)  # 1/s, speed P gain
     feedforward: bool = True  # preview term: P alone overran the acceleration stop by 24 m
-    wheelbase: float = Field(_V.wheelbase, gt=0.5, lt=5.0)  # m
-    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))  # rad
-    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)  # rad/s (inspection)
     a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s² when there is nothing to follow
@@ -62,12 +57,12 @@ class ControllerNode(Node):
     autostart = False
 
     def on_configure(self) -> None:
-        p = self.params
+        p, car = self.params, self.ctx.vehicle
         self.pursuit = PurePursuit(PursuitParams(
-            p.wheelbase, p.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
+            car.wheelbase, car.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
             p.k_error, p.l_low, p.l_high))
         self.speed = SpeedController(p.gain, p.feedforward, p.a_accel, p.a_brake)
-        self.inspection = InspectionSequence(p.steer_max, p.steer_rate_max)
+        self.inspection = InspectionSequence(car.steer_max, car.steer_rate_max)
         self.state: VehicleState | None = None
         self.path: Path | None = None
         self.t_active: float | None = None
@@ -97,7 +92,7 @@ class ControllerNode(Node):
 
     def _command(self, now: float) -> tuple[float, float, float]:
         p, st, path = self.params, self.state, self.path
-        if p.mission == "inspection":
+        if p.path_mode == "inspection":
             if self.t_active is None:
                 self.t_active = now
             steer, accel, target, _ = self.inspection.command(now - self.t_active)
@@ -125,7 +120,8 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         steer, accel, target = self._command(now)
         self.last["ms"] = round(1e3 * (time.perf_counter() - t0), 3)
-        steer = float(np.clip(steer, -self.params.steer_max, self.params.steer_max))
+        steer_max = self.ctx.vehicle.steer_max
+        steer = float(np.clip(steer, -steer_max, steer_max))
         self.emit("command", ControlCommand(stamp=now, trace=merge_traces(self.state, self.path),
                                             steer=steer, accel=accel, target_speed=target))
 

@@ -22,8 +22,6 @@ PENDING_MAX = 4096
 
 class EkfParams(Params):
     rate_hz: float = Field(100.0, gt=0.0, le=1000.0)
-    wheelbase: float = Field(1.53, gt=0.5, lt=5.0)  # m
-    wheel_radius: float = Field(0.2575, gt=0.1, lt=0.5)  # m
     noise: Literal["tuned", "paper"] = "tuned"
     gate_prob: float = Field(0.9999, gt=0.5, lt=1.0)
     dropout_after_s: float = Field(0.5, gt=0.0, le=10.0)
@@ -67,7 +65,8 @@ class EkfNode(Node):
     def on_configure(self) -> None:
         p = self.params
         noise = EkfNoise.paper() if p.noise == "paper" else EkfNoise.tuned()
-        self.ekf = BicycleEkf(p.wheelbase, p.wheel_radius, noise, gate_prob=p.gate_prob,
+        car = self.ctx.vehicle
+        self.ekf = BicycleEkf(car.wheelbase, car.wheel_radius, noise, gate_prob=p.gate_prob,
                               dropout_after_s=p.dropout_after_s, steer_max=p.steer_max,
                               accel_max=p.accel_max, v_max=p.v_max, yaw_rate_max=p.yaw_rate_max,
                               max_gap_s=p.max_gap_s)

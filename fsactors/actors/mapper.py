@@ -19,6 +19,7 @@ from fsactors.mapping.cone_map import ConeMapper
 from fsactors.mapping.ordering import SEARCH_AREAS, SearchArea, order_cones
 from fsactors.messages import (ConeMap, ConeObservations, ParamUpdate, TrackBoundaries,
                                VehicleState, merge_traces)
+from fsactors.missions import PathMode, path_modes
 
 # The FS skidpad layout file's own frame: timing line at x = 0, entry along +x, circle centres
 # at (0, -R) (right) and (0, +R) (left) with R = 9.125 m (fsactors.sim.tracks.skidpad).
@@ -28,7 +29,7 @@ SKIDPAD_CENTRES = np.array([[0.0, -9.125], [0.0, 9.125]])
 POSE_HISTORY = 200  # vehicle states kept to place late frames (2 s of the 100 Hz EKF)
 
 class MapperParams(Params):
-    mission: Literal["acceleration", "skidpad", "autocross", "trackdrive", "custom"] = "trackdrive"
+    path_mode: path_modes(*(m for m in PathMode if m is not PathMode.INSPECTION)) = PathMode.TRACKDRIVE
     max_range: float = Field(8.0, gt=0.5, le=50.0)  # m, farther observations are not mapped
     radial0: float = Field(0.4, gt=0.0, le=3.0)  # m, gate semi-axis along the ray at 0 m
     radial_per_m: float = Field(0.1, ge=0.0, le=1.0)
@@ -88,7 +89,7 @@ class MapperNode(Node):
         p = self.params
         self.mapper = self._new_map(p.max_range)
         self.far = self._new_map(p.far_range_m) if p.far_range_m else None
-        self.area: SearchArea = SEARCH_AREAS.get(p.mission, SearchArea())
+        self.area: SearchArea = SEARCH_AREAS.get(p.path_mode, SearchArea())
         self._state: VehicleState | None = None
         self._poses: collections.deque = collections.deque(maxlen=POSE_HISTORY)
         self._loop_closed = False
@@ -115,7 +116,7 @@ class MapperNode(Node):
             tr = load_track(path)
             self.set_layout(tr.cones_xy, tr.cones_color, tr.left, tr.right)
             self._layout_start = tr.start_pose
-            if p.mission == "skidpad":  # aligned by the rule's lines (any file's cone placement)
+            if p.path_mode == "skidpad":  # aligned by the rule's lines (any file's cone placement)
                 try:
                     self._lines = skidpad_lines(tr.cones_xy, tr.start_pose)
                 except ValueError as e:  # not the rule skidpad: its own cones, as other layouts
@@ -246,7 +247,7 @@ class MapperNode(Node):
         a_inv = np.linalg.inv(a.A)
         t_inv = -a_inv @ np.asarray(a.t, float)
         values: list[tuple[str, Any]] = [("layout_transform", np.hstack([a_inv, t_inv[:, None]]).tolist())]
-        if self.params.mission == "skidpad":
+        if self.params.path_mode == "skidpad":
             lines = self._lines  # the circles as fitted to the layout file, else its rule frame's
             centres, entry = ((SKIDPAD_CENTRES, (1.0, 0.0)) if lines is None
                               else (lines.centres, lines.entry))

@@ -29,7 +29,7 @@ from fsactors.messages import (
     WheelSpeeds,
     merge_traces,
 )
-from fsactors.missions import get_mission
+from fsactors.missions import MissionName, get_mission
 from fsactors.statemachine import AsInputs, AsStateMachine
 
 # ADS-DV: FINISHED and NEUTRAL only when every wheel is below 10 rpm. Wheel speeds are noisy
@@ -39,7 +39,7 @@ STANDSTILL_HOLD_S = 0.3
 
 
 class MasterParams(Params):
-    mission: str = "skidpad"
+    mission: MissionName = MissionName.SKIDPAD
     ready_hold_s: float = Field(5.0, ge=5.0, le=60.0)  # FS T14.8.4: at least 5 s in AS Ready
     r2d_hold_s: float = Field(3.0, ge=3.0, le=60.0)  # FS T14.8.5: no motion for 3 s
     ebs_hold_s: float = Field(15.0, ge=0.0, le=120.0)

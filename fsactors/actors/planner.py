@@ -21,13 +21,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
 from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState, merge_traces
+from fsactors.missions import PathMode, path_modes
 from fsactors.planning.geometry import arc_length, project
 from fsactors.planning.missions import (
     MissionPath,
@@ -46,9 +47,7 @@ _V = VehicleParams()
 
 
 class PlannerParams(Params):
-    mission: Literal["skidpad", "acceleration", "autocross", "trackdrive", "inspection"] = (
-        "trackdrive"
-    )
+    path_mode: path_modes(*(m for m in PathMode if m is not PathMode.CUSTOM)) = PathMode.TRACKDRIVE
     v_max: float = Field(15.0, gt=0.0, le=40.0)  # m/s
     a_lat_max: float = Field(_V.lat_accel_max, gt=0.0, le=30.0)  # m/s²
     a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
@@ -57,9 +56,6 @@ class PlannerParams(Params):
     # m: a finishing stop that would run longer at stop_decel brakes harder (up to a_brake) to
     # end within this distance of where it starts (the stop zone: 30 m past the finish line)
     stop_within_m: float = Field(20.0, gt=0.0, le=200.0)
-    wheelbase: float = Field(_V.wheelbase, gt=0.5, lt=5.0)  # m
-    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))  # rad
-    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)  # rad/s
     spacing: float = Field(0.5, ge=0.1, le=2.0)  # m between waypoints
     track_width: float = Field(3.0, ge=1.0, le=10.0)  # m
     horizon: float = Field(20.0, ge=3.0, le=100.0)  # m, local line reach
@@ -102,9 +98,9 @@ class PlannerNode(Node):
     autostart = False
 
     def on_configure(self) -> None:
-        p = self.params
-        self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, p.wheelbase,
-                                  p.steer_max, p.steer_rate_max)
+        p, car = self.params, self.ctx.vehicle
+        self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase,
+                                  car.steer_max, car.steer_rate_max)
         self.line_params = LineParams(spacing=p.spacing, track_width=p.track_width,
                                       smoothing=p.global_line_smoothing)
         self.local_line_params = dataclasses.replace(self.line_params,
@@ -150,7 +146,7 @@ class PlannerNode(Node):
                 self.far_boundaries = msg
                 return
             self.boundaries = msg
-            if self.params.mission == "acceleration":
+            if self.params.path_mode == "acceleration":
                 self.fixed = None  # the lane is refitted to the mapped cones
         elif port == "awareness":
             self.awareness = msg
@@ -171,7 +167,7 @@ class PlannerNode(Node):
 
     def _fixed_path(self) -> MissionPath:
         p = self.params
-        if p.mission == "skidpad":
+        if p.path_mode == "skidpad":
             if "skidpad_centers" in self.layout:
                 cr, cl = (np.asarray(c, float) for c in self.layout["skidpad_centers"])
                 yaw = float(self.layout["entry_yaw"])
@@ -235,7 +231,7 @@ class PlannerNode(Node):
         p, st = self.params, self.state
         aw = self.awareness or MapAwareness(stamp=0.0)
         closed_loop = bool(self.boundaries is not None and self.boundaries.loop_closed)
-        phase = driving_phase(p.mission, aw.laps_completed, aw.finish_reached, closed_loop,
+        phase = driving_phase(p.path_mode, aw.laps_completed, aw.finish_reached, closed_loop,
                               p.total_laps)
         if phase.mode == "inspection":
             return None

@@ -22,19 +22,18 @@ from fsactors.messages import (
     SerialChunk,
     VehicleTruth,
 )
+from fsactors.missions import MissionName
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.sensors import load_sensors_config
 from fsactors.sim.world import FAULTS, OperatorScript, SimWorld
-from fsactors.vehicle import VehicleRef, load_vehicle
 
 SENSOR_PORTS = {ImuSample: "imu", SerialChunk: "gnss_serial", MagHeading: "heading",
                 ConeObservations: "cones"}
 
 
 class SimulatorParams(Params):
-    mission: str = "skidpad"
+    mission: MissionName = MissionName.SKIDPAD
     track: str = "default"  # see fsactors.sim.scenario.resolve_track
-    vehicle: VehicleRef = "ads-dv"
     sensors: str = "default"  # sensors.yaml on the config search path, or a path
     perception: bool = True  # modelled cone perception (off when the vision pipeline runs)
     physics_hz: float = Field(400.0, ge=200.0, le=5000.0)
@@ -61,7 +60,7 @@ class SimulatorNode(Node):
                 "perception": sensors.perception.model_copy(update={"enabled": False})})
         self.track = resolve_track(p.track, p.mission, self.ctx.seed)
         self.track_sent = False
-        self.world = SimWorld(self.track, p.mission, load_vehicle(p.vehicle), sensors,
+        self.world = SimWorld(self.track, p.mission, self.ctx.vehicle, sensors,
                               self.ctx.rng(self.name), p.operator, p.physics_hz)
 
     def on_input(self, port: str, msg: CanFrames, now: float) -> None:

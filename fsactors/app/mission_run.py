@@ -217,9 +217,6 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                    run_dir=str(out.resolve()))
     max_time = opts.max_time_s or min(graph.spec.max_sim_time_s, mission.max_time_s)
 
-    def may_restart(group: str, t: float) -> bool:  # restart before AS Driving, never after
-        return monitor.as_state in (AsState.OFF, AsState.READY)
-
     recorder = None
     on_message = monitor.on_message
     if opts.record:  # the hosts record; the driver appends, and records the camera frames
@@ -238,11 +235,12 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             monitor.on_message(topic, step, msg)
             write(topic, step, msg)
 
-    driver = Driver(graph, data, run, restart_policy=may_restart, on_message=on_message,
+    driver = Driver(graph, data, run, on_message=on_message,
+                    restart_policy=lambda group, t: mission.may_restart(monitor.as_state),
                     on_drained=recorder.on_drained if recorder is not None else None,
                     on_records=recorder.append if recorder is not None else None)
     dashboard = None
-    stopped_since: list[float] = []
+    run_end = mission.run_end()
     interrupt = Interrupt()
     estop_first = (opts.hardware == "car" if opts.estop_on_interrupt is None
                    else opts.estop_on_interrupt)
@@ -272,16 +270,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
             return stop_after_signal(d)
         truth = d.latest.get("sim/truth")
         ref = d.latest.get("sim/referee")
-        if ref is not None and ref.dnf:
-            return True
-        if monitor.vcu_state is AsState.FINISHED or (monitor.vcu_state is None
-                                                     and monitor.as_state is AsState.FINISHED):
-            return True  # the car's own AS state decides (it lags the master by a frame)
-        if monitor.as_state is AsState.EMERGENCY or monitor.vcu_emergency_t is not None:
-            if truth is None or truth.v < 0.01:
-                stopped_since.append(d.t)
-                return d.t - stopped_since[0] > 1.0
-        return False
+        return run_end(d.t, monitor.as_state, monitor.vcu_state, monitor.vcu_emergency_t is not None,
+                       truth.v if truth is not None else None, ref is not None and ref.dnf)
 
     def show(d: Driver) -> None:
         if progress is None:

@@ -1,5 +1,5 @@
-"""fsactors.graph: mission graphs: YAML files built from a shared base plus overrides, validated before anything
-starts.
+"""fsactors.graph: mission graphs, YAML files built from a shared base plus overrides, validated
+before anything starts.
 
 A graph file::
 

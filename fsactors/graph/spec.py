@@ -11,6 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from fsactors.actors import Input, node_class
 from fsactors.messages import LifecycleCommand, ParamUpdate
+from fsactors.vehicle import VehicleParams, VehicleRef
 
 HEARTBEAT_INPUT = "heartbeat"
 # Inputs every node has, handled by the host: activate/deactivate, initial-state parameters.
@@ -91,6 +92,7 @@ class GraphSpec(_Strict):
     name: str = ""
     mission: str = ""
     description: str = ""
+    vehicle: VehicleRef = "ads-dv"  # the car: a vehicles/ name on the config search path, or a file
     clock: ClockSpec = Field(default_factory=ClockSpec)
     default_resources: dict[str, float] = Field(default_factory=lambda: {"onboard": 1})
     groups: dict[str, GroupSpec] = Field(default_factory=dict)
@@ -109,6 +111,7 @@ class Graph:
     groups: dict[str, list[str]]  # group -> node names in topological order
     subscribers: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
     # topic -> [(node, input)]
+    vehicle: VehicleParams = field(default_factory=VehicleParams)  # spec.vehicle, loaded
 
     def group_of(self, node: str) -> str:
         return self.spec.nodes[node].group or node

@@ -12,6 +12,7 @@ from fsactors.actors import NODE_KINDS, node_class
 from fsactors.graph.spec import CONTROL_INPUTS, HEARTBEAT_INPUT, ConfigError, Graph, GraphSpec
 from fsactors.graph.yaml_io import deep_merge, load_merged
 from fsactors.messages import Message
+from fsactors.vehicle import load_vehicle
 
 
 def _loc(err: dict[str, Any]) -> str:
@@ -113,7 +114,8 @@ def validate_graph(data: dict[str, Any], path: Path, origin: dict[str, Path] | N
     groups: dict[str, list[str]] = {}
     for n in order:
         groups.setdefault(spec.nodes[n].group or n, []).append(n)
-    return Graph(spec=spec, path=path, params=params, order=order, groups=groups, subscribers=subscribers)
+    return Graph(spec=spec, path=path, params=params, order=order, groups=groups,
+                 subscribers=subscribers, vehicle=load_vehicle(spec.vehicle))
 
 
 def _toposort(deps: dict[str, set[str]], problems: list[str], path: Path) -> list[str]:

@@ -1,5 +1,6 @@
 """Graph files read and merged: YAML with duplicate-key detection, ``extends`` chains (a path
-relative to the file, else on the config search path), ``null`` deletes, and the file and line each value was last written at (for ``fsactors explain``)."""
+relative to the file, else on the config search path), ``null`` deletes, and the file and line
+each value was last written at (for ``fsactors explain``)."""
 
 from __future__ import annotations
 

@@ -323,7 +323,8 @@ class NodeHost:
         }
         ctx_base = dict(seed=self.run.seed, mission=self.run.mission,
                         run_dir=Path(self.run.run_dir) if self.run.run_dir else None,
-                        clock=self.run.clock, extra={**self.run.extra, "nodes": nodes_info})
+                        clock=self.run.clock, vehicle=g.vehicle,
+                        extra={**self.run.extra, "nodes": nodes_info})
         faults = {f.node: f for f in self.run.faults if not f.on_node}
         collectors = [n for n in g.order if HEARTBEAT_INPUT in g.node_class(n).inputs]
         replayed = [n for n in self.names if n in self.run.replayed]

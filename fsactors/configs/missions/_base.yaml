@@ -5,6 +5,7 @@
 # not need. Every node states its health contract: `critical` (a failure in AS Driving triggers
 # the EBS) and `heartbeat_timeout_s` (s of heartbeat silence after which the supervisor
 # declares it hung).
+vehicle: ads-dv  # the car file (vehicles/ads-dv.yaml): every node's geometry and limits
 clock: {mode: lockstep, step_s: 0.01}
 default_resources: {onboard: 1}
 groups:

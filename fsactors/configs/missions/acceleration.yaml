@@ -5,9 +5,9 @@ nodes:
   sim: {params: {mission: acceleration}}
   # the path is the lane fitted to the mapped cones (refitted as they come in): a layout file
   # aligned to the first cones leaves ~0.5 deg of rotation, 1 m off at the end of the lane
-  mapper: {params: {mission: acceleration}}
-  awareness: {params: {mission: acceleration}}
-  planner: {params: {mission: acceleration, v_max: 15.0}}
+  mapper: {params: {path_mode: acceleration}}
+  awareness: {params: {path_mode: acceleration}}
+  planner: {params: {path_mode: acceleration, v_max: 15.0}}
   master: {params: {mission: acceleration}}
   # at 15 m/s the speed-error lookahead (2.5-6 m) oscillates; the lookahead grows with speed here
   controller: {params: {lookahead_mode: speed, t_lookahead: 0.5, l_max: 10.0}}

@@ -4,7 +4,7 @@ mission: ebs_test
 max_sim_time_s: 60
 nodes:
   sim: {params: {mission: ebs_test, operator: {estop_at_speed_mps: 10.0}}}
-  mapper: {params: {mission: acceleration}}
-  awareness: {params: {mission: acceleration}}
-  planner: {params: {mission: acceleration, v_max: 12.0}}
+  mapper: {params: {path_mode: acceleration}}
+  awareness: {params: {path_mode: acceleration}}
+  planner: {params: {path_mode: acceleration, v_max: 12.0}}
   master: {params: {mission: ebs_test}}

@@ -7,5 +7,5 @@ nodes:
   mapper: null
   awareness: null
   planner: null
-  controller: {params: {mission: inspection}, inputs: {path: null}}
+  controller: {params: {path_mode: inspection}, inputs: {path: null}}
   master: {params: {mission: inspection}, inputs: {awareness: null}}

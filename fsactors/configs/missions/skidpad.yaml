@@ -6,8 +6,8 @@ nodes:
   # rotation error, and the far ones are seen short): the planner takes each update until the
   # car is 12 m down the 15 m lane (at 8 m, bench/driving.py's modelled perception left the
   # circles 0.3-0.6 m short and the car touched 2 outer cones on seeds 0 and 2; at 12 m none)
-  mapper: {params: {mission: skidpad, layout_path: tracks/skidpad.csv, layout_freeze_m: 12.0}}
-  awareness: {params: {mission: skidpad}, inputs: {params: mapper/layout}}
-  planner: {params: {mission: skidpad, v_max: 10.0}, inputs: {params: mapper/layout}}
+  mapper: {params: {path_mode: skidpad, layout_path: tracks/skidpad.csv, layout_freeze_m: 12.0}}
+  awareness: {params: {path_mode: skidpad}, inputs: {params: mapper/layout}}
+  planner: {params: {path_mode: skidpad, v_max: 10.0}, inputs: {params: mapper/layout}}
   master: {params: {mission: skidpad}}
 max_sim_time_s: 120

@@ -8,8 +8,8 @@ nodes:
   # map: associations and positions of far, range-biased looks (~2.5 m short at 14 m) kinked the
   # global line and made the car weave. bench/driving.py harness, modelled perception,
   # seeds 1-5: discovery lap 1.30-1.41x the run-up oracle at 8 m, 1.15-1.20x with the far looks
-  mapper: {params: {mission: trackdrive, far_range_m: 14.0}}
-  awareness: {params: {mission: trackdrive}}
-  planner: {params: {mission: trackdrive, v_max: 12.0}}
+  mapper: {params: {path_mode: trackdrive, far_range_m: 14.0}}
+  awareness: {params: {path_mode: trackdrive}}
+  planner: {params: {path_mode: trackdrive, v_max: 12.0}}
   master: {params: {mission: trackdrive}}
 max_sim_time_s: 900
