@@ -232,14 +232,14 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     import ray
 
     import dataplane as me  # this file under its module name (see RegisterBenchKinds)
-    from fsactors.messages import ControlCommand
-    from fsactors.runtime import transport as tp
-    from fsactors.graph.validate import validate_graph
-    from fsactors.graph.yaml_io import load_merged
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
-    from fsactors.runtime.inprocess import InProcess
     from fsactors.app.mission_run import RunOptions
     from fsactors.graph.loader import build_graph
+    from fsactors.graph.validate import validate_graph
+    from fsactors.graph.yaml_io import load_merged
+    from fsactors.messages import ControlCommand
+    from fsactors.runtime import transport as tp
+    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+    from fsactors.runtime.inprocess import InProcess
     from fsactors.runtime.ray_host import init_ray
     from fsactors.runtime.sockets import PeerAddress
 

@@ -42,10 +42,10 @@ from fsactors.actors.base import NodeContext
 from fsactors.actors.controller import ControllerNode
 from fsactors.actors.mapper import MapperNode
 from fsactors.actors.planner import PlannerNode
-from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState
-from fsactors.planning.geometry import curvature, resample
 from fsactors.app.mission_run import RunOptions
 from fsactors.graph.loader import build_graph
+from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState
+from fsactors.planning.geometry import curvature, resample
 from fsactors.sim.perception_model import ConePerceptionModel
 from fsactors.sim.referee import Referee
 from fsactors.sim.sensors import load_sensors_config

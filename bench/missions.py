@@ -172,9 +172,9 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
             perception: str = "model", true_track: Any = None) -> dict[str, Any]:
     """One mission run; returns its row of figures. ``true_track``: the generator's Track behind a
     track file, for the oracle (a file's centre line is rebuilt from the cones, with kinks)."""
-    from fsactors.planning.speed_profile import SpeedLimits
     from fsactors.app.mission_run import RunError, RunOptions, run_mission
     from fsactors.graph.loader import build_graph
+    from fsactors.planning.speed_profile import SpeedLimits
     from fsactors.sim.scenario import resolve_track
 
     opts = RunOptions(mission=mission, track=track, seed=seed, clock=clock, perception=perception,

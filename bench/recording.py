@@ -183,8 +183,8 @@ class DriverRecordingCpu:
     of the moment cancels out."""
 
     def __init__(self) -> None:
-        from fsactors.runtime.driver import Driver
         from fsactors.app.mission_run import MONITORED
+        from fsactors.runtime.driver import Driver
         from fsactors.runtime.recorder import Recorder
 
         self.cpu_s, self._depth, watched = 0.0, 0, frozenset(t.encode() for t in MONITORED)

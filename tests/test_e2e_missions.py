@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from fsactors.runtime.driver import TICK_WINDOW
 from fsactors.app.mission_run import RunError, RunOptions, run_mission
+from fsactors.runtime.driver import TICK_WINDOW
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
@@ -136,8 +136,8 @@ def test_bad_options_give_one_clear_error(tmp_path):
 
 
 def test_each_mission_graph_has_the_nodes_its_rules_need():
-    from fsactors.missions import NAMES, get_mission
     from fsactors.graph.loader import build_graph
+    from fsactors.missions import NAMES, get_mission
 
     for name in NAMES:
         g, _ = build_graph(RunOptions(mission=name))

@@ -11,10 +11,10 @@ import pytest
 from fsactors.actors.base import Node
 from fsactors.actors.simulator import SimulatorNode
 from fsactors.estimation.ekf import BicycleEkf
-from fsactors.hw.can_gateway import GatewayCore
-from fsactors.messages import SerialChunk
 from fsactors.graph.validate import validate_graph
 from fsactors.graph.yaml_io import load_merged
+from fsactors.hw.can_gateway import GatewayCore
+from fsactors.messages import SerialChunk
 from fsactors.runtime.driver import cleanup_run, make_run
 from fsactors.runtime.host import Fault, NodeHost
 from fsactors.runtime.inprocess import InProcess

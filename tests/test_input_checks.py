@@ -142,9 +142,9 @@ def _out_of_range(msg: m.Message) -> m.Message:
 @pytest.fixture(scope="module")
 def skidpad():
     """The skidpad graph in one process, driving (planner and controller active)."""
-    from fsactors.runtime.inprocess import InProcess
     from fsactors.app.mission_run import RunOptions
     from fsactors.graph.loader import build_graph
+    from fsactors.runtime.inprocess import InProcess
 
     g, data = build_graph(RunOptions(mission="skidpad"))
     latest: dict[str, m.Message] = {}

@@ -19,9 +19,9 @@ DATA = Path(__file__).parent / "data" / "tracks"
 def _run(mission: str, track: Path, seed: int, max_s: float, noise_seed: int | None = None) -> dict:
     """Run until the AS is finished (or in emergency); the last message of every topic.
     ``noise_seed``: the run's seed (sensor noise), else the run's default."""
-    from fsactors.runtime.inprocess import InProcess
     from fsactors.app.mission_run import RunOptions
     from fsactors.graph.loader import build_graph
+    from fsactors.runtime.inprocess import InProcess
 
     g, data = build_graph(RunOptions(mission=mission, track=str(track), seed=seed))
     latest: dict = {}

@@ -133,9 +133,9 @@ def test_tracker_in_the_vision_graph_gets_each_frames_depth():
     in the same lockstep step. The overlay lists ``detections`` first; the host delivers the
     tracker's declared order (frame first), so every box set finds its frame and is matched
     stereo (before this rule: no frame ever matched, and positions came from box size alone)."""
-    from fsactors.runtime.inprocess import InProcess
     from fsactors.app.mission_run import RunOptions
     from fsactors.graph.loader import build_graph
+    from fsactors.runtime.inprocess import InProcess
 
     g, data = build_graph(RunOptions(mission="skidpad", perception="vision"))
     assert list(data["nodes"]["tracker"]["inputs"]) == ["detections", "frame"]

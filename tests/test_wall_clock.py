@@ -18,14 +18,14 @@ from fsactors.actors.base import NodeContext
 from fsactors.actors.can_gateway import CanGatewayNode
 from fsactors.actors.gnss import GnssNode
 from fsactors.actors.sim_bridge import SimBridgeRxNode, SimBridgeTxNode
+from fsactors.app.mission_run import RunOptions
+from fsactors.graph.loader import build_graph
 from fsactors.hw.adsdv_codec import AdsDvCodec, Vcu2AiStatus
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.hw.canbus import CanBusAdapter, open_bus, run_port
 from fsactors.hw.gnss import GnssParser, SerialGnss
 from fsactors.messages import (Ami, AsState, CanFrame, CanFrames, MissionStatus, MissionStatusCode,
                                SerialChunk)
-from fsactors.app.mission_run import RunOptions
-from fsactors.graph.loader import build_graph
 from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
 from fsactors.sim.gnss_writer import GnssWriter
 from fsactors.sim.vcu import SimVcu

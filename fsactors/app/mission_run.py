@@ -16,10 +16,10 @@ import numpy as np
 from fsactors.hw.adsdv_codec import AdsDvCodec, CodecError
 
 AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
-from fsactors.messages import AsState, Message
-from fsactors.missions import get_mission
 from fsactors.graph.loader import GraphRequest, build_graph
 from fsactors.graph.spec import ConfigError, Graph
+from fsactors.messages import AsState, Message
+from fsactors.missions import get_mission
 from fsactors.runtime.host import Fault
 from fsactors.runtime.interrupt import Interrupt
 

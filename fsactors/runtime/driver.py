@@ -25,9 +25,9 @@ from typing import Any, Callable
 
 import ray
 
+from fsactors.graph.spec import Graph
 from fsactors.messages import Message
 from fsactors.runtime import transport as tp
-from fsactors.graph.spec import Graph
 from fsactors.runtime.host import DRIVER, HB_PREFIX, Fault, RunInfo
 from fsactors.runtime.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray

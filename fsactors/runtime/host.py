@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from fsactors.actors.base import Node, NodeContext
+from fsactors.graph.spec import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
 from fsactors.messages import (
     Heartbeat,
     LifecycleCommand,
@@ -52,7 +53,6 @@ from fsactors.messages import (
     has_nan,
 )
 from fsactors.runtime import transport as tp
-from fsactors.graph.spec import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 from fsactors.runtime.mcap_records import RecordEncoder, recorded_by_driver
 from fsactors.runtime.sockets import PeerAddress, machine_id

@@ -12,8 +12,8 @@ import copy
 from pathlib import Path
 from typing import Any, Callable
 
-from fsactors.messages import Message
 from fsactors.graph.validate import validate_graph
+from fsactors.messages import Message
 from fsactors.runtime import transport as tp
 from fsactors.runtime.driver import cleanup_run, make_run
 from fsactors.runtime.host import DRIVER, NodeHost

@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fsactors.messages import digest
 from fsactors.graph.spec import ConfigError
 from fsactors.graph.validate import validate_graph
+from fsactors.messages import digest
 from fsactors.runtime.driver import Driver, cleanup_run, make_run
 from fsactors.runtime.mcap_records import recorded_by_driver
 from fsactors.runtime.recorder import Recorder
