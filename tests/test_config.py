@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from fsactors.graph.loader import list_missions, mission_path
+from fsactors.graph.loader import GraphRequest, build_graph, list_missions
 from fsactors.graph.spec import ConfigError
 from fsactors.graph.validate import load_graph
 
@@ -126,7 +126,7 @@ def test_every_mission_file_validates():
     missions = list_missions()
     assert {"acceleration", "skidpad", "autocross", "trackdrive", "ebs_test", "inspection"} <= set(missions)
     for m in missions:
-        load_graph(mission_path(m))
+        build_graph(GraphRequest(mission=m))
 
 
 def test_cli_validate_exit_codes(tmp_path):
