@@ -60,6 +60,13 @@ def test_explain_names_the_mission_file_and_line_of_the_speed_cap():
             GraphRequest(mission=m))[0].params["planner"].v_max
 
 
+def test_explain_a_graph_field_the_runs_time_limit():
+    value, origin = explain(GraphRequest(mission="skidpad"), "max_sim_time_s")
+    assert value == 120.0 and origin == f"{PACKAGE_DIR / 'missions' / 'skidpad.yaml'}:13"
+    value, origin = explain(GraphRequest(mission="skidpad"), "vehicle")
+    assert value == "ads-dv" and origin.startswith(f"{PACKAGE_DIR / 'missions' / '_base.yaml'}:")
+
+
 def test_explain_origins_base_default_overlay_and_set():
     _, base = explain(GraphRequest(mission="skidpad"), "ekf.heartbeat_timeout_s")
     assert base.startswith(str(PACKAGE_DIR / "missions" / "_base.yaml") + ":")
@@ -108,7 +115,7 @@ def test_the_cli_explains_and_refuses_a_bad_set_in_one_line():
         assert r.exit_code == 2, cmd
         assert r.stderr.strip().splitlines() == ["error: --set planner.v_max=-1: Input should be greater than 0"], cmd
     r = runner.invoke(app, ["explain", "skidpad", "planner"])
-    assert r.exit_code == 2 and r.stderr.strip() == "error: planner: expected NODE.PARAM (e.g. planner.v_max)"
+    assert r.exit_code == 2 and r.stderr.startswith("error: planner: expected NODE.PARAM (e.g. planner.v_max)")
 
 
 def test_marks_follow_overrides_and_deletes(tmp_path):

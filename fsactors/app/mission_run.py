@@ -215,7 +215,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                    record=tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
                    record_mcap=opts.record, heartbeats_to_driver=opts.dashboard,
                    run_dir=str(out.resolve()))
-    max_time = opts.max_time_s or min(graph.spec.max_sim_time_s, mission.max_time_s)
+    max_time = opts.max_time_s or graph.spec.max_sim_time_s
 
     recorder = None
     on_message = monitor.on_message

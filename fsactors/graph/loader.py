@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from fsactors.actors import NODE_KINDS, node_class
 from fsactors.configs import config_names, config_path
-from fsactors.graph.spec import ConfigError, Graph, NodeSpec
+from fsactors.graph.spec import ConfigError, Graph, GraphSpec, NodeSpec
 from fsactors.graph.validate import validate_graph
 from fsactors.graph.yaml_io import KeyPath, Layered, Mark, load_layered
 from fsactors.missions import get_mission
@@ -176,11 +176,20 @@ def build_graph(req: GraphRequest) -> tuple[Graph, dict[str, Any]]:
 
 
 def explain(req: GraphRequest, key: str) -> tuple[Any, str]:
-    """The value of ``node.param`` (or a node field) in the request's graph and where it comes
-    from: ``FILE:LINE``, the option that set it, or the parameter's default in its node's code."""
+    """The value of ``node.param`` (or a node field, or a graph field such as
+    ``max_sim_time_s``) in the request's graph and where it comes from: ``FILE:LINE``, the
+    option that set it, or its default in the code."""
     node, dot, name = key.partition(".")
+    if not dot and key in GraphSpec.model_fields and key != "nodes":
+        layered = resolve(req)
+        graph = validate_graph(layered.data, layered.path, layered.origin)
+        mark = layered.marks.get((key,))
+        where = str(mark) if mark else f"default of {GraphSpec.__module__}.GraphSpec.{key} " \
+                                        f"({_field_line(GraphSpec, key)})"
+        return getattr(graph.spec, key), where
     if not dot or not node or not name or "." in name:
-        raise ConfigError([f"{key}: expected NODE.PARAM (e.g. planner.v_max)"])
+        raise ConfigError([f"{key}: expected NODE.PARAM (e.g. planner.v_max) or a graph field "
+                           f"({', '.join(f for f in GraphSpec.model_fields if f != 'nodes')})"])
     layered = resolve(req)
     path = set_path(layered.data, node, name)
     graph = validate_graph(layered.data, layered.path, layered.origin)

@@ -12,4 +12,4 @@ class Acceleration(Mission):
         return aw is not None and aw.finish_reached
 
 
-MISSION = Acceleration("acceleration", Ami.ACCELERATION, laps=1, max_time_s=60.0)
+MISSION = Acceleration("acceleration", Ami.ACCELERATION, laps=1)

@@ -12,4 +12,4 @@ class Autocross(Mission):
         return aw is not None and aw.laps_completed >= self.laps
 
 
-MISSION = Autocross("autocross", Ami.AUTOCROSS, laps=1, max_time_s=300.0)
+MISSION = Autocross("autocross", Ami.AUTOCROSS, laps=1)

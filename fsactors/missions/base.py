@@ -1,5 +1,6 @@
-"""What a mission is: its AMI, its completion rule, its limits, the nodes it needs, when a run
-of it is over and when a failed node may be restarted. (Its speed cap is in its graph file.)"""
+"""What a mission is: its AMI, its completion rule, the nodes it needs, when a run of it is over
+and when a failed node may be restarted. Its limits (the planner's speed cap, the run's time
+limit ``max_sim_time_s``) are in its graph file."""
 
 from __future__ import annotations
 
@@ -16,7 +17,6 @@ class Mission:
     name: str
     ami: Ami
     laps: int = 0
-    max_time_s: float = 300.0  # simulated seconds before the run is a DNF
     expected_final: AsState = AsState.FINISHED
     needs: tuple[str, ...] = ("ekf", "mapper", "awareness", "planner", "controller")
     # AS states in which a failed actor may be restarted: before AS Driving, never after

@@ -13,5 +13,5 @@ class EbsTest(Mission):
         return False
 
 
-MISSION = EbsTest("ebs_test", Ami.AUTONOMOUS_DEMO, laps=0, max_time_s=60.0,
+MISSION = EbsTest("ebs_test", Ami.AUTONOMOUS_DEMO, laps=0,
                   expected_final=AsState.EMERGENCY)

@@ -16,5 +16,5 @@ class Inspection(Mission):
         return running_s >= DURATION_S
 
 
-MISSION = Inspection("inspection", Ami.STATIC_INSPECTION_A, laps=0, max_time_s=60.0,
+MISSION = Inspection("inspection", Ami.STATIC_INSPECTION_A, laps=0,
                      needs=("controller",))

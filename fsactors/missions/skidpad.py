@@ -15,4 +15,4 @@ class Skidpad(Mission):
                                    and aw.skidpad_circle == "exit")
 
 
-MISSION = Skidpad("skidpad", Ami.SKIDPAD, laps=4, max_time_s=120.0)
+MISSION = Skidpad("skidpad", Ami.SKIDPAD, laps=4)

@@ -12,4 +12,4 @@ class Trackdrive(Mission):
         return aw is not None and aw.laps_completed >= self.laps
 
 
-MISSION = Trackdrive("trackdrive", Ami.TRACKDRIVE, laps=10, max_time_s=900.0)
+MISSION = Trackdrive("trackdrive", Ami.TRACKDRIVE, laps=10)
