@@ -104,9 +104,9 @@ def resolve(req: GraphRequest) -> Layered:
     if not path.is_file():
         raise ConfigError([f"--graph: no such file: {path}"])
     layered = load_layered(path)
-    nodes = layered.data.get("nodes") or {}
     overlays = []
-    if req.perception == "vision" and "mapper" in nodes:  # inspection maps no cones
+    # inspection maps no cones: nothing for the vision pipeline to perceive
+    if req.perception == "vision" and "mapper" in (layered.data.get("nodes") or {}):
         overlays.append("vision")
     if req.hardware == "car":
         overlays.append("car")
@@ -122,7 +122,7 @@ def resolve(req: GraphRequest) -> Layered:
         if req.track not in NAMED_TRACKS and not req.track.startswith("generated") \
                 and not Path(req.track).is_file():
             raise ConfigError([f"track file not found: {req.track}"])
-        if "sim" in nodes:
+        if "sim" in (layered.data.get("nodes") or {}):
             layered.set(("nodes", "sim", "params", "track"), str(req.track), Mark("--track"))
     for text in req.sets:
         try:
