@@ -224,8 +224,8 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         p = graph.params["planner"]
         car = graph.vehicle
         lim = SpeedLimits(v_max=p.v_max, a_lat_max=p.a_lat_max, a_accel=p.a_accel,
-                          a_brake=p.a_brake, wheelbase=car.wheelbase, steer_max=car.steer_max,
-                          steer_rate_max=car.steer_rate_max)
+                          a_brake=p.a_brake, wheelbase=car.wheelbase, steer_max=p.steer_max,
+                          steer_rate_max=p.steer_rate_max)
         sim = graph.params["sim"]
         orc = oracles(true_track or resolve_track(sim.track, sim.mission, seed), mission, lim)
         row["oracle_s"] = {k: round(v, 3) for k, v in orc.items()}

@@ -70,7 +70,7 @@ def test_one_mission_name_and_one_path_mode_for_every_node():
 
 def test_the_vehicle_file_reaches_the_nodes(tmp_path):
     car = yaml.safe_load((PACKAGE_DIR / "vehicles" / "ads-dv.yaml").read_text())
-    car.update(wheelbase=1.7, wheel_radius=0.25, steer_max=0.3, steer_rate_max=1.2)
+    car.update(wheelbase=1.7, wheel_radius=0.25)
     (tmp_path / "long.yaml").write_text(yaml.safe_dump(car))
     graph = tmp_path / "graph.yaml"
     graph.write_text(f"extends: {PACKAGE_DIR / 'missions' / 'skidpad.yaml'}\n"
@@ -84,10 +84,7 @@ def test_the_vehicle_file_reaches_the_nodes(tmp_path):
     for node in nodes.values():
         node.configure(ctx)
     assert (nodes["ekf"].ekf.wheelbase, nodes["ekf"].ekf.wheel_radius) == (1.7, 0.25)
-    lim = nodes["planner"].limits
-    assert (lim.wheelbase, lim.steer_max, lim.steer_rate_max) == (1.7, 0.3, 1.2)
-    pp = nodes["controller"].pursuit.p
-    assert (pp.wheelbase, pp.steer_max) == (1.7, 0.3)
+    assert nodes["planner"].limits.wheelbase == nodes["controller"].pursuit.p.wheelbase == 1.7
     for cls in (EkfNode, PlannerNode, ControllerNode):  # no node keeps its own copy
-        assert not {"wheelbase", "wheel_radius", "steer_rate_max"} & set(cls.Params.model_fields)
+        assert not {"wheelbase", "wheel_radius"} & set(cls.Params.model_fields)
     assert NodeContext().vehicle == VehicleParams()

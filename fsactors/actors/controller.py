@@ -9,6 +9,7 @@ a stop (target 0, braking at ``stop_decel``). Inspection: the sweep commands of
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Literal
 
@@ -37,6 +38,10 @@ class ControllerParams(Params):
     l_high: float = Field(6.0, gt=0.0, le=40.0)  # m
     gain: float = Field(0.5, gt=0.0, le=10.0)  # 1/s, speed P gain
     feedforward: bool = True  # preview term: P alone overran the acceleration stop by 24 m
+    # the steering the controller commands (rad, rad/s), within the car's: a limit of its own,
+    # like the accelerations below (default: the ADS-DV's)
+    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))
+    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)  # (inspection)
     a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s² when there is nothing to follow
@@ -59,10 +64,10 @@ class ControllerNode(Node):
     def on_configure(self) -> None:
         p, car = self.params, self.ctx.vehicle
         self.pursuit = PurePursuit(PursuitParams(
-            car.wheelbase, car.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
+            car.wheelbase, p.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
             p.k_error, p.l_low, p.l_high))
         self.speed = SpeedController(p.gain, p.feedforward, p.a_accel, p.a_brake)
-        self.inspection = InspectionSequence(car.steer_max, car.steer_rate_max)
+        self.inspection = InspectionSequence(p.steer_max, p.steer_rate_max)
         self.state: VehicleState | None = None
         self.path: Path | None = None
         self.t_active: float | None = None
@@ -120,8 +125,7 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         steer, accel, target = self._command(now)
         self.last["ms"] = round(1e3 * (time.perf_counter() - t0), 3)
-        steer_max = self.ctx.vehicle.steer_max
-        steer = float(np.clip(steer, -steer_max, steer_max))
+        steer = float(np.clip(steer, -self.params.steer_max, self.params.steer_max))
         self.emit("command", ControlCommand(stamp=now, trace=merge_traces(self.state, self.path),
                                             steer=steer, accel=accel, target_speed=target))
 

@@ -52,6 +52,10 @@ class PlannerParams(Params):
     a_lat_max: float = Field(_V.lat_accel_max, gt=0.0, le=30.0)  # m/s²
     a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
+    # the steering the speed profile plans with (rad, rad/s), within the car's: a limit of its
+    # own, like the accelerations above (default: the ADS-DV's)
+    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))
+    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)
     stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s², finishing stops
     # m: a finishing stop that would run longer at stop_decel brakes harder (up to a_brake) to
     # end within this distance of where it starts (the stop zone: 30 m past the finish line)
@@ -100,7 +104,7 @@ class PlannerNode(Node):
     def on_configure(self) -> None:
         p, car = self.params, self.ctx.vehicle
         self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase,
-                                  car.steer_max, car.steer_rate_max)
+                                  p.steer_max, p.steer_rate_max)
         self.line_params = LineParams(spacing=p.spacing, track_width=p.track_width,
                                       smoothing=p.global_line_smoothing)
         self.local_line_params = dataclasses.replace(self.line_params,
