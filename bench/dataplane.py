@@ -26,7 +26,7 @@ What is measured (latencies are one-way unless they say "call"):
 - ``wakeup``: lateness of a bare 100 Hz ``time.sleep`` loop in its own process.
 - ``idle``: CPU while nothing is sent (Ray chain actors; data-plane hosts, which keep their
   heartbeat loop running).
-- ``lockstep_rtf``: simulated seconds per wall second of ``configs/missions/skidpad.yaml`` on
+- ``lockstep_rtf``: simulated seconds per wall second of ``fsactors/configs/missions/skidpad.yaml`` on
   Ray (a ``Driver``, start excluded) and in one process (``InProcess``); with the CPU that
   stepping loop takes per simulated second (``lockstep_cpu_s_per_sim_s``: the hosts and the
   driver; in one process, that process), and what it allows on this machine's cores however
@@ -232,12 +232,14 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
     import ray
 
     import dataplane as me  # this file under its module name (see RegisterBenchKinds)
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import build_graph
+    from fsactors.graph.validate import validate_graph
+    from fsactors.graph.yaml_io import load_merged
     from fsactors.messages import ControlCommand
     from fsactors.runtime import transport as tp
-    from fsactors.runtime.config import load_merged, validate_graph
     from fsactors.runtime.driver import Driver, cleanup_run, make_run
     from fsactors.runtime.inprocess import InProcess
-    from fsactors.runtime.mission_run import RunOptions, build_graph
     from fsactors.runtime.ray_host import init_ray
     from fsactors.runtime.sockets import PeerAddress
 

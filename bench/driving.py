@@ -9,7 +9,7 @@ the stop; the rule skidpad and acceleration layouts. Perception, both fed the tr
 
 - ``truth``: the ordered cones up to the first one not yet seen (within ``--range`` m, default
   15 as the camera model, and ±100° of the heading); the whole loop once all were seen;
-- ``model``: the simulator's cone model (configs/sensors.yaml: the paper's range error, detection
+- ``model``: the simulator's cone model (fsactors/configs/sensors.yaml: the paper's range error, detection
   fall-off, colour confusion, occlusion, 30 Hz, 100 ms latency) into the mapper node (cone map,
   ordering, loop closure; layout alignment on skidpad) with the mission's mapper parameters,
   its far looks (``far_boundaries``, where the mission maps them) to the planner as on the car.
@@ -42,9 +42,10 @@ from fsactors.actors.base import NodeContext
 from fsactors.actors.controller import ControllerNode
 from fsactors.actors.mapper import MapperNode
 from fsactors.actors.planner import PlannerNode
+from fsactors.app.mission_run import RunOptions
+from fsactors.graph.loader import build_graph
 from fsactors.messages import MapAwareness, Path, TrackBoundaries, VehicleState
 from fsactors.planning.geometry import curvature, resample
-from fsactors.runtime.mission_run import RunOptions, build_graph
 from fsactors.sim.perception_model import ConePerceptionModel
 from fsactors.sim.referee import Referee
 from fsactors.sim.sensors import load_sensors_config
@@ -207,7 +208,7 @@ def drive(track: Track, mission: str, perception: str, seed: int, args, laps: in
         ap = dict(params["awareness"], **({"laps": laps} if laps else {}))
         aware = _started(AwarenessNode("awareness", ap), seed)
     aw_msg, sent = MapAwareness(stamp=0.0), {}
-    car = Car(*track.start_pose, wheelbase=planner.params.wheelbase)
+    car = Car(*track.start_pose, wheelbase=planner.ctx.vehicle.wheelbase)
     t, step, xte, a_lat = 0.0, 0, [], []
     while not (referee.finished or referee.dnf_reason) and t < referee.timeout_s:
         state = car.state(t)
@@ -274,8 +275,8 @@ def _aware(node, sent: dict, state: VehicleState, cone_map, boundaries, t: float
 
 
 def _nodes(mission: str):
-    return (_started(PlannerNode("planner", {"mission": mission}), 1),
-            _started(ControllerNode("controller", {"mission": mission}), 1))
+    return (_started(PlannerNode("planner", {"path_mode": mission}), 1),
+            _started(ControllerNode("controller", {"path_mode": mission}), 1))
 
 
 def time_planner(n_cones: int = 200, reps: int = 50):

@@ -172,8 +172,9 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
             perception: str = "model", true_track: Any = None) -> dict[str, Any]:
     """One mission run; returns its row of figures. ``true_track``: the generator's Track behind a
     track file, for the oracle (a file's centre line is rebuilt from the cones, with kinks)."""
+    from fsactors.app.mission_run import RunError, RunOptions, run_mission
+    from fsactors.graph.loader import build_graph
     from fsactors.planning.speed_profile import SpeedLimits
-    from fsactors.runtime.mission_run import RunOptions, RunError, build_graph, run_mission
     from fsactors.sim.scenario import resolve_track
 
     opts = RunOptions(mission=mission, track=track, seed=seed, clock=clock, perception=perception,
@@ -221,8 +222,9 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
     graph, _ = build_graph(opts)
     if mission in ("acceleration", "skidpad", "autocross", "trackdrive"):
         p = graph.params["planner"]
+        car = graph.vehicle
         lim = SpeedLimits(v_max=p.v_max, a_lat_max=p.a_lat_max, a_accel=p.a_accel,
-                          a_brake=p.a_brake, wheelbase=p.wheelbase, steer_max=p.steer_max,
+                          a_brake=p.a_brake, wheelbase=car.wheelbase, steer_max=p.steer_max,
                           steer_rate_max=p.steer_rate_max)
         sim = graph.params["sim"]
         orc = oracles(true_track or resolve_track(sim.track, sim.mission, seed), mission, lim)

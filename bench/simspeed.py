@@ -67,8 +67,19 @@ class TreeCpu:
         return sum(self._seen.values())
 
 
+def _mission_api():
+    """``RunOptions``, ``run_mission`` and ``build_graph`` of the tree being measured: the base
+    commit may predate issue 26's move of the mission app and loader out of ``runtime``."""
+    try:
+        from fsactors.app.mission_run import RunOptions, run_mission
+        from fsactors.graph.loader import build_graph
+    except ImportError:
+        from fsactors.runtime.mission_run import RunOptions, build_graph, run_mission
+    return RunOptions, run_mission, build_graph
+
+
 def run_ray(mission: str, sim_s: float) -> dict:
-    from fsactors.runtime.mission_run import RunOptions, run_mission
+    RunOptions, run_mission, _ = _mission_api()
 
     cpu = TreeCpu()
     marks: list[tuple[float, float]] = []  # (simulated s, tree CPU s) at progress reports
@@ -94,7 +105,7 @@ def run_ray(mission: str, sim_s: float) -> dict:
 def run_inprocess(mission: str, sim_s: float) -> dict:
     from fsactors.messages import AsState
     from fsactors.runtime.inprocess import InProcess
-    from fsactors.runtime.mission_run import RunOptions, build_graph
+    RunOptions, _, build_graph = _mission_api()
 
     g, data = build_graph(RunOptions(mission=mission))
     latest: dict = {}

@@ -13,7 +13,7 @@ from fsactors.sim.track_formats import load_track
 
 REPO = Path(__file__).resolve().parents[1]
 PACSIM_SKIDPAD = REPO / "tests" / "data" / "tracks" / "pacsim_skidpad.yaml"
-OWN_SKIDPAD = REPO / "configs" / "tracks" / "skidpad.csv"
+OWN_SKIDPAD = REPO / "fsactors" / "configs" / "tracks" / "skidpad.csv"
 
 
 def first_view(layout, seed, reach=12.0, noise=0.1):
@@ -100,7 +100,7 @@ def test_mapper_node_uses_the_aligned_layout(seed):
     from fsactors.messages import ConeObservations, VehicleState
 
     lay = acceleration_layout()
-    node = MapperNode("mapper", {"mission": "acceleration", "min_obs": 1, "realign_every": 1})
+    node = MapperNode("mapper", {"path_mode": "acceleration", "min_obs": 1, "realign_every": 1})
     node.configure(NodeContext(seed=seed))
     left = lay.xy[(lay.color == 0)]
     right = lay.xy[(lay.color == 1)]

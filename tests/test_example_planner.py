@@ -41,7 +41,8 @@ def installed(tmp_path_factory):
 
 
 def _build(graph: str):
-    from fsactors.runtime.mission_run import RunOptions, build_graph
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import build_graph
 
     return build_graph(RunOptions(mission="skidpad", graph_file=EXAMPLE / "graphs" / graph, seed=1))
 

@@ -152,8 +152,9 @@ def _out_of_range(msg: m.Message) -> m.Message:
 @pytest.fixture(scope="module")
 def skidpad():
     """The skidpad graph in one process, driving (planner and controller active)."""
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import build_graph
     from fsactors.runtime.inprocess import InProcess
-    from fsactors.runtime.mission_run import RunOptions, build_graph
 
     g, data = build_graph(RunOptions(mission="skidpad"))
     latest: dict[str, m.Message] = {}

@@ -15,7 +15,9 @@ from typer.testing import CliRunner
 from fsactors.actors import (ENTRY_POINT_GROUP, NodeKindError, node_class, node_kinds,
                              register_node)
 from fsactors.actors.testing import SinkNode
-from fsactors.runtime.config import ConfigError, load_merged, validate_graph
+from fsactors.graph.spec import ConfigError
+from fsactors.graph.validate import validate_graph
+from fsactors.graph.yaml_io import load_merged
 from fsactors.sim.track_formats import READER_GROUP, TrackFormatError, load_track
 
 OUTSIDE = "tests.helpers.outside_node:Scale"

@@ -20,6 +20,7 @@ from fsactors.actors.base import Input, Node, Params
 from fsactors.control.longitudinal import SpeedController
 from fsactors.control.pure_pursuit import PurePursuit, PursuitParams
 from fsactors.messages import ControlCommand, Path, VehicleState, merge_traces
+from fsactors.missions import PathMode, path_modes
 from fsactors.planning.missions import InspectionSequence
 from fsactors.vehicle import VehicleParams
 
@@ -27,9 +28,7 @@ _V = VehicleParams()
 
 
 class ControllerParams(Params):
-    mission: Literal["skidpad", "acceleration", "autocross", "trackdrive", "inspection"] = (
-        "trackdrive"
-    )
+    path_mode: path_modes(*(m for m in PathMode if m is not PathMode.CUSTOM)) = PathMode.TRACKDRIVE
     lookahead_mode: Literal["speed", "speed_error"] = "speed_error"  # measured: pure_pursuit.py
     t_lookahead: float = Field(0.35, gt=0.0, le=5.0)  # s (mode "speed")
     l_min: float = Field(2.0, gt=0.0, le=20.0)  # m
@@ -39,9 +38,10 @@ class ControllerParams(Params):
     l_high: float = Field(6.0, gt=0.0, le=40.0)  # m
     gain: float = Field(0.5, gt=0.0, le=10.0)  # 1/s, speed P gain
     feedforward: bool = True  # preview term: P alone overran the acceleration stop by 24 m
-    wheelbase: float = Field(_V.wheelbase, gt=0.5, lt=5.0)  # m
-    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))  # rad
-    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)  # rad/s (inspection)
+    # the steering the controller commands (rad, rad/s), within the car's: a limit of its own,
+    # like the accelerations below (default: the ADS-DV's)
+    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))
+    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)  # (inspection)
     a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s² when there is nothing to follow
@@ -62,9 +62,9 @@ class ControllerNode(Node):
     autostart = False
 
     def on_configure(self) -> None:
-        p = self.params
+        p, car = self.params, self.ctx.vehicle
         self.pursuit = PurePursuit(PursuitParams(
-            p.wheelbase, p.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
+            car.wheelbase, p.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
             p.k_error, p.l_low, p.l_high))
         self.speed = SpeedController(p.gain, p.feedforward, p.a_accel, p.a_brake)
         self.inspection = InspectionSequence(p.steer_max, p.steer_rate_max)
@@ -97,7 +97,7 @@ class ControllerNode(Node):
 
     def _command(self, now: float) -> tuple[float, float, float]:
         p, st, path = self.params, self.state, self.path
-        if p.mission == "inspection":
+        if p.path_mode == "inspection":
             if self.t_active is None:
                 self.t_active = now
             steer, accel, target, _ = self.inspection.command(now - self.t_active)

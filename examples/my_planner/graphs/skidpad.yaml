@@ -2,7 +2,7 @@
 # package only has to be importable (installed, or on PYTHONPATH). Everything else (inputs, the
 # group, the mission's rules) is the fsactors skidpad graph's.
 #   fsactors start --mission skidpad --graph examples/my_planner/graphs/skidpad.yaml
-extends: ../../../configs/missions/skidpad.yaml
+extends: missions/skidpad.yaml  # on the config search path: the package's skidpad
 nodes:
   planner:
     kind: "my_planner.node:MyPlanner"

@@ -1,6 +1,6 @@
 # The same, by the name the package declares in its entry points (pyproject.toml,
 # [project.entry-points."fsactors.nodes"]): the package must be installed.
-extends: ../../../configs/missions/skidpad.yaml
+extends: missions/skidpad.yaml  # on the config search path: the package's skidpad
 nodes:
   planner:
     kind: my_planner

@@ -20,7 +20,7 @@ from my_planner.figure_eight import constant_speed, figure_eight, skidpad_from_p
 
 
 class MyPlannerParams(Params):
-    mission: Literal["skidpad"] = Field("skidpad", description="the only mission it drives")
+    path_mode: Literal["skidpad"] = Field("skidpad", description="the only path it drives")
     v_max: float = Field(10.0, gt=0.0, le=40.0, description="the mission's speed cap, m/s")
     cruise_speed: float = Field(7.0, gt=0.0, le=20.0, description="speed on the circles, m/s")
     a_lat_max: float = Field(6.0, gt=0.0, le=20.0, description="lateral acceleration limit, m/s²")

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from fsactors.messages import Path, VehicleState
-from fsactors.runtime.config import ConfigError, load_merged, validate_graph
+from fsactors.graph.spec import ConfigError
+from fsactors.graph.validate import validate_graph
+from fsactors.graph.yaml_io import load_merged
 from fsactors.runtime.driver import run_graph
 
 from my_planner.figure_eight import RADIUS_M, arc_length, constant_speed, figure_eight, skidpad_from_pose
