@@ -106,7 +106,7 @@ TOKEN = b"bench-token-0123"
 def recv_retrying(inbox: Any, out: Any, timeout_s: float) -> Any:
     """``inbox.recv`` for up to ``timeout_s``, sending meanwhile what waits in ``out`` (as a
     host's pump does: a TCP connection may still be opening)."""
-    from fsactors.runtime.transport import recv_sending
+    from fsactors.dataplane.transport import recv_sending
 
     deadline = time.monotonic() + timeout_s
     while True:
@@ -117,7 +117,7 @@ def recv_retrying(inbox: Any, out: Any, timeout_s: float) -> Any:
 
 def open_link(link: str, ipc_dir: Any, host: str) -> tuple[Any, Any]:
     """(inbox, outlets) of ``host`` on one of :data:`LINKS`."""
-    from fsactors.runtime import transport as tp
+    from fsactors.dataplane import transport as tp
 
     kind = "sockets" if link == "tcp" else link
     return (tp.open_inbox(kind, ipc_dir, host, TOKEN),
@@ -233,13 +233,13 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
 
     import dataplane as me  # this file under its module name (see RegisterBenchKinds)
     from fsactors.messages import ControlCommand
-    from fsactors.runtime import transport as tp
+    from fsactors.dataplane import transport as tp
     from fsactors.runtime.config import load_merged, validate_graph
     from fsactors.runtime.driver import Driver, cleanup_run, make_run
     from fsactors.runtime.inprocess import InProcess
     from fsactors.runtime.mission_run import RunOptions, build_graph
     from fsactors.runtime.ray_host import init_ray
-    from fsactors.runtime.sockets import PeerAddress
+    from fsactors.dataplane.sockets import PeerAddress
 
     def log(text: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)

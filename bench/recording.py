@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 
 from fsactors import messages as m
-from fsactors.runtime.recorder import Recorder
+from fsactors.recording.recorder import Recorder
 
 
 def camera_image(rng: np.random.Generator, w: int = 1280, h: int = 720) -> np.ndarray:
@@ -185,7 +185,7 @@ class DriverRecordingCpu:
     def __init__(self) -> None:
         from fsactors.runtime.driver import Driver
         from fsactors.runtime.mission_run import MONITORED
-        from fsactors.runtime.recorder import Recorder
+        from fsactors.recording.recorder import Recorder
 
         self.cpu_s, self._depth, watched = 0.0, 0, frozenset(t.encode() for t in MONITORED)
         self._patches = [(Driver, "_data"), (Recorder, "append"), (Recorder, "write"),

@@ -216,7 +216,7 @@ def health(
         return
     from rich.console import Console
 
-    from fsactors.runtime.dashboard import format_health_table
+    from fsactors.dashboard.server import format_health_table
 
     Console().print(format_health_table(snap))
 
@@ -228,7 +228,7 @@ def replay_cmd(
     out: Optional[Path] = typer.Option(None, help="folder for replay.mcap (default beside it)"),
 ) -> None:
     """Re-run a recorded lockstep run with some nodes replaced by their recording; compare."""
-    from fsactors.runtime.replay import ReplayError, replay
+    from fsactors.recording.replay import ReplayError, replay
 
     try:
         res = replay(recording, tuple(n for n in replace.split(",") if n), out)
@@ -247,8 +247,8 @@ def dashboard(
     port: int = typer.Option(8600, min=1, max=65535, help="where to serve the dashboard (127.0.0.1)"),
 ) -> None:
     """Serve the health dashboard for a running cluster (its actors, from Ray's state API)."""
-    from fsactors.runtime.dashboard import Dashboard
-    from fsactors.runtime.health_view import ClusterView
+    from fsactors.dashboard.server import Dashboard
+    from fsactors.dashboard.health_view import ClusterView
     from fsactors.runtime.ray_host import init_ray
 
     try:

@@ -13,7 +13,7 @@ import urllib.request
 import pytest
 from rich.console import Console
 
-from fsactors.runtime.dashboard import Dashboard, format_health_table
+from fsactors.dashboard.server import Dashboard, format_health_table
 
 SNAPSHOT = {
     "run": {"mission": "trackdrive", "clock": "lockstep", "sim_time_s": 42.5, "wall_time_s": 12.25,

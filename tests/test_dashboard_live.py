@@ -103,8 +103,8 @@ def test_a_killed_run_leaves_a_readable_recording(tmp_path):
 
     import psutil
 
-    from fsactors.runtime.recorder import ReadStats
-    from fsactors.runtime.replay_io import read_raw
+    from fsactors.recording.recorder import ReadStats
+    from fsactors.recording.replay_io import read_raw
 
     ray_tmp = tempfile.mkdtemp(prefix="fsa-kill-ray-")
     # the killed run cleans up nothing: its ipc sockets go in the temp dir removed below too

@@ -41,7 +41,7 @@ def test_skidpad_completes(tmp_path):
     assert (tmp_path / "track.png").stat().st_size > 10_000
     assert (tmp_path / "report.png").stat().st_size > 10_000
     # every topic of the run is in run.mcap, each as many times as it was published
-    from fsactors.runtime.replay_io import read_raw
+    from fsactors.recording.replay_io import read_raw
 
     counts: dict[str, int] = {}
     for topic, _, _ in read_raw(tmp_path / "run.mcap"):
@@ -170,7 +170,7 @@ def test_same_seed_same_trace_other_seed_other_noise(tmp_path):
 
 
 def test_replay_reproduces_a_recorded_run_and_shows_a_change(tmp_path):
-    from fsactors.runtime.replay import replay
+    from fsactors.recording.replay import replay
 
     run(tmp_path / "rec", mission="skidpad", max_time_s=10.5, record=True)
     same = replay(tmp_path / "rec" / "run.mcap", ("sim",), tmp_path / "same")

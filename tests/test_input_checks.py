@@ -225,7 +225,7 @@ def test_an_input_buffer_is_bounded_and_counts_what_it_drops(skidpad):
 def test_the_health_table_shows_rejections():
     from rich.console import Console
 
-    from fsactors.runtime.dashboard import format_health_table
+    from fsactors.dashboard.server import format_health_table
 
     node = {"name": "ekf", "group": "core", "status": "ok", "drops": 0, "errors": 0,
             "last_error": "", "rejected": 7, "last_rejected": "gnss: stamp nan outside"}

@@ -20,10 +20,10 @@ import pytest
 from mcap.reader import NonSeekingReader
 
 from fsactors import messages as m
-from fsactors.runtime import foxglove as fx
-from fsactors.runtime import recorder as recorder_mod
-from fsactors.runtime.recorder import Recorder, ReadStats, iter_records, raw_topic, read_messages
-from fsactors.runtime.replay_io import read_raw
+from fsactors.recording import foxglove as fx
+from fsactors.recording import recorder as recorder_mod
+from fsactors.recording.recorder import Recorder, ReadStats, iter_records, raw_topic, read_messages
+from fsactors.recording.replay_io import read_raw
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -245,7 +245,7 @@ def test_plain_messages_wait_in_the_queue_and_keep_their_order(tmp_path):
 WRITER = textwrap.dedent("""
     import sys, numpy as np
     from fsactors import messages as m
-    from fsactors.runtime.recorder import Recorder
+    from fsactors.recording.recorder import Recorder
     rec = Recorder(sys.argv[1])
     rng = np.random.default_rng(0)
     k = 0
@@ -461,7 +461,7 @@ def test_records_encoded_elsewhere_make_one_file(tmp_path):
     """Two hosts' encoders (ids of their own) and the recorder's own writes, interleaved: one
     valid file, every message read back, counted and in the summary; an id defined twice
     differently is refused and nothing of it written."""
-    from fsactors.runtime.mcap_records import RecordEncoder, encoder_ids
+    from fsactors.recording.mcap_records import RecordEncoder, encoder_ids
 
     msgs = sample_messages(np.random.default_rng(5))
     rec = Recorder(tmp_path / "h.mcap")
@@ -503,7 +503,7 @@ def test_records_encoded_elsewhere_make_one_file(tmp_path):
 
 
 def test_an_encoder_out_of_ids_counts_what_it_cannot_record():
-    from fsactors.runtime import mcap_records as mr
+    from fsactors.recording import mcap_records as mr
 
     enc = mr.RecordEncoder(1)
     for k in range(mr.IDS_PER_ENCODER):  # one raw channel per topic: the ids run out
@@ -576,7 +576,7 @@ def test_a_run_records_on_its_hosts_and_the_frames_on_the_driver(tmp_path):
     frames and appends the rest; a host that crashed and restarted records under new ids. The
     file has every message, the summary counts them."""
     from fsactors.runtime.host import Fault
-    from fsactors.runtime.mcap_records import recorded_by_driver
+    from fsactors.recording.mcap_records import recorded_by_driver
 
     driver, rec, seen = _recorded_run(tmp_path, "lockstep", 0.6,
                                       faults=(Fault.parse("r:crash@0.3"),))
@@ -645,7 +645,8 @@ def test_recording_benchmark_probe_patches_the_runtime(tmp_path):
     class once left it silently doing nothing)."""
     code = textwrap.dedent("""
         import json
-        from fsactors.runtime import host, sockets, transport
+        from fsactors.dataplane import sockets, transport
+        from fsactors.runtime import host
         print(json.dumps([host.NodeHost._records.__name__, host.NodeHost.shutdown.__name__,
                           transport.ZmqOutlets.send.__name__, sockets.SockOutlets.send.__name__]))
     """)

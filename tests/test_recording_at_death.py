@@ -11,8 +11,8 @@ import pytest
 from fsactors.runtime.config import load_merged, validate_graph
 from fsactors.runtime.driver import Driver, cleanup_run, make_run
 from fsactors.runtime.host import Fault
-from fsactors.runtime.recorder import Recorder
-from fsactors.runtime.replay_io import read_raw
+from fsactors.recording.recorder import Recorder
+from fsactors.recording.replay_io import read_raw
 
 GRAPH = """
 clock: {mode: lockstep, step_s: 0.01}

@@ -137,7 +137,7 @@ def test_a_frame_for_a_host_on_another_machine_goes_inline(tmp_path):
     from fsactors.messages import StereoFrame
     from fsactors.runtime.driver import cleanup_run, make_run
     from fsactors.runtime.host import NodeHost
-    from fsactors.runtime.sockets import PeerAddress, machine_id
+    from fsactors.dataplane.sockets import PeerAddress, machine_id
 
     g, _ = graph(tmp_path, """
     nodes:
@@ -186,7 +186,7 @@ def test_codec_pickles_plainly_unless_a_frame_goes_by_shared_memory():
     import numpy as np
 
     from fsactors import messages as m
-    from fsactors.runtime.transport import Codec
+    from fsactors.dataplane.transport import Codec
 
     tx, rx = Codec(shm_prefix="fsatestcodec"), Codec()
     try:

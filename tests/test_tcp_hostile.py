@@ -14,8 +14,8 @@ import tracemalloc
 
 import pytest
 
-from fsactors.runtime import sockets
-from fsactors.runtime.transport import pack_parts
+from fsactors.dataplane import sockets
+from fsactors.dataplane.transport import pack_parts
 
 pytestmark = pytest.mark.skipif(not sockets.supported(), reason="no SOCK_SEQPACKET here")
 

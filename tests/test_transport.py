@@ -14,8 +14,8 @@ import time
 import pytest
 import zmq
 
-from fsactors.runtime import sockets
-from fsactors.runtime import transport as tp
+from fsactors.dataplane import sockets
+from fsactors.dataplane import transport as tp
 
 KINDS = [k for k in tp.TRANSPORTS if k != "sockets" or sockets.supported()]
 MODES = KINDS + (["tcp"] if "sockets" in KINDS else [])  # tcp: the sockets transport's TCP
@@ -169,7 +169,7 @@ def test_what_a_killed_sender_sent_is_still_read(tmp_path):
     inbox = tp.open_inbox("sockets", tmp_path, "h")
     code = textwrap.dedent(f"""
         import os
-        from fsactors.runtime import transport as tp
+        from fsactors.dataplane import transport as tp
         out = tp.open_outlets("sockets", {str(tmp_path)!r})
         for i in range(50):
             out.send("h", [str(i).encode(), b"x" * 200_000])

@@ -25,8 +25,8 @@ if os.environ.get("FSACTORS_RECORDING_PROBE"):
     from pathlib import Path
 
     from fsactors.runtime import host as _host
-    from fsactors.runtime import sockets as _sk
-    from fsactors.runtime import transport as _tp
+    from fsactors.dataplane import sockets as _sk
+    from fsactors.dataplane import transport as _tp
     from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 
     _OUT = Path(os.environ["FSACTORS_RECORDING_PROBE"])

@@ -1,7 +1,7 @@
 """The driver: places the hosts as Ray actors, runs the clock, supervises the actors.
 
 Ray does placement (custom resources ``onboard``/``incar``), lifecycle calls, death detection
-and restarts; messages never travel through Ray (see :mod:`fsactors.runtime.transport`).
+and restarts; messages never travel through Ray (see :mod:`fsactors.dataplane.transport`).
 
 In lockstep the driver keeps every live host ``TICK``-ed up to ``window`` steps ahead and
 completes step k once each host has reported it done (``DONE``, in batches). A host
@@ -26,12 +26,12 @@ from typing import Any, Callable
 import ray
 
 from fsactors.messages import Message
-from fsactors.runtime import transport as tp
+from fsactors.dataplane import transport as tp
 from fsactors.runtime.config import Graph
 from fsactors.runtime.host import DRIVER, HB_PREFIX, Fault, RunInfo
-from fsactors.runtime.mcap_records import encoder_ids
+from fsactors.recording.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray
-from fsactors.runtime.sockets import PeerAddress, machine_id
+from fsactors.dataplane.sockets import PeerAddress, machine_id
 
 log = logging.getLogger("fsactors.driver")
 RESOURCE_SCALE = 0.01  # a config's {incar: 1} means "on the incar computer": request 1 % of it

@@ -21,7 +21,7 @@ window of the run clock, its values valid for its type); one that fails never re
 is counted in the node's heartbeat (``rejected``, ``last_rejected``) and holds nothing up.
 
 Recording (``RunInfo.record_mcap``): the host encodes what its nodes publish as MCAP records
-(:mod:`fsactors.runtime.mcap_records`) and sends them to the driver every ``record_period_s`` of
+(:mod:`fsactors.recording.mcap_records`) and sends them to the driver every ``record_period_s`` of
 run clock (simulated time in lockstep), and what is left when it stops.
 """
 
@@ -51,11 +51,11 @@ from fsactors.messages import (
     digest,
     has_nan,
 )
-from fsactors.runtime import transport as tp
+from fsactors.dataplane import transport as tp
 from fsactors.runtime.config import CONTROL_INPUTS, HEARTBEAT_INPUT, Graph, InputSpec
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
-from fsactors.runtime.mcap_records import RecordEncoder, recorded_by_driver
-from fsactors.runtime.sockets import PeerAddress, machine_id
+from fsactors.recording.mcap_records import RecordEncoder, recorded_by_driver
+from fsactors.dataplane.sockets import PeerAddress, machine_id
 
 DRIVER = "_driver"
 HB_PREFIX = "_hb:"  # pseudo-node publishing a host's heartbeats
@@ -328,7 +328,7 @@ class NodeHost:
         collectors = [n for n in g.order if HEARTBEAT_INPUT in g.node_class(n).inputs]
         replayed = [n for n in self.names if n in self.run.replayed]
         if replayed and self.run.replay:
-            from fsactors.runtime.replay_io import recorded_steps
+            from fsactors.recording.replay_io import recorded_steps
 
             topics = {f"{n}/{port}" for n in replayed for port in g.node_class(n).outputs}
             self.recorded = recorded_steps(self.run.replay, topics, self.run.step_s)

@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 from fsactors.messages import Message
 from fsactors.runtime.config import validate_graph
-from fsactors.runtime import transport as tp
+from fsactors.dataplane import transport as tp
 from fsactors.runtime.driver import cleanup_run, make_run
 from fsactors.runtime.host import DRIVER, NodeHost
 

@@ -276,8 +276,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     recorder = None
     on_message = monitor.on_message
     if opts.record:  # the hosts record; the driver appends, and records the camera frames
-        from fsactors.runtime.mcap_records import recorded_by_driver
-        from fsactors.runtime.recorder import Recorder
+        from fsactors.recording.mcap_records import recorded_by_driver
+        from fsactors.recording.recorder import Recorder
 
         recorder = Recorder(out / "run.mcap", metadata={
             "mission": mission.name, "seed": str(opts.seed), "clock": run.clock,
@@ -358,8 +358,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                 raise RunError(f"cannot reach the Ray cluster: {e}") from None
             interrupt.install()  # again: ray.init put its own SIGTERM handler (an exit)
             if opts.dashboard:
-                from fsactors.runtime.dashboard import Dashboard
-                from fsactors.runtime.health_view import HealthView
+                from fsactors.dashboard.server import Dashboard
+                from fsactors.dashboard.health_view import HealthView
 
                 try:
                     dashboard = Dashboard(HealthView(driver, monitor).snapshot,

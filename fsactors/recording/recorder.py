@@ -2,20 +2,20 @@
 
 Each fsactors message on topic ``node/output`` becomes:
 
-* one or more JSON messages for Foxglove (see :mod:`fsactors.runtime.foxglove`): the primary
+* one or more JSON messages for Foxglove (see :mod:`fsactors.recording.foxglove`): the primary
   on ``/node/output`` (a ``foxglove.*`` well-known schema where one fits, otherwise JSON with a
   derived JSON Schema), plus ``/tf`` and ``/node/output/fields`` for states and fixes;
 * the pickled original on ``/fsactors/raw/node/output`` (message encoding ``pickle``, no
-  schema), for lossless replay with :func:`fsactors.runtime.replay_io.read_raw`. Camera frames
+  schema), for lossless replay with :func:`fsactors.recording.replay_io.read_raw`. Camera frames
   are not pickled unless ``raw_images=True`` (1280x720 stereo at 30 Hz is ~170 MB/s); their
   left image is always there as JPEG.
 
 Who encodes: in a run (``RunInfo.record_mcap``), each host encodes its own outputs and
 heartbeats and sends the records to the driver every ``RunInfo.record_period_s`` of run clock
-(:mod:`fsactors.runtime.mcap_records`), whose :class:`Recorder` appends them
+(:mod:`fsactors.recording.mcap_records`), whose :class:`Recorder` appends them
 (:meth:`Recorder.append`, the driver's ``on_records``): the driver unpickles and converts
 nothing for them. It encodes only the topics it is sent for that, the camera frames
-(:func:`~fsactors.runtime.mcap_records.recorded_by_driver`: their JPEG encoding stays off the
+(:func:`~fsactors.recording.mcap_records.recorded_by_driver`: their JPEG encoding stays off the
 camera host's loop), and whatever is given to :meth:`Recorder.write` or
 :meth:`Recorder.callback`.
 
@@ -62,7 +62,7 @@ from mcap.writer import MCAP0_MAGIC
 
 from fsactors import messages as m
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
-from fsactors.runtime.mcap_records import (RAW_ENCODING, RAW_PREFIX, McapFile, RecordEncoder,
+from fsactors.recording.mcap_records import (RAW_ENCODING, RAW_PREFIX, McapFile, RecordEncoder,
                                            raw_topic, time_ns)
 
 __all__ = ["RAW_ENCODING", "RAW_PREFIX", "FLUSH_PERIOD_S", "Recorder", "ReadStats",
@@ -192,7 +192,7 @@ class Recorder:
         driver's time than one by one between its other work (``counts`` follow at the flush).
         A message without a pickle (one viewing shared memory, a camera frame) is written at
         once, after the queue. ``topics``: record only these (a run's driver: the ones its
-        hosts do not record, :func:`~fsactors.runtime.mcap_records.recorded_by_driver`)."""
+        hosts do not record, :func:`~fsactors.recording.mcap_records.recorded_by_driver`)."""
         thinner = HeartbeatThinner(heartbeat_period_s)
         last_stamp = [0.0]
 

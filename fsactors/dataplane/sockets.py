@@ -1,6 +1,6 @@
 """The data plane's own sockets: Unix ``SOCK_SEQPACKET`` on one machine, TCP between machines.
 
-Same contract as the ZeroMQ pair in :mod:`fsactors.runtime.transport` (an inbox at a path
+Same contract as the ZeroMQ pair in :mod:`fsactors.dataplane.transport` (an inbox at a path
 derived from the host's name, outlets that connect on first use, queue until the peer is up and
 reconnect to a restarted peer, FIFO per sender and receiver, sends that never block), but a send
 is one system call from the sending thread straight into the receiver's queue and a receive one
@@ -9,7 +9,7 @@ more thread wake-ups per hop, which on this VM cost more than the hop. Measured 
 six stages in Ray actors at 100 Hz): 0.90-0.92 ms through six ZeroMQ hops, 0.33-0.36 ms through
 six of these.
 
-On one machine a frame (:func:`~fsactors.runtime.transport.pack_parts`) travels as packets of at
+On one machine a frame (:func:`~fsactors.dataplane.transport.pack_parts`) travels as packets of at
 most ``PACKET`` bytes, each led by one byte: ``LAST`` for the packet that ends a frame, ``MORE``
 for the others. Between machines (the dual-computer car: the CAN gateway's host on the in-car PC)
 the inbox also listens on TCP at its machine's address and a frame travels as its length (uint32)
@@ -42,7 +42,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from fsactors.runtime.transport import pack_parts, unpack_parts
+from fsactors.dataplane.transport import pack_parts, unpack_parts
 
 PACKET = 1 << 16  # bytes per packet, flag byte included
 SNDBUF = 4 << 20  # asked per connection (the kernel caps it at net.core.wmem_max)

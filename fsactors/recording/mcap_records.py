@@ -11,7 +11,7 @@ per host incarnation), so blobs from any number of hosts make one valid file, an
 needs the definitions only for the summary.
 
 The file is unchunked and append-only: a crash leaves a readable prefix (only the summary and
-footer are missing); see :mod:`fsactors.runtime.recorder`.
+footer are missing); see :mod:`fsactors.recording.recorder`.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from mcap.records import (Channel, DataEnd, Footer, Header, Metadata, MetadataIn
 from mcap.writer import MCAP0_MAGIC
 
 from fsactors import messages as m
-from fsactors.runtime import foxglove as fx
-from fsactors.runtime.foxglove import fields_json
+from fsactors.recording import foxglove as fx
+from fsactors.recording.foxglove import fields_json
 
 log = logging.getLogger("fsactors.recorder")
 RAW_PREFIX = "/fsactors/raw"
@@ -95,7 +95,7 @@ def _record(rec: Schema | Channel) -> bytes:
 
 
 class RecordEncoder:
-    """Encodes messages as MCAP records: JSON for Foxglove (see :mod:`fsactors.runtime.foxglove`)
+    """Encodes messages as MCAP records: JSON for Foxglove (see :mod:`fsactors.recording.foxglove`)
     and, with ``raw``, the pickle for replay (camera frames only with ``raw_images``).
 
     Ids ``first_id`` to ``first_id + IDS_PER_ENCODER - 1`` are this encoder's. :meth:`take`

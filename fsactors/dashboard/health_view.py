@@ -21,7 +21,7 @@ STATE_API_PERIOD_S = 1.0  # list_actors costs ~5 ms and loads the GCS: not on ev
 
 
 class HealthView:
-    """Builds snapshots for :class:`fsactors.runtime.dashboard.Dashboard` from a driver."""
+    """Builds snapshots for :class:`fsactors.dashboard.server.Dashboard` from a driver."""
 
     def __init__(self, driver: "Driver", monitor: Any = None):
         self.driver = driver

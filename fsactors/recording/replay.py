@@ -13,9 +13,9 @@ from typing import Any
 from fsactors.messages import digest
 from fsactors.runtime.config import ConfigError, validate_graph
 from fsactors.runtime.driver import Driver, cleanup_run, make_run
-from fsactors.runtime.mcap_records import recorded_by_driver
-from fsactors.runtime.recorder import Recorder
-from fsactors.runtime.replay_io import read_raw, read_run_metadata
+from fsactors.recording.mcap_records import recorded_by_driver
+from fsactors.recording.recorder import Recorder
+from fsactors.recording.replay_io import read_raw, read_run_metadata
 
 
 class ReplayError(Exception):

@@ -8,7 +8,7 @@ joiner and sends never block, and ordering is FIFO per (sender, receiver) pair, 
 lockstep protocol relies on.
 
 Two transports with that contract (:data:`TRANSPORTS`; a run picks one for all its hosts,
-:func:`default_transport`): ``sockets`` (:mod:`fsactors.runtime.sockets`: Unix sockets on one
+:func:`default_transport`): ``sockets`` (:mod:`fsactors.dataplane.sockets`: Unix sockets on one
 machine, TCP between machines; Linux: the car's computers and the simulator's laptop) and
 ``zmq`` (PUSH/PULL ``ipc``, one machine, anywhere pyzmq runs). Measured in one run of
 ``bench/dataplane.py`` here: one hop 28 µs (Unix sockets) against 81 µs (zmq), the runtime's
@@ -354,7 +354,7 @@ TRANSPORTS = ("sockets", "zmq")
 def default_transport() -> str:
     """``FSACTORS_TRANSPORT`` if set, else ``sockets`` where the platform has Unix
     ``SOCK_SEQPACKET`` (Linux), else ``zmq``."""
-    from fsactors.runtime import sockets
+    from fsactors.dataplane import sockets
 
     kind = os.environ.get("FSACTORS_TRANSPORT", "")
     if kind and kind not in TRANSPORTS:
@@ -378,7 +378,7 @@ def recv_sending(inbox: Any, out: Any, timeout_ms: float | None) -> list[bytes] 
 def open_inbox(kind: str, ipc_dir: str | Path, host: str, token: bytes = b"") -> Any:
     """The inbox of ``host`` on transport ``kind`` (see :data:`TRANSPORTS`); ``token``: the
     run's, which a TCP connection must present (``sockets``)."""
-    from fsactors.runtime import sockets
+    from fsactors.dataplane import sockets
 
     if kind == "sockets":
         return sockets.SockInbox(ipc_dir, host, token)
@@ -389,7 +389,7 @@ def open_outlets(kind: str, ipc_dir: str | Path, token: bytes = b"",
                  tcp_everywhere: bool = False) -> Any:
     """A host's outlets on transport ``kind`` (``sockets``: hosts on other machines over TCP,
     or every host with ``tcp_everywhere``)."""
-    from fsactors.runtime import sockets
+    from fsactors.dataplane import sockets
 
     if kind == "sockets":
         return sockets.SockOutlets(ipc_dir, token, tcp_everywhere)

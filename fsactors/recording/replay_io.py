@@ -16,7 +16,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from fsactors.messages import Message
-from fsactors.runtime.recorder import RAW_ENCODING, RAW_PREFIX, ReadStats, iter_records
+from fsactors.recording.recorder import RAW_ENCODING, RAW_PREFIX, ReadStats, iter_records
 
 log = logging.getLogger("fsactors.replay_io")
 

@@ -1,0 +1,1 @@
+"""fsactors.dataplane: brokerless pub/sub between the hosts of a run (Unix sockets, TCP, ZeroMQ)."""
