@@ -106,7 +106,7 @@ TOKEN = b"bench-token-0123"
 def recv_retrying(inbox: Any, out: Any, timeout_s: float) -> Any:
     """``inbox.recv`` for up to ``timeout_s``, sending meanwhile what waits in ``out`` (as a
     host's pump does: a TCP connection may still be opening)."""
-    from fsactors.dataplane.transport import recv_sending
+    from fsactors.dataplane import recv_sending
 
     deadline = time.monotonic() + timeout_s
     while True:
@@ -117,11 +117,11 @@ def recv_retrying(inbox: Any, out: Any, timeout_s: float) -> Any:
 
 def open_link(link: str, ipc_dir: Any, host: str) -> tuple[Any, Any]:
     """(inbox, outlets) of ``host`` on one of :data:`LINKS`."""
-    from fsactors.dataplane import transport as tp
+    from fsactors import dataplane as dp
 
     kind = "sockets" if link == "tcp" else link
-    return (tp.open_inbox(kind, ipc_dir, host, TOKEN),
-            tp.open_outlets(kind, ipc_dir, TOKEN, tcp_everywhere=link == "tcp"))
+    return (dp.open_inbox(kind, ipc_dir, host, TOKEN),
+            dp.open_outlets(kind, ipc_dir, TOKEN, tcp_everywhere=link == "tcp"))
 
 
 FRAME_SHAPE = (720, 1280, 3)
@@ -233,13 +233,14 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
 
     import dataplane as me  # this file under its module name (see RegisterBenchKinds)
     from fsactors.messages import ControlCommand
-    from fsactors.dataplane import transport as tp
+    from fsactors import dataplane as dp
     from fsactors.runtime.config import load_merged, validate_graph
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+    from fsactors.runtime.driver import Driver
+    from fsactors.runtime.runs import cleanup_run, make_run
     from fsactors.runtime.inprocess import InProcess
     from fsactors.runtime.mission_run import RunOptions, build_graph
     from fsactors.runtime.ray_host import init_ray
-    from fsactors.dataplane.sockets import PeerAddress
+    from fsactors.dataplane import PeerAddress
 
     def log(text: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
@@ -284,7 +285,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
             if self.kind == "tcp":
                 addr = self.inbox.listen_tcp("127.0.0.1")
                 self.out.set_peers({"bench-tcp": PeerAddress("bench", bench_tcp)})
-            self.codec = tp.Codec()
+            self.codec = dp.Codec()
             self.thread = threading.Thread(target=self._loop, daemon=True)
             self.thread.start()
             return os.getpid(), addr
@@ -441,14 +442,14 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
 
     b_inbox = {k: v[0] for k, v in b_links.items()}
     b_out = {k: v[1] for k, v in b_links.items()}
-    b_codec = tp.Codec()
+    b_codec = dp.Codec()
 
     def dp_pingpong(kind: str, n: int) -> list[float]:
         rtt = []
         for i in range(n):
             msg = ControlCommand(stamp=time.monotonic(), trace=(("src", 0.0),), steer=float(i))
             t1 = time.perf_counter()
-            b_out[kind].send(f"echo-{kind}", [b"D", b"bench/ping", tp.pack_step(i),
+            b_out[kind].send(f"echo-{kind}", [b"D", b"bench/ping", dp.pack_step(i),
                                               b_codec.dumps(msg)])
             parts = recv_retrying(b_inbox[kind], b_out[kind], 5.0)
             if parts is None:
@@ -611,7 +612,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
         "colocated_chain6_sent": colo_sent, "frame_chain6_sent_approx": frame_sent,
         "ray_frame_chain6_sent": ray_frame_sent,
         "frame_chain6_slot_reused": frame_reused,
-        "frame_ring_horizon_ms": round(1e3 * tp.SHM_RING / 30, 1),
+        "frame_ring_horizon_ms": round(1e3 * dp.SHM_RING / 30, 1),
         "ray_chain6_actors_cpu_pct": mean_cpu("ray_chain", "ray_actors"),
         "chain6_driver_cpu_pct": mean_cpu("chain", "driver"),
         "colocated_chain6_driver_cpu_pct": mean_cpu("colo", "driver"),

@@ -14,7 +14,7 @@
    follows wall time, left out). Ray is started, and one recorded run made, before the first
    measured run. And, measured inside each recorded run, the driver's thread CPU on recording
    against the rest of that run's driver and host CPU, alone and with the hosts' share
-   (measured in the hosts by bench/hostprobe/sitecustomize.py, which the Ray workers load: the
+   (measured in the hosts by bench/hostprobe/recording_probe.py, which every host attaches: the
    hosts encode what their nodes publish, ``RunInfo.record_mcap``), and how long each host's
    batch of records holds its loop up.
 4. ``--concurrent PAIRS``: the skidpad with and without recording run at the same time (two
@@ -177,7 +177,7 @@ class DriverRecordingCpu:
     """CPU seconds of the driver's thread spent on what only recording makes it do: every
     message of a topic the run would not send it otherwise (camera frames: received,
     unpickled, recorded), appending the hosts' records, and the recorder's writes, flushes and
-    close. Measured inside the run (thread CPU time around ``Driver._data``,
+    close. Measured inside the run (thread CPU time around ``Driver.on_data``,
     ``Recorder.append``, ``Recorder.write``, ``Recorder.flush`` and ``Recorder.close``, the
     outermost call only), so it is read against the same run's total and the machine's speed
     of the moment cancels out."""
@@ -188,7 +188,7 @@ class DriverRecordingCpu:
         from fsactors.recording.recorder import Recorder
 
         self.cpu_s, self._depth, watched = 0.0, 0, frozenset(t.encode() for t in MONITORED)
-        self._patches = [(Driver, "_data"), (Recorder, "append"), (Recorder, "write"),
+        self._patches = [(Driver, "on_data"), (Recorder, "append"), (Recorder, "write"),
                          (Recorder, "flush"), (Recorder, "close")]
         self._saved = [getattr(cls, name) for cls, name in self._patches]
         acc = self
@@ -207,7 +207,7 @@ class DriverRecordingCpu:
 
         for (cls, name), fn in zip(self._patches, self._saved):
             setattr(cls, name, timed(fn, (lambda topic_b, *_: topic_b not in watched)
-                                     if name == "_data" else None))
+                                     if name == "on_data" else None))
 
     def close(self) -> None:
         for (cls, name), fn in zip(self._patches, self._saved):
@@ -220,14 +220,14 @@ def pipeline(tmp: Path, pairs: int) -> dict[str, float]:
     is the figure: single runs on a shared VM vary by ±10 %). Also, within each recorded run,
     the driver's CPU on recording (:class:`DriverRecordingCpu`) against the rest of that run's
     CPU, alone and with the hosts' share (encoding, sending and thinning what only the recorder
-    takes: bench/hostprobe/sitecustomize.py)."""
+    takes: bench/hostprobe/recording_probe.py)."""
     from fsactors.runtime.mission_run import RunOptions, run_mission
     from fsactors.runtime.ray_host import init_ray
 
-    probe = tmp / "hostprobe"  # the hosts' share (bench/hostprobe/sitecustomize.py)
+    probe = tmp / "hostprobe"  # the hosts' share (bench/hostprobe/recording_probe.py)
     probe.mkdir()
     os.environ.update(  # the Ray workers started below inherit these
-        FSACTORS_RECORDING_PROBE=str(probe),
+        FSACTORS_RECORDING_PROBE=str(probe), FSACTORS_HOST_HOOKS="recording_probe:attach",
         PYTHONPATH=os.pathsep.join(p for p in (str(Path(__file__).parent / "hostprobe"),
                                                os.environ.get("PYTHONPATH")) if p))
     init_ray()  # Ray's start-up CPU stays out of the first run's figure

@@ -14,8 +14,9 @@ from fsactors.estimation.ekf import BicycleEkf
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.messages import SerialChunk
 from fsactors.runtime.config import load_merged, validate_graph
-from fsactors.runtime.driver import cleanup_run, make_run
-from fsactors.runtime.host import Fault, NodeHost
+from fsactors.runtime.runs import cleanup_run, make_run
+from fsactors.runtime.faults import Fault
+from fsactors.runtime.host import NodeHost
 from fsactors.runtime.inprocess import InProcess
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.sensors import load_sensors_config

@@ -28,7 +28,7 @@ from fsactors.messages import (Ami, AsState, AsStatus, CanFrame, CanFrames, Cone
                                ControlCommand, EmergencyRequest, FixType, GnssFix, ImuSample,
                                MagHeading, MapAwareness, MissionStatus, MissionStatusCode,
                                TrackBoundaries, VehicleState, WheelSpeeds)
-from fsactors.runtime.host import rejection
+from fsactors.runtime.inputs import rejection
 from fsactors.sim.vcu import SimVcu
 
 SEED = 20261222

@@ -15,7 +15,7 @@ import pytest
 
 from fsactors import messages as m
 from fsactors.actors.testing import Probe
-from fsactors.runtime.host import STAMP_AHEAD_S, STAMP_MAX_AGE_S, rejection
+from fsactors.runtime.inputs import STAMP_AHEAD_S, STAMP_MAX_AGE_S, rejection
 
 NAN, INF = math.nan, math.inf
 
@@ -178,12 +178,12 @@ def test_a_nan_stamped_a_far_future_and_an_out_of_range_message_are_rejected(ski
     last = run.step - 1
     for msg in bad:
         slot.inputs[port].push((last, msg), slot)
-        run.host._run_slot(slot, last, last * run.run.step_s)  # noqa: SLF001 - its delivery
+        run.host.run_slot(slot, last, last * run.run.step_s)  # its delivery
     assert slot.rejected == before_rejected + 3
     del outputs[:]
     run.run_for(0.3)
     assert slot.last_rejected.startswith(f"{port}: ")
-    hb = run.host.heartbeat(slot, run.step * run.run.step_s)
+    hb = slot.heartbeat(run.step * run.run.step_s)
     assert hb.rejected == slot.rejected and hb.last_rejected == slot.last_rejected
     assert run.host.stats()[node]["rejected"] == slot.rejected
     # the node went on: the good messages of its input delivered, its output published, finite
@@ -201,7 +201,7 @@ def test_the_wall_clock_path_rejects_the_same_way(skidpad):
     st.push((-1, dataclasses.replace(latest["gnss/fix"], stamp=NAN)), slot)
     st.push((-1, dataclasses.replace(latest["gnss/fix"], stamp=now)), slot)
     count = st.count
-    run.host._run_slot(slot, None, now)  # noqa: SLF001 - the wall loop's delivery
+    run.host.run_slot(slot, None, now)  # the wall loop's delivery
     assert slot.rejected == before + 1 and st.count == count + 1
 
 

@@ -531,7 +531,8 @@ def _recorded_run(tmp_path, clock: str, sim_s: float, **run_kw):
     """RECORDED_GRAPH run on Ray with the hosts recording: (driver, recorder, messages the
     driver got per topic)."""
     from fsactors.runtime.config import load_merged, validate_graph
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+    from fsactors.runtime.driver import Driver
+    from fsactors.runtime.runs import cleanup_run, make_run
 
     p = tmp_path / "g.yaml"
     p.write_text(textwrap.dedent(RECORDED_GRAPH).replace("lockstep", clock))
@@ -575,7 +576,7 @@ def test_a_run_records_on_its_hosts_and_the_frames_on_the_driver(tmp_path):
     """record_mcap on Ray: each host records its topics and heartbeats, the driver the camera
     frames and appends the rest; a host that crashed and restarted records under new ids. The
     file has every message, the summary counts them."""
-    from fsactors.runtime.host import Fault
+    from fsactors.runtime.faults import Fault
     from fsactors.recording.mcap_records import recorded_by_driver
 
     driver, rec, seen = _recorded_run(tmp_path, "lockstep", 0.6,
@@ -639,21 +640,30 @@ def test_point_lists_are_converted_once_per_content():
     assert again is not first and fx.dumps(again) == fx.dumps(first)
 
 
-def test_recording_benchmark_probe_patches_the_runtime(tmp_path):
-    """bench/recording.py measures the hosts' share through bench/hostprobe, which the Ray
-    workers import at start-up: its patches must still find what they wrap (a renamed transport
-    class once left it silently doing nothing)."""
-    code = textwrap.dedent("""
-        import json
-        from fsactors.dataplane import sockets, transport
-        from fsactors.runtime import host
-        print(json.dumps([host.NodeHost._records.__name__, host.NodeHost.shutdown.__name__,
-                          transport.ZmqOutlets.send.__name__, sockets.SockOutlets.send.__name__]))
-    """)
-    env = {**os.environ, "FSACTORS_RECORDING_PROBE": str(tmp_path),
-           "PYTHONPATH": os.pathsep.join([str(ROOT / "bench" / "hostprobe"), str(ROOT)])}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout.splitlines()[-1]) == [
-        "_probe_records", "_probe_shutdown", "probe", "probe"]
+def test_the_recording_benchmark_probe_attaches_through_the_hooks(tmp_path, monkeypatch):
+    """bench/recording.py measures the hosts' share through bench/hostprobe/recording_probe.py,
+    which every host attaches by name (RunInfo.host_hooks) around its recording's hooks: in a
+    recording host it counts CPU and batches and reports when the loop ends; elsewhere it stays
+    out."""
+    from fsactors.recording.mcap_records import encoder_ids
+    from fsactors.runtime.config import load_merged
+    from fsactors.runtime.inprocess import InProcess
+
+    monkeypatch.syspath_prepend(str(ROOT / "bench" / "hostprobe"))
+    monkeypatch.setenv("FSACTORS_RECORDING_PROBE", str(tmp_path))
+    p = tmp_path / "g.yaml"
+    p.write_text(textwrap.dedent(RECORDED_GRAPH))
+    data, _ = load_merged(p)
+    for record in (True, False):
+        run = InProcess(data, p.resolve(), record_mcap=record, record_first_id=encoder_ids(0),
+                        host_hooks=("recording_probe:attach",))
+        try:
+            hooks = run.host.hooks
+            assert len(hooks.on_step_done) == (3 if record else 0)  # start, recording, stop
+            run.run_for(0.5)
+            hooks.exit()
+        finally:
+            run.close()
+    (report,) = [json.loads(f.read_text()) for f in tmp_path.glob("*.json")]
+    assert report["group"] == "all" and report["pid"] == os.getpid()
+    assert report["recording_cpu_s"] > 0 and len(report["batch_ms"]) >= 4  # every 0.1 s

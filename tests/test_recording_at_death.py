@@ -9,8 +9,9 @@ import textwrap
 import pytest
 
 from fsactors.runtime.config import load_merged, validate_graph
-from fsactors.runtime.driver import Driver, cleanup_run, make_run
-from fsactors.runtime.host import Fault
+from fsactors.runtime.driver import Driver
+from fsactors.runtime.runs import cleanup_run, make_run
+from fsactors.runtime.faults import Fault
 from fsactors.recording.recorder import Recorder
 from fsactors.recording.replay_io import read_raw
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from fsactors.runtime.config import load_graph, load_merged, validate_graph
-from fsactors.runtime.driver import run_graph
-from fsactors.runtime.host import Fault
+from fsactors.runtime.runs import run_graph
+from fsactors.runtime.faults import Fault
 
 pytestmark = pytest.mark.usefixtures("ray_cluster")
 
@@ -135,9 +135,9 @@ def test_a_frame_for_a_host_on_another_machine_goes_inline(tmp_path):
     import pickle
 
     from fsactors.messages import StereoFrame
-    from fsactors.runtime.driver import cleanup_run, make_run
+    from fsactors.runtime.runs import cleanup_run, make_run
     from fsactors.runtime.host import NodeHost
-    from fsactors.dataplane.sockets import PeerAddress, machine_id
+    from fsactors.dataplane import PeerAddress, machine_id
 
     g, _ = graph(tmp_path, """
     nodes:
@@ -151,8 +151,8 @@ def test_a_frame_for_a_host_on_another_machine_goes_inline(tmp_path):
         host.configure()
         host.set_peers({"b": PeerAddress("the-in-car-pc"), "c": PeerAddress(machine_id())})
         frame = np.full((720, 1280, 3), 7, np.uint8)
-        host._publish("cam/out", StereoFrame(stamp=0.1, left=frame), 3)  # noqa: SLF001
-        far, near = (host._to_hosts[h][3] for h in ("b", "c"))  # noqa: SLF001
+        host.publish("cam/out", StereoFrame(stamp=0.1, left=frame), 3)
+        far, near = (host.to_hosts[h][3] for h in ("b", "c"))
         assert int(pickle.loads(far).left[5, 5, 1]) == 7 and len(far) > frame.nbytes
         assert len(near) < 10_000 and host.codec.loads_checked(near)[1] is False  # a handle
     finally:
@@ -163,7 +163,8 @@ def test_a_frame_for_a_host_on_another_machine_goes_inline(tmp_path):
 def test_driver_gets_every_topic_and_heartbeats_at_10_hz_when_recording(tmp_path):
     import collections
 
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+    from fsactors.runtime.driver import Driver
+    from fsactors.runtime.runs import cleanup_run, make_run
 
     g, data = graph(tmp_path, CHAIN)
     run = make_run(g, record="all")
@@ -186,7 +187,7 @@ def test_codec_pickles_plainly_unless_a_frame_goes_by_shared_memory():
     import numpy as np
 
     from fsactors import messages as m
-    from fsactors.dataplane.transport import Codec
+    from fsactors.dataplane import Codec
 
     tx, rx = Codec(shm_prefix="fsatestcodec"), Codec()
     try:
@@ -227,15 +228,16 @@ def test_crash_is_detected_and_others_continue(tmp_path):
 def test_hang_is_detected_by_timeout(tmp_path):
     g, data = graph(tmp_path, CHAIN)
     from fsactors.runtime import driver as drv
+    from fsactors.runtime import runs
 
-    run = drv.make_run(g, faults=(Fault("m", "hang", 0.1),))
+    run = runs.make_run(g, faults=(Fault("m", "hang", 0.1),))
     d = drv.Driver(g, data, run, hang_timeout_s=1.0)
     try:
         d.start()
         d.run_lockstep(lambda _: False, 0.3)
     finally:
         d.shutdown()
-        drv.cleanup_run(run)
+        runs.cleanup_run(run)
     assert [(e.group, e.what) for e in d.stats.events] == [("c", "hung")]
     assert d.stats.steps == 31
 
@@ -282,7 +284,7 @@ def test_ray_listens_on_loopback_with_token_auth(ray_cluster):
 def test_a_host_builds_no_heartbeats_when_nobody_takes_them(tmp_path):
     """No supervisor in the graph and nothing recorded: no heartbeat is built (nor, in wall
     mode, woken up for); with the driver recording, every node's is."""
-    from fsactors.runtime.driver import cleanup_run, make_run
+    from fsactors.runtime.runs import cleanup_run, make_run
     from fsactors.runtime.host import NodeHost
 
     g, _ = graph(tmp_path, CHAIN)
@@ -290,21 +292,19 @@ def test_a_host_builds_no_heartbeats_when_nobody_takes_them(tmp_path):
         run = make_run(g, record=record)
         host = NodeHost(g, "a", run)
         host.configure()
-        calls = []
-        real = host.heartbeat
-        host.heartbeat = lambda slot, t: calls.append(slot.name) or real(slot, t)
         try:
-            host._publish_heartbeats(0, 0.0)  # noqa: SLF001
+            assert host.wants_heartbeats() == bool(built)
+            host.publish_heartbeats(0, 0.0)
         finally:
             host.shutdown()
             cleanup_run(run)
-        assert len(calls) == built
+        assert sum(s.hb_seq for s in host.slots) == built  # each built one counts its seq
 
 
 def test_processing_percentiles_match_numpy():
-    from fsactors.runtime.host import _percentiles
+    from fsactors.runtime.slot import percentiles
 
     rng = np.random.default_rng(3)
     for n in (1, 2, 7, 256):
         v = list(rng.exponential(2.0, n))
-        assert np.allclose(_percentiles(v, (0.5, 0.99)), np.percentile(v, [50, 99]), rtol=1e-12)
+        assert np.allclose(percentiles(v, (0.5, 0.99)), np.percentile(v, [50, 99]), rtol=1e-12)

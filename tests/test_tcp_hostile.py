@@ -14,8 +14,8 @@ import tracemalloc
 
 import pytest
 
-from fsactors.dataplane import sockets
-from fsactors.dataplane.transport import pack_parts
+from fsactors.dataplane import PeerAddress, pack_parts, sockets
+from fsactors.dataplane.sockets_outlets import SockOutlets
 
 pytestmark = pytest.mark.skipif(not sockets.supported(), reason="no SOCK_SEQPACKET here")
 
@@ -32,9 +32,9 @@ def inbox(tmp_path):
     box.close()
 
 
-def outlet(inbox) -> sockets.SockOutlets:
-    out = sockets.SockOutlets(inbox.path.parent, TOKEN)
-    out.set_peers({"h": sockets.PeerAddress("other-machine", inbox.tcp_address)})
+def outlet(inbox) -> SockOutlets:
+    out = SockOutlets(inbox.path.parent, TOKEN)
+    out.set_peers({"h": PeerAddress("other-machine", inbox.tcp_address)})
     return out
 
 

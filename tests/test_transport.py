@@ -14,10 +14,10 @@ import time
 import pytest
 import zmq
 
-from fsactors.dataplane import sockets
-from fsactors.dataplane import transport as tp
+from fsactors.dataplane import sockets, zmq_transport
+from fsactors import dataplane as dp
 
-KINDS = [k for k in tp.TRANSPORTS if k != "sockets" or sockets.supported()]
+KINDS = [k for k in dp.transports() if dp.available(k)]
 MODES = KINDS + (["tcp"] if "sockets" in KINDS else [])  # tcp: the sockets transport's TCP
 TOKEN = b"0123456789abcdef"
 
@@ -25,10 +25,10 @@ TOKEN = b"0123456789abcdef"
 def open_pair(mode: str, tmp_path, host: str = "h", n_out: int = 1):
     """An inbox for ``host`` and ``n_out`` outlets that reach it (over TCP for ``tcp``)."""
     kind = "sockets" if mode == "tcp" else mode
-    inbox = tp.open_inbox(kind, tmp_path, host, TOKEN)
-    outs = [tp.open_outlets(kind, tmp_path, TOKEN) for _ in range(n_out)]
+    inbox = dp.open_inbox(kind, tmp_path, host, TOKEN)
+    outs = [dp.open_outlets(kind, tmp_path, TOKEN) for _ in range(n_out)]
     if mode == "tcp":
-        where = {host: sockets.PeerAddress("other-node", inbox.listen_tcp("127.0.0.1"))}
+        where = {host: dp.PeerAddress("other-node", inbox.listen_tcp("127.0.0.1"))}
         for out in outs:
             out.set_peers(where)
     return inbox, outs
@@ -50,12 +50,12 @@ def recv_all(inbox, n: int, out=None, timeout_s: float = 5.0) -> list[list[bytes
 @pytest.mark.parametrize("mode", MODES)
 def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tmp_path, mode):
     parts = [b"R", b"D", b"ekf/state", b"\x01" * 8, b"x" * 3000, b"E", b"ekf", b""]
-    assert tp.unpack_parts(tp.pack_parts(parts)) == parts
-    assert tp.unpack_parts(tp.pack_parts(parts, b"\x00"), 1) == parts
+    assert dp.unpack_parts(dp.pack_parts(parts)) == parts
+    assert dp.unpack_parts(dp.pack_parts(parts, b"\x00"), 1) == parts
     inbox, (out,) = open_pair(mode, tmp_path)
     if mode == "zmq":
         rogue = zmq.Context.instance().socket(zmq.PUSH)
-        rogue.connect(tp.endpoint(tmp_path, "h"))
+        rogue.connect(zmq_transport.endpoint(tmp_path, "h"))
         rogue.send(b"\xff\xff\xff\x7fnot ours")  # claims 2^31 parts
     else:
         rogue = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -81,11 +81,11 @@ def test_parts_travel_as_one_frame_and_a_foreign_frame_is_dropped_and_counted(tm
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_what_is_sent_before_the_inbox_exists_arrives_in_order(tmp_path, kind):
-    out = tp.open_outlets(kind, tmp_path)
+    out = dp.open_outlets(kind, tmp_path)
     for i in range(5):
         out.send("late", [b"m", str(i).encode()])
     time.sleep(0.05)
-    inbox = tp.open_inbox(kind, tmp_path, "late")
+    inbox = dp.open_inbox(kind, tmp_path, "late")
     try:
         got = recv_all(inbox, 5, out)
         assert [p[1] for p in got] == [b"0", b"1", b"2", b"3", b"4"]
@@ -126,7 +126,7 @@ def test_a_restarted_peer_gets_what_is_sent_after_it_is_back(tmp_path, mode):
     inbox.close()  # the host dies; its next incarnation binds the same path (TCP: a new port)
     inbox, _ = open_pair(mode, tmp_path, n_out=0)
     if mode == "tcp":  # the driver tells everyone where the new incarnation listens
-        out.set_peers({"h": sockets.PeerAddress("other-node", inbox.listen_tcp("127.0.0.1"))})
+        out.set_peers({"h": dp.PeerAddress("other-node", inbox.listen_tcp("127.0.0.1"))})
     try:
         got: list[list[bytes]] = []
         deadline = time.monotonic() + 5.0
@@ -166,11 +166,11 @@ def test_a_receiver_that_does_not_read_never_blocks_the_sender(tmp_path, mode):
 
 @pytest.mark.skipif("sockets" not in KINDS, reason="no SOCK_SEQPACKET here")
 def test_what_a_killed_sender_sent_is_still_read(tmp_path):
-    inbox = tp.open_inbox("sockets", tmp_path, "h")
+    inbox = dp.open_inbox("sockets", tmp_path, "h")
     code = textwrap.dedent(f"""
         import os
-        from fsactors.dataplane import transport as tp
-        out = tp.open_outlets("sockets", {str(tmp_path)!r})
+        from fsactors import dataplane as dp
+        out = dp.open_outlets("sockets", {str(tmp_path)!r})
         for i in range(50):
             out.send("h", [str(i).encode(), b"x" * 200_000])
         print(out.queued(), flush=True)
@@ -189,16 +189,16 @@ def test_what_a_killed_sender_sent_is_still_read(tmp_path):
 
 def test_the_transport_is_chosen_once_per_run(monkeypatch):
     monkeypatch.setenv("FSACTORS_TRANSPORT", "zmq")
-    assert tp.default_transport() == "zmq"
+    assert dp.default_transport() == "zmq"
     monkeypatch.setenv("FSACTORS_TRANSPORT", "carrier-pigeon")
     with pytest.raises(ValueError, match="FSACTORS_TRANSPORT"):
-        tp.default_transport()
+        dp.default_transport()
     monkeypatch.delenv("FSACTORS_TRANSPORT")
-    assert tp.default_transport() == ("sockets" if sockets.supported() else "zmq")
+    assert dp.default_transport() == ("sockets" if sockets.supported() else "zmq")
 
 
 def test_zmq_refuses_to_span_machines(tmp_path):
-    inbox = tp.open_inbox("zmq", tmp_path, "h")
+    inbox = dp.open_inbox("zmq", tmp_path, "h")
     try:
         with pytest.raises(ValueError, match="this machine only"):
             inbox.listen_tcp("127.0.0.1")
@@ -233,7 +233,7 @@ def test_buffered_gives_what_a_receive_read_along_without_waiting(tmp_path, mode
             out.close()
         inbox.close()
     if mode == "sockets":  # a foreign frame read along with a good one: skipped and counted
-        inbox = tp.open_inbox("sockets", tmp_path, "g", TOKEN)
-        inbox._frames.extend([sockets.LAST + b"not a frame", tp.pack_parts([b"ok"], sockets.LAST)])
+        inbox = dp.open_inbox("sockets", tmp_path, "g", TOKEN)
+        inbox._frames.extend([sockets.LAST + b"not a frame", dp.pack_parts([b"ok"], sockets.LAST)])
         assert inbox.buffered() == [b"ok"] and inbox.bad_frames == 1
         inbox.close()

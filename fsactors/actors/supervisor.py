@@ -15,6 +15,7 @@ from typing import Any
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
+from fsactors.causes import NodeFailure
 from fsactors.messages import Heartbeat, HealthReport, Lifecycle
 
 
@@ -48,17 +49,17 @@ class SupervisorNode(Node):
         hb = self.last.get(name)
         if hb is None:
             if now > self.params.startup_grace_s:
-                return "fail", "no heartbeat"
+                return "fail", NodeFailure.NO_HEARTBEAT.text()
             return "warn", "starting"
         age = now - self.last_t[name]
         if age > timeout + 1e-9:
-            return "fail", f"missed heartbeat ({age * 1e3:.0f} ms)"
+            return "fail", NodeFailure.MISSED_HEARTBEAT.text(f"({age * 1e3:.0f} ms)")
         if hb.nan_outputs and not hb.ok:
-            return "fail", f"NaN output: {hb.last_error}"
+            return "fail", NodeFailure.NAN_OUTPUT.text(hb.last_error)
         if not hb.ok and hb.stale_inputs:
-            return "fail", "stale input " + ",".join(hb.stale_inputs)
+            return "fail", NodeFailure.STALE_INPUT.text(",".join(hb.stale_inputs))
         if not hb.ok:
-            return "fail", f"error: {hb.last_error}"
+            return "fail", NodeFailure.ERROR.text(hb.last_error)
         if hb.lifecycle in (Lifecycle.CREATED, Lifecycle.FAILED):
             return "warn", hb.lifecycle.value
         return "ok", ""

@@ -1,15 +1,15 @@
 """The data plane's own sockets: Unix ``SOCK_SEQPACKET`` on one machine, TCP between machines.
 
-Same contract as the ZeroMQ pair in :mod:`fsactors.dataplane.transport` (an inbox at a path
+Same contract as the ZeroMQ pair (:mod:`fsactors.dataplane.interface`: an inbox at a path
 derived from the host's name, outlets that connect on first use, queue until the peer is up and
 reconnect to a restarted peer, FIFO per sender and receiver, sends that never block), but a send
 is one system call from the sending thread straight into the receiver's queue and a receive one
 call from the receiving thread: ZeroMQ hands each message to its I/O thread on both sides, two
-more thread wake-ups per hop, which on this VM cost more than the hop. Measured here (diagnostic,
-six stages in Ray actors at 100 Hz): 0.90-0.92 ms through six ZeroMQ hops, 0.33-0.36 ms through
-six of these.
+more thread wake-ups per hop, which cost more than the hop (bench/README.md, data plane). This
+module is the wire format and the receiving side (:class:`SockInbox`); the sending side is
+:mod:`fsactors.dataplane.sockets_outlets`.
 
-On one machine a frame (:func:`~fsactors.dataplane.transport.pack_parts`) travels as packets of at
+On one machine a frame (:func:`~fsactors.dataplane.framing.pack_parts`) travels as packets of at
 most ``PACKET`` bytes, each led by one byte: ``LAST`` for the packet that ends a frame, ``MORE``
 for the others. Between machines (the dual-computer car: the CAN gateway's host on the in-car PC)
 the inbox also listens on TCP at its machine's address and a frame travels as its length (uint32)
@@ -22,15 +22,14 @@ more than ``MAX_FRAME`` bytes. A connection that breaks any of this is closed an
 ``refused``.
 
 What the kernel will not take now (the receiver is not reading, or not there yet) waits in the
-outlet and is retried on the next send and whenever the owner calls :meth:`SockOutlets.flush`
-(:meth:`SockOutlets.retry_in_ms` says when that is worth it). Data sent on a Unix socket stays
+outlet and is retried on the next send and whenever the owner calls ``SockOutlets.flush``
+(``SockOutlets.retry_in_ms`` says when that is worth it). Data sent on a Unix socket stays
 readable after its sender dies, so a killed host loses only what still waited in its outlet.
 """
 
 from __future__ import annotations
 
 import collections
-import errno
 import functools
 import hmac
 import logging
@@ -39,17 +38,16 @@ import select
 import socket
 import struct
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
-from fsactors.dataplane.transport import pack_parts, unpack_parts
+from fsactors.dataplane.framing import unpack_parts
 
 PACKET = 1 << 16  # bytes per packet, flag byte included
 SNDBUF = 4 << 20  # asked per connection (the kernel caps it at net.core.wmem_max)
 TCP_READ = 1 << 18  # bytes per TCP read
 LAST, MORE = b"\x00", b"\x01"
 _MORE = MORE[0]
-_LEN = struct.Struct("<I")
+FRAME_LEN = struct.Struct("<I")
 RETRY_CONNECT_S = 0.02  # between connection attempts to a peer that is not up
 RETRY_FULL_S = 0.001  # between attempts to send to a peer whose queue is full
 LINGER_S = 0.5  # what close() waits for queued messages to go
@@ -72,26 +70,6 @@ def supported() -> bool:
     a.close()
     b.close()
     return True
-
-
-@functools.cache
-def machine_id() -> str:
-    """This machine (host name and boot id): hosts on one machine share Unix sockets and
-    shared memory, whatever Ray node they run on."""
-    try:
-        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
-    except OSError:
-        boot = ""
-    return f"{socket.gethostname()}:{boot}"
-
-
-@dataclass(frozen=True)
-class PeerAddress:
-    """Where a host listens: its machine (:func:`machine_id`), and its TCP (ip, port) if it
-    listens on TCP."""
-
-    machine: str = ""
-    tcp: tuple[str, int] | None = None
 
 
 class _Conn:
@@ -124,7 +102,7 @@ class SockInbox:
         self.bad_frames = 0  # frames that were not pack_parts frames (dropped)
         self.refused = 0  # connections closed for breaking the protocol (module docstring)
         self._hello_due: dict[int, float] = {}  # TCP fd -> monotonic deadline of its token
-        self._hello = _LEN.pack(1 + len(token)) + LAST + token  # what a TCP peer sends first
+        self._hello = FRAME_LEN.pack(1 + len(token)) + LAST + token  # what a TCP peer sends first
 
     def _listen(self, sock: socket.socket, stream: bool) -> None:
         sock.listen(128)
@@ -270,7 +248,7 @@ class SockInbox:
                 return
             buf += data
             if len(buf) == 4 and buf != self._hello[:4]:
-                self._refuse(f"a first TCP frame of {_LEN.unpack_from(buf)[0]} bytes", fd)
+                self._refuse(f"a first TCP frame of {FRAME_LEN.unpack_from(buf)[0]} bytes", fd)
                 return
         if not hmac.compare_digest(bytes(buf), self._hello):
             self._refuse("a TCP connection without the run's token", fd)
@@ -314,7 +292,7 @@ class SockInbox:
         buf += data
         i = 0
         while len(buf) - i >= 4:
-            (n,) = _LEN.unpack_from(buf, i)
+            (n,) = FRAME_LEN.unpack_from(buf, i)
             if n > MAX_FRAME:
                 self._refuse(f"a TCP frame of {n} bytes", fd)
                 return
@@ -333,183 +311,3 @@ class SockInbox:
             sock.close()
         self._listeners.clear()
         self._epoll.close()
-
-
-class _Peer:
-    """One connection to a remote host and the frames it could not take yet."""
-
-    __slots__ = ("sock", "stream", "queue", "sent", "retry_at")
-
-    def __init__(self, stream: bool) -> None:
-        self.sock: socket.socket | None = None
-        self.stream = stream  # TCP: frames as one length-prefixed buffer each
-        self.queue: collections.deque[list[bytes]] = collections.deque()  # frames as packets
-        self.sent = 0  # Unix: packets of queue[0] sent; TCP: bytes of its one buffer
-        self.retry_at = 0.0  # monotonic time of the next attempt
-
-
-class SockOutlets:
-    """Connections to remote hosts, made on first use: over Unix sockets, or over TCP to a host
-    the directory (:meth:`set_peers`) places on another machine (or on every one with
-    ``tcp_everywhere``, for tests and benchmarks)."""
-
-    def __init__(self, ipc_dir: str | Path, token: bytes = b"", tcp_everywhere: bool = False):
-        self.ipc_dir = Path(ipc_dir)
-        self.machine = machine_id()
-        self._token, self._everywhere = token, tcp_everywhere
-        self._peers: dict[str, _Peer] = {}
-        self._waiting: set[str] = set()  # hosts with queued frames
-        self._where: dict[str, PeerAddress] = {}
-
-    def set_peers(self, where: dict[str, PeerAddress]) -> None:
-        """Where the hosts listen; a host that moved gets a new connection."""
-        for host, addr in where.items():
-            if self._where.get(host) == addr:
-                continue
-            self._where[host] = addr
-            peer = self._peers.get(host)
-            if peer is None:
-                continue
-            self._reset(peer)  # a new incarnation: connect again
-            if peer.stream != self._is_tcp(host):  # ... on the other kind of socket
-                token = self._pack(LAST + self._token, True)
-                peer.stream = not peer.stream
-                peer.queue = collections.deque(self._repack(p, peer.stream)
-                                               for p in peer.queue if p != token)
-
-    def _is_tcp(self, host: str) -> bool:
-        addr = self._where.get(host)
-        return addr is not None and addr.tcp is not None and (
-            self._everywhere or addr.machine != self.machine)
-
-    @staticmethod
-    def _pack(frame: bytes, stream: bool) -> list[bytes]:
-        """A frame (led by its flag byte) as what goes on the wire."""
-        if stream:
-            return [_LEN.pack(len(frame)) + frame]
-        if len(frame) <= PACKET:
-            return [frame]
-        body = memoryview(frame)[1:]  # split: each packet gets its own flag byte
-        step = PACKET - 1
-        packets = [MORE + body[i:i + step] for i in range(0, len(body), step)]
-        packets[-1] = LAST + packets[-1][1:]
-        return packets
-
-    @classmethod
-    def _repack(cls, packets: list[bytes], stream: bool) -> list[bytes]:
-        if stream:  # from packets
-            frame = LAST + b"".join(p[1:] for p in packets)
-        else:  # from one length-prefixed buffer
-            frame = packets[0][4:]
-        return cls._pack(frame, stream)
-
-    def send(self, host: str, parts: list[bytes]) -> None:
-        """Send ``parts`` to ``host`` now, or queue them (behind what waits) for a retry."""
-        frame = pack_parts(parts, LAST)
-        peer = self._peers.get(host)
-        if peer is not None and peer.sock is not None and not peer.queue \
-                and not peer.stream and len(frame) <= PACKET:
-            try:  # the common case: one packet, nothing waiting
-                peer.sock.send(frame, socket.MSG_NOSIGNAL)
-                return
-            except OSError:  # full, or gone: _drain sorts it out
-                pass
-        if peer is None:
-            peer = self._peers[host] = _Peer(self._is_tcp(host))
-        peer.queue.append(self._pack(frame, peer.stream))
-        if len(peer.queue) == 1 or time.monotonic() >= peer.retry_at:
-            self._drain(host, peer)
-        if peer.queue:
-            self._waiting.add(host)
-
-    def _drain(self, host: str, peer: _Peer) -> None:
-        """Send the peer's queue in order until done or the kernel says wait."""
-        if peer.sock is None and not self._connect(host, peer):
-            return
-        sock = peer.sock
-        while peer.queue:
-            packets = peer.queue[0]
-            try:
-                if peer.stream:
-                    buf = packets[0]
-                    while peer.sent < len(buf):
-                        peer.sent += sock.send(memoryview(buf)[peer.sent:], socket.MSG_NOSIGNAL)
-                else:
-                    while peer.sent < len(packets):
-                        sock.send(packets[peer.sent], socket.MSG_NOSIGNAL)
-                        peer.sent += 1
-            except BlockingIOError:  # its queue is full (or TCP still connecting): soon
-                peer.retry_at = time.monotonic() + RETRY_FULL_S
-                return
-            except OSError:  # the peer went away: reconnect (to its next incarnation)
-                self._reset(peer)
-                return
-            peer.queue.popleft()
-            peer.sent = 0
-        self._waiting.discard(host)
-
-    def _reset(self, peer: _Peer) -> None:
-        """Close the peer's connection; a frame half sent on it went with it."""
-        if peer.sock is not None:
-            peer.sock.close()
-            peer.sock = None
-        if peer.sent:
-            peer.queue.popleft()
-            peer.sent = 0
-        peer.retry_at = time.monotonic() + RETRY_CONNECT_S
-
-    def _connect(self, host: str, peer: _Peer) -> bool:
-        if peer.stream:
-            ip, port = self._where[host].tcp
-            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            sock.setblocking(False)
-            err = sock.connect_ex((ip, port))  # completes in the background
-            if err not in (0, errno.EINPROGRESS):
-                sock.close()
-                peer.retry_at = time.monotonic() + RETRY_CONNECT_S
-                return False
-            peer.queue.appendleft(self._pack(LAST + self._token, True))  # its first frame
-        else:
-            sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SNDBUF)
-            sock.setblocking(False)
-            try:
-                sock.connect(str(self.ipc_dir / f"{host}.sock"))
-            except OSError:  # not bound yet, or not listening (dead, or its backlog is full)
-                sock.close()
-                peer.retry_at = time.monotonic() + RETRY_CONNECT_S
-                return False
-        peer.sock = sock
-        return True
-
-    def queued(self) -> int:
-        """Frames waiting here (not yet taken by the kernel: lost if this process dies)."""
-        return sum(len(self._peers[h].queue) for h in self._waiting)
-
-    def retry_in_ms(self) -> float | None:
-        """Milliseconds until queued messages are worth another try; None if none wait."""
-        if not self._waiting:
-            return None
-        due = min(self._peers[h].retry_at for h in self._waiting)
-        return max(0.0, (due - time.monotonic()) * 1e3)
-
-    def flush(self) -> None:
-        """Try again to send what waits (call when :meth:`retry_in_ms` is due)."""
-        now = time.monotonic()
-        for host in list(self._waiting):
-            peer = self._peers[host]
-            if now >= peer.retry_at:
-                self._drain(host, peer)
-
-    def close(self) -> None:
-        """Send what waits for up to ``LINGER_S``, then close (what is sent stays readable)."""
-        end = time.monotonic() + LINGER_S
-        while (wait := self.retry_in_ms()) is not None and time.monotonic() < end:
-            time.sleep(min(wait, 5.0) / 1e3)
-            self.flush()
-        for peer in self._peers.values():
-            if peer.sock is not None:
-                peer.sock.close()
-        self._peers.clear()
-        self._waiting.clear()

@@ -51,6 +51,7 @@ from fsactors.hw.adsdv_codec import (
     Vcu2AiSteer,
     Vcu2AiWheelCounts,
 )
+from fsactors.causes import GatewayEstop
 from fsactors.messages import (
     AsState,
     CanFrame,
@@ -231,7 +232,7 @@ class GatewayCore:
             except EncodeError as e:
                 self._n["encode_errors"] += 1
                 self._last_error = str(e)
-                self.request_estop(f"frame not encodable: {e}", now)
+                self.request_estop(GatewayEstop.NOT_ENCODABLE.text(str(e)), now)
                 return self.safe_frames(now)
 
     def safe_frames(self, now: float) -> list[CanFrame]:
@@ -347,12 +348,13 @@ class GatewayCore:
         since = self._driving_since if self._driving_since is not None else now
         if now - max(self._cmd_t if self._cmd_t is not None else since, since) \
                 > self.cmd_timeout_s + _EPS:
-            self.request_estop("command timeout", now)
+            self.request_estop(GatewayEstop.COMMAND_TIMEOUT.text(), now)
         elif now - max(self._master_t if self._master_t is not None else since, since) \
                 > self.master_timeout_s + _EPS:
-            self.request_estop("master heartbeat lost", now)
+            self.request_estop(GatewayEstop.MASTER_LOST.text(), now)
         elif not self._bus_ok(now):
-            self.request_estop("CAN bus down" if self._bus_down else "VCU link lost", now)
+            self.request_estop((GatewayEstop.BUS_DOWN if self._bus_down
+                               else GatewayEstop.VCU_LINK_LOST).text(), now)
 
     def _update_mission_direction(self, state: AsState) -> None:
         # The master decides (SELECTED only once every node is ready, FINISHED only once the

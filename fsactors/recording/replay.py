@@ -12,7 +12,8 @@ from typing import Any
 
 from fsactors.messages import digest
 from fsactors.runtime.config import ConfigError, validate_graph
-from fsactors.runtime.driver import Driver, cleanup_run, make_run
+from fsactors.runtime.driver import Driver
+from fsactors.runtime.runs import cleanup_run, make_run
 from fsactors.recording.mcap_records import recorded_by_driver
 from fsactors.recording.recorder import Recorder
 from fsactors.recording.replay_io import read_raw, read_run_metadata

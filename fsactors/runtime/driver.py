@@ -20,18 +20,17 @@ import pickle
 import time
 import uuid
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any, Callable
 
 import ray
 
 from fsactors.messages import Message
-from fsactors.dataplane import transport as tp
+from fsactors import dataplane as dp
 from fsactors.runtime.config import Graph
-from fsactors.runtime.host import DRIVER, HB_PREFIX, Fault, RunInfo
+from fsactors.runtime.faults import Fault
+from fsactors.runtime.run_info import DRIVER, HB_PREFIX, RunInfo
 from fsactors.recording.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray
-from fsactors.dataplane.sockets import PeerAddress, machine_id
 
 log = logging.getLogger("fsactors.driver")
 RESOURCE_SCALE = 0.01  # a config's {incar: 1} means "on the incar computer": request 1 % of it
@@ -104,10 +103,10 @@ class Driver:
         self.step = 0
         self.t = 0.0
         self._fired: set[Fault] = set()
-        self.inbox = tp.open_inbox(run.transport, run.ipc_dir, DRIVER, run.token.encode())
+        self.inbox = dp.open_inbox(run.transport, run.ipc_dir, DRIVER, run.token.encode())
         self.out: Any = None  # in start(), once the driver's Ray node is known
-        self.where: dict[str, PeerAddress] = {}  # where each host and the driver listen
-        self.codec = tp.Codec()
+        self.where: dict[str, dp.PeerAddress] = {}  # where each host and the driver listen
+        self.codec = dp.Codec()
         self._done: dict[int, set[str]] = {}  # step -> hosts that finished it
         self._step_trace: dict[int, dict[str, Any]] = {}
         self.next_tick = 0  # the next step to send a TICK for
@@ -155,9 +154,9 @@ class Driver:
         if not self.run.tcp and len(machines) > 1:
             self.run.tcp = "machines"  # hosts on the other computer are reached over TCP
         tcp = self.inbox.listen_tcp(ray.util.get_node_ip_address()) if self.run.tcp else None
-        self.out = tp.open_outlets(self.run.transport, self.run.ipc_dir, self.run.token.encode(),
+        self.out = dp.open_outlets(self.run.transport, self.run.ipc_dir, self.run.token.encode(),
                                    tcp_everywhere=self.run.tcp == "all")
-        self.where[DRIVER] = PeerAddress(machine_id(), tcp)
+        self.where[DRIVER] = dp.PeerAddress(dp.machine_id(), tcp)
         res = {group: self._actor(group, self.run) for group in self.graph.groups}
         infos = ray.get([a.configure.remote() for a in res.values()], timeout=300)
         self.where.update((g, info["address"]) for g, info in zip(res, infos))
@@ -196,7 +195,7 @@ class Driver:
         kind = parts[0]
         if kind == b"B":  # a host's batch: (topic, step, payload) triples
             for i in range(1, len(parts), 3):
-                self._data(parts[i], parts[i + 1], parts[i + 2])
+                self.on_data(parts[i], parts[i + 1], parts[i + 2])
         elif kind == b"M":  # a host's MCAP records (summary, records)
             self.on_records(parts[1], parts[2])
         elif kind == b"K":  # steps a host has done: [(step, info)]
@@ -206,9 +205,11 @@ class Driver:
                     self._done.setdefault(step, set()).add(group)
                     self._step_trace.setdefault(step, {})[group] = info.get("trace", ())
 
-    def _data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
+    def on_data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
+        """One message of a host's batch: kept as the topic's latest, counted, handed to
+        ``on_message`` (a host's heartbeats: each node's)."""
         topic = topic_b.decode()
-        step = tp.unpack_step(step_b)
+        step = dp.unpack_step(step_b)
         msg, plain = self.codec.loads_checked(payload)
         if topic.startswith(HB_PREFIX):  # a host's heartbeats: one topic per node
             self.last_raw = None
@@ -227,7 +228,7 @@ class Driver:
     def pump(self, timeout_ms: float) -> bool:
         """Dispatch what arrives within ``timeout_ms``, then everything queued behind it; False
         if nothing came."""
-        parts = tp.recv_sending(self.inbox, self.out, timeout_ms)
+        parts = dp.recv_sending(self.inbox, self.out, timeout_ms)
         if parts is None:  # idle for timeout_ms
             if self.on_drained is not None and timeout_ms > 0:
                 self.on_drained(True)
@@ -352,7 +353,7 @@ class Driver:
         if self.next_tick > self.step + self.window // 2 or self.next_tick > max_step:
             return
         end = min(self.step + self.window, max_step + 1)
-        ticks = [tp.pack_tick(k, k * self.run.step_s) for k in range(self.next_tick, end)]
+        ticks = [dp.pack_tick(k, k * self.run.step_s) for k in range(self.next_tick, end)]
         self._broadcast([b"T", *ticks])
         self.next_tick = end
 
@@ -464,61 +465,3 @@ class Driver:
             self.out.close()
         self.inbox.close()
         self.codec.close()
-
-
-def new_run_id() -> str:
-    return time.strftime("%Y%m%d%H%M%S") + "-" + uuid.uuid4().hex[:6]
-
-
-def make_run(graph: Graph, run_id: str | None = None, **kw: Any) -> RunInfo:
-    """A RunInfo for ``graph`` with its ipc directory created."""
-    run_id = run_id or new_run_id()
-    ipc = tp.ipc_dir_for(run_id)
-    kw.setdefault("wall_t0", time.time())
-    return RunInfo(run_id=run_id, ipc_dir=str(ipc), clock=graph.spec.clock.mode,
-                   step_s=graph.spec.clock.step_s, mission=graph.spec.mission, **kw)
-
-
-def cleanup_run(run: RunInfo) -> None:
-    d = Path(run.ipc_dir)
-    for p in d.glob("*.sock"):
-        p.unlink(missing_ok=True)
-    try:
-        d.rmdir()
-    except OSError:
-        pass
-
-
-@dataclass
-class RunResult:
-    """What a finished run left: the latest message per recorded topic, counts, trace, events."""
-
-    latest: dict[str, Message]
-    counts: dict[str, int]
-    trace: list[tuple[int, str, str, float, str]]
-    stats: DriverStats
-    placement: dict[str, str]
-    node_stats: dict[str, Any]
-    host_info: dict[str, dict[str, Any]]
-
-
-def run_graph(graph: Graph, graph_data: dict[str, Any], sim_time_s: float,
-              until: Callable[[Driver], bool] | None = None,
-              setup: Callable[[Driver], None] | None = None, **run_kw: Any) -> RunResult:
-    """Start ``graph`` on Ray, run it for ``sim_time_s`` (lockstep) or until ``until``, stop it."""
-    run = make_run(graph, **run_kw)
-    driver = Driver(graph, graph_data, run)
-    try:
-        driver.start()
-        if setup is not None:
-            setup(driver)
-        if run.clock == "wall":
-            driver.run_wall(until or (lambda d: False), sim_time_s)
-        else:
-            driver.run_lockstep(until or (lambda d: False), sim_time_s)
-        return RunResult(dict(driver.latest), dict(driver.counts), list(driver.trace),
-                         driver.stats, driver.placement(), driver.host_stats(),
-                         {g: h.info for g, h in driver.hosts.items()})
-    finally:
-        driver.shutdown()
-        cleanup_run(run)

@@ -14,9 +14,10 @@ from typing import Any, Callable
 
 from fsactors.messages import Message
 from fsactors.runtime.config import validate_graph
-from fsactors.dataplane import transport as tp
-from fsactors.runtime.driver import cleanup_run, make_run
-from fsactors.runtime.host import DRIVER, NodeHost
+from fsactors import dataplane as dp
+from fsactors.runtime.runs import cleanup_run, make_run
+from fsactors.runtime.host import NodeHost
+from fsactors.runtime.run_info import DRIVER
 
 GROUP = "all"
 
@@ -34,15 +35,9 @@ class InProcess:
         self.run = make_run(self.graph, **run_kw)
         self.host = NodeHost(self.graph, GROUP, self.run)
         self.host.configure()
-        self._driver_inbox = tp.open_inbox(self.run.transport, self.run.ipc_dir, DRIVER)
-        if on_message is not None:
-            publish = self.host._publish  # noqa: SLF001 - observe every message on its way out
-
-            def tap(topic: str, msg: Message, step: int) -> None:
-                on_message(topic, msg)
-                publish(topic, msg, step)
-
-            self.host._publish = tap  # noqa: SLF001
+        self._driver_inbox = dp.open_inbox(self.run.transport, self.run.ipc_dir, DRIVER)
+        if on_message is not None:  # every message, as it is published
+            self.host.hooks.on_publish.append(lambda topic, msg, step, payload: on_message(topic, msg))
         self.step = 0
 
     @property

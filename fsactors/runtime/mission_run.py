@@ -19,7 +19,7 @@ AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
 from fsactors.messages import AsState, Message
 from fsactors.missions import get_mission
 from fsactors.runtime.config import CONFIG_DIR, ConfigError, Graph, deep_merge, load_merged, mission_path, validate_graph
-from fsactors.runtime.host import Fault
+from fsactors.runtime.faults import Fault
 from fsactors.runtime.interrupt import Interrupt
 
 if TYPE_CHECKING:
@@ -256,7 +256,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     if problems := fault_problems(graph, faults):
         raise RunError(problems[0])
     # Ray is imported only here, once the run starts: the CLI's pre-flight builds the graph first
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+    from fsactors.runtime.driver import Driver
+    from fsactors.runtime.runs import cleanup_run, make_run
 
     if opts.dashboard:
         _check_port_free(opts.dashboard_port)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from fsactors.missions import NAMES as MISSION_NAMES
 from fsactors.runtime.config import ConfigError, Graph, load_graph, load_merged
-from fsactors.runtime.host import Fault
+from fsactors.runtime.faults import Fault
 from fsactors.runtime.mission_run import RunError, RunOptions, build_graph, fault_problems
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.track_checks import track_problems

@@ -23,7 +23,8 @@ import ray
 import ray._private.ray_constants as ray_constants
 
 from fsactors.runtime.config import Graph, validate_graph
-from fsactors.runtime.host import NodeHost, RunInfo
+from fsactors.runtime.host import NodeHost
+from fsactors.runtime.run_info import RunInfo
 
 LOCAL_RESOURCES = {"onboard": 1000.0, "incar": 1000.0}
 RAY_EXIT_WAIT_S = 2.0  # the most a process waits at exit for the Ray processes it started
@@ -170,11 +171,10 @@ class HostActor:
                     self.host.run_lockstep()
             except Exception as e:  # noqa: BLE001 - reported through serve()
                 self._error = f"{type(e).__name__}: {e}"
-                if self.host.mcap is not None:  # the recording keeps what led up to it
-                    try:
-                        self.host._send_records()  # noqa: SLF001
-                    except Exception:  # noqa: BLE001 - the data plane itself failed
-                        pass
+                try:  # the recording keeps what led up to it
+                    self.host.hooks.exit()
+                except Exception:  # noqa: BLE001 - the data plane itself failed
+                    pass
             finally:
                 if prof is not None:
                     prof.disable()
@@ -203,11 +203,11 @@ class HostActor:
     def take_records(self) -> list[bytes]:
         """The MCAP records not yet sent (``[summary, records]`` or ``[]``), for the driver
         before it kills this host as hung: its loop is stuck in a node callback then."""
-        return self.host._records() if self.host.mcap is not None else []  # noqa: SLF001
+        return self.host.recording.batch() if self.host.recording is not None else []
 
     def lifecycle(self, node: str, action: str) -> None:
         """Queue activate/deactivate for ``node``; applied at the next step boundary."""
-        self.host._pending_ops.append((node, action))  # noqa: SLF001
+        self.host.request_lifecycle(node, action)
 
     def stop(self) -> None:
         self.host.stopped = True

@@ -9,7 +9,8 @@ complete, not yet at standstill).
 
 Rules (``reference/ads-dv/README.md`` §2.5, §3; DESIGN.md §5), in evaluation order each update:
 
-1. To EMERGENCY (first cause wins, its name kept in :attr:`AsStateMachine.emergency_reason`):
+1. To EMERGENCY (first cause wins, kept in :attr:`AsStateMachine.emergency_cause`, its text in
+   :attr:`AsStateMachine.emergency_reason`; :class:`~fsactors.causes.EmergencyCause`):
 
    * ``res_estop``: RES E-stop / SDC open, from READY, DRIVING or FINISHED;
    * in DRIVING only: ``asms_off``, ``ts_inactive``, ``go_off`` (Go level dropped),
@@ -63,10 +64,10 @@ import numpy as np
 from transitions.extensions import HierarchicalMachine
 
 from fsactors.messages import AsState, MissionStatusCode
+from fsactors.causes import EmergencyCause
 
 _EPS = 1e-9  # float slack for time comparisons on a stepped clock
 _MAX_CHAIN = 8  # transitions per update; the longest legal chain is 3
-_AI_SIDE = ("critical_failure", "vcu_mismatch:")  # emergency causes for which we request E-stop
 
 _STATES = [
     "off",
@@ -129,7 +130,8 @@ class AsStateMachine:
         self.ebs_hold_s = float(ebs_hold_s)
         self.vcu_mismatch_s = float(vcu_mismatch_s)
         self.entered_at: float = math.nan  # set to the first update's time for the initial OFF
-        self.emergency_reason: str = ""
+        self.emergency_cause: EmergencyCause | None = None
+        self.emergency_reason: str = ""  # its text
         self.counters: dict[str, int] = {"go_early": 0, "go_not_ready": 0}
         self.fsm_state: str = "off"  # the HierarchicalMachine's state, e.g. "driving_running"
         self._inp: AsInputs | None = None
@@ -149,15 +151,16 @@ class AsStateMachine:
         order added, so every cause of EMERGENCY outranks the nominal progress."""
         add = self._machine.add_transition
         for source, guard, reason in [
-            (["ready", *_DRIVING, "finished"], "_res_estop", "res_estop"),
-            (_DRIVING, "_asms_off", "asms_off"),
-            (_DRIVING, "_ts_inactive", "ts_inactive"),
-            (_DRIVING, "_go_off", "go_off"),
-            (_DRIVING, "_critical_failure", "critical_failure"),
-            (["off", "ready", *_DRIVING, "finished"], "_vcu_in_emergency", None),
-            (_DRIVING, "_ebs_unavailable", "ebs_unavailable"),  # after: EBS triggered by the VCU
-            (["off", "ready"], "_vcu_drives_unready", None),
-            (["ready", *_DRIVING, "finished"], "_vcu_mismatch_timed_out", None),
+            (["ready", *_DRIVING, "finished"], "_res_estop", EmergencyCause.RES_ESTOP),
+            (_DRIVING, "_asms_off", EmergencyCause.ASMS_OFF),
+            (_DRIVING, "_ts_inactive", EmergencyCause.TS_INACTIVE),
+            (_DRIVING, "_go_off", EmergencyCause.GO_OFF),
+            (_DRIVING, "_critical_failure", EmergencyCause.CRITICAL_FAILURE),
+            (["off", "ready", *_DRIVING, "finished"], "_vcu_in_emergency", EmergencyCause.VCU_MISMATCH),
+            # after: EBS triggered by the VCU
+            (_DRIVING, "_ebs_unavailable", EmergencyCause.EBS_UNAVAILABLE),
+            (["off", "ready"], "_vcu_drives_unready", EmergencyCause.VCU_MISMATCH),
+            (["ready", *_DRIVING, "finished"], "_vcu_mismatch_timed_out", EmergencyCause.VCU_MISMATCH),
         ]:
             add("evaluate", source, "emergency", conditions=guard,
                 before=partial(self._set_reason, reason))
@@ -224,7 +227,7 @@ class AsStateMachine:
                     self.entered_at = now - self.ready_hold_s  # rejoining (see the module doc)
                 self._mismatch_since = None
                 if self.state is not AsState.EMERGENCY:
-                    self.emergency_reason = ""
+                    self.emergency_cause, self.emergency_reason = None, ""
             self._track_vcu()
         return taken
 
@@ -237,7 +240,7 @@ class AsStateMachine:
         """True while the AI must request the E-stop: EMERGENCY caused on the AI side (a critical
         failure in DRIVING, or a disagreement with the VCU)."""
         return (self.state is AsState.EMERGENCY
-                and self.emergency_reason.startswith(_AI_SIDE))
+                and self.emergency_cause is not None and self.emergency_cause.ai_side)
 
     def mission_status(self) -> MissionStatusCode:
         """MISSION_STATUS to send: SELECTED in OFF/READY when the mission is selected and every
@@ -261,8 +264,10 @@ class AsStateMachine:
         top_a, _, sub_a = after.partition("_")
         return f"{sub_b}->{sub_a}" if top_a == top_b else f"{top_b}->{top_a}"
 
-    def _set_reason(self, reason: str | None) -> None:
-        self.emergency_reason = reason or f"vcu_mismatch:{self._inp.vcu_as_state.name}"
+    def _set_reason(self, cause: EmergencyCause) -> None:
+        self.emergency_cause = cause
+        self.emergency_reason = (EmergencyCause.vcu_mismatch(self._inp.vcu_as_state)
+                                 if cause is EmergencyCause.VCU_MISMATCH else cause.text())
 
     def _consume_go(self) -> None:
         self._go_edge = False

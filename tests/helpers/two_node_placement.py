@@ -20,7 +20,7 @@ import ray  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
 from fsactors.runtime.config import load_merged, validate_graph  # noqa: E402
-from fsactors.runtime.driver import run_graph  # noqa: E402
+from fsactors.runtime.runs import run_graph  # noqa: E402
 
 cluster = Cluster(initialize_head=True, head_node_args={
     "num_cpus": 1, "resources": {"onboard": 1}, "node_ip_address": "127.0.0.1",
