@@ -21,6 +21,7 @@ from mcap.reader import NonSeekingReader
 
 from fsactors import messages as m
 from fsactors.recording import foxglove as fx
+from fsactors.recording import generic_json as gj
 from fsactors.recording import recorder as recorder_mod
 from fsactors.recording.recorder import Recorder, ReadStats, iter_records, raw_topic, read_messages
 from fsactors.recording.replay_io import read_raw
@@ -79,7 +80,7 @@ def test_every_payload_matches_its_schema_and_has_the_right_numbers(tmp_path):
             schema = fx.SCHEMAS.get(schema_name)
             if schema is None:
                 cls = getattr(m, schema_name.removeprefix("fsactors."))
-                schema = fx.dataclass_schema(cls)
+                schema = gj.dataclass_schema(cls)
             jsonschema.validate(json.loads(data), schema)
     assert stats.schema["/mapper/map"] == "foxglove.SceneUpdate"
     assert stats.schema["/tf"] == "foxglove.FrameTransform"
@@ -391,8 +392,8 @@ def _every_message_kind(rng: np.random.Generator) -> list[m.Message]:
 def test_fast_json_is_the_same_document_as_the_reference_conversion():
     """The orjson path (per-field plan) gives exactly ``to_jsonable``'s view of every kind."""
     for msg in _every_message_kind(np.random.default_rng(3)):
-        got = json.loads(fx.generic_json("/x", msg).payload)
-        want = json.loads(json.dumps(fx.to_jsonable(msg), allow_nan=False))
+        got = json.loads(gj.generic_json("/x", msg).payload)
+        want = json.loads(json.dumps(gj.to_jsonable(msg), allow_nan=False))
         assert got == _approx(want), type(msg).__name__
 
 
@@ -629,15 +630,15 @@ def test_point_lists_are_converted_once_per_content():
     xy = np.array([[0.0, 1.0], [np.nan, 2.0], [3.5, -4.0]])
     orig = xy.copy()
     first = recent.get(xy, 0.02)
-    assert json.loads(fx.dumps(first)) == [{"x": 0.0, "y": 1.0, "z": 0.02},
+    assert json.loads(gj.dumps(first)) == [{"x": 0.0, "y": 1.0, "z": 0.02},
                                            {"x": 3.5, "y": -4.0, "z": 0.02}]
     assert recent.get(orig, 0.02) is first
     assert recent.get(xy, 0.5) is not first  # another height
     xy[0, 0] = 9.0  # in place
     changed = recent.get(xy, 0.02)
-    assert changed is not first and json.loads(fx.dumps(changed))[0]["x"] == 9.0
+    assert changed is not first and json.loads(gj.dumps(changed))[0]["x"] == 9.0
     again = recent.get(orig, 0.02)  # pushed out by the two since (size 2): made anew
-    assert again is not first and fx.dumps(again) == fx.dumps(first)
+    assert again is not first and gj.dumps(again) == gj.dumps(first)
 
 
 def test_the_recording_benchmark_probe_attaches_through_the_hooks(tmp_path, monkeypatch):

@@ -33,7 +33,8 @@ from mcap.writer import MCAP0_MAGIC
 
 from fsactors import messages as m
 from fsactors.recording import foxglove as fx
-from fsactors.recording.foxglove import fields_json
+from fsactors.recording import generic_json as gj
+from fsactors.recording.generic_json import fields_json
 
 log = logging.getLogger("fsactors.recorder")
 RAW_PREFIX = "/fsactors/raw"
@@ -161,7 +162,7 @@ class RecordEncoder:
         its own), and its raw channel (None where those are not kept)."""
         json_cid = None
         if cls not in fx.CONVERTERS:
-            schema = fx.dataclass_schema(cls)
+            schema = gj.dataclass_schema(cls)
             json_cid = self._channel(fx.mcap_topic(topic), schema["title"], schema, "json")
         keep_raw = self.raw and (self.raw_images or cls is not m.StereoFrame)
         raw_cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING) if keep_raw else None
@@ -193,7 +194,7 @@ class RecordEncoder:
                 records = [(json_cid, fields_json(msg))]
             else:
                 records = [(self._channel(e.topic, e.schema_name, e.schema, "json"),
-                            fx.payload_bytes(e)) for e in fx.to_foxglove(topic, msg)]
+                            gj.payload_bytes(e)) for e in fx.to_foxglove(topic, msg)]
         except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
             records = []
             self._failed(topic, e)

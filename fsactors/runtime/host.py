@@ -2,11 +2,9 @@
 
 The host owns the group's inbox, delivers inputs by their policy, fires timers, publishes outputs
 on the data plane, publishes heartbeats and applies injected faults. It has no Ray import: the
-Ray actor in :mod:`fsactors.runtime.ray_host` only wraps it. Its parts, each testable alone: the
-routing tables (:mod:`~fsactors.runtime.routing`), the lockstep gate
-(:mod:`~fsactors.runtime.gate`), the input queues (:mod:`~fsactors.runtime.inputs`), the hosted
-nodes' state and heartbeats (:mod:`~fsactors.runtime.slot`); recording, tracing and probes attach
-through its hooks (:mod:`~fsactors.runtime.hooks`).
+Ray actor in :mod:`fsactors.runtime.ray_host` only wraps it. Its parts, each testable alone:
+``routing`` (tables from the graph), ``gate`` (lockstep), ``inputs`` (queues), ``slot`` (a node's
+state, heartbeat); recording, tracing and probes attach through its ``hooks``.
 
 Lockstep protocol (deterministic). The driver sends ``TICK(k, t)`` (a few steps ahead: ticks
 queue up, and the END markers alone pace the steps); the host runs its nodes in the graph's
@@ -218,10 +216,8 @@ class NodeHost:
 
     def _send_end(self, node: str, step: int, targets: set[str]) -> None:
         record = [b"E", node.encode(), dp.pack_step(step)]
-        dead = self.gate.dead_groups
-        for h in targets:
-            if h not in dead:
-                self.to_hosts.setdefault(h, []).extend(record)
+        for h in targets - self.gate.dead_groups:
+            self.to_hosts.setdefault(h, []).extend(record)
 
     def _on_data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
         topic, step = topic_b.decode(), dp.unpack_step(step_b)
@@ -455,25 +451,21 @@ class NodeHost:
 
     # --- wall clock ----------------------------------------------------------------------------
 
-    def wall_now(self) -> float:
-        return time.time() - self.run.wall_t0
-
     def run_wall(self) -> None:
         """The host's loop in wall-clock mode: deliver on arrival, timers on the wall clock."""
-        next_hb = self.wall_now()
+        next_hb = time.time() - self.run.wall_t0
         for s in self.slots:
             s.next_timer = next_hb
         timed = [s for s in self.slots if s.period]
         while not self.stopped:
-            now = self.wall_now()
+            now = time.time() - self.run.wall_t0
             # no heartbeat wake-ups for nobody (a graph without a supervisor, not recorded)
             due = [s.next_timer for s in timed if s.node.active]
             if self.wants_heartbeats():
                 due.append(next_hb)
             wait_ms = max(0.0, (min(due) - now) * 1e3) if due else 200.0
             self.pump(wait_ms)
-            now = self.wall_now()
-            self.now = now
+            self.now = now = time.time() - self.run.wall_t0
             self._apply_ops(now)
             for slot in self.slots:
                 self.run_slot(slot, None, now)
