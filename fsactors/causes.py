@@ -74,3 +74,20 @@ class GatewayEstop(_Cause):
     BUS_DOWN = ("CAN bus down",)
     VCU_LINK_LOST = ("VCU link lost",)
     NOT_ENCODABLE = ("frame not encodable", ": ")  # detail: the encoder's error
+
+
+def emergency_reason(cause_text: str, failures: tuple[str, ...] = ()) -> str:
+    """The master's ``EmergencyRequest.reason``: the cause's text, then the supervisor's
+    ``"<node>: <failure>"`` reasons (``HealthReport.reasons``)."""
+    return cause_text + (": " + "; ".join(failures) if failures else "")
+
+
+def parse_emergency_reason(text: str) -> tuple[EmergencyCause | None,
+                                               tuple[tuple[str, NodeFailure | None], ...]]:
+    """The cause and the (node, failure) pairs an :func:`emergency_reason` text was built from."""
+    head, _, rest = text.partition(": ")
+    failures = []
+    for item in filter(None, rest.split("; ")):
+        node, _, why = item.partition(": ")
+        failures.append((node, NodeFailure.of(why)))
+    return EmergencyCause.of(head), tuple(failures)

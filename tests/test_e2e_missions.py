@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from fsactors.causes import EmergencyCause, NodeFailure, parse_emergency_reason
 from fsactors.runtime.driver import TICK_WINDOW
 from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
 
@@ -78,8 +79,10 @@ def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
     assert any(e["what"] == "died" for e in r["events"])
     assert not any(e["what"] == "restarted" for e in r["events"])
     if node != "master":  # the master says why (a dead master: the gateway's watchdog brakes)
-        assert r["emergency_reason"].startswith("master: critical_failure")
-        assert f"{node}: missed heartbeat" in r["emergency_reason"]
+        source, _, reason = r["emergency_reason"].partition(": ")
+        cause, failures = parse_emergency_reason(reason)
+        assert (source, cause) == ("master", EmergencyCause.CRITICAL_FAILURE)
+        assert (node, NodeFailure.MISSED_HEARTBEAT) in failures
 
 
 @pytest.mark.parametrize("node", ["detector"])  # the vision nodes share one actor

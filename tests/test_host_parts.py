@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from fsactors import dataplane as dp
-from fsactors.causes import EmergencyCause, GatewayEstop, NodeFailure
+from fsactors.causes import (EmergencyCause, GatewayEstop, NodeFailure, emergency_reason,
+                             parse_emergency_reason)
 from fsactors.messages import AsState, ControlCommand, Heartbeat, Lifecycle
 from fsactors.runtime.config import InputSpec, load_merged, validate_graph
 from fsactors.runtime.gate import LockstepGate
@@ -173,6 +174,12 @@ def test_causes_build_the_texts_and_are_found_from_them():
     assert [c for c in EmergencyCause if c.ai_side] == [EmergencyCause.CRITICAL_FAILURE,
                                                         EmergencyCause.VCU_MISMATCH]
     assert GatewayEstop.of("frame not encodable: boom") is GatewayEstop.NOT_ENCODABLE
+    text = emergency_reason("critical_failure", ("ekf: missed heartbeat (130 ms)",
+                                                 "planner: stale input state"))
+    assert text == "critical_failure: ekf: missed heartbeat (130 ms); planner: stale input state"
+    assert parse_emergency_reason(text) == (EmergencyCause.CRITICAL_FAILURE, (
+        ("ekf", NodeFailure.MISSED_HEARTBEAT), ("planner", NodeFailure.STALE_INPUT)))
+    assert parse_emergency_reason("vcu_mismatch:DRIVING") == (EmergencyCause.VCU_MISMATCH, ())
 
 
 def _imports(path: Path, modules: set[str]) -> set[str]:

@@ -15,6 +15,7 @@ from typing import Any
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
+from fsactors.causes import emergency_reason
 from fsactors.messages import (
     AsState,
     AsStatus,
@@ -131,9 +132,8 @@ class MasterNode(Node):
             self.active_sent = active
             self.emit("activation", LifecycleCommand(stamp=now, trace=trace, active=active))
         if self.sm.request_estop():
-            reason = self.sm.emergency_reason or "critical failure"
-            if self.health_report is not None and self.health_report.reasons:
-                reason += ": " + "; ".join(self.health_report.reasons)
+            reason = emergency_reason(self.sm.emergency_reason, self.health_report.reasons
+                                      if self.health_report is not None else ())
             self.emit("emergency", EmergencyRequest(stamp=now, trace=trace, reason=reason,
                                                     source=self.name))
         aw = self.awareness
