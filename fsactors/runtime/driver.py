@@ -171,7 +171,7 @@ class Driver:
     def dataplane(self) -> dict[str, Any]:
         """The transport, when TCP was used, each host's (and the driver's) TCP address (None:
         Unix sockets or ZeroMQ only), and each host's inbox counters as last asked (foreign
-        frames dropped, connections refused: see sockets.py)."""
+        frames dropped, connections refused: see fsactors.dataplane.sockets)."""
         return {"transport": self.run.transport, "tcp": self.run.tcp,
                 "inbox": dict(sorted(self.last_inbox.items())),
                 "tcp_addresses": {g: (f"{a.tcp[0]}:{a.tcp[1]}" if a.tcp else None)
