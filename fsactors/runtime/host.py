@@ -58,6 +58,7 @@ class NodeHost:
         self.run = run
         self.names = list(graph.groups[group])
         self.slots: list[Slot] = []
+        self.by_name: dict[str, Slot] = {}
         self.codec = dp.Codec(shm_prefix=f"fsa{run.run_id[-8:]}{group[:12]}")
         self.inbox: dp.Inbox | None = None  # in configure
         self.out: dp.Outlets | None = None
@@ -138,7 +139,7 @@ class NodeHost:
                 node.activate()
                 slot.activated_at = 0.0
             self.slots.append(slot)
-        by_name = {s.name: s for s in self.slots}
+        by_name = self.by_name = {s.name: s for s in self.slots}
         self.hb_local = [by_name[n] for n in routes.collectors]
         self.local_subs = {t: [(by_name[n], inp) for n, inp in subs]
                            for t, subs in routes.local_subs.items()}
@@ -199,18 +200,16 @@ class NodeHost:
             hook(topic, msg, step, payload)
 
     def flush_out(self) -> None:
-        """Send what this host published since the last flush, one batch per receiver: to the
-        driver ``B`` then (topic, step, payload) triples; to a host ``R`` then its records in
-        order. Called after each node's turn, so a crash of a later node loses none of an
-        earlier one's messages, and the host downstream starts before this one has built its
-        heartbeats; one send per receiver and turn, not one per message and END marker."""
+        """Send what was published since the last flush, one batch per receiver (driver: ``B``
+        then (topic, step, payload)*; host: ``R`` then its records in order). After each node's
+        turn: a crash of a later node loses none of an earlier one's messages, and the host
+        downstream starts before this one has built its heartbeats."""
         if self._to_driver:
             self.out.send(DRIVER, [b"B", *self._to_driver])
             self._to_driver = []
         if self.to_hosts:
-            dead = self.gate.dead_groups
             for h, records in self.to_hosts.items():
-                if h not in dead:
+                if h not in self.gate.dead_groups:
                     self.out.send(h, [b"R", *records])
             self.to_hosts = {}
 
@@ -324,11 +323,9 @@ class NodeHost:
         if not self._pending_ops:
             return
         ops, self._pending_ops = self._pending_ops, []
-        by_name = {s.name: s for s in self.slots}
         for node, action in ops:
-            slot = by_name.get(node)
-            if slot is not None:
-                self._set_active(slot, action == "activate", t)
+            if node in self.by_name:
+                self._set_active(self.by_name[node], action == "activate", t)
 
     def _set_active(self, slot: Slot, active: bool, t: float) -> None:
         was = slot.node.active
@@ -488,10 +485,9 @@ class NodeHost:
                 s.node.shutdown()
             except Exception:  # noqa: BLE001 - keep shutting the others down
                 traceback.print_exc()
-        if self.out:
-            self.out.close()
-        if self.inbox:
-            self.inbox.close()
+        for end in (self.out, self.inbox):
+            if end is not None:
+                end.close()
         self.codec.close()
 
     def inbox_stats(self) -> dict[str, int]:
