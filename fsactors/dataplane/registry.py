@@ -61,7 +61,8 @@ def transports() -> dict[str, Transport]:
 
 
 def _transport(kind: str) -> Transport:
-    found = transports().get(kind)
+    # the installed packages' entry points are read only for a name not registered yet
+    found = _registered.get(kind) or transports().get(kind)
     if found is None:
         raise ValueError(f"unknown transport {kind!r}: expected one of {', '.join(transports())}")
     return found
@@ -78,7 +79,7 @@ def default_transport() -> str:
     """``FSACTORS_TRANSPORT`` if set, else ``sockets`` where the platform has Unix
     ``SOCK_SEQPACKET`` (Linux), else ``zmq``."""
     kind = os.environ.get("FSACTORS_TRANSPORT", "")
-    if kind and kind not in transports():
+    if kind and kind not in _registered and kind not in transports():
         raise ValueError(f"FSACTORS_TRANSPORT={kind!r}: expected one of {', '.join(transports())}")
     return kind or ("sockets" if available("sockets") else "zmq")
 

@@ -1,4 +1,5 @@
-"""fsactors.runtime: the graph, its hosting on Ray, clocks, recording and supervision.
+"""fsactors.runtime: the hosting of a graph's nodes (on Ray or in one process), its clocks and
+supervision.
 
 Ray reads ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`` once, when it is first imported, and with
 clusters on it turns 127.0.0.1 into the machine's routable address and its servers listen on
