@@ -152,8 +152,15 @@ class _NullInbox:
         self.where = (str(ipc_dir), host, token)
 
 
-def test_transports_are_found_by_name():
+def test_transports_are_found_by_name(tmp_path):
     assert {"sockets", "zmq"} <= set(dp.transports()) and dp.available("zmq")
+    for kind in filter(dp.available, ("sockets", "zmq")):  # both give the one interface
+        inbox, out = dp.open_inbox(kind, tmp_path, kind), dp.open_outlets(kind, tmp_path)
+        try:
+            assert isinstance(inbox, dp.Inbox) and isinstance(out, dp.Outlets)
+        finally:
+            out.close()
+            inbox.close()
     dp.register_transport("null", dp.Transport(f"{__name__}:_NullInbox", f"{__name__}:_NullInbox"))
     try:
         assert dp.open_inbox("null", "/x", "h", b"t").where == ("/x", "h", b"t")

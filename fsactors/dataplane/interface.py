@@ -10,7 +10,6 @@ A message is a list of byte strings (its parts, :mod:`fsactors.dataplane.framing
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from fsactors.dataplane.peers import PeerAddress
@@ -22,8 +21,6 @@ class Inbox(Protocol):
 
     bad_frames: int  # frames that were not data-plane frames (dropped)
     refused: int  # connections closed for breaking the protocol (TCP)
-
-    def __init__(self, ipc_dir: str | Path, host: str, token: bytes = b"") -> None: ...
 
     def listen_tcp(self, ip: str) -> tuple[str, int]:
         """Also listen on TCP at ``ip``; returns (ip, port). ValueError where not supported."""
@@ -42,9 +39,6 @@ class Inbox(Protocol):
 class Outlets(Protocol):
     """One host's connections to the others; built as ``Outlets(ipc_dir, token,
     tcp_everywhere)`` (``tcp_everywhere``: TCP even to hosts on this machine)."""
-
-    def __init__(self, ipc_dir: str | Path, token: bytes = b"",
-                 tcp_everywhere: bool = False) -> None: ...
 
     def send(self, host: str, parts: list[bytes]) -> None:
         """Send now, or queue behind what waits for ``host``; never blocks."""
