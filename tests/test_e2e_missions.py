@@ -8,6 +8,7 @@ import json
 import pytest
 
 from fsactors.app.mission_run import RunError, RunOptions, run_mission
+from fsactors.causes import EmergencyCause, NodeFailure, parse_emergency_reason
 from fsactors.runtime.driver import TICK_WINDOW
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
@@ -41,7 +42,7 @@ def test_skidpad_completes(tmp_path):
     assert (tmp_path / "track.png").stat().st_size > 10_000
     assert (tmp_path / "report.png").stat().st_size > 10_000
     # every topic of the run is in run.mcap, each as many times as it was published
-    from fsactors.runtime.replay_io import read_raw
+    from fsactors.recording.replay_io import read_raw
 
     counts: dict[str, int] = {}
     for topic, _, _ in read_raw(tmp_path / "run.mcap"):
@@ -78,8 +79,10 @@ def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
     assert any(e["what"] == "died" for e in r["events"])
     assert not any(e["what"] == "restarted" for e in r["events"])
     if node != "master":  # the master says why (a dead master: the gateway's watchdog brakes)
-        assert r["emergency_reason"].startswith("master: critical_failure")
-        assert f"{node}: missed heartbeat" in r["emergency_reason"]
+        source, _, reason = r["emergency_reason"].partition(": ")
+        cause, failures = parse_emergency_reason(reason)
+        assert (source, cause) == ("master", EmergencyCause.CRITICAL_FAILURE)
+        assert (node, NodeFailure.MISSED_HEARTBEAT) in failures
 
 
 @pytest.mark.parametrize("node", ["detector"])  # the vision nodes share one actor
@@ -168,7 +171,7 @@ def test_same_seed_same_trace_other_seed_other_noise(tmp_path):
 
 
 def test_replay_reproduces_a_recorded_run_and_shows_a_change(tmp_path):
-    from fsactors.runtime.replay import replay
+    from fsactors.recording.replay import replay
 
     run(tmp_path / "rec", mission="skidpad", max_time_s=10.5, record=True)
     same = replay(tmp_path / "rec" / "run.mcap", ("sim",), tmp_path / "same")

@@ -15,8 +15,9 @@ from fsactors.graph.validate import validate_graph
 from fsactors.graph.yaml_io import load_merged
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.messages import SerialChunk, digest
-from fsactors.runtime.driver import cleanup_run, make_run
-from fsactors.runtime.host import Fault, NodeHost
+from fsactors.runtime.runs import cleanup_run, make_run
+from fsactors.runtime.faults import Fault
+from fsactors.runtime.host import NodeHost
 from fsactors.runtime.inprocess import InProcess
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.sensors import load_sensors_config

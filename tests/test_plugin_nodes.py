@@ -169,10 +169,11 @@ def test_an_installed_package_reads_track_files_by_their_extension(plugins, tmp_
 
 @pytest.mark.usefixtures("ray_cluster")
 def test_an_outside_node_on_ray_is_activated_watched_crashed_restarted_and_recorded(tmp_path):
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
-    from fsactors.runtime.host import Fault
-    from fsactors.runtime.recorder import Recorder
-    from fsactors.runtime.replay_io import read_raw
+    from fsactors.recording.recorder import Recorder
+    from fsactors.recording.replay_io import read_raw
+    from fsactors.runtime.driver import Driver
+    from fsactors.runtime.faults import Fault
+    from fsactors.runtime.runs import cleanup_run, make_run
 
     g = _validate(tmp_path, f"""
     clock: {{mode: lockstep, step_s: 0.01}}

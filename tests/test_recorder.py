@@ -20,10 +20,11 @@ import pytest
 from mcap.reader import NonSeekingReader
 
 from fsactors import messages as m
-from fsactors.runtime import foxglove as fx
-from fsactors.runtime import recorder as recorder_mod
-from fsactors.runtime.recorder import Recorder, ReadStats, iter_records, raw_topic, read_messages
-from fsactors.runtime.replay_io import read_raw
+from fsactors.recording import foxglove as fx
+from fsactors.recording import generic_json as gj
+from fsactors.recording import recorder as recorder_mod
+from fsactors.recording.recorder import Recorder, ReadStats, iter_records, read_messages
+from fsactors.recording.replay_io import read_raw
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -82,7 +83,7 @@ def test_every_payload_matches_its_schema_and_has_the_right_numbers(tmp_path):
             schema = fx.SCHEMAS.get(schema_name)
             if schema is None:
                 cls = getattr(m, schema_name.removeprefix("fsactors."))
-                schema = fx.dataclass_schema(cls)
+                schema = gj.dataclass_schema(cls)
             jsonschema.validate(json.loads(data), schema)
     assert stats.schema["/mapper/map"] == "foxglove.SceneUpdate"
     assert stats.schema["/tf"] == "foxglove.FrameTransform"
@@ -250,7 +251,7 @@ def test_plain_messages_wait_in_the_queue_and_keep_their_order(tmp_path):
 WRITER = textwrap.dedent("""
     import sys, numpy as np
     from fsactors import messages as m
-    from fsactors.runtime.recorder import Recorder
+    from fsactors.recording.recorder import Recorder
     rec = Recorder(sys.argv[1])
     rng = np.random.default_rng(0)
     k = 0
@@ -396,8 +397,8 @@ def _every_message_kind(rng: np.random.Generator) -> list[m.Message]:
 def test_fast_json_is_the_same_document_as_the_reference_conversion():
     """The orjson path (per-field plan) gives exactly ``to_jsonable``'s view of every kind."""
     for msg in _every_message_kind(np.random.default_rng(3)):
-        got = json.loads(fx.generic_json("/x", msg).payload)
-        want = json.loads(json.dumps(fx.to_jsonable(msg), allow_nan=False))
+        got = json.loads(gj.generic_json("/x", msg).payload)
+        want = json.loads(json.dumps(gj.to_jsonable(msg), allow_nan=False))
         assert got == _approx(want), type(msg).__name__
 
 
@@ -466,7 +467,7 @@ def test_records_encoded_elsewhere_make_one_file(tmp_path):
     """Two hosts' encoders (ids of their own) and the recorder's own writes, interleaved: one
     valid file, every message read back, counted and in the summary; an id defined twice
     differently is refused and nothing of it written."""
-    from fsactors.runtime.mcap_records import RecordEncoder, encoder_ids
+    from fsactors.recording.mcap_records import RecordEncoder, encoder_ids
 
     msgs = sample_messages(np.random.default_rng(5))
     rec = Recorder(tmp_path / "h.mcap")
@@ -508,7 +509,7 @@ def test_records_encoded_elsewhere_make_one_file(tmp_path):
 
 
 def test_an_encoder_out_of_ids_counts_what_it_cannot_record():
-    from fsactors.runtime import mcap_records as mr
+    from fsactors.recording import mcap_records as mr
 
     enc = mr.RecordEncoder(1)
     for k in range(mr.IDS_PER_ENCODER):  # one raw channel per topic: the ids run out
@@ -537,7 +538,8 @@ def _recorded_run(tmp_path, clock: str, sim_s: float, **run_kw):
     driver got per topic)."""
     from fsactors.graph.validate import validate_graph
     from fsactors.graph.yaml_io import load_merged
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+    from fsactors.runtime.driver import Driver
+    from fsactors.runtime.runs import cleanup_run, make_run
 
     p = tmp_path / "g.yaml"
     p.write_text(textwrap.dedent(RECORDED_GRAPH).replace("lockstep", clock))
@@ -581,8 +583,8 @@ def test_a_run_records_on_its_hosts_and_the_frames_on_the_driver(tmp_path):
     """record_mcap on Ray: each host records its topics and heartbeats, the driver the camera
     frames and appends the rest; a host that crashed and restarted records under new ids. The
     file has every message, the summary counts them."""
-    from fsactors.runtime.host import Fault
-    from fsactors.runtime.mcap_records import recorded_by_driver
+    from fsactors.runtime.faults import Fault
+    from fsactors.recording.mcap_records import recorded_by_driver
 
     driver, rec, seen = _recorded_run(tmp_path, "lockstep", 0.6,
                                       faults=(Fault.parse("r:crash@0.3"),))
@@ -634,31 +636,41 @@ def test_point_lists_are_converted_once_per_content():
     xy = np.array([[0.0, 1.0], [np.nan, 2.0], [3.5, -4.0]])
     orig = xy.copy()
     first = recent.get(xy, 0.02)
-    assert json.loads(fx.dumps(first)) == [{"x": 0.0, "y": 1.0, "z": 0.02},
+    assert json.loads(gj.dumps(first)) == [{"x": 0.0, "y": 1.0, "z": 0.02},
                                            {"x": 3.5, "y": -4.0, "z": 0.02}]
     assert recent.get(orig, 0.02) is first
     assert recent.get(xy, 0.5) is not first  # another height
     xy[0, 0] = 9.0  # in place
     changed = recent.get(xy, 0.02)
-    assert changed is not first and json.loads(fx.dumps(changed))[0]["x"] == 9.0
+    assert changed is not first and json.loads(gj.dumps(changed))[0]["x"] == 9.0
     again = recent.get(orig, 0.02)  # pushed out by the two since (size 2): made anew
-    assert again is not first and fx.dumps(again) == fx.dumps(first)
+    assert again is not first and gj.dumps(again) == gj.dumps(first)
 
 
-def test_recording_benchmark_probe_patches_the_runtime(tmp_path):
-    """bench/recording.py measures the hosts' share through bench/hostprobe, which the Ray
-    workers import at start-up: its patches must still find what they wrap (a renamed transport
-    class once left it silently doing nothing)."""
-    code = textwrap.dedent("""
-        import json
-        from fsactors.runtime import host, sockets, transport
-        print(json.dumps([host.NodeHost._records.__name__, host.NodeHost.shutdown.__name__,
-                          transport.ZmqOutlets.send.__name__, sockets.SockOutlets.send.__name__]))
-    """)
-    env = {**os.environ, "FSACTORS_RECORDING_PROBE": str(tmp_path),
-           "PYTHONPATH": os.pathsep.join([str(ROOT / "bench" / "hostprobe"), str(ROOT)])}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout.splitlines()[-1]) == [
-        "_probe_records", "_probe_shutdown", "probe", "probe"]
+def test_the_recording_benchmark_probe_attaches_through_the_hooks(tmp_path, monkeypatch):
+    """bench/recording.py measures the hosts' share through bench/hostprobe/recording_probe.py,
+    which every host attaches by name (RunInfo.host_hooks) around its recording's hooks: in a
+    recording host it counts CPU and batches and reports when the loop ends; elsewhere it stays
+    out."""
+    from fsactors.recording.mcap_records import encoder_ids
+    from fsactors.graph.yaml_io import load_merged
+    from fsactors.runtime.inprocess import InProcess
+
+    monkeypatch.syspath_prepend(str(ROOT / "bench" / "hostprobe"))
+    monkeypatch.setenv("FSACTORS_RECORDING_PROBE", str(tmp_path))
+    p = tmp_path / "g.yaml"
+    p.write_text(textwrap.dedent(RECORDED_GRAPH))
+    data, _ = load_merged(p)
+    for record in (True, False):
+        run = InProcess(data, p.resolve(), record_mcap=record, record_first_id=encoder_ids(0),
+                        host_hooks=("recording_probe:attach",))
+        try:
+            hooks = run.host.hooks
+            assert len(hooks.on_step_done) == (3 if record else 0)  # start, recording, stop
+            run.run_for(0.5)
+            hooks.exit()
+        finally:
+            run.close()
+    (report,) = [json.loads(f.read_text()) for f in tmp_path.glob("*.json")]
+    assert report["group"] == "all" and report["pid"] == os.getpid()
+    assert report["recording_cpu_s"] > 0 and len(report["batch_ms"]) >= 4  # every 0.1 s

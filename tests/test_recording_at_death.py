@@ -10,10 +10,11 @@ import pytest
 
 from fsactors.graph.validate import validate_graph
 from fsactors.graph.yaml_io import load_merged
-from fsactors.runtime.driver import Driver, cleanup_run, make_run
-from fsactors.runtime.host import Fault
-from fsactors.runtime.recorder import Recorder
-from fsactors.runtime.replay_io import read_raw
+from fsactors.runtime.driver import Driver
+from fsactors.runtime.runs import cleanup_run, make_run
+from fsactors.runtime.faults import Fault
+from fsactors.recording.recorder import Recorder
+from fsactors.recording.replay_io import read_raw
 
 GRAPH = """
 clock: {mode: lockstep, step_s: 0.01}

@@ -20,7 +20,7 @@ from fsactors.graph.loader import GraphRequest, build_graph
 from fsactors.graph.spec import ConfigError, Graph
 from fsactors.messages import AsState, Message
 from fsactors.missions import get_mission
-from fsactors.runtime.host import Fault
+from fsactors.runtime.faults import Fault
 from fsactors.runtime.interrupt import Interrupt
 
 if TYPE_CHECKING:
@@ -203,7 +203,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     if problems := fault_problems(graph, faults):
         raise RunError(problems[0])
     # Ray is imported only here, once the run starts: the CLI's pre-flight builds the graph first
-    from fsactors.runtime.driver import Driver, cleanup_run, make_run
+    from fsactors.runtime.driver import Driver
+    from fsactors.runtime.runs import cleanup_run, make_run
 
     if opts.dashboard:
         _check_port_free(opts.dashboard_port)
@@ -220,8 +221,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     recorder = None
     on_message = monitor.on_message
     if opts.record:  # the hosts record; the driver appends, and records the camera frames
-        from fsactors.runtime.mcap_records import recorded_by_driver
-        from fsactors.runtime.recorder import Recorder
+        from fsactors.recording.mcap_records import recorded_by_driver
+        from fsactors.recording.recorder import Recorder
 
         recorder = Recorder(out / "run.mcap", metadata={
             "mission": mission.name, "seed": str(opts.seed), "clock": run.clock,
@@ -295,8 +296,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                 raise RunError(f"cannot reach the Ray cluster: {e}") from None
             interrupt.install()  # again: ray.init put its own SIGTERM handler (an exit)
             if opts.dashboard:
-                from fsactors.runtime.dashboard import Dashboard
-                from fsactors.runtime.health_view import HealthView
+                from fsactors.dashboard.server import Dashboard
+                from fsactors.dashboard.health_view import HealthView
 
                 try:
                     dashboard = Dashboard(HealthView(driver, monitor).snapshot,

@@ -19,7 +19,7 @@ from fsactors.app.mission_run import RunOptions, fault_problems
 from fsactors.configs import data_file
 from fsactors.graph.loader import NAMED_TRACKS, GraphRequest, build_graph
 from fsactors.graph.spec import ConfigError, Graph
-from fsactors.runtime.host import Fault
+from fsactors.runtime.faults import Fault
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.track_checks import track_problems
 from fsactors.sim.track_formats import TrackFormatError, load_track

@@ -13,7 +13,7 @@ from fsactors.messages import Path, VehicleState
 from fsactors.graph.spec import ConfigError
 from fsactors.graph.validate import validate_graph
 from fsactors.graph.yaml_io import load_merged
-from fsactors.runtime.driver import run_graph
+from fsactors.runtime.runs import run_graph
 
 from my_planner.figure_eight import RADIUS_M, arc_length, constant_speed, figure_eight, skidpad_from_pose
 from my_planner.node import MyPlanner

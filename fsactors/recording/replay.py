@@ -13,10 +13,11 @@ from typing import Any
 from fsactors.graph.spec import ConfigError
 from fsactors.graph.validate import validate_graph
 from fsactors.messages import digest
-from fsactors.runtime.driver import Driver, cleanup_run, make_run
-from fsactors.runtime.mcap_records import recorded_by_driver
-from fsactors.runtime.recorder import Recorder
-from fsactors.runtime.replay_io import read_raw, read_run_metadata
+from fsactors.runtime.driver import Driver
+from fsactors.runtime.runs import cleanup_run, make_run
+from fsactors.recording.mcap_records import recorded_by_driver
+from fsactors.recording.recorder import Recorder
+from fsactors.recording.replay_io import read_raw, read_run_metadata
 
 
 class ReplayError(Exception):

@@ -11,7 +11,7 @@ per host incarnation), so blobs from any number of hosts make one valid file, an
 needs the definitions only for the summary.
 
 The file is unchunked and append-only: a crash leaves a readable prefix (only the summary and
-footer are missing); see :mod:`fsactors.runtime.recorder`.
+footer are missing); see :mod:`fsactors.recording.recorder`.
 """
 
 from __future__ import annotations
@@ -32,8 +32,9 @@ from mcap.records import (Channel, DataEnd, Footer, Header, Metadata, MetadataIn
 from mcap.writer import MCAP0_MAGIC
 
 from fsactors import messages as m
-from fsactors.runtime import foxglove as fx
-from fsactors.runtime.foxglove import fields_json
+from fsactors.recording import foxglove as fx
+from fsactors.recording import generic_json as gj
+from fsactors.recording.generic_json import fields_json
 
 log = logging.getLogger("fsactors.recorder")
 RAW_PREFIX = "/fsactors/raw"
@@ -95,7 +96,7 @@ def _record(rec: Schema | Channel) -> bytes:
 
 
 class RecordEncoder:
-    """Encodes messages as MCAP records: JSON for Foxglove (see :mod:`fsactors.runtime.foxglove`)
+    """Encodes messages as MCAP records: JSON for Foxglove (see :mod:`fsactors.recording.foxglove`)
     and, with ``raw``, the pickle for replay (camera frames only with ``raw_images``).
 
     Ids ``first_id`` to ``first_id + IDS_PER_ENCODER - 1`` are this encoder's. :meth:`take`
@@ -161,7 +162,7 @@ class RecordEncoder:
         its own), and its raw channel (None where those are not kept)."""
         json_cid = None
         if cls not in fx.CONVERTERS:
-            schema = fx.dataclass_schema(cls)
+            schema = gj.dataclass_schema(cls)
             json_cid = self._channel(fx.mcap_topic(topic), schema["title"], schema, "json")
         keep_raw = self.raw and (self.raw_images or cls is not m.StereoFrame)
         raw_cid = self._channel(raw_topic(topic), "", None, RAW_ENCODING) if keep_raw else None
@@ -193,7 +194,7 @@ class RecordEncoder:
                 records = [(json_cid, fields_json(msg))]
             else:
                 records = [(self._channel(e.topic, e.schema_name, e.schema, "json"),
-                            fx.payload_bytes(e)) for e in fx.to_foxglove(topic, msg)]
+                            gj.payload_bytes(e)) for e in fx.to_foxglove(topic, msg)]
         except Exception as e:  # noqa: BLE001 - never let a bad message stop the recording
             records = []
             self._failed(topic, e)
