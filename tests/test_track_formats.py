@@ -305,6 +305,32 @@ def test_rule_fit_recovers_the_layout_from_noisy_cones_and_a_rough_start(kind):
     assert F._match_rule_layout(kind, circuit.cones_xy, circuit.start_pose, np.zeros((0, 2))) is None
 
 
+def test_a_rule_layout_loaded_again_reuses_its_fit_and_other_cones_are_fitted_anew(tmp_path):
+    """The fit is remembered by its inputs' values: the same file again (as each node of a run
+    loads it) gives the same track without fitting; moved cones are fitted again; a caller
+    changing the fit it got changes no later load."""
+    from fsactors.sim import track_formats as F
+
+    path = save_track(transform(skidpad(), 7.0, -3.0, 0.4), tmp_path / "skidpad.yaml", "pacsim")
+    first = load_track(path)
+    misses = F._fit_cached.cache_info().misses
+    again = load_track(path)
+    assert F._fit_cached.cache_info().misses == misses
+    for field in ("cones_xy", "cones_color", "centerline", "left", "right", "stop_zone"):
+        assert np.array_equal(getattr(first, field), getattr(again, field)), field
+    assert first.start_pose == again.start_pose and first.meta == again.meta
+    moved = load_track(save_track(transform(skidpad(), 9.0, -3.0, 0.4), tmp_path / "b_skidpad.yaml",
+                                  "pacsim"))
+    assert F._fit_cached.cache_info().misses == misses + 1
+    assert moved.centerline[0] == pytest.approx(first.centerline[0] + [2.0, 0.0], abs=0.01)
+    tr = transform(skidpad(), 7.0, -3.0, 0.4)
+    mids = np.array([(a + b) / 2 for a, b in tr.gates])
+    R, t, _ = F._match_rule_layout("skidpad", tr.cones_xy, tr.start_pose, mids)
+    R[:], t[:] = 0.0, 0.0
+    R2, t2, _ = F._match_rule_layout("skidpad", tr.cones_xy, tr.start_pose, mids)
+    assert np.abs(R2).max() > 0.5 and np.abs(t2).max() > 0.5
+
+
 def test_a_file_without_a_timing_line_is_timed_at_its_start(tmp_path):
     """No timekeeping posts and no big orange cones: the lap starts and ends at a line across
     the lane just ahead of the start pose."""

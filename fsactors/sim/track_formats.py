@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import math
 from pathlib import Path
@@ -338,6 +339,25 @@ def _kabsch(P: np.ndarray, Q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _match_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) -> tuple | None:
+    """:func:`_fit_rule_layout`, remembered by its inputs' values: a mission run loads its track
+    file in several nodes of one process, and the fit is the costly part of a load."""
+    if kind not in ("skidpad", "acceleration") or len(cones) < 6:
+        return None
+    cones, mids = np.ascontiguousarray(cones, float), np.ascontiguousarray(mids, float)
+    fit = _fit_cached(kind, cones.tobytes(), tuple(map(float, start)), mids.tobytes())
+    if fit is None:
+        return None
+    R, t, median = fit
+    return R.copy(), t.copy(), median
+
+
+@functools.lru_cache(maxsize=32)
+def _fit_cached(kind: str, cones: bytes, start: tuple, mids: bytes) -> tuple | None:
+    return _fit_rule_layout(kind, np.frombuffer(cones).reshape(-1, 2), start,
+                            np.frombuffer(mids).reshape(-1, 2))
+
+
+def _fit_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) -> tuple | None:
     """Fit the FS rule geometry of ``kind`` (:func:`~fsactors.mapping.rule_layouts.rule_geometry`) to the
     file's cones, colours aside (formats colour and group the skidpad's rings differently): ICP
     of the cones onto the rule's lines by weighted Kabsch, trimmed of outliers, the file's
@@ -345,8 +365,6 @@ def _match_rule_layout(kind: str, cones: np.ndarray, start, mids: np.ndarray) ->
     start pose (a file's start need not be the rule generator's). Returns ``(R, t, median)``, the
     map taking file coordinates into the rule frame and the cones' median distance to the rule
     lines (m), or None when that median is over RULE_MATCH_M (not the rule layout)."""
-    if kind not in ("skidpad", "acceleration") or len(cones) < 6:
-        return None
     circles, segs, rule_mids = rule_geometry(kind)
     rx, ry, ryaw = _rule_layout(kind).start_pose
     sx, sy, syaw = start
