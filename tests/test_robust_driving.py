@@ -20,6 +20,7 @@ from fsactors.mapping.sides import assign_sides
 from fsactors.messages import ConeColor
 from fsactors.sim.track_formats import load_track
 from fsactors.sim.tracks import Track, generate
+from tests.helpers.ahead import Runs, takes, wanted
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "tracks"
@@ -122,23 +123,37 @@ def _issue_layout() -> Track:
     return without_orange(generate(7, "autocross"))
 
 
-def test_autocross_without_orange_cones_finishes_on_the_cars_own_lap_count():
+VARIANTS = {"as_is": lambda t: t, "cluttered": cluttered, "colourless": colourless}
+
+
+@pytest.fixture(scope="module")
+def drives(request):
+    """The closed-loop drives of the issue's layout (as is and each variant), side by side."""
+    track = _issue_layout()
+    runs = Runs({k: (_drive, (v(track),)) for k, v in VARIANTS.items()}, wanted(request))
+    yield runs
+    runs.close()
+
+
+@takes(lambda: ["as_is"])
+def test_autocross_without_orange_cones_finishes_on_the_cars_own_lap_count(drives):
     """The issue's failure: a layout with no orange cones, the AS never saw its finish and drove
     on for 300 s. Now the lap closes on the car's own track: one lap timed by the referee,
     counted by the AS, the car stopped (finished), no penalty."""
     track = _issue_layout()
     assert not np.isin(track.cones_color, (ConeColor.ORANGE, ConeColor.LARGE_ORANGE)).any()
-    row = _drive(track)
+    row = drives.result("as_is")
     assert row["as_laps"] == 1 and row["as_finish"]
     assert row["finished"] and len(row["laps"]) == 1, row["dnf_reason"]
     assert row["cones_hit"] == 0 and row["off_course"] == 0
 
 
+@takes(lambda variant: [variant.__name__])
 @pytest.mark.parametrize("variant", [cluttered, colourless])
-def test_autocross_among_clutter_or_without_colours_hits_no_cone(variant):
+def test_autocross_among_clutter_or_without_colours_hits_no_cone(drives, variant):
     """The same layout with 150 colourless cones 3-15 m outside the lane (the issue's cluttered
     layout carried ~190), and with every cone's colour unknown (the AS did not move: no
     boundaries): driven and finished with no cone hit and never off course."""
-    row = _drive(variant(_issue_layout()))
+    row = drives.result(variant.__name__)
     assert row["finished"] and row["as_finish"], row["dnf_reason"]
     assert row["cones_hit"] == 0 and row["off_course"] == 0

@@ -1,0 +1,89 @@
+"""Long runs of a test module, started ahead in worker processes so that they overlap: the suite
+is one process, and through a mission (in process or on Ray) a second core mostly idles.
+
+A test marks what it asserts on with ``@takes(lambda **params: [key, ...])`` (its parameters
+give the keys) and reads a run's result with ``runs.result(key)``; a run that raised raises
+in every test that takes it. Only the runs of the tests pytest selected start (``-k`` runs
+one). With one worker (one core, or ``FSACTORS_TEST_JOBS=1``) each run happens in this process
+when a test first asks for it, as before."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterable
+from typing import Any
+
+Job = tuple[Callable[..., Any], tuple]
+
+
+def takes(keys: Callable[..., Iterable[str]]):
+    """Declare the runs a test asserts on, as a function of its parameters."""
+    def mark(fn):
+        fn.takes = keys
+        return fn
+    return mark
+
+
+def wanted(request) -> list[str]:
+    """The keys of the runs that the selected tests of ``request``'s module take, in the
+    order of those tests."""
+    keys: list[str] = []
+    for item in request.session.items:
+        fn = getattr(item, "function", None)
+        if item.module is not request.module or not hasattr(fn, "takes"):
+            continue
+        params = item.callspec.params if hasattr(item, "callspec") else {}
+        keys += [k for k in fn.takes(**params) if k not in keys]
+    return keys
+
+
+def workers(n_jobs: int) -> int:
+    n = int(os.environ.get("FSACTORS_TEST_JOBS") or os.cpu_count() or 1)
+    return max(1, min(n, n_jobs))
+
+
+class Runs:
+    """``jobs``: key -> (picklable function, its arguments); those under ``keys`` start now.
+    ``initializer(*initargs)`` prepares each worker process (e.g. joins the session's Ray)."""
+
+    def __init__(self, jobs: dict[str, Job], keys: list[str],
+                 initializer: Callable[..., None] | None = None, initargs: tuple = ()):
+        self._jobs = jobs
+        self._done: dict[str, cf.Future] = {}
+        n = workers(len(keys))
+        self._pool = None if n == 1 else cf.ProcessPoolExecutor(
+            n, mp_context=mp.get_context("spawn"), initializer=initializer, initargs=initargs)
+        if self._pool is not None:
+            for key in keys:
+                fn, args = jobs[key]
+                self._done[key] = self._pool.submit(fn, *args)
+
+    def result(self, key: str) -> Any:
+        if key not in self._done:  # one worker, or a key no selected test declared
+            fut: cf.Future = cf.Future()
+            fn, args = self._jobs[key]
+            try:
+                fut.set_result(fn(*args))
+            except Exception as e:  # noqa: BLE001 - raised again in each test that takes it
+                fut.set_exception(e)
+            self._done[key] = fut
+        return self._done[key].result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def join_ray(address: str) -> None:
+    """Worker initializer: join the Ray cluster at ``address`` (the session's), and leave it
+    when the worker exits (pool workers exit through multiprocessing's finalizers, not atexit)."""
+    from multiprocessing.util import Finalize
+
+    import ray
+
+    from fsactors.runtime.ray_host import init_ray
+
+    init_ray(address=address)
+    Finalize(None, ray.shutdown, exitpriority=10)
