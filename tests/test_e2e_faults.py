@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 
 from fsactors.runtime.mission_run import RunOptions, run_mission
+from tests.helpers.ahead import Runs, join_ray, takes, wanted
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
@@ -17,6 +18,17 @@ def run(tmp_path, fault: str, mission: str = "skidpad") -> dict:
     return run_mission(RunOptions(out=tmp_path, mission=mission, record=False, faults=(fault,)))
 
 
+@pytest.fixture(scope="module")
+def runs(request, ray_cluster, tmp_path_factory):
+    """Both runs side by side."""
+    d = tmp_path_factory.mktemp("faults")
+    r = Runs({"gnss_dropout": (run, (d / "gnss", f"sim:gnss_dropout@{MOVING_AT_S}+2")),
+              "can_burst": (run, (d / "can", f"sim:can_burst@{MOVING_AT_S}+0.5", "acceleration"))},
+             wanted(request), join_ray, (ray_cluster.get_runtime_context().gcs_address,))
+    yield r
+    r.close()
+
+
 def assert_completed(r: dict, laps: int = 4) -> None:
     assert r["completed"] is True and r["final_as_state"] == "finished"
     assert len(r["laps"]) == laps and r["cones_hit"] == 0 and r["off_course"] == 0
@@ -24,8 +36,9 @@ def assert_completed(r: dict, laps: int = 4) -> None:
     assert r["nodes"]["supervisor"]["health"]["failures"] == 0
 
 
-def test_gnss_dropout_while_driving_is_dead_reckoned(tmp_path):
-    r = run(tmp_path, f"sim:gnss_dropout@{MOVING_AT_S}+2")  # skidpad: dead reckoning in a turn
+@takes(lambda: ["gnss_dropout"])
+def test_gnss_dropout_while_driving_is_dead_reckoned(runs):
+    r = runs.result("gnss_dropout")  # skidpad: dead reckoning in a turn
     assert_completed(r)
     assert r["nodes"]["sim"]["health"]["gnss_silenced"] == 20  # 10 Hz receiver, 2 s
     ekf = r["nodes"]["ekf"]["health"]
@@ -36,8 +49,9 @@ def test_gnss_dropout_while_driving_is_dead_reckoned(tmp_path):
     assert fault["loc_error_max_m"] < 0.25  # IMU + wheels + heading hold the pose for 2 s
 
 
-def test_can_burst_while_driving_is_rejected_and_counted(tmp_path):
-    r = run(tmp_path, f"sim:can_burst@{MOVING_AT_S}+0.5", "acceleration")  # the shortest run
+@takes(lambda: ["can_burst"])
+def test_can_burst_while_driving_is_rejected_and_counted(runs):
+    r = runs.result("can_burst")  # acceleration: the shortest run
     assert_completed(r, laps=1)
     sim, gateway = r["nodes"]["sim"]["health"], r["nodes"]["can_gateway"]["health"]
     assert sim["burst_malformed"] == sim["burst_unknown"] == 250  # 10 per 10 ms step, 50 steps

@@ -4,15 +4,21 @@ reads, the AS states, and the EBS on faults (issues 2, 3, 10)."""
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
 from fsactors.runtime.driver import TICK_WINDOW
 from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
+from fsactors.sim import tracks
+from fsactors.sim.track_formats import save_track
+from tests.helpers.ahead import Runs, join_ray, takes, wanted
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
 MOVING_AT_S = 10.5  # the car leaves the line at ~9.2 s (Go 6 s after Ready, then 3 s R2D hold)
+CRASHED = ["ekf", "mapper", "planner", "controller", "master"]
+TRACE_SEEDS = (5, 5, 6)
 
 
 def run(tmp_path, **kw):
@@ -20,8 +26,78 @@ def run(tmp_path, **kw):
     return run_mission(RunOptions(out=tmp_path, **kw))
 
 
-def test_skidpad_completes(tmp_path):
-    r = run(tmp_path, mission="skidpad", record=True)
+def _track_files(d) -> dict[str, str]:
+    """The track files of the runs from files: moved off the origin and turned (not facing
+    east), and a short circuit."""
+    files = {"skidpad_pacsim": d / "skidpad.yaml", "acceleration": d / "acceleration.yaml",
+             "trackdrive": d / "short.csv"}
+    save_track(tracks.transform(tracks.skidpad(), 30.0, -12.0, math.radians(35)),
+               files["skidpad_pacsim"], "pacsim")
+    save_track(tracks.transform(tracks.acceleration(), -40.0, 25.0, math.radians(-120)),
+               files["acceleration"], "fssim")
+    # ~150 m laps keep the 10 laps short
+    save_track(tracks.generate(4, "trackdrive", length_m=(140.0, 160.0)), files["trackdrive"], "eufs")
+    return {k: str(v) for k, v in files.items()}
+
+
+def _runs(f: dict[str, str]) -> dict[str, dict]:
+    """Every mission run of the module: its key and its options."""
+    skid = {"mission": "skidpad"}
+    crash = {f"crash_{n}": {**skid, "faults": (f"{n}:crash@{MOVING_AT_S}",)} for n in CRASHED}
+    return {
+        "skidpad": {**skid, "record": True},
+        "ebs_test": {"mission": "ebs_test"},
+        **crash,
+        "vision_crash_detector": {**skid, "perception": "vision",
+                                  "faults": (f"detector:crash@{MOVING_AT_S}",)},
+        **{f"controller_{k}": {**skid, "faults": (f"controller:{k}@{MOVING_AT_S}",)}
+           for k in ("hang", "nan")},
+        "gateway_crash": {**skid, "faults": (f"can_gateway:crash@{MOVING_AT_S}",)},
+        "crash_in_ready": {**skid, "faults": ("ekf:crash@3.0", "master:crash@4.0")},
+        **{f"trace{i}": {**skid, "seed": seed, "max_time_s": 11.0, "trace": True}
+           for i, seed in enumerate(TRACE_SEEDS)},
+        "replay_rec": {**skid, "max_time_s": 10.5, "record": True},
+        "skidpad_file_pacsim": {**skid, "track": f["skidpad_pacsim"], "seed": 3},
+        "acceleration_rule layout": {"mission": "acceleration", "seed": 1},
+        "acceleration_moved file": {"mission": "acceleration", "track": f["acceleration"], "seed": 1},
+        "autocross": {"mission": "autocross", "seed": 0},
+        "trackdrive": {"mission": "trackdrive", "track": f["trackdrive"], "seed": 2},
+    }
+
+
+class Missions:
+    """The module's runs side by side, each in its own folder under ``root``."""
+
+    def __init__(self, request, root, address: str):
+        self.root = root
+        jobs = {k: (_run_in, (root / k, kw)) for k, kw in _runs(_track_files(root)).items()}
+        # the ten laps first: started last, they would run on alone at the end
+        keys = sorted(wanted(request), key=lambda k: k != "trackdrive")
+        self.runs = Runs(jobs, keys, join_ray, (address,))
+
+    def report(self, key: str) -> dict:
+        return self.runs.result(key)
+
+    def out(self, key: str):
+        return self.root / key
+
+
+def _run_in(out, kw: dict) -> dict:
+    return run(out, **kw)
+
+
+@pytest.fixture(scope="module")
+def missions(request, ray_cluster, tmp_path_factory):
+    m = Missions(request, tmp_path_factory.mktemp("e2e"),
+                 ray_cluster.get_runtime_context().gcs_address)
+    yield m
+    m.runs.close()
+
+
+@takes(lambda: ["skidpad"])
+def test_skidpad_completes(missions):
+    r = missions.report("skidpad")
+    tmp_path = missions.out("skidpad")
     assert json.loads((tmp_path / "report.json").read_text()) == r
     assert r["completed"] is True
     assert r["final_as_state"] == "finished"
@@ -59,8 +135,9 @@ def test_skidpad_completes(tmp_path):
     assert n_imu - 1 <= counts["sim/imu"] <= n_imu + 4 * ahead + 1
 
 
-def test_ebs_test_ends_in_emergency_with_stop_distance(tmp_path):
-    r = run(tmp_path, mission="ebs_test")
+@takes(lambda: ["ebs_test"])
+def test_ebs_test_ends_in_emergency_with_stop_distance(missions):
+    r = missions.report("ebs_test")
     assert r["completed"] is True
     assert r["final_as_state"] == "emergency"
     assert r["ebs_triggered"] is True
@@ -68,9 +145,10 @@ def test_ebs_test_ends_in_emergency_with_stop_distance(tmp_path):
     assert 4.5 < r["stop_distance_m"] < 8.0
 
 
-@pytest.mark.parametrize("node", ["ekf", "mapper", "planner", "controller", "master"])
-def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
-    r = run(tmp_path, mission="skidpad", faults=(f"{node}:crash@{MOVING_AT_S}",))
+@takes(lambda node: [f"crash_{node}"])
+@pytest.mark.parametrize("node", CRASHED)
+def test_crash_in_driving_triggers_ebs_within_50ms(missions, node):
+    r = missions.report(f"crash_{node}")
     assert r["final_as_state"] == "emergency"
     assert r["completed"] is False
     assert r["ebs_triggered"] is True
@@ -82,37 +160,40 @@ def test_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
         assert f"{node}: missed heartbeat" in r["emergency_reason"]
 
 
+@takes(lambda node: [f"vision_crash_{node}"])
 @pytest.mark.parametrize("node", ["detector"])  # the vision nodes share one actor
-def test_vision_crash_in_driving_triggers_ebs_within_50ms(tmp_path, node):
-    r = run(tmp_path, mission="skidpad", perception="vision",
-            faults=(f"{node}:crash@{MOVING_AT_S}",))
+def test_vision_crash_in_driving_triggers_ebs_within_50ms(missions, node):
+    r = missions.report(f"vision_crash_{node}")
     assert r["final_as_state"] == "emergency"
     assert r["ebs_triggered"] is True
     assert r["ebs_reaction_ms"] is not None and r["ebs_reaction_ms"] <= 50.0
     assert "perception" in r["placement"]
 
 
+@takes(lambda kind: [f"controller_{kind}"])
 @pytest.mark.parametrize("kind", ["hang", "nan"])
-def test_hang_and_nan_in_driving_trigger_ebs(tmp_path, kind):
-    r = run(tmp_path, mission="skidpad", faults=(f"controller:{kind}@{MOVING_AT_S}",))
+def test_hang_and_nan_in_driving_trigger_ebs(missions, kind):
+    r = missions.report(f"controller_{kind}")
     assert r["final_as_state"] == "emergency"
     assert r["ebs_triggered"] is True
     assert r["ebs_reaction_ms"] is not None and r["ebs_reaction_ms"] <= 50.0
 
 
-def test_gateway_crash_trips_the_vcu_comms_loss(tmp_path):
-    r = run(tmp_path, mission="skidpad", faults=(f"can_gateway:crash@{MOVING_AT_S}",))
+@takes(lambda: ["gateway_crash"])
+def test_gateway_crash_trips_the_vcu_comms_loss(missions):
+    r = missions.report("gateway_crash")
     assert r["final_as_state"] == "emergency"
     assert r["ebs_triggered"] is True
     assert r["estop_request_t_s"] is None  # nobody asked: the VCU's own 100 ms timeout braked
     assert 90.0 <= r["ebs_reaction_ms"] <= 130.0
 
 
-def test_crash_in_ready_restarts_and_the_mission_completes(tmp_path):
+@takes(lambda: ["crash_in_ready"])
+def test_crash_in_ready_restarts_and_the_mission_completes(missions):
     # the EKF's and the master's hosts each crash in Ready (one run for both: a full skidpad
     # each is 30 s of the suite): each is restarted, the restarted master rejoins the VCU's
     # READY and takes its Go (no fresh 5 s hold), and the mission completes
-    r = run(tmp_path, mission="skidpad", faults=("ekf:crash@3.0", "master:crash@4.0"))
+    r = missions.report("crash_in_ready")
     assert [(e["group"], e["what"]) for e in r["events"]] == [
         ("core", "died"), ("core", "restarted"), ("master", "died"), ("master", "restarted")]
     assert r["final_as_state"] == "finished"
@@ -152,14 +233,14 @@ def test_each_mission_graph_has_the_nodes_its_rules_need():
         assert ("detector" in vision.spec.nodes) == has_mapper == (name != "inspection"), name
 
 
-def test_same_seed_same_trace_other_seed_other_noise(tmp_path):
+@takes(lambda: [f"trace{i}" for i in range(len(TRACE_SEEDS))])
+def test_same_seed_same_trace_other_seed_other_noise(missions):
     """Lockstep on Ray: the same mission and seed give an identical message trace (every topic,
     stamp and content digest, in order); another seed changes the sensor noise."""
     traces = []
-    for i, seed in enumerate((5, 5, 6)):
-        out = tmp_path / f"run{i}"
-        run(out, mission="skidpad", seed=seed, max_time_s=11.0, trace=True)
-        traces.append(json.loads((out / "trace.json").read_text()))
+    for i in range(len(TRACE_SEEDS)):
+        missions.report(f"trace{i}")
+        traces.append(json.loads((missions.out(f"trace{i}") / "trace.json").read_text()))
     a, b, c = ([tuple(e[:1] + e[2:]) for e in t] for t in traces)  # drop the host name
     assert len(a) > 15_000
     assert a == b
@@ -169,18 +250,20 @@ def test_same_seed_same_trace_other_seed_other_noise(tmp_path):
     assert [e[3] for e in imu(a)] != [e[3] for e in imu(c)]  # ...other noise
 
 
-def test_replay_reproduces_a_recorded_run_and_shows_a_change(tmp_path):
+@takes(lambda: ["replay_rec"])
+def test_replay_reproduces_a_recorded_run_and_shows_a_change(missions, tmp_path):
     from fsactors.runtime.replay import replay
 
-    run(tmp_path / "rec", mission="skidpad", max_time_s=10.5, record=True)
-    same = replay(tmp_path / "rec" / "run.mcap", ("sim",), tmp_path / "same")
+    missions.report("replay_rec")
+    rec = missions.out("replay_rec") / "run.mcap"
+    same = replay(rec, ("sim",), tmp_path / "same")
     assert same.identical
     for topic in ("gnss/fix", "ekf/state", "planner/path", "controller/command", "can_gateway/can_tx"):
         d = same.topics[topic]
         assert d.recorded > 0 and d.first_difference is None, topic
     assert "sim/imu" not in same.topics  # the replayed node is not compared with itself
     # a what-if: a gentler launch (the car accelerates at its limit here) changes the commands
-    changed = replay(tmp_path / "rec" / "run.mcap", ("sim",), tmp_path / "changed",
+    changed = replay(rec, ("sim",), tmp_path / "changed",
                      params={"controller": {"a_accel": 3.0}})
     assert changed.topics["controller/command"].first_difference is not None
     assert changed.topics["gnss/fix"].first_difference is None  # upstream of the change
@@ -188,58 +271,35 @@ def test_replay_reproduces_a_recorded_run_and_shows_a_change(tmp_path):
 
 # each track format end to end once: skidpad from PacSim here, acceleration from FSSIM and
 # trackdrive from EUFS below (the loaders themselves: tests/test_track_formats.py)
-@pytest.mark.parametrize("fmt,ext", [("pacsim", "yaml")])
-def test_skidpad_from_a_track_file_on_a_moved_layout(tmp_path, fmt, ext):
-    import math
-
-    from fsactors.sim import tracks
-    from fsactors.sim.track_formats import save_track
-
-    path = tmp_path / f"skidpad.{ext}"  # not at the origin, not facing east
-    save_track(tracks.transform(tracks.skidpad(), 30.0, -12.0, math.radians(35)), path, fmt)
-    r = run(tmp_path / "run", mission="skidpad", track=str(path), seed=3)
+@takes(lambda fmt: [f"skidpad_file_{fmt}"])
+@pytest.mark.parametrize("fmt", ["pacsim"])
+def test_skidpad_from_a_track_file_on_a_moved_layout(missions, fmt):
+    r = missions.report(f"skidpad_file_{fmt}")  # not at the origin, not facing east
     assert r["completed"] is True and r["final_as_state"] == "finished"
     assert [lap["timed"] for lap in r["laps"]] == [False, True, False, True]
     assert r["cones_hit"] == 0 and r["off_course"] == 0
 
 
-def _moved(tmp_path, track, fmt="fssim", ext="yaml"):
-    """``track`` saved as a file, moved off the origin and turned (not facing east)."""
-    import math
-
-    from fsactors.sim import tracks
-    from fsactors.sim.track_formats import save_track
-
-    path = tmp_path / f"{track.name}.{ext}"
-    save_track(tracks.transform(track, -40.0, 25.0, math.radians(-120)), path, fmt)
-    return str(path)
-
-
+@takes(lambda where: [f"acceleration_{where}"])
 @pytest.mark.parametrize("where", ["rule layout", "moved file"])
-def test_acceleration_completes_and_stops_in_the_zone(tmp_path, where):
-    from fsactors.sim import tracks
-
-    track = None if where == "rule layout" else _moved(tmp_path, tracks.acceleration())
-    r = run(tmp_path / "run", mission="acceleration", track=track, seed=1)
+def test_acceleration_completes_and_stops_in_the_zone(missions, where):
+    r = missions.report(f"acceleration_{where}")
     assert r["completed"] is True and r["final_as_state"] == "finished"
     assert len(r["laps"]) == 1 and 5.5 < r["laps"][0]["time_s"] < 8.0
     assert r["cones_hit"] == 0 and r["off_course"] == 0 and not r["dnf"]
 
 
-def test_autocross_completes_one_discovery_lap(tmp_path):
-    r = run(tmp_path, mission="autocross", seed=0)
+@takes(lambda: ["autocross"])
+def test_autocross_completes_one_discovery_lap(missions):
+    r = missions.report("autocross")
     assert r["completed"] is True and r["final_as_state"] == "finished"
     assert len(r["laps"]) == 1
     assert r["cones_hit"] == 0 and r["off_course"] == 0 and not r["dnf"]
 
 
-def test_trackdrive_completes_ten_laps_on_a_short_circuit(tmp_path):
-    from fsactors.sim import tracks
-    from fsactors.sim.track_formats import save_track
-
-    path = tmp_path / "short.csv"  # ~150 m laps keep the 10 laps short
-    save_track(tracks.generate(4, "trackdrive", length_m=(140.0, 160.0)), path, "eufs")
-    r = run(tmp_path / "run", mission="trackdrive", track=str(path), seed=2)
+@takes(lambda: ["trackdrive"])
+def test_trackdrive_completes_ten_laps_on_a_short_circuit(missions):
+    r = missions.report("trackdrive")
     assert r["completed"] is True and r["final_as_state"] == "finished"
     laps = [lap["time_s"] for lap in r["laps"]]
     assert len(laps) == 10

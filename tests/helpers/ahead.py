@@ -32,15 +32,20 @@ def wanted(request) -> list[str]:
     keys: list[str] = []
     for item in request.session.items:
         fn = getattr(item, "function", None)
-        if item.module is not request.module or not hasattr(fn, "takes"):
+        if getattr(item, "module", None) is not request.module or not hasattr(fn, "takes"):
             continue
         params = item.callspec.params if hasattr(item, "callspec") else {}
         keys += [k for k in fn.takes(**params) if k not in keys]
     return keys
 
 
+MAX_WORKERS = 4  # a mission on Ray holds ~1.3 GB (driver and host processes)
+
+
 def workers(n_jobs: int) -> int:
-    n = int(os.environ.get("FSACTORS_TEST_JOBS") or os.cpu_count() or 1)
+    """Worker processes for ``n_jobs`` runs: ``FSACTORS_TEST_JOBS``, else one per core (at
+    most MAX_WORKERS), never more than the runs."""
+    n = int(os.environ.get("FSACTORS_TEST_JOBS") or min(os.cpu_count() or 1, MAX_WORKERS))
     return max(1, min(n, n_jobs))
 
 
