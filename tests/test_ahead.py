@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import operator
+import os
 
 import pytest
 
@@ -32,5 +33,8 @@ def test_each_key_gives_its_own_result_or_error(monkeypatch, jobs):
 def test_workers_are_capped_by_the_jobs_and_the_setting(monkeypatch):
     monkeypatch.setenv("FSACTORS_TEST_JOBS", "3")
     assert [workers(n) for n in (0, 1, 2, 5)] == [1, 1, 2, 3]
+    assert workers(5, cores_per_run=2) == 3  # the setting decides
     monkeypatch.delenv("FSACTORS_TEST_JOBS")
     assert 1 <= workers(1000) <= MAX_WORKERS and workers(1) == 1
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert workers(5) == 2 and workers(5, cores_per_run=2) == 1

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from fsactors.runtime.mission_run import RunOptions, run_mission
-from tests.helpers.ahead import Runs, join_ray, takes, wanted
+from tests.helpers.ahead import RAY_RUN_CORES, Runs, join_ray, takes, wanted
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
@@ -24,7 +24,8 @@ def runs(request, ray_cluster, tmp_path_factory):
     d = tmp_path_factory.mktemp("faults")
     r = Runs({"gnss_dropout": (run, (d / "gnss", f"sim:gnss_dropout@{MOVING_AT_S}+2")),
               "can_burst": (run, (d / "can", f"sim:can_burst@{MOVING_AT_S}+0.5", "acceleration"))},
-             wanted(request), join_ray, (ray_cluster.get_runtime_context().gcs_address,))
+             wanted(request), join_ray, (ray_cluster.get_runtime_context().gcs_address,),
+             RAY_RUN_CORES)
     yield r
     r.close()
 

@@ -12,7 +12,7 @@ from fsactors.runtime.driver import TICK_WINDOW
 from fsactors.runtime.mission_run import RunError, RunOptions, run_mission
 from fsactors.sim import tracks
 from fsactors.sim.track_formats import save_track
-from tests.helpers.ahead import Runs, join_ray, takes, wanted
+from tests.helpers.ahead import RAY_RUN_CORES, Runs, join_ray, takes, wanted
 
 pytestmark = [pytest.mark.usefixtures("ray_cluster"), pytest.mark.slow]
 
@@ -73,7 +73,7 @@ class Missions:
         jobs = {k: (_run_in, (root / k, kw)) for k, kw in _runs(_track_files(root)).items()}
         # the ten laps first: started last, they would run on alone at the end
         keys = sorted(wanted(request), key=lambda k: k != "trackdrive")
-        self.runs = Runs(jobs, keys, join_ray, (address,))
+        self.runs = Runs(jobs, keys, join_ray, (address,), RAY_RUN_CORES)
 
     def report(self, key: str) -> dict:
         return self.runs.result(key)

@@ -1,11 +1,12 @@
 """Long runs of a test module, started ahead in worker processes so that they overlap: the suite
-is one process, and through a mission (in process or on Ray) a second core mostly idles.
+is one process, and through an in-process mission or drive a second core idles (a mission on
+Ray keeps two busy: its runs overlap only where there are more cores, RAY_RUN_CORES).
 
 A test marks what it asserts on with ``@takes(lambda **params: [key, ...])`` (its parameters
 give the keys) and reads a run's result with ``runs.result(key)``; a run that raised raises
 in every test that takes it. Only the runs of the tests pytest selected start (``-k`` runs
-one). With one worker (one core, or ``FSACTORS_TEST_JOBS=1``) each run happens in this process
-when a test first asks for it, as before."""
+one). With one worker (fewer cores than two runs keep busy, or ``FSACTORS_TEST_JOBS=1``) each run
+happens in this process when a test first asks for it, as before."""
 
 from __future__ import annotations
 
@@ -42,22 +43,26 @@ def wanted(request) -> list[str]:
 MAX_WORKERS = 4  # a mission on Ray holds ~1.3 GB (driver and host processes)
 
 
-def workers(n_jobs: int) -> int:
-    """Worker processes for ``n_jobs`` runs: ``FSACTORS_TEST_JOBS``, else one per core (at
-    most MAX_WORKERS), never more than the runs."""
-    n = int(os.environ.get("FSACTORS_TEST_JOBS") or min(os.cpu_count() or 1, MAX_WORKERS))
+def workers(n_jobs: int, cores_per_run: int = 1) -> int:
+    """Worker processes for ``n_jobs`` runs that each keep ``cores_per_run`` cores busy:
+    ``FSACTORS_TEST_JOBS``, else the cores' share (at most MAX_WORKERS), never more than the
+    runs."""
+    share = (os.cpu_count() or 1) // cores_per_run
+    n = int(os.environ.get("FSACTORS_TEST_JOBS") or min(share, MAX_WORKERS))
     return max(1, min(n, n_jobs))
 
 
 class Runs:
     """``jobs``: key -> (picklable function, its arguments); those under ``keys`` start now.
-    ``initializer(*initargs)`` prepares each worker process (e.g. joins the session's Ray)."""
+    ``initializer(*initargs)`` prepares each worker process (e.g. joins the session's Ray);
+    ``cores_per_run``: what one run keeps busy (see :func:`workers`)."""
 
     def __init__(self, jobs: dict[str, Job], keys: list[str],
-                 initializer: Callable[..., None] | None = None, initargs: tuple = ()):
+                 initializer: Callable[..., None] | None = None, initargs: tuple = (),
+                 cores_per_run: int = 1):
         self._jobs = jobs
         self._done: dict[str, cf.Future] = {}
-        n = workers(len(keys))
+        n = workers(len(keys), cores_per_run)
         self._pool = None if n == 1 else cf.ProcessPoolExecutor(
             n, mp_context=mp.get_context("spawn"), initializer=initializer, initargs=initargs)
         if self._pool is not None:
@@ -79,6 +84,11 @@ class Runs:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+# a lockstep mission on Ray keeps two cores busy (its driver and its hosts work on pipelined
+# steps): two side by side gain nothing on a 2-core machine
+RAY_RUN_CORES = 2
 
 
 def join_ray(address: str) -> None:
