@@ -21,7 +21,8 @@ from fsactors.perception.positioning import ConePositioner, PinholeCamera
 class PositioningParams(Params):
     camera: str = "zed2i"  # camera config: name under cameras/ on the config search path, or a YAML path
     depth_source: Literal["stereo", "size", "fused"] = "fused"
-    # per-box matching (the tracker): ~0.1 px on rendered cones; dense SGBM: ~0.25 px
+    # px: the per-box matching's (the tracker's) disparity error on rendered cones, below dense
+    # SGBM's (bench/perception.py compares the positions; bench/README.md)
     disparity_sigma_px: float = Field(0.1, gt=0.0, le=10.0)
     box_sigma_px: float = Field(1.5, gt=0.0, le=50.0)
     pixel_sigma_px: float = Field(1.0, gt=0.0, le=50.0)

@@ -3,7 +3,7 @@
 The frame (same stamp as the detections) brings ``depth_m`` (SGBM from the camera node, or the
 camera SDK's): the depth of a box is the median of the valid depths in its lower part. A frame
 with a right image and no depth is matched here: box by box along the epipolar lines
-(``stereo: boxes``, :class:`~fsactors.hw.stereo.BoxStereo`, ~0.1 ms per box), or densely with
+(``stereo: boxes``, :class:`~fsactors.hw.stereo.BoxStereo`, the cheap default), or densely with
 SGBM (``stereo: sgbm``). Metres, NaN where unknown.
 """
 

@@ -7,8 +7,8 @@ preview distance ``d_p`` ahead: the largest constant acceleration that keeps the
 the profile speed ``v_j`` at each of them. On the profile it equals the profile's own
 acceleration (so a braking ramp is followed instead of lagged by the P term's 2 s time
 constant); off the profile it adds the missing correction. Aiming at the end point alone
-accelerated a car that was over the bound at a corner's apex towards the faster exit (bench
-circuit seed 2: 0.9 m/s over the profile, 11 m/s² against a planned 9.81).
+accelerated a car that was over the bound at a corner's apex towards the faster exit, over the
+profile and past the planned lateral acceleration (a bench/driving.py circuit; bench/README.md).
 """
 
 from __future__ import annotations

@@ -13,12 +13,11 @@ Lookahead modes:
 * ``"speed_error"`` (the paper, read as a clamp, DESIGN.md §7): ``l = clip(k_error · |v_t − v|,
   l_low, l_high)``. The paper gives no values for L_l, L_h; the defaults here are ours.
 
-Default ``"speed_error"``, by measured tracking error: on bench/driving.py (two seeded
-circuits, discovery + flying lap, kinematic car with a 60 °/s steering-rate limit and 30 ms
-steering lag) the cross-track RMSE was 0.009 m for ``"speed_error"`` (l = 2.5 m whenever the
-speed is on target) against 0.028 m for ``"speed"`` (t = 0.35 s, 2–8 m); skidpad RMSE
-0.018 m against 0.026 m; lap times equal within 0.3 %. Under state-estimate noise a longer
-lookahead may be the better choice: re-measure with the estimator in the loop.
+Default ``"speed_error"``, by measured tracking error: on bench/driving.py (seeded circuits and
+the skidpad, kinematic car with a steering-rate limit and steering lag) its cross-track RMSE
+was clearly below ``"speed"``'s at equal lap times (figures: bench/README.md). Under
+state-estimate noise a longer lookahead may be the better choice: re-measure with the estimator
+in the loop.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ import numpy as np
 if TYPE_CHECKING:
     from fsactors.runtime.driver import Driver
 
-STATE_API_PERIOD_S = 1.0  # list_actors costs ~5 ms and loads the GCS: not on every refresh
+STATE_API_PERIOD_S = 1.0  # list_actors is slow and loads the GCS: not on every refresh
 
 
 class HealthView:

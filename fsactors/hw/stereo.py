@@ -294,8 +294,8 @@ class BoxStereo:
     cross-correlation (colour), over the disparities of ``min_depth_m``..``max_depth_m``; the
     peak is refined to sub-pixel by a parabola through it and its neighbours. A match is kept
     when its correlation is at least ``min_score``, the peak is not at the end of the search
-    range, and the patch has texture (grey-level std ≥ ``min_texture``). ~0.1 ms per box, where
-    dense SGBM costs ~120 ms per 1280x720 pair on 2 cores; but only boxes get a depth."""
+    range, and the patch has texture (grey-level std ≥ ``min_texture``). Far cheaper than dense
+    SGBM on a 1280x720 pair (bench/perception.py); but only boxes get a depth."""
 
     def __init__(self, calib: StereoCalibration, *, min_depth_m: float = 0.8,
                  max_depth_m: float = 40.0, min_score: float = 0.6, min_texture: float = 3.0,

@@ -43,9 +43,9 @@ averaged.
   id) is reused, then the weakest unconfirmed cone (fewest observations, oldest first) not
   matched in the frame is evicted (with ``min_obs = 1`` none is unconfirmed: new cones wait).
   What a cap drops is counted (``capped``, ``evicted``). The caps bound a frame's cost and the
-  map's size; normal frames (at most ~12 observations in range, ~6 new cones, ~6 cones near an
-  observation, a few hundred slots per lap) never reach them, so their maps are those of the
-  algorithm above.
+  map's size; normal frames (a handful of observations in range, fewer new cones and cones near
+  an observation; bench/estimation.py's lap, bench/README.md) are far below them, so their maps
+  are those of the algorithm above.
 
 The first vehicle state is kept as ``reference`` (the paper's world reference); positions are
 published in the map frame of :class:`VehicleState`.

@@ -16,8 +16,8 @@ Colour-unknown cones first get a side from the lane's geometry where a walk acro
 triangles reaches them (:func:`fsactors.mapping.sides.assign_sides`); the rest, such as colourless
 clutter beside the track, are ignored.
 
-Measured (``bench/estimation.py``: 20 random circuits and 20 hairpin ovals, 10 % of the cones
-removed, 0.2 m noise): 99.8 % of the boundary segments correct.
+``bench/estimation.py`` measures the share of correct boundary segments on random circuits and
+hairpin ovals with missing cones and noise (``ordering_correct_pct``).
 
 Each cone's neighbours of its own colour within the plain search area's reach come from one
 batched KD-tree ball query (cKDTree on all cones, built once), nearest first; a step scans the

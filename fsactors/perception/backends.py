@@ -20,7 +20,8 @@ from fsactors.perception.yolo import decode_yolo
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 FP32_MODEL = MODELS_DIR / "conenet.onnx"  # as trained (fsactors.perception.train)
-# its int8 version (fsactors.perception.quantize): ~20 % faster on this CPU, the same mAP
+# its int8 version (fsactors.perception.quantize): faster on a CPU, the same mAP
+# (fsactors/models/README.md)
 DEFAULT_MODEL = MODELS_DIR / "conenet_int8.onnx"
 
 

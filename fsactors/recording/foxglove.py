@@ -124,7 +124,7 @@ class _Template:
     """The compact JSON of a fixed structure with its numbers filled in per message: made once
     from ``build(*numbers)`` called with sentinel numbers, then filled with orjson's text of
     each message's numbers (NaN and inf → null): the same bytes as dumping what ``build``
-    returns, ~4x cheaper than building and dumping the dicts."""
+    returns, much cheaper than building and dumping the dicts."""
 
     def __init__(self, build: Callable[..., Any], n: int):
         tokens = [b"%d.5" % (9000 + 10 * k) for k in range(n)]  # prefix-free, in no constant
@@ -221,9 +221,8 @@ def _cone_cylinders(xy: np.ndarray, color: np.ndarray,
 
 class _RecentPoints:
     """The JSON of the last ``size`` point lists made, looked up by content: a planner sends
-    its path again unchanged most of the time, the mapper its boundaries (recorded skidpad: 95
-    and 90 % of them), and comparing costs ~30x less than converting (1 500 points: ~10 µs
-    against ~280 µs). Thread-safe."""
+    its path again unchanged most of the time, the mapper its boundaries, and comparing costs
+    far less than converting (figures: bench/README.md). Thread-safe."""
 
     def __init__(self, size: int = 8):
         self.size = size

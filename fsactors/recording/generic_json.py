@@ -1,6 +1,6 @@
 """Any message as plain JSON for MCAP: the record type (:class:`Encoded`), compact JSON
-(orjson: numpy arrays, dataclasses and pre-encoded fragments in C, since a run records ~10⁴
-messages per simulated second), and every message dataclass as JSON with a JSON Schema derived
+(orjson: numpy arrays, dataclasses and pre-encoded fragments in C, since a run records every
+message of every topic), and every message dataclass as JSON with a JSON Schema derived
 from its type hints (numpy arrays → nested lists, enums → names, bytes → base64, NaN/inf → null).
 :mod:`fsactors.recording.foxglove` builds on it for the types Foxglove draws.
 """
@@ -53,7 +53,7 @@ def finite(x: float) -> float | None:
 def to_jsonable(v: Any) -> Any:
     """A JSON-able view: dataclass → dict, ndarray → nested lists, enum → name, bytes → base64,
     sets → sorted lists, non-finite floats → None. Dispatch by exact type, the handler of each
-    type found once (a recording converts ~10⁴ messages per simulated second)."""
+    type found once (a recording converts every message of a run)."""
     handler = _HANDLERS.get(type(v))
     if handler is None:
         handler = _HANDLERS[type(v)] = _handler_for(type(v))

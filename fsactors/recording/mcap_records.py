@@ -59,7 +59,7 @@ _MESSAGE_CONTENT = _MESSAGE_HEAD.size - 9  # the content's fixed part (after opc
 _BUFFER_BYTES = 1 << 20  # the file's buffer
 
 # Messages that view shared memory (camera frames): their topics go to the driver, which records
-# them (the camera's host would pay ~2 ms of JPEG encoding per frame in its loop).
+# them (the camera's host would pay each frame's JPEG encoding in its loop).
 RECORDED_BY_DRIVER = (m.StereoFrame,)
 
 

@@ -32,7 +32,7 @@ in; a host killed from outside (SIGKILL, a segfault) loses at most what its node
 its last ``record_period_s`` (0.1 s), not yet sent. ``fsync=True`` also survives a power cut,
 at a cost per flush. A run stopped by SIGINT/SIGTERM closes the file as on any other end.
 
-Heartbeats (``node/heartbeat``, one per node per 10 ms step: over a third of a run's messages)
+Heartbeats (``node/heartbeat``, one per node per 10 ms step: a large share of a run's messages)
 are recorded at ``heartbeat_period_s`` per node, and at once whenever a node's ``ok`` flag or
 lifecycle changes (:class:`~fsactors.runtime.heartbeat_thinning.HeartbeatThinner`): the hosts
 record and send the driver only those, and :meth:`Recorder.callback` applies the same rule to

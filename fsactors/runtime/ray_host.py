@@ -29,7 +29,8 @@ from fsactors.runtime.run_info import RunInfo
 
 LOCAL_RESOURCES = {"onboard": 1000.0, "incar": 1000.0}
 RAY_EXIT_WAIT_S = 2.0  # the most a process waits at exit for the Ray processes it started
-# Loss of a node is noticed in ~1 s instead of ~15-65 s (measured.md).
+# Loss of a node (killed or frozen) is noticed within seconds instead of the tens of seconds of
+# Ray's default health checks (measured.md).
 FAST_HEALTH = {
     "health_check_period_ms": 200,
     "health_check_timeout_ms": 200,

@@ -57,7 +57,7 @@ def nav_pvt(lat_deg: float, lon_deg: float, height_m: float, utc: datetime, *, f
             h_acc_m: float, num_sv: int = 24, speed_mps: float = 0.0,
             course_rad: float = 0.0) -> bytes:
     """One UBX NAV-PVT frame (the u-blox interface description's layout; byte-identical to
-    pyubx2's ``UBXMessage("NAV", "NAV-PVT", GET, ...).serialize()``, ~40x faster). ``height_m``
+    pyubx2's ``UBXMessage("NAV", "NAV-PVT", GET, ...).serialize()``, much faster). ``height_m``
     is ellipsoidal (also sent as hMSL); NONE sends a no-fix report."""
     ok = fix is not FixType.NONE
     gps = utc + timedelta(seconds=GPS_LEAP_S) - GPS_EPOCH

@@ -19,8 +19,8 @@ calibration:
 
 # OpenCV StereoSGBM at full resolution: 64 disparities cover depths from fx*B/64 = 0.84 m (the
 # ground is visible from ~1 m ahead of the camera). SGBM's sub-pixel estimate locks towards whole
-# pixels (bias up to ~0.25 px): measured on a textured plane, depth error 2 % at 5 m, 5 % at 10 m.
-# downscale: 2 is ~4x faster but doubles those errors (bench/camera.py measures both).
+# pixels, a depth error that grows with range. downscale: 2 is much faster but coarser, with
+# larger errors (bench/camera.py measures both; figures in bench/README.md).
 sgbm:
   min_disparity: 0
   num_disparities: 64

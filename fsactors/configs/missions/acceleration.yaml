@@ -4,7 +4,7 @@ max_sim_time_s: 60
 nodes:
   sim: {params: {mission: acceleration}}
   # the path is the lane fitted to the mapped cones (refitted as they come in): a layout file
-  # aligned to the first cones leaves ~0.5 deg of rotation, 1 m off at the end of the lane
+  # aligned to the first cones leaves a rotation that grows into a lateral error down the lane
   mapper: {params: {path_mode: acceleration}}
   awareness: {params: {path_mode: acceleration}}
   planner: {params: {path_mode: acceleration, v_max: 15.0}}

@@ -1,8 +1,8 @@
 # --perception vision: the synthetic stereo camera and the full vision pipeline replace the
 # modelled cone perception. Camera, detector, tracker and positioning share one actor (frames
 # then cross no process boundary). The camera computes no dense depth: the tracker matches each
-# detected box along the epipolar lines of the pair (~0.1 ms per box, where SGBM takes ~120 ms
-# a frame, and more accurate on cones: bench/perception.py).
+# detected box along the epipolar lines of the pair (far cheaper than dense SGBM per frame, and
+# more accurate on cones: bench/perception.py).
 nodes:
   sim: {params: {perception: false}}
   camera:
