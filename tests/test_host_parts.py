@@ -23,18 +23,10 @@ from fsactors.runtime.inprocess import InProcess
 from fsactors.runtime.inputs import InputQueue
 from fsactors.runtime.routing import Routes
 from fsactors.runtime.run_info import DRIVER
+from tests.test_runtime import CHAIN
 
 PACKAGE = Path(__file__).resolve().parent.parent / "fsactors"
-GRAPH = """
-clock: {mode: lockstep, step_s: 0.01}
-nodes:
-  src: {kind: source, group: a, params: {rate_hz: 100, noise: true}}
-  r1: {kind: relay, group: a, inputs: {in: src/out}}
-  r2: {kind: relay, group: b, inputs: {in: r1/out}}
-  m: {kind: merge, group: c, inputs: {a: r2/out, b: {from: m/out, feedback: true}}}
-  sink: {kind: sink, group: b, inputs: {in: {from: m/out, policy: queue, depth: 8}}}
-  sup: {kind: supervisor, group: c}
-"""
+GRAPH = CHAIN + "  sup: {kind: supervisor, group: c}\n"  # the runtime tests' chain, supervised
 
 
 @pytest.fixture(scope="module")
