@@ -63,11 +63,6 @@ DBC_SIGNALS: dict[str, tuple[float, tuple[tuple[str, str], ...]]] = {
 }
 
 
-def own_or(own: float | None, vehicle: float) -> float:
-    """A node's own (tighter) limit where its parameter is set, else the vehicle file's."""
-    return vehicle if own is None else own
-
-
 class VehicleFileError(ValueError):
     """A vehicle file that cannot be used: missing, unreadable, or a field out of range."""
 

@@ -167,7 +167,7 @@ def test_nodes_contract_and_bad_input():
     assert path.trace == (("camera", 0.9), ("gnss", 0.95))
     assert np.allclose(path.xy[0], [2.0, 0.0]) and np.abs(path.xy[:, 1]).max() < 0.05
     # the line's end is its sensing horizon: there the speed of the rules' tightest corner
-    assert path.speed[-1] == pytest.approx(math.sqrt(planner.limits.a_lat_max * 3.0))
+    assert path.speed[-1] == pytest.approx(math.sqrt(planner.params.a_lat_max * 3.0))
     assert path.speed.max() > 5.0 and path.preview_speed[-1] > path.speed[-1]
     assert planner.health()["rejected_inputs"] == 1
     ctrl.activate()

@@ -88,27 +88,3 @@ def test_the_vehicle_file_reaches_the_nodes(tmp_path):
     for cls in (EkfNode, PlannerNode, ControllerNode):  # no node keeps its own copy
         assert not {"wheelbase", "wheel_radius"} & set(cls.Params.model_fields)
     assert NodeContext().vehicle == VehicleParams()
-
-
-def test_the_vehicle_files_limits_reach_planner_and_controller_unless_tighter_ones_are_set(tmp_path):
-    car = yaml.safe_load((PACKAGE_DIR / "vehicles" / "ads-dv.yaml").read_text())
-    car.update(steer_max=0.4, steer_rate_max=1.2, lat_accel_max=8.0, accel_max=3.0, decel_max=5.0)
-    (tmp_path / "soft.yaml").write_text(yaml.safe_dump(car))
-    graph = tmp_path / "graph.yaml"
-    graph.write_text(f"extends: {PACKAGE_DIR / 'missions' / 'autocross.yaml'}\n"
-                     f"vehicle: {tmp_path / 'soft.yaml'}\n")
-    for sets, planner_steer, controller_brake in (((), 0.4, 5.0),
-                                                  (("planner.steer_max=0.3",
-                                                    "controller.a_brake=4.5"), 0.3, 4.5)):
-        g, _ = build_graph(GraphRequest(mission="", graph_file=graph, sets=sets))
-        ctx = NodeContext(vehicle=g.vehicle)
-        planner, controller = PlannerNode("planner", g.params["planner"]), \
-            ControllerNode("controller", g.params["controller"])
-        planner.configure(ctx)
-        controller.configure(ctx)
-        lim = planner.limits
-        assert (lim.steer_max, lim.steer_rate_max, lim.a_lat_max, lim.a_accel, lim.a_brake) == \
-            (planner_steer, 1.2, 8.0, 3.0, 5.0)
-        assert controller.steer_max == controller.pursuit.p.steer_max == 0.4
-        assert controller.inspection.steer_rate_max == 1.2
-        assert (controller.speed.a_accel, controller.speed.a_brake) == (3.0, controller_brake)

@@ -22,7 +22,9 @@ from fsactors.control.pure_pursuit import PurePursuit, PursuitParams
 from fsactors.messages import ControlCommand, Path, VehicleState, merge_traces
 from fsactors.missions import PathMode, path_modes
 from fsactors.planning.missions import InspectionSequence
-from fsactors.vehicle import own_or as _own_or
+from fsactors.vehicle import VehicleParams
+
+_V = VehicleParams()
 
 
 class ControllerParams(Params):
@@ -36,16 +38,12 @@ class ControllerParams(Params):
     l_high: float = Field(6.0, gt=0.0, le=40.0)  # m
     gain: float = Field(0.5, gt=0.0, le=10.0)  # 1/s, speed P gain
     feedforward: bool = True  # preview term: P alone overran the acceleration stop by 24 m
-    # the limits the controller commands within: unset, the vehicle file's (steer_max,
-    # steer_rate_max for the inspection sweep, accel_max, decel_max); set, tighter ones of its own
-    steer_max: float | None = Field(None, gt=0.0, lt=math.radians(45),  # rad
-                                  description="unset: the vehicle file's steer_max")
-    steer_rate_max: float | None = Field(None, gt=0.0, le=20.0,  # rad/s
-                                       description="unset: the vehicle file's steer_rate_max")
-    a_accel: float | None = Field(None, gt=0.0, le=20.0,  # m/s²
-                                description="unset: the vehicle file's accel_max")
-    a_brake: float | None = Field(None, gt=0.0, le=20.0,  # m/s²
-                                description="unset: the vehicle file's decel_max")
+    # the steering the controller commands (rad, rad/s), within the car's: a limit of its own,
+    # like the accelerations below (default: the ADS-DV's)
+    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))
+    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)  # (inspection)
+    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
+    a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s² when there is nothing to follow
     hold_decel: float = Field(1.0, gt=0.0, le=10.0)  # m/s² of brake holding the car at rest
     max_path_age: float = Field(1.0, gt=0.0, le=10.0)  # s before a path counts as stale
@@ -65,14 +63,11 @@ class ControllerNode(Node):
 
     def on_configure(self) -> None:
         p, car = self.params, self.ctx.vehicle
-        self.steer_max = _own_or(p.steer_max, car.steer_max)
         self.pursuit = PurePursuit(PursuitParams(
-            car.wheelbase, self.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
+            car.wheelbase, p.steer_max, p.lookahead_mode, p.t_lookahead, p.l_min, p.l_max,
             p.k_error, p.l_low, p.l_high))
-        self.speed = SpeedController(p.gain, p.feedforward, _own_or(p.a_accel, car.accel_max),
-                                     _own_or(p.a_brake, car.decel_max))
-        self.inspection = InspectionSequence(self.steer_max,
-                                             _own_or(p.steer_rate_max, car.steer_rate_max))
+        self.speed = SpeedController(p.gain, p.feedforward, p.a_accel, p.a_brake)
+        self.inspection = InspectionSequence(p.steer_max, p.steer_rate_max)
         self.state: VehicleState | None = None
         self.path: Path | None = None
         self.t_active: float | None = None
@@ -130,7 +125,7 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         steer, accel, target = self._command(now)
         self.last["ms"] = round(1e3 * (time.perf_counter() - t0), 3)
-        steer = float(np.clip(steer, -self.steer_max, self.steer_max))
+        steer = float(np.clip(steer, -self.params.steer_max, self.params.steer_max))
         self.emit("command", ControlCommand(stamp=now, trace=merge_traces(self.state, self.path),
                                             steer=steer, accel=accel, target_speed=target))
 

@@ -41,24 +41,21 @@ from fsactors.planning.missions import (
 )
 from fsactors.planning.racing_line import LineParams, local_racing_line, racing_line
 from fsactors.planning.speed_profile import SpeedLimits, speed_profile
-from fsactors.vehicle import own_or as _own_or
+from fsactors.vehicle import VehicleParams
+
+_V = VehicleParams()
 
 
 class PlannerParams(Params):
     path_mode: path_modes(*(m for m in PathMode if m is not PathMode.CUSTOM)) = PathMode.TRACKDRIVE
     v_max: float = Field(15.0, gt=0.0, le=40.0)  # m/s
-    # the limits the speed profile plans with: unset, the vehicle file's (lat_accel_max,
-    # accel_max, decel_max, steer_max, steer_rate_max); set, a tighter limit of the planner's own
-    a_lat_max: float | None = Field(None, gt=0.0, le=30.0,  # m/s²
-                                  description="unset: the vehicle file's lat_accel_max")
-    a_accel: float | None = Field(None, gt=0.0, le=20.0,  # m/s²
-                                description="unset: the vehicle file's accel_max")
-    a_brake: float | None = Field(None, gt=0.0, le=20.0,  # m/s²
-                                description="unset: the vehicle file's decel_max")
-    steer_max: float | None = Field(None, gt=0.0, lt=math.radians(45),  # rad
-                                  description="unset: the vehicle file's steer_max")
-    steer_rate_max: float | None = Field(None, gt=0.0, le=20.0,  # rad/s
-                                       description="unset: the vehicle file's steer_rate_max")
+    a_lat_max: float = Field(_V.lat_accel_max, gt=0.0, le=30.0)  # m/s²
+    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
+    a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
+    # the steering the speed profile plans with (rad, rad/s), within the car's: a limit of its
+    # own, like the accelerations above (default: the ADS-DV's)
+    steer_max: float = Field(_V.steer_max, gt=0.0, lt=math.radians(45))
+    steer_rate_max: float = Field(_V.steer_rate_max, gt=0.0, le=20.0)
     stop_decel: float = Field(4.0, gt=0.0, le=20.0)  # m/s², finishing stops
     # m: a finishing stop that would run longer at stop_decel brakes harder (up to a_brake) to
     # end within this distance of where it starts (the stop zone: 30 m past the finish line)
@@ -106,17 +103,14 @@ class PlannerNode(Node):
 
     def on_configure(self) -> None:
         p, car = self.params, self.ctx.vehicle
-        a_lat = _own_or(p.a_lat_max, car.lat_accel_max)
-        self.limits = SpeedLimits(p.v_max, a_lat, _own_or(p.a_accel, car.accel_max),
-                                  _own_or(p.a_brake, car.decel_max), car.wheelbase,
-                                  _own_or(p.steer_max, car.steer_max),
-                                  _own_or(p.steer_rate_max, car.steer_rate_max))
+        self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase,
+                                  p.steer_max, p.steer_rate_max)
         self.line_params = LineParams(spacing=p.spacing, track_width=p.track_width,
                                       smoothing=p.global_line_smoothing)
         self.local_line_params = dataclasses.replace(self.line_params,
                                                      smoothing=p.local_line_smoothing)
         self.local_end_speed = (p.local_end_speed if p.local_end_speed is not None
-                                else math.sqrt(a_lat * p.min_corner_radius))
+                                else math.sqrt(p.a_lat_max * p.min_corner_radius))
         self.state: VehicleState | None = None
         self.boundaries: TrackBoundaries | None = None
         self.awareness: MapAwareness | None = None
@@ -231,7 +225,7 @@ class PlannerNode(Node):
         s_car, _, _ = project(xy, s, np.array([st.x, st.y]), 0, len(xy), False)
         if self.stop_xy is None:
             p = self.params
-            brake = min(st.v**2 / (2 * p.stop_decel), max(p.stop_within_m, st.v**2 / (2 * self.limits.a_brake)))
+            brake = min(st.v**2 / (2 * p.stop_decel), max(p.stop_within_m, st.v**2 / (2 * p.a_brake)))
             s_stop = s_car + brake + 0.5
             k = int(np.searchsorted(s, min(s_stop, s[-1])))
             self.stop_xy = xy[min(k, len(xy) - 1)].copy()

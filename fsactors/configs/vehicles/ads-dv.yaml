@@ -7,8 +7,8 @@ width: 1.4
 cg_to_rear: 0.765
 wheel_radius: 0.2575
 mass: 320.0
-steer_max: 0.3665191429188092   # rad: 21 deg
-steer_rate_max: 1.0471975511965976  # rad/s: 60 deg/s
+steer_max: 0.3665   # 21 deg
+steer_rate_max: 1.0472  # 60 deg/s
 motor_ratio: 3.5
 motor_rpm_max: 4000.0
 axle_torque_max: 195.0
