@@ -54,19 +54,13 @@ from typing import Any
 
 import numpy as np
 
-from fsactors.actors import Input, Node, register_node
+from fsactors.actors import Input, Node
 from fsactors.messages import Message
 
 # --- the part the actors import (module ``dataplane``) -----------------------------------------
 
-SINK_KIND = "bench_wall_sink"
-register_node(SINK_KIND, "dataplane:WallSinkNode")
-
-
-class RegisterBenchKinds:
-    """Put an instance in ``RunInfo.extra``: unpickling it in a host actor imports this module
-    (by reference, as ``dataplane``), which registers :data:`SINK_KIND` before the actor
-    validates the graph. No runtime file is changed."""
+# by class path: every host imports this file as ``dataplane`` when it validates the graph
+SINK_KIND = "dataplane:WallSinkNode"
 
 
 class WallSinkNode(Node):
@@ -231,7 +225,6 @@ def main() -> None:  # noqa: C901, PLR0915 - one script, one run
 def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # noqa: C901, PLR0915
     import ray
 
-    import dataplane as me  # this file under its module name (see RegisterBenchKinds)
     from fsactors.app.mission_run import RunOptions
     from fsactors.graph.loader import build_graph
     from fsactors.graph.validate import validate_graph
@@ -324,7 +317,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
         for i in range(1, 6):
             lines.append(f"  r{i}: {{kind: relay, group: {grp(i)}, inputs: {{in: {{from: {prev}/out, {q}}}}}}}")
             prev = f"r{i}"
-        lines.append(f"  sink: {{kind: {SINK_KIND}, group: {grp(6)}, inputs: {{in: {{from: {prev}/out, {q}}}}}}}")
+        lines.append(f"  sink: {{kind: '{SINK_KIND}', group: {grp(6)}, inputs: {{in: {{from: {prev}/out, {q}}}}}}}")
         path = tmp / f"{name}.yaml"
         path.write_text("\n".join(lines) + "\n")
         data, origin = load_merged(path)
@@ -339,8 +332,7 @@ def _run(args: argparse.Namespace, tmp: Path, res: dict[str, Any]) -> None:  # n
             self.graph, self.data = chain_graph(name, colocated, frame)
             self.out_dir = tmp / f"out-{name}"
             self.out_dir.mkdir()
-            self.run = make_run(self.graph, run_dir=str(self.out_dir),
-                                extra={"bench_kinds": me.RegisterBenchKinds()}, **run_kw)
+            self.run = make_run(self.graph, run_dir=str(self.out_dir), **run_kw)
             self.driver = Driver(self.graph, self.data, self.run)
             self.windows: list[tuple[float, float]] = []
             self.rate = 30 if frame else 100
