@@ -324,6 +324,30 @@ def replay_cmd(
     raise typer.Exit(0 if res.identical else 1)
 
 
+@app.command("export-ros2")
+def export_ros2_cmd(
+    recording: Path = typer.Argument(..., metavar="RUN.mcap", help="a run's recording"),
+    out: Optional[Path] = typer.Option(None, help="the bag folder (default: ros2/ beside the "
+                                                  "recording)"),
+) -> None:
+    """Write a recording's IMU, GNSS, odometry, /tf, cones and commands as a ROS 2 bag (CDR in
+    MCAP, with rosbag2's metadata.yaml) for 'ros2 bag play' and the ROS 2 tools."""
+    from fsactors.recording.ros2 import Ros2ExportError, export_ros2
+
+    try:
+        res = export_ros2(recording, out)
+    except Ros2ExportError as e:
+        _fail(str(e))
+    for topic, (type_name, n) in res.topics.items():
+        typer.echo(f"{topic:<24} {type_name:<40} {n:>7}")
+    if res.source.truncated:
+        typer.echo(f"warning: {recording} ends early (the run was killed?): exported up to its "
+                   "last whole message", err=True)
+    if res.source.bad:
+        typer.echo(f"warning: {res.source.bad} undecodable records skipped", err=True)
+    typer.echo(f"bag: {res.bag_dir}  (ros2 bag play {res.bag_dir} --clock)")
+
+
 @app.command()
 def dashboard(
     address: str = typer.Option(..., parser=host_port, metavar="HOST:PORT", help="the Ray cluster (HOST:PORT of its GCS)"),

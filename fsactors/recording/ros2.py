@@ -1,0 +1,352 @@
+"""Export a recording as a ROS 2 bag: CDR-encoded messages in rosbag2's MCAP layout, which
+``ros2 bag play`` and the ROS 2 tools read without fsactors (and without ROS installed here).
+
+The messages come from the recording's raw channel (:func:`~fsactors.recording.replay_io.read_raw`,
+through the ``mcap`` library's reader: chunked or not, a file cut short by a crash reads up to
+its last whole message). Each fsactors message class maps to ROS 2 messages on the topic
+``/<node>/<output>`` of its fsactors topic:
+
+========================  ===============================================================
+fsactors                  ROS 2
+========================  ===============================================================
+ImuSample, ImuBatch       ``sensor_msgs/msg/Imu`` per sample, frame ``base_link`` (no
+                          orientation: ``orientation_covariance[0] = -1``)
+GnssFix                   ``sensor_msgs/msg/NavSatFix``, frame ``base_link``
+VehicleState (estimate)   ``nav_msgs/msg/Odometry`` map → ``base_link``, and that transform
+                          on ``/tf`` (``tf2_msgs/msg/TFMessage``)
+VehicleTruth (simulator)  ``nav_msgs/msg/Odometry`` map → ``base_link_truth``, and on ``/tf``
+ConeObservations          ``eufs_msgs/msg/ConeArrayWithCovariance`` in ``base_link``
+ConeMap                   ``eufs_msgs/msg/ConeArrayWithCovariance`` in ``map``
+ControlCommand            ``ackermann_msgs/msg/AckermannDriveStamped``, frame ``base_link``
+========================  ===============================================================
+
+Frames are those of :mod:`fsactors.messages`: ``map`` is the local ENU plane (x east, y north,
+m), yaw is CCW from +x about +z, ``base_link`` is the car (x forward, y left). The car is
+planar: z, roll and pitch are 0. Header stamps are the messages' stamps (run-clock seconds:
+simulated time in lockstep, so play with ``--clock`` and ``use_sim_time``); log times are the
+recording's, an IMU batch's samples spread back from it by their own stamps. Messages are
+written in log-time order, as a player publishes them.
+
+The bag is a folder: ``<name>_0.mcap`` (schemas ``ros2msg``, messages ``cdr``, chunked and zstd
+compressed by ``mcap-ros2-support``'s writer) and the ``metadata.yaml`` that ``ros2 bag play
+<folder>`` reads (rosbag2 bag format version 5, storage ``mcap``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+import yaml
+from mcap.records import Schema
+from mcap_ros2.writer import Writer
+
+from fsactors import messages as m
+from fsactors.recording import ros2_msgs as rm
+from fsactors.recording.recorder import RAW_PREFIX, ReadStats
+from fsactors.recording.replay_io import read_raw
+
+BAG_VERSION = 5  # rosbag2's metadata.yaml format of Humble, which later distros still read
+HORIZON_NS = 1_000_000_000  # how far (log time) a message may come after newer ones and still
+# be written in order: the hosts send their records every 0.1 s of run clock
+
+
+class Ros2ExportError(Exception):
+    """A recording that cannot be exported, or an output that cannot be written (one line)."""
+
+
+@dataclass
+class ExportResult:
+    """What an export wrote: the bag folder, its MCAP file, messages per ROS 2 topic (with its
+    type), and what the read of the recording saw (``source.truncated``: the file ended early,
+    ``source.bad``: undecodable records skipped)."""
+
+    bag_dir: Path
+    mcap: Path
+    topics: dict[str, tuple[str, int]] = field(default_factory=dict)
+    source: ReadStats = field(default_factory=ReadStats)
+
+
+# --- fsactors message → ROS 2 payloads ---------------------------------------------------------
+
+Payload = tuple[str, str, int, dict[str, Any]]  # (ROS 2 topic, type, log time ns, fields)
+
+
+def _time(t_s: float) -> dict[str, int]:
+    sec, nsec = divmod(round(t_s * 1e9), 1_000_000_000)
+    return {"sec": sec, "nanosec": nsec}
+
+
+def _header(t_s: float, frame: str) -> dict[str, Any]:
+    return {"stamp": _time(t_s), "frame_id": frame}
+
+
+def _xyz(x: float, y: float, z: float = 0.0) -> dict[str, float]:
+    return {"x": float(x), "y": float(y), "z": float(z)}
+
+
+def _yaw_quat(yaw: float) -> dict[str, float]:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+def _imu_payload(t_s: float, gyro: Any, accel: Any) -> dict[str, Any]:
+    return {"header": _header(t_s, "base_link"), "orientation": _yaw_quat(0.0),
+            "orientation_covariance": [-1.0] + [0.0] * 8,  # no orientation estimate
+            "angular_velocity": _xyz(*gyro), "angular_velocity_covariance": [0.0] * 9,
+            "linear_acceleration": _xyz(*accel), "linear_acceleration_covariance": [0.0] * 9}
+
+
+def _imu(topic: str, msg: m.ImuSample, log_ns: int) -> Iterator[Payload]:
+    yield topic, rm.IMU, log_ns, _imu_payload(msg.stamp, msg.gyro, msg.accel)
+
+
+def _imu_batch(topic: str, msg: m.ImuBatch, log_ns: int) -> Iterator[Payload]:
+    for t, gyro, accel in zip(msg.stamps.tolist(), msg.gyro.tolist(), msg.accel.tolist()):
+        yield (topic, rm.IMU, max(0, log_ns + round((t - msg.stamp) * 1e9)),
+               _imu_payload(t, gyro, accel))
+
+
+# NavSatStatus as the u-blox ROS driver reports it: differential → SBAS, carrier phase → GBAS
+_FIX_STATUS = {m.FixType.NONE: -1, m.FixType.STANDALONE: 0, m.FixType.DGPS: 1,
+               m.FixType.RTK_FLOAT: 2, m.FixType.RTK_FIXED: 2}
+
+
+def _fix(topic: str, msg: m.GnssFix, log_ns: int) -> Iterator[Payload]:
+    h = float(msg.h_acc_m)
+    if math.isfinite(h):  # the receiver states the horizontal accuracy only: the vertical is
+        cov, kind = [h * h, 0, 0, 0, h * h, 0, 0, 0, 4 * h * h], 1  # taken as twice it
+    else:  # (APPROXIMATED), as the Foxglove channel does
+        cov, kind = [0.0] * 9, 0  # UNKNOWN
+    yield topic, rm.NAV_SAT_FIX, log_ns, {
+        "header": _header(msg.stamp, "base_link"),
+        "status": {"status": _FIX_STATUS[m.FixType(msg.fix)], "service": 1},  # GPS
+        "latitude": float(msg.lat_deg), "longitude": float(msg.lon_deg),
+        "altitude": float(msg.alt_m), "position_covariance": [float(c) for c in cov],
+        "position_covariance_type": kind}
+
+
+def _tf(t_s: float, child: str, x: float, y: float, yaw: float) -> dict[str, Any]:
+    return {"transforms": [{"header": _header(t_s, "map"), "child_frame_id": child,
+                            "transform": {"translation": _xyz(x, y),
+                                          "rotation": _yaw_quat(yaw)}}]}
+
+
+def _odometry(t_s: float, child: str, x: float, y: float, yaw: float, v: float,
+              yaw_rate: float, cov: np.ndarray | None = None) -> dict[str, Any]:
+    """Odometry of ``child`` in ``map``; ``cov``: the 4x4 covariance of (x, y, yaw, v), into the
+    pose's (x, y, yaw) and the twist's forward speed (in ``child``, as ROS states the twist)."""
+    pose_cov, twist_cov = [0.0] * 36, [0.0] * 36
+    if cov is not None and cov.shape == (4, 4):
+        at = (0, 1, 5)  # x, y, yaw among (x, y, z, roll, pitch, yaw)
+        for i, p in enumerate(at):
+            for j, q in enumerate(at):
+                pose_cov[6 * p + q] = float(cov[i, j])
+        twist_cov[0] = float(cov[3, 3])
+    return {"header": _header(t_s, "map"), "child_frame_id": child,
+            "pose": {"pose": {"position": _xyz(x, y), "orientation": _yaw_quat(yaw)},
+                     "covariance": pose_cov},
+            "twist": {"twist": {"linear": _xyz(v, 0.0), "angular": _xyz(0.0, 0.0, yaw_rate)},
+                      "covariance": twist_cov}}
+
+
+def _state(topic: str, msg: m.VehicleState, log_ns: int) -> Iterator[Payload]:
+    yield topic, rm.ODOMETRY, log_ns, _odometry(msg.stamp, "base_link", msg.x, msg.y, msg.yaw,
+                                                msg.v, msg.yaw_rate, np.asarray(msg.cov))
+    yield "/tf", rm.TF_MESSAGE, log_ns, _tf(msg.stamp, "base_link", msg.x, msg.y, msg.yaw)
+
+
+def _truth(topic: str, msg: m.VehicleTruth, log_ns: int) -> Iterator[Payload]:
+    yield topic, rm.ODOMETRY, log_ns, _odometry(msg.stamp, "base_link_truth", msg.x, msg.y,
+                                                msg.yaw, msg.v, msg.yaw_rate)
+    yield "/tf", rm.TF_MESSAGE, log_ns, _tf(msg.stamp, "base_link_truth", msg.x, msg.y, msg.yaw)
+
+
+CONE_ARRAYS = {m.ConeColor.BLUE: "blue_cones", m.ConeColor.YELLOW: "yellow_cones",
+               m.ConeColor.ORANGE: "orange_cones", m.ConeColor.LARGE_ORANGE: "big_orange_cones",
+               m.ConeColor.UNKNOWN: "unknown_color_cones"}
+
+
+def _cone_array(t_s: float, frame: str, xy: np.ndarray, color: np.ndarray,
+                cov: np.ndarray | None) -> dict[str, Any]:
+    """Cones by colour (a class outside ConeColor counts as unknown); ``cov`` (N,2,2) m² or
+    None (zeros: not known)."""
+    out: dict[str, Any] = {"header": _header(t_s, frame)}
+    out.update({name: [] for name in CONE_ARRAYS.values()})
+    for i, (x, y) in enumerate(np.asarray(xy, float).reshape(-1, 2).tolist()):
+        name = CONE_ARRAYS.get(int(color[i]), "unknown_color_cones")
+        c = np.asarray(cov[i], float).ravel().tolist() if cov is not None else [0.0] * 4
+        out[name].append({"point": _xyz(x, y), "covariance": c})
+    return out
+
+
+def _observations(topic: str, msg: m.ConeObservations, log_ns: int) -> Iterator[Payload]:
+    cov = msg.cov if len(msg.cov) == len(msg.xy) else None
+    yield topic, rm.CONE_ARRAY, log_ns, _cone_array(msg.stamp, "base_link", msg.xy, msg.color,
+                                                    cov)
+
+
+def _cone_map(topic: str, msg: m.ConeMap, log_ns: int) -> Iterator[Payload]:
+    yield topic, rm.CONE_ARRAY, log_ns, _cone_array(msg.stamp, "map", msg.xy, msg.color, None)
+
+
+def _command(topic: str, msg: m.ControlCommand, log_ns: int) -> Iterator[Payload]:
+    yield topic, rm.ACKERMANN, log_ns, {
+        "header": _header(msg.stamp, "base_link"),
+        "drive": {"steering_angle": float(msg.steer), "steering_angle_velocity": 0.0,
+                  "speed": float(msg.target_speed), "acceleration": float(msg.accel),
+                  "jerk": 0.0}}
+
+
+CONVERTERS: dict[type, Callable[[str, Any, int], Iterator[Payload]]] = {
+    m.ImuSample: _imu, m.ImuBatch: _imu_batch, m.GnssFix: _fix, m.VehicleState: _state,
+    m.VehicleTruth: _truth, m.ConeObservations: _observations, m.ConeMap: _cone_map,
+    m.ControlCommand: _command,
+}
+
+
+def to_ros2(topic: str, msg: m.Message, log_ns: int) -> list[Payload]:
+    """The ROS 2 messages of ``msg`` recorded on fsactors ``topic`` at ``log_ns``; [] for a class
+    that has none."""
+    conv = CONVERTERS.get(type(msg))
+    return list(conv("/" + topic.lstrip("/"), msg, log_ns)) if conv is not None else []
+
+
+# --- writing the bag ---------------------------------------------------------------------------
+
+
+class _BagWriter:
+    """CDR messages into an MCAP file in log-time order (each held until the recording is
+    ``HORIZON_NS`` past it), counting them per topic."""
+
+    def __init__(self, stream: Any):
+        self._writer = Writer(stream)
+        self._schemas: dict[str, Schema] = {}
+        self._held: list[tuple[int, int, str, str, dict[str, Any]]] = []
+        self._seq = 0
+        self.newest = -1
+        self.oldest = -1
+        self.topics: dict[str, tuple[str, int]] = {}
+
+    def add(self, topic: str, type_name: str, log_ns: int, payload: dict[str, Any]) -> None:
+        heapq.heappush(self._held, (log_ns, self._seq, topic, type_name, payload))
+        self._seq += 1
+        self.newest = max(self.newest, log_ns)
+        while self._held[0][0] <= self.newest - HORIZON_NS:
+            self._write(*heapq.heappop(self._held))
+
+    def _write(self, log_ns: int, _seq: int, topic: str, type_name: str,
+               payload: dict[str, Any]) -> None:
+        schema = self._schemas.get(type_name)
+        if schema is None:
+            schema = self._schemas[type_name] = self._writer.register_msgdef(
+                type_name, rm.schema_text(type_name))
+        _, n = self.topics.get(topic, (type_name, 0))
+        self.topics[topic] = (type_name, n + 1)
+        self.oldest = log_ns if self.oldest < 0 else min(self.oldest, log_ns)
+        self._writer.write_message(topic, schema, payload, log_time=log_ns, publish_time=log_ns,
+                                   sequence=n)
+
+    def finish(self) -> None:
+        while self._held:
+            self._write(*heapq.heappop(self._held))
+        self._writer.finish()
+
+
+def bag_metadata(mcap_name: str, topics: dict[str, tuple[str, int]], start_ns: int,
+                 end_ns: int) -> dict[str, Any]:
+    """rosbag2's ``metadata.yaml`` content for one MCAP file of ``topics`` (topic → type,
+    messages) logged from ``start_ns`` to ``end_ns``."""
+    count = sum(n for _, n in topics.values())
+
+    def span() -> dict[str, Any]:  # a new dict each time: no YAML anchors in the file
+        return {"starting_time": {"nanoseconds_since_epoch": start_ns},
+                "duration": {"nanoseconds": end_ns - start_ns}}
+
+    return {"rosbag2_bagfile_information": {
+        "version": BAG_VERSION, "storage_identifier": "mcap",
+        "relative_file_paths": [mcap_name], **span(), "message_count": count,
+        "topics_with_message_count": [
+            # no recorded QoS offers (the MCAP channels have none either): the player
+            # publishes with rosbag2's default profile
+            {"topic_metadata": {"name": topic, "type": type_name, "serialization_format": "cdr",
+                                "offered_qos_profiles": ""},
+             "message_count": n} for topic, (type_name, n) in sorted(topics.items())],
+        "compression_format": "", "compression_mode": "",
+        "files": [{"path": mcap_name, **span(), "message_count": count}]}}
+
+
+def export_ros2(recording: str | Path, out_dir: str | Path | None = None) -> ExportResult:
+    """Write the ROS 2 bag of ``recording`` (an fsactors MCAP recording) to the folder
+    ``out_dir`` (default: ``ros2/`` beside the recording), replacing an earlier export there.
+
+    Raises :class:`Ros2ExportError` for a missing or non-MCAP file, a recording without the
+    raw channel or without any message the export maps, and an output that cannot be written;
+    an earlier export in ``out_dir`` is then left as it was.
+    """
+    recording = Path(recording)
+    if not recording.is_file():
+        raise Ros2ExportError(f"recording not found: {recording}")
+    out = Path(out_dir) if out_dir is not None else recording.parent / "ros2"
+    if out.exists() and not out.is_dir():
+        raise Ros2ExportError(f"--out: {out} is a file, not a folder for the bag")
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise Ros2ExportError(f"--out: cannot create {out}: {e.strerror or e}") from None
+    result = ExportResult(out, out / f"{out.resolve().name}_0.mcap")
+    part = result.mcap.with_name(result.mcap.name + ".part")
+    try:
+        _write_bag(recording, result, part)
+    except BaseException:  # (a KeyboardInterrupt too) no partial bag is left behind
+        part.unlink(missing_ok=True)
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        raise
+    return result
+
+
+def _write_bag(recording: Path, result: ExportResult, part: Path) -> None:
+    """Convert into ``part``, then move it to ``result.mcap`` and write the metadata.yaml."""
+    try:
+        with open(part, "wb") as f:
+            bag = _BagWriter(f)
+            for topic, t_s, msg in _read(recording, result.source):
+                for payload in to_ros2(topic, msg, round(t_s * 1e9)):
+                    bag.add(*payload)
+            bag.finish()
+        _check_source(recording, result.source, bag.topics)
+        os.replace(part, result.mcap)
+        meta = bag_metadata(result.mcap.name, bag.topics, max(bag.oldest, 0), bag.newest)
+        (result.bag_dir / "metadata.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    except OSError as e:
+        raise Ros2ExportError(f"--out: cannot write the bag in {result.bag_dir}: "
+                              f"{e.strerror or e}") from None
+    result.topics = bag.topics
+
+
+def _read(recording: Path, stats: ReadStats) -> Iterator[tuple[str, float, m.Message]]:
+    """The recording's raw messages; Ros2ExportError for a file that is not MCAP or unreadable."""
+    try:
+        yield from read_raw(recording, stats=stats)
+    except ValueError as e:  # the reader's: not an MCAP file
+        raise Ros2ExportError(str(e)) from None
+    except OSError as e:
+        raise Ros2ExportError(f"cannot read {recording}: {e.strerror or e}") from None
+
+
+def _check_source(recording: Path, source: ReadStats, written: dict[str, Any]) -> None:
+    """Ros2ExportError unless the recording had raw messages of a class the export maps."""
+    if not any(topic.startswith(RAW_PREFIX + "/") for topic in source.counts):
+        raise Ros2ExportError(f"{recording}: no {RAW_PREFIX}/ channel (recorded without the "
+                              "raw messages, or not an fsactors recording)")
+    if not written:
+        names = ", ".join(sorted(cls.__name__ for cls in CONVERTERS))
+        raise Ros2ExportError(f"{recording}: no message to export (none of {names})")
