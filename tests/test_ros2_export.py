@@ -258,3 +258,16 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, case):
             "nothing_to_export": "no message to export",
             "out_is_a_file": "is a file"}[case] in line
     assert out_dir.is_file() if case == "out_is_a_file" else not out_dir.exists()
+
+
+def test_a_runs_sensors_estimate_map_and_command_are_classes_the_export_maps():
+    """The outputs a run records that the export turns into its six ROS 2 types (with the
+    vision overlay's positioning node, whose cones take the simulator's place)."""
+    from fsactors.actors import node_class
+    from fsactors.recording.ros2 import CONVERTERS
+
+    outputs = {"simulator": ("imu", "cones", "truth"), "gnss": ("fix",), "ekf": ("state",),
+               "mapper": ("map",), "controller": ("command",), "positioning": ("cones",)}
+    for kind, ports in outputs.items():
+        for port in ports:
+            assert node_class(kind).outputs[port] in CONVERTERS, (kind, port)
