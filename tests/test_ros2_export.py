@@ -226,6 +226,34 @@ def test_a_recording_cut_short_exports_what_it_holds(tmp_path):
     assert 0 < len(msgs) < len(read_bag(export_ros2(whole).mcap)[0])
 
 
+
+def test_a_chunked_compressed_recording_exports_the_same(tmp_path, exported):
+    """The raw channel in a chunked, zstd-compressed file (as the mcap library's writer makes
+    it) gives the same bag as the unchunked recording."""
+    import pickle
+
+    from mcap.writer import CompressionType, Writer
+
+    from fsactors.recording.recorder import RAW_ENCODING, raw_topic
+
+    path = tmp_path / "chunked.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, chunk_size=512)
+        w.start()
+        channels = {}
+        for topic, msg, t in RECORDED:
+            if topic not in channels:
+                channels[topic] = w.register_channel(raw_topic(topic), RAW_ENCODING, 0)
+            w.add_message(channels[topic], round(t * 1e9), pickle.dumps(msg), round(t * 1e9))
+        w.finish()
+    with open(path, "rb") as f:
+        assert len(make_reader(f).get_summary().chunk_indexes) > 1
+    msgs, _ = read_bag(export_ros2(path).mcap)
+    _, want, _ = exported
+    assert [(t, name, log) for t, name, log, _ in msgs] == \
+        [(t, name, log) for t, name, log, _ in want]
+    assert [repr(d) for *_, d in msgs] == [repr(d) for *_, d in want]
+
 def test_the_command_prints_the_topics_and_where_the_bag_is(tmp_path):
     rec = write_recording(tmp_path / "run.mcap")
     out = CliRunner().invoke(app, ["export-ros2", str(rec), "--out", str(tmp_path / "bag")])
