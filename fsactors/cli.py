@@ -338,7 +338,7 @@ def export_ros2_cmd(
         res = export_ros2(recording, out)
     except Ros2ExportError as e:
         _fail(str(e))
-    for topic, (type_name, n) in res.topics.items():
+    for topic, (type_name, n) in sorted(res.topics.items()):
         typer.echo(f"{topic:<24} {type_name:<40} {n:>7}")
     if res.source.truncated:
         typer.echo(f"warning: {recording} ends early (the run was killed?): exported up to its "

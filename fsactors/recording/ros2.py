@@ -17,12 +17,15 @@ VehicleState (estimate)   ``nav_msgs/msg/Odometry`` map → ``base_link``, and t
 VehicleTruth (simulator)  ``nav_msgs/msg/Odometry`` map → ``base_link_truth``, and on ``/tf``
 ConeObservations          ``eufs_msgs/msg/ConeArrayWithCovariance`` in ``base_link``
 ConeMap                   ``eufs_msgs/msg/ConeArrayWithCovariance`` in ``map``
-ControlCommand            ``ackermann_msgs/msg/AckermannDriveStamped``, frame ``base_link``
+ControlCommand            ``ackermann_msgs/msg/AckermannDriveStamped``, frame ``base_link``:
+                          ``steer`` → ``steering_angle``, ``target_speed`` → ``speed``,
+                          ``accel`` → ``acceleration``
 ========================  ===============================================================
 
 Frames are those of :mod:`fsactors.messages`: ``map`` is the local ENU plane (x east, y north,
-m), yaw is CCW from +x about +z, ``base_link`` is the car (x forward, y left). The car is
-planar: z, roll and pitch are 0. Header stamps are the messages' stamps (run-clock seconds:
+m), yaw is CCW from +x about +z, ``base_link`` is the car (x forward, y left); the sensors are
+in ``base_link`` too, as a recording holds no mounting offsets. The car is planar: z, roll and
+pitch are 0. Header stamps are the messages' stamps (run-clock seconds:
 simulated time in lockstep, so play with ``--clock`` and ``use_sim_time``); log times are the
 recording's, an IMU batch's samples spread back from it by their own stamps. Messages are
 written in log-time order, as a player publishes them.
