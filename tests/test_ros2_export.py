@@ -106,6 +106,21 @@ def test_every_channel_has_its_ros2_type_and_the_bag_is_chunked_and_indexed(expo
     assert b"MSG: eufs_msgs/msg/ConeWithCovariance" in eufs.data
 
 
+
+def test_a_schema_is_its_definition_then_each_type_it_uses_once():
+    """rosbag2's ros2msg encoding: the type's own fields first, then every type it uses down
+    to the primitives, each after 80 '=' and 'MSG: <package>/msg/<Name>'."""
+    from fsactors.recording.ros2_msgs import ODOMETRY, schema_text
+
+    own, *deps = schema_text(ODOMETRY).split("=" * 80 + "\nMSG: ")
+    assert own.splitlines()[0] == "std_msgs/Header header"
+    names = [d.splitlines()[0] for d in deps]
+    assert sorted(names) == sorted({
+        "std_msgs/msg/Header", "builtin_interfaces/msg/Time", "geometry_msgs/msg/Point",
+        "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Vector3", "geometry_msgs/msg/Pose",
+        "geometry_msgs/msg/PoseWithCovariance", "geometry_msgs/msg/Twist",
+        "geometry_msgs/msg/TwistWithCovariance"})
+
 def test_imu_samples_keep_their_own_stamps_and_values(exported):
     _, msgs, _ = exported
     imu = by_topic(msgs, "/sim/imu")
