@@ -307,7 +307,7 @@ def test_a_runs_sensors_estimate_map_and_command_are_classes_the_export_maps():
     """The outputs a run records that the export turns into its six ROS 2 types (with the
     vision overlay's positioning node, whose cones take the simulator's place)."""
     from fsactors.actors import node_class
-    from fsactors.recording.ros2 import CONVERTERS
+    from fsactors.recording.ros2_convert import CONVERTERS
 
     outputs = {"simulator": ("imu", "cones", "truth"), "gnss": ("fix",), "ekf": ("state",),
                "mapper": ("map",), "controller": ("command",), "positioning": ("cones",)}
