@@ -106,7 +106,6 @@ def test_every_channel_has_its_ros2_type_and_the_bag_is_chunked_and_indexed(expo
     assert b"MSG: eufs_msgs/msg/ConeWithCovariance" in eufs.data
 
 
-
 def test_a_schema_is_its_definition_then_each_type_it_uses_once():
     """rosbag2's ros2msg encoding: the type's own fields first, then every type it uses down
     to the primitives, each after 80 '=' and 'MSG: <package>/msg/<Name>'."""
@@ -239,7 +238,6 @@ def test_a_recording_cut_short_exports_what_it_holds(tmp_path):
     assert "ends early" in out.output and "/gnss/fix" in out.output
     msgs, _ = read_bag(cut.parent / "ros2" / "ros2_0.mcap")
     assert 0 < len(msgs) < len(read_bag(export_ros2(whole).mcap)[0])
-
 
 
 def test_a_chunked_compressed_recording_exports_the_same(tmp_path, exported):
