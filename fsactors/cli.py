@@ -134,6 +134,9 @@ def start(
                                        help="port of the dashboard and its /api/health"),
     linger: float = typer.Option(0.0, help="keep the dashboard up this many seconds after the run (>= 0)"),
     graph: Optional[Path] = typer.Option(None, help="run this graph file instead of the mission's"),
+    best_time: Optional[float] = typer.Option(
+        None, metavar="SECONDS", help="the fastest team's corrected time, for the FS points "
+        "(default: this run's own time is the best)"),
     quiet: bool = typer.Option(False, help="no progress output"),
     sets: list[str] = SET_OPTION,
     config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
@@ -147,7 +150,8 @@ def start(
                       hardware=hardware.value, perception=perception.value, clock=clock.value,
                       faults=tuple(fault), address=address, max_time_s=max_time, trace=trace,
                       record=record, graph_file=graph, dashboard=dashboard,
-                      dashboard_port=dashboard_port, dashboard_linger_s=linger, sets=tuple(sets))
+                      dashboard_port=dashboard_port, dashboard_linger_s=linger, sets=tuple(sets),
+                      best_time_s=best_time)
     problems = start_problems(opts)
     for p in problems:
         typer.echo(f"error: {p}", err=True)

@@ -529,6 +529,7 @@ class RefereeStatus(Message):
     """Competition logic: lap times, penalties and outcome."""
 
     laps: tuple[tuple[float, bool], ...] = ()  # (time_s, timed)
+    lap_ends: tuple[float, ...] = ()  # run time (s) each lap of ``laps`` ended
     cones_hit: int = 0
     off_course: int = 0
     dnf: bool = False

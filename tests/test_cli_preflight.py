@@ -126,6 +126,8 @@ def cases(f: dict[str, str]) -> list[tuple[str, list[str], int, list[str]]]:
         ("max_time_inf", ["start", "--max-time", "inf"], ["--max-time", "finite"]),
         ("linger_negative", ["start", "--linger", "-1"], ["--linger", ">= 0"]),
         ("linger_nan", ["start", "--linger", "nan"], ["--linger", "finite"]),
+        ("best_time_zero", ["start", "--best-time", "0"], ["--best-time", "> 0"]),
+        ("best_time_inf", ["start", "--best-time", "inf"], ["--best-time", "finite"]),
         ("hardware_choice", ["start", "--hardware", "kart"], ["--hardware", "kart"]),
         ("perception_choice", ["start", "--perception", "lidar"], ["--perception", "lidar"]),
         ("clock_choice", ["start", "--clock", "sundial"], ["--clock", "sundial"]),
@@ -162,7 +164,7 @@ def cases(f: dict[str, str]) -> list[tuple[str, list[str], int, list[str]]]:
         ("good_file", ["start", "--mission", "trackdrive", "--track", str(OVAL), "--out", f["dir"] + "/g4"], []),
         ("good_options", ["start", "--fault", "ekf:crash@5", "--fault", "sim:gnss_dropout@3+2",
                           "--dashboard", "--dashboard-port", "8601", "--linger", "0.5",
-                          "--max-time", "10", "--out", f["dir"] + "/g5"], []),
+                          "--max-time", "10", "--best-time", "5.2", "--out", f["dir"] + "/g5"], []),
     ]
     validate_ok = [(f"validate_{p.stem}", ["validate", str(p)], [])
                    for p in sorted(MISSIONS.glob("*.yaml")) if not p.stem.startswith("_")]

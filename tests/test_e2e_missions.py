@@ -106,6 +106,12 @@ def test_skidpad_completes(missions):
     assert all(5.0 < lap["time_s"] < 8.0 for lap in r["laps"])
     assert r["cones_hit"] == 0 and r["off_course"] == 0 and r["cones_hit_xy"] == []
     assert r["ebs_triggered"] is False and r["ebs_reaction_ms"] is None
+    # the FS score: the mean of the timed laps, full points alone, and its table beside
+    sc = r["score"]
+    mean = (r["laps"][1]["time_s"] + r["laps"][3]["time_s"]) / 2
+    assert sc["run_time_s"] == pytest.approx(mean, abs=2e-3) == sc["corrected_time_s"]
+    assert not sc["dq"] and sc["points"] == sc["points_max"] == 75.0
+    assert f"{sc['corrected_time_s']:.3f} s" in (tmp_path / "score.md").read_text()
     assert r["emergency_reason"] == ""
     assert r["cross_track_rmse_m"] < 0.3 and r["localisation"]["p99_m"] < 0.2
     assert r["realtime_factor"] > 0 and r["sim_time_s"] > 30

@@ -59,6 +59,9 @@ def test_skidpad_four_laps_in_order_and_stop_in_zone():
     assert s["finished"], s
     assert [lap["circle"] for lap in s["laps"]] == ["right", "right", "left", "left"]
     assert [lap["timed"] for lap in s["laps"]] == [False, True, False, True]
+    # the run time is the mean of the timed right and left laps (FS rules D 4.2.2)
+    assert s["timed_s"] == pytest.approx((s["laps"][1]["time_s"] + s["laps"][3]["time_s"]) / 2)
+    assert s["laps"][3]["end_s"] == pytest.approx(ref.status().lap_ends[3])
     # each lap is one circle of radius ~9.125 m at ~5 m/s: 57.3 m / 5 m/s ≈ 11.5 s
     for lap in s["laps"][1:]:
         assert lap["time_s"] == pytest.approx(2 * math.pi * 9.125 / 5.0, rel=0.04)

@@ -62,6 +62,7 @@ class RunOptions(GraphRequest):
     dashboard: bool = False  # serve the health dashboard while the run goes
     dashboard_port: int = 8600
     dashboard_linger_s: float = 0.0  # keep showing the final state this long after the run
+    best_time_s: float | None = None  # the fastest team's corrected time, for the FS points
     # on SIGINT/SIGTERM while driving, the AS requests the E-stop before the run stops (None:
     # on the car; the simulator just stops)
     estop_on_interrupt: bool | None = None
@@ -338,6 +339,10 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         rep["interrupted"] = None
     text = json.dumps(rep, indent=2)
     (out / "report.json").write_text(text)
+    if rep["score"] is not None:
+        from fsactors.sim.scoring import score_table
+
+        (out / "score.md").write_text(score_table(rep["score"]))
     report = json.loads(text)  # the caller gets exactly what the file says
     if interrupt.signal is None:  # asked to stop: the report now, no plots
         _plot(track, monitor, out, report)
@@ -418,13 +423,30 @@ def _centreline_distance(track, xy: np.ndarray) -> np.ndarray:
     return cKDTree(line).query(xy)[0]
 
 
+def _score(opts: RunOptions, mission, ref, final: AsState, track) -> dict[str, Any] | None:
+    """The FS score of the referee's laps and penalties (None without a referee, or for a
+    mission without points): an unsafe stop unless the car stopped in the zone in AS Finished."""
+    if ref is None or track is None:
+        return None
+    from fsactors.sim.scoring import score_run
+    from fsactors.sim.tracks import arc_length
+
+    lap_m = float(arc_length(np.asarray(track.centerline, float), track.closed)[-1])
+    return score_run(mission.name, ref.laps, ref.lap_ends, ref.penalties,
+                     laps_required=mission.laps, dnf_reason=ref.dnf_reason,
+                     stopped_ok=ref.finished and final is AsState.FINISHED,
+                     lap_length_m=lap_m, best_time_s=opts.best_time_s)
+
+
 def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
             node_stats: dict[str, Any], faults: tuple[Fault, ...], track) -> dict[str, Any]:
     ref = driver.latest.get("sim/referee")
     final = mon.vcu_state or mon.as_state  # the VCU's word: it outlives a dead master
     sim_t = driver.stats.steps * driver.run.step_s if driver.run.clock == "lockstep" else driver.t
-    laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
-            for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
+    score = _score(opts, mission, ref, final, track)
+    laps = score["laps"] if score is not None else [
+        {"index": i + 1, "time_s": round(t, 3), "timed": timed}
+        for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
     fault_t = min([f.at_s for f in faults] + [e.t for e in driver.stats.events if e.what in ("died", "hung")],
                   default=None)
     ebs_t = min([t for t in (mon.estop_request_t, mon.vcu_emergency_t) if t is not None], default=None)
@@ -454,6 +476,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "off_course": ref.off_course if ref is not None else 0,
         "penalties": [{"kind": k, "t": round(t, 3), "x": round(x, 2), "y": round(y, 2)}
                       for k, t, x, y in ref.penalties] if ref is not None else [],
+        "score": score,
         "dnf": bool(ref.dnf) if ref is not None else False,
         "dnf_reason": ref.dnf_reason if ref is not None else "",
         "ebs_triggered": mon.vcu_emergency_t is not None,

@@ -86,14 +86,17 @@ def referenced_file_problems(graph: Graph, seed: int, sim_track_label: str | Non
 
 
 def _time_problems(opts: RunOptions) -> list[str]:
-    """``--max-time`` and ``--linger`` (s): finite, and > 0 and >= 0 (NaN compares false with
-    any bound, so a plain range check would let it through)."""
+    """``--max-time``, ``--linger`` and ``--best-time`` (s): finite, and > 0, >= 0 and > 0
+    (NaN compares false with any bound, so a plain range check would let it through)."""
     problems = []
     if opts.max_time_s is not None and not (math.isfinite(opts.max_time_s) and opts.max_time_s > 0):
         problems.append(f"--max-time: must be a finite number of seconds > 0, got {opts.max_time_s!r}")
     linger = opts.dashboard_linger_s
     if not (math.isfinite(linger) and linger >= 0):
         problems.append(f"--linger: must be a finite number of seconds >= 0, got {linger!r}")
+    best = opts.best_time_s
+    if best is not None and not (math.isfinite(best) and best > 0):
+        problems.append(f"--best-time: must be a finite number of seconds > 0, got {best!r}")
     return problems
 
 

@@ -13,10 +13,10 @@ are base_link in the map frame (m, rad).
   timing line make four laps: right, right (timed), left, left (timed); the circle is judged from
   the side of the line the car drove on, and a wrong circle is a DNF.
 * Cones: a cone within ``CONE_RADIUS_M`` of the body rectangle is hit, once per cone
-  (DOO +2 s; skidpad +0.2 s).
+  (a DOO: its seconds and the points are :mod:`fsactors.sim.scoring`'s).
 * Off-course (FS rules: all four wheels outside the track boundary): every wheel beyond the lane
   edge at its nearest driving-line point (the nearest cones either side of the line), or past
-  the end of an open line; each excursion +10 s. Staying off for ``DNF_OFF_S`` or the body
+  the end of an open line; each excursion is one penalty. Staying off for ``DNF_OFF_S`` or the body
   centre going ``DNF_AWAY_M`` from the line is a DNF, as is the timeout.
 * Each penalty is kept with where and when (:attr:`Referee.penalties`: kind ``cone`` at the
   cone's position, ``off_course`` where the body centre was as the last wheel left).
@@ -33,6 +33,7 @@ from scipy.spatial import cKDTree
 
 from fsactors.messages import RefereeStatus
 from fsactors.sim import tracks as T
+from fsactors.sim.scoring import run_time_s, time_penalties_s
 from fsactors.sim.tracks import Track
 from fsactors.vehicle import VehicleParams
 
@@ -42,9 +43,6 @@ DNF_OFF_S = 5.0
 DNF_AWAY_M = 15.0
 GATE_MARGIN_M = 1.0  # gates are extended by this much beyond each post for crossing detection
 HALF_WIDTH_WINDOW_M = 3.0  # cones within ± this along the line set the local half-width
-PENALTY_CONE_S = {"skidpad": 0.2}
-PENALTY_CONE_DEFAULT_S = 2.0
-PENALTY_OFF_COURSE_S = 10.0
 LAPS = {"skidpad": 4, "acceleration": 1, "autocross": 1, "trackdrive": 10}
 TIMEOUT_S = {"skidpad": 120.0, "acceleration": 60.0, "autocross": 300.0, "trackdrive": 900.0}
 SKIDPAD_CIRCLES = ("right", "right", "left", "left")
@@ -213,7 +211,8 @@ class Referee:
                     self._crossings.append(tc)
                 elif gi == 1 and len(self._crossings) == 1:
                     self._crossings.append(tc)
-                    self.laps.append({"index": 0, "time_s": tc - self._crossings[0], "timed": True})
+                    self.laps.append({"index": 0, "time_s": tc - self._crossings[0], "timed": True,
+                                      "end_s": tc})
                 continue
             self._crossings.append(tc)
             if len(self._crossings) > 1 and len(self.laps) < self.laps_required:
@@ -221,7 +220,7 @@ class Referee:
 
     def _close_lap(self, tc: float) -> None:
         i = len(self.laps)
-        lap = {"index": i, "time_s": tc - self._crossings[-2], "timed": True}
+        lap = {"index": i, "time_s": tc - self._crossings[-2], "timed": True, "end_s": tc}
         if self.mission == "skidpad":
             side = self._side_sum / max(self._side_n, 1)
             circle = "left" if side > 0 else "right"
@@ -362,14 +361,16 @@ class Referee:
 
     @property
     def penalties_s(self) -> float:
-        per_cone = PENALTY_CONE_S.get(self.mission, PENALTY_CONE_DEFAULT_S)
-        return self.cones_hit * per_cone + self.off_course * PENALTY_OFF_COURSE_S
+        """Time penalties (s) by the rules of :mod:`fsactors.sim.scoring` (an excursion that is
+        a DQ in this mission adds none)."""
+        return time_penalties_s(self.mission, self.cones_hit, self.off_course)
 
     def status(self) -> RefereeStatus:
         """The referee's view at the last update."""
         return RefereeStatus(
             stamp=self.t,
             laps=tuple((float(lap["time_s"]), bool(lap["timed"])) for lap in self.laps),
+            lap_ends=tuple(float(lap["end_s"]) for lap in self.laps),
             cones_hit=self.cones_hit,
             off_course=self.off_course,
             dnf=bool(self.dnf_reason),
@@ -382,11 +383,12 @@ class Referee:
         )
 
     def summary(self) -> dict:
-        """Results as plain data: laps [{index, time_s, timed[, circle]}], cones_hit,
-        cones_hit_idx, off_course, penalties [{kind, t, x, y}], penalties_s, timed_s (sum of
-        timed laps), score_time_s (timed_s + penalties), dnf, dnf_reason, finished, stopped,
-        stopped_in_zone, distance_m."""
-        timed = sum(lap["time_s"] for lap in self.laps if lap["timed"])
+        """Results as plain data: laps [{index, time_s, timed, end_s[, circle]}] (end_s: run
+        time the lap ended), cones_hit, cones_hit_idx, off_course, penalties [{kind, t, x, y}],
+        penalties_s, timed_s (the run time: skidpad the mean of its timed laps, else their sum),
+        score_time_s (timed_s + penalties), dnf, dnf_reason, finished, stopped, stopped_in_zone,
+        distance_m."""
+        timed = run_time_s(self.mission, [(lap["time_s"], lap["timed"]) for lap in self.laps])
         return {
             "mission": self.mission,
             "laps": [dict(lap) for lap in self.laps],

@@ -13,9 +13,9 @@ from fsactors.messages import RefereeStatus
 from fsactors.sim import tracks as T
 from fsactors.sim.tracks import Track
 from fsactors.sim.referee import (CONE_RADIUS_M, DNF_AWAY_M, DNF_OFF_S, GATE_MARGIN_M,
-                                   HALF_WIDTH_WINDOW_M, LAPS, PENALTY_CONE_DEFAULT_S,
-                                   PENALTY_CONE_S, PENALTY_OFF_COURSE_S, SKIDPAD_CIRCLES, STOP_SPEED,
+                                   HALF_WIDTH_WINDOW_M, LAPS, SKIDPAD_CIRCLES, STOP_SPEED,
                                    TIMEOUT_S)
+from fsactors.sim.scoring import run_time_s, time_penalties_s
 from fsactors.vehicle import VehicleParams
 
 
@@ -120,7 +120,8 @@ class ReferenceReferee:
                     self._crossings.append(tc)
                 elif gi == 1 and len(self._crossings) == 1:
                     self._crossings.append(tc)
-                    self.laps.append({"index": 0, "time_s": tc - self._crossings[0], "timed": True})
+                    self.laps.append({"index": 0, "time_s": tc - self._crossings[0], "timed": True,
+                                      "end_s": tc})
                 continue
             self._crossings.append(tc)
             if len(self._crossings) > 1 and len(self.laps) < self.laps_required:
@@ -128,7 +129,7 @@ class ReferenceReferee:
 
     def _close_lap(self, tc: float) -> None:
         i = len(self.laps)
-        lap = {"index": i, "time_s": tc - self._crossings[-2], "timed": True}
+        lap = {"index": i, "time_s": tc - self._crossings[-2], "timed": True, "end_s": tc}
         if self.mission == "skidpad":
             side = self._side_sum / max(self._side_n, 1)
             circle = "left" if side > 0 else "right"
@@ -194,14 +195,14 @@ class ReferenceReferee:
 
     @property
     def penalties_s(self) -> float:
-        per_cone = PENALTY_CONE_S.get(self.mission, PENALTY_CONE_DEFAULT_S)
-        return self.cones_hit * per_cone + self.off_course * PENALTY_OFF_COURSE_S
+        return time_penalties_s(self.mission, self.cones_hit, self.off_course)
 
     def status(self) -> RefereeStatus:
         """The referee's view at the last update."""
         return RefereeStatus(
             stamp=self.t,
             laps=tuple((float(lap["time_s"]), bool(lap["timed"])) for lap in self.laps),
+            lap_ends=tuple(float(lap["end_s"]) for lap in self.laps),
             cones_hit=self.cones_hit,
             off_course=self.off_course,
             dnf=bool(self.dnf_reason),
@@ -215,9 +216,9 @@ class ReferenceReferee:
 
     def summary(self) -> dict:
         """Results as plain data: laps [{index, time_s, timed[, circle]}], cones_hit,
-        cones_hit_idx, off_course, penalties_s, timed_s (sum of timed laps), score_time_s
+        cones_hit_idx, off_course, penalties_s, timed_s (the run time), score_time_s
         (timed_s + penalties), dnf, dnf_reason, finished, stopped, stopped_in_zone, distance_m."""
-        timed = sum(lap["time_s"] for lap in self.laps if lap["timed"])
+        timed = run_time_s(self.mission, [(lap["time_s"], lap["timed"]) for lap in self.laps])
         return {
             "mission": self.mission,
             "laps": [dict(lap) for lap in self.laps],
