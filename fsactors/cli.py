@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Optional
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperArgument, TyperCommand, TyperGroup
 
 if TYPE_CHECKING:
     from fsactors.app.mission_run import RunOptions
@@ -37,6 +37,23 @@ class _OneLineErrors(TyperGroup):
         if not standalone_mode:
             return rv
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+class _Command(TyperCommand):
+    """A command whose help lists each argument by its metavar and help alone (typer puts a
+    type label such as ``<str>`` beside the metavar)."""
+
+    def format_options(self, ctx: Any, formatter: Any) -> None:
+        args, opts = [], []
+        for p in self.get_params(ctx):
+            if isinstance(p, TyperArgument):
+                args.append((p.display_name_raw, p.help or ""))
+            elif (rec := p.get_help_record(ctx)) is not None:
+                opts.append(rec)
+        for title, rows in (("Arguments", args), ("Options", opts)):
+            if rows:
+                with formatter.section(title):
+                    formatter.write_dl(rows)
 
 
 def _one_line(e: typer.TyperException) -> str:
@@ -79,8 +96,16 @@ def _mission_name(value: str) -> str:
     return value
 
 
+def _complete_mission(incomplete: str) -> list[str]:
+    """Shell completion of ``--mission``: the missions on the config search path."""
+    from fsactors.graph.loader import list_missions
+
+    return [m for m in list_missions() if m.startswith(incomplete)]
+
+
 CONFIG_DIR_OPTION = typer.Option(
     None, "--config-dir", exists=True, file_okay=False, is_eager=True, callback=_add_config_dirs,
+    metavar="DIR",
     help="a folder of own missions, overlays, vehicles, cameras, tracks (repeatable; searched "
          "before FSACTORS_CONFIG_PATH and the package's configs)")
 SET_OPTION = typer.Option([], "--set", metavar="NODE.PARAM=VALUE",
@@ -102,8 +127,23 @@ class Clock(str, Enum):
     wall = "wall"
 
 
-app = typer.Typer(cls=_OneLineErrors, add_completion=False, no_args_is_help=True,
-                  help="Formula Student Driverless AS on Ray actors: run missions, check graphs.")
+EXAMPLES = """Examples:
+
+\b
+  fsactors start                       # the skidpad in simulation
+  fsactors start --mission trackdrive --track generated:7 --seed 3
+  fsactors start --mission autocross --track my_track.csv --best-time 28.4
+  fsactors track convert track.csv track.yaml --to pacsim
+  fsactors track generate --seed 5 --kind autocross track.csv
+  fsactors validate skidpad --set planner.v_max=8
+  fsactors --install-completion        # Tab completion in this shell"""
+
+# Plain help (click's layout, not typer's rich panels): one option a line with its help beside
+# it, readable at 80 columns; every value option names its metavar (no <str>/<bool> labels).
+app = typer.Typer(cls=_OneLineErrors, add_completion=True, no_args_is_help=True,
+                  rich_markup_mode=None, epilog=EXAMPLES,
+                  help="Formula Student Driverless AS on Ray actors: run missions, check graphs, "
+                       "convert tracks.")
 
 
 def _fail(msg: str) -> None:
@@ -111,37 +151,63 @@ def _fail(msg: str) -> None:
     raise typer.Exit(2)
 
 
-@app.command()
+START_EXAMPLES = """Examples:
+
+\b
+  fsactors start --mission acceleration --quiet
+  fsactors start --mission trackdrive --track generated:7 --seed 3
+  fsactors start --mission skidpad --fault ekf:crash@12 --no-record
+  fsactors start --mission autocross --best-time 28.4 --json"""
+
+
+@app.command(cls=_Command, epilog=START_EXAMPLES, short_help="Run a mission; print its summary.")
 def start(
-    mission: str = typer.Option("skidpad", callback=_mission_name,
-                                help="the mission (see 'fsactors missions')"),
-    track: Optional[str] = typer.Option(None, help="track file (EUFS CSV, FSSIM/PacSim YAML), "
-                                                   "skidpad, acceleration or generated[:SEED]"),
-    seed: int = typer.Option(0, min=0, help="seed of sensor noise and generated tracks"),
-    out: Optional[Path] = typer.Option(None, help="output folder (default runs/<timestamp>/)"),
-    hardware: Hardware = typer.Option(Hardware.sim, help="sim (simulator) or car (real drivers)"),
-    perception: Perception = typer.Option(Perception.model, help="model (modelled cone perception) "
-                                          "or vision (inspection perceives nothing: either runs it)"),
-    clock: Clock = typer.Option(Clock.lockstep, help="lockstep (simulated time) or wall"),
-    fault: list[str] = typer.Option([], help="inject NODE:crash|hang|nan@SECONDS or sim:gnss_dropout|can_burst@START+SECONDS (repeatable)"),
+    mission: str = typer.Option("skidpad", callback=_mission_name, metavar="NAME",
+                                autocompletion=_complete_mission,
+                                help="acceleration, skidpad, autocross, trackdrive, ebs_test, "
+                                     "inspection, or one of --config-dir (see 'fsactors "
+                                     "missions')"),
+    track: Optional[str] = typer.Option(None, metavar="FILE|NAME",
+                                        help="a track file (EUFS or FSDS CSV, FSSIM or PacSim "
+                                             "YAML), skidpad, acceleration or generated[:SEED]"),
+    seed: int = typer.Option(0, min=0, metavar="N",
+                             help="seed of sensor noise and generated tracks"),
+    out: Optional[Path] = typer.Option(None, metavar="DIR",
+                                       help="output folder (default runs/<timestamp>/)"),
+    hardware: Hardware = typer.Option(Hardware.sim, metavar="sim|car",
+                                      help="sim (simulator) or car (real drivers)"),
+    perception: Perception = typer.Option(Perception.model, metavar="model|vision",
+                                          help="model (modelled cone perception) or vision "
+                                               "(inspection perceives nothing: either runs it)"),
+    clock: Clock = typer.Option(Clock.lockstep, metavar="lockstep|wall",
+                                help="lockstep (simulated time) or wall"),
+    fault: list[str] = typer.Option(
+        [], metavar="FAULT", help="inject a fault (repeatable): NODE:KIND@SECONDS with KIND "
+        "crash, hang or nan, or sim:KIND@START+SECONDS with KIND gnss_dropout or can_burst"),
     address: Optional[str] = typer.Option(None, parser=host_port, metavar="HOST:PORT",
                                           help="join a running Ray cluster at HOST:PORT"),
-    max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds (> 0)"),
+    max_time: Optional[float] = typer.Option(None, metavar="SECONDS",
+                                             help="stop after this many run seconds (> 0)"),
     trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),
     record: bool = typer.Option(True, help="record every topic to run.mcap (opens in Foxglove)"),
     dashboard: bool = typer.Option(False, help="serve the health dashboard on 127.0.0.1"),
-    dashboard_port: int = typer.Option(8600, min=1, max=65535,
+    dashboard_port: int = typer.Option(8600, min=1, max=65535, metavar="PORT",
                                        help="port of the dashboard and its /api/health"),
-    linger: float = typer.Option(0.0, help="keep the dashboard up this many seconds after the run (>= 0)"),
-    graph: Optional[Path] = typer.Option(None, help="run this graph file instead of the mission's"),
+    linger: float = typer.Option(0.0, metavar="SECONDS",
+                                 help="keep the dashboard up this long after the run (>= 0)"),
+    graph: Optional[Path] = typer.Option(None, metavar="FILE",
+                                         help="run this graph file instead of the mission's"),
     best_time: Optional[float] = typer.Option(
         None, metavar="SECONDS", help="the fastest team's corrected time, for the FS points "
         "(default: this run's own time is the best)"),
-    quiet: bool = typer.Option(False, help="no progress output"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress output"),
+    as_json: bool = typer.Option(False, "--json",
+                                 help="print the summary as JSON instead of the table"),
     sets: list[str] = SET_OPTION,
     config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
 ) -> None:
-    """Run a mission and write report.json to the output folder."""
+    """Run a mission; write report.json, score.md, report.png and run.mcap to the output
+    folder and print a summary."""
     from fsactors.app.mission_run import RunOptions
     from fsactors.app.preflight import start_problems
 
@@ -157,10 +223,10 @@ def start(
         typer.echo(f"error: {p}", err=True)
     if problems:
         raise typer.Exit(2)
-    _run(opts, quiet)
+    _run(opts, quiet, as_json)
 
 
-def _run(opts: RunOptions, quiet: bool) -> None:
+def _run(opts: RunOptions, quiet: bool, as_json: bool = False) -> None:
     """Start the checked run (this is where Ray starts), show its progress, print the summary."""
     from rich.console import Console
 
@@ -192,17 +258,23 @@ def _run(opts: RunOptions, quiet: bool) -> None:
         console.print()
     if opts.dashboard:
         typer.echo(f"dashboard was at http://127.0.0.1:{opts.dashboard_port}/", err=True)
-    summary = {k: report[k] for k in ("mission", "completed", "final_as_state", "laps", "cones_hit",
-                                      "off_course", "ebs_triggered", "ebs_reaction_ms",
-                                      "sim_time_s", "wall_time_s", "realtime_factor",
-                                      "interrupted")}
-    typer.echo(json.dumps(summary, indent=1))
+    from fsactors.app.run_summary import file_lines, run_files, summary, summary_json
+
+    files = run_files(opts.out.resolve())
+    if as_json:
+        typer.echo(json.dumps(summary_json(report, files), indent=1))
+    else:
+        out = Console()
+        for part in summary(report, files):
+            out.print(part)
+        for line in file_lines(files):
+            out.print(line, soft_wrap=True, highlight=False)
     if report["interrupted"]:  # the shell's code for a command ended by that signal
         raise typer.Exit(128 + signal.Signals[report["interrupted"]["signal"]].value)
     raise typer.Exit(0 if report["completed"] else 1)
 
 
-@app.command()
+@app.command(cls=_Command)
 def missions(config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION) -> None:
     """List the missions and their graph files."""
     from fsactors.graph.loader import list_missions, mission_path
@@ -223,10 +295,11 @@ def _graph_request(graph: str, perception: Perception, sets: list[str]) -> Graph
                         sets=tuple(sets))
 
 
-@app.command()
+@app.command(cls=_Command, short_help="Check a graph as 'start' resolves it.")
 def validate(
     graph: str = typer.Argument(..., metavar="MISSION|FILE", help="a mission or a graph file"),
-    perception: Perception = typer.Option(Perception.model, help="model or vision"),
+    perception: Perception = typer.Option(Perception.model, metavar="model|vision",
+                                          help="model or vision"),
     sets: list[str] = SET_OPTION,
     config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
 ) -> None:
@@ -242,11 +315,12 @@ def validate(
     typer.echo(f"{graph}: ok ({len(g.order)} nodes in {len(g.groups)} actors: {', '.join(g.order)})")
 
 
-@app.command()
+@app.command(cls=_Command, short_help="Where a parameter's value comes from.")
 def explain(
     graph: str = typer.Argument(..., metavar="MISSION|FILE", help="a mission or a graph file"),
     key: str = typer.Argument(..., metavar="NODE.PARAM", help="e.g. planner.v_max"),
-    perception: Perception = typer.Option(Perception.model, help="model or vision"),
+    perception: Perception = typer.Option(Perception.model, metavar="model|vision",
+                                          help="model or vision"),
     sets: list[str] = SET_OPTION,
     config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
 ) -> None:
@@ -262,9 +336,10 @@ def explain(
     typer.echo(f"{key} = {value!r}  ({origin})")
 
 
-@app.command()
-def nodes(kind: Optional[str] = typer.Argument(None, help="one kind in detail (a name or "
-                                                          "package.module:Class)")) -> None:
+@app.command(cls=_Command, short_help="List the node kinds.")
+def nodes(kind: Optional[str] = typer.Argument(None, metavar="[KIND]",
+                                               help="one kind in detail (a name or "
+                                                    "package.module:Class)")) -> None:
     """List the node kinds (built in and from installed packages) with their inputs, outputs and
     parameters."""
     from rich.console import Console
@@ -282,7 +357,7 @@ def nodes(kind: Optional[str] = typer.Argument(None, help="one kind in detail (a
     Console().print(*detail(info))
 
 
-@app.command()
+@app.command(cls=_Command, short_help="Print a running system's health.")
 def health(
     address: str = typer.Option("127.0.0.1:8600", parser=host_port, metavar="HOST:PORT",
                                 help="the dashboard of a running system"),
@@ -308,11 +383,13 @@ def health(
     Console().print(format_health_table(snap))
 
 
-@app.command("replay")
+@app.command("replay", cls=_Command, short_help="Re-run a recording; compare the outputs.")
 def replay_cmd(
-    recording: Path,
-    replace: str = typer.Option("sim", help="nodes whose recorded outputs stand in for them"),
-    out: Optional[Path] = typer.Option(None, help="folder for replay.mcap (default beside it)"),
+    recording: Path = typer.Argument(..., metavar="RUN.MCAP", help="the recording of a run"),
+    replace: str = typer.Option("sim", metavar="NODE[,NODE...]",
+                                help="nodes whose recorded outputs stand in for them"),
+    out: Optional[Path] = typer.Option(None, metavar="DIR",
+                                       help="folder for replay.mcap (default beside it)"),
 ) -> None:
     """Re-run a recorded lockstep run with some nodes replaced by their recording; compare."""
     from fsactors.recording.replay import ReplayError, replay
@@ -328,10 +405,11 @@ def replay_cmd(
     raise typer.Exit(0 if res.identical else 1)
 
 
-@app.command()
+@app.command(cls=_Command, short_help="Serve the health dashboard of a cluster.")
 def dashboard(
     address: str = typer.Option(..., parser=host_port, metavar="HOST:PORT", help="the Ray cluster (HOST:PORT of its GCS)"),
-    port: int = typer.Option(8600, min=1, max=65535, help="where to serve the dashboard (127.0.0.1)"),
+    port: int = typer.Option(8600, min=1, max=65535, metavar="PORT",
+                             help="where to serve the dashboard (127.0.0.1)"),
 ) -> None:
     """Serve the health dashboard for a running cluster (its actors, from Ray's state API)."""
     from fsactors.dashboard.server import Dashboard
@@ -355,8 +433,8 @@ def dashboard(
 
 
 def main() -> None:
-    app()
+    app(prog_name="fsactors")
 
 
 if __name__ == "__main__":
-    app()
+    main()

@@ -178,7 +178,7 @@ def _run_cases(d: Path) -> dict:
 
     import fsactors.cli as cli
 
-    def passed(opts, quiet):  # what would start Ray: not reached by a bad input
+    def passed(opts, quiet, as_json):  # what would start Ray: not reached by a bad input
         raise SystemExit(PASSED)
 
     cli._run = passed
