@@ -12,7 +12,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Optional
 
 import typer
-from typer.core import TyperArgument, TyperCommand, TyperGroup
+from typer.core import TyperGroup
+
+from fsactors.app.help_format import PlainCommand
+from fsactors.app.track_commands import app as track_app
 
 if TYPE_CHECKING:
     from fsactors.app.mission_run import RunOptions
@@ -37,23 +40,6 @@ class _OneLineErrors(TyperGroup):
         if not standalone_mode:
             return rv
         sys.exit(rv if isinstance(rv, int) else 0)
-
-
-class _Command(TyperCommand):
-    """A command whose help lists each argument by its metavar and help alone (typer puts a
-    type label such as ``<str>`` beside the metavar)."""
-
-    def format_options(self, ctx: Any, formatter: Any) -> None:
-        args, opts = [], []
-        for p in self.get_params(ctx):
-            if isinstance(p, TyperArgument):
-                args.append((p.display_name_raw, p.help or ""))
-            elif (rec := p.get_help_record(ctx)) is not None:
-                opts.append(rec)
-        for title, rows in (("Arguments", args), ("Options", opts)):
-            if rows:
-                with formatter.section(title):
-                    formatter.write_dl(rows)
 
 
 def _one_line(e: typer.TyperException) -> str:
@@ -160,7 +146,7 @@ START_EXAMPLES = """Examples:
   fsactors start --mission autocross --best-time 28.4 --json"""
 
 
-@app.command(cls=_Command, epilog=START_EXAMPLES, short_help="Run a mission; print its summary.")
+@app.command(cls=PlainCommand, epilog=START_EXAMPLES, short_help="Run a mission; print its summary.")
 def start(
     mission: str = typer.Option("skidpad", callback=_mission_name, metavar="NAME",
                                 autocompletion=_complete_mission,
@@ -274,7 +260,7 @@ def _run(opts: RunOptions, quiet: bool, as_json: bool = False) -> None:
     raise typer.Exit(0 if report["completed"] else 1)
 
 
-@app.command(cls=_Command)
+@app.command(cls=PlainCommand)
 def missions(config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION) -> None:
     """List the missions and their graph files."""
     from fsactors.graph.loader import list_missions, mission_path
@@ -295,7 +281,7 @@ def _graph_request(graph: str, perception: Perception, sets: list[str]) -> Graph
                         sets=tuple(sets))
 
 
-@app.command(cls=_Command, short_help="Check a graph as 'start' resolves it.")
+@app.command(cls=PlainCommand, short_help="Check a graph as 'start' resolves it.")
 def validate(
     graph: str = typer.Argument(..., metavar="MISSION|FILE", help="a mission or a graph file"),
     perception: Perception = typer.Option(Perception.model, metavar="model|vision",
@@ -315,7 +301,7 @@ def validate(
     typer.echo(f"{graph}: ok ({len(g.order)} nodes in {len(g.groups)} actors: {', '.join(g.order)})")
 
 
-@app.command(cls=_Command, short_help="Where a parameter's value comes from.")
+@app.command(cls=PlainCommand, short_help="Where a parameter's value comes from.")
 def explain(
     graph: str = typer.Argument(..., metavar="MISSION|FILE", help="a mission or a graph file"),
     key: str = typer.Argument(..., metavar="NODE.PARAM", help="e.g. planner.v_max"),
@@ -336,8 +322,8 @@ def explain(
     typer.echo(f"{key} = {value!r}  ({origin})")
 
 
-@app.command(cls=_Command, short_help="List the node kinds.")
-def nodes(kind: Optional[str] = typer.Argument(None, metavar="[KIND]",
+@app.command(cls=PlainCommand, short_help="List the node kinds.")
+def nodes(kind: Optional[str] = typer.Argument(None, metavar="KIND",
                                                help="one kind in detail (a name or "
                                                     "package.module:Class)")) -> None:
     """List the node kinds (built in and from installed packages) with their inputs, outputs and
@@ -357,7 +343,7 @@ def nodes(kind: Optional[str] = typer.Argument(None, metavar="[KIND]",
     Console().print(*detail(info))
 
 
-@app.command(cls=_Command, short_help="Print a running system's health.")
+@app.command(cls=PlainCommand, short_help="Print a running system's health.")
 def health(
     address: str = typer.Option("127.0.0.1:8600", parser=host_port, metavar="HOST:PORT",
                                 help="the dashboard of a running system"),
@@ -383,7 +369,7 @@ def health(
     Console().print(format_health_table(snap))
 
 
-@app.command("replay", cls=_Command, short_help="Re-run a recording; compare the outputs.")
+@app.command("replay", cls=PlainCommand, short_help="Re-run a recording; compare the outputs.")
 def replay_cmd(
     recording: Path = typer.Argument(..., metavar="RUN.MCAP", help="the recording of a run"),
     replace: str = typer.Option("sim", metavar="NODE[,NODE...]",
@@ -405,7 +391,7 @@ def replay_cmd(
     raise typer.Exit(0 if res.identical else 1)
 
 
-@app.command(cls=_Command, short_help="Serve the health dashboard of a cluster.")
+@app.command(cls=PlainCommand, short_help="Serve the health dashboard of a cluster.")
 def dashboard(
     address: str = typer.Option(..., parser=host_port, metavar="HOST:PORT", help="the Ray cluster (HOST:PORT of its GCS)"),
     port: int = typer.Option(8600, min=1, max=65535, metavar="PORT",
@@ -430,6 +416,9 @@ def dashboard(
             time.sleep(1.0)
     except KeyboardInterrupt:
         dash.stop()
+
+
+app.add_typer(track_app, name="track")
 
 
 def main() -> None:

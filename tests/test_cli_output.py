@@ -15,7 +15,7 @@ from fsactors.graph.loader import list_missions
 from fsactors.sim.scoring import score_run
 
 COMMANDS = ["", "start", "missions", "validate", "explain", "nodes", "health", "replay",
-            "dashboard"]
+            "dashboard", "track", "track convert", "track generate"]
 
 
 def invoke(args: list[str], **env: str):

@@ -365,3 +365,95 @@ def test_development_set_layouts_run_along_their_start_heading():
         assert 0.0 < _along_start(tr, sum(tr.gates[0]) / 2) < 15.0, f.name
         gaps = np.linalg.norm(np.diff(np.vstack([tr.centerline, tr.centerline[:1]]), axis=0), axis=1)
         assert gaps.max() < 1.0, f.name  # one unbroken loop
+
+
+# --- FSDS CSV and 'fsactors track' (issue 30) ----------------------------------------------------
+
+FORMAT_EXT = {"eufs": "csv", "fsds": "csv", "fssim": "yaml", "pacsim": "yaml"}
+
+
+def _same_layout(a, b, atol=1e-6) -> bool:
+    """The same cones with the same colours (in any order), to ``atol`` m."""
+    ka = sorted(zip(a.cones_xy[:, 0].round(4), a.cones_xy[:, 1].round(4), a.cones_color))
+    kb = sorted(zip(b.cones_xy[:, 0].round(4), b.cones_xy[:, 1].round(4), b.cones_color))
+    if [k[2] for k in ka] != [k[2] for k in kb]:
+        return False
+    return np.allclose(np.array(ka, float)[:, :2], np.array(kb, float)[:, :2], atol=atol)
+
+
+def test_a_headerless_fsds_csv_loads(tmp_path):
+    """FSDS's custom map rows (no header, no start row): the car spawns at the origin facing +x,
+    the start line from the big orange cones."""
+    rows = [f"{c},{x},{y},0.0,0.01,0.01,0.0" for x in range(0, 60, 5)
+            for c, y in (("blue", 1.75), ("yellow", -1.75))]
+    rows += [f"big_orange,{x},{y},0.0,0.01,0.01,0.0" for x in (2.0, 2.4) for y in (1.9, -1.9)]
+    tr = load_track(write(tmp_path, "fsds_lane.csv", "\n".join(rows) + "\n"))
+    assert tr.meta["format"] == "fsds" and "no_start_pose" not in tr.meta
+    assert tr.start_pose == (0.0, 0.0, 0.0)
+    assert np.count_nonzero(tr.cones_color == ConeColor.BLUE) == 12
+    assert np.count_nonzero(tr.cones_color == ConeColor.LARGE_ORANGE) == 4
+    assert tr.gates[0][0][0] == pytest.approx(2.2)  # the big orange pair's middle
+    with pytest.raises(TrackFormatError, match="fsds_bad.csv: line 2: 3 fields, line 1 has 7"):
+        load_track(write(tmp_path, "fsds_bad.csv", rows[0] + "\nblue,1,2\n"))
+
+
+@pytest.mark.parametrize("kind", list(TRACKS))
+@pytest.mark.parametrize("src", list(FORMAT_EXT))
+@pytest.mark.parametrize("dst", list(FORMAT_EXT))
+def test_track_convert_round_trips_every_format(tmp_path, kind, src, dst):
+    """``fsactors track convert`` from each format to each: the same cones, colours and start
+    pose (FSDS has no start pose: its frame is the start pose's)."""
+    from typer.testing import CliRunner
+
+    from fsactors.cli import app
+    from fsactors.sim.track_formats import in_start_frame
+
+    tr = TRACKS[kind]()
+    a = save_track(tr, tmp_path / f"{kind}_a.{FORMAT_EXT[src]}", src)
+    b = tmp_path / f"{kind}_b.{FORMAT_EXT[dst]}"
+    r = CliRunner().invoke(app, ["track", "convert", str(a), str(b), "--to", dst])
+    assert r.exit_code == 0, r.output
+    back = load_track(b)
+    want = in_start_frame(tr) if "fsds" in (src, dst) else tr
+    assert _same_layout(back, want)
+    assert back.start_pose == pytest.approx(want.start_pose, abs=1e-6)
+    assert back.kind == tr.kind and back.closed == tr.closed
+
+
+def test_track_generate_writes_the_seeded_circuit(tmp_path):
+    from typer.testing import CliRunner
+
+    from fsactors.cli import app
+
+    r = CliRunner().invoke(app, ["track", "generate", "--seed", "5", "--kind", "autocross",
+                                 str(tmp_path / "autocross.yaml"), "--to", "pacsim"])
+    assert r.exit_code == 0, r.output
+    back = load_track(tmp_path / "autocross.yaml")
+    assert same_cones(back, generate(5, "autocross")) and back.kind == "autocross"
+    assert back.start_pose == pytest.approx(generate(5, "autocross").start_pose)
+
+
+@pytest.mark.parametrize("args,text", [
+    (["convert", "{d}/none.csv", "{d}/o.csv"], "none.csv: no such file"),
+    (["convert", "{d}/h.csv", "{d}/o.csv"], "h.csv: line 1: expected header"),
+    (["convert", "{d}/ok.csv", "{d}/o.yaml"], "--to: o.yaml is YAML"),
+    (["convert", "{d}/ok.csv", "{d}/o.txt"], "unknown extension '.txt'"),
+    (["convert", "{d}/ok.csv", "{d}/o.csv", "--to", "pacsim"], "--to pacsim: writes .yaml"),
+    (["convert", "{d}/ok.csv", "{d}/o.csv", "--to", "kml"], "--to"),
+    (["convert", "{d}/ok.csv", "{d}/dir.csv"], "dir.csv: cannot write"),
+    (["generate", "{d}/g.csv"], "--seed"),
+    (["generate", "--seed", "-1", "{d}/g.csv"], "--seed"),
+    (["generate", "--seed", "1", "--kind", "skidpad", "{d}/g.csv"], "--kind"),
+])
+def test_track_commands_bad_input_is_one_line_and_exit_2(tmp_path, args, text):
+    from typer.testing import CliRunner
+
+    from fsactors.cli import app
+
+    write(tmp_path, "h.csv", "name,x,y\nblue,1,2\n")
+    save_track(generate(2), tmp_path / "ok.csv")
+    (tmp_path / "dir.csv").mkdir()
+    r = CliRunner().invoke(app, ["track", *[a.format(d=tmp_path) for a in args]])
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert text in lines[0], lines

@@ -1,12 +1,15 @@
 """Track files teams already use: EUFS/FSDS CSV, FSSIM YAML and PacSim YAML.
 
-``load_track(path)`` detects the format (``.csv`` → EUFS; YAML with ``track:`` → PacSim, with
-``cones_left`` → FSSIM; another extension → the reader an installed package declares for it in
-the entry-point group ``fsactors.track_formats``, named by the extension without its dot:
-``json = "my_tracks:read"``, a callable ``(path, kind) -> Track``) and returns a :class:`~fsactors.sim.tracks.Track`; ``save_track(track,
-path, fmt)`` writes one (``fmt`` in ``"eufs" | "fssim" | "pacsim"``). All positions are map-frame
-metres; yaw in radians, CCW from +x. A malformed file raises :class:`TrackFormatError` naming the
-file and the line (CSV) or key (YAML).
+``load_track(path)`` detects the format (``.csv`` with the header row → EUFS, without it (rows
+``tag,x,y,direction,x_variance,y_variance,xy_covariance`` from the first line) → FSDS; YAML with
+``track:`` → PacSim, with ``cones_left`` → FSSIM; another extension → the reader an installed
+package declares for it in the entry-point group ``fsactors.track_formats``, named by the
+extension without its dot: ``json = "my_tracks:read"``, a callable ``(path, kind) -> Track``)
+and returns a :class:`~fsactors.sim.tracks.Track`; ``save_track(track, path, fmt)`` writes one
+(``fmt`` in :data:`FORMATS`). All positions are map-frame metres; yaw in radians, CCW from +x.
+FSDS spawns the car at the map's origin facing +x, so an FSDS file has no start row: it reads
+with the start pose at the origin, and is written in the start pose's frame. A malformed file
+raises :class:`TrackFormatError` naming the file and the line (CSV) or key (YAML).
 
 Derived geometry: cones listed twice are one cone; boundaries keep the file's order where it
 reads as a chain of cones (else a nearest-neighbour chain from the start pose) and run along the
@@ -38,7 +41,8 @@ from fsactors.messages import ConeColor
 from fsactors.sim import tracks as T
 from fsactors.sim.tracks import Track
 
-FORMATS = ("eufs", "fssim", "pacsim")
+FORMATS = ("eufs", "fsds", "fssim", "pacsim")
+EXTENSIONS = {"eufs": ".csv", "fsds": ".csv", "fssim": ".yaml", "pacsim": ".yaml"}
 READER_GROUP = "fsactors.track_formats"  # entry points: file extension (no dot) -> reader
 EUFS_HEADER = ["tag", "x", "y", "direction", "x_variance", "y_variance", "xy_covariance"]
 EUFS_TAGS = {"blue": ConeColor.BLUE, "yellow": ConeColor.YELLOW, "orange": ConeColor.ORANGE,
@@ -149,17 +153,32 @@ def _float(value, where: str) -> float:
     return f
 
 
+def _is_cone_row(row: list[str]) -> bool:
+    """Whether a CSV row reads as an FSDS/EUFS data row: a known tag, then two numbers."""
+    if len(row) < 3 or row[0].strip() not in (*EUFS_TAGS, "car_start"):
+        return False
+    try:
+        float(row[1]), float(row[2])
+    except ValueError:
+        return False
+    return True
+
+
 def _load_eufs(p: Path, text: str, kind: str) -> Track:
+    """EUFS CSV (a header row), or FSDS CSV (the same rows without the header)."""
     rows = list(csv.reader(io.StringIO(text)))
-    if not rows or [c.strip() for c in rows[0]][:3] != EUFS_HEADER[:3]:
-        raise TrackFormatError(f"{p}: line 1: expected header {','.join(EUFS_HEADER)}")
+    header = bool(rows) and [c.strip() for c in rows[0]][:3] == EUFS_HEADER[:3]
+    if not header and not (rows and _is_cone_row(rows[0])):
+        raise TrackFormatError(f"{p}: line 1: expected header {','.join(EUFS_HEADER)} (EUFS) "
+                               "or a cone row TAG,X,Y,... (FSDS)")
     ncol = len(rows[0])
     xy, col, start, ignored = [], [], None, {}
-    for n, row in enumerate(rows[1:], start=2):
+    for n, row in enumerate(rows[1:] if header else rows, start=2 if header else 1):
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != ncol:
-            raise TrackFormatError(f"{p}: line {n}: {len(row)} fields, header has {ncol}")
+            raise TrackFormatError(f"{p}: line {n}: {len(row)} fields, "
+                                   f"{'the header' if header else 'line 1'} has {ncol}")
         tag = row[0].strip()
         vals = [_float(v, f"{p}: line {n}: {h}") for v, h in zip(row[1:], EUFS_HEADER[1:] + ["?"] * ncol)]
         x, y = vals[0], vals[1]
@@ -172,10 +191,12 @@ def _load_eufs(p: Path, text: str, kind: str) -> Track:
             ignored[tag] = ignored.get(tag, 0) + 1  # helper rows (midpoint, ...), not cones
         else:
             raise TrackFormatError(f"{p}: line {n}: bad tag {tag!r}")
-    meta = {"source": str(p), "format": "eufs", "ignored_rows": sum(ignored.values()), "ignored_tags": ignored}
+    meta = {"source": str(p), "format": "eufs" if header else "fsds",
+            "ignored_rows": sum(ignored.values()), "ignored_tags": ignored}
     if start is None:
-        start = (0.0, 0.0, 0.0)
-        meta["no_start_pose"] = True
+        start = (0.0, 0.0, 0.0)  # FSDS: where the car spawns
+        if header:
+            meta["no_start_pose"] = True
     cones, colors = _cones_array(xy, p, "rows"), np.asarray(col, np.int64)
     blue, yellow = cones[colors == ConeColor.BLUE], cones[colors == ConeColor.YELLOW]
     return _assemble(p, kind, cones, colors, start, blue, yellow, None, [], meta)
@@ -582,8 +603,9 @@ def _sort_gates(gates: list, centerline: np.ndarray) -> list:
 
 
 def save_track(track: Track, path: str | Path, fmt: str | None = None) -> Path:
-    """Write ``track`` as ``fmt`` (``"eufs"``, ``"fssim"``, ``"pacsim"``; default: ``eufs`` for
-    .csv, else required). Floats are written with full precision (exact round trip)."""
+    """Write ``track`` as ``fmt`` (one of :data:`FORMATS`; default: ``eufs`` for .csv, else
+    required). Floats are written with full precision (exact round trip; FSDS: up to the
+    rounding of the move into the start pose's frame)."""
     p = Path(path)
     fmt = fmt or ("eufs" if p.suffix.lower() == ".csv" else None)
     if fmt not in FORMATS:
@@ -591,6 +613,8 @@ def save_track(track: Track, path: str | Path, fmt: str | None = None) -> Path:
     p.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "eufs":
         p.write_text(_eufs_text(track))
+    elif fmt == "fsds":
+        p.write_text(_eufs_text(in_start_frame(track), header=False))
     elif fmt == "fssim":
         p.write_text(yaml.safe_dump(_fssim_doc(track), sort_keys=False, default_flow_style=None))
     else:
@@ -598,15 +622,28 @@ def save_track(track: Track, path: str | Path, fmt: str | None = None) -> Path:
     return p
 
 
-def _eufs_text(track: Track) -> str:
+def in_start_frame(track: Track) -> Track:
+    """``track`` moved so that its start pose is the origin, facing +x (FSDS's frame)."""
+    sx, sy, syaw = track.start_pose
+    c, s = math.cos(syaw), math.sin(syaw)
+    # p' = R(-yaw) (p - start) = R(-yaw) p - R(-yaw) start
+    moved = T.transform(track, -(c * sx + s * sy), -(-s * sx + c * sy), -syaw)
+    return dataclasses.replace(moved, start_pose=(0.0, 0.0, 0.0))
+
+
+def _eufs_text(track: Track, header: bool = True) -> str:
+    """EUFS rows: the header, the cones and the ``car_start`` row; FSDS (``header=False``): the
+    cones alone."""
     tag_of = {int(v): k for k, v in EUFS_TAGS.items()}
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(EUFS_HEADER)
+    if header:
+        w.writerow(EUFS_HEADER)
     for (x, y), c in zip(track.cones_xy, track.cones_color):
         w.writerow([tag_of[int(c)], repr(float(x)), repr(float(y)), 0.0, 0.01, 0.01, 0.0])
-    sx, sy, syaw = track.start_pose
-    w.writerow(["car_start", repr(sx), repr(sy), repr(syaw), 0.0, 0.0, 0.0])
+    if header:
+        sx, sy, syaw = track.start_pose
+        w.writerow(["car_start", repr(sx), repr(sy), repr(syaw), 0.0, 0.0, 0.0])
     return buf.getvalue()
 
 
