@@ -1,4 +1,5 @@
-"""Run report figure: it is drawn where the data is, and bad shapes are refused."""
+"""Run report figure: it is drawn where the data is (the map left; speed, steering, the laps
+overlaid and the errors right, against distance), and bad shapes are refused."""
 
 from __future__ import annotations
 
@@ -6,7 +7,10 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from fsactors.app.report_plot import plot_report
+from fsactors.app.report_plot import plot_report, report_figure
+
+MAP = (slice(None), slice(0, 1000))  # image rows, columns of the map panel (left)
+ERRORS = (slice(900, None), slice(1050, None))  # the error panel (bottom right)
 
 
 def circuit(n: int = 300, seed: int = 0):
@@ -28,15 +32,15 @@ def test_plot_has_both_panels_with_content(tmp_path):
     out = plot_report(tmp_path / "sub" / "report.png", **circuit())
     img = mpimg.imread(out)
     h, w = img.shape[:2]
-    assert (w, h) == (1100, 1210)
+    assert (w, h) == (1870, 1100)
     rgb = img[..., :3]
     ink = (rgb < 0.9).any(axis=2)
     # cones (blue), the trajectory's viridis colours, and the error curves are all drawn
     blue = (rgb[..., 2] > 0.8) & (rgb[..., 0] < 0.3) & (rgb[..., 1] < 0.5)
-    assert blue[: int(0.65 * h)].sum() > 300  # blue cones in the top (track) panel
+    assert blue[MAP].sum() > 300  # blue cones in the map panel
     red = (rgb[..., 0] > 0.7) & (rgb[..., 1] < 0.3) & (rgb[..., 2] < 0.3)
-    assert red[int(0.7 * h):].sum() > 500  # localisation error curve in the bottom panel
-    assert ink[int(0.7 * h):].mean() > 0.03 and ink[: int(0.65 * h)].mean() > 0.05
+    assert red[ERRORS].sum() > 500  # localisation error curve in the error panel
+    assert ink[ERRORS].mean() > 0.03 and ink[MAP].mean() > 0.05
 
 
 def test_cones_hit_are_marked(tmp_path):
@@ -44,7 +48,7 @@ def test_cones_hit_are_marked(tmp_path):
     def red_in_track(path):
         rgb = mpimg.imread(path)[..., :3]
         red = (rgb[..., 0] > 0.7) & (rgb[..., 1] < 0.3) & (rgb[..., 2] < 0.3)
-        return red[: int(0.65 * rgb.shape[0])].sum()
+        return red[MAP].sum()
 
     args = circuit()
     args["est_xy"] = None  # the estimate is drawn in red too
@@ -77,3 +81,41 @@ def test_mismatched_inputs_are_refused(tmp_path, field, value, match):
     with pytest.raises(ValueError, match=match):
         plot_report(tmp_path / "bad.png", **args)
     assert not (tmp_path / "bad.png").exists()
+
+
+def test_speed_and_steering_against_distance_with_lap_marks_and_laps_overlaid():
+    args = circuit()
+    t = np.linspace(0, 2 * np.pi, 300)
+    end = args["distance_m"][-1]
+    laps = [(0.0, end / 2, "lap 1: 5.00 s"), (end / 2, end, "lap 2: 4.80 s")]
+    fig = report_figure(**args, steering_rad=0.2 * np.sin(2 * t), laps=laps)
+    try:
+        ax_map, ax_v, ax_s, ax_lap, ax_err = fig.axes[:5]
+        labels = [a.get_ylabel() for a in (ax_map, ax_v, ax_s, ax_lap, ax_err)]
+        assert labels == ["y north [m]", "speed [m/s]", "steering [deg]", "speed [m/s]",
+                          "error [m]"]  # one unit style: quantity [unit]
+        assert ax_err.get_xlabel() == "distance driven [m]"
+        # steering in degrees, against distance driven
+        steer = ax_s.get_lines()[0].get_ydata()
+        assert np.nanmax(steer) == pytest.approx(np.degrees(0.2), rel=0.01)
+        # a dashed mark at each lap end on the speed, steering and error panels
+        for a in (ax_v, ax_s, ax_err):
+            marks = [ln for ln in a.get_lines() if ln.get_linestyle() == "--"]
+            assert [ln.get_xdata()[0] for ln in marks] == pytest.approx([end / 2, end])
+        assert {t.get_text() for t in ax_v.texts} == {"lap 1: 5.00 s", "lap 2: 4.80 s"}
+        # the laps overlaid from 0 m into each lap, one line each with its time in the legend
+        overlaid = ax_lap.get_lines()
+        assert len(overlaid) == 2 and all(0.0 <= ln.get_xdata()[0] < 0.5 for ln in overlaid)
+        assert [x.get_text() for x in ax_lap.get_legend().get_texts()] == [b[2] for b in laps]
+        # the estimate is a thin dotted line over the thick speed-coloured one
+        est = [ln for ln in ax_map.get_lines() if ln.get_linestyle() == ":"]
+        assert len(est) == 1 and est[0].get_linewidth() < 1.0
+        assert ax_map.collections[-1].get_linewidth()[0] > 3 * est[0].get_linewidth()
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    with pytest.raises(ValueError, match="steering_rad has 3"):
+        report_figure(**args, steering_rad=np.zeros(3))
+    with pytest.raises(ValueError, match="lap bounds"):
+        report_figure(**args, laps=[(5.0, 1.0, "backwards")])

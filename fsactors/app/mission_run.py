@@ -79,7 +79,8 @@ class _Monitor:
         self.as_state = AsState.OFF
         self.as_history: list[tuple[float, str]] = []
         self.latency: dict[str, list[float]] = {k: [] for k in LATENCY_PATHS}
-        self.trajectory: list[tuple[float, float, float, float]] = []
+        self.trajectory: list[tuple[float, float, float, float]] = []  # t, x, y, v
+        self.steering: list[float] = []  # rad, + left, per trajectory point
         self.estimate: list[tuple[float, float, float]] = []
         self.last_path: Message | None = None
         self.last_map: Message | None = None
@@ -106,6 +107,7 @@ class _Monitor:
                         self.vcu_emergency_t = f.timestamp or msg.stamp
         elif topic == "sim/truth":
             self.trajectory.append((msg.stamp, msg.x, msg.y, msg.v))
+            self.steering.append(msg.steer)
         elif topic == "ekf/state":
             self.estimate.append((msg.stamp, msg.x, msg.y))
         elif topic == "planner/path":
@@ -141,7 +143,8 @@ def _sim_track(graph: Graph, opts: RunOptions):
 
 def _plot(track, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
     """``track.png`` (track, last planned path, trajectory by speed) and ``report.png`` (the same
-    with the cone map, plus localisation and cross-track error over distance)."""
+    with the cone map and the lap ends, plus speed and steering against distance with the lap
+    ends, the laps' speed overlaid, and localisation and cross-track error)."""
     if track is None or not mon.trajectory:
         return
     from fsactors.app.report_plot import plot_report
@@ -160,10 +163,15 @@ def _plot(track, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
     loc_err = np.hypot(*(est_xy - traj[:, 1:3]).T)
     cross = _centreline_distance(track, traj[:, 1:3])
     cmap = mon.last_map
+    laps = [(float(np.interp(lap["end_s"] - lap["time_s"], traj[:, 0], distance)),
+             float(np.interp(lap["end_s"], traj[:, 0], distance)),
+             f"lap {lap['index']}: {lap['time_s']:.2f} s")
+            for lap in report["laps"] if lap.get("end_s") is not None]
     plot_report(out / "report.png", track.cones_xy, track.cones_color,
                 cmap.xy if cmap is not None else None, cmap.color if cmap is not None else None,
                 path, traj[:, 1:3], traj[:, 3], est_xy, distance, loc_err, cross, title=title,
-                hit_xy=np.asarray(report["cones_hit_xy"], float).reshape(-1, 2))
+                hit_xy=np.asarray(report["cones_hit_xy"], float).reshape(-1, 2),
+                steering_rad=np.asarray(mon.steering, float), laps=laps)
 
 
 def _percentiles(values: list[float]) -> dict[str, float] | None:

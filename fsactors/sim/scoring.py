@@ -97,7 +97,8 @@ def score_run(
 ) -> dict | None:
     """The run's score as plain data, or None for a mission without points.
 
-    ``laps``: ``(time_s, timed)`` per lap; ``lap_ends``: the run time (s) each lap ended;
+    ``laps``: ``(time_s, timed)`` per lap; ``lap_ends``: the run time (s) each lap ended (kept
+    as each lap's ``end_s``);
     ``penalties``: ``(kind, t, x, y)``, kind ``cone`` or ``off_course``; ``stopped_ok``: stopped
     in the stop zone and in AS Finished (else an unsafe stop); ``lap_length_m``: the autocross
     lap (its Tmax); ``best_time_s``: another team's best corrected time (s), if known."""
@@ -108,8 +109,9 @@ def score_run(
         raise ValueError(f"best time must be > 0 s, not {best_time_s}")
     per_cone = cone_penalty_s(mission)
     oc_s = None if mission in OFF_COURSE_IS_DQ else PENALTY_OFF_COURSE_S
-    rows = [{"index": i + 1, "time_s": round(t, 3), "timed": timed, "cones": 0, "off_course": 0,
-             "penalty_s": 0.0} for i, (t, timed) in enumerate(laps)]
+    rows = [{"index": i + 1, "time_s": round(t, 3), "timed": timed,
+             "end_s": round(lap_ends[i], 3) if i < len(lap_ends) else None, "cones": 0,
+             "off_course": 0, "penalty_s": 0.0} for i, (t, timed) in enumerate(laps)]
     cones = sum(1 for k, *_ in penalties if k == "cone")
     off = sum(1 for k, *_ in penalties if k == "off_course")
     for kind, t, _, _ in penalties:
