@@ -165,7 +165,7 @@ def _map_panel(fig, ax, track, track_color, mapped, mapped_color, path, traj, v,
     ax.add_collection(lc)
     fig.colorbar(lc, ax=ax, label="speed [m/s]", shrink=0.7)
     if est is not None:  # thin and dotted: the speed colours show around it
-        ax.plot(est[:, 0], est[:, 1], ":", color="black", lw=0.8, zorder=6)
+        ax.plot(est[:, 0], est[:, 1], ":", color="black", lw=0.7, alpha=0.8, zorder=6)
     if len(hits):
         ax.plot(hits[:, 0], hits[:, 1], "x", color="#d62728", ms=11, mew=2.5, zorder=7)
     for i, (_, end, label) in enumerate(lap_bounds):
@@ -182,7 +182,7 @@ def _map_panel(fig, ax, track, track_color, mapped, mapped_color, path, traj, v,
                Line2D([], [], ls="--", color="#2ca02c", label="planned path"),
                Line2D([], [], color=plt.get_cmap("viridis")(0.7), lw=3.5, label="driven (true)")]
     if est is not None:
-        handles.append(Line2D([], [], ls=":", color="black", lw=0.8, label="estimated"))
+        handles.append(Line2D([], [], ls=":", color="black", lw=0.7, label="estimated"))
     if len(hits):
         handles.append(Line2D([], [], marker="x", ls="", color="#d62728", mew=2.5,
                               label="cone hit"))

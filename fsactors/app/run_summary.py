@@ -73,11 +73,16 @@ def summary(report: dict[str, Any], files: dict[str, Path]) -> list[RenderableTy
     if report.get("interrupted"):
         lines.append(f"interrupted by {report['interrupted']['signal']}")
     if score:
-        verdict = f"DQ ({score['dq_reason']})" if score["dq"] else (
-            f"corrected time {_s(score['corrected_time_s'])} s"
-            + (" (mean of the timed laps + penalties)" if score["mission"] == "skidpad" else ""))
-        lines.append(f"score: {verdict}, {score['points']:.2f} of {score['points_max']:.0f} "
-                     f"points ({score['rules']}; Tmin from {score['t_min_from']})")
+        lines.append(f"score: {score['points']:.2f} of {score['points_max']:.0f} points "
+                     f"({score['rules']})")
+        if score["dq"]:
+            lines.append(f"  DQ: {score['dq_reason']}")
+        else:
+            lines.append(f"  corrected time {_s(score['corrected_time_s'])} s"
+                         + (" (mean of the timed laps + penalties)"
+                            if score["mission"] == "skidpad" else "")
+                         + f"; Tmin {_s(score['t_min_s'])} s")
+            lines.append(f"  Tmin from {score['t_min_from']}")
     out.append(Text("\n".join(lines)))
     return out
 
