@@ -99,3 +99,35 @@ def test_end_of_run_without_a_referee_prints_no_lap_table(tmp_path):
     text = console.export_text()
     assert "time (s)" not in text and "score:" not in text
     assert "E-stop yes, 118 ms after the fault (res: E-stop)" in text
+
+
+@pytest.mark.parametrize("as_json", [False, True])
+def test_start_prints_the_summary_or_json_and_exits_by_the_outcome(tmp_path, monkeypatch,
+                                                                   as_json):
+    """``fsactors start`` through to its end (the run itself stood in for by a report)."""
+    import fsactors.app.mission_run as mission_run
+
+    score = score_run("autocross", [(31.5, True)], [40.0], [("cone", 20.0, 1.0, 2.0)],
+                      laps_required=1, lap_length_m=300.0)
+    report = _report(score)
+
+    def fake_run(opts, progress):
+        (opts.out / "report.json").parent.mkdir(parents=True, exist_ok=True)
+        (opts.out / "report.json").write_text(json.dumps(report))
+        return report
+
+    monkeypatch.setattr(mission_run, "run_mission", fake_run)
+    out = tmp_path / "run"
+    args = ["start", "--mission", "autocross", "--out", str(out), "--quiet"]
+    r = invoke([*args, "--json"] if as_json else args, COLUMNS="80")
+    assert r.exit_code == 0, r.output
+    if as_json:
+        js = json.loads(r.stdout)
+        assert js["score"]["corrected_time_s"] == 33.5 and js["completed"] is True
+        assert js["files"] == {"folder": str(out.resolve()),
+                               "report.json": str(out.resolve() / "report.json")}
+    else:
+        assert "corrected time 33.500 s" in r.stdout
+        assert f"report.json  {out.resolve() / 'report.json'}" in r.stdout
+    report["completed"] = False
+    assert invoke(args).exit_code == 1
