@@ -15,7 +15,7 @@ class PlainCommand(TyperCommand):
         args, opts = [], []
         for p in self.get_params(ctx):
             if isinstance(p, TyperArgument):
-                args.append((p.display_name_raw, p.help or ""))
+                args.append((p.metavar or p.human_readable_name, p.help or ""))
             elif (rec := p.get_help_record(ctx)) is not None:
                 opts.append(rec)
         for title, rows in (("Arguments", args), ("Options", opts)):
