@@ -146,7 +146,8 @@ START_EXAMPLES = """Examples:
   fsactors start --mission autocross --best-time 28.4 --json"""
 
 
-@app.command(cls=PlainCommand, epilog=START_EXAMPLES, short_help="Run a mission; print its summary.")
+@app.command(cls=PlainCommand, epilog=START_EXAMPLES,
+             short_help="Run a mission; print its summary.")
 def start(
     mission: str = typer.Option("skidpad", callback=_mission_name, metavar="NAME",
                                 autocompletion=_complete_mission,

@@ -102,7 +102,8 @@ def test_skidpad_run_time_is_the_mean_of_its_timed_laps():
 def test_off_course_is_a_dq_in_skidpad_and_acceleration_and_10_s_elsewhere():
     pen = [("off_course", 1.0, 0.0, 0.0)]
     for m in ("skidpad", "acceleration"):
-        laps = [(5.0, m == "acceleration" or i in (1, 3)) for i in range(4 if m == "skidpad" else 1)]
+        n = 4 if m == "skidpad" else 1
+        laps = [(5.0, m == "acceleration" or i in (1, 3)) for i in range(n)]
         s = score_run(m, laps, [1.0 + i for i in range(len(laps))], pen, laps_required=len(laps))
         assert s["dq"] and "off course" in s["dq_reason"] and s["points"] == 0.0, m
         assert s["corrected_time_s"] is None and s["penalty_per_off_course_s"] is None

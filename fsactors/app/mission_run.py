@@ -452,9 +452,11 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
     final = mon.vcu_state or mon.as_state  # the VCU's word: it outlives a dead master
     sim_t = driver.stats.steps * driver.run.step_s if driver.run.clock == "lockstep" else driver.t
     score = _score(opts, mission, ref, final, track)
-    laps = score["laps"] if score is not None else [
-        {"index": i + 1, "time_s": round(t, 3), "timed": timed}
-        for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
+    if score is not None:  # the laps with their penalties
+        laps = score["laps"]
+    else:
+        laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
+                for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
     fault_t = min([f.at_s for f in faults] + [e.t for e in driver.stats.events if e.what in ("died", "hung")],
                   default=None)
     ebs_t = min([t for t in (mon.estop_request_t, mon.vcu_emergency_t) if t is not None], default=None)

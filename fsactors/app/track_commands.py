@@ -78,12 +78,21 @@ app = typer.Typer(help="Convert and generate track files.", no_args_is_help=True
                   rich_markup_mode=None)
 
 
-@app.command(cls=PlainCommand, short_help="Convert a track file to another format.", epilog="""Examples:
+CONVERT_EXAMPLES = """Examples:
 
 \b
   fsactors track convert fsds_track.csv track.yaml --to pacsim
   fsactors track convert track.yaml track.csv
-  fsactors track convert skidpad.yaml skidpad_fsds.csv --to fsds""")
+  fsactors track convert skidpad.yaml skidpad_fsds.csv --to fsds"""
+GENERATE_EXAMPLES = """Examples:
+
+\b
+  fsactors track generate --seed 5 autocross.csv
+  fsactors track generate --seed 7 --kind trackdrive track.yaml --to fssim"""
+
+
+@app.command(cls=PlainCommand, short_help="Convert a track file to another format.",
+             epilog=CONVERT_EXAMPLES)
 def convert(
     src: Path = typer.Argument(..., metavar="IN", help="a track file (any format, detected)"),
     out: Path = typer.Argument(..., metavar="OUT", help="the file to write"),
@@ -103,11 +112,7 @@ def convert(
     _write(track, out, fmt)
 
 
-@app.command(cls=PlainCommand, short_help="Write a generated circuit.", epilog="""Examples:
-
-\b
-  fsactors track generate --seed 5 autocross.csv
-  fsactors track generate --seed 7 --kind trackdrive track.yaml --to fssim""")
+@app.command(cls=PlainCommand, short_help="Write a generated circuit.", epilog=GENERATE_EXAMPLES)
 def generate(
     out: Path = typer.Argument(..., metavar="OUT", help="the file to write"),
     seed: int = typer.Option(..., min=0, metavar="N", help="the layout's seed (same seed, same "

@@ -16,8 +16,8 @@ are base_link in the map frame (m, rad).
   (a DOO: its seconds and the points are :mod:`fsactors.sim.scoring`'s).
 * Off-course (FS rules: all four wheels outside the track boundary): every wheel beyond the lane
   edge at its nearest driving-line point (the nearest cones either side of the line), or past
-  the end of an open line; each excursion is one penalty. Staying off for ``DNF_OFF_S`` or the body
-  centre going ``DNF_AWAY_M`` from the line is a DNF, as is the timeout.
+  the end of an open line; each excursion is one penalty. Staying off for ``DNF_OFF_S`` or the
+  body centre going ``DNF_AWAY_M`` from the line is a DNF, as is the timeout.
 * Each penalty is kept with where and when (:attr:`Referee.penalties`: kind ``cone`` at the
   cone's position, ``off_course`` where the body centre was as the last wheel left).
 * Finished: every lap done, then stopped (v < ``STOP_SPEED``) inside the stop zone if the track

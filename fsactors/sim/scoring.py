@@ -165,12 +165,18 @@ def score_run(
         "points_max": formula.points_max,
         "t_min_s": _r(t_min),
         "t_max_s": _r(t_max),
-        "t_min_from": "this run (no other team's time given)" if best_time_s is None
-        else ("the given best time" if t_min == best_time_s else "this run (faster than the given best)"),
+        "t_min_from": _t_min_from(best_time_s, t_min),
     }
 
 
-def _points(f: Formula, t_team: float, t_min: float, lap_length_m: float | None) -> tuple[float, float]:
+def _t_min_from(best_time_s: float | None, t_min: float | None) -> str:
+    if best_time_s is None:
+        return "this run (no other team's time given)"
+    return "the given best time" if t_min == best_time_s else "this run (faster than the best given)"
+
+
+def _points(f: Formula, t_team: float, t_min: float,
+            lap_length_m: float | None) -> tuple[float, float]:
     """(points, Tmax) for corrected time ``t_team`` against the fastest ``t_min`` (s)."""
     p_max = f.points_max
     if f.kind == "autocross":
