@@ -129,5 +129,5 @@ def test_start_prints_the_summary_or_json_and_exits_by_the_outcome(tmp_path, mon
     else:
         assert "corrected time 33.500 s" in r.stdout
         assert f"report.json  {out.resolve() / 'report.json'}" in r.stdout
-    report["completed"] = False
-    assert invoke(args).exit_code == 1
+        report["completed"] = False
+        assert invoke(args).exit_code == 1
