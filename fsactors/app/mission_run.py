@@ -62,6 +62,7 @@ class RunOptions(GraphRequest):
     dashboard: bool = False  # serve the health dashboard while the run goes
     dashboard_port: int = 8600
     dashboard_linger_s: float = 0.0  # keep showing the final state this long after the run
+    best_time_s: float | None = None  # the fastest team's corrected time, for the FS points
     # on SIGINT/SIGTERM while driving, the AS requests the E-stop before the run stops (None:
     # on the car; the simulator just stops)
     estop_on_interrupt: bool | None = None
@@ -78,7 +79,8 @@ class _Monitor:
         self.as_state = AsState.OFF
         self.as_history: list[tuple[float, str]] = []
         self.latency: dict[str, list[float]] = {k: [] for k in LATENCY_PATHS}
-        self.trajectory: list[tuple[float, float, float, float]] = []
+        self.trajectory: list[tuple[float, float, float, float]] = []  # t, x, y, v
+        self.steering: list[float] = []  # rad, + left, per trajectory point
         self.estimate: list[tuple[float, float, float]] = []
         self.last_path: Message | None = None
         self.last_map: Message | None = None
@@ -105,6 +107,7 @@ class _Monitor:
                         self.vcu_emergency_t = f.timestamp or msg.stamp
         elif topic == "sim/truth":
             self.trajectory.append((msg.stamp, msg.x, msg.y, msg.v))
+            self.steering.append(msg.steer)
         elif topic == "ekf/state":
             self.estimate.append((msg.stamp, msg.x, msg.y))
         elif topic == "planner/path":
@@ -140,7 +143,8 @@ def _sim_track(graph: Graph, opts: RunOptions):
 
 def _plot(track, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
     """``track.png`` (track, last planned path, trajectory by speed) and ``report.png`` (the same
-    with the cone map, plus localisation and cross-track error over distance)."""
+    with the cone map and the lap ends, plus speed and steering against distance with the lap
+    ends, the laps' speed overlaid, and localisation and cross-track error)."""
     if track is None or not mon.trajectory:
         return
     from fsactors.app.report_plot import plot_report
@@ -159,10 +163,15 @@ def _plot(track, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
     loc_err = np.hypot(*(est_xy - traj[:, 1:3]).T)
     cross = _centreline_distance(track, traj[:, 1:3])
     cmap = mon.last_map
+    laps = [(float(np.interp(lap["end_s"] - lap["time_s"], traj[:, 0], distance)),
+             float(np.interp(lap["end_s"], traj[:, 0], distance)),
+             f"lap {lap['index']}: {lap['time_s']:.2f} s")
+            for lap in report["laps"] if lap.get("end_s") is not None]
     plot_report(out / "report.png", track.cones_xy, track.cones_color,
                 cmap.xy if cmap is not None else None, cmap.color if cmap is not None else None,
                 path, traj[:, 1:3], traj[:, 3], est_xy, distance, loc_err, cross, title=title,
-                hit_xy=np.asarray(report["cones_hit_xy"], float).reshape(-1, 2))
+                hit_xy=np.asarray(report["cones_hit_xy"], float).reshape(-1, 2),
+                steering_rad=np.asarray(mon.steering, float), laps=laps)
 
 
 def _percentiles(values: list[float]) -> dict[str, float] | None:
@@ -338,6 +347,10 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         rep["interrupted"] = None
     text = json.dumps(rep, indent=2)
     (out / "report.json").write_text(text)
+    if rep["score"] is not None:
+        from fsactors.sim.scoring import score_table
+
+        (out / "score.md").write_text(score_table(rep["score"]))
     report = json.loads(text)  # the caller gets exactly what the file says
     if interrupt.signal is None:  # asked to stop: the report now, no plots
         _plot(track, monitor, out, report)
@@ -418,13 +431,32 @@ def _centreline_distance(track, xy: np.ndarray) -> np.ndarray:
     return cKDTree(line).query(xy)[0]
 
 
+def _score(opts: RunOptions, mission, ref, final: AsState, track) -> dict[str, Any] | None:
+    """The FS score of the referee's laps and penalties (None without a referee, or for a
+    mission without points): an unsafe stop unless the car stopped in the zone in AS Finished."""
+    if ref is None or track is None:
+        return None
+    from fsactors.sim.scoring import score_run
+    from fsactors.sim.tracks import arc_length
+
+    lap_m = float(arc_length(np.asarray(track.centerline, float), track.closed)[-1])
+    return score_run(mission.name, ref.laps, ref.lap_ends, ref.penalties,
+                     laps_required=mission.laps, dnf_reason=ref.dnf_reason,
+                     stopped_ok=ref.finished and final is AsState.FINISHED,
+                     lap_length_m=lap_m, best_time_s=opts.best_time_s)
+
+
 def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
             node_stats: dict[str, Any], faults: tuple[Fault, ...], track) -> dict[str, Any]:
     ref = driver.latest.get("sim/referee")
     final = mon.vcu_state or mon.as_state  # the VCU's word: it outlives a dead master
     sim_t = driver.stats.steps * driver.run.step_s if driver.run.clock == "lockstep" else driver.t
-    laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
-            for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
+    score = _score(opts, mission, ref, final, track)
+    if score is not None:  # the laps with their penalties
+        laps = score["laps"]
+    else:
+        laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
+                for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
     fault_t = min([f.at_s for f in faults] + [e.t for e in driver.stats.events if e.what in ("died", "hung")],
                   default=None)
     ebs_t = min([t for t in (mon.estop_request_t, mon.vcu_emergency_t) if t is not None], default=None)
@@ -454,6 +486,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "off_course": ref.off_course if ref is not None else 0,
         "penalties": [{"kind": k, "t": round(t, 3), "x": round(x, 2), "y": round(y, 2)}
                       for k, t, x, y in ref.penalties] if ref is not None else [],
+        "score": score,
         "dnf": bool(ref.dnf) if ref is not None else False,
         "dnf_reason": ref.dnf_reason if ref is not None else "",
         "ebs_triggered": mon.vcu_emergency_t is not None,
