@@ -302,6 +302,26 @@ def test_bad_frames_and_commands_are_counted() -> None:
     assert len(core.tick(0.0)) == 5
 
 
+def test_pcan_gps_frames_are_handed_over_not_dropped() -> None:
+    core = GatewayCore()
+    frames = [CanFrame(0x610, bytes(8), 0.01), CanFrame(0x628, bytes(6), 0.02)]
+    for f in frames:
+        core.on_frame(f, f.timestamp)
+    core.on_frame(CanFrame(0x181, bytes(8)), 0.03)  # the RES: still unknown
+    assert core.health()["unknown_frames"] == 1
+    assert core.take_pcan_gps() == frames and core.take_pcan_gps() == []
+    node = CanGatewayNode("gw")
+    node.configure()
+    node.activate()
+    node.on_timer(0.0)
+    assert "pcan_gps" not in dict(node.drain())  # none received: nothing sent
+    node.on_input("can_rx", CanFrames(stamp=0.01, frames=tuple(frames)), now=0.01)
+    node.on_timer(0.01)
+    sent = dict(node.drain())["pcan_gps"]
+    assert sent.frames == tuple(frames) and sent.stamp == 0.01
+    node.shutdown()
+
+
 def test_decoded_state_and_wheels() -> None:
     core = GatewayCore(source="gw")
     feed(core, 1.0,
@@ -359,7 +379,7 @@ def test_node_dataplane_mode() -> None:
 
 
 @pytest.mark.parametrize("bad", [
-    {"interface": "serial"}, {"cmd_timeout_s": 0.0}, {"master_timeout_s": -1},
+    {"interface": "nonsense"}, {"interface": "can0"}, {"cmd_timeout_s": 0.0}, {"master_timeout_s": -1},
     {"r2d_hold_s": 2.0}, {"bitrate": 0}, {"unknown": 1},
 ])
 def test_node_params_are_validated(bad) -> None:
@@ -426,9 +446,15 @@ def test_adapter_reports_a_dead_bus() -> None:
         adapter.close()
 
 
-def test_open_bus_rejects_unknown_interfaces() -> None:
-    with pytest.raises(ValueError, match="unsupported CAN interface"):
+def test_open_bus_takes_any_python_can_interface() -> None:
+    with pytest.raises(ValueError, match="unknown CAN interface 'nonsense'.*kvaser.*vector"):
+        open_bus("nonsense", "0")
+    # kvaser, vector, gs_usb, ixxat... get as far as python-can's own driver (no hardware here)
+    with pytest.raises(Exception) as e:
         open_bus("kvaser", "0")
+    assert "unknown CAN interface" not in str(e.value)
+    for iface in ("kvaser", "vector", "gs_usb", "ixxat", "pcan", "socketcan"):
+        assert CanGatewayNode.Params(interface=iface).interface == iface
 
 
 # --- values the DBC cannot carry -----------------------------------------------------------------

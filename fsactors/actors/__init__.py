@@ -28,6 +28,7 @@ _BUILTIN: dict[str, str] = {
     "simulator": "fsactors.actors.simulator:SimulatorNode",
     "can_gateway": "fsactors.actors.can_gateway:CanGatewayNode",
     "gnss": "fsactors.actors.gnss:GnssNode",
+    "pcan_gps": "fsactors.actors.pcan_gps:PcanGpsNode",
     "camera": "fsactors.actors.camera:CameraNode",
     "detector": "fsactors.actors.detector:DetectorNode",
     "tracker": "fsactors.actors.tracker:TrackerNode",

@@ -4,7 +4,8 @@
 ``can_rx`` feeds the core and every timer tick emits the five AI2VCU frames on ``can_tx``.
 Any python-can interface name: the node opens a :class:`CanBusAdapter` (its own 10 ms TX thread)
 in ``on_configure`` and only publishes the decoded state. ``vcu`` and ``wheels`` are published on
-every tick. See :mod:`fsactors.hw.can_gateway` for the rules.
+every tick; ``pcan_gps`` on a tick that received PCAN-GPS frames (for the ``pcan_gps`` node, their
+timestamps on the run clock). See :mod:`fsactors.hw.can_gateway` for the rules.
 
 ``udp_multicast`` (a simulated bus): ``channel`` is the IPv4 group, ``udp_port`` the port (0:
 derived from the run directory, one bus per run), ``udp_loopback`` keeps the frames on this host.
@@ -13,9 +14,9 @@ derived from the run directory, one bus per run), ``udp_loopback`` keeps the fra
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from fsactors.actors import base
 from fsactors.actors.base import Input, Node
@@ -39,8 +40,8 @@ class CanGatewayNode(Node):
     kind = "can_gateway"
 
     class Params(base.Params):
-        interface: Literal["dataplane", "virtual", "udp_multicast", "socketcan", "slcan",
-                           "pcan"] = "dataplane"
+        # "dataplane" or any python-can interface (can.VALID_INTERFACES)
+        interface: str = "dataplane"
         channel: str = "can0"
         bitrate: int = Field(500_000, gt=0, le=1_000_000)
         cmd_timeout_s: float = Field(0.05, gt=0.0, le=1.0)
@@ -50,6 +51,16 @@ class CanGatewayNode(Node):
         udp_port: int = Field(0, ge=0, le=65535)
         udp_loopback: bool = True
 
+        @field_validator("interface")
+        @classmethod
+        def _known_interface(cls, v: str) -> str:
+            import can  # python-can only when a bus is named
+
+            if v != "dataplane" and v not in can.VALID_INTERFACES:
+                raise ValueError(f"unknown CAN interface {v!r}: 'dataplane' or one python-can "
+                                 f"has ({', '.join(sorted(can.VALID_INTERFACES))})")
+            return v
+
     inputs = {
         "command": Input(ControlCommand, doc="steer/accel/target speed from the controller"),
         "mission": Input(MissionStatus, doc="mission progress (lap, complete)"),
@@ -57,7 +68,8 @@ class CanGatewayNode(Node):
         "as_status": Input(AsStatus, doc="the master's heartbeat"),
         "can_rx": Input(CanFrames, required=False, doc="VCU2AI frames (dataplane mode)"),
     }
-    outputs = {"can_tx": CanFrames, "vcu": VcuStatus, "wheels": WheelSpeeds}
+    outputs = {"can_tx": CanFrames, "vcu": VcuStatus, "wheels": WheelSpeeds,
+               "pcan_gps": CanFrames}
     timer_hz = 100.0
 
     def on_configure(self) -> None:
@@ -125,6 +137,10 @@ class CanGatewayNode(Node):
         self.emit("vcu", dataclasses.replace(vcu, stamp=now, trace=_shift(vcu.trace, offset)))
         self.emit("wheels", dataclasses.replace(wheels, stamp=wheels.stamp + offset,
                                                 trace=_shift(wheels.trace, offset)))
+        pcan = self.core.take_pcan_gps()
+        if pcan:
+            self.emit("pcan_gps", CanFrames(stamp=now, trace=((self.name, now),), frames=tuple(
+                dataclasses.replace(f, timestamp=f.timestamp + offset) for f in pcan)))
 
     def health(self) -> dict[str, Any]:
         h = self.core.health()

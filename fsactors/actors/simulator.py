@@ -3,11 +3,15 @@
 Input ``can_tx``: the AI's CAN frames (a feedback edge: frames sent during one step reach the
 VCU at the next). Outputs: the VCU's frames (``can_rx``), the sensors (``imu``, one batch of
 samples per step; ``gnss_serial`` as receiver bytes for the real GNSS driver, ``heading``,
-modelled ``cones``), ``truth`` and the ``referee``'s view. Injected faults
+modelled ``cones``), ``truth`` and the ``referee``'s view. ``imu_transport: can``: the IMU and
+magnetometer go out as the PCAN-GPS module's frames on ``can_rx`` instead of ``imu`` and
+``heading`` (for the ``pcan_gps`` node). Injected faults
 (:meth:`SimulatorNode.on_fault`): ``gnss_dropout``, ``can_burst``.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 from pydantic import Field
 
@@ -23,6 +27,7 @@ from fsactors.messages import (
     VehicleTruth,
 )
 from fsactors.missions import MissionName
+from fsactors.sim.pcan_gps import SimPcanGps
 from fsactors.sim.scenario import resolve_track
 from fsactors.sim.sensors import load_sensors_config
 from fsactors.sim.world import FAULTS, OperatorScript, SimWorld
@@ -36,6 +41,7 @@ class SimulatorParams(Params):
     track: str = "default"  # see fsactors.sim.scenario.resolve_track
     sensors: str = "default"  # sensors.yaml on the config search path, or a path
     perception: bool = True  # modelled cone perception (off when the vision pipeline runs)
+    imu_transport: Literal["message", "can"] = "message"  # can: PCAN-GPS frames on can_rx
     physics_hz: float = Field(400.0, ge=200.0, le=5000.0)
     rate_hz: float = Field(100.0, gt=0.0, le=1000.0)
     operator: OperatorScript = OperatorScript()
@@ -62,6 +68,7 @@ class SimulatorNode(Node):
         self.track_sent = False
         self.world = SimWorld(self.track, p.mission, self.ctx.vehicle, sensors,
                               self.ctx.rng(self.name), p.operator, p.physics_hz)
+        self.pcan = SimPcanGps() if p.imu_transport == "can" else None
 
     def on_input(self, port: str, msg: CanFrames, now: float) -> None:
         self.world.receive(msg.frames, now)
@@ -81,11 +88,15 @@ class SimulatorNode(Node):
             self.emit("track", ParamUpdate(stamp=now, values=(
                 ("cones_xy", self.track.cones_xy), ("cones_color", self.track.cones_color))))
         out = self.world.step(now)
-        for m in out.messages:
+        messages, frames = out.messages, list(out.frames)
+        if self.pcan is not None:
+            pcan_frames, messages = self.pcan.encode(messages)
+            frames += pcan_frames
+        for m in messages:
             port = SENSOR_PORTS.get(type(m))
             if port is not None:
                 self.emit(port, m)
-        self.emit("can_rx", CanFrames(stamp=now, frames=tuple(out.frames)))
+        self.emit("can_rx", CanFrames(stamp=now, frames=tuple(frames)))
         self.emit("truth", out.truth)
         if out.referee is not None:
             self.emit("referee", out.referee)

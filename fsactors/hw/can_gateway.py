@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from typing import Any
 
 from fsactors.hw.adsdv_codec import (
@@ -52,6 +53,7 @@ from fsactors.hw.adsdv_codec import (
     Vcu2AiWheelCounts,
 )
 from fsactors.causes import GatewayEstop
+from fsactors.hw.pcan_gps import is_pcan_gps
 from fsactors.messages import (
     AsState,
     CanFrame,
@@ -64,6 +66,7 @@ from fsactors.messages import (
 from fsactors.vehicle import VehicleParams
 
 STANDSTILL_RPM = 10.0  # wheel rpm below which the VCU considers the car stopped
+PCAN_GPS_KEEP = 256  # PCAN-GPS frames held for the IMU node between takes (~40 ms at 100 Hz)
 _EPS = 1e-9  # float slack for time comparisons on a stepped clock
 
 
@@ -119,6 +122,7 @@ class GatewayCore:
                        error_frames=0, bad_commands=0, bus_errors=0, handshake_toggles=0,
                        encode_errors=0, ticks=0)
         self._last_error = ""
+        self._pcan_gps: deque[CanFrame] = deque(maxlen=PCAN_GPS_KEEP)
 
     # --- inputs ----------------------------------------------------------------------------------
 
@@ -133,7 +137,10 @@ class GatewayCore:
             try:
                 msg = self._codec.decode(frame)
             except UnknownFrameError:
-                self._n["unknown_frames"] += 1  # other nodes on the bus (RES, PCAN-GPS...)
+                if is_pcan_gps(frame.arbitration_id):  # for the IMU node: take_pcan_gps()
+                    self._pcan_gps.append(frame)
+                else:
+                    self._n["unknown_frames"] += 1  # other nodes on the bus (RES...)
                 return
             except MalformedFrameError as e:
                 self._n["bad_frames"] += 1
@@ -216,6 +223,14 @@ class GatewayCore:
             self._bus_down = False
 
     # --- outputs ---------------------------------------------------------------------------------
+
+    def take_pcan_gps(self) -> list[CanFrame]:
+        """The PCAN-GPS module's frames received since the last call, oldest first (at most
+        :data:`PCAN_GPS_KEEP`: the oldest go first)."""
+        with self._lock:
+            out = list(self._pcan_gps)
+            self._pcan_gps.clear()
+            return out
 
     def tick(self, now: float) -> list[CanFrame]:
         """The five AI2VCU frames for this 10 ms period (Status, Drive_F, Drive_R, Steer, Brake).

@@ -104,6 +104,7 @@ class PcanGpsDecoder:
     def __init__(self, mounting: np.ndarray | None = None, mag: MagCalibration | None = None, *,
                  calib_s: float = 2.0, mag_sigma_rad: float = 0.05,
                  course_min_speed_mps: float = 3.0, course_sigma_rad: float = 0.05,
+                 mag_heading: bool = True, course_heading: bool = True,
                  source: str = "pcan_gps"):
         self.mounting = np.eye(3) if mounting is None else np.asarray(mounting, float)
         if self.mounting.shape != (3, 3) or not np.allclose(
@@ -114,6 +115,7 @@ class PcanGpsDecoder:
         self.mag_sigma_rad = mag_sigma_rad
         self.course_min_speed_mps = course_min_speed_mps
         self.course_sigma_rad = course_sigma_rad
+        self.mag_heading, self.course_heading = mag_heading, course_heading
         self.source = source
         self._db = pcan_gps_db()
         self._rotation = self.mounting  # sensor -> body, tilt included once estimated
@@ -190,12 +192,15 @@ class PcanGpsDecoder:
                 self._calibrate()
 
     def _on_mag(self, v: dict[str, float], now: float) -> None:
+        if not self.mag_heading:
+            return
         raw = np.array([v["MagneticField_X"], v["MagneticField_Y"], v["MagneticField_Z"]])
         b = self._rotation @ (self.mag.soft_iron @ (raw - self.mag.hard_iron_ut))
         self._heading(now, yaw_from_field(b, self.mag.declination_rad), self.mag_sigma_rad)
 
     def _on_course(self, v: dict[str, float], now: float) -> None:
-        if v["GPS_Speed"] / 3.6 < self.course_min_speed_mps:  # course is noise when slow
+        if not self.course_heading or v["GPS_Speed"] / 3.6 < self.course_min_speed_mps:
+            # slow, the course is noise
             return
         yaw = math.pi / 2 - math.radians(v["GPS_Course"])  # clockwise from north -> CCW from east
         self._heading(now, (yaw + math.pi) % (2 * math.pi) - math.pi, self.course_sigma_rad)

@@ -1,0 +1,80 @@
+"""PCAN-GPS node: the module's CAN frames -> body-frame :class:`ImuBatch` and map-frame
+:class:`MagHeading` (core: :class:`~fsactors.hw.pcan_gps.PcanGpsDecoder`).
+
+``can_rx`` carries the bus's frames (the simulator's ``can_rx`` in lockstep, or the CAN
+gateway's ``pcan_gps`` passthrough on the car); frames of other nodes are counted and skipped.
+Each frame is stamped with its own ``timestamp`` where it has one (the run clock), else the
+message's. ``wheels`` (optional) says when the car stands still: all four wheels under
+``standstill_rpm``; the first ``calib_s`` seconds of it calibrate gyro bias and mounting tilt.
+Mounting and magnetometer calibration come from the car file.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+from scipy.spatial.transform import Rotation
+
+from fsactors.actors.base import Input, Node, Params
+from fsactors.hw.pcan_gps import MagCalibration, PcanGpsDecoder
+from fsactors.messages import CanFrames, ImuBatch, MagHeading, WheelSpeeds
+
+Vec3 = tuple[float, float, float]
+
+
+class PcanGpsParams(Params):
+    # sensor -> body rotation as roll, pitch, yaw about body x, y, z (deg, extrinsic xyz)
+    mounting_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    mag_hard_iron_ut: Vec3 = (0.0, 0.0, 0.0)  # µT, sensor frame, subtracted first
+    mag_soft_iron: tuple[Vec3, Vec3, Vec3] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    declination_deg: float = Field(0.0, ge=-180.0, le=180.0)  # magnetic north east of true north
+    mag_heading: bool = True  # publish the magnetometer's heading
+    course_heading: bool = True  # publish the GPS course as heading once moving
+    mag_sigma_deg: float = Field(3.0, gt=0.0, le=180.0)
+    course_sigma_deg: float = Field(3.0, gt=0.0, le=180.0)
+    course_min_speed_mps: float = Field(3.0, ge=0.0, le=50.0)
+    calib_s: float = Field(2.0, gt=0.0, le=60.0)
+    standstill_rpm: float = Field(10.0, gt=0.0, le=100.0)
+
+
+class PcanGpsNode(Node):
+    kind = "pcan_gps"
+    Params = PcanGpsParams
+    inputs = {
+        "can_rx": Input(CanFrames, doc="frames of the AI CAN bus (PCAN-GPS ones decoded)"),
+        "wheels": Input(WheelSpeeds, required=False, doc="standstill for the calibration"),
+    }
+    outputs = {"imu": ImuBatch, "heading": MagHeading}
+
+    def on_configure(self) -> None:
+        p = self.params
+        mounting = Rotation.from_euler("xyz", p.mounting_rpy_deg, degrees=True).as_matrix()
+        soft = np.array(p.mag_soft_iron, float)
+        if abs(np.linalg.det(soft)) < 1e-6:
+            raise ValueError("mag_soft_iron is singular")
+        self.core = PcanGpsDecoder(
+            mounting, MagCalibration(np.array(p.mag_hard_iron_ut, float), soft,
+                                     math.radians(p.declination_deg)),
+            calib_s=p.calib_s, mag_sigma_rad=math.radians(p.mag_sigma_deg),
+            course_min_speed_mps=p.course_min_speed_mps,
+            course_sigma_rad=math.radians(p.course_sigma_deg), mag_heading=p.mag_heading,
+            course_heading=p.course_heading, source=self.name)
+
+    def on_input(self, port: str, msg: Any, now: float) -> None:
+        if port == "wheels":
+            still = max(msg.fl_rpm, msg.fr_rpm, msg.rl_rpm, msg.rr_rpm) < self.params.standstill_rpm
+            self.core.set_standstill(still, msg.stamp)
+            return
+        for frame in msg.frames:
+            self.core.on_frame(frame, frame.timestamp if frame.timestamp else msg.stamp)
+        batch = self.core.take_imu()
+        if batch is not None:
+            self.emit("imu", batch)
+        for h in self.core.take_headings():
+            self.emit("heading", h)
+
+    def health(self) -> dict[str, Any]:
+        return self.core.health()
