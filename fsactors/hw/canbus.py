@@ -1,6 +1,7 @@
 """python-can bus adapter for :class:`~fsactors.hw.can_gateway.GatewayCore`.
 
-Opens a bus (``virtual``, ``udp_multicast``, ``socketcan``, ``slcan``, ``pcan``), feeds every
+Opens a bus (any interface python-can has: ``virtual``, ``udp_multicast``, ``socketcan``,
+``pcan``, ``kvaser``, ``vector``, ``gs_usb``, ``ixxat``, ...), feeds every
 received frame to ``core.on_frame`` from a :class:`can.Notifier` thread, and runs its own TX
 thread that calls ``core.tick`` every ``period_s`` (10 ms, on absolute deadlines) and sends the
 frames, never waiting on the dataflow. Send errors are counted and reported to the core; after
@@ -38,7 +39,8 @@ from fsactors.hw.adsdv_codec import is_reserved
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.messages import CanFrame
 
-INTERFACES = ("virtual", "udp_multicast", "socketcan", "slcan", "pcan")
+# interfaces whose bitrate is not an argument (socketcan: `ip link`; the simulated buses: none)
+NO_BITRATE = ("virtual", "udp_multicast", "socketcan")
 LOOPBACK_IP = "127.0.0.1"
 _IP_MULTICAST_ALL = 49  # linux/in.h (not in the socket module): 0 = only groups this socket joined
 log = logging.getLogger(__name__)
@@ -46,11 +48,12 @@ log = logging.getLogger(__name__)
 
 def open_bus(interface: str, channel: str, bitrate: int = 500_000, *, loopback: bool = False,
              **kwargs: Any) -> can.BusABC:
-    """Open a python-can bus for one of :data:`INTERFACES` (classic CAN, 11-bit IDs).
-    ``loopback`` (``udp_multicast`` only): a :class:`LoopbackMulticastBus`."""
-    if interface not in INTERFACES:
-        raise ValueError(f"unsupported CAN interface {interface!r}; use one of {INTERFACES}")
-    if interface in ("slcan", "pcan"):
+    """Open a python-can bus of any interface in ``can.VALID_INTERFACES`` (classic CAN, 11-bit
+    IDs). ``loopback`` (``udp_multicast`` only): a :class:`LoopbackMulticastBus`."""
+    if interface not in can.VALID_INTERFACES:
+        raise ValueError(f"unknown CAN interface {interface!r} (python-can has: "
+                         f"{', '.join(sorted(can.VALID_INTERFACES))})")
+    if interface not in NO_BITRATE:
         kwargs["bitrate"] = bitrate
     if loopback and interface == "udp_multicast":
         return LoopbackMulticastBus(channel, **kwargs)
