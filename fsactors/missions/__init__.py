@@ -9,7 +9,7 @@ acceleration lane).
 from __future__ import annotations
 
 import importlib
-from enum import StrEnum
+from enum import Enum
 from typing import Annotated, Any
 
 from pydantic import AfterValidator
@@ -17,7 +17,14 @@ from pydantic import AfterValidator
 from fsactors.missions.base import Mission, RunEnd
 
 
-class MissionName(StrEnum):
+class _StrEnum(str, Enum):
+    """``enum.StrEnum`` (Python 3.11) for 3.10: a member formats and prints as its value."""
+
+    __str__ = str.__str__
+    __format__ = str.__format__
+
+
+class MissionName(_StrEnum):
     """The FS missions."""
 
     ACCELERATION = "acceleration"
@@ -28,7 +35,7 @@ class MissionName(StrEnum):
     INSPECTION = "inspection"
 
 
-class PathMode(StrEnum):
+class PathMode(_StrEnum):
     """The path a driving node follows: a mission's layout, the inspection sequence, or a
     layout of no FS kind (``custom``)."""
 
