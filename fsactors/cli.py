@@ -85,6 +85,9 @@ CONFIG_DIR_OPTION = typer.Option(
          "before FSACTORS_CONFIG_PATH and the package's configs)")
 SET_OPTION = typer.Option([], "--set", metavar="NODE.PARAM=VALUE",
                           help="override a parameter (or a node field) of the graph (repeatable)")
+CAR_OPTION = typer.Option(None, "--car", metavar="NAME|PATH",
+                          help="with --hardware car: the car file (cars/NAME.yaml or a path; "
+                               "default ads-dv): CAN bus, ports, camera, IMU mounting")
 
 
 class Hardware(str, Enum):
@@ -120,6 +123,7 @@ def start(
     seed: int = typer.Option(0, min=0, help="seed of sensor noise and generated tracks"),
     out: Optional[Path] = typer.Option(None, help="output folder (default runs/<timestamp>/)"),
     hardware: Hardware = typer.Option(Hardware.sim, help="sim (simulator) or car (real drivers)"),
+    car: Optional[str] = CAR_OPTION,
     perception: Perception = typer.Option(Perception.model, help="model (modelled cone perception) "
                                           "or vision (inspection perceives nothing: either runs it)"),
     clock: Clock = typer.Option(Clock.lockstep, help="lockstep (simulated time) or wall"),
@@ -144,7 +148,8 @@ def start(
 
     opts = RunOptions(mission=mission, track=track, seed=seed,
                       out=out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"),
-                      hardware=hardware.value, perception=perception.value, clock=clock.value,
+                      hardware=hardware.value, car=car, perception=perception.value,
+                      clock=clock.value,
                       faults=tuple(fault), address=address, max_time_s=max_time, trace=trace,
                       record=record, graph_file=graph, dashboard=dashboard,
                       dashboard_port=dashboard_port, dashboard_linger_s=linger, sets=tuple(sets))
@@ -207,22 +212,25 @@ def missions(config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION) -> None:
         typer.echo(f"{m:<14} {mission_path(m)}")
 
 
-def _graph_request(graph: str, perception: Perception, sets: list[str]) -> GraphRequest:
+def _graph_request(graph: str, perception: Perception, sets: list[str],
+                   hardware: Hardware = Hardware.sim, car: str | None = None) -> GraphRequest:
     """A mission name, else a graph file (with its own ``mission``, or none), as ``start`` builds it."""
     from fsactors.graph.loader import GraphRequest, list_missions
 
+    how = dict(perception=perception.value, sets=tuple(sets), hardware=hardware.value, car=car)
     if graph in list_missions():
-        return GraphRequest(mission=graph, perception=perception.value, sets=tuple(sets))
+        return GraphRequest(mission=graph, **how)
     if not Path(graph).is_file():
         _fail(f"{graph}: neither a mission (see 'fsactors missions') nor a graph file")
-    return GraphRequest(mission="", graph_file=Path(graph), perception=perception.value,
-                        sets=tuple(sets))
+    return GraphRequest(mission="", graph_file=Path(graph), **how)
 
 
 @app.command()
 def validate(
     graph: str = typer.Argument(..., metavar="MISSION|FILE", help="a mission or a graph file"),
     perception: Perception = typer.Option(Perception.model, help="model or vision"),
+    hardware: Hardware = typer.Option(Hardware.sim, help="sim (simulator) or car (real drivers)"),
+    car: Optional[str] = CAR_OPTION,
     sets: list[str] = SET_OPTION,
     config_dir: Optional[list[Path]] = CONFIG_DIR_OPTION,
 ) -> None:
@@ -230,7 +238,7 @@ def validate(
     track and layout files it names); one line per problem and exit 2 if there is any."""
     from fsactors.app.preflight import validate_problems
 
-    g, problems = validate_problems(_graph_request(graph, perception, sets))
+    g, problems = validate_problems(_graph_request(graph, perception, sets, hardware, car))
     for p in problems:
         typer.echo(f"error: {p}", err=True)
     if g is None:

@@ -36,6 +36,11 @@ class CameraParams(Params):
     rate_hz: float = Field(30.0, gt=0.0, le=120.0)
     loop: bool = False  # video files: restart at the end
     reconnect_s: float = Field(0.5, gt=0.0, le=30.0)
+    # source "zed": the SDK's camera (None: the first found), resolution, fps and depth mode
+    zed_serial: int | None = Field(None, ge=0)
+    zed_resolution: Literal["HD2K", "HD1080", "HD1200", "HD720", "SVGA", "VGA"] = "HD720"
+    zed_fps: int = Field(30, ge=1, le=120)
+    zed_depth_mode: Literal["NONE", "PERFORMANCE", "QUALITY", "ULTRA", "NEURAL"] = "NEURAL"
     render: RenderParams = RenderParams()
 
 
@@ -72,7 +77,8 @@ class CameraNode(Node):
             else:
                 self._make_renderer()
         else:
-            grabber = ZedGrabber() if p.source == "zed" else OpenCvGrabber(p.source, p.layout)
+            grabber = (ZedGrabber(p.zed_resolution, p.zed_fps, p.zed_depth_mode, p.zed_serial)
+                       if p.source == "zed" else OpenCvGrabber(p.source, p.layout))
             # ZED SDK frames come rectified at the SDK's resolution: not checked against the file
             calib = None if p.source == "zed" else self.calib
             self.driver = CameraDriver(grabber, calib, loop=p.loop, reconnect_delay_s=p.reconnect_s)

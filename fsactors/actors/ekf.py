@@ -44,6 +44,8 @@ class EkfParams(Params):
     v_max: float = Field(50.0, gt=0.0, le=150.0)  # m/s
     yaw_rate_max: float = Field(10.0, gt=0.0, le=50.0)  # rad/s
     max_gap_s: float = Field(5.0, gt=0.0, le=60.0)  # longest prediction; longer resets
+    # the GNSS antenna in base_link (m, the car file's lever arm): fixes are moved to base_link
+    antenna_xy_m: tuple[float, float] = (0.0, 0.0)
 
 
 class EkfNode(Node):
@@ -145,6 +147,13 @@ class EkfNode(Node):
             east, north, _ = self._enu.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m)
         else:
             east, north = fix.east, fix.north
+        ax, ay = self.params.antenna_xy_m
+        if ax or ay:  # antenna -> base_link at the best yaw known (before the first fix: heading)
+            heading = self._latest.get("heading")
+            yaw = float(self.ekf.x[2]) if self.ekf.initialized else (
+                heading.yaw if heading is not None else 0.0)
+            c, s = math.cos(yaw), math.sin(yaw)
+            east, north = east - (c * ax - s * ay), north - (s * ax + c * ay)
         self.ekf.update_gnss(fix.stamp, east, north, fix.h_acc_m)
 
     def on_timer(self, now: float) -> None:

@@ -3,7 +3,8 @@
 
 A mission's graph file (found on the config search path, :mod:`fsactors.configs`) or a given
 graph file, then, each recorded with where it came from: the overlays the options ask for
-(``overlays/vision.yaml``, ``car.yaml``, ``wall.yaml``), the simulator's track
+(``overlays/vision.yaml``, ``car.yaml`` and ``car_vision.yaml``, ``wall.yaml``), the car file's values (``--car``, with
+``--hardware car``: :mod:`fsactors.graph.car_file`), the simulator's track
 (``--track``), and ``--set node.param=value`` overrides. Mission limits (the planner's speed
 cap, the run's time limit) are in the mission files; the loader adds none of its own.
 """
@@ -19,6 +20,7 @@ import yaml
 from pydantic import ValidationError
 
 from fsactors.actors import NodeKindError, node_class
+from fsactors.graph.car_file import DEFAULT_CAR, load_car
 from fsactors.configs import config_names, config_path
 from fsactors.graph.spec import ConfigError, Graph, GraphSpec, NodeSpec
 from fsactors.graph.validate import validate_graph
@@ -41,6 +43,7 @@ class GraphRequest:
     graph_file: Path | None = None  # a graph file instead of the mission's
     perception: str = "model"  # model | vision
     hardware: str = "sim"  # sim | car
+    car: str | None = None  # with hardware "car": a cars/ name or a car file (None: ads-dv)
     clock: str = "lockstep"  # lockstep | wall
     track: str | None = None
     sets: tuple[str, ...] = ()  # "node.param=value", applied last
@@ -101,16 +104,19 @@ def resolve(req: GraphRequest) -> Layered:
                                 ("--clock", req.clock, CLOCKS)):
         if value not in allowed:
             raise ConfigError([f"{opt} must be {' or '.join(allowed)}, not {value!r}"])
+    if req.car is not None and req.hardware != "car":
+        raise ConfigError([f"--car {req.car}: only with --hardware car"])
     path = req.graph_file or mission_path(req.mission)
     if not path.is_file():
         raise ConfigError([f"--graph: no such file: {path}"])
     layered = load_layered(path)
     overlays = []
     # inspection maps no cones: nothing for the vision pipeline to perceive
-    if req.perception == "vision" and "mapper" in (layered.data.get("nodes") or {}):
+    maps_cones = "mapper" in (layered.data.get("nodes") or {})
+    if req.hardware == "car":  # a car perceives by its camera, whatever --perception says
+        overlays += ["car", "car_vision"] if maps_cones else ["car"]
+    elif req.perception == "vision" and maps_cones:
         overlays.append("vision")
-    if req.hardware == "car":
-        overlays.append("car")
     if req.clock == "wall" and req.hardware == "sim":  # the simulator on the real transports
         overlays.append("wall")
     for name in overlays:
@@ -119,6 +125,8 @@ def resolve(req: GraphRequest) -> Layered:
             raise ConfigError([f"{ov.name}: this configuration is not available yet ({ov} missing)"])
         o = load_layered(ov)
         layered.merge(o.data, o.marks, o.origin)
+    if req.hardware == "car":
+        _apply_car(layered, req.car or DEFAULT_CAR)
     if req.track:
         if req.track not in NAMED_TRACKS and not req.track.startswith("generated") \
                 and not Path(req.track).is_file():
@@ -147,6 +155,17 @@ def resolve(req: GraphRequest) -> Layered:
     if missing:
         raise ConfigError([f"{path}: mission {mission!r} needs node(s) {', '.join(missing)}"])
     return layered
+
+
+def _apply_car(layered: Layered, name_or_path: str) -> None:
+    """Set the car file's parameters on the graph's nodes (those it has), each marked with the
+    car file."""
+    car, path = load_car(name_or_path)
+    nodes = layered.data.get("nodes") or {}
+    for node, spec in car.overlay()["nodes"].items():
+        if node in nodes:
+            for name, value in spec["params"].items():
+                layered.set(("nodes", node, "params", name), value, Mark(f"car file {path}"))
 
 
 def _kind_class(kind: Any):

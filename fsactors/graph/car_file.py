@@ -1,0 +1,135 @@
+"""The car file (``configs/cars/<name>.yaml``): what differs from one physical car to the next
+(CAN bus, GNSS port, camera, antenna lever arm, IMU mounting, magnetometer calibration), kept out
+of the mission graphs. ``--hardware car --car NAME|PATH`` merges :meth:`CarFile.overlay` over the
+car overlay (``overlays/car.yaml``), so the graph's drivers get these values.
+
+Frames: base_link (rear-axle centre; x forward, y left, z up), metres; angles in degrees where
+the field name says ``_deg``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import can
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from fsactors.configs import named_config
+from fsactors.graph.spec import ConfigError
+
+DEFAULT_CAR = "ads-dv"
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CanBusConfig(_Strict):
+    """The AI CAN bus: any interface python-can has (``can.VALID_INTERFACES``)."""
+
+    interface: str = "socketcan"
+    channel: str = "can0"
+    bitrate: int = Field(500_000, gt=0, le=1_000_000)  # bit/s (socketcan: set by `ip link`)
+
+    @field_validator("interface")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in can.VALID_INTERFACES:
+            raise ValueError(f"unknown python-can interface {v!r} (python-can has: "
+                             f"{', '.join(sorted(can.VALID_INTERFACES))})")
+        return v
+
+
+class GnssConfig(_Strict):
+    """The u-blox receiver on a serial port; the antenna's position in base_link (m)."""
+
+    port: str
+    baud: int = Field(115200, ge=4800, le=921600)
+    antenna_xy_m: Vec2 = (0.0, 0.0)
+
+
+class CameraConfig(_Strict):
+    """The stereo camera: ``source`` ``zed`` (ZED SDK: serial, resolution, fps, depth mode) or
+    an OpenCV source (device index, file, URL) of side-by-side frames; ``calibration`` a camera
+    config name (``cameras/<name>.yaml``) or a YAML path."""
+
+    source: str = "zed"
+    serial: int | None = Field(None, ge=0)
+    resolution: Literal["HD2K", "HD1080", "HD1200", "HD720", "SVGA", "VGA"] = "HD720"
+    fps: int = Field(30, ge=1, le=120)
+    depth_mode: Literal["NONE", "PERFORMANCE", "QUALITY", "ULTRA", "NEURAL"] = "NEURAL"
+    calibration: str = "zed2i"
+
+
+class ImuConfig(_Strict):
+    """The PCAN-GPS module's mounting: sensor -> body as roll, pitch, yaw (deg, extrinsic
+    x, y, z); the standstill time that calibrates gyro bias and tilt (s)."""
+
+    mounting_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    calib_s: float = Field(2.0, gt=0.0, le=60.0)
+
+
+class MagnetometerConfig(_Strict):
+    """Hard iron (µT, subtracted), soft iron (3x3, applied after) and the site's declination
+    (deg, magnetic north east of true north)."""
+
+    hard_iron_ut: Vec3 = (0.0, 0.0, 0.0)
+    soft_iron: tuple[Vec3, Vec3, Vec3] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    declination_deg: float = Field(0.0, ge=-180.0, le=180.0)
+
+
+class CarFile(_Strict):
+    """One physical car."""
+
+    name: str
+    can: CanBusConfig = CanBusConfig()
+    gnss: GnssConfig
+    camera: CameraConfig = CameraConfig()
+    imu: ImuConfig = ImuConfig()
+    magnetometer: MagnetometerConfig = MagnetometerConfig()
+
+    def overlay(self) -> dict[str, Any]:
+        """The graph values this car sets (merged over ``overlays/car.yaml``)."""
+        c, g, cam, imu, mag = self.can, self.gnss, self.camera, self.imu, self.magnetometer
+        return {"nodes": {
+            "can_gateway": {"params": {"interface": c.interface, "channel": c.channel,
+                                       "bitrate": c.bitrate}},
+            "gnss": {"params": {"port": g.port, "baud": g.baud}},
+            "ekf": {"params": {"antenna_xy_m": list(g.antenna_xy_m)}},
+            "camera": {"params": {"source": cam.source, "camera": cam.calibration,
+                                  "zed_serial": cam.serial, "zed_resolution": cam.resolution,
+                                  "zed_fps": cam.fps, "zed_depth_mode": cam.depth_mode}},
+            "imu": {"params": {"mounting_rpy_deg": list(imu.mounting_rpy_deg),
+                               "calib_s": imu.calib_s,
+                               "mag_hard_iron_ut": list(mag.hard_iron_ut),
+                               "mag_soft_iron": [list(r) for r in mag.soft_iron],
+                               "declination_deg": mag.declination_deg}},
+        }}
+
+
+def car_path(name_or_path: str | Path) -> Path:
+    """``cars/<name>.yaml`` on the config search path, or a path as given."""
+    return named_config("cars", name_or_path)
+
+
+def load_car(name_or_path: str | Path = DEFAULT_CAR) -> tuple[CarFile, Path]:
+    """The car file and its path; ConfigError with one line per problem, naming the file and
+    the field (``gnss.port: Field required``)."""
+    path = car_path(name_or_path)
+    if not path.is_file():
+        raise ConfigError([f"car file not found: {path} (--car takes a name under cars/ or a "
+                           "path)"])
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise ConfigError([f"{path}: not a YAML file ({getattr(e, 'problem', e)})"]) from None
+    try:
+        return CarFile.model_validate(data if data is not None else {}), path
+    except ValidationError as e:
+        raise ConfigError([f"{path}: field '{'.'.join(map(str, err['loc'])) or '(file)'}': "
+                           f"{err['msg'].removeprefix('Value error, ')}"
+                           for err in e.errors()]) from None
