@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fsactors.hw.pcan_gps import (G0, MagCalibration, PcanGpsDecoder, PcanGpsEncoder,
-                                  field_for_yaw, is_pcan_gps)
+                                  field_for_yaw, is_pcan_gps, pcan_gps_db)
 from fsactors.messages import CanFrame
 
 REFERENCE_DBC = Path(__file__).parents[1] / "../shared/reference/ads-dv/ADS-DV_2026_CAN1.dbc"
@@ -148,7 +148,7 @@ def test_magnetometer_calibration_and_declination():
     cal = MagCalibration(hard_iron_ut=hard, soft_iron=soft, declination_rad=decl)
     dec = PcanGpsDecoder(mag=cal)
     raw_dec = PcanGpsDecoder()
-    db = PcanGpsEncoder()._db
+    db = pcan_gps_db()
     m = db.get_message_by_name("BMC_MagneticField")
     for yaw in (-2.5, -0.3, 0.0, 1.2, 3.0):
         raw = np.linalg.solve(soft, field_for_yaw(yaw, decl)) + hard  # what the sensor reads
@@ -175,3 +175,45 @@ def test_gps_course_heading_only_when_moving():
 def test_pcan_gps_id_range():
     assert is_pcan_gps(0x600) and is_pcan_gps(0x628) and is_pcan_gps(0x621)
     assert not is_pcan_gps(0x520) and not is_pcan_gps(0x501)
+
+
+def test_heading_at_ready_from_the_simulated_magnetometer():
+    """Simulated magnetometer -> PCAN-GPS frames (with a calibrated iron distortion and
+    declination) -> pcan_gps node -> the EKF starts at that yaw (not 0 +- pi), and waits for it
+    with init_needs_heading."""
+    from fsactors.actors.base import NodeContext
+    from fsactors.actors.ekf import EkfNode
+    from fsactors.actors.pcan_gps import PcanGpsNode
+    from fsactors.messages import CanFrames, FixType, GnssFix, MagHeading
+    from fsactors.sim.pcan_gps import SimPcanGps
+
+    yaw_true, decl = 2.3, math.radians(4.0)
+    hard = np.array([5.0, -3.0, 1.0])
+    sim = SimPcanGps(declination_rad=decl)
+    frames, rest = sim.encode([MagHeading(stamp=0.1 * k, yaw=yaw_true, sigma=0.03)
+                               for k in range(1, 4)])
+    assert rest == [] and len(frames) == 3
+    m = pcan_gps_db().get_message_by_frame_id(0x628)
+    distorted = []
+    for f in frames:  # the car's hard iron added to what the sensor reads
+        v = m.decode(f.data)
+        raw = np.array([v["MagneticField_X"], v["MagneticField_Y"], v["MagneticField_Z"]]) + hard
+        distorted.append(CanFrame(0x628, bytes(m.encode(dict(zip(v, raw)))), f.timestamp))
+    node = PcanGpsNode("imu", {"mag_hard_iron_ut": tuple(hard), "declination_deg": 4.0})
+    node.configure(NodeContext())
+    ekf = EkfNode("ekf", {"init_needs_heading": True})
+    ekf.configure(NodeContext())
+    fix = GnssFix(stamp=0.05, east=1.0, north=2.0, fix=FixType.RTK_FIXED, h_acc_m=0.02)
+    ekf.on_input("gnss", fix, 0.05)  # before any heading: waits
+    assert not ekf.ekf.initialized and ekf.health()["fixes_before_heading"] == 1
+    node.on_input("can_rx", CanFrames(stamp=0.3, frames=tuple(distorted)), 0.3)
+    headings = [msg for port, msg in node.drain() if port == "heading"]
+    assert len(headings) == 3
+    for h in headings:
+        assert abs(math.remainder(h.yaw - yaw_true, 2 * math.pi)) < 0.03
+        ekf.on_input("heading", h, h.stamp)
+    ekf.on_input("gnss", GnssFix(stamp=0.35, east=1.0, north=2.0, fix=FixType.RTK_FIXED,
+                                 h_acc_m=0.02), 0.35)
+    assert ekf.ekf.initialized
+    assert abs(math.remainder(ekf.ekf.x[2] - yaw_true, 2 * math.pi)) < 0.03
+    assert ekf.ekf.P[2, 2] < 0.1  # a real prior, not +-pi

@@ -46,6 +46,10 @@ class EkfParams(Params):
     max_gap_s: float = Field(5.0, gt=0.0, le=60.0)  # longest prediction; longer resets
     # the GNSS antenna in base_link (m, the car file's lever arm): fixes are moved to base_link
     antenna_xy_m: tuple[float, float] = (0.0, 0.0)
+    # the first fix starts the filter only once a heading has been fused, so the start yaw comes
+    # from the magnetometer (or GNSS course), not yaw 0 with a ±π prior (the car: its heading
+    # source may come up after the receiver)
+    init_needs_heading: bool = False
 
 
 class EkfNode(Node):
@@ -77,6 +81,8 @@ class EkfNode(Node):
         self._gyro_z: float | None = None
         self._t_seen = 0.0
         self.rejected_fixes = 0
+        self.fixes_before_heading = 0
+        self._heading_fused = False
         self._pending: list[tuple[float, int, str, Message]] = []
         self._seq = 0
         self.rejected: dict[str, int] = {}  # per input: stamp not finite or outside the window
@@ -125,7 +131,7 @@ class EkfNode(Node):
         elif port == "command" and self.params.accel_source == "command":
             ekf.set_inputs(accel=msg.accel)
         elif port == "heading":
-            ekf.update_heading(t, msg.yaw, msg.sigma)
+            self._heading_fused = ekf.update_heading(t, msg.yaw, msg.sigma) or self._heading_fused
         elif port == "wheels":
             ekf.update_wheels(t, msg.rl_rpm, msg.rr_rpm, msg.steer_rad)
             if self.params.publish_on_wheels:
@@ -136,6 +142,10 @@ class EkfNode(Node):
     def _on_fix(self, fix: GnssFix) -> None:
         if fix.fix < self.params.min_fix:
             self.rejected_fixes += 1
+            return
+        if self.params.init_needs_heading and not self.ekf.initialized \
+                and not self._heading_fused:
+            self.fixes_before_heading += 1
             return
         if self.params.position_source == "latlon":
             if self._enu is None:
@@ -183,5 +193,8 @@ class EkfNode(Node):
                                 pos_sigma=0.05, yaw_sigma=np.radians(2.0))
 
     def health(self) -> dict[str, Any]:
-        return {**self.ekf.health(), "rejected_fixes": self.rejected_fixes,
-                "rejected": dict(sorted(self.rejected.items())), "dropped": self.dropped}
+        h = {**self.ekf.health(), "rejected_fixes": self.rejected_fixes,
+             "rejected": dict(sorted(self.rejected.items())), "dropped": self.dropped}
+        if self.params.init_needs_heading:
+            h["fixes_before_heading"] = self.fixes_before_heading
+        return h

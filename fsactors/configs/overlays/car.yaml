@@ -20,6 +20,7 @@ nodes:
       can_rx: {from: can_gateway/pcan_gps, feedback: true, policy: queue, depth: 16}
       wheels: {from: can_gateway/wheels, feedback: true}
   ekf:
+    params: {init_needs_heading: true}  # start at the magnetometer's yaw, not yaw 0 +- pi
     inputs:
       imu: {from: imu/imu, policy: queue, depth: 64}
       heading: {from: imu/heading, policy: queue, depth: 16}
