@@ -446,6 +446,29 @@ def test_adapter_reports_a_dead_bus() -> None:
         adapter.close()
 
 
+def test_node_on_a_bus_hands_pcan_gps_frames_on_the_run_clock() -> None:
+    ch = f"test_pcan_{os.getpid()}"
+    peer = can.Bus(interface="virtual", channel=ch)
+    node = CanGatewayNode("gw", {"interface": "virtual", "channel": ch})
+    node.configure()
+    node.activate()
+    try:
+        peer.send(can.Message(arbitration_id=0x611, data=bytes(4), is_extended_id=False))
+        got: list = []
+
+        def handed_on() -> bool:
+            node.on_timer(100.0)  # the run clock, far from the adapter's monotonic clock
+            got.extend(m for port, m in node.drain() if port == "pcan_gps")
+            return bool(got)
+
+        assert wait_until(handed_on)
+        (frame,) = got[0].frames
+        assert frame.arbitration_id == 0x611 and 99.0 < frame.timestamp <= 100.0
+    finally:
+        node.shutdown()
+        peer.shutdown()
+
+
 def test_open_bus_takes_any_python_can_interface() -> None:
     with pytest.raises(ValueError, match="unknown CAN interface 'nonsense'.*kvaser.*vector"):
         open_bus("nonsense", "0")
