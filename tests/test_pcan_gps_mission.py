@@ -23,6 +23,7 @@ def pcan_graph() -> tuple:
                                "wheels": {"from": "can_gateway/wheels", "feedback": True}}}
     nodes["ekf"]["inputs"]["imu"] = {"from": "imu/imu", "policy": "queue", "depth": 64}
     nodes["ekf"]["inputs"]["heading"] = {"from": "imu/heading", "policy": "queue", "depth": 16}
+    nodes["ekf"]["params"]["init_needs_heading"] = True  # as on the car
     return g, data
 
 
@@ -44,15 +45,16 @@ def test_skidpad_on_the_pcan_gps_frames():
         run.run_for(120.0, until=lambda r: getattr(latest.get("master/as_status"), "state", None)
                     in (AsState.FINISHED, AsState.EMERGENCY))
         health = run.nodes["imu"].health()
+        ekf_health = run.nodes["ekf"].health()
         start_yaw = run.nodes["sim"].track.start_pose[2]
     finally:
         run.close()
     assert counts["sim/imu"] == counts["sim/heading"] == 0  # nothing but the frames
     assert counts["imu/imu"] > 1000 and counts["imu/heading"] > 1000
     assert health["bad_frames"] == 0 and health["calibrated"], health
+    assert ekf_health["resets"] == 0 and ekf_health["gated"]["heading"] < 10, ekf_health
     assert latest["master/as_status"].state is AsState.FINISHED
     ref = latest["sim/referee"]
     assert ref.finished and not ref.dnf and len(ref.laps) == 4
     assert ref.cones_hit == 0 and ref.off_course == 0
-    # the filter started from the magnetometer's heading, not yaw 0 +- pi
-    assert abs(math.remainder(first["ekf/state"].yaw - start_yaw, 2 * math.pi)) < 0.2
+    assert abs(math.remainder(first["ekf/state"].yaw - start_yaw, 2 * math.pi)) < 0.1
