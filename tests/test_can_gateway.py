@@ -307,8 +307,8 @@ def test_pcan_gps_frames_are_handed_over_not_dropped() -> None:
     frames = [CanFrame(0x610, bytes(8), 0.01), CanFrame(0x628, bytes(6), 0.02)]
     for f in frames:
         core.on_frame(f, f.timestamp)
-    core.on_frame(CanFrame(0x181, bytes(8)), 0.03)  # the RES: still unknown
-    assert core.health()["unknown_frames"] == 1
+    core.on_frame(CanFrame(0x181, bytes(8)), 0.03)  # the RES: not handed on
+    assert core.health()["unknown_frames"] == 3  # outside the AI<->VCU interface, all three
     assert core.take_pcan_gps() == frames and core.take_pcan_gps() == []
     node = CanGatewayNode("gw")
     node.configure()

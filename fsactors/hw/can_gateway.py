@@ -137,10 +137,9 @@ class GatewayCore:
             try:
                 msg = self._codec.decode(frame)
             except UnknownFrameError:
+                self._n["unknown_frames"] += 1  # other nodes on the bus (RES, PCAN-GPS...)
                 if is_pcan_gps(frame.arbitration_id):  # for the IMU node: take_pcan_gps()
                     self._pcan_gps.append(frame)
-                else:
-                    self._n["unknown_frames"] += 1  # other nodes on the bus (RES...)
                 return
             except MalformedFrameError as e:
                 self._n["bad_frames"] += 1
