@@ -217,3 +217,14 @@ def test_heading_at_ready_from_the_simulated_magnetometer():
     assert ekf.ekf.initialized
     assert abs(math.remainder(ekf.ekf.x[2] - yaw_true, 2 * math.pi)) < 0.03
     assert ekf.ekf.P[2, 2] < 0.1  # a real prior, not +-pi
+
+
+def test_node_params_are_validated():
+    from pydantic import ValidationError
+
+    from fsactors.actors.pcan_gps import PcanGpsNode
+
+    for bad in ({"mag_soft_iron": ((1, 0, 0), (2, 0, 0), (0, 0, 1))},
+                {"mounting_rpy_deg": (0.0, 0.0)}, {"calib_s": 0.0}, {"declination_deg": 200}):
+        with pytest.raises(ValidationError):
+            PcanGpsNode("imu", bad)

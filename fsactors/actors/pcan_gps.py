@@ -15,7 +15,7 @@ import math
 from typing import Any
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 from scipy.spatial.transform import Rotation
 
 from fsactors.actors.base import Input, Node, Params
@@ -26,18 +26,32 @@ Vec3 = tuple[float, float, float]
 
 
 class PcanGpsParams(Params):
-    # sensor -> body rotation as roll, pitch, yaw about body x, y, z (deg, extrinsic xyz)
-    mounting_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
-    mag_hard_iron_ut: Vec3 = (0.0, 0.0, 0.0)  # µT, sensor frame, subtracted first
-    mag_soft_iron: tuple[Vec3, Vec3, Vec3] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    declination_deg: float = Field(0.0, ge=-180.0, le=180.0)  # magnetic north east of true north
-    mag_heading: bool = True  # publish the magnetometer's heading
-    course_heading: bool = True  # publish the GPS course as heading once moving
-    mag_sigma_deg: float = Field(3.0, gt=0.0, le=180.0)
-    course_sigma_deg: float = Field(3.0, gt=0.0, le=180.0)
-    course_min_speed_mps: float = Field(3.0, ge=0.0, le=50.0)
-    calib_s: float = Field(2.0, gt=0.0, le=60.0)
-    standstill_rpm: float = Field(10.0, gt=0.0, le=100.0)
+    mounting_rpy_deg: Vec3 = Field((0.0, 0.0, 0.0), description=(
+        "sensor -> body rotation: roll, pitch, yaw about body x, y, z (deg, extrinsic xyz)"))
+    mag_hard_iron_ut: Vec3 = Field((0.0, 0.0, 0.0), description=(
+        "hard iron (µT, sensor frame), subtracted first"))
+    mag_soft_iron: tuple[Vec3, Vec3, Vec3] = Field(
+        ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+        description="soft iron (3x3), applied after the hard iron")
+    declination_deg: float = Field(0.0, ge=-180.0, le=180.0, description=(
+        "magnetic north east of true north (deg)"))
+    mag_heading: bool = Field(True, description="publish the magnetometer's heading")
+    course_heading: bool = Field(True, description="publish the GPS course as heading when moving")
+    mag_sigma_deg: float = Field(3.0, gt=0.0, le=180.0, description="magnetometer heading 1-sigma")
+    course_sigma_deg: float = Field(3.0, gt=0.0, le=180.0, description="GPS course 1-sigma")
+    course_min_speed_mps: float = Field(3.0, ge=0.0, le=50.0, description=(
+        "GPS course used from this ground speed on (m/s)"))
+    calib_s: float = Field(2.0, gt=0.0, le=60.0, description=(
+        "standstill that estimates gyro bias and tilt (s)"))
+    standstill_rpm: float = Field(10.0, gt=0.0, le=100.0, description=(
+        "every wheel below this: standstill (rpm)"))
+
+    @field_validator("mag_soft_iron")
+    @classmethod
+    def _invertible(cls, v: tuple[Vec3, Vec3, Vec3]) -> tuple[Vec3, Vec3, Vec3]:
+        if abs(np.linalg.det(np.array(v, float))) < 1e-6:
+            raise ValueError("mag_soft_iron is singular")
+        return v
 
 
 class PcanGpsNode(Node):
@@ -53,8 +67,6 @@ class PcanGpsNode(Node):
         p = self.params
         mounting = Rotation.from_euler("xyz", p.mounting_rpy_deg, degrees=True).as_matrix()
         soft = np.array(p.mag_soft_iron, float)
-        if abs(np.linalg.det(soft)) < 1e-6:
-            raise ValueError("mag_soft_iron is singular")
         self.core = PcanGpsDecoder(
             mounting, MagCalibration(np.array(p.mag_hard_iron_ut, float), soft,
                                      math.radians(p.declination_deg)),
