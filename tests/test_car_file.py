@@ -39,6 +39,8 @@ def test_car_overlay_validates_with_real_drivers_only():
     p = g.params
     assert (p["can_gateway"].interface, p["can_gateway"].channel) == ("socketcan", "can0")
     assert (p["gnss"].source, p["gnss"].port) == ("serial", "/dev/ttyACM0")
+    assert p["gnss"].configure_receiver and p["gnss"].nav_rate_hz == 10.0
+    assert p["ekf"].init_needs_heading
     assert p["camera"].source == "zed" and g.spec.clock.mode == "wall"
     assert g.spec.nodes["ekf"].inputs["imu"].source == "imu/imu"
     assert g.spec.nodes["imu"].inputs["can_rx"].source == "can_gateway/pcan_gps"

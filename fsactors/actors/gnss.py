@@ -5,7 +5,8 @@ lockstep); each fix keeps the chunk's stamp and trace. ``source="serial"``: the 
 receiver on ``port``/``baud`` with :class:`SerialGnss` (a relative ``port`` is under the run
 directory, e.g. the simulator's pty) and emits on its timer; a fix is stamped with its arrival
 time on the run clock less the receiver's output ``latency_s`` and starts the trace
-``((node name, stamp),)``.
+``((node name, stamp),)``. ``configure_receiver``: the u-blox receiver is set to NAV-PVT at
+``nav_rate_hz`` on every open (the car overlay turns it on).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any, Literal
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params, replace
-from fsactors.hw.gnss import GnssParser, SerialGnss
+from fsactors.hw.gnss import GnssParser, SerialGnss, receiver_config
 from fsactors.messages import FixType, GnssFix, SerialChunk, merge_traces
 
 
@@ -33,6 +34,9 @@ class GnssParams(Params):
     reconnect_backoff_s: float = Field(0.1, gt=0.0, le=10.0)
     reconnect_backoff_max_s: float = Field(2.0, gt=0.0, le=60.0)
     latency_s: float = Field(0.0, ge=0.0, le=1.0)  # serial mode: measurement epoch → output, s
+    # serial mode: configure the u-blox receiver on every open (NAV-PVT at nav_rate_hz)
+    configure_receiver: bool = False
+    nav_rate_hz: float = Field(10.0, ge=0.1, le=25.0)
 
 
 class GnssNode(Node):
@@ -54,8 +58,9 @@ class GnssNode(Node):
         self.now = 0.0
         if p.source == "serial":
             port = str(Path(self.ctx.run_dir or "") / p.port)  # an absolute port stays as is
+            init = receiver_config(p.nav_rate_hz) if p.configure_receiver else b""
             self.reader = SerialGnss(port, p.baud, self.parser, backoff_s=p.reconnect_backoff_s,
-                                     backoff_max_s=p.reconnect_backoff_max_s)
+                                     backoff_max_s=p.reconnect_backoff_max_s, init_bytes=init)
             self.reader.start()
 
     def on_shutdown(self) -> None:

@@ -20,7 +20,8 @@ from typing import Any, Callable
 import numpy as np
 import serial
 from pynmeagps import NMEAMessage
-from pyubx2 import ERR_RAISE, GET, NMEA_PROTOCOL, UBX_PROTOCOL, UBXMessage, UBXReader
+from pyubx2 import (ERR_RAISE, GET, NMEA_PROTOCOL, SET_LAYER_RAM, TXN_NONE, UBX_PROTOCOL,
+                    UBXMessage, UBXReader)
 from pyubx2.ubxtypes_core import UBX_CLASSES
 
 from fsactors.messages import FixType, GnssFix
@@ -377,6 +378,22 @@ def _fix_problem(lat: float, lon: float, alt: float, h_acc: float, speed: float,
     return ""
 
 
+# --- receiver configuration ----------------------------------------------------------------------
+
+
+def receiver_config(rate_hz: float = 10.0) -> bytes:
+    """UBX CFG-VALSET (u-blox generation 9, e.g. ZED-F9P; RAM layer, so a power cycle restores
+    the receiver's own settings) for NAV-PVT at ``rate_hz`` on USB and UART1."""
+    if not 0.1 <= rate_hz <= 25.0:
+        raise ValueError(f"rate_hz must be in [0.1, 25] (the F9P's range), got {rate_hz}")
+    return UBXMessage.config_set(SET_LAYER_RAM, TXN_NONE, [
+        ("CFG_RATE_MEAS", round(1000.0 / rate_hz)),  # ms between measurements
+        ("CFG_RATE_NAV", 1),  # a solution per measurement
+        ("CFG_MSGOUT_UBX_NAV_PVT_USB", 1),  # every solution
+        ("CFG_MSGOUT_UBX_NAV_PVT_UART1", 1),
+    ]).serialize()
+
+
 # --- serial reader -------------------------------------------------------------------------------
 
 
@@ -386,14 +403,16 @@ class SerialGnss:
     The port is (re)opened by path, so a device that disappears (unplugged, USB re-enumeration,
     a re-pointed symlink) is picked up again; reconnect attempts back off exponentially from
     ``backoff_s`` to ``backoff_max_s``. Fixes are stamped with ``clock()`` at arrival and
-    collected until :meth:`poll`.
+    collected until :meth:`poll`. ``init_bytes`` (e.g. :func:`receiver_config`) are written
+    after every open, so a receiver that was power-cycled is configured again.
     """
 
     def __init__(self, port: str, baud: int = 115200, parser: GnssParser | None = None, *,
                  read_timeout_s: float = 0.05, backoff_s: float = 0.05,
                  backoff_max_s: float = 2.0, clock: Callable[[], float] = time.monotonic,
-                 max_queue: int = 1000):
+                 max_queue: int = 1000, init_bytes: bytes = b""):
         self.port, self.baud = port, baud
+        self.init_bytes = init_bytes
         self.parser = parser or GnssParser()
         self.clock = clock
         self.read_timeout_s, self.backoff_s, self.backoff_max_s = (
@@ -463,6 +482,8 @@ class SerialGnss:
             self.connected = True
             self.connects += 1
             try:
+                if self.init_bytes:
+                    ser.write(self.init_bytes)
                 self._read_loop(ser)
             except (serial.SerialException, OSError) as err:
                 self.last_io_error = str(err)

@@ -9,7 +9,8 @@ nodes:
   sim: null
   gnss:
     # the ZED-F9P's output latency: fixes are stamped at their measurement epoch
-    params: {source: serial, latency_s: 0.05}
+    # and the receiver it finds is set to NAV-PVT at 10 Hz
+    params: {source: serial, latency_s: 0.05, configure_receiver: true, nav_rate_hz: 10.0}
     inputs: {serial: null}
   imu:
     kind: pcan_gps
