@@ -1,6 +1,7 @@
 """The PEAK PCAN-GPS module on the ADS-DV's AI CAN bus: its IMU, magnetometer and GPS-course
 frames as a pure core (no I/O, no clock of its own), decoded and encoded with cantools from the
-official 2026 DBC (``ADS-DV_2026_CAN1.dbc``, shipped as published by FS-AI; see
+official 2026 DBC (``ADS-DV_2026_CAN1.dbc``: FS-AI's file from the public ADS-DV documentation,
+github.com/FS-AI/FS-AI_ADS-DV_Documentation, MIT licence, shipped unmodified; its quirks are in
 ``reference/ads-dv/README.md``).
 
 Wire units (the DBC's): acceleration 0x600 in mG (×3.91 per bit), rotation rate 0x610/0x611 in
