@@ -44,6 +44,12 @@ class EkfParams(Params):
     v_max: float = Field(50.0, gt=0.0, le=150.0)  # m/s
     yaw_rate_max: float = Field(10.0, gt=0.0, le=50.0)  # rad/s
     max_gap_s: float = Field(5.0, gt=0.0, le=60.0)  # longest prediction; longer resets
+    # the GNSS antenna in base_link (m, the car file's lever arm): fixes are moved to base_link
+    antenna_xy_m: tuple[float, float] = (0.0, 0.0)
+    # the first fix starts the filter only once a heading has been fused, so the start yaw comes
+    # from the magnetometer (or GNSS course), not yaw 0 with a ±π prior (the car: its heading
+    # source may come up after the receiver)
+    init_needs_heading: bool = False
 
 
 class EkfNode(Node):
@@ -75,6 +81,8 @@ class EkfNode(Node):
         self._gyro_z: float | None = None
         self._t_seen = 0.0
         self.rejected_fixes = 0
+        self.fixes_before_heading = 0
+        self._heading_fused = False
         self._pending: list[tuple[float, int, str, Message]] = []
         self._seq = 0
         self.rejected: dict[str, int] = {}  # per input: stamp not finite or outside the window
@@ -123,7 +131,7 @@ class EkfNode(Node):
         elif port == "command" and self.params.accel_source == "command":
             ekf.set_inputs(accel=msg.accel)
         elif port == "heading":
-            ekf.update_heading(t, msg.yaw, msg.sigma)
+            self._heading_fused = ekf.update_heading(t, msg.yaw, msg.sigma) or self._heading_fused
         elif port == "wheels":
             ekf.update_wheels(t, msg.rl_rpm, msg.rr_rpm, msg.steer_rad)
             if self.params.publish_on_wheels:
@@ -135,6 +143,10 @@ class EkfNode(Node):
         if fix.fix < self.params.min_fix:
             self.rejected_fixes += 1
             return
+        if self.params.init_needs_heading and not self.ekf.initialized \
+                and not self._heading_fused:
+            self.fixes_before_heading += 1
+            return
         if self.params.position_source == "latlon":
             if self._enu is None:
                 try:
@@ -145,6 +157,13 @@ class EkfNode(Node):
             east, north, _ = self._enu.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_m)
         else:
             east, north = fix.east, fix.north
+        ax, ay = self.params.antenna_xy_m
+        if ax or ay:  # antenna -> base_link at the best yaw known (before the first fix: heading)
+            heading = self._latest.get("heading")
+            yaw = float(self.ekf.x[2]) if self.ekf.initialized else (
+                heading.yaw if heading is not None else 0.0)
+            c, s = math.cos(yaw), math.sin(yaw)
+            east, north = east - (c * ax - s * ay), north - (s * ax + c * ay)
         self.ekf.update_gnss(fix.stamp, east, north, fix.h_acc_m)
 
     def on_timer(self, now: float) -> None:
@@ -174,5 +193,8 @@ class EkfNode(Node):
                                 pos_sigma=0.05, yaw_sigma=np.radians(2.0))
 
     def health(self) -> dict[str, Any]:
-        return {**self.ekf.health(), "rejected_fixes": self.rejected_fixes,
-                "rejected": dict(sorted(self.rejected.items())), "dropped": self.dropped}
+        h = {**self.ekf.health(), "rejected_fixes": self.rejected_fixes,
+             "rejected": dict(sorted(self.rejected.items())), "dropped": self.dropped}
+        if self.params.init_needs_heading:
+            h["fixes_before_heading"] = self.fixes_before_heading
+        return h
