@@ -158,3 +158,50 @@ def test_local_window_keeps_every_cone_when_the_nearest_is_the_first():
     u = np.array([np.cos(pose[2]), np.sin(pose[2])])
     normal = np.array([-u[1], u[0]])  # to the car's left
     assert (line.xy[-1] - pose[:2]) @ normal > 1.0  # it bends left, through the gate
+
+
+def _lap_s(line) -> float:
+    from fsactors.planning.speed_profile import lap_time, speed_profile
+
+    prof = speed_profile(line.xy, closed=True, kappa=line.curvature)
+    return lap_time(prof.s, prof.speed, True, line.length)
+
+
+@pytest.mark.parametrize("seed", [4, 7, 11])
+def test_global_line_moves_by_as_little_as_its_map(seed):
+    """Issue 24: the global line is driven for nine laps from one map, and a trackdrive went
+    from no cone to five when the car's steering limit moved by 3e-6 (the car saw the cones a
+    little differently). FITPACK's smoothing spline picked one knot more or less from maps a
+    millimetre apart, and the line's lap time jumped by 0.1-0.6 s on these circuits. Now a 1 mm
+    move of every cone of a mapped-like circuit (cones 0.1 m off, 1 sigma) moves the line by
+    millimetres, its lap time by milliseconds, and the line stays inside the cones."""
+    from fsactors.sim.tracks import generate
+
+    track = generate(seed, "trackdrive")
+    rng = np.random.default_rng(seed)
+    left, right = (side + rng.normal(0.0, 0.1, side.shape) for side in (track.left, track.right))
+    base = racing_line(left, right, closed=True)
+    lap = _lap_s(base)
+    for _ in range(4):
+        moved = racing_line(left + rng.normal(0.0, 1e-3, left.shape),
+                            right + rng.normal(0.0, 1e-3, right.shape), closed=True)
+        assert _dist_to(moved.xy, base.xy).max() < 0.008
+        assert abs(_lap_s(moved) - lap) < 0.02, (_lap_s(moved), lap)
+        assert not _crosses(moved.xy, left, True) and not _crosses(moved.xy, right, True)
+
+
+def test_global_line_keeps_the_local_width_where_one_side_is_missing():
+    """A circuit 2.75-4.25 m wide whose right cones are missing where it is widest: the
+    one-sided points there keep the width of the pairs around them, within 0.15 m of the
+    centre (the median width put them 0.5 m off, a step at each end of the gap)."""
+    centre = _circuit(5)
+    width = 3.5 + 0.75 * np.cos(2 * np.pi * np.arange(len(centre)) / len(centre))
+    t = np.roll(centre, -1, 0) - np.roll(centre, 1, 0)
+    t /= np.hypot(*t.T)[:, None]
+    n = np.column_stack([-t[:, 1], t[:, 0]])
+    left = resample(centre + 0.5 * width[:, None] * n, 4.0, True)
+    right = resample(centre - 0.5 * width[:, None] * n, 4.0, True)
+    at = np.arange(len(right)) / len(right)
+    line = racing_line(left, right[(at > 0.1) & (at < 0.9)], closed=True)
+    assert line.n_offset > 50
+    assert _dist_to(line.xy, centre).max() < 0.15

@@ -67,7 +67,9 @@ class PlannerParams(Params):
     # moves the line more than 0.25 m off a midpoint): cones seen once or twice sit 0.1-0.3 m
     # off (modelled perception) and a line through them bends at every cone
     local_line_smoothing: float = Field(0.03, ge=0.0, le=1.0)
-    global_line_smoothing: float = Field(0.005, ge=0.0, le=1.0)
+    # m: the global line's smoother halves wiggles of this wavelength (a fixed linear filter,
+    # so the line moves by millimetres when the map does; see fsactors.planning.racing_line)
+    global_line_wavelength_m: float = Field(6.0, gt=0.0, le=50.0)
     # m/s at the end of a discovery line (its sensing horizon). Unset: the speed of the tightest
     # corner the rules allow, sqrt(a_lat_max * min_corner_radius) (5.4 m/s): whatever the cones
     # beyond the horizon turn out to be, the car can take it from there. 0: stop at the horizon
@@ -106,7 +108,7 @@ class PlannerNode(Node):
         self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase,
                                   p.steer_max, p.steer_rate_max)
         self.line_params = LineParams(spacing=p.spacing, track_width=p.track_width,
-                                      smoothing=p.global_line_smoothing)
+                                      loop_wavelength=p.global_line_wavelength_m)
         self.local_line_params = dataclasses.replace(self.line_params,
                                                      smoothing=p.local_line_smoothing)
         self.local_end_speed = (p.local_end_speed if p.local_end_speed is not None

@@ -10,6 +10,13 @@ midpoints are smoothed, resampled into waypoints and checked: the line never cro
 boundary (a local line is cut before the first crossing). Pairs narrower than the median width
 divided by the same factor are rejected too (a boundary spline bridging a gap of missing cones).
 
+The global line is driven lap after lap from one map, so it must not jump when the map moves
+by a millimetre: its one-sided points keep the width of the valid pairs around them (not the
+median, which makes a step wherever the track is wider or narrower), and its smoother is a
+fixed linear filter (a periodic Whittaker smoother, second differences) instead of FITPACK's
+smoothing spline, whose knots it picks from the data (a knot more or less after a 1 mm change
+of a cone moved the peak curvature by 15%).
+
 Two modes: :func:`local_racing_line` (discovery lap: cones near and ahead of the car, the path
 starts at the car) and :func:`racing_line` with ``closed=True`` (global: the whole mapped circuit,
 computed once after loop closure). Map frame, metres.
@@ -20,8 +27,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.interpolate import CubicSpline, PPoly, splev, splprep
 from scipy.linalg.lapack import dgtsv
+from scipy.sparse.linalg import splu
 
 from fsactors.planning.geometry import (
     arc_length,
@@ -49,6 +58,9 @@ class LineParams:
     smoothing: float = 0.005  # 1-sigma (m) of midpoint noise allowed to the smoothing spline
     max_deviation: float = 0.25  # ... but never farther than this from a midpoint
     cross_margin: float = 0.3  # intersections this close to a pair's ends are not crossings
+    # closed lines: the wavelength (m) of the wiggles the smoother halves (cone noise makes
+    # wiggles of a few cone spacings; a hairpin's arc is ~10 m and keeps its shape)
+    loop_wavelength: float = 6.0
 
 
 @dataclass(frozen=True)
@@ -128,10 +140,13 @@ def _normals(xy: np.ndarray, closed: bool) -> np.ndarray:
 
 
 def _smooth(mid: np.ndarray, closed: bool, params: LineParams) -> np.ndarray:
-    """Smoothing cubic spline through the midpoints, resampled at the waypoint spacing."""
+    """Smoothing cubic spline through the midpoints, resampled at the waypoint spacing; a
+    closed line: :func:`_smooth_loop`."""
     mid = drop_duplicates(mid, 0.5 * params.sample)
     if closed and len(mid) > 4 and np.hypot(*(mid[0] - mid[-1])) < 0.5 * params.sample:
         mid = mid[:-1]
+    if closed and len(mid) >= 5:
+        return _smooth_loop(mid, params)
     if len(mid) < 5:
         return resample(mid, params.spacing, closed)
     pts = np.vstack([mid, mid[:1]]) if closed else mid
@@ -149,6 +164,39 @@ def _smooth(mid: np.ndarray, closed: bool, params: LineParams) -> np.ndarray:
     uu = grid(float(u[-1]), n)
     out = np.column_stack(splev(uu, tck))
     return out[:-1] if closed else out
+
+
+def _smooth_loop(mid: np.ndarray, params: LineParams, rounds: int = 4) -> np.ndarray:
+    """A closed line through the midpoints (M,2): resampled at the waypoint spacing ``h`` and
+    smoothed by minimising ``Σ w_i |z_i − y_i|² + λ Σ |z_{i−1} − 2 z_i + z_{i+1}|²`` (indices
+    around the loop), whose response ``1 / (1 + λ (2 − 2 cos ω)²)`` is one half at the
+    wavelength ``loop_wavelength``. The weights start at 1; where the line is more than
+    ``max_deviation`` from its midpoint, ``rounds`` times ``w_i = (deviation /
+    max_deviation)⁴`` pull it back (continuous in the data, unlike a threshold)."""
+    y = resample(mid, params.spacing, closed=True)
+    n = len(y)
+    omega = 2.0 * np.pi * params.spacing / params.loop_wavelength
+    lam = 1.0 / (2.0 - 2.0 * np.cos(min(omega, np.pi))) ** 2
+    ones = np.ones(n)
+    d = sparse.diags([ones[:-1], -2.0 * ones, ones[:-1]], [-1, 0, 1], format="lil")
+    d[0, n - 1] = d[n - 1, 0] = 1.0
+    d = d.tocsc()
+    penalty = lam * (d.T @ d)
+    w = ones
+    for _ in range(rounds + 1):
+        z = splu((sparse.diags(w) + penalty).tocsc()).solve(w[:, None] * y)
+        dev = np.hypot(*(z - y).T) / params.max_deviation
+        if dev.max() <= 1.0:
+            break
+        w = np.maximum(w, dev**4)
+    return z
+
+
+def _loop_half_widths(half: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Half-widths (N,) along a closed reference: the valid pairs' own, linearly interpolated
+    (by index, around the loop) across the invalid ones."""
+    idx, n = np.flatnonzero(valid), len(half)
+    return np.interp(np.arange(n), np.r_[idx - n, idx, idx + n], np.tile(half[idx], 3))
 
 
 def _midpoints(
@@ -188,6 +236,8 @@ def _midpoints(
         f = params.max_width_factor
         valid &= (dist <= f * width) & (dist >= width / f)
         half = 0.5 * width
+        if closed and valid.any():
+            half = _loop_half_widths(0.5 * dist, valid)[:, None]
     offset = ~valid
     mid = np.where(valid[:, None], 0.5 * (ref + partner), ref + half * inward)
     n_offset = int(np.count_nonzero(offset))
