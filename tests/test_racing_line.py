@@ -205,3 +205,16 @@ def test_global_line_keeps_the_local_width_where_one_side_is_missing():
     line = racing_line(left, right[(at > 0.1) & (at < 0.9)], closed=True)
     assert line.n_offset > 50
     assert _dist_to(line.xy, centre).max() < 0.15
+
+
+def test_global_line_smoother_never_leaves_its_midpoints_by_more_than_max_deviation():
+    """A smoother strong enough to cut a loop's 7 m radius lobes by 1.7 m is pulled back there
+    by its weights: no point ends farther than ``max_deviation`` (0.25 m) from the midpoints."""
+    from fsactors.planning.racing_line import LineParams, _smooth_loop
+
+    th = np.linspace(0, 2 * np.pi, 800, endpoint=False)
+    r = 10.0 + 3.0 * np.cos(3 * th)
+    mid = resample(np.column_stack([r * np.cos(th), r * np.sin(th)]), 0.25, closed=True)
+    params = LineParams(loop_wavelength=30.0)
+    assert _dist_to(_smooth_loop(mid, params, rounds=0), mid).max() > 1.0  # unweighted
+    assert _dist_to(_smooth_loop(mid, params), mid).max() <= params.max_deviation

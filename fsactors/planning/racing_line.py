@@ -55,8 +55,8 @@ class LineParams:
     sample: float = 0.25  # boundary spline resampling step
     track_width: float = 3.0  # nominal width, used for one-sided offsets
     max_width_factor: float = 1.6  # reject pairs wider than this x the median pair width
-    smoothing: float = 0.005  # 1-sigma (m) of midpoint noise allowed to the smoothing spline
-    max_deviation: float = 0.25  # ... but never farther than this from a midpoint
+    smoothing: float = 0.005  # open lines: 1-sigma (m) of midpoint noise the spline may take
+    max_deviation: float = 0.25  # ... but never farther than this from a midpoint (any line)
     cross_margin: float = 0.3  # intersections this close to a pair's ends are not crossings
     # closed lines: the wavelength (m) of the wiggles the smoother halves (cone noise makes
     # wiggles of a few cone spacings; a hairpin's arc is ~10 m and keeps its shape)
