@@ -350,6 +350,11 @@ def dashboard(
         dash.stop()
 
 
+from fsactors.campaign.command import campaign  # noqa: E402 - its module imports typer only
+
+app.command()(campaign)
+
+
 def main() -> None:
     app()
 

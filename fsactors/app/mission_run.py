@@ -44,6 +44,9 @@ AS_NAMES = {AsState.OFF: "off", AsState.READY: "ready", AsState.DRIVING: "drivin
             AsState.FINISHED: "finished", AsState.EMERGENCY: "emergency"}
 
 
+RUNTIMES = ("actors", "inprocess")
+
+
 class RunError(Exception):
     """A run that cannot start: one clear line for the user (CLI exit code 2)."""
 
@@ -65,6 +68,9 @@ class RunOptions(GraphRequest):
     # on SIGINT/SIGTERM while driving, the AS requests the E-stop before the run stops (None:
     # on the car; the simulator just stops)
     estop_on_interrupt: bool | None = None
+    # "actors": one Ray actor per group; "inprocess": the whole graph in this process, the
+    # same message trace (fsactors.runtime.inprocess; lockstep, no dashboard)
+    runtime: str = "actors"
 
 
 class _Monitor:
@@ -202,8 +208,17 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         raise RunError("invalid graph:\n" + "\n".join(e.problems)) from None
     if problems := fault_problems(graph, faults):
         raise RunError(problems[0])
+    if opts.runtime not in RUNTIMES:
+        raise RunError(f"--runtime: must be one of {', '.join(RUNTIMES)}, not {opts.runtime!r}")
+    inprocess = opts.runtime == "inprocess"
+    if inprocess and (graph.spec.clock.mode != "lockstep" or opts.dashboard or opts.address):
+        raise RunError("--runtime inprocess: runs the lockstep clock, without --dashboard "
+                       "or --address")
     # Ray is imported only here, once the run starts: the CLI's pre-flight builds the graph first
-    from fsactors.runtime.driver import Driver
+    if inprocess:
+        from fsactors.runtime.inprocess import InProcessDriver as Driver
+    else:
+        from fsactors.runtime.driver import Driver
     from fsactors.runtime.runs import cleanup_run, make_run
 
     if opts.dashboard:
@@ -288,13 +303,14 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     node_stats: dict[str, Any] = {}
     with interrupt:  # a signal while starting aborts the start; while driving, ends the run
         try:
-            from fsactors.runtime.ray_host import init_ray
+            if not inprocess:
+                from fsactors.runtime.ray_host import init_ray
 
-            try:  # join the cluster at opts.address, or start a local one
-                init_ray(address=opts.address, include_dashboard=opts.dashboard)
-            except ConnectionError as e:
-                raise RunError(f"cannot reach the Ray cluster: {e}") from None
-            interrupt.install()  # again: ray.init put its own SIGTERM handler (an exit)
+                try:  # join the cluster at opts.address, or start a local one
+                    init_ray(address=opts.address, include_dashboard=opts.dashboard)
+                except ConnectionError as e:
+                    raise RunError(f"cannot reach the Ray cluster: {e}") from None
+                interrupt.install()  # again: ray.init put its own SIGTERM handler (an exit)
             if opts.dashboard:
                 from fsactors.dashboard.server import Dashboard
                 from fsactors.dashboard.health_view import HealthView
