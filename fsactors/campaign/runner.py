@@ -97,7 +97,7 @@ def execute(run: Run, settings: RunSettings) -> dict[str, Any]:
     return {**run_row(run), "status": "failed" if reason else "ok", "reason": reason,
             "passed": bool(report) and not outcome, "verdict": outcome,
             "wall_s": round(wall, 3), "disk_bytes": disk_bytes(folder), "node": _where(),
-            "folder": run.folder, **{k: v for k, v in report.items() if k not in _NAMED}}
+            "folder": run.folder, **{_RENAMED.get(k, k): v for k, v in report.items() if k not in _NAMED}}
 
 
 def keep_recording(record: str, ok: bool, passed: bool) -> bool:
@@ -107,6 +107,7 @@ def keep_recording(record: str, ok: bool, passed: bool) -> bool:
 
 
 _NAMED = frozenset(("mission", "track", "seed"))  # a report's keys the run's columns hold
+_RENAMED = {"faults": "fault_effects"}  # the report's faults (with their effect) beside the run's
 
 
 def failed_row(run: Run, settings: RunSettings, reason: str, wall_s: float) -> dict[str, Any]:

@@ -164,17 +164,16 @@ class InProcessDriver:
         if self.on_message is not None:
             self.on_message(topic, step, msg)
 
-    def _drain(self) -> None:
-        """Everything the host has sent (its outlets hold back what the kernel did not take)."""
+    def _drain(self, step: int | None = None) -> None:
+        """Dispatch what the host has sent; with ``step``, until its report of that step done
+        is in (its outlets may hold a send back for a retry, e.g. before the first connect)."""
         while True:
-            parts = dp.recv_sending(self.inbox, self.host.out, 0)
-            if parts is None:
-                if self.host.out.retry_in_ms() is None:
-                    break
-                continue
+            parts = dp.recv_sending(self.inbox, self.host.out, 0 if step is None else 10)
             while parts is not None:
                 self._dispatch(parts)
                 parts = self.inbox.recv(0)
+            if (step is None or step in self._step_trace) and self.host.out.retry_in_ms() is None:
+                break
         if self.on_drained is not None:
             self.on_drained(False)
 
@@ -191,8 +190,8 @@ class InProcessDriver:
         k = self.step
         self.t = k * self.run.step_s
         self.host.do_step(k, self.t)
-        self._drain()
-        entries = self._step_trace.pop(k, None)
+        self._drain(k)
+        entries = self._step_trace.pop(k)
         if entries:
             self.trace.extend(self._actor_order(entries, k))
         self.stats.steps += 1

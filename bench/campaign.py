@@ -1,0 +1,200 @@
+"""Campaign throughput: simulated seconds per wall second of one run alone and of a campaign of
+many runs on this machine, on the actor runtime and in process, and a campaign on a two-node
+local Ray cluster (two ``ray start`` nodes on this machine) to show runs placed on both.
+
+    .venv/bin/python bench/campaign.py [--json PATH] [--mission skidpad] [--max-time 10]
+        [--runs 8] [--cluster-runs 4] [--no-cluster]
+
+Every figure goes through the campaign runner (``fsactors.campaign.runner``: one Ray task per
+run, ``num_cpus=1``, no recording, the report and plots written as in any campaign), with
+``--max-time`` seconds of the mission (seeds 0, 1, ...). ``sim/wall``: the runs' simulated
+seconds over the wall seconds from the first task's submission to the last row (Ray itself
+started before). Keys: ``single_run_sim_per_wall`` (one run, actor runtime),
+``inprocess_sim_per_wall`` (one run, in process), ``campaign_sim_per_wall`` and
+``campaign_runs`` (``--runs`` runs in process, as many at once as there are CPUs),
+``campaign_actors_sim_per_wall`` (the same runs on the actor runtime), the ratios to one run,
+and ``two_node_hosts_used`` (the Ray nodes the cluster campaign's runs were placed on, of 2).
+
+A Ray node that joins a cluster announces the machine's address, not loopback (Ray turns
+``--node-ip-address 127.0.0.1`` into it), so the two nodes and this driver speak over the
+machine's interface, as on two computers (``FSACTORS_RAY_CLUSTER=1``), behind the run's Ray
+token; the ``ray start`` processes and everything they started are stopped by PID at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+
+from fsactors.campaign.expand import Run
+from fsactors.campaign.runner import Journal, Runner, RunSettings
+from fsactors.runtime.ray_host import LOCAL_RESOURCES, init_ray, prepare_ray_env
+
+
+def campaign(runs: list[Run], root: Path, name: str, max_time_s: float) -> dict:
+    """Run ``runs`` through the campaign runner; their rows' figures and the wall time."""
+    out = root / name
+    (out / "runs").mkdir(parents=True)
+    runner = Runner(runs, RunSettings(out=str(out / "runs"), record="none", max_time_s=max_time_s),
+                    Journal(out / "results.jsonl"), timeout_s=900)
+    t0 = time.perf_counter()
+    rows = runner.run()
+    wall = time.perf_counter() - t0
+    sim = sum(r.get("sim_time_s") or 0.0 for r in rows)
+    failed = [f"{r['run_id']}: {r['reason']}" for r in rows if r["status"] != "ok"]
+    return {"runs": len(rows), "sim_s": round(sim, 2), "wall_s": round(wall, 2),
+            "sim_per_wall": round(sim / wall, 3), "nodes": sorted({r["node"] for r in rows}),
+            "run_wall_s_mean": round(sum(r["wall_s"] for r in rows) / max(len(rows), 1), 2),
+            "failed": failed}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ray_start(tmp: str, *args: str) -> subprocess.Popen:
+    """One ``ray start --block`` node (its own agent ports), one CPU; its output in ``tmp``."""
+    cmd = [str(Path(sys.executable).with_name("ray")), "start", "--block", "--num-cpus", "1",
+           "--resources", json.dumps(LOCAL_RESOURCES),
+           "--dashboard-agent-listen-port", str(_free_port()),
+           "--dashboard-agent-grpc-port", str(_free_port()),
+           "--runtime-env-agent-port", str(_free_port()),
+           "--metrics-export-port", str(_free_port()), "--disable-usage-stats", *args]
+    with open(Path(tmp) / f"ray-start-{len(os.listdir(tmp))}.log", "w") as log:
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    """Stop the ``ray start`` processes and every process they started, by PID."""
+    family: list[psutil.Process] = []
+    for p in procs:
+        try:
+            family += [psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True)]
+        except psutil.NoSuchProcess:
+            pass
+    for proc in family:
+        try:
+            proc.terminate()
+        except psutil.NoSuchProcess:
+            pass
+    _, alive = psutil.wait_procs(family, timeout=10)
+    for proc in alive:
+        try:
+            proc.kill()
+        except psutil.NoSuchProcess:
+            pass
+
+
+def _tail(tmp: str) -> str:
+    """The last lines of the ``ray start`` logs in ``tmp``."""
+    return " | ".join(line for p in sorted(Path(tmp).glob("ray-start-*.log"))
+                      for line in p.read_text().splitlines()[-3:])
+
+
+def two_node(root: Path, runs: list[Run], max_time_s: float) -> dict:
+    """A campaign on two local ``ray start`` nodes (head and one more)."""
+    import ray
+
+    tmp = tempfile.mkdtemp(prefix="fsa-2n-")
+    port = _free_port()
+    os.environ["FSACTORS_RAY_CLUSTER"] = "1"  # (fsactors.runtime.ray_host.bind_interface)
+    procs = [_ray_start(tmp, "--head", "--port", str(port), "--include-dashboard", "false",
+                        "--temp-dir", tmp)]
+    try:
+        address = f"127.0.0.1:{port}"
+        deadline = time.monotonic() + 300
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                if time.monotonic() > deadline or procs[0].poll() is not None:
+                    raise RuntimeError(f"the head node did not start: {_tail(tmp)}") from None
+                time.sleep(0.5)
+        procs.append(_ray_start(tmp, "--address", address))
+        init_ray(address=address)
+        while len([n for n in ray.nodes() if n["Alive"]]) < 2:
+            if time.monotonic() > deadline or procs[1].poll() is not None:
+                raise RuntimeError(f"the second node did not join: {_tail(tmp)}")
+            time.sleep(0.5)
+        res = campaign(runs, root, "two_node", max_time_s)
+        res["cluster_nodes"] = len([n for n in ray.nodes() if n["Alive"]])
+        return res
+    finally:
+        ray.shutdown()
+        _stop(procs)
+        shutil.rmtree(tmp, ignore_errors=True)
+        del os.environ["FSACTORS_RAY_CLUSTER"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--mission", default="skidpad")
+    ap.add_argument("--max-time", type=float, default=10.0, help="run seconds per run")
+    ap.add_argument("--runs", type=int, default=8, help="runs of the campaign (>= 8)")
+    ap.add_argument("--cluster-runs", type=int, default=4, help="runs on the two-node cluster")
+    ap.add_argument("--no-cluster", action="store_true", help="skip the two-node cluster")
+    args = ap.parse_args()
+    if args.runs < 1 or args.cluster_runs < 1 or not args.max_time > 0:
+        ap.error("--runs and --cluster-runs must be >= 1, --max-time > 0")
+    import ray
+
+    root = Path(tempfile.mkdtemp(prefix="fsa-bench-campaign-"))
+
+    def runs(n: int, runtime: str) -> list[Run]:
+        return [Run(args.mission, "default", "default", s, runtime=runtime) for s in range(n)]
+
+    try:
+        prepare_ray_env()
+        init_ray()
+        cpus = int(ray.cluster_resources()["CPU"])
+        res = {"single": campaign(runs(1, "actors"), root, "single", args.max_time),
+               "single_inprocess": campaign(runs(1, "inprocess"), root, "single_ip", args.max_time),
+               "campaign": campaign(runs(args.runs, "inprocess"), root, "campaign", args.max_time),
+               "campaign_actors": campaign(runs(args.runs, "actors"), root, "campaign_actors",
+                                           args.max_time)}
+        ray.shutdown()
+        if not args.no_cluster:
+            res["two_node"] = two_node(root, runs(args.cluster_runs, "inprocess"), args.max_time)
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        shutil.rmtree(root, ignore_errors=True)
+    single, single_ip = res["single"]["sim_per_wall"], res["single_inprocess"]["sim_per_wall"]
+    doc = {"host": platform.node(), "cpus": cpus, "mission": args.mission,
+           "max_time_s": args.max_time,
+           "single_run_sim_per_wall": single, "inprocess_sim_per_wall": single_ip,
+           "campaign_sim_per_wall": res["campaign"]["sim_per_wall"],
+           "campaign_runs": res["campaign"]["runs"],
+           "campaign_actors_sim_per_wall": res["campaign_actors"]["sim_per_wall"],
+           "campaign_vs_single_inprocess": round(res["campaign"]["sim_per_wall"] / single_ip, 2),
+           "campaign_actors_vs_single": round(res["campaign_actors"]["sim_per_wall"] / single, 2),
+           "two_node_hosts_used": len(res["two_node"]["nodes"]) if "two_node" in res else None,
+           "details": res}
+    print(f"{'what':34s} {'runs':>4s} {'sim s':>7s} {'wall s':>7s} {'sim/wall':>8s}  nodes")
+    for key, r in res.items():
+        print(f"{key:34s} {r['runs']:4d} {r['sim_s']:7.1f} {r['wall_s']:7.1f} {r['sim_per_wall']:8.3f}"
+              f"  {len(r['nodes'])}" + (f"  FAILED {r['failed']}" if r["failed"] else ""))
+    for k, v in doc.items():
+        if k != "details":
+            print(f"{k:34s} {v}")
+    if args.json:
+        args.json.write_text(json.dumps(doc, indent=2))
+
+
+if __name__ == "__main__":
+    main()
