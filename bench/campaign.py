@@ -11,8 +11,9 @@ run, ``num_cpus=1``, no recording, the report and plots written as in any campai
 seconds over the wall seconds from the first task's submission to the last row (Ray itself
 started before). Keys: ``single_run_sim_per_wall`` (one run, actor runtime),
 ``inprocess_sim_per_wall`` (one run, in process), ``campaign_sim_per_wall`` and
-``campaign_runs`` (``--runs`` runs in process, as many at once as there are CPUs),
-``campaign_actors_sim_per_wall`` (the same runs on the actor runtime), the ratios to one run,
+``campaign_runs`` (``--runs`` runs in process, as many at once as there are CPUs), their
+ratios to one run, ``campaign_actors_sim_per_wall`` (with ``--actors-campaign``: the same runs
+on the actor runtime),
 and ``two_node_hosts_used`` (the Ray nodes the cluster campaign's runs were placed on, of 2).
 
 A Ray node that joins a cluster announces the machine's address, not loopback (Ray turns
@@ -65,16 +66,27 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _ray_start(tmp: str, *args: str) -> subprocess.Popen:
-    """One ``ray start --block`` node (its own agent ports), one CPU; its output in ``tmp``."""
+def _ray_start(log: Path, *args: str) -> subprocess.Popen:
+    """One ``ray start --block`` node (its own agent ports), one CPU; its output to ``log``."""
     cmd = [str(Path(sys.executable).with_name("ray")), "start", "--block", "--num-cpus", "1",
            "--resources", json.dumps(LOCAL_RESOURCES),
            "--dashboard-agent-listen-port", str(_free_port()),
            "--dashboard-agent-grpc-port", str(_free_port()),
            "--runtime-env-agent-port", str(_free_port()),
            "--metrics-export-port", str(_free_port()), "--disable-usage-stats", *args]
-    with open(Path(tmp) / f"ray-start-{len(os.listdir(tmp))}.log", "w") as log:
-        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    # a node that joins a cluster must be allowed to (this process set it off for its local Ray)
+    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1"}
+    with open(log, "w") as f:
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+
+
+def _started(proc: subprocess.Popen, log: Path, deadline: float) -> None:
+    """Wait until ``ray start`` says its node runs (RuntimeError if it exits or takes too long)."""
+    while "Ray runtime started" not in log.read_text():
+        if time.monotonic() > deadline or proc.poll() is not None:
+            raise RuntimeError(f"ray start did not start its node: {log.read_text()[-400:]}")
+        time.sleep(0.5)
 
 
 def _stop(procs: list[subprocess.Popen]) -> None:
@@ -98,12 +110,6 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             pass
 
 
-def _tail(tmp: str) -> str:
-    """The last lines of the ``ray start`` logs in ``tmp``."""
-    return " | ".join(line for p in sorted(Path(tmp).glob("ray-start-*.log"))
-                      for line in p.read_text().splitlines()[-3:])
-
-
 def two_node(root: Path, runs: list[Run], max_time_s: float) -> dict:
     """A campaign on two local ``ray start`` nodes (head and one more)."""
     import ray
@@ -111,24 +117,19 @@ def two_node(root: Path, runs: list[Run], max_time_s: float) -> dict:
     tmp = tempfile.mkdtemp(prefix="fsa-2n-")
     port = _free_port()
     os.environ["FSACTORS_RAY_CLUSTER"] = "1"  # (fsactors.runtime.ray_host.bind_interface)
-    procs = [_ray_start(tmp, "--head", "--port", str(port), "--include-dashboard", "false",
+    logs = [root / "ray-start-head.log", root / "ray-start-node.log"]
+    procs = [_ray_start(logs[0], "--head", "--port", str(port), "--include-dashboard", "false",
                         "--temp-dir", tmp)]
     try:
         address = f"127.0.0.1:{port}"
         deadline = time.monotonic() + 300
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=1).close()
-                break
-            except OSError:
-                if time.monotonic() > deadline or procs[0].poll() is not None:
-                    raise RuntimeError(f"the head node did not start: {_tail(tmp)}") from None
-                time.sleep(0.5)
-        procs.append(_ray_start(tmp, "--address", address))
+        _started(procs[0], logs[0], deadline)
+        procs.append(_ray_start(logs[1], "--address", address))
+        _started(procs[1], logs[1], deadline)
         init_ray(address=address)
         while len([n for n in ray.nodes() if n["Alive"]]) < 2:
             if time.monotonic() > deadline or procs[1].poll() is not None:
-                raise RuntimeError(f"the second node did not join: {_tail(tmp)}")
+                raise RuntimeError("the second node did not join")
             time.sleep(0.5)
         res = campaign(runs, root, "two_node", max_time_s)
         res["cluster_nodes"] = len([n for n in ray.nodes() if n["Alive"]])
@@ -148,6 +149,8 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=8, help="runs of the campaign (>= 8)")
     ap.add_argument("--cluster-runs", type=int, default=4, help="runs on the two-node cluster")
     ap.add_argument("--no-cluster", action="store_true", help="skip the two-node cluster")
+    ap.add_argument("--actors-campaign", action="store_true",
+                    help="also the campaign's runs on the actor runtime")
     args = ap.parse_args()
     if args.runs < 1 or args.cluster_runs < 1 or not args.max_time > 0:
         ap.error("--runs and --cluster-runs must be >= 1, --max-time > 0")
@@ -164,12 +167,16 @@ def main() -> None:
         cpus = int(ray.cluster_resources()["CPU"])
         res = {"single": campaign(runs(1, "actors"), root, "single", args.max_time),
                "single_inprocess": campaign(runs(1, "inprocess"), root, "single_ip", args.max_time),
-               "campaign": campaign(runs(args.runs, "inprocess"), root, "campaign", args.max_time),
-               "campaign_actors": campaign(runs(args.runs, "actors"), root, "campaign_actors",
-                                           args.max_time)}
+               "campaign": campaign(runs(args.runs, "inprocess"), root, "campaign", args.max_time)}
+        if args.actors_campaign:
+            res["campaign_actors"] = campaign(runs(args.runs, "actors"), root, "campaign_actors",
+                                              args.max_time)
         ray.shutdown()
         if not args.no_cluster:
-            res["two_node"] = two_node(root, runs(args.cluster_runs, "inprocess"), args.max_time)
+            try:
+                res["two_node"] = two_node(root, runs(args.cluster_runs, "inprocess"), args.max_time)
+            except RuntimeError as e:  # the figures above stand; say why this one is missing
+                print(f"two-node cluster: {e}", file=sys.stderr)
     finally:
         if ray.is_initialized():
             ray.shutdown()
@@ -180,9 +187,9 @@ def main() -> None:
            "single_run_sim_per_wall": single, "inprocess_sim_per_wall": single_ip,
            "campaign_sim_per_wall": res["campaign"]["sim_per_wall"],
            "campaign_runs": res["campaign"]["runs"],
-           "campaign_actors_sim_per_wall": res["campaign_actors"]["sim_per_wall"],
            "campaign_vs_single_inprocess": round(res["campaign"]["sim_per_wall"] / single_ip, 2),
-           "campaign_actors_vs_single": round(res["campaign_actors"]["sim_per_wall"] / single, 2),
+           "campaign_vs_single_run": round(res["campaign"]["sim_per_wall"] / single, 2),
+           "campaign_actors_sim_per_wall": res.get("campaign_actors", {}).get("sim_per_wall"),
            "two_node_hosts_used": len(res["two_node"]["nodes"]) if "two_node" in res else None,
            "details": res}
     print(f"{'what':34s} {'runs':>4s} {'sim s':>7s} {'wall s':>7s} {'sim/wall':>8s}  nodes")

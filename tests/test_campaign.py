@@ -221,3 +221,13 @@ def test_cli_input_errors_are_one_line_and_exit_2(tmp_path):
         assert res.exit_code == 2, (args, res.output)
         lines = [x for x in res.output.splitlines() if x.strip()]
         assert len(lines) == 1 and lines[0].startswith("error: ") and msg in lines[0], res.output
+
+
+def test_a_mission_run_refuses_what_the_in_process_runtime_cannot_host(tmp_path):
+    from fsactors.app.mission_run import RunError, RunOptions, run_mission
+
+    with pytest.raises(RunError, match="--runtime: must be one of actors, inprocess, not 'ray'"):
+        run_mission(RunOptions(runtime="ray", out=tmp_path))
+    for kw in ({"clock": "wall"}, {"dashboard": True}, {"address": "127.0.0.1:6379"}):
+        with pytest.raises(RunError, match="--runtime inprocess: runs the lockstep clock"):
+            run_mission(RunOptions(runtime="inprocess", out=tmp_path, **kw))

@@ -6,7 +6,6 @@ regressed, 2 bad input, 128 + the signal when interrupted (``--resume`` continue
 from __future__ import annotations
 
 import signal
-import sys
 import time
 from pathlib import Path
 from typing import Any, Optional
