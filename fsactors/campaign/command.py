@@ -21,9 +21,16 @@ def _fail(msg: str) -> None:
 
 
 def _address(value: Optional[str]) -> Optional[str]:
-    from fsactors.cli import host_port
-
-    return host_port(value) if value is not None else None
+    """``HOST:PORT`` (port 1..65535), as ``fsactors start --address`` takes it (this module may
+    not import the CLI that registers it)."""
+    if value is None:
+        return None
+    host, sep, port = value.rpartition(":")
+    if not sep or not host or any(c.isspace() for c in host):
+        raise typer.BadParameter(f"expected HOST:PORT, got {value!r}")
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise typer.BadParameter(f"port must be 1..65535, got {port!r}")
+    return value
 
 
 def campaign(

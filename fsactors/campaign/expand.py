@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fsactors.campaign.spec import CampaignSpec, MissionEntry, _ints
+from fsactors.campaign.spec import CampaignSpec, MissionEntry, int_ranges
 from fsactors.graph.spec import ConfigError
 from fsactors.runtime.faults import Fault
 
@@ -87,7 +87,7 @@ def expand_tracks(entries: list[str], base: Path) -> list[tuple[str, str]]:
             out.append((e, e))
         elif e.startswith("generated:"):
             try:
-                seeds = _ints([e.partition(":")[2]], f"tracks: {e}")
+                seeds = int_ranges([e.partition(":")[2]], f"tracks: {e}")
             except ValueError as err:
                 problems.append(str(err))
                 continue

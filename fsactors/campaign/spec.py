@@ -37,11 +37,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from fsactors.graph.spec import ConfigError
 
 RUNTIMES = ("auto", "inprocess", "actors")
-RECORD = ("failed", "none", "all")
-PERCEPTIONS = ("model", "vision")
 
 
-def _ints(values: list[int | str], what: str) -> list[int]:
+def int_ranges(values: list[int | str], what: str) -> list[int]:
     """``[0, 1, "5-9"]`` → ``[0, 1, 5, 6, 7, 8, 9]`` (each >= 0, no repeats)."""
     out: list[int] = []
     for v in values:
@@ -105,7 +103,7 @@ class CampaignSpec(_Strict):
     @field_validator("seeds")
     @classmethod
     def _seed_ranges(cls, v: list[int | str]) -> list[int | str]:
-        _ints(v, "seeds")
+        int_ranges(v, "seeds")
         return v
 
     @field_validator("params")
@@ -128,7 +126,7 @@ class CampaignSpec(_Strict):
 
     @property
     def seed_list(self) -> list[int]:
-        return _ints(self.seeds, "seeds")
+        return int_ranges(self.seeds, "seeds")
 
     @property
     def fault_sets(self) -> list[tuple[str, ...]]:
