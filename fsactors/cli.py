@@ -455,6 +455,10 @@ def dashboard(
 
 app.add_typer(track_app, name="track")
 
+from fsactors.campaign.command import campaign  # noqa: E402 - its module imports typer only
+
+app.command(cls=PlainCommand, short_help="Run many missions as one campaign; one table.")(campaign)
+
 
 def main() -> None:
     app(prog_name="fsactors")
