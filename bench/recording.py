@@ -1,7 +1,8 @@
 """Recording benchmark: what the MCAP recorder costs.
 
-1. µs per ``Recorder.write`` for each message kind (Foxglove conversion + JSON + raw pickle +
-   flush), median of repeated writes.
+1. µs per ``Recorder.write`` for each message kind (Foxglove conversion + raw pickle + its
+   share of the chunk's compression and writing; no flush per write, as in a run), median of
+   repeated writes.
 2. CPU seconds to record a synthetic pipeline stream (100 Hz VehicleState, 30 Hz ConeMap of
    150 cones, 10 Hz GnssFix, 30 Hz 1280x720 StereoFrame → JPEG), as a fraction of the stream's
    duration (1.0 would mean one core spent entirely on recording), and the file size; the same
@@ -84,7 +85,7 @@ def per_message_us(tmp: Path, n: int) -> dict[str, float]:
             times = []
             for k in range(reps):
                 t0 = time.perf_counter()
-                rec.write(topic, msg, 1.0 + k * 1e-3)
+                rec.write(topic, msg, 1.0 + k * 1e-3, flush=False)
                 times.append(time.perf_counter() - t0)
             out[kind] = 1e6 * float(np.median(times))
     return out
@@ -109,7 +110,8 @@ def stream(tmp: Path, seconds: float, camera: bool = True) -> dict[str, float]:
                 msg = m.VehicleState(stamp=t, x=t, y=0.1 * t, yaw=0.01 * t, v=8.0)
             else:
                 msg = proto[topic]
-            rec.write(topic, msg, t)
+            rec.write(topic, msg, t, flush=False)
+            rec.on_drained(idle=False)  # the driver's flushes: once per FLUSH_PERIOD_S
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     return {"stream_s": seconds, "messages": len(events), "cpu_s": cpu, "wall_s": wall,
             "cpu_fraction": cpu / seconds, "file_mb": path.stat().st_size / 1e6,

@@ -23,7 +23,8 @@ from fsactors import messages as m
 from fsactors.recording import foxglove as fx
 from fsactors.recording import generic_json as gj
 from fsactors.recording import recorder as recorder_mod
-from fsactors.recording.recorder import Recorder, ReadStats, iter_records, read_messages
+from fsactors.recording.recorder import (Recorder, ReadStats, decode_protobuf, iter_records,
+                                         read_messages)
 from fsactors.recording.replay_io import read_raw
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -77,14 +78,17 @@ def test_every_payload_matches_its_schema_and_has_the_right_numbers(tmp_path):
     for topic, t, payload in read_messages(tmp_path / "a.mcap", stats=stats):
         got.setdefault(topic, []).append((t, payload))
     assert not stats.truncated and stats.bad == 0
-    # every JSON payload validates against the schema the file carries for it
+    # every JSON payload validates against its class's schema; the Foxglove ones are the
+    # SDK's protobuf messages (they decoded above with the schemas the file carries)
+    encodings = {}
     for mtopic, schema_name, enc, _, data in iter_records(tmp_path / "a.mcap"):
+        encodings[schema_name] = enc
         if enc == "json":
-            schema = fx.SCHEMAS.get(schema_name)
-            if schema is None:
-                cls = getattr(m, schema_name.removeprefix("fsactors."))
-                schema = gj.dataclass_schema(cls)
-            jsonschema.validate(json.loads(data), schema)
+            cls = getattr(m, schema_name.removeprefix("fsactors."))
+            jsonschema.validate(json.loads(data), gj.dataclass_schema(cls))
+    assert {n: e for n, e in encodings.items() if n.startswith("foxglove.")} == {
+        n: "protobuf" for n in ("foxglove.SceneUpdate", "foxglove.FrameTransform",
+                                "foxglove.LocationFix", "foxglove.CompressedImage")}
     assert stats.schema["/mapper/map"] == "foxglove.SceneUpdate"
     assert stats.schema["/tf"] == "foxglove.FrameTransform"
     assert stats.schema["/gnss/fix"] == "foxglove.LocationFix"
@@ -94,7 +98,7 @@ def test_every_payload_matches_its_schema_and_has_the_right_numbers(tmp_path):
     # cones: one cylinder per cone at the map position, coloured by class, large orange taller
     cmap = msgs[2][1]
     ent = got["/mapper/map"][0][1]["entities"][0]
-    assert ent["frame_id"] == "map" and ent["timestamp"] == {"sec": 0, "nsec": 200_000_000}
+    assert ent["frame_id"] == "map" and ent["timestamp"] == "1970-01-01T00:00:00.200Z"
     cyl = ent["cylinders"]
     assert len(cyl) == 6
     np.testing.assert_allclose([[c["pose"]["position"]["x"], c["pose"]["position"]["y"]] for c in cyl],
@@ -117,11 +121,11 @@ def test_every_payload_matches_its_schema_and_has_the_right_numbers(tmp_path):
 
     # path: a closed line loop through the waypoints
     line = got["/planner/path"][0][1]["entities"][0]["lines"][0]
-    assert line["type"] == 1 and [p["y"] for p in line["points"]] == [0, 1, 4, 9, 16]
+    assert line["type"] == "LINE_LOOP" and [p["y"] for p in line["points"]] == [0, 1, 4, 9, 16]
 
     # GNSS: lat/lon and a diagonal covariance from the horizontal accuracy
     fix = got["/gnss/fix"][0][1]
-    assert fix["latitude"] == 48.137 and fix["position_covariance_type"] == 2
+    assert fix["latitude"] == 48.137 and fix["position_covariance_type"] == "DIAGONAL_KNOWN"
     assert fix["position_covariance"][0] == pytest.approx(0.03 ** 2)
 
     # image: JPEG of the left image, decodes to the same picture
@@ -313,7 +317,10 @@ def test_truncation_anywhere_keeps_every_whole_message(tmp_path):
         stats = ReadStats()
         got = [x.x for _, _, x in read_raw(tmp_path / "cut.mcap", stats=stats)]
         expected = sum(e <= cut for e in ends)
-        assert got == [float(k) for k in range(expected)], cut  # exactly the whole writes
+        # every whole write (each ends a chunk), in order; and the next one where the cut falls
+        # in the message indexes after its chunk only
+        assert got == [float(k) for k in range(len(got))], cut
+        assert expected <= len(got) <= expected + 1, cut
         assert stats.bad == 0 and stats.truncated
     full = ReadStats()
     assert len(list(read_raw(path, stats=full))) == 20 and not full.truncated
@@ -413,18 +420,23 @@ def _approx(v):
     return v
 
 
+def _decoded(e) -> dict:
+    """A Foxglove record (protobuf) as a dict."""
+    return decode_protobuf(e.schema.name, e.schema.data, e.payload)
+
+
 def test_scene_points_and_cylinders_keep_every_finite_point():
     xy = np.array([[1.0, 2.0], [np.nan, 0.0], [-3.25e-5, 1e17], [4.0, np.inf], [5.0, 6.0]])
-    line = json.loads(fx.to_foxglove("p", m.Path(stamp=1.0, xy=xy, speed=np.ones(5),
-                                                  curvature=np.zeros(5)))[0].payload)
+    line = _decoded(fx.to_foxglove("p", m.Path(stamp=1.0, xy=xy, speed=np.ones(5),
+                                                curvature=np.zeros(5)))[0])
     pts = line["entities"][0]["lines"][0]["points"]
     assert pts == [{"x": 1.0, "y": 2.0, "z": 0.02}, {"x": -3.25e-5, "y": 1e17, "z": 0.02},
                    {"x": 5.0, "y": 6.0, "z": 0.02}]
-    empty = json.loads(fx.to_foxglove("p", m.Path(stamp=1.0, xy=np.zeros((0, 2)), speed=np.ones(0),
-                                                   curvature=np.zeros(0)))[0].payload)
+    empty = _decoded(fx.to_foxglove("p", m.Path(stamp=1.0, xy=np.zeros((0, 2)), speed=np.ones(0),
+                                                 curvature=np.zeros(0)))[0])
     assert empty["entities"][0]["lines"][0]["points"] == []
-    cones = json.loads(fx.to_foxglove("c", m.ConeObservations(
-        stamp=1.0, xy=xy, color=np.array([0, 1, 3, 2, 9]), cov=np.tile(np.eye(2), (5, 1, 1))))[0].payload)
+    cones = _decoded(fx.to_foxglove("c", m.ConeObservations(
+        stamp=1.0, xy=xy, color=np.array([0, 1, 3, 2, 9]), cov=np.tile(np.eye(2), (5, 1, 1))))[0])
     cyl = cones["entities"][0]["cylinders"]
     assert [(c["pose"]["position"]["x"], c["size"]["z"]) for c in cyl] == \
         [(1.0, 0.325), (-3.25e-5, 0.505), (5.0, 0.325)]  # unknown colour 9 drawn as a small cone
@@ -467,6 +479,7 @@ def test_records_encoded_elsewhere_make_one_file(tmp_path):
     """Two hosts' encoders (ids of their own) and the recorder's own writes, interleaved: one
     valid file, every message read back, counted and in the summary; an id defined twice
     differently is refused and nothing of it written."""
+    from fsactors.recording import mcap_records as mr
     from fsactors.recording.mcap_records import RecordEncoder, encoder_ids
 
     msgs = sample_messages(np.random.default_rng(5))
@@ -478,21 +491,23 @@ def test_records_encoded_elsewhere_make_one_file(tmp_path):
             continue
         enc = hosts[i % 3]
         enc.encode(topic, msg, round(msg.stamp * 1e9))
-        summary, chunks = enc.take()
-        rec.append(pickle.dumps(summary), b"".join(chunks))
-    assert hosts[0].take()[1] == []  # taken
+        summary, records = enc.take()
+        rec.append(pickle.dumps(summary), pickle.dumps(records))
+    assert hosts[0].take()[1] == ([], [], [])  # taken
     clash = RecordEncoder(encoder_ids(0))  # a second encoder on host 0's ids: other topics
     clash.encode("other/topic", m.ControlCommand(stamp=0.7, steer=1.0), 700_000_000)
-    summary, chunks = clash.take()
+    summary, records = clash.take()
     rec.flush()
     size = (tmp_path / "h.mcap").stat().st_size
     with pytest.raises(ValueError, match="defined twice"):
-        rec.append(pickle.dumps(summary), b"".join(chunks))
+        rec.append(pickle.dumps(summary), pickle.dumps(records))
     rec.flush()
     assert (tmp_path / "h.mcap").stat().st_size == size
+    ranges = {(cid - 1) // mr.IDS_PER_ENCODER for cid in rec._file.defs}
+    assert ranges == {0, 1, 2}  # the recorder's own ids and both hosts'
     rec.close()
     with pytest.raises(ValueError, match="closed"):
-        rec.append(pickle.dumps(summary), b"".join(chunks))
+        rec.append(pickle.dumps(summary), pickle.dumps(records))
     got = [(t, msg) for t, _, msg in read_raw(tmp_path / "h.mcap")]
     want = [(t, msg) for t, msg in msgs if t != "camera/frame"]  # frames: JPEG only
     assert [t for t, _ in got] == [t for t, _ in want]
@@ -503,9 +518,7 @@ def test_records_encoded_elsewhere_make_one_file(tmp_path):
     assert dict(st.channel_message_counts) == per_channel
     assert st.message_count == sum(per_channel.values())
     assert set(summary.channels) == set(per_channel)
-    firsts = {encoder_ids(0), encoder_ids(1)}
-    assert {min(c for c in per_channel if c >= f) for f in firsts} == firsts  # both hosts
-    assert any(c < encoder_ids(0) for c in per_channel)  # and the recorder's own
+    assert summary.chunk_indexes  # indexed
 
 
 def test_an_encoder_out_of_ids_counts_what_it_cannot_record():
@@ -514,7 +527,7 @@ def test_an_encoder_out_of_ids_counts_what_it_cannot_record():
     enc = mr.RecordEncoder(1)
     for k in range(mr.IDS_PER_ENCODER):  # one raw channel per topic: the ids run out
         enc.encode(f"n{k}/out", m.Heartbeat(stamp=0.0, node="n"), 0)
-    _, _, by_topic, errors, _, _, _ = enc.take()[0]
+    _, by_topic, errors, _ = enc.take()[0]
     recorded = sum(by_topic.values())
     assert recorded < mr.IDS_PER_ENCODER
     assert sum(errors.values()) == mr.IDS_PER_ENCODER - recorded
@@ -581,8 +594,8 @@ def _raw_counts(path: Path) -> dict[str, int]:
 @pytest.mark.usefixtures("ray_cluster")
 def test_a_run_records_on_its_hosts_and_the_frames_on_the_driver(tmp_path):
     """record_mcap on Ray: each host records its topics and heartbeats, the driver the camera
-    frames and appends the rest; a host that crashed and restarted records under new ids. The
-    file has every message, the summary counts them."""
+    frames and appends the rest; a host that crashed and restarted records under new ids (on the
+    same channels of the file). The file has every message, the summary counts them."""
     from fsactors.runtime.faults import Fault
     from fsactors.recording.mcap_records import recorded_by_driver
 
@@ -608,7 +621,7 @@ def test_a_run_records_on_its_hosts_and_the_frames_on_the_driver(tmp_path):
     summary, per_channel = _summary(tmp_path / "run.mcap")
     assert dict(summary.statistics.channel_message_counts) == per_channel
     r_channels = {c.id for c in summary.channels.values() if c.topic == "/fsactors/raw/r/out"}
-    assert len(r_channels) == 2  # one per incarnation of r's host
+    assert len(r_channels) == 1  # both incarnations of r's host log on the one channel
 
 
 @pytest.mark.usefixtures("ray_cluster")
@@ -630,21 +643,29 @@ def test_a_wall_clock_run_records_on_its_hosts(tmp_path):
 
 
 def test_point_lists_are_converted_once_per_content():
-    """A point list seen again (another array, same numbers; NaN rows too) reuses its JSON; a
-    changed one, even changed in place, is converted anew; the oldest is forgotten."""
-    recent = fx._RecentPoints(size=2)
+    """A point list seen again (another array, same numbers; NaN rows too) reuses its line; a
+    changed one, even changed in place, or one of another look is made anew; the oldest is
+    forgotten."""
+    import foxglove.messages as fm
+
+    def points(line) -> list:
+        scene = fm.SceneUpdate(entities=[fm.SceneEntity(lines=[line])])
+        return decode_protobuf("foxglove.SceneUpdate", fm.SceneUpdate.get_schema().data,
+                               scene.encode())["entities"][0]["lines"][0]["points"]
+
+    fx._RECENT_LINES = fx._Recent(size=2)
+    blue = (0.0, 0.0, 1.0, 1.0)
     xy = np.array([[0.0, 1.0], [np.nan, 2.0], [3.5, -4.0]])
     orig = xy.copy()
-    first = recent.get(xy, 0.02)
-    assert json.loads(gj.dumps(first)) == [{"x": 0.0, "y": 1.0, "z": 0.02},
-                                           {"x": 3.5, "y": -4.0, "z": 0.02}]
-    assert recent.get(orig, 0.02) is first
-    assert recent.get(xy, 0.5) is not first  # another height
+    first = fx._line(xy, blue)
+    assert points(first) == [{"x": 0.0, "y": 1.0, "z": 0.02}, {"x": 3.5, "y": -4.0, "z": 0.02}]
+    assert fx._line(orig, blue) is first
+    assert fx._line(xy, blue, z=0.5) is not first  # another height
     xy[0, 0] = 9.0  # in place
-    changed = recent.get(xy, 0.02)
-    assert changed is not first and json.loads(gj.dumps(changed))[0]["x"] == 9.0
-    again = recent.get(orig, 0.02)  # pushed out by the two since (size 2): made anew
-    assert again is not first and gj.dumps(again) == gj.dumps(first)
+    changed = fx._line(xy, blue)
+    assert changed is not first and points(changed)[0]["x"] == 9.0
+    again = fx._line(orig, blue)  # pushed out by the two since (size 2): made anew
+    assert again is not first and points(again) == points(first)
 
 
 def test_the_recording_benchmark_probe_attaches_through_the_hooks(tmp_path, monkeypatch):

@@ -2,7 +2,7 @@
 (orjson: numpy arrays, dataclasses and pre-encoded fragments in C, since a run records every
 message of every topic), and every message dataclass as JSON with a JSON Schema derived
 from its type hints (numpy arrays → nested lists, enums → names, bytes → base64, NaN/inf → null).
-:mod:`fsactors.recording.foxglove` builds on it for the types Foxglove draws.
+:mod:`fsactors.recording.foxglove` gives the types Foxglove draws its own schemas instead.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import base64
 import dataclasses
 import enum
 import functools
+import json
 import math
 import types
 import typing
@@ -22,27 +23,31 @@ import orjson
 from fsactors import messages as m
 
 
+class SchemaDef(NamedTuple):
+    """An MCAP schema: its name, encoding (``protobuf`` or ``jsonschema``) and data."""
+
+    name: str
+    encoding: str
+    data: bytes
+
+    @property
+    def message_encoding(self) -> str:
+        """The encoding of the messages of this schema's channels."""
+        return "protobuf" if self.encoding == "protobuf" else "json"
+
+
 class Encoded(NamedTuple):
-    """One MCAP message: topic, schema name, JSON Schema (dict) and payload (a JSON-able dict,
-    or its compact JSON as bytes already)."""
+    """One MCAP message: topic, schema and encoded payload."""
 
     topic: str
-    schema_name: str
-    schema: dict[str, Any]
-    payload: dict[str, Any] | bytes
+    schema: SchemaDef
+    payload: bytes
 
 
 def dumps(value: Any) -> bytes:
-    """Compact JSON of ``value``: NaN/inf → null, numpy arrays → nested lists, tuples → lists,
-    :class:`orjson.Fragment` spliced in as is; other types through :func:`to_jsonable`."""
+    """Compact JSON of ``value``: NaN/inf → null, numpy arrays → nested lists, tuples → lists;
+    other types through :func:`to_jsonable`."""
     return orjson.dumps(value, default=_not_native, option=orjson.OPT_SERIALIZE_NUMPY)
-
-
-def payload_bytes(e: Encoded) -> bytes:
-    """The compact JSON of ``e``'s payload."""
-    return e.payload if isinstance(e.payload, bytes) else dumps(e.payload)
-
-
 
 
 def finite(x: float) -> float | None:
@@ -237,9 +242,15 @@ def fields_json(msg: Any) -> bytes:
     return dumps(_fields_dict(msg))
 
 
+@functools.lru_cache(maxsize=None)
+def json_schema(cls: type) -> SchemaDef:
+    """The MCAP schema of dataclass ``cls``'s JSON (:func:`dataclass_schema`)."""
+    schema = dataclass_schema(cls)
+    return SchemaDef(schema["title"], "jsonschema", json.dumps(schema).encode())
+
+
 def generic_json(topic: str, msg: Any) -> Encoded:
     """Any message dataclass → JSON with its derived schema, named ``fsactors.<Class>``."""
     if not (dataclasses.is_dataclass(msg) and not isinstance(msg, type)):
         raise TypeError(f"expected a message dataclass, got {type(msg).__name__}")
-    schema = dataclass_schema(type(msg))
-    return Encoded(topic, schema["title"], schema, fields_json(msg))
+    return Encoded(topic, json_schema(type(msg)), fields_json(msg))

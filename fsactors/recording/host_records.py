@@ -56,8 +56,8 @@ class HostRecording:
         self.send(t)
 
     def batch(self, now: float | None = None) -> list[bytes]:
-        """What was published since the last batch as MCAP records for the driver, ``[summary
-        (pickled), records]``, once ``record_period_s`` of run clock has passed since the last
+        """What was published since the last batch as MCAP records for the driver, ``[summary,
+        records]`` (pickled), once ``record_period_s`` of run clock has passed since the last
         batch (or at once with ``now=None``); else ``[]``. Each message is logged at the run
         clock of its publishing (simulated time in lockstep)."""
         if not self._unrecorded or (now is not None and now < self._due - 1e-9):
@@ -69,8 +69,8 @@ class HostRecording:
             encode(topic, msg, round(t * 1e9) if t > 0.0 else 0, raw)
         self._unrecorded = []
         self.batches += 1
-        summary, chunks = self.encoder.take()
-        return [pickle.dumps(summary, protocol=5), b"".join(chunks)]
+        summary, records = self.encoder.take()
+        return [pickle.dumps(summary, protocol=5), pickle.dumps(records, protocol=5)]
 
     def send(self, now: float | None = None) -> None:
         """Send a batch to the driver if one is due (``now=None``: what is left, now)."""

@@ -2,9 +2,10 @@
 
 Each fsactors message on topic ``node/output`` becomes:
 
-* one or more JSON messages for Foxglove (see :mod:`fsactors.recording.foxglove`): the primary
-  on ``/node/output`` (a ``foxglove.*`` well-known schema where one fits, otherwise JSON with a
-  derived JSON Schema), plus ``/tf`` and ``/node/output/fields`` for states and fixes;
+* one or more messages for Foxglove (see :mod:`fsactors.recording.foxglove`): the primary on
+  ``/node/output`` (a ``foxglove.*`` well-known schema, protobuf, where one fits, otherwise
+  JSON with a derived JSON Schema), plus ``/tf`` and ``/node/output/fields`` for states and
+  fixes;
 * the pickled original on ``/fsactors/raw/node/output`` (message encoding ``pickle``, no
   schema), for lossless replay with :func:`fsactors.recording.replay_io.read_raw`. Camera frames
   are not pickled unless ``raw_images=True`` (1280x720 stereo at 30 Hz is ~170 MB/s); their
@@ -19,13 +20,19 @@ nothing for them. It encodes only the topics it is sent for that, the camera fra
 camera host's loop), and whatever is given to :meth:`Recorder.write` or
 :meth:`Recorder.callback`.
 
-Crash safety: the file is written without chunks and flushed to the OS after every message
-(or, for a run, by the driver whenever it has dispatched everything received, once
-``FLUSH_PERIOD_S`` of wall time has passed since the last flush, and whenever nothing arrived
-for a while: :meth:`Recorder.on_drained` as the driver's ``on_drained``), so a crash of the
-process (even SIGKILL) leaves a valid MCAP prefix holding every message written and flushed;
-only the summary/footer is missing, which the readers here tolerate. A killed driver loses at
-most what it received in its last ``FLUSH_PERIOD_S`` (held in its queue or the file's buffer).
+The file is ``foxglove-sdk``'s MCAP writer's (:class:`~fsactors.recording.mcap_records.McapSink`):
+chunks of up to ``CHUNK_BYTES`` (1 MiB uncompressed), zstd-compressed, with message and chunk
+indexes and statistics in the summary. With ``live_port`` the same messages go live to
+Foxglove (its WebSocket server on 127.0.0.1).
+
+Crash safety: a chunk reaches the file whole, when it is full or at a flush, which ends it:
+after every message (or, for a run, by the driver whenever it has dispatched everything
+received, once ``FLUSH_PERIOD_S`` of wall time has passed since the last flush, and whenever
+nothing arrived for a while: :meth:`Recorder.on_drained` as the driver's ``on_drained``), so a
+crash of the process (even SIGKILL) leaves a valid MCAP prefix of whole chunks holding every
+message written and flushed; only the chunk in progress, the summary and the footer are
+missing, which the readers here (and mcap's non-seeking reader) tolerate. A killed driver loses
+at most its last chunk: what it received in its last ``FLUSH_PERIOD_S``.
 A host that dies of an injected crash or whose loop fails sends its records first, and the
 driver takes a hung host's before it kills it, so those lose nothing before the step they die
 in; a host killed from outside (SIGKILL, a segfault) loses at most what its nodes published in
@@ -44,6 +51,7 @@ Log times are run-clock seconds (simulated time in lockstep), stored as nanoseco
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -56,19 +64,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Collection, Iterator
 
+from google.protobuf import descriptor_pb2, descriptor_pool, json_format, message_factory
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import MCAP0_MAGIC
 
 from fsactors import messages as m
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
-from fsactors.recording.mcap_records import (RAW_ENCODING, RAW_PREFIX, McapFile, RecordEncoder,
-                                           raw_topic, time_ns)
+from fsactors.recording.mcap_records import (RAW_ENCODING, RAW_PREFIX, McapSink, RecordEncoder,
+                                           Records, raw_topic, time_ns)
 
 __all__ = ["RAW_ENCODING", "RAW_PREFIX", "FLUSH_PERIOD_S", "Recorder", "ReadStats",
            "iter_records", "raw_topic", "read_messages"]
 log = logging.getLogger("fsactors.recorder")
-FLUSH_PERIOD_S = 0.05  # the longest a run's recorder keeps written messages from the OS (wall s)
+# The longest a run's recorder keeps written messages in its chunk (wall s): each flush ends a
+# chunk, and chunks much smaller than CHUNK_BYTES compress worse.
+FLUSH_PERIOD_S = 0.5
 
 
 def _checked_ns(topic: str, msg: Any, log_time_s: float) -> int:
@@ -80,7 +91,8 @@ def _checked_ns(topic: str, msg: Any, log_time_s: float) -> int:
 
 
 class Recorder:
-    """Records messages to an MCAP file at ``path`` (created or truncated): those given to
+    """Records messages to an MCAP file at ``path`` (created or truncated; None: no file), and
+    with ``live_port`` serves them live to Foxglove (:attr:`port`): those given to
     :meth:`write` (or a :meth:`callback`) and the records the hosts encoded (:meth:`append`).
 
     ``counts``: messages recorded per fsactors topic; ``errors``: messages (per topic) whose
@@ -88,9 +100,10 @@ class Recorder:
     Thread-safe. Use as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, path: str | Path, *, raw: bool = True, raw_images: bool = False,
-                 fsync: bool = False, metadata: dict[str, str] | None = None):
-        self.path = Path(path)
+    def __init__(self, path: str | Path | None, *, raw: bool = True, raw_images: bool = False,
+                 fsync: bool = False, metadata: dict[str, str] | None = None,
+                 live_port: int | None = None):
+        self.path = Path(path) if path is not None else None
         self.fsync = fsync
         self.counts: dict[str, int] = {}
         self.errors: dict[str, int] = {}
@@ -100,21 +113,29 @@ class Recorder:
         # what callback queued: (topic, message, log time, its pickle or None)
         self._queued: list[tuple[str, m.Message, float, bytes | None]] = []
         self._encoder = RecordEncoder(1, raw=raw, raw_images=raw_images)
-        self._file = McapFile(self.path, metadata)
-        self._flushed_at = time.monotonic()
-        self._flush()
+        self._file = McapSink(self.path, metadata, live_port=live_port)
+        self.port = self._file.port  # of the live server (None without one)
         self.closed = False
+        self._flush()  # the header and metadata: a file from the start
 
     def _flush(self) -> None:
         self._file.flush()
         self._flushed_at = time.monotonic()
         if self.fsync:
-            os.fsync(self._file.fileno())
+            self._sync_disk()
 
-    def _add(self, summary: tuple[Any, ...], chunks: list[bytes] | bytes) -> None:
-        """Append encoded records (:meth:`RecordEncoder.take`) and count them."""
-        self._file.add(summary, chunks)
-        _, _, by_topic, errors, last_error, _, _ = summary
+    def _sync_disk(self) -> None:
+        if self.path is not None:
+            fd = os.open(self.path, os.O_RDONLY)  # the writer's own descriptor is the SDK's
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+
+    def _add(self, summary: tuple[Any, ...], records: Records) -> None:
+        """Log encoded records (:meth:`RecordEncoder.take`) and count them."""
+        self._file.add(summary, records)
+        _, by_topic, errors, last_error = summary
         counts = self.counts
         for topic, n in by_topic.items():
             counts[topic] = counts.get(topic, 0) + n
@@ -151,20 +172,21 @@ class Recorder:
         self.flush(None if idle else FLUSH_PERIOD_S)
 
     def append(self, summary: bytes, records: bytes) -> None:
-        """The driver's ``on_records``: a host's encoded ``records`` with their pickled
-        ``summary`` (:meth:`RecordEncoder.take`), reaching the OS at the next flush. Raises
-        ValueError on a closed recorder or an id defined twice (nothing written then)."""
-        summary_t = pickle.loads(summary)
+        """The driver's ``on_records``: a host's pickled ``summary`` and ``records``
+        (:meth:`RecordEncoder.take`), reaching the file at the next flush. Raises ValueError on
+        a closed recorder or an id defined twice (nothing written then)."""
+        summary_t, records_t = pickle.loads(summary), pickle.loads(records)
         with self._lock:
             if self.closed:
                 raise ValueError(f"recorder {self.path} is closed")
-            self._add(summary_t, records)
+            self._add(summary_t, records_t)
 
     def write(self, topic: str, msg: m.Message, log_time_s: float,
               raw: bytes | None = None, flush: bool = True) -> None:
         """Record ``msg`` published on fsactors ``topic`` at run-clock ``log_time_s``; ``raw``:
         its pickle as received (saves pickling it again), else it is pickled here. With
-        ``flush=False`` it reaches the OS at the next :meth:`flush` (or write that flushes).
+        ``flush=False`` it reaches the file at the next :meth:`flush` (or write that flushes;
+        each ends a chunk).
 
         Raises TypeError for a non-message, ValueError for a bad time or a closed recorder.
         A message whose Foxglove conversion fails is counted in ``errors`` and kept raw.
@@ -222,8 +244,8 @@ class Recorder:
         return on_message
 
     def close(self) -> None:
-        """Write what is queued, the summary and the footer, and close the file
-        (idempotent)."""
+        """Write what is queued, the summary and the footer, close the file and stop the live
+        server (idempotent)."""
         with self._lock:
             if self.closed:
                 return
@@ -231,7 +253,9 @@ class Recorder:
                 self._write_queued()
             finally:
                 self.closed = True
-                self._file.close(fsync=self.fsync)
+                self._file.close()
+                if self.fsync:
+                    self._sync_disk()
 
     def __enter__(self) -> "Recorder":
         return self
@@ -254,17 +278,14 @@ class ReadStats:
     schema: dict[str, str] = field(default_factory=dict)  # topic → schema name ("" if none)
 
 
-def iter_records(path: str | Path, stats: ReadStats | None = None
-                 ) -> Iterator[tuple[str, str, str, int, bytes]]:
-    """Every message in file order as ``(topic, schema_name, message_encoding, log_time_ns,
-    data)``, tolerating a missing footer or a truncated last record (``stats.truncated``)."""
-    stats = stats if stats is not None else ReadStats()
+def _iter(path: str | Path, stats: ReadStats) -> Iterator[tuple[Any, Any, Any]]:
+    """``(schema, channel, message)`` records of the file in file order, up to where it ends
+    early (``stats.truncated``)."""
     with open(path, "rb") as f:
         if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
             raise ValueError(f"{path} is not an MCAP file (bad magic)")
         f.seek(0)
-        reader = NonSeekingReader(f)
-        it = reader.iter_messages(log_time_order=False)
+        it = NonSeekingReader(f).iter_messages(log_time_order=False)
         while True:
             try:
                 schema, channel, msg = next(it)
@@ -272,24 +293,53 @@ def iter_records(path: str | Path, stats: ReadStats | None = None
                 return
             except (McapError, struct.error, EOFError) as e:  # EndOfFile is an McapError
                 stats.truncated = True
-                log.info("%s ends early (%s): read up to the last whole message", path,
+                log.info("%s ends early (%s): read up to the last whole chunk", path,
                          type(e).__name__)
                 return
-            name = schema.name if schema is not None else ""
             stats.counts[channel.topic] = stats.counts.get(channel.topic, 0) + 1
-            stats.schema.setdefault(channel.topic, name)
-            yield channel.topic, name, channel.message_encoding, msg.log_time, msg.data
+            stats.schema.setdefault(channel.topic, schema.name if schema is not None else "")
+            yield schema, channel, msg
+
+
+def iter_records(path: str | Path, stats: ReadStats | None = None
+                 ) -> Iterator[tuple[str, str, str, int, bytes]]:
+    """Every message in file order as ``(topic, schema_name, message_encoding, log_time_ns,
+    data)``, tolerating a missing footer or a truncated last chunk (``stats.truncated``)."""
+    for schema, channel, msg in _iter(path, stats if stats is not None else ReadStats()):
+        yield (channel.topic, schema.name if schema is not None else "",
+               channel.message_encoding, msg.log_time, msg.data)
+
+
+@functools.lru_cache(maxsize=64)
+def _protobuf_class(name: str, descriptors: bytes) -> type:
+    """The protobuf message class ``name`` of a schema's FileDescriptorSet."""
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(descriptors).file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def decode_protobuf(name: str, descriptors: bytes, data: bytes) -> dict[str, Any]:
+    """A protobuf message of schema ``name`` (its FileDescriptorSet ``descriptors``) as a dict
+    with every field (proto field names; enums by name, timestamps as RFC 3339 text)."""
+    msg = _protobuf_class(name, descriptors).FromString(data)
+    return json_format.MessageToDict(msg, preserving_proto_field_name=True,
+                                     always_print_fields_with_no_presence=True)
 
 
 def read_messages(path: str | Path, topics: set[str] | None = None,
                   stats: ReadStats | None = None) -> Iterator[tuple[str, float, dict[str, Any]]]:
-    """The JSON channels of a recording as ``(mcap_topic, log_time_s, decoded dict)``, in file
-    order; a message that does not decode is counted in ``stats.bad`` and skipped."""
+    """The Foxglove channels of a recording (JSON and protobuf) as ``(mcap_topic, log_time_s,
+    decoded dict)``, in file order; a message that does not decode is counted in ``stats.bad``
+    and skipped."""
     stats = stats if stats is not None else ReadStats()
-    for topic, _, enc, t_ns, data in iter_records(path, stats):
-        if enc != "json" or (topics is not None and topic not in topics):
+    for schema, channel, msg in _iter(path, stats):
+        enc, topic = channel.message_encoding, channel.topic
+        if enc not in ("json", "protobuf") or (topics is not None and topic not in topics):
             continue
         try:
-            yield topic, t_ns / 1e9, json.loads(data)
-        except (ValueError, UnicodeDecodeError):
+            yield topic, msg.log_time / 1e9, (
+                json.loads(msg.data) if enc == "json"
+                else decode_protobuf(schema.name, schema.data, msg.data))
+        except Exception:  # noqa: BLE001 - json, protobuf and schema errors alike: a bad message
             stats.bad += 1
