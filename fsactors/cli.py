@@ -129,6 +129,9 @@ def start(
     max_time: Optional[float] = typer.Option(None, help="stop after this many run seconds (> 0)"),
     trace: bool = typer.Option(False, help="write a digest of every message to trace.json"),
     record: bool = typer.Option(True, help="record every topic to run.mcap (opens in Foxglove)"),
+    foxglove: Optional[int] = typer.Option(None, min=1, max=65535, metavar="PORT",
+                                           help="serve the run live to Foxglove at "
+                                                "ws://127.0.0.1:PORT (e.g. 8765)"),
     dashboard: bool = typer.Option(False, help="serve the health dashboard on 127.0.0.1"),
     dashboard_port: int = typer.Option(8600, min=1, max=65535,
                                        help="port of the dashboard and its /api/health"),
@@ -146,7 +149,8 @@ def start(
                       out=out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"),
                       hardware=hardware.value, perception=perception.value, clock=clock.value,
                       faults=tuple(fault), address=address, max_time_s=max_time, trace=trace,
-                      record=record, graph_file=graph, dashboard=dashboard,
+                      record=record, foxglove_port=foxglove, graph_file=graph,
+                      dashboard=dashboard,
                       dashboard_port=dashboard_port, dashboard_linger_s=linger, sets=tuple(sets))
     problems = start_problems(opts)
     for p in problems:
@@ -161,6 +165,7 @@ def _run(opts: RunOptions, quiet: bool) -> None:
     from rich.console import Console
 
     from fsactors.app.mission_run import RunError, run_mission
+    from fsactors.recording.layout import LAYOUT_FILE
     from fsactors.runtime.ray_host import init_ray
 
     console = Console(stderr=True)
@@ -175,6 +180,10 @@ def _run(opts: RunOptions, quiet: bool) -> None:
                 f"v={p['speed']:5.2f} m/s")
         console.print(line, end="\r" if tty else "\n", highlight=False)
 
+    if opts.foxglove_port is not None and not quiet:
+        console.print(f"live in Foxglove: open a WebSocket connection to "
+                      f"ws://127.0.0.1:{opts.foxglove_port} (layout: {LAYOUT_FILE})",
+                      highlight=False)
     try:
         if opts.address:
             try:

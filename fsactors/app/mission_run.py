@@ -59,6 +59,7 @@ class RunOptions(GraphRequest):
     max_time_s: float | None = None
     trace: bool = False
     record: bool = True  # every topic to run.mcap (Foxglove schemas + a raw replay channel)
+    foxglove_port: int | None = None  # serve the run live to Foxglove on 127.0.0.1 at this port
     dashboard: bool = False  # serve the health dashboard while the run goes
     dashboard_port: int = 8600
     dashboard_linger_s: float = 0.0  # keep showing the final state this long after the run
@@ -214,20 +215,25 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     monitor = _Monitor()
     run = make_run(graph, seed=opts.seed, faults=faults, trace=opts.trace,
                    record=tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
-                   record_mcap=opts.record, heartbeats_to_driver=opts.dashboard,
+                   record_mcap=opts.record or opts.foxglove_port is not None,
+                   heartbeats_to_driver=opts.dashboard,
                    run_dir=str(out.resolve()))
     max_time = opts.max_time_s or graph.spec.max_sim_time_s
 
     recorder = None
     on_message = monitor.on_message
-    if opts.record:  # the hosts record; the driver appends, and records the camera frames
+    if run.record_mcap:  # the hosts record; the driver appends, and records the camera frames
         from fsactors.recording.mcap_records import recorded_by_driver
         from fsactors.recording.recorder import Recorder
 
-        recorder = Recorder(out / "run.mcap", metadata={
-            "mission": mission.name, "seed": str(opts.seed), "clock": run.clock,
-            "step_s": repr(run.step_s), "graph_path": str(graph.path),
-            "graph": json.dumps(data, default=str)})
+        try:
+            recorder = Recorder(out / "run.mcap" if opts.record else None, metadata={
+                "mission": mission.name, "seed": str(opts.seed), "clock": run.clock,
+                "step_s": repr(run.step_s), "graph_path": str(graph.path),
+                "graph": json.dumps(data, default=str)}, live_port=opts.foxglove_port)
+        except RuntimeError as e:  # the SDK's server could not listen
+            raise RunError(f"--foxglove {opts.foxglove_port}: cannot serve Foxglove on "
+                           f"127.0.0.1:{opts.foxglove_port}: {e}") from None
         write = recorder.callback(run.step_s if run.clock == "lockstep" else None,
                                   raw=lambda: driver.last_raw, flush_each=False,
                                   topics=recorded_by_driver(graph))
