@@ -118,7 +118,7 @@ def test_a_killed_run_leaves_a_readable_recording(tmp_path):
     try:
         deadline = time.monotonic() + 120
         mcap = out / "run.mcap"
-        while not mcap.is_file() or mcap.stat().st_size < 2_000_000:
+        while not mcap.is_file() or mcap.stat().st_size < 1_000_000:  # zstd: ~2 s of the run
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.2)
         family = psutil.Process(proc.pid).children(recursive=True)

@@ -134,6 +134,15 @@ def test_skidpad_completes(missions):
     # no time behind it), and the hosts may have run up to ``ahead`` steps past the last
     # completed one
     assert steps - 1 <= counts["sim/imu"] <= steps - 1 + ahead
+    # and the file is small, chunked, zstd-compressed and indexed (the mcap package's reader)
+    from mcap.reader import make_reader
+
+    assert (tmp_path / "run.mcap").stat().st_size <= 25e6
+    with open(tmp_path / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert len(summary.chunk_indexes) > 10
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    assert summary.statistics.message_count > sum(counts.values())  # and the Foxglove channels
 
 
 @takes(lambda: ["ebs_test"])

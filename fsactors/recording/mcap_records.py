@@ -36,8 +36,8 @@ RAW_PREFIX = "/fsactors/raw"
 RAW_ENCODING = "pickle"
 IDS_PER_ENCODER = 1000  # channel ids an encoder may define, from its first_id
 MAX_ID = 0xFFFF  # MCAP channel ids are uint16
-# Uncompressed bytes per chunk: what a killed recorder loses at most besides its last flush
-# period; larger chunks compress better (figures: bench/README.md).
+# A chunk ends once it holds this many bytes (uncompressed) or at a flush; a killed recorder
+# loses the one in progress. Larger chunks compress better (figures: bench/README.md).
 CHUNK_BYTES = 1 << 20
 
 

@@ -78,8 +78,9 @@ __all__ = ["RAW_ENCODING", "RAW_PREFIX", "FLUSH_PERIOD_S", "Recorder", "ReadStat
            "iter_records", "raw_topic", "read_messages"]
 log = logging.getLogger("fsactors.recorder")
 # The longest a run's recorder keeps written messages in its chunk (wall s): each flush ends a
-# chunk, and chunks much smaller than CHUNK_BYTES compress worse.
-FLUSH_PERIOD_S = 0.5
+# chunk, and chunks much smaller than CHUNK_BYTES compress worse (a slow run makes more of them
+# per simulated second).
+FLUSH_PERIOD_S = 1.0
 
 
 def _checked_ns(topic: str, msg: Any, log_time_s: float) -> int:
