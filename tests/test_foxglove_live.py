@@ -157,3 +157,16 @@ def test_a_run_with_foxglove_serves_the_map_and_the_car_live(tmp_path):
     assert {msg["child_frame_id"] for _, msg in got["/tf"]} >= {"base_link", "base_link_truth"}
     times = [t for t, _ in got["/ekf/state"]]
     assert times == sorted(times) and times[-1] <= 4.1e9
+
+
+def test_a_busy_foxglove_port_is_one_clear_error(tmp_path):
+    """Before anything runs (no Ray): one line naming the option and the port."""
+    from fsactors.app.mission_run import RunError, RunOptions, run_mission
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(RunError, match=rf"^--foxglove {port}: cannot serve Foxglove on "
+                                           rf"127.0.0.1:{port}: .*in use"):
+            run_mission(RunOptions(mission="skidpad", out=tmp_path, foxglove_port=port))

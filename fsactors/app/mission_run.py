@@ -232,6 +232,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                 "step_s": repr(run.step_s), "graph_path": str(graph.path),
                 "graph": json.dumps(data, default=str)}, live_port=opts.foxglove_port)
         except RuntimeError as e:  # the SDK's server could not listen
+            cleanup_run(run)
             raise RunError(f"--foxglove {opts.foxglove_port}: cannot serve Foxglove on "
                            f"127.0.0.1:{opts.foxglove_port}: {e}") from None
         write = recorder.callback(run.step_s if run.clock == "lockstep" else None,
