@@ -1,8 +1,8 @@
 """Any message as plain JSON for MCAP: the record type (:class:`Encoded`), compact JSON
-(orjson: numpy arrays, dataclasses and pre-encoded fragments in C, since a run records every
+(orjson: numpy arrays and dataclasses in C, since a run records every
 message of every topic), and every message dataclass as JSON with a JSON Schema derived
 from its type hints (numpy arrays → nested lists, enums → names, bytes → base64, NaN/inf → null).
-:mod:`fsactors.recording.foxglove` gives the types Foxglove draws its own schemas instead.
+The types Foxglove draws get its own schemas instead (:mod:`fsactors.recording.foxglove`).
 """
 
 from __future__ import annotations
