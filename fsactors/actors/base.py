@@ -53,6 +53,10 @@ class NodeContext:
     # every node that needs them, so no node carries its own copy
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     extra: dict[str, Any] = field(default_factory=dict)
+    # the group's real-time settings on the wall clock (runtime.realtime.RealtimeThreads), for
+    # a node's own time-critical threads: ``enter(role)`` from inside one, ``adopt(role, tid)``;
+    # None: normal priority
+    realtime: Any = None
 
     def rng(self, node_name: str) -> np.random.Generator:
         """A random generator seeded from the run seed and the node's name (deterministic)."""

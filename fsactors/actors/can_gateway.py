@@ -74,7 +74,7 @@ class CanGatewayNode(Node):
             from fsactors.hw.canbus import CanBusAdapter  # python-can only when a bus is used
 
             self.adapter = CanBusAdapter(self.core, p.interface, p.channel, p.bitrate,
-                                         **self._bus_kwargs())
+                                         realtime=self.ctx.realtime, **self._bus_kwargs())
             self.adapter.start()
 
     def _bus_kwargs(self) -> dict[str, Any]:

@@ -313,6 +313,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                 driver.run_lockstep(until, max_time, show)
             interrupt.phase = "stop"
             node_stats = driver.host_stats()
+            driver.realtime()  # (kept in driver.last_realtime for the report)
         except KeyboardInterrupt:
             interrupt.phase = "stop"  # first: no further raise from its handler
             if interrupt.signal is None:  # not one of the run's signals
@@ -473,4 +474,5 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "nodes": node_stats,
         "placement": driver.placement(),
         "dataplane": driver.dataplane(),
+        "realtime": driver.last_realtime,
     }

@@ -78,9 +78,46 @@ class NodeSpec(_Strict):
         return v
 
 
+CPU_SETSIZE = 1024  # glibc's cpu_set_t: the highest CPU index sched_setaffinity takes, + 1
+
+
+class RealtimeSpec(_Strict):
+    """Real-time settings of a group's time-critical threads on the wall clock (Linux): the
+    host's loop and the threads its nodes mark time-critical (the CAN gateway's TX and RX).
+
+    ``policy``/``priority``: SCHED_FIFO or SCHED_RR at 1..99; ``cpus``: the CPUs those threads
+    may run on (None: any); ``lock_memory``: ``mlockall`` of the host's process, so a page-out
+    never stalls them. A thread that keeps more than ``max_duty`` of a core busy over
+    ``duty_window_s`` (a spin) drops to normal priority with a warning; a period busier than
+    ``budget_s`` (thread CPU time) counts as an overrun."""
+
+    policy: Literal["fifo", "rr"] = "fifo"
+    priority: int = Field(50, ge=1, le=99)
+    cpus: list[int] | None = None
+    lock_memory: bool = True
+    budget_s: float = Field(0.005, gt=0.0, le=1.0)
+    max_duty: float = Field(0.6, gt=0.0, lt=1.0)
+    duty_window_s: float = Field(0.5, ge=0.1, le=10.0)
+
+    @field_validator("cpus")
+    @classmethod
+    def _cpus(cls, v: list[int] | None) -> list[int] | None:
+        if v is None:
+            return v
+        if not v:
+            raise ValueError("must name at least one CPU (or leave cpus out: any CPU)")
+        bad = [c for c in v if not 0 <= c < CPU_SETSIZE]
+        if bad:
+            raise ValueError(f"CPU index out of range 0..{CPU_SETSIZE - 1}: {bad}")
+        if len(set(v)) != len(v):
+            raise ValueError(f"a CPU listed twice: {v}")
+        return v
+
+
 class GroupSpec(_Strict):
     resources: dict[str, float] = Field(default_factory=dict)
     max_restarts: int = Field(3, ge=0, le=100)
+    realtime: RealtimeSpec | None = None  # wall clock only (runtime.realtime)
 
 
 class ClockSpec(_Strict):
@@ -119,6 +156,10 @@ class Graph:
     def resources(self, group: str) -> dict[str, float]:
         g = self.spec.groups.get(group)
         return dict(g.resources) if g and g.resources else dict(self.spec.default_resources)
+
+    def realtime(self, group: str) -> RealtimeSpec | None:
+        g = self.spec.groups.get(group)
+        return g.realtime if g else None
 
     def node_class(self, node: str):
         return node_class(self.spec.nodes[node].kind)

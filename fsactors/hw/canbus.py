@@ -10,6 +10,10 @@ until a send succeeds again. A period that fails otherwise (the core raised) is 
 it only the VCU's comms-loss timeout would stop the car. All times given to the core come from
 ``clock`` (seconds).
 
+``realtime`` (e.g. :class:`fsactors.runtime.realtime.RealtimeThreads`, anything with ``enter``
+and ``adopt``): the TX thread asks for its real-time settings from inside itself and reports
+its CPU time per period; the Notifier's reader threads are adopted by their native ids.
+
 ``udp_multicast`` with ``loopback=True`` (:class:`LoopbackMulticastBus`) keeps a simulated bus
 on this host: bound to the group address, a member on the loopback interface only, sent with
 TTL 0. Every member receives every frame, its own included: filter by arbitration ID.
@@ -142,12 +146,14 @@ class CanBusAdapter:
         clock: Callable[[], float] = time.monotonic,
         down_after: int = 3,
         bus: can.BusABC | None = None,
+        realtime: Any = None,
         **bus_kwargs: Any,
     ):
         self.core = core
         self.clock = clock
         self.period_s = period_s
         self.down_after = down_after
+        self.realtime = realtime
         self.bus = bus if bus is not None else open_bus(interface, channel, bitrate, **bus_kwargs)
         self._stop = threading.Event()
         self._tx_thread: threading.Thread | None = None
@@ -170,6 +176,10 @@ class CanBusAdapter:
         self._tx_thread = threading.Thread(target=self._tx_loop, name="can-gateway-tx",
                                            daemon=True)
         self._tx_thread.start()
+        if self.realtime is not None:
+            for r in getattr(self._notifier, "_readers", []):
+                if isinstance(r, threading.Thread) and r.native_id is not None:
+                    self.realtime.adopt("can-rx", r.native_id)
 
     def close(self) -> None:
         """Stop both threads and shut the bus down."""
@@ -208,12 +218,14 @@ class CanBusAdapter:
         self.core.bus_error(reason, self.clock(), down=down)
 
     def _tx_loop(self) -> None:
+        guard = self.realtime.enter("can-tx") if self.realtime is not None else None
         deadline = self.clock()
         while not self._stop.is_set():
             now = self.clock()
             if now < deadline:
                 self._stop.wait(deadline - now)
                 continue
+            busy0 = time.thread_time()
             if now - deadline > self.period_s:  # stalled: skip missed periods, do not burst
                 with self._lock:
                     self._n["overruns"] += 1
@@ -233,6 +245,8 @@ class CanBusAdapter:
                 with self._lock:
                     self._n["tx_frames"] += sent
                     self._n["send_errors"] += failed
+            if guard is not None:
+                guard.period(time.thread_time() - busy0)
 
     def _send(self, frames: list[CanFrame]) -> tuple[int, int]:
         """Send ``frames`` (never a reserved ID); (sent, failed)."""

@@ -117,6 +117,7 @@ class Driver:
         self._stats_asked: dict[str, Any] = {}
         self._stats_due = 0.0
         self.window = window
+        self.last_realtime: dict[str, Any] = {}  # the latest realtime(), for the report
         run.done_every = max(1, window // 2)  # the hosts report steps done in half windows
 
     # --- setup ---------------------------------------------------------------------------------
@@ -167,6 +168,47 @@ class Driver:
         for (group, actor), info in zip(res.items(), infos):
             self.hosts[group] = HostHandle(group, actor, actor.serve.remote(), info)
         log.info("started %d hosts in %.1f s", len(self.hosts), time.perf_counter() - t0)
+        if self.run.clock == "wall":
+            self._warn_realtime(self.realtime(wait_s=2.0))
+
+    def realtime(self, wait_s: float = 0.0) -> dict[str, Any]:
+        """Group → what its host's time-critical threads got and its wall loop's GC pauses
+        (host.NodeHost.realtime_report), from the live hosts; kept in ``last_realtime``."""
+        live = {g: h.actor.realtime.remote(wait_s) for g, h in self.hosts.items() if h.alive}
+        out: dict[str, Any] = {}
+        for g, ref in live.items():
+            try:
+                out[g] = ray.get(ref, timeout=10 + wait_s)
+            except Exception as e:  # noqa: BLE001 - a host died meanwhile
+                out[g] = {"error": f"{type(e).__name__}: {e}"}
+        self.last_realtime = dict(sorted(out.items()))
+        return self.last_realtime
+
+    @staticmethod
+    def _warn_realtime(got: dict[str, Any]) -> None:
+        """One warning for the run, naming the groups, when hosts did not get the real-time
+        settings their groups ask for (each host's own lines are in its log and in
+        report.json's ``realtime``)."""
+        refused: dict[str, str] = {}
+        unlocked: dict[str, str] = {}
+        for g, r in got.items():
+            rt = r.get("realtime") or {}
+            why = [t["refused"] for t in rt.get("threads", {}).values() if t["refused"]]
+            if why:
+                refused[g] = why[0]
+            if rt.get("memory", "").startswith("refused"):
+                unlocked[g] = rt["memory"].removeprefix("refused: ")
+        parts = []
+        if refused:
+            parts.append(f"real-time scheduling refused for {', '.join(refused)} "
+                         f"({'; '.join(sorted(set(refused.values())))}): their time-critical "
+                         "threads run at normal priority (grant CAP_SYS_NICE, or an RLIMIT_RTPRIO "
+                         "of at least the graph's priorities)")
+        if unlocked:
+            parts.append(f"memory not locked for {', '.join(unlocked)} "
+                         f"({'; '.join(sorted(set(unlocked.values())))})")
+        if parts:
+            log.warning("realtime: %s", "; ".join(parts))
 
     def dataplane(self) -> dict[str, Any]:
         """The transport, when TCP was used, each host's (and the driver's) TCP address (None:

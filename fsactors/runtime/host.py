@@ -39,10 +39,12 @@ from fsactors.actors.base import NodeContext
 from fsactors.messages import Heartbeat, Lifecycle, LifecycleCommand, Message, ParamUpdate, has_nan
 from fsactors.graph.spec import HEARTBEAT_INPUT, Graph
 from fsactors.runtime.faults import nanify
+from fsactors.runtime.gcpacer import GcPacer
 from fsactors.runtime.gate import LockstepGate
 from fsactors.runtime.heartbeat_thinning import HeartbeatThinner
 from fsactors.runtime.hooks import HostHooks, attach_named
 from fsactors.runtime.inputs import InputQueue, rejection
+from fsactors.runtime.realtime import RealtimeThreads
 from fsactors.runtime.routing import Routes
 from fsactors.runtime.run_info import DRIVER, HB_PREFIX, RunInfo
 from fsactors.runtime.slot import Slot
@@ -83,6 +85,11 @@ class NodeHost:
         self._driver_hb = HeartbeatThinner(run.driver_heartbeat_period_s)
         self.recorded: dict[int, list[tuple[str, Message]]] = {}
         self.off_machine: set[str] = set()  # hosts on other machines: no shared memory there
+        # wall clock: the group's real-time settings (None: none asked) and the GC pacing
+        spec_rt = graph.realtime(group) if run.clock == "wall" else None
+        self.rt = RealtimeThreads(spec_rt, group) if spec_rt is not None else None
+        self.gc = GcPacer()
+        self.loop_guard: Any = None  # the wall loop's ThreadGuard once it runs
 
     # --- setup ---------------------------------------------------------------------------------
 
@@ -107,7 +114,9 @@ class NodeHost:
                 "heartbeat_timeout_s": max(s.heartbeat_timeout_s, floor)}
             for n, s in spec.nodes.items()
         }
-        ctx_base = dict(seed=run.seed, mission=run.mission,
+        if self.rt is not None:
+            self.rt.lock_memory()
+        ctx_base = dict(seed=run.seed, mission=run.mission, realtime=self.rt,
                         run_dir=Path(run.run_dir) if run.run_dir else None,
                         clock=run.clock, vehicle=g.vehicle,
                         extra={**run.extra, "nodes": nodes_info})
@@ -450,7 +459,17 @@ class NodeHost:
     # --- wall clock ----------------------------------------------------------------------------
 
     def run_wall(self) -> None:
-        """The host's loop in wall-clock mode: deliver on arrival, timers on the wall clock."""
+        """The host's loop in wall-clock mode: deliver on arrival, timers on the wall clock.
+        With the group's real-time settings the loop runs as a real-time thread and reports
+        its CPU time per turn; garbage is collected only while it waits (GcPacer)."""
+        guard = self.loop_guard = self.rt.enter("loop") if self.rt is not None else None
+        self.gc.install()
+        try:
+            self._wall_loop(guard)
+        finally:
+            self.gc.uninstall()
+
+    def _wall_loop(self, guard: Any) -> None:
         next_hb = time.time() - self.run.wall_t0
         for s in self.slots:
             s.next_timer = next_hb
@@ -462,6 +481,10 @@ class NodeHost:
             if self.wants_heartbeats():
                 due.append(next_hb)
             wait_ms = max(0.0, (min(due) - now) * 1e3) if due else 200.0
+            if self.gc.idle(wait_ms * 1e-3):
+                wait_ms = max(0.0, (min(due) - (time.time() - self.run.wall_t0)) * 1e3) \
+                    if due else 200.0
+            busy0 = time.thread_time()
             self.pump(wait_ms)
             self.now = now = time.time() - self.run.wall_t0
             self._apply_ops(now)
@@ -476,11 +499,15 @@ class NodeHost:
                     next_hb = now + self.run.heartbeat_period_s
             for hook in self.hooks.on_step_done:
                 hook(-1, now, {})
+            if guard is not None:
+                guard.period(time.thread_time() - busy0)
         self.hooks.exit()
 
     # --- teardown ------------------------------------------------------------------------------
 
     def shutdown(self) -> None:
+        if self.rt is not None:
+            self.rt.close()
         for s in self.slots:
             try:
                 s.node.shutdown()
@@ -494,6 +521,12 @@ class NodeHost:
     def inbox_stats(self) -> dict[str, int]:
         """This host's data-plane inbox: frames dropped as foreign, connections refused."""
         return {"bad_frames": self.inbox.bad_frames, "refused": self.inbox.refused}
+
+    def realtime_report(self) -> dict[str, Any]:
+        """What this host's time-critical threads got (``realtime``: None when its group asks
+        for nothing or the clock is lockstep) and the GC pauses of its wall loop."""
+        return {"pid": os.getpid(), "realtime": self.rt.report() if self.rt is not None else None,
+                "gc": self.gc.report() if self.run.clock == "wall" else None}
 
     def stats(self) -> dict[str, Any]:
         """Per-node counters for the driver and the dashboard."""

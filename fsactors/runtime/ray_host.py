@@ -202,6 +202,15 @@ class HostActor:
         """(per-node counters, the host's inbox counters)."""
         return self.host.stats(), self.host.inbox_stats()
 
+    def realtime(self, wait_s: float = 0.0) -> dict[str, Any]:
+        """What the host's time-critical threads got (host.NodeHost.realtime_report); waits up
+        to ``wait_s`` for the wall loop to have applied its settings."""
+        end = time.monotonic() + wait_s
+        while (self.host.rt is not None and self.host.loop_guard is None
+               and not self._done.is_set() and time.monotonic() < end):
+            time.sleep(0.01)
+        return self.host.realtime_report()
+
     def take_records(self) -> list[bytes]:
         """The MCAP records not yet sent (``[summary, records]`` or ``[]``), for the driver
         before it kills this host as hung: its loop is stuck in a node callback then."""

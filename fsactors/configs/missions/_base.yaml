@@ -8,8 +8,19 @@
 vehicle: ads-dv  # the car file (vehicles/ads-dv.yaml): every node's geometry and limits
 clock: {mode: lockstep, step_s: 0.01}
 default_resources: {onboard: 1}
+# On the wall clock (the car, --clock wall) the time-critical threads of these groups run with
+# SCHED_FIFO (fsactors/runtime/realtime.py): the gateway's TX and RX threads above all (the VCU
+# brakes after 100 ms without its frames), the master's loop (the gateway's 30 ms heartbeat
+# watchdog), the estimation -> control loop (the 50 ms command watchdog). Bulk work (camera,
+# detector, recorder) stays at normal priority. Without the right: one warning, normal priority.
 groups:
-  gateway: {resources: {incar: 1}}
+  gateway:
+    resources: {incar: 1}
+    realtime: {policy: fifo, priority: 80}
+  master:
+    realtime: {policy: fifo, priority: 70}
+  core:
+    realtime: {policy: fifo, priority: 60}
 nodes:
   sim:
     kind: simulator

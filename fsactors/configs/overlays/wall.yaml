@@ -6,6 +6,11 @@
 # it. The CAN gateway opens the bus with its own 10 ms TX thread; the GNSS node reads the pty
 # with pyserial (reconnecting with backoff until it exists). Applies to every mission.
 clock: {mode: wall}
+# the simulated VCU's 10 ms cycle and comms-loss timer run in the simulator's loop: real time
+# too, as the VCU is its own computer on the car
+groups:
+  sim:
+    realtime: {policy: fifo, priority: 60}
 nodes:
   sim:
     inputs:
