@@ -2,7 +2,8 @@
 ``fsactors start``), lockstep on a local Ray, with lap times against an oracle.
 
     .venv/bin/python bench/missions.py [--json PATH] [--seed 0] [--missions a,b] [--short]
-        [--vision] [--vision-lockstep] [--no-wall] [--out DIR]
+        [--vision] [--vision-lockstep] [--no-wall] [--out DIR] [--clock lockstep|wall|both]
+        [--load N]
 
 Per mission (acceleration, skidpad, autocross, trackdrive, ebs_test, inspection; default tracks;
 ``--short``: trackdrive on a 140-160 m generated circuit, ``generate(4, "trackdrive")``, saved as
@@ -43,6 +44,12 @@ EUFS CSV, instead of the default 321 m one: ~314 s simulated, ~5 min wall here):
   perception, camera → command p50 (target ≤ 60 ms).
 - ``--vision-lockstep``: every mission again in lockstep with ``perception="vision"`` (the
   rendered stereo camera, detector, tracker with per-box stereo, positioning).
+- ``--clock wall``: every mission on the wall clock instead (the car's watchdogs unchanged);
+  ``both``: lockstep, then wall, with each wall lap against the same lap in lockstep
+  (``laps_vs_lockstep_pct``, the largest relative difference). ``--load N``: N CPU-bound
+  processes (normal priority) beside every wall-clock run. A wall row says what the hosts' time-critical threads got
+  (``realtime``: group -> thread -> policy and priority; ``rt_demoted``: threads dropped to
+  normal priority for spinning).
 
 Every run has ``record=False`` (recording every topic to MCAP costs CPU). The machine may be
 shared: the JSON has the load average (1/5/15 min) before and after each run.
@@ -168,10 +175,16 @@ def oracles(track: Any, mission: str, lim: Any) -> dict[str, float]:
             "global": oracle_lap_time(line, lim, closed=True)}
 
 
+def _spin() -> None:
+    while True:
+        pass
+
+
 def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock: str = "lockstep",
-            perception: str = "model", true_track: Any = None) -> dict[str, Any]:
+            perception: str = "model", true_track: Any = None, load: int = 0) -> dict[str, Any]:
     """One mission run; returns its row of figures. ``true_track``: the generator's Track behind a
-    track file, for the oracle (a file's centre line is rebuilt from the cones, with kinks)."""
+    track file, for the oracle (a file's centre line is rebuilt from the cones, with kinks).
+    ``load``: CPU-bound processes beside a wall-clock run."""
     from fsactors.app.mission_run import RunError, RunOptions, run_mission
     from fsactors.graph.loader import build_graph
     from fsactors.planning.speed_profile import SpeedLimits
@@ -182,11 +195,16 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
     row: dict[str, Any] = {"mission": mission, "clock": clock, "perception": perception,
                            "track": track or "default", "load_before": os.getloadavg()}
     wake = None
+    spinners = []
     if clock == "wall":  # the bare timer's wake-up lateness during the same run
         ctx = mp.get_context("spawn")
         stop, q = ctx.Event(), ctx.Queue()
         wake = ctx.Process(target=wakeup_loop, args=(stop, q), daemon=True)
         wake.start()
+        spinners = [ctx.Process(target=_spin, daemon=True) for _ in range(load)]
+        for sp in spinners:
+            sp.start()
+        row["load_processes"] = load
     try:
         with PeakRss(exclude={wake.pid} if wake else None) as mem:
             rep = run_mission(opts)
@@ -194,6 +212,9 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         row["error"] = str(e)
         return row
     finally:
+        for sp in spinners:
+            sp.terminate()
+            sp.join(5)
         if wake is not None:
             stop.set()
             late = np.asarray(q.get(timeout=60)) * 1e3
@@ -214,6 +235,12 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         "realtime_factor": rep["realtime_factor"], "peak_rss_mib": round(mem.peak_mib, 1),
         "latency_" + ("simulated" if clock == "lockstep" else "wall"): rep["latency"],
     })
+    if clock == "wall":
+        got = {g: (h.get("realtime") or {}).get("threads", {}) for g, h in rep["realtime"].items()}
+        row["realtime"] = {g: {n: f"{t['policy']} {t['priority']}" for n, t in th.items()}
+                           for g, th in got.items()}
+        row["rt_demoted"] = [f"{g}/{n}: {t['demoted']}" for g, th in got.items()
+                             for n, t in th.items() if t["demoted"]]
     if mission == "ebs_test":
         row["estop_t_s"] = next((t for t, s in rep["as_history"] if s == "emergency"), None)
         row["estop_request_t_s"] = rep["estop_request_t_s"]
@@ -247,6 +274,19 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
                 row["lap_time_ratio_global"] = ratio(float(np.mean(laps[1:])), "global")
                 row["lap_time_ratio_global_max"] = ratio(max(laps[1:]), "global")
     return row
+
+
+def _laps_vs_lockstep(rows: list[dict[str, Any]]) -> None:
+    """Each wall row's laps against the lockstep row of the same mission and perception: the
+    largest relative difference of one lap (%), in ``laps_vs_lockstep_pct``."""
+    lock = {(r["mission"], r["perception"]): r for r in rows if r["clock"] == "lockstep"}
+    for r in rows:
+        ref = lock.get((r["mission"], r["perception"]))
+        if r["clock"] != "wall" or ref is None or "laps_s" not in r or "laps_s" not in ref:
+            continue
+        w, k = r["laps_s"], ref["laps_s"]
+        r["laps_vs_lockstep_pct"] = (round(max(abs(a / b - 1) * 100 for a, b in zip(w, k)), 2)
+                                     if w and len(w) == len(k) else None)
 
 
 def _fmt(v: Any, nd: int = 2) -> str:
@@ -329,6 +369,15 @@ def notes(rows: list[dict[str, Any]]) -> list[str]:
             if cam and r["perception"] == "vision":
                 line += f"; camera->command p50 {cam['p50_ms']:.1f} ms (target <= 60)"
             out.append(line)
+        if "realtime" in r:
+            got = ", ".join(f"{g} {'/'.join(sorted(set(th.values())))}"
+                            for g, th in r["realtime"].items() if th)
+            line = f"{name}: load {r.get('load_processes', 0)} processes; real time: {got or 'none'}"
+            if r.get("rt_demoted"):
+                line += f"; DEMOTED: {'; '.join(r['rt_demoted'])}"
+            if "laps_vs_lockstep_pct" in r:
+                line += f"; laps vs lockstep: {_fmt(r['laps_vs_lockstep_pct'])} % at most"
+            out.append(line)
     return out
 
 
@@ -343,7 +392,13 @@ def main() -> None:
                     help="also every mission in lockstep with the vision perception")
     ap.add_argument("--no-wall", action="store_true", help="skip the wall-clock skidpad runs")
     ap.add_argument("--out", help="folder for the runs' report.json (default: a temp folder)")
+    ap.add_argument("--clock", choices=("lockstep", "wall", "both"), default="lockstep",
+                    help="the clock of the mission runs (both: lockstep, then wall)")
+    ap.add_argument("--load", type=int, default=0,
+                    help="CPU-bound processes beside every wall-clock run")
     args = ap.parse_args()
+    if args.load < 0:
+        ap.error("--load must be >= 0")
     missions = [m for m in args.missions.split(",") if m]
     bad = [m for m in missions if m not in MISSIONS]
     if bad:
@@ -356,16 +411,22 @@ def main() -> None:
         short = tracks.generate(4, "trackdrive", length_m=(140.0, 160.0))
         track = str(track_formats.save_track(short, out / "short_trackdrive.csv", "eufs"))
     rows = []
-    for perception in ("model", "vision") if args.vision_lockstep else ("model",):
-        for m in missions:
-            print(f"--- {m} ({perception})", flush=True)
-            td = m == "trackdrive"
-            rows.append(run_one(m, args.seed, out, track=track if td else None,
-                                true_track=short if td else None, perception=perception))
-    if not args.no_wall:
+    clocks = {"lockstep": ("lockstep",), "wall": ("wall",), "both": ("lockstep", "wall")}
+    for clock in clocks[args.clock]:
+        for perception in ("model", "vision") if args.vision_lockstep else ("model",):
+            for m in missions:
+                print(f"--- {m} ({clock}, {perception})", flush=True)
+                td = m == "trackdrive"
+                rows.append(run_one(m, args.seed, out, track=track if td else None,
+                                    true_track=short if td else None, perception=perception,
+                                    clock=clock, load=args.load))
+    if args.clock == "both":
+        _laps_vs_lockstep(rows)
+    if not args.no_wall and args.clock == "lockstep":
         for perception in ("model", "vision") if args.vision else ("model",):
             print(f"--- skidpad wall {perception}", flush=True)
-            rows.append(run_one("skidpad", args.seed, out, clock="wall", perception=perception))
+            rows.append(run_one("skidpad", args.seed, out, clock="wall", perception=perception,
+                                load=args.load))
     print_table(rows)
     for line in notes(rows):
         print(line)

@@ -286,3 +286,40 @@ def test_a_wall_host_whose_node_spins_drops_to_normal_priority_and_goes_on(tmp_p
     assert thread["demoted"].startswith("used") and thread["overruns"] >= 1
     assert thread["periods"] > 20 and thread["busy_max_ms"] > 100  # the spin, in one turn
     assert rep["gc"]["outside_idle"] == 0
+
+
+def test_the_gateway_tx_thread_asks_for_its_settings_and_reports_each_period():
+    """CanBusAdapter: the TX thread enters from inside itself, the Notifier's reader is adopted
+    by its native id, each period reports its busy time and how late it began."""
+    from fsactors.hw.can_gateway import GatewayCore
+    from fsactors.hw.canbus import CanBusAdapter
+
+    class Recorder:
+        def __init__(self):
+            self.calls: list[tuple[str, str, int]] = []
+            self.guards: list[rt_mod.ThreadGuard] = []
+
+        def enter(self, role):
+            return self.adopt(role, threading.get_native_id(), "enter")
+
+        def adopt(self, role, tid, how="adopt"):
+            self.calls.append((how, role, tid))
+            self.guards.append(rt_mod.ThreadGuard(role, tid, 0.005))
+            return self.guards[-1]
+
+    rec = Recorder()
+    adapter = CanBusAdapter(GatewayCore(), "virtual", f"rt_test_{os.getpid()}", realtime=rec)
+    adapter.start()
+    try:
+        end = time.monotonic() + 5.0
+        while len(adapter.tx_late) < 10 and time.monotonic() < end:
+            time.sleep(0.02)
+        tx = adapter._tx_thread.native_id
+    finally:
+        adapter.close()
+    hows = {(how, role) for how, role, _ in rec.calls}
+    assert hows == {("enter", "can-tx"), ("adopt", "can-rx")}
+    assert next(tid for how, _, tid in rec.calls if how == "enter") == tx != threading.get_native_id()
+    guard = next(g for g in rec.guards if g.role == "can-tx")
+    assert guard.periods >= 10 and len(adapter.tx_late) >= 10
+    assert min(adapter.tx_late) >= 0.0

@@ -160,6 +160,7 @@ class CanBusAdapter:
         self._notifier: can.Notifier | None = None
         self._lock = threading.Lock()
         self.tx_times: deque[float] = deque(maxlen=20_000)  # clock() at each period's send
+        self.tx_late: deque[float] = deque(maxlen=20_000)  # s each period began after its deadline
         self._n = dict(tx_frames=0, send_errors=0, overruns=0, refused=0, foreign_rx=0,
                        tx_errors=0)
         # sent when a period fails: made now, so they need nothing of the core then
@@ -226,6 +227,7 @@ class CanBusAdapter:
                 self._stop.wait(deadline - now)
                 continue
             busy0 = time.thread_time()
+            self.tx_late.append(now - deadline)
             if now - deadline > self.period_s:  # stalled: skip missed periods, do not burst
                 with self._lock:
                     self._n["overruns"] += 1

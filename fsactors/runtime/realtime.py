@@ -68,6 +68,7 @@ class ThreadGuard:
         self.cpus: list[int] | None = None
         self.refused = ""  # why the real-time policy was not applied
         self.demoted = ""  # why the watcher dropped it to normal priority
+        self.ended = False  # the thread has exited (the watcher saw it gone)
         self.periods = 0
         self.overruns = 0
         self.busy_s: collections.deque[float] = collections.deque(maxlen=BUSY_SAMPLES)
@@ -90,6 +91,7 @@ class ThreadGuard:
             if busy else (lambda q: None)
         return {"tid": self.tid, "policy": self.policy, "priority": self.priority,
                 "cpus": self.cpus, "refused": self.refused, "demoted": self.demoted,
+                "ended": self.ended,
                 "periods": self.periods, "overruns": self.overruns,
                 "busy_p50_ms": pct(0.5), "busy_p99_ms": pct(0.99),
                 "busy_max_ms": round(busy[-1] * 1e3, 3) if busy else None}
@@ -204,11 +206,11 @@ class RealtimeThreads:
         ``duty_window_s`` to normal priority (the watcher calls this every WATCH_PERIOD_S)."""
         spec = self.spec
         with self._lock:
-            guards = [g for g in self.guards if g.realtime]
+            guards = [g for g in self.guards if g.realtime and not g.ended]
         for g in guards:
             cpu = thread_cpu_s(g.tid)
             if cpu is None:
-                g.policy = "other"  # the thread has ended
+                g.ended = True
                 continue
             seen = g._cpu_seen
             seen.append((now, cpu))
