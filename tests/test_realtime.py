@@ -30,6 +30,14 @@ CAN_FIFO = sys.platform == "linux" and os.geteuid() == 0
 needs_rt = pytest.mark.skipif(not CAN_FIFO, reason="needs root on Linux for SCHED_FIFO")
 
 
+@pytest.fixture(autouse=True)
+def _switch_interval():
+    """A real-time thread shortens the interpreter's switch interval: give it back."""
+    was = sys.getswitchinterval()
+    yield
+    sys.setswitchinterval(was)
+
+
 def _in_thread(fn):
     """Run ``fn()`` in a new thread (so no test changes the main thread's policy); its result."""
     out: dict = {}
@@ -105,6 +113,36 @@ def test_enter_makes_the_calling_thread_fifo_and_its_children_normal():
     assert current_policy() == ("other", 0)  # the test's own thread untouched
     rep = rt.report()
     assert rep["threads"]["tx"]["policy"] == "fifo" and rep["warnings"] == []
+
+
+@needs_rt
+def test_the_other_python_threads_of_the_process_get_the_lowest_realtime_priority():
+    """They may hold the GIL that a real-time thread waits for: none may be preempted by a
+    normal-priority load while holding it."""
+    rt = RealtimeThreads(RealtimeSpec(priority=5), "core")
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, name="reader")
+    other.start()
+
+    def body():
+        rt.enter("loop")
+        rt.companions()
+        return _in_thread(lambda: (rt.companion("call"), rt.companion("call")))
+
+    try:
+        first, again = _in_thread(body)
+        got = current_policy(other.native_id)
+    finally:
+        stop.set()
+        other.join()
+        rt.close()
+    assert got == ("fifo", rt_mod.COMPANION_PRIORITY)
+    assert first.priority == 1 and again is None  # once per thread
+    threads = rt.report()["threads"]
+    assert threads["loop"]["priority"] == 5 and threads["python:reader"]["priority"] == 1
+    assert "python:MainThread" in threads  # the test's own main thread, back to normal below
+    os.sched_setscheduler(threads["python:MainThread"]["tid"], os.SCHED_OTHER, os.sched_param(0))
+    assert sys.getswitchinterval() <= rt_mod.SWITCH_INTERVAL_S
 
 
 def test_refused_policy_runs_at_normal_priority_with_one_warning(monkeypatch):

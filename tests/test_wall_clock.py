@@ -31,6 +31,7 @@ from fsactors.sim.gnss_writer import GnssWriter
 from fsactors.sim.vcu import SimVcu
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from cpu_load import cpu_load  # noqa: E402
 from polling import wait_until  # noqa: E402
 
 GROUP = "239.74.163.20"
@@ -226,23 +227,47 @@ def test_wall_overlay_applies_to_every_mission(mission):
 
 @pytest.mark.slow
 @pytest.mark.usefixtures("ray_cluster")
-@pytest.mark.skipif(not os.environ.get("FSACTORS_REALTIME_TESTS"), reason=(
-    "real time needs a machine without 100 ms stalls: on the shared 2-core VM the car's "
-    "watchdogs (master 30 ms, command 50 ms, VCU 100 ms) trip; FSACTORS_REALTIME_TESTS=1 runs it"))
-def test_skidpad_in_real_time_on_the_real_transports(tmp_path):
+def test_skidpad_in_real_time_on_the_real_transports_under_load(tmp_path):
+    """The car's watchdogs unchanged (master 30 ms, command 50 ms, VCU 100 ms), two CPU-bound
+    processes beside the run: the time-critical threads run with SCHED_FIFO (issue 28)."""
     from fsactors.app.mission_run import run_mission
 
-    r = run_mission(RunOptions(out=tmp_path, mission="skidpad", clock="wall", record=False))
+    with cpu_load(2):
+        r = run_mission(RunOptions(out=tmp_path, mission="skidpad", clock="wall", record=False))
     nodes = r["nodes"]
     gnss, gw, rx, sim, master = (nodes[n]["health"] for n in
                                  ("gnss", "can_gateway", "sim_rx", "sim", "master"))
     why = (f"{r['final_as_state']} {r['as_history']}: VCU faults {sim['vcu_faults']!r}, "
            f"gateway E-stop {gw['estop_reason']!r}, master {master['emergency_reason']!r}; "
            f"stalls: simulator {rx['max_poll_gap_s']} s, gateway TX {rx['max_bus_gap_s']} s "
-           f"({gw['bus_overruns']} late periods)")
+           f"({gw['bus_overruns']} late periods); realtime {r['realtime']}")
     assert r["completed"] is True, why
     assert len(r["laps"]) == 4 and r["cones_hit"] == 0 and r["off_course"] == 0
-    assert r["ebs_triggered"] is False
+    assert r["ebs_triggered"] is False and r["final_as_state"] == "finished"
     assert gnss["connected"] and gnss["fixes"] > 300 and gnss["parse_errors"] == 0
     assert gw["handshake_toggles"] > 1000 and gw["bad_frames"] == 0
     assert not os.path.exists(tmp_path / "gnss.pty")
+    assert not sim["vcu_faults"]  # no AI_COMMS_LOST: the VCU always had the gateway's frames
+    assert gw["bus_tx_errors"] == 0 and gw["bus_send_errors"] == 0
+    # what each host got: the graph's groups, SCHED_FIFO where the process may
+    rt = r["realtime"]
+    assert set(rt) == {"core", "gateway", "master", "sim"}
+    expect = {"gateway": 80, "master": 70, "core": 60, "sim": 60}
+    for group, prio in expect.items():
+        got = rt[group]["realtime"]
+        threads = got["threads"]
+        assert got["asked"]["priority"] == prio and threads["loop"]["periods"] > 1000
+        assert all(not t["demoted"] for t in threads.values()), threads  # nothing spun
+        if os.geteuid() == 0:  # (the refusal path: tests/test_realtime.py)
+            assert {t["policy"] for t in threads.values()} == {"fifo"}, threads
+            critical = {n: t["priority"] for n, t in threads.items()
+                        if n in ("loop", "can-tx", "can-rx")}
+            assert set(critical.values()) == {prio}
+            # the process's other Python threads (Ray's call threads...): just above normal
+            assert {t["priority"] for n, t in threads.items() if n not in critical} == {1}
+            assert got["memory"] == "locked" and got["warnings"] == []
+        gc_rep = rt[group]["gc"]
+        assert gc_rep["collections"] > 0 and gc_rep["outside_idle"] == 0  # none in a period
+    assert {"can-tx", "can-rx"} <= set(rt["gateway"]["realtime"]["threads"])
+    tx = rt["gateway"]["realtime"]["threads"]["can-tx"]
+    assert tx["periods"] > 3000 and tx["busy_p99_ms"] < 5.0

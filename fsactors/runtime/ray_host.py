@@ -187,6 +187,12 @@ class HostActor:
         self._thread.start()
         return True
 
+    def _companion(self) -> None:
+        """A call runs Python on one of Ray's threads beside the host's real-time loop: that
+        thread gets the lowest real-time priority (runtime.realtime: the GIL)."""
+        if self.host.rt is not None and self.host.loop_guard is not None:
+            self.host.rt.companion("ray-call")
+
     def serve(self) -> str | None:
         """Returns when the loop ends (None, or its error); raises ActorDiedError if the process
         dies, which is how the driver notices a crash."""
@@ -195,11 +201,13 @@ class HostActor:
 
     def busy_s(self) -> tuple[str, float] | None:
         """(node, seconds) if the host is inside a node callback, else None (waiting or idle)."""
+        self._companion()
         cb = self.host.in_callback
         return (cb[0], time.monotonic() - cb[1]) if cb else None
 
     def stats(self) -> tuple[dict[str, Any], dict[str, int]]:
         """(per-node counters, the host's inbox counters)."""
+        self._companion()
         return self.host.stats(), self.host.inbox_stats()
 
     def realtime(self, wait_s: float = 0.0) -> dict[str, Any]:
@@ -218,6 +226,7 @@ class HostActor:
 
     def lifecycle(self, node: str, action: str) -> None:
         """Queue activate/deactivate for ``node``; applied at the next step boundary."""
+        self._companion()
         self.host.request_lifecycle(node, action)
 
     def stop(self) -> None:

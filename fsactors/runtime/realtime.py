@@ -12,6 +12,14 @@ SCHED_RESET_ON_FORK: a thread that a real-time thread starts begins at normal pr
 Where the process may not (no CAP_SYS_NICE, RLIMIT_RTPRIO too low) the thread keeps its normal
 priority and the host logs one warning; :meth:`report` says what every thread got.
 
+The GIL has no priority inheritance: a normal-priority thread of the same process that holds it
+and is preempted by the load stalls every real-time thread behind it for as long as the load
+keeps it off the CPU (bench/README.md, realtime.py). So every other thread of the process
+that runs Python (:meth:`companions`, :meth:`companion`: Ray's call threads, a driver's reader
+thread) runs at the lowest real-time priority, ``COMPANION_PRIORITY``, below the time-critical
+ones and above any normal load, and the interpreter's switch interval is cut to
+``SWITCH_INTERVAL_S`` so a real-time thread waits that long at most for a running holder.
+
 A real-time thread that spins would take a core from everything else (the kernel's RT
 throttling leaves others 5 %): a watcher thread at the top FIFO priority reads each real-time
 thread's CPU time every ``WATCH_PERIOD_S`` and drops a thread that kept more than ``max_duty``
@@ -26,6 +34,7 @@ import collections
 import ctypes
 import logging
 import os
+import sys
 import threading
 import time
 from typing import Any, Callable
@@ -39,6 +48,8 @@ POLICY_NAMES = {getattr(os, "SCHED_OTHER", 0): "other", **{v: k for k, v in POLI
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # sys/mman.h (Linux)
 WATCH_PERIOD_S = 0.05  # how often the watcher reads the real-time threads' CPU time
 BUSY_SAMPLES = 4096  # periods kept per thread for the busy-time percentiles
+COMPANION_PRIORITY = 1  # the other Python threads of a real-time process (the GIL's holders)
+SWITCH_INTERVAL_S = 0.0005  # the GIL's hand-over request delay in a real-time process (5 ms)
 
 
 def thread_cpu_s(tid: int) -> float | None:
@@ -115,6 +126,7 @@ class RealtimeThreads:
         self._stop = threading.Event()
         self._watcher: threading.Thread | None = None
         self.warnings: list[str] = []
+        self._companions: set[int] = set()
 
     def warn_once(self, key: str, text: str) -> None:
         if key in self._warned:
@@ -152,12 +164,31 @@ class RealtimeThreads:
         """Apply the settings to the calling thread; its guard (``period`` per period)."""
         return self.adopt(role, threading.get_native_id())
 
-    def adopt(self, role: str, tid: int) -> ThreadGuard:
-        """Apply the settings to thread ``tid`` of this process (native id)."""
+    def companion(self, role: str = "python", tid: int | None = None) -> ThreadGuard | None:
+        """Thread ``tid`` (None: the calling one) runs Python beside the time-critical ones: the
+        lowest real-time priority, once (None if it already has it or is guarded)."""
+        tid = threading.get_native_id() if tid is None else tid
+        with self._lock:
+            if tid in self._companions or any(g.tid == tid for g in self.guards):
+                return None
+            self._companions.add(tid)
+        return self.adopt(role, tid, priority=COMPANION_PRIORITY)
+
+    def companions(self) -> None:
+        """Every Python thread of the process but the calling one and the watcher, as
+        :meth:`companion` (named after the thread)."""
+        me = threading.get_native_id()
+        for t in threading.enumerate():
+            if t.native_id is not None and t.native_id != me and t is not self._watcher:
+                self.companion(f"python:{t.name}", t.native_id)
+
+    def adopt(self, role: str, tid: int, priority: int | None = None) -> ThreadGuard:
+        """Apply the settings to thread ``tid`` of this process (native id); ``priority``: a
+        companion's, without the CPUs."""
         spec = self.spec
         g = ThreadGuard(role, tid, spec.budget_s)
         target = 0 if tid == threading.get_native_id() else tid
-        if spec.cpus is not None:
+        if spec.cpus is not None and priority is None:
             try:  # (the kernel keeps those of the CPUs that are online; none: EINVAL)
                 os.sched_setaffinity(target, spec.cpus)
                 g.cpus = sorted(os.sched_getaffinity(target))
@@ -168,8 +199,9 @@ class RealtimeThreads:
         flags = getattr(os, "SCHED_RESET_ON_FORK", 0)
         try:
             os.sched_setscheduler(target, POLICIES[spec.policy] | flags,
-                                  os.sched_param(spec.priority))
+                                  os.sched_param(priority or spec.priority))
             g.policy, g.priority = current_policy(target)
+            sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         except (OSError, AttributeError) as e:  # PermissionError: no CAP_SYS_NICE / RLIMIT_RTPRIO
             g.refused = getattr(e, "strerror", None) or str(e)
             self.warn_once("policy", (
