@@ -463,7 +463,7 @@ class NodeHost:
         With the group's real-time settings the loop runs as a real-time thread and reports
         its CPU time per turn; garbage is collected only while it waits (GcPacer)."""
         guard = self.loop_guard = self.rt.enter("loop") if self.rt is not None else None
-        if self.rt is not None:
+        if guard is not None and guard.realtime:
             self.rt.companions()  # the process's other Python threads hold the GIL too
         self.gc.install()
         try:

@@ -190,7 +190,8 @@ class HostActor:
     def _companion(self) -> None:
         """A call runs Python on one of Ray's threads beside the host's real-time loop: that
         thread gets the lowest real-time priority (runtime.realtime: the GIL)."""
-        if self.host.rt is not None and self.host.loop_guard is not None:
+        guard = self.host.loop_guard
+        if guard is not None and guard.realtime:
             self.host.rt.companion("ray-call")
 
     def serve(self) -> str | None:

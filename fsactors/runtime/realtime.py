@@ -202,6 +202,8 @@ class RealtimeThreads:
                                   os.sched_param(priority or spec.priority))
             g.policy, g.priority = current_policy(target)
             sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
+            log.info("realtime: %s/%s (thread %d): SCHED_%s %d, CPUs %s", self.where, role, tid,
+                     g.policy.upper(), g.priority, g.cpus or "any")
         except (OSError, AttributeError) as e:  # PermissionError: no CAP_SYS_NICE / RLIMIT_RTPRIO
             g.refused = getattr(e, "strerror", None) or str(e)
             self.warn_once("policy", (
