@@ -292,8 +292,8 @@ def test_a_wall_host_whose_node_spins_drops_to_normal_priority_and_goes_on(tmp_p
     from fsactors.runtime.runs import cleanup_run, make_run
 
     data = {"clock": {"mode": "wall"},
-            "groups": {"g": {"realtime": {"priority": 1, "max_duty": 0.5, "duty_window_s": 0.2,
-                                          "lock_memory": False}}},
+            "groups": {"g": {"realtime": {"priority": 1, "duty_window_s": 0.2,
+                                          "lock_memory": False}}},  # the default max_duty
             "nodes": {"spin": {"kind": "tests.helpers.spin_node:Spin", "group": "g",
                                "params": {"spin_at_s": 0.2, "spin_max_s": 3.0}}}}
     graph = validate_graph(data, tmp_path / "spin.yaml")

@@ -7,7 +7,10 @@ A graph file::
     mission: skidpad
     clock: {mode: lockstep, step_s: 0.01}
     groups:                       # actors; nodes with the same group are co-located
-      gateway: {resources: {incar: 1}}
+      gateway:
+        resources: {incar: 1}
+        # wall clock: the host's loop and its nodes' time-critical threads (spec.RealtimeSpec)
+        realtime: {policy: fifo, priority: 80, cpus: [1]}
     nodes:
       ekf:
         kind: ekf

@@ -96,7 +96,8 @@ class RealtimeSpec(_Strict):
     cpus: list[int] | None = None
     lock_memory: bool = True
     budget_s: float = Field(0.005, gt=0.0, le=1.0)
-    max_duty: float = Field(0.6, gt=0.0, lt=1.0)
+    # a spin keeps a core fully busy; the default leaves room for a heavy loop (core, autocross)
+    max_duty: float = Field(0.9, gt=0.0, lt=1.0)
     duty_window_s: float = Field(0.5, ge=0.1, le=10.0)
 
     @field_validator("cpus")
