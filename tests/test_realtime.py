@@ -136,12 +136,16 @@ def test_the_other_python_threads_of_the_process_get_the_lowest_realtime_priorit
         stop.set()
         other.join()
         rt.close()
+        for g in rt.guards:  # this process's threads (the test's own among them) back to normal
+            try:
+                os.sched_setscheduler(g.tid, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass  # ended
     assert got == ("fifo", rt_mod.COMPANION_PRIORITY)
     assert first.priority == 1 and again is None  # once per thread
     threads = rt.report()["threads"]
     assert threads["loop"]["priority"] == 5 and threads["python:reader"]["priority"] == 1
-    assert "python:MainThread" in threads  # the test's own main thread, back to normal below
-    os.sched_setscheduler(threads["python:MainThread"]["tid"], os.SCHED_OTHER, os.sched_param(0))
+    assert "python:MainThread" in threads  # every thread of the process, the test's own too
     assert sys.getswitchinterval() <= rt_mod.SWITCH_INTERVAL_S
 
 

@@ -15,7 +15,7 @@ priority and the host logs one warning; :meth:`report` says what every thread go
 The GIL has no priority inheritance: a normal-priority thread of the same process that holds it
 and is preempted by the load stalls every real-time thread behind it for as long as the load
 keeps it off the CPU (bench/README.md, realtime.py). So every other thread of the process
-that runs Python (:meth:`companions`, :meth:`companion`: Ray's call threads, a driver's reader
+that may hold it (:meth:`companions`, :meth:`companion`: Ray's threads, a driver's reader
 thread) runs at the lowest real-time priority, ``COMPANION_PRIORITY``, below the time-critical
 ones and above any normal load, and the interpreter's switch interval is cut to
 ``SWITCH_INTERVAL_S`` so a real-time thread waits that long at most for a running holder.
@@ -49,6 +49,7 @@ MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # sys/mman.h (Linux)
 WATCH_PERIOD_S = 0.05  # how often the watcher reads the real-time threads' CPU time
 BUSY_SAMPLES = 4096  # periods kept per thread for the busy-time percentiles
 COMPANION_PRIORITY = 1  # the other Python threads of a real-time process (the GIL's holders)
+RESCAN_S = 1.0  # how often the watcher looks for new threads to make companions
 SWITCH_INTERVAL_S = 0.0005  # the GIL's hand-over request delay in a real-time process (5 ms)
 
 
@@ -127,6 +128,7 @@ class RealtimeThreads:
         self._watcher: threading.Thread | None = None
         self.warnings: list[str] = []
         self._companions: set[int] = set()
+        self._rescan = False  # the watcher adopts new threads as companions (after companions())
 
     def warn_once(self, key: str, text: str) -> None:
         if key in self._warned:
@@ -175,12 +177,30 @@ class RealtimeThreads:
         return self.adopt(role, tid, priority=COMPANION_PRIORITY)
 
     def companions(self) -> None:
-        """Every Python thread of the process but the calling one and the watcher, as
-        :meth:`companion` (named after the thread)."""
+        """Every thread of the process but the calling one and the watcher, as
+        :meth:`companion`: Python's own (named after the thread) and those of extension
+        libraries (Ray's, named by the kernel), which take the GIL to run Python callbacks.
+        The watcher does this again every ``RESCAN_S`` for threads started since."""
         me = threading.get_native_id()
-        for t in threading.enumerate():
-            if t.native_id is not None and t.native_id != me and t is not self._watcher:
-                self.companion(f"python:{t.name}", t.native_id)
+        watcher = self._watcher.native_id if self._watcher is not None else None
+        names = {t.native_id: t.name for t in threading.enumerate()}
+        try:
+            tids = [int(t) for t in os.listdir("/proc/self/task")]
+        except OSError:  # no procfs: the Python threads only
+            tids = [t for t in names if t is not None]
+        for tid in tids:
+            if tid in (me, watcher):
+                continue
+            if tid in names:
+                role = f"python:{names[tid]}"
+            else:
+                try:
+                    with open(f"/proc/self/task/{tid}/comm") as f:
+                        role = f"thread:{f.read().strip()}"
+                except OSError:
+                    continue  # ended meanwhile
+            self.companion(role, tid)
+        self._rescan = True
 
     def adopt(self, role: str, tid: int, priority: int | None = None) -> ThreadGuard:
         """Apply the settings to thread ``tid`` of this process (native id); ``priority``: a
@@ -232,8 +252,13 @@ class RealtimeThreads:
                                   os.sched_param(os.sched_get_priority_max(POLICIES["fifo"])))
         except (OSError, AttributeError):
             pass  # the threads it watches could not be real-time either
+        last_scan = time.monotonic()
         while not self._stop.wait(WATCH_PERIOD_S):
-            self.check(time.monotonic())
+            now = time.monotonic()
+            self.check(now)
+            if self._rescan and now - last_scan >= RESCAN_S:
+                last_scan = now
+                self.companions()
 
     def check(self, now: float) -> None:
         """Drop each real-time thread that used more than ``max_duty`` of a core over the last
