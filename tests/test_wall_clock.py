@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -225,6 +226,23 @@ def test_wall_overlay_applies_to_every_mission(mission):
 # --- end to end ----------------------------------------------------------------------------------
 
 
+def _may_fifo() -> bool:
+    """Whether this process may make a thread SCHED_FIFO (tried on a thread that then ends)."""
+    ok: list[bool] = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            ok.append(True)
+        except (OSError, AttributeError):
+            pass
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return bool(ok)
+
+
 @pytest.mark.slow
 @pytest.mark.usefixtures("ray_cluster")
 def test_skidpad_in_real_time_on_the_real_transports_under_load(tmp_path):
@@ -232,6 +250,9 @@ def test_skidpad_in_real_time_on_the_real_transports_under_load(tmp_path):
     processes beside the run: the time-critical threads run with SCHED_FIFO (issue 28)."""
     from fsactors.app.mission_run import run_mission
 
+    if not _may_fifo():  # (the refusal path: tests/test_realtime.py)
+        pytest.skip("this process may not use SCHED_FIFO (no CAP_SYS_NICE, RLIMIT_RTPRIO 0): "
+                    "at normal priority the car's watchdogs trip under load")
     with cpu_load(2):
         r = run_mission(RunOptions(out=tmp_path, mission="skidpad", clock="wall", record=False))
     nodes = r["nodes"]
@@ -259,14 +280,13 @@ def test_skidpad_in_real_time_on_the_real_transports_under_load(tmp_path):
         threads = got["threads"]
         assert got["asked"]["priority"] == prio and threads["loop"]["periods"] > 1000
         assert all(not t["demoted"] for t in threads.values()), threads  # nothing spun
-        if os.geteuid() == 0:  # (the refusal path: tests/test_realtime.py)
-            assert {t["policy"] for t in threads.values()} == {"fifo"}, threads
-            critical = {n: t["priority"] for n, t in threads.items()
-                        if n in ("loop", "can-tx", "can-rx")}
-            assert set(critical.values()) == {prio}
-            # the process's other Python threads (Ray's call threads...): just above normal
-            assert {t["priority"] for n, t in threads.items() if n not in critical} == {1}
-            assert got["memory"] == "locked" and got["warnings"] == []
+        assert {t["policy"] for t in threads.values()} == {"fifo"}, threads
+        critical = {n: t["priority"] for n, t in threads.items()
+                    if n in ("loop", "can-tx", "can-rx")}
+        assert set(critical.values()) == {prio}
+        # every other thread of the process (Ray's, Python's): just above normal
+        assert {t["priority"] for n, t in threads.items() if n not in critical} == {1}
+        assert got["memory"] == "locked" and got["warnings"] == []
         gc_rep = rt[group]["gc"]
         assert gc_rep["collections"] > 0 and gc_rep["outside_idle"] == 0  # none in a period
     assert {"can-tx", "can-rx"} <= set(rt["gateway"]["realtime"]["threads"])
