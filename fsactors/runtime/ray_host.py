@@ -187,6 +187,13 @@ class HostActor:
         self._thread.start()
         return True
 
+    def _companion(self) -> None:
+        """A call runs Python on one of Ray's threads beside the host's real-time loop: that
+        thread gets the lowest real-time priority (runtime.realtime: the GIL)."""
+        guard = self.host.loop_guard
+        if guard is not None and guard.realtime:
+            self.host.rt.companion("ray-call")
+
     def serve(self) -> str | None:
         """Returns when the loop ends (None, or its error); raises ActorDiedError if the process
         dies, which is how the driver notices a crash."""
@@ -195,12 +202,23 @@ class HostActor:
 
     def busy_s(self) -> tuple[str, float] | None:
         """(node, seconds) if the host is inside a node callback, else None (waiting or idle)."""
+        self._companion()
         cb = self.host.in_callback
         return (cb[0], time.monotonic() - cb[1]) if cb else None
 
     def stats(self) -> tuple[dict[str, Any], dict[str, int]]:
         """(per-node counters, the host's inbox counters)."""
+        self._companion()
         return self.host.stats(), self.host.inbox_stats()
+
+    def realtime(self, wait_s: float = 0.0) -> dict[str, Any]:
+        """What the host's time-critical threads got (host.NodeHost.realtime_report); waits up
+        to ``wait_s`` for the wall loop to have applied its settings."""
+        end = time.monotonic() + wait_s
+        while (self.host.rt is not None and self.host.loop_guard is None
+               and not self._done.is_set() and time.monotonic() < end):
+            time.sleep(0.01)
+        return self.host.realtime_report()
 
     def take_records(self) -> list[bytes]:
         """The MCAP records not yet sent (``[summary, records]`` or ``[]``), for the driver
@@ -209,6 +227,7 @@ class HostActor:
 
     def lifecycle(self, node: str, action: str) -> None:
         """Queue activate/deactivate for ``node``; applied at the next step boundary."""
+        self._companion()
         self.host.request_lifecycle(node, action)
 
     def stop(self) -> None:
