@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Optional
 import typer
 from typer.core import TyperGroup
 
+from fsactors.app.cli_values import host_port
 from fsactors.app.help_format import PlainCommand
 from fsactors.app.track_commands import app as track_app
 
@@ -51,16 +52,6 @@ def _one_line(e: typer.TyperException) -> str:
     else:
         msg = e.format_message()
     return " ".join(msg.split())
-
-
-def host_port(value: str) -> str:
-    """``HOST:PORT`` (port 1..65535), checked when the option is read."""
-    host, sep, port = value.rpartition(":")
-    if not sep or not host or any(c.isspace() for c in host):
-        raise typer.BadParameter(f"expected HOST:PORT, got {value!r}")
-    if not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise typer.BadParameter(f"port must be 1..65535, got {port!r}")
-    return value
 
 
 def _add_config_dirs(dirs: Optional[list[Path]]) -> None:

@@ -231,3 +231,18 @@ def test_a_mission_run_refuses_what_the_in_process_runtime_cannot_host(tmp_path)
     for kw in ({"clock": "wall"}, {"dashboard": True}, {"address": "127.0.0.1:6379"}):
         with pytest.raises(RunError, match="--runtime inprocess: runs the lockstep clock"):
             run_mission(RunOptions(runtime="inprocess", out=tmp_path, **kw))
+
+
+
+def test_an_in_process_mission_run_writes_the_report_of_an_actor_run(tmp_path):
+    """The parts of a report that come from the driver: the trace, the recording and what the
+    hosts got for real time (lockstep: nothing asked), under the in-process runtime's group."""
+    from fsactors.app.mission_run import RunOptions, run_mission
+    from fsactors.runtime.inprocess import GROUP
+
+    r = run_mission(RunOptions(mission="acceleration", out=tmp_path, runtime="inprocess",
+                               max_time_s=2.0, trace=True))
+    assert r["final_as_state"] in ("ready", "driving") and r["sim_time_s"] >= 2.0
+    assert set(r["realtime"]) == {GROUP} and r["realtime"][GROUP]["realtime"] is None
+    assert json.loads((tmp_path / "trace.json").read_text())
+    assert (tmp_path / "run.mcap").stat().st_size > 0

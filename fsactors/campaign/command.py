@@ -12,6 +12,8 @@ from typing import Any, Optional
 
 import typer
 
+from fsactors.app.cli_values import host_port
+
 RESULTS_JOURNAL = "results.jsonl"
 
 
@@ -21,16 +23,8 @@ def _fail(msg: str) -> None:
 
 
 def _address(value: Optional[str]) -> Optional[str]:
-    """``HOST:PORT`` (port 1..65535), as ``fsactors start --address`` takes it (this module may
-    not import the CLI that registers it)."""
-    if value is None:
-        return None
-    host, sep, port = value.rpartition(":")
-    if not sep or not host or any(c.isspace() for c in host):
-        raise typer.BadParameter(f"expected HOST:PORT, got {value!r}")
-    if not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise typer.BadParameter(f"port must be 1..65535, got {port!r}")
-    return value
+    """``HOST:PORT`` (port 1..65535), as ``fsactors start --address`` takes it."""
+    return None if value is None else host_port(value)
 
 
 def campaign(

@@ -28,7 +28,8 @@ from fsactors.graph.spec import Graph
 from fsactors.messages import Message
 from fsactors import dataplane as dp
 from fsactors.runtime.faults import Fault
-from fsactors.runtime.run_info import DRIVER, HB_PREFIX, RunInfo
+from fsactors.runtime.inbox import DriverInbox
+from fsactors.runtime.run_info import DRIVER, RunInfo
 from fsactors.recording.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray
 
@@ -72,7 +73,7 @@ TICK_WINDOW = 8  # lockstep: steps the hosts may run ahead of the driver
 STATS_PERIOD_S = 1.0  # wall s between the driver's requests for each host's node stats
 
 
-class Driver:
+class Driver(DriverInbox):
     """Runs one graph on Ray."""
 
     def __init__(self, graph: Graph, graph_data: dict[str, Any], run: RunInfo,
@@ -246,26 +247,6 @@ class Driver:
                 if step >= self.step:
                     self._done.setdefault(step, set()).add(group)
                     self._step_trace.setdefault(step, {})[group] = info.get("trace", ())
-
-    def on_data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
-        """One message of a host's batch: kept as the topic's latest, counted, handed to
-        ``on_message`` (a host's heartbeats: each node's)."""
-        topic = topic_b.decode()
-        step = dp.unpack_step(step_b)
-        msg, plain = self.codec.loads_checked(payload)
-        if topic.startswith(HB_PREFIX):  # a host's heartbeats: one topic per node
-            self.last_raw = None
-            for hb in msg:
-                self.heartbeats[hb.node] = hb
-                if self.on_message is not None:
-                    self.on_message(f"{hb.node}/heartbeat", step, hb)
-            return
-        # the message's own pickle, for a recorder (None where it holds shared memory)
-        self.last_raw = payload if plain else None
-        self.latest[topic] = msg
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        if self.on_message is not None:
-            self.on_message(topic, step, msg)
 
     def pump(self, timeout_ms: float) -> bool:
         """Dispatch what arrives within ``timeout_ms``, then everything queued behind it; False

@@ -27,7 +27,8 @@ from fsactors.messages import Message
 from fsactors import dataplane as dp
 from fsactors.runtime.runs import cleanup_run, make_run
 from fsactors.runtime.host import NodeHost
-from fsactors.runtime.run_info import DRIVER, HB_PREFIX, RunInfo
+from fsactors.runtime.inbox import DriverInbox
+from fsactors.runtime.run_info import DRIVER, RunInfo
 
 GROUP = "all"
 
@@ -85,7 +86,7 @@ class _Stats:
         self.events: list[Any] = []  # no host dies apart from the run itself
 
 
-class InProcessDriver:
+class InProcessDriver(DriverInbox):
     """The driver of a mission run whose graph is hosted in this process (lockstep only).
 
     The same constructor and the parts of the Ray driver a mission run uses: ``start``,
@@ -112,6 +113,7 @@ class InProcessDriver:
         self.counts: dict[str, int] = {}
         self.last_raw: bytes | None = None
         self.heartbeats: dict[str, Any] = {}
+        self.last_realtime: dict[str, Any] = {}  # the latest realtime(), for the report
         self.trace: list[tuple[int, str, str, float, str]] = []
         self.stats = _Stats()
         self.step = 0
@@ -140,29 +142,12 @@ class InProcessDriver:
         kind = parts[0]
         if kind == b"B":  # (topic, step, payload) triples
             for i in range(1, len(parts), 3):
-                self._on_data(parts[i], parts[i + 1], parts[i + 2])
+                self.on_data(parts[i], parts[i + 1], parts[i + 2])
         elif kind == b"M":  # MCAP records (summary, records)
             self.on_records(parts[1], parts[2])
         elif kind == b"K":  # steps done: [(step, info)]
             for step, info in pickle.loads(parts[2]):
                 self._step_trace[step] = list(info.get("trace", ()))
-
-    def _on_data(self, topic_b: bytes, step_b: bytes, payload: bytes) -> None:
-        topic = topic_b.decode()
-        step = dp.unpack_step(step_b)
-        msg, plain = self.codec.loads_checked(payload)
-        if topic.startswith(HB_PREFIX):
-            self.last_raw = None
-            for hb in msg:
-                self.heartbeats[hb.node] = hb
-                if self.on_message is not None:
-                    self.on_message(f"{hb.node}/heartbeat", step, hb)
-            return
-        self.last_raw = payload if plain else None
-        self.latest[topic] = msg
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        if self.on_message is not None:
-            self.on_message(topic, step, msg)
 
     def _drain(self, step: int | None = None) -> None:
         """Dispatch what the host has sent; with ``step``, until its report of that step done
@@ -213,6 +198,13 @@ class InProcessDriver:
         raise ValueError("the in-process runtime runs the lockstep clock only")
 
     # --- what a report reads ---------------------------------------------------------------------
+
+    def realtime(self, wait_s: float = 0.0) -> dict[str, Any]:
+        """The one host's ``realtime_report`` under :data:`GROUP` (as the Ray driver's, per
+        group; the lockstep clock asks for no real-time threads); kept in ``last_realtime``."""
+        if self.host is not None:
+            self.last_realtime = {GROUP: self.host.realtime_report()}
+        return self.last_realtime
 
     def lifecycle(self, node: str, action: str) -> None:
         self.host.request_lifecycle(node, action)
