@@ -75,6 +75,11 @@ def test_dual_computer_cleans_up(dual):
     assert not dual["_tmp_existed"], "the script left its temp dir"
 
 
+def test_dual_computer_stays_on_loopback(dual):
+    listeners = dual.get("run1", {}).get("non_loopback_listeners")
+    assert listeners == [], f"the cluster listens beyond 127.0.0.1 (None: not checked): {listeners}"
+
+
 def test_gateway_on_incar_mission_completes(dual):
     assert dual["ok"], f"{dual.get('error')}\n{dual.get('traceback')}\n{dual['_stderr'][-3000:]}"
     assert dual["_rc"] == 0

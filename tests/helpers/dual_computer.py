@@ -6,11 +6,8 @@ data plane runs as between two machines (TCP between every two hosts, FSACTORS_D
 Own process (it needs its own Ray); own temp dir (argv[1], or a fresh one under /tmp). Every process
 it started is ended by PID and the temp dir removed, whatever happens. Never ``ray stop``.
 
-The incar node is started through the ray CLI's own ``main()`` with one patch: Ray's CLI refuses to
-add a worker node unless RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=1, and with that set it also replaces
-``--node-ip-address=127.0.0.1`` by the machine's routable address (scripts.py: the check in
-``start()`` and ``services.resolve_ip_for_localhost``), so plain ``ray start`` cannot put a second
-node on loopback. The head is the plain CLI.
+Both nodes run on 127.0.0.1 (``fsactors.runtime.local_cluster``: how a second ``ray start`` node
+stays on loopback).
 """
 
 from __future__ import annotations
@@ -19,8 +16,6 @@ import json
 import os
 import shutil
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -42,20 +37,11 @@ os.environ["FSACTORS_IPC_DIR"] = f"{tmp}/ipc"  # the runs' data-plane sockets, r
 # the data plane as between two machines: TCP (with the run's token) between every two hosts
 os.environ["FSACTORS_DATAPLANE_TCP"] = "all"
 
-import psutil  # noqa: E402
-
+from fsactors.runtime.local_cluster import LocalCluster, kill  # noqa: E402
 from fsactors.runtime.ray_host import FAST_HEALTH, prepare_ray_env  # noqa: E402
 
 prepare_ray_env(tmp)  # writes the token the nodes and the driver share
-BIN = Path(sys.executable).parent
-HEAD_DIR, INCAR_DIR = f"{tmp}/h", f"{tmp}/w"  # each node's own Ray temp dir: how its processes are found
-# A loaded 2-core machine can take >15 s to start a node's dashboard agent; the raylet then gives
-# up waiting for its port file and exits: wait longer.
-NODE_ENV = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0",
-            "RAY_agent_register_timeout_ms": "120000"}
-WRAP = ("import sys; from ray._private import ray_constants as c, services as s; "
-        "c.ENABLE_RAY_CLUSTER = True; s.resolve_ip_for_localhost = lambda h: h; "
-        "from ray.scripts.scripts import main; sys.argv[0] = 'ray'; main()")
+CLUSTER = LocalCluster(tmp, system_config=FAST_HEALTH)
 
 
 class Deadline(Exception):
@@ -75,81 +61,23 @@ def log(msg: str) -> None:
     print(f"[dual {time.perf_counter() - T0:6.1f}s] {msg}", file=sys.stderr, flush=True)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def procs_of(marker: str) -> list[psutil.Process]:
-    """Processes whose command line names ``marker`` (a node's temp dir), and their descendants."""
-    found: dict[int, psutil.Process] = {}
-    for p in psutil.process_iter(["cmdline"]):
-        if p.pid == os.getpid():
-            continue
-        try:
-            if any(marker in a for a in (p.info["cmdline"] or ())):
-                found[p.pid] = p
-                for c in p.children(recursive=True):
-                    found[c.pid] = c
-        except (psutil.NoSuchProcess, psutil.AccessDenied):
-            continue
-    return list(found.values())
-
-
-def kill(procs: list[psutil.Process], term_first: bool) -> list[str]:
-    names = []
-    for p in procs:
-        try:
-            names.append(f"{p.pid}:{p.name()}")
-            p.terminate() if term_first else p.kill()
-        except psutil.NoSuchProcess:
-            pass
-    if term_first:
-        _, alive = psutil.wait_procs(procs, timeout=10)
-        for p in alive:
-            try:
-                p.kill()
-            except psutil.NoSuchProcess:
-                pass
-        procs = alive
-    psutil.wait_procs(procs, timeout=10)
-    return names
-
-
-def ray_start(args: list[str], wrapped: bool) -> None:
-    cmd = ([sys.executable, "-c", WRAP] if wrapped else [str(BIN / "ray")]) + ["start", *args]
-    r = subprocess.run(cmd, env=NODE_ENV, capture_output=True, text=True, timeout=180)
-    if r.returncode != 0:
-        raise RuntimeError(f"ray start failed ({r.returncode}): {r.stderr[-2000:]}")
-
-
 def start_cluster() -> str:
-    port = free_port()
-
-    def common() -> list[str]:  # each node its own ports
-        return ["--node-ip-address=127.0.0.1", "--num-cpus=1", "--object-store-memory=100000000",
-                "--disable-usage-stats", f"--dashboard-agent-listen-port={free_port()}",
-                f"--metrics-export-port={free_port()}", f"--runtime-env-agent-port={free_port()}"]
-
-    ray_start(["--head", f"--port={port}", '--resources={"onboard": 1}', f"--temp-dir={HEAD_DIR}",
-               "--include-dashboard=false", f"--dashboard-port={free_port()}",
-               f"--ray-client-server-port={free_port()}", f"--system-config={json.dumps(FAST_HEALTH)}",
-               *common()], wrapped=False)
-    log(f"head up at 127.0.0.1:{port}")
-    ray_start([f"--address=127.0.0.1:{port}", '--resources={"incar": 1}', f"--temp-dir={INCAR_DIR}",
-               f"--node-manager-port={free_port()}", *common()], wrapped=True)
+    CLUSTER.start_node({"onboard": 1})
+    log(f"head up at {CLUSTER.address}")
+    CLUSTER.start_node({"incar": 1})
     log("incar node up")
-    return f"127.0.0.1:{port}"
+    return CLUSTER.address
 
 
 def mission(address: str, out: Path, kill_incar: bool, state: dict) -> dict:
     from fsactors.app.mission_run import RunOptions, run_mission
 
     def progress(p: dict) -> None:
+        if "non_loopback_listeners" not in state and p["t"] >= 5.0:  # every node and worker up
+            state["non_loopback_listeners"] = CLUSTER.non_loopback_listeners()
         if kill_incar and "killed" not in state and p["t"] + STEP_S >= KILL_AT_S - 1e-9:
             state["kill_as"], state["kill_speed"], state["kill_t"] = p["as"], p["speed"], p["t"]
-            state["killed"] = kill(procs_of(INCAR_DIR), term_first=False)
+            state["killed"] = kill(CLUSTER.processes(CLUSTER.node_dirs[1]), term_first=False)
             state["kill_wall"] = time.perf_counter()
             log(f"killed the incar node after step t={p['t']:.2f} s ({p['as']}, {p['speed']:.1f} m/s): "
                 f"{len(state['killed'])} processes")
@@ -209,10 +137,8 @@ if __name__ == "__main__":
             ray.shutdown()
         except Exception:  # noqa: BLE001
             pass
-        left = kill(procs_of(INCAR_DIR), term_first=True) + kill(procs_of(HEAD_DIR), term_first=True)
-        kill(procs_of(tmp), term_first=False)  # anything else that names the temp dir
-        result["cleanup_killed"] = len(left)
-        result["leftover"] = [p.pid for p in procs_of(tmp)]
+        result["cleanup_killed"] = len(CLUSTER.stop())
+        result["leftover"] = [p.pid for p in CLUSTER.processes()]
         if os.environ.get("FSA_DUAL_KEEP"):  # debugging: keep the nodes' logs
             shutil.copytree(tmp, os.environ["FSA_DUAL_KEEP"], dirs_exist_ok=True,
                             ignore=shutil.ignore_patterns("*.sock", "sockets", "plasma*"))
