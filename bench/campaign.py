@@ -14,32 +14,29 @@ started before). Keys: ``single_run_sim_per_wall`` (one run, actor runtime),
 ``campaign_runs`` (``--runs`` runs in process, as many at once as there are CPUs), their
 ratios to one run, ``campaign_actors_sim_per_wall`` (with ``--actors-campaign``: the same runs
 on the actor runtime),
-and ``two_node_hosts_used`` (the Ray nodes the cluster campaign's runs were placed on, of 2).
+``two_node_hosts_used`` (the Ray nodes the cluster campaign's runs were placed on, of 2),
+``two_node_non_loopback_listeners`` (the sockets of the cluster's processes seen listening beyond
+127.0.0.1 while its campaign ran, sampled every 2 s: empty).
 
-A Ray node that joins a cluster announces the machine's address, not loopback (Ray turns
-``--node-ip-address 127.0.0.1`` into it), so the two nodes and this driver speak over the
-machine's interface, as on two computers (``FSACTORS_RAY_CLUSTER=1``), behind the run's Ray
-token; the ``ray start`` processes and everything they started are stopped by PID at the end.
+Both nodes, and this driver, stay on 127.0.0.1 (``fsactors.runtime.local_cluster``), behind the
+run's Ray token; their processes and everything they started are stopped by PID at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import shutil
-import socket
-import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
-import psutil
-
 from fsactors.campaign.expand import Run
 from fsactors.campaign.runner import Journal, Runner, RunSettings
+from fsactors.runtime.local_cluster import LocalCluster
 from fsactors.runtime.ray_host import LOCAL_RESOURCES, init_ray, prepare_ray_env
 
 
@@ -60,85 +57,45 @@ def campaign(runs: list[Run], root: Path, name: str, max_time_s: float) -> dict:
             "failed": failed}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _ray_start(log: Path, *args: str) -> subprocess.Popen:
-    """One ``ray start --block`` node (its own agent ports), one CPU; its output to ``log``."""
-    cmd = [str(Path(sys.executable).with_name("ray")), "start", "--block", "--num-cpus", "1",
-           "--resources", json.dumps(LOCAL_RESOURCES),
-           "--dashboard-agent-listen-port", str(_free_port()),
-           "--dashboard-agent-grpc-port", str(_free_port()),
-           "--runtime-env-agent-port", str(_free_port()),
-           "--metrics-export-port", str(_free_port()), "--disable-usage-stats", *args]
-    # a node that joins a cluster must be allowed to (this process set it off for its local Ray)
-    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1"}
-    with open(log, "w") as f:
-        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env,
-                                start_new_session=True)
-
-
-def _started(proc: subprocess.Popen, log: Path, deadline: float) -> None:
-    """Wait until ``ray start`` says its node runs (RuntimeError if it exits or takes too long)."""
-    while "Ray runtime started" not in log.read_text():
-        if time.monotonic() > deadline or proc.poll() is not None:
-            raise RuntimeError(f"ray start did not start its node: {log.read_text()[-400:]}")
-        time.sleep(0.5)
-
-
-def _stop(procs: list[subprocess.Popen]) -> None:
-    """Stop the ``ray start`` processes and every process they started, by PID."""
-    family: list[psutil.Process] = []
-    for p in procs:
-        try:
-            family += [psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True)]
-        except psutil.NoSuchProcess:
-            pass
-    for proc in family:
-        try:
-            proc.terminate()
-        except psutil.NoSuchProcess:
-            pass
-    _, alive = psutil.wait_procs(family, timeout=10)
-    for proc in alive:
-        try:
-            proc.kill()
-        except psutil.NoSuchProcess:
-            pass
-
-
 def two_node(root: Path, runs: list[Run], max_time_s: float) -> dict:
-    """A campaign on two local ``ray start`` nodes (head and one more)."""
+    """A campaign on two local ``ray start`` nodes on loopback (head and one more), and the
+    sockets of the cluster's processes that listen beyond 127.0.0.1 while it runs."""
     import ray
 
-    tmp = tempfile.mkdtemp(prefix="fsa-2n-")
-    port = _free_port()
-    os.environ["FSACTORS_RAY_CLUSTER"] = "1"  # (fsactors.runtime.ray_host.bind_interface)
-    logs = [root / "ray-start-head.log", root / "ray-start-node.log"]
-    procs = [_ray_start(logs[0], "--head", "--port", str(port), "--include-dashboard", "false",
-                        "--temp-dir", tmp)]
+    cluster = LocalCluster(tempfile.mkdtemp(prefix="fsa-2n-"))
     try:
-        address = f"127.0.0.1:{port}"
-        deadline = time.monotonic() + 300
-        _started(procs[0], logs[0], deadline)
-        procs.append(_ray_start(logs[1], "--address", address))
-        _started(procs[1], logs[1], deadline)
-        init_ray(address=address)
+        cluster.start_node(LOCAL_RESOURCES)
+        cluster.start_node(LOCAL_RESOURCES)
+        init_ray(address=cluster.address)
+        deadline = time.monotonic() + 120
         while len([n for n in ray.nodes() if n["Alive"]]) < 2:
-            if time.monotonic() > deadline or procs[1].poll() is not None:
+            if time.monotonic() > deadline:
                 raise RuntimeError("the second node did not join")
             time.sleep(0.5)
-        res = campaign(runs, root, "two_node", max_time_s)
+        seen: set[str] = set()
+        stop = threading.Event()  # the sockets are sampled while the runs' workers live
+        sampler = threading.Thread(target=_sample_listeners, args=(cluster, seen, stop))
+        sampler.start()
+        try:
+            res = campaign(runs, root, "two_node", max_time_s)
+        finally:
+            stop.set()
+            sampler.join()
         res["cluster_nodes"] = len([n for n in ray.nodes() if n["Alive"]])
+        res["non_loopback_listeners"] = sorted(seen)
         return res
     finally:
         ray.shutdown()
-        _stop(procs)
-        shutil.rmtree(tmp, ignore_errors=True)
-        del os.environ["FSACTORS_RAY_CLUSTER"]
+        cluster.stop()
+        shutil.rmtree(cluster.tmp, ignore_errors=True)
+
+
+def _sample_listeners(cluster: LocalCluster, seen: set[str], stop: threading.Event) -> None:
+    """Add the cluster's non-loopback listeners to ``seen`` every 2 s until ``stop``."""
+    while True:
+        seen.update(cluster.non_loopback_listeners())
+        if stop.wait(2.0):
+            return
 
 
 def main() -> None:
@@ -191,6 +148,7 @@ def main() -> None:
            "campaign_vs_single_run": round(res["campaign"]["sim_per_wall"] / single, 2),
            "campaign_actors_sim_per_wall": res.get("campaign_actors", {}).get("sim_per_wall"),
            "two_node_hosts_used": len(res["two_node"]["nodes"]) if "two_node" in res else None,
+           "two_node_non_loopback_listeners": res.get("two_node", {}).get("non_loopback_listeners"),
            "details": res}
     print(f"{'what':34s} {'runs':>4s} {'sim s':>7s} {'wall s':>7s} {'sim/wall':>8s}  nodes")
     for key, r in res.items():
