@@ -651,6 +651,8 @@ def _teardown(tmp: Path) -> None:
     """Stop the Ray this process started, end any process of ours left, delete the temp dir."""
     import psutil
 
+    from fsactors.runtime.local_cluster import kill
+
     try:
         import ray
 
@@ -658,18 +660,7 @@ def _teardown(tmp: Path) -> None:
             ray.shutdown()
     except Exception as e:  # noqa: BLE001 - still clean up
         print(f"ray.shutdown failed: {e!r}", file=sys.stderr)
-    left = psutil.Process().children(recursive=True)
-    for p in left:  # only our own descendants, by PID
-        try:
-            p.terminate()
-        except psutil.Error:
-            pass
-    _, alive = psutil.wait_procs(left, timeout=5)
-    for p in alive:
-        try:
-            p.kill()
-        except psutil.Error:
-            pass
+    kill(psutil.Process().children(recursive=True))  # only our own descendants, by PID
     shutil.rmtree(tmp, ignore_errors=True)
 
 
