@@ -50,7 +50,7 @@ WATCH_PERIOD_S = 0.05  # how often the watcher reads the real-time threads' CPU 
 BUSY_SAMPLES = 4096  # periods kept per thread for the busy-time percentiles
 COMPANION_PRIORITY = 1  # the other Python threads of a real-time process (the GIL's holders)
 RESCAN_S = 1.0  # how often the watcher looks for new threads to make companions
-SWITCH_INTERVAL_S = 0.0005  # the GIL's hand-over request delay in a real-time process (5 ms)
+SWITCH_INTERVAL_S = 0.0005  # the GIL's hand-over request delay in a real-time process (Python's default: 5 ms)
 
 
 def thread_cpu_s(tid: int) -> float | None:
