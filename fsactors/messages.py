@@ -309,6 +309,10 @@ class VcuStatus(Message):
     steer_angle_max_rad: float = np.deg2rad(21.0)
     faults: frozenset[str] = frozenset()
     bus_ok: bool = True
+    # the gateway's own report: when (s, run clock) it latched ESTOP_REQUEST, and why (None:
+    # not requested)
+    estop_request_t: float | None = None
+    estop_reason: str = ""
 
     LIMITS: ClassVar[dict[str, tuple[float, float]]] = {"steer_angle_max_rad": (0.0, 1.5)}
 

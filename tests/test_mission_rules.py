@@ -47,6 +47,13 @@ def test_run_end_rule():
     assert not end(12.0, EMERGENCY, EMERGENCY, True, 0.0, False)
     assert end(12.01, DRIVING, None, True, None, False)  # the VCU's emergency alone, speed unknown
     assert get_mission("ebs_test").run_end()(0.0, OFF, None, False, None, False) is False
+    end = get_mission("ebs_test").run_end()
+    assert not end(10.0, EMERGENCY, EMERGENCY, True, 0.0, False)
+    assert not end(10.5, EMERGENCY, EMERGENCY, True, 2.0, False)  # rolling again
+    assert not end(11.2, EMERGENCY, EMERGENCY, True, 0.0, False)  # the standstill starts over
+    assert end(12.3, EMERGENCY, EMERGENCY, True, 0.0, False)
+    # the ASMS switched off (after it had been on) ends the run in any state
+    assert get_mission("skidpad").run_end()(3.0, READY, READY, False, 0.0, False, asms_off=True)
 
 
 def test_one_mission_name_and_one_path_mode_for_every_node():

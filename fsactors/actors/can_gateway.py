@@ -134,7 +134,9 @@ class CanGatewayNode(Node):
         offset = now - t  # core clock -> run clock
         vcu = self.core.vcu_status(t)
         wheels = self.core.wheel_speeds(t)
-        self.emit("vcu", dataclasses.replace(vcu, stamp=now, trace=_shift(vcu.trace, offset)))
+        estop_t = vcu.estop_request_t + offset if vcu.estop_request_t is not None else None
+        self.emit("vcu", dataclasses.replace(vcu, stamp=now, trace=_shift(vcu.trace, offset),
+                                             estop_request_t=estop_t))
         self.emit("wheels", dataclasses.replace(wheels, stamp=wheels.stamp + offset,
                                                 trace=_shift(wheels.trace, offset)))
         pcan = self.core.take_pcan_gps()

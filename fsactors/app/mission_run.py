@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from fsactors.app.awareness_laps import AwarenessLaps
 from fsactors.hw.adsdv_codec import AdsDvCodec, CodecError
 
 AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
@@ -29,6 +30,11 @@ if TYPE_CHECKING:
 MONITORED = ("master/as_status", "master/mission", "sim/referee", "sim/truth", "ekf/state",
              "planner/path", "controller/command", "can_gateway/can_tx", "sim/can_rx",
              "supervisor/health", "mapper/map", "master/emergency")
+# what the car itself reports, watched where no simulator's topics tell it (a graph without
+# the sim node) or where the gateway drives a bus and so publishes no can_tx (the wall clock):
+# the VCU's state and the gateway's E-stop from the gateway, standstill from the wheels, laps
+# from map awareness
+CAR_MONITORED = ("can_gateway/vcu", "can_gateway/wheels", "awareness/awareness")
 LATENCY_PATHS = {  # report name -> (topic, sensor in the trace)
     "imu->command": ("controller/command", "imu"),
     "gnss->command": ("controller/command", "gnss"),
@@ -39,7 +45,7 @@ LATENCY_PATHS = {  # report name -> (topic, sensor in the trace)
     "camera->can": ("can_gateway/can_tx", "camera"),
 }
 LATENCY_TOPICS = frozenset(t for t, _ in LATENCY_PATHS.values())
-_WATCHED = frozenset(MONITORED) | LATENCY_TOPICS  # what _Monitor looks at
+_WATCHED = frozenset(MONITORED + CAR_MONITORED) | LATENCY_TOPICS  # what _Monitor looks at
 AS_NAMES = {AsState.OFF: "off", AsState.READY: "ready", AsState.DRIVING: "driving",
             AsState.FINISHED: "finished", AsState.EMERGENCY: "emergency"}
 
@@ -78,11 +84,17 @@ class RunOptions(GraphRequest):
 class _Monitor:
     """What the runner watches of the recorded topics while the run goes."""
 
-    def __init__(self) -> None:
+    def __init__(self, wheel_radius_m: float = 0.0) -> None:
         self.codec = AdsDvCodec("VCU")
+        self.wheel_radius_m = wheel_radius_m
         self.estop_request_t: float | None = None
         self.vcu_emergency_t: float | None = None
         self.vcu_state: AsState | None = None  # the car's own AS state (authoritative)
+        self.left_off_t: float | None = None  # run s the VCU first left AS Off
+        self.asms_seen_on = False
+        self.asms_off = False  # ASMS switched off after it had been on
+        self.wheel_speed: float | None = None  # m/s, the fastest wheel's (the gateway's report)
+        self.laps = AwarenessLaps()
         self.as_state = AsState.OFF
         self.as_history: list[tuple[float, str]] = []
         self.latency: dict[str, list[float]] = {k: [] for k in LATENCY_PATHS}
@@ -109,14 +121,25 @@ class _Monitor:
             for f in msg.frames:
                 state = self._decode(f, "as_state") if f.arbitration_id == VCU2AI_STATUS_ID else None
                 if state in AS_NAMES:
-                    self.vcu_state = AsState(state)
-                    if self.vcu_state is AsState.EMERGENCY and self.vcu_emergency_t is None:
-                        self.vcu_emergency_t = f.timestamp or msg.stamp
+                    self._vcu(AsState(state), f.timestamp or msg.stamp)
+        elif topic == "can_gateway/vcu":
+            if self.estop_request_t is None and msg.estop_request_t is not None:
+                self.estop_request_t = msg.estop_request_t
+            if msg.trace:  # a state the VCU sent (not the default before its first frame)
+                self._vcu(msg.as_state, msg.trace[0][1])
+                self.asms_seen_on = self.asms_seen_on or msg.asms_on
+                self.asms_off = self.asms_seen_on and not msg.asms_on
+        elif topic == "can_gateway/wheels":
+            rpm = max(msg.fl_rpm, msg.fr_rpm, msg.rl_rpm, msg.rr_rpm)
+            self.wheel_speed = rpm * 2 * math.pi / 60 * self.wheel_radius_m
+        elif topic == "awareness/awareness":
+            self.laps.on_awareness(msg)
         elif topic == "sim/truth":
             self.trajectory.append((msg.stamp, msg.x, msg.y, msg.v))
             self.steering.append(msg.steer)
         elif topic == "ekf/state":
             self.estimate.append((msg.stamp, msg.x, msg.y))
+            self.laps.on_speed(msg.stamp, msg.v)
         elif topic == "planner/path":
             self.last_path = msg
         elif topic == "mapper/map":
@@ -129,6 +152,14 @@ class _Monitor:
                     stamps = [s for sen, s in msg.trace if sen == sensor]
                     if stamps:
                         self.latency[name].append((msg.stamp - stamps[0]) * 1e3)
+
+    def _vcu(self, state: AsState, t: float) -> None:
+        """The VCU reported ``state`` at run time ``t`` (s)."""
+        self.vcu_state = state
+        if state is not AsState.OFF and self.left_off_t is None:
+            self.left_off_t = t
+        if state is AsState.EMERGENCY and self.vcu_emergency_t is None:
+            self.vcu_emergency_t = t
 
     def _decode(self, frame: Any, field: str) -> Any:
         """One field of a decoded frame, or None for a frame the codec rejects (counted by the
@@ -236,13 +267,20 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     mission = get_mission(graph.spec.mission or opts.mission)
     out = Path(opts.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
-    monitor = _Monitor()
+    monitor = _Monitor(graph.vehicle.wheel_radius)
+    simulated = "sim" in graph.spec.nodes
+    watched = MONITORED + (CAR_MONITORED if not simulated or graph.spec.clock.mode == "wall"
+                           else ())
     run = make_run(graph, seed=opts.seed, faults=faults, trace=opts.trace,
-                   record=tuple(t for t in MONITORED if t.partition("/")[0] in graph.spec.nodes),
+                   record=tuple(t for t in watched if t.partition("/")[0] in graph.spec.nodes),
                    record_mcap=opts.record or opts.foxglove_port is not None,
                    heartbeats_to_driver=opts.dashboard,
                    run_dir=str(out.resolve()))
     max_time = opts.max_time_s or graph.spec.max_sim_time_s
+    # a car may wait in AS Off for as long as its team needs: without a simulator the limit
+    # counts from the VCU leaving AS Off
+    limit_from_off = not simulated and graph.spec.clock.mode == "wall"
+    time_limited: dict[str, float] = {}
 
     recorder = None
     on_message = monitor.on_message
@@ -300,10 +338,15 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     def until(d: Driver) -> bool:
         if interrupt.signal is not None:
             return stop_after_signal(d)
+        if limit_from_off and monitor.left_off_t is not None \
+                and d.t - monitor.left_off_t > max_time:
+            time_limited["after_s"] = round(d.t - monitor.left_off_t, 3)
+            return True
         truth = d.latest.get("sim/truth")
         ref = d.latest.get("sim/referee")
+        speed = truth.v if truth is not None else monitor.wheel_speed
         return run_end(d.t, monitor.as_state, monitor.vcu_state, monitor.vcu_emergency_t is not None,
-                       truth.v if truth is not None else None, ref is not None and ref.dnf)
+                       speed, ref is not None and ref.dnf, asms_off=monitor.asms_off)
 
     def show(d: Driver) -> None:
         if progress is None:
@@ -339,10 +382,11 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                                    f"{opts.dashboard_port}: {e}") from None
             driver.start()
             interrupt.phase = "drive"
+            limit = math.inf if limit_from_off else max_time
             if run.clock == "wall":
-                driver.run_wall(until, max_time, show)
+                driver.run_wall(until, limit, show)
             else:
-                driver.run_lockstep(until, max_time, show)
+                driver.run_lockstep(until, limit, show)
             interrupt.phase = "stop"
             node_stats = driver.host_stats()
             driver.realtime()  # (kept in driver.last_realtime for the report)
@@ -364,6 +408,8 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     wall = time.perf_counter() - wall0
     track = _sim_track(graph, opts)
     rep = _report(opts, graph, mission, driver, monitor, wall, node_stats, faults, track)
+    rep["time_limit"] = {"limit_s": max_time, "from": "AS Off left" if limit_from_off
+                         else "run start", "reached": bool(time_limited)}
     if interrupt.signal is not None:
         rep["completed"] = False
         rep["interrupted"] = {"signal": interrupt.signal, "t_s": None, **interrupted}
@@ -470,17 +516,27 @@ def _score(opts: RunOptions, mission, ref, final: AsState, track) -> dict[str, A
                      lap_length_m=lap_m, best_time_s=opts.best_time_s)
 
 
+NO_REFEREE = "no referee: only a simulator knows the cones hit, the track limits and the penalties"
+NO_TRUTH = "no ground truth: only a simulator knows where the car really was"
+REFEREE_KEYS = ("cones_hit", "cones_hit_xy", "off_course", "penalties", "dnf", "dnf_reason")
+
+
 def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monitor, wall: float,
             node_stats: dict[str, Any], faults: tuple[Fault, ...], track) -> dict[str, Any]:
+    """The report: the referee's figures where a simulator ran, else the car's own (laps from
+    map awareness, the stop distance from the car's estimate) and ``null`` for what only a
+    referee or ground truth knows, each with its reason in ``null_reasons``."""
     ref = driver.latest.get("sim/referee")
     final = mon.vcu_state or mon.as_state  # the VCU's word: it outlives a dead master
     sim_t = driver.stats.steps * driver.run.step_s if driver.run.clock == "lockstep" else driver.t
     score = _score(opts, mission, ref, final, track)
     if score is not None:  # the laps with their penalties
         laps = score["laps"]
-    else:
+    elif ref is not None:
         laps = [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
-                for i, (t, timed) in enumerate(ref.laps)] if ref is not None else []
+                for i, (t, timed) in enumerate(ref.laps)]
+    else:
+        laps = mon.laps.laps()
     fault_t = min([f.at_s for f in faults] + [e.t for e in driver.stats.events if e.what in ("died", "hung")],
                   default=None)
     ebs_t = min([t for t in (mon.estop_request_t, mon.vcu_emergency_t) if t is not None], default=None)
@@ -488,14 +544,14 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
     if fault_t is not None and ebs_t is not None and ebs_t >= fault_t - 1e-9:
         reaction = round((ebs_t - fault_t) * 1e3, 1)
     expected = mission.expected_final
-    laps_ok = ref is None or mission.laps == 0 or len(laps) >= mission.laps
+    laps_ok = mission.laps == 0 or len(laps) >= mission.laps
     completed = final is expected and laps_ok and (ref is None or not ref.dnf)
     loc = _loc_errors(mon)
-    stop_distance = None
-    traj = mon.trajectory
-    if mon.vcu_emergency_t is not None and traj:
-        start = next((p for p in traj if p[0] >= mon.vcu_emergency_t), traj[-1])
-        stop_distance = round(math.hypot(traj[-1][1] - start[1], traj[-1][2] - start[2]), 3)
+    null_reasons: dict[str, str] = {}
+    if ref is None:
+        null_reasons.update({k: NO_REFEREE for k in (*REFEREE_KEYS, "score")})
+    if not mon.trajectory:
+        null_reasons.update({k: NO_TRUTH for k in ("localisation", "cross_track_rmse_m")})
     return {
         "mission": mission.name,
         "track": opts.track or "default",
@@ -505,19 +561,20 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "final_master_state": AS_NAMES[mon.as_state],
         "expected_final_as_state": AS_NAMES[expected],
         "laps": laps,
-        "cones_hit": ref.cones_hit if ref is not None else 0,
-        "cones_hit_xy": [[round(x, 2), round(y, 2)] for x, y in ref.hit_xy] if ref is not None else [],
-        "off_course": ref.off_course if ref is not None else 0,
+        "laps_from": "referee" if ref is not None else "map awareness",
+        "cones_hit": ref.cones_hit if ref is not None else None,
+        "cones_hit_xy": [[round(x, 2), round(y, 2)] for x, y in ref.hit_xy] if ref is not None else None,
+        "off_course": ref.off_course if ref is not None else None,
         "penalties": [{"kind": k, "t": round(t, 3), "x": round(x, 2), "y": round(y, 2)}
-                      for k, t, x, y in ref.penalties] if ref is not None else [],
+                      for k, t, x, y in ref.penalties] if ref is not None else None,
         "score": score,
-        "dnf": bool(ref.dnf) if ref is not None else False,
-        "dnf_reason": ref.dnf_reason if ref is not None else "",
+        "dnf": bool(ref.dnf) if ref is not None else None,
+        "dnf_reason": ref.dnf_reason if ref is not None else None,
         "ebs_triggered": mon.vcu_emergency_t is not None,
         "ebs_reaction_ms": reaction,
         "emergency_reason": mon.emergency_reason,
         "estop_request_t_s": mon.estop_request_t,
-        "stop_distance_m": stop_distance,
+        "stop_distance_m": _stop_distance(mon),
         "sim_time_s": round(sim_t, 3),
         "wall_time_s": round(wall, 3),
         "realtime_factor": round(sim_t / max(driver.stats.wall_s, 1e-9), 2),
@@ -527,8 +584,21 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "faults": [{**f.__dict__, **_fault_effect(f, loc)} for f in faults],
         "localisation": _loc_summary(loc[1]),
         "cross_track_rmse_m": _cross_track_rmse(track, mon),
+        "null_reasons": null_reasons,
         "nodes": node_stats,
         "placement": driver.placement(),
         "dataplane": driver.dataplane(),
         "realtime": driver.last_realtime,
     }
+
+
+def _stop_distance(mon: _Monitor) -> float | None:
+    """Distance (m) the car went from the VCU's emergency to where it stood at the end: on the
+    ground truth where a simulator ran, else on the car's own estimate (the EKF)."""
+    if mon.vcu_emergency_t is None:
+        return None
+    path = [p[:3] for p in mon.trajectory] or mon.estimate
+    if not path:
+        return None
+    start = next((p for p in path if p[0] >= mon.vcu_emergency_t), path[-1])
+    return round(math.hypot(path[-1][1] - start[1], path[-1][2] - start[2]), 3)

@@ -66,8 +66,11 @@ def summary(report: dict[str, Any], files: dict[str, Path]) -> list[RenderableTy
                        if report["ebs_reaction_ms"] is not None else "")
         if report["emergency_reason"]:
             ebs += f" ({report['emergency_reason']})"
-    lines = [f"cones hit {report['cones_hit']}, off course {report['off_course']}, "
-             f"E-stop {ebs}"]
+    if report["cones_hit"] is None:  # no referee ran (the car, or hardware in the loop)
+        lines = [f"cones hit -, off course - (no referee), E-stop {ebs}"]
+    else:
+        lines = [f"cones hit {report['cones_hit']}, off course {report['off_course']}, "
+                 f"E-stop {ebs}"]
     if report["dnf"]:
         lines.append(f"DNF: {report['dnf_reason']}")
     if report.get("interrupted"):

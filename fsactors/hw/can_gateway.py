@@ -285,7 +285,8 @@ class GatewayCore:
         ]
 
     def vcu_status(self, now: float) -> VcuStatus:
-        """The VCU's state as last received; ``bus_ok`` False if stale or the bus is down."""
+        """The VCU's state as last received; ``bus_ok`` False if stale or the bus is down; the
+        E-stop request this gateway latched (time on the caller's clock)."""
         with self._lock:
             s = self._status or Vcu2AiStatus()
             ebs_armed = s.ebs_state == 2 or (
@@ -304,6 +305,8 @@ class GatewayCore:
                 steer_angle_max_rad=math.radians(self._angle_max_deg()),
                 faults=s.faults(),
                 bus_ok=self._bus_ok(now),
+                estop_request_t=self._estop_t,
+                estop_reason=self._estop_reason or "",
             )
 
     def wheel_speeds(self, now: float) -> WheelSpeeds:

@@ -40,16 +40,19 @@ class Mission:
 class RunEnd:
     """When a run is over, from what the car reports: the VCU's AS state (the master's only
     while the VCU has reported none) reached AS Finished; or AS Emergency (the master's or the
-    VCU's) with the car at rest for ``standstill_s``; or the referee's DNF."""
+    VCU's) with the car at rest for ``standstill_s``; or the ASMS switched off (the team took
+    the car out of autonomous mode); or the referee's DNF."""
 
     def __init__(self, standstill_s: float):
         self.standstill_s = standstill_s
         self.stopped_since: float | None = None  # run s the car first stood in AS Emergency
 
     def __call__(self, t: float, as_state: AsState, vcu_state: AsState | None,
-                 vcu_emergency: bool, speed: float | None, dnf: bool) -> bool:
-        """``t`` run s; ``speed`` m/s of the car (None: not known); ``dnf`` the referee's."""
-        if dnf:
+                 vcu_emergency: bool, speed: float | None, dnf: bool,
+                 asms_off: bool = False) -> bool:
+        """``t`` run s; ``speed`` m/s of the car (None: not known); ``dnf`` the referee's;
+        ``asms_off``: the VCU reports the ASMS off after it had been on."""
+        if dnf or asms_off:
             return True
         if vcu_state is AsState.FINISHED or (vcu_state is None and as_state is AsState.FINISHED):
             return True  # the car's own AS state decides (it lags the master by a frame)
@@ -58,4 +61,5 @@ class RunEnd:
                 if self.stopped_since is None:
                     self.stopped_since = t
                 return t - self.stopped_since > self.standstill_s
+            self.stopped_since = None  # rolling again: the standstill starts over
         return False
