@@ -459,6 +459,10 @@ from fsactors.campaign.command import campaign  # noqa: E402 - its module import
 
 app.command(cls=PlainCommand, short_help="Run many missions as one campaign; one table.")(campaign)
 
+from fsactors.hil.command import hil  # noqa: E402 - its module imports typer only
+
+app.command(cls=PlainCommand, short_help="The simulator as the car, on its transports.")(hil)
+
 
 def main() -> None:
     app(prog_name="fsactors")

@@ -30,6 +30,7 @@ _BUILTIN: dict[str, str] = {
     "gnss": "fsactors.actors.gnss:GnssNode",
     "pcan_gps": "fsactors.actors.pcan_gps:PcanGpsNode",
     "camera": "fsactors.actors.camera:CameraNode",
+    "cone_link": "fsactors.actors.cone_link:ConeLinkNode",
     "detector": "fsactors.actors.detector:DetectorNode",
     "tracker": "fsactors.actors.tracker:TrackerNode",
     "positioning": "fsactors.actors.positioning:PositioningNode",

@@ -15,6 +15,7 @@ import numpy as np
 
 from fsactors.app.awareness_laps import AwarenessLaps
 from fsactors.hw.adsdv_codec import AdsDvCodec, CodecError
+from fsactors.hw.can_gateway import STANDSTILL_RPM
 
 AI2VCU_STATUS_ID, VCU2AI_STATUS_ID = 0x510, 0x520
 from fsactors.graph.loader import GraphRequest, build_graph
@@ -93,7 +94,7 @@ class _Monitor:
         self.left_off_t: float | None = None  # run s the VCU first left AS Off
         self.asms_seen_on = False
         self.asms_off = False  # ASMS switched off after it had been on
-        self.wheel_speed: float | None = None  # m/s, the fastest wheel's (the gateway's report)
+        self.wheel_speed: float | None = None  # m/s, the fastest wheel's (0 below standstill)
         self.laps = AwarenessLaps()
         self.as_state = AsState.OFF
         self.as_history: list[tuple[float, str]] = []
@@ -131,7 +132,9 @@ class _Monitor:
                 self.asms_off = self.asms_seen_on and not msg.asms_on
         elif topic == "can_gateway/wheels":
             rpm = max(msg.fl_rpm, msg.fr_rpm, msg.rl_rpm, msg.rr_rpm)
-            self.wheel_speed = rpm * 2 * math.pi / 60 * self.wheel_radius_m
+            # below the VCU's standstill the wheel sensors' noise is no motion
+            self.wheel_speed = (rpm * 2 * math.pi / 60 * self.wheel_radius_m
+                                if rpm >= STANDSTILL_RPM else 0.0)
         elif topic == "awareness/awareness":
             self.laps.on_awareness(msg)
         elif topic == "sim/truth":

@@ -34,6 +34,9 @@ class CanBusConfig(_Strict):
     interface: str = "socketcan"
     channel: str = "can0"
     bitrate: int = Field(500_000, gt=0, le=1_000_000)  # bit/s (socketcan: set by `ip link`)
+    # udp_multicast (a simulated bus, e.g. `fsactors hil`): the UDP port (None: one derived
+    # from the run directory, a bus of the run's own)
+    udp_port: int | None = Field(None, ge=1, le=65535)
 
     @field_validator("interface")
     @classmethod
@@ -82,6 +85,15 @@ class MagnetometerConfig(_Strict):
     declination_deg: float = Field(0.0, ge=-180.0, le=180.0)
 
 
+class PerceptionConfig(_Strict):
+    """Where the cones come from: ``camera`` (the camera and the vision pipeline,
+    ``overlays/car_vision.yaml``) or ``cone_link`` (a hardware-in-the-loop simulator's modelled
+    perception over UDP on 127.0.0.1 at ``cone_link_port``, ``overlays/car_cone_link.yaml``)."""
+
+    source: Literal["camera", "cone_link"] = "camera"
+    cone_link_port: int = Field(43131, ge=1, le=65535)
+
+
 class CarFile(_Strict):
     """One physical car."""
 
@@ -89,6 +101,7 @@ class CarFile(_Strict):
     can: CanBusConfig = CanBusConfig()
     gnss: GnssConfig
     camera: CameraConfig = CameraConfig()
+    perception: PerceptionConfig = PerceptionConfig()
     imu: ImuConfig = ImuConfig()
     magnetometer: MagnetometerConfig = MagnetometerConfig()
 
@@ -97,12 +110,14 @@ class CarFile(_Strict):
         c, g, cam, imu, mag = self.can, self.gnss, self.camera, self.imu, self.magnetometer
         return {"nodes": {
             "can_gateway": {"params": {"interface": c.interface, "channel": c.channel,
-                                       "bitrate": c.bitrate}},
+                                       "bitrate": c.bitrate, **({"udp_port": c.udp_port}
+                                                                if c.udp_port else {})}},
             "gnss": {"params": {"port": g.port, "baud": g.baud}},
             "ekf": {"params": {"antenna_xy_m": list(g.antenna_xy_m)}},
             "camera": {"params": {"source": cam.source, "camera": cam.calibration,
                                   "zed_serial": cam.serial, "zed_resolution": cam.resolution,
                                   "zed_fps": cam.fps, "zed_depth_mode": cam.depth_mode}},
+            "cone_link": {"params": {"port": self.perception.cone_link_port}},
             "imu": {"params": {"mounting_rpy_deg": list(imu.mounting_rpy_deg),
                                "calib_s": imu.calib_s,
                                "mag_hard_iron_ut": list(mag.hard_iron_ut),

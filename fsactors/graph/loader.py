@@ -20,7 +20,7 @@ import yaml
 from pydantic import ValidationError
 
 from fsactors.actors import NodeKindError, node_class
-from fsactors.graph.car_file import DEFAULT_CAR, load_car
+from fsactors.graph.car_file import DEFAULT_CAR, CarFile, load_car
 from fsactors.configs import config_names, config_path
 from fsactors.graph.spec import ConfigError, Graph, GraphSpec, NodeSpec
 from fsactors.graph.validate import validate_graph
@@ -113,8 +113,11 @@ def resolve(req: GraphRequest) -> Layered:
     overlays = []
     # inspection maps no cones: nothing for the vision pipeline to perceive
     maps_cones = "mapper" in (layered.data.get("nodes") or {})
-    if req.hardware == "car":  # a car perceives by its camera, whatever --perception says
-        overlays += ["car", "car_vision"] if maps_cones else ["car"]
+    car = None
+    if req.hardware == "car":  # a car perceives by what its car file says, whatever --perception
+        car, car_file = load_car(req.car or DEFAULT_CAR)
+        cones = "car_vision" if car.perception.source == "camera" else "car_cone_link"
+        overlays += ["car", cones] if maps_cones else ["car"]
     elif req.perception == "vision" and maps_cones:
         overlays.append("vision")
     if req.clock == "wall" and req.hardware == "sim":  # the simulator on the real transports
@@ -125,8 +128,8 @@ def resolve(req: GraphRequest) -> Layered:
             raise ConfigError([f"{ov.name}: this configuration is not available yet ({ov} missing)"])
         o = load_layered(ov)
         layered.merge(o.data, o.marks, o.origin)
-    if req.hardware == "car":
-        _apply_car(layered, req.car or DEFAULT_CAR)
+    if car is not None:
+        _apply_car(layered, car, car_file)
     if req.track:
         if req.track not in NAMED_TRACKS and not req.track.startswith("generated") \
                 and not Path(req.track).is_file():
@@ -157,10 +160,9 @@ def resolve(req: GraphRequest) -> Layered:
     return layered
 
 
-def _apply_car(layered: Layered, name_or_path: str) -> None:
+def _apply_car(layered: Layered, car: CarFile, path: Path) -> None:
     """Set the car file's parameters on the graph's nodes (those it has), each marked with the
     car file."""
-    car, path = load_car(name_or_path)
     nodes = layered.data.get("nodes") or {}
     for node, spec in car.overlay()["nodes"].items():
         if node in nodes:

@@ -1,0 +1,170 @@
+"""Hardware in the loop (issue 29, Deliver 4), its parts in one process: the MJPEG stream that
+OpenCV opens like a camera, the cone link, the HIL car files, and the HIL car's VCU on a
+python-can ``virtual`` bus going to emergency on its 100 ms comms-loss timeout once the AS's
+frames stop (what killing the AS process does), as its report says."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import can
+import cv2
+import numpy as np
+import pytest
+
+from fsactors.actors.cone_link import ConeLinkNode
+from fsactors.graph.loader import GraphRequest, build_graph
+from fsactors.hil.car import HilCar, HilLimits, Operator, own_ids, world_for
+from fsactors.hil.mjpeg import MjpegServer
+from fsactors.hw.can_gateway import GatewayCore
+from fsactors.hw.canbus import from_can_message, to_can_message
+from fsactors.hw.cone_link import ConeLinkReceiver, ConeLinkSender, decode, encode
+from fsactors.messages import AsState, MissionStatus, MissionStatusCode
+from fsactors.sim.bridge import BusPort, SerialPort
+from fsactors.sim.world import OperatorScript
+
+
+def test_opencv_reads_the_mjpeg_stream_as_a_side_by_side_camera():
+    server = MjpegServer().start()
+    pair = np.zeros((90, 320, 3), np.uint8)
+    pair[:, 160:] = (0, 0, 255)  # the right eye red
+    jpeg = cv2.imencode(".jpg", pair)[1].tobytes()
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.is_set():
+            server.publish(jpeg)
+            time.sleep(0.02)
+
+    t = threading.Thread(target=publish, daemon=True)
+    t.start()
+    try:
+        from fsactors.hw.camera import OpenCvGrabber
+
+        grab = OpenCvGrabber(server.url, "side_by_side")
+        grab.open()
+        left, right, _ = grab.grab()
+        grab.release()
+        assert left.shape == right.shape == (90, 160, 3)
+        assert right[..., 2].mean() > 200 and left.mean() < 20
+        assert server.frames_sent >= 1
+    finally:
+        stop.set()
+        t.join()
+        server.close()
+
+
+def test_cone_link_round_trip_and_bad_datagrams_are_counted():
+    xy = np.array([[3.0, 1.5], [10.0, -2.0]])
+    color, cov = np.array([1, 2]), np.tile(np.eye(2) * 0.01, (2, 1, 1))
+    got = decode(encode(0.05, xy, color, cov))
+    assert got.age_s == 0.05 and np.allclose(got.xy, xy) and list(got.color) == [1, 2]
+    for bad in (b"nonsense", b'{"age_s": 0.1, "xy": [[1, 2]], "color": [], "cov": []}',
+                b'{"age_s": 0.1, "xy": [[NaN, 2]], "color": [1], "cov": [[[1,0],[0,1]]]}'):
+        with pytest.raises(ValueError):
+            decode(bad)
+    node = ConeLinkNode("cone_link")
+    node.rx = ConeLinkReceiver(0)  # (not configured: on any free port)
+    port = node.rx.sock.getsockname()[1]
+    tx = ConeLinkSender(port)
+    try:
+        tx.send(0.05, xy, color, cov)
+        tx.sock.sendto(b"garbage", ("127.0.0.1", port))
+        deadline = time.monotonic() + 5
+        out = []
+        while not out and time.monotonic() < deadline:
+            time.sleep(0.01)
+            node.on_timer(100.0)
+            out = [m for p, m in node.drain() if p == "cones"]
+        (msg,) = out
+        assert msg.stamp == pytest.approx(99.95) and msg.trace == (("cone_link", msg.stamp),)
+        assert np.allclose(msg.xy, xy) and node.health()["bad"] == 1
+    finally:
+        tx.close()
+        node.rx.close()
+
+
+@pytest.mark.parametrize("car, cones", [("hil", "camera"), ("hil_model", "cone_link")])
+def test_hil_car_files_validate_on_the_hils_transports(car, cones):
+    g, _ = build_graph(GraphRequest(mission="skidpad", hardware="car", car=car))
+    gw = g.params["can_gateway"]
+    assert (gw.interface, gw.channel, gw.udp_port) == ("udp_multicast", "239.74.163.30", 43130)
+    assert g.params["gnss"].port == "/tmp/fsactors-hil/gnss"
+    assert "sim" not in g.order and cones in g.order
+    if cones == "camera":
+        assert g.params["camera"].source == "http://127.0.0.1:8764/stream.mjpg"
+        assert g.params["camera"].camera == "zed2i_360p"
+    else:
+        assert g.params["cone_link"].port == 43131 and "detector" not in g.order
+
+
+class _As:
+    """The AS side on the bus: a gateway core ticking every 10 ms on its own thread until
+    :meth:`kill` (as if its process died)."""
+
+    def __init__(self, channel: str):
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.core = GatewayCore(cmd_timeout_s=1.0, master_timeout_s=1.0)
+        self.alive = threading.Event()
+        self.alive.set()
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        t0 = time.monotonic()
+        while self.alive.is_set():
+            now = time.monotonic() - t0
+            while (m := self.bus.recv(0)) is not None:
+                self.core.on_frame(from_can_message(m, now), now)
+            self.core.set_mission(MissionStatus(stamp=now, status=MissionStatusCode.SELECTED), now)
+            self.core.master_alive(now)
+            for f in self.core.tick(now):
+                self.bus.send(to_can_message(f))
+            time.sleep(0.01)
+        self.done.set()
+
+    def kill(self) -> None:
+        self.alive.clear()
+        self.done.wait(2.0)
+
+
+def test_hil_vcu_goes_to_emergency_on_comms_loss_when_the_as_dies(tmp_path):
+    ch = f"hil_{os.getpid()}_{time.monotonic_ns()}"
+    graph, _ = build_graph(GraphRequest(mission="skidpad"))
+    world = world_for(graph, 0, operator=OperatorScript(power_on_s=0.0,
+                                                        go_after_ready_s=float("inf")))
+    bus = BusPort(can.Bus(interface="virtual", channel=ch), own_ids())
+    serial = SerialPort(tmp_path / "gnss")
+    car = HilCar(world, bus, serial, operator=Operator(), say=lambda s: None,
+                 limits=HilLimits(wait_s=10.0, drive_s=30.0, linger_s=0.5, silent_s=0.5))
+    ai = _As(ch)
+    result: dict = {}
+    runner = threading.Thread(target=lambda: result.update(car.run()), daemon=True)
+    try:
+        runner.start()
+        ai.thread.start()
+        deadline = time.monotonic() + 20
+        while world.vcu.as_state is not AsState.READY and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert world.vcu.as_state is AsState.READY, car.as_history
+        assert os.path.realpath(tmp_path / "gnss") == serial.pty.slave_name
+        ai.kill()
+        runner.join(10.0)
+        assert not runner.is_alive()
+    finally:
+        ai.kill()
+        car.stop_event.set()
+        runner.join(5.0)
+        ai.bus.shutdown()
+        serial.close()
+        bus.close()
+    assert result["final_vcu_state"] == "emergency" and "AI_COMMS_LOST" in result["vcu_faults"]
+    cl = result["comms_loss"]
+    assert cl["detected"] and cl["timeout_ms"] == 100.0
+    # within the VCU's timeout of the AS's last frame (its handshake echo may be a cycle
+    # older), plus at most a few of its 10 ms cycles on a loaded machine
+    assert 80.0 <= cl["after_ms"] <= 130.0, cl
+    assert result["emergency"]["cause"] == "comms_loss" and result["as_on_bus"]
+    assert result["bus"]["rx_frames"] > 0 and result["gnss"]["bytes_written"] > 0
