@@ -75,6 +75,8 @@ def test_car_file_values_reach_the_drivers(tmp_path):
     ("name: x\ncan: {interface: kvasr}\ngnss: {port: /dev/ttyACM0}\n", "can.interface"),
     ("name: x\ngnss: {port: /dev/ttyACM0}\ncamera: {fps: 0}\n", "camera.fps"),
     ("name: x\ngnss: {port: /dev/ttyACM0, speed: 3}\n", "gnss.speed"),
+    ("name: x\ngnss: {port: /dev/ttyACM0}\nperception: {source: lidar}\n", "perception.source"),
+    ("name: x\ncan: {udp_port: 0}\ngnss: {port: /dev/ttyACM0}\n", "can.udp_port"),
 ])
 def test_bad_car_file_is_one_line_naming_the_field(tmp_path, text, field):
     car = tmp_path / "bad.yaml"

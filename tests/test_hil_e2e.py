@@ -1,0 +1,142 @@
+"""Hardware in the loop in two processes (issue 29, Must show): ``fsactors hil`` as the car and
+``fsactors start --hardware car`` as the AS share nothing but the bus, the GNSS pty and the cone
+link. The skidpad completes on the wall clock (both reports: finished, 4 laps, 0 cones hit);
+killing the AS process mid-run sends the HIL's VCU to emergency on its 100 ms comms-loss
+timeout. Modelled perception over the cone link: the camera stream and the detector do not run
+at 10 fps on this shared machine (docs/hil.md, bench/README.md).
+
+Every process is started here and ended by its PID (the AS's Ray processes: by the run's
+RAY_TMPDIR, as tests/test_dual_computer.py does)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).parents[1]
+CLI = [sys.executable, "-m", "fsactors.cli"]
+DEADLINE_S = 420
+
+
+def _car_file(tmp: Path, can_port: int, cone_port: int) -> Path:
+    text = (ROOT / "fsactors/configs/cars/hil_model.yaml").read_text()
+    text = text.replace("udp_port: 43130", f"udp_port: {can_port}")
+    text = text.replace("cone_link_port: 43131", f"cone_link_port: {cone_port}")
+    text = text.replace("/tmp/fsactors-hil/gnss", str(tmp / "gnss"))
+    path = tmp / "car.yaml"
+    path.write_text(text)
+    return path
+
+
+class _Pair:
+    """The HIL and the AS of one run, on ports of their own."""
+
+    def __init__(self, mission: str):
+        self.tmp = Path(tempfile.mkdtemp(prefix="fsa-hil-", dir="/tmp"))  # short: Ray's sockets
+        port = 44000 + os.getpid() % 5000 * 2
+        self.car = _car_file(self.tmp, port, port + 1)
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "RAY_TMPDIR": str(self.tmp / "ray")}
+        (self.tmp / "ray").mkdir()
+        self.hil = subprocess.Popen(
+            [*CLI, "hil", "--mission", mission, "--perception", "model", "--out",
+             str(self.tmp / "hil"), "--can-port", str(port), "--cone-port", str(port + 1),
+             "--gnss-link", str(self.tmp / "gnss"), "--wait", "300"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        self.as_ = subprocess.Popen(
+            [*CLI, "start", "--mission", mission, "--hardware", "car", "--car", str(self.car),
+             "--out", str(self.tmp / "as"), "--quiet", "--no-record"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+
+    def _read(self) -> None:
+        for line in self.hil.stderr:
+            self.lines.append(line.rstrip())
+
+    def wait_for(self, text: str, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(text in ln for ln in self.lines):
+                return True
+            if self.hil.poll() is not None:
+                return False
+            time.sleep(0.2)
+        return False
+
+    def finish(self) -> tuple[dict | None, dict | None, str]:
+        """Both processes ended (each by its PID where it does not end itself); the reports."""
+        err = ""
+        for p, t in ((self.as_, DEADLINE_S), (self.hil, 60)):
+            try:
+                if p is self.as_:
+                    err += p.communicate(timeout=t)[1] or ""
+                else:
+                    p.wait(timeout=t)
+            except subprocess.TimeoutExpired:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        self._reader.join(5)
+        left = [q for q in psutil.process_iter(["cmdline"])
+                if any(str(self.tmp) in a for a in (q.info["cmdline"] or ()))]
+        for q in left:
+            try:
+                q.kill()
+            except psutil.NoSuchProcess:
+                pass
+        psutil.wait_procs(left, timeout=10)
+
+        def load(p: Path):
+            return json.loads(p.read_text()) if p.is_file() else None
+
+        out = load(self.tmp / "as/report.json"), load(self.tmp / "hil/hil_report.json"), err
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        return out
+
+
+def test_skidpad_in_two_processes_on_the_wall_clock():
+    rep, hil, err = _Pair("skidpad").finish()
+    assert hil is not None and rep is not None, err[-3000:]
+    assert hil["finished"] and hil["final_vcu_state"] == "finished", hil
+    assert len(hil["laps"]) == 4 and hil["cones_hit"] == 0 and not hil["dnf"]
+    assert hil["gnss"]["bytes_from_driver"] > 0  # the driver configured the "receiver"
+    assert hil["cone_link"]["sent"] > 0 and hil["bus"]["rx_frames"] > 0
+    assert rep["completed"] and rep["final_as_state"] == "finished", rep["emergency_reason"]
+    assert len(rep["laps"]) == 4 and rep["laps_from"] == "map awareness"
+    assert rep["cones_hit"] is None and "referee" in rep["null_reasons"]["cones_hit"]
+    for a, b in zip(rep["laps"], hil["laps"]):  # the car's own lap count agrees with the referee
+        assert abs(a["time_s"] - b["time_s"]) < 0.2 and a["timed"] == b["timed"]
+
+
+def test_killing_the_as_mid_run_is_a_comms_loss_emergency():
+    pair = _Pair("skidpad")
+    driving = pair.wait_for("VCU driving", DEADLINE_S)
+    if driving:
+        time.sleep(4.0)  # moving by now (the VCU's 3 s R2D hold)
+        for q in [pair.as_, *psutil.Process(pair.as_.pid).children(recursive=True)]:
+            try:  # the AS: its driver and every Ray process it started
+                q.kill() if isinstance(q, psutil.Process) else q.send_signal(signal.SIGKILL)
+            except psutil.NoSuchProcess:
+                pass
+    _, hil, err = pair.finish()
+    assert driving, "\n".join(pair.lines)[-3000:]
+    assert hil is not None, err[-3000:]
+    assert hil["final_vcu_state"] == "emergency" and hil["comms_loss"]["detected"], hil
+    assert "AI_COMMS_LOST" in hil["vcu_faults"]
+    assert hil["comms_loss"]["after_ms"] <= 130.0  # its 100 ms timeout, a few 10 ms cycles
