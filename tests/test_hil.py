@@ -18,10 +18,11 @@ from fsactors.actors.cone_link import ConeLinkNode
 from fsactors.graph.loader import GraphRequest, build_graph
 from fsactors.hil.car import HilCar, HilLimits, Operator, own_ids, world_for
 from fsactors.hil.mjpeg import MjpegServer
+from fsactors.hw.adsdv_codec import AdsDvCodec
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.hw.canbus import from_can_message, to_can_message
 from fsactors.hw.cone_link import ConeLinkReceiver, ConeLinkSender, decode, encode
-from fsactors.messages import AsState, MissionStatus, MissionStatusCode
+from fsactors.messages import Ami, AsState, MissionStatus, MissionStatusCode
 from fsactors.sim.bridge import BusPort, SerialPort
 from fsactors.sim.world import OperatorScript
 
@@ -168,3 +169,19 @@ def test_hil_vcu_goes_to_emergency_on_comms_loss_when_the_as_dies(tmp_path):
     assert 80.0 <= cl["after_ms"] <= 130.0, cl
     assert result["emergency"]["cause"] == "comms_loss" and result["as_on_bus"]
     assert result["bus"]["rx_frames"] > 0 and result["gnss"]["bytes_written"] > 0
+
+
+def test_keyboard_operator_switches_the_car_on_and_presses_the_res_estop():
+    graph, _ = build_graph(GraphRequest(mission="skidpad"))
+    world = world_for(graph, 0, operator=OperatorScript(power_on_s=float("inf"),
+                                                        go_after_ready_s=float("inf")))
+    ops = Operator()
+    assert not ops.put("launch")  # not a command
+    for cmd in ("asms", "ts"):
+        assert ops.put(cmd)
+    ops.apply(world, 1.0)
+    status = AdsDvCodec("AI").decode(world.vcu.step(1.0, (0.0,) * 4, 0.0)[0])
+    assert status.as_switch_status and status.ts_switch_status and status.ami_state == Ami.SKIDPAD
+    assert ops.put("estop")
+    ops.apply(world, 2.0)
+    assert world.estop_t == 2.0 and [c for _, c in ops.log] == ["asms", "ts", "estop"]

@@ -58,6 +58,7 @@ class Operator:
     def __init__(self) -> None:
         self.pending: queue.SimpleQueue[str] = queue.SimpleQueue()
         self.log: list[tuple[float, str]] = []
+        self.asms = self.tsms = False  # the switches as this operator set them
 
     def put(self, command: str) -> bool:
         if command not in self.COMMANDS:
@@ -73,12 +74,13 @@ class Operator:
             except queue.Empty:
                 return
             if cmd == "asms":
-                on = not vcu._asms
-                if on:
+                self.asms = not self.asms
+                if self.asms:
                     vcu.set_mission(MISSION_AMI[world.mission])
-                vcu.set_asms(on)
+                vcu.set_asms(self.asms)
             elif cmd == "ts":
-                vcu.set_tsms(not vcu._tsms)
+                self.tsms = not self.tsms
+                vcu.set_tsms(self.tsms)
             elif cmd == "go":
                 vcu.press_go()
             elif cmd == "estop":
