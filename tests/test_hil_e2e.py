@@ -129,14 +129,19 @@ def test_killing_the_as_mid_run_is_a_comms_loss_emergency():
     driving = pair.wait_for("VCU driving", DEADLINE_S)
     if driving:
         time.sleep(4.0)  # moving by now (the VCU's 3 s R2D hold)
-        for q in [pair.as_, *psutil.Process(pair.as_.pid).children(recursive=True)]:
-            try:  # the AS: its driver and every Ray process it started
-                q.kill() if isinstance(q, psutil.Process) else q.send_signal(signal.SIGKILL)
+        procs = psutil.Process(pair.as_.pid).children(recursive=True)
+        # the AS, all at once: every Ray process it started (the deepest first: the actors),
+        # then its driver; within a few ms, before the gateway's 30 ms watchdog could see its
+        # master gone, so nobody is left to put an E-stop request on the bus
+        for q in [*reversed(procs), psutil.Process(pair.as_.pid)]:
+            try:
+                q.kill()
             except psutil.NoSuchProcess:
                 pass
     _, hil, err = pair.finish()
     assert driving, "\n".join(pair.lines)[-3000:]
     assert hil is not None, err[-3000:]
-    assert hil["final_vcu_state"] == "emergency" and hil["comms_loss"]["detected"], hil
+    assert hil["final_vcu_state"] == "emergency" and hil["comms_loss"]["detected"], \
+        (hil["emergency"], hil["as_history"])
     assert "AI_COMMS_LOST" in hil["vcu_faults"]
     assert hil["comms_loss"]["after_ms"] <= 130.0  # its 100 ms timeout, a few 10 ms cycles

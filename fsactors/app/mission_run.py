@@ -354,7 +354,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     def show(d: Driver) -> None:
         if progress is None:
             return
-        truth = d.latest.get("sim/truth")
+        truth = d.latest.get("sim/truth") or d.latest.get("ekf/state")  # the car: its estimate
         ms = d.latest.get("master/as_status")
         mst = d.latest.get("master/mission")
         progress({"t": d.t, "as": AS_NAMES[monitor.as_state],
@@ -520,6 +520,7 @@ def _score(opts: RunOptions, mission, ref, final: AsState, track) -> dict[str, A
 
 
 NO_REFEREE = "no referee: only a simulator knows the cones hit, the track limits and the penalties"
+MISSION_WITHOUT_REFEREE = "the simulator has no referee for this mission (nothing to count)"
 NO_TRUTH = "no ground truth: only a simulator knows where the car really was"
 REFEREE_KEYS = ("cones_hit", "cones_hit_xy", "off_course", "penalties", "dnf", "dnf_reason")
 
@@ -552,7 +553,8 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
     loc = _loc_errors(mon)
     null_reasons: dict[str, str] = {}
     if ref is None:
-        null_reasons.update({k: NO_REFEREE for k in (*REFEREE_KEYS, "score")})
+        why = NO_REFEREE if "sim" not in graph.spec.nodes else MISSION_WITHOUT_REFEREE
+        null_reasons.update({k: why for k in (*REFEREE_KEYS, "score")})
     if not mon.trajectory:
         null_reasons.update({k: NO_TRUTH for k in ("localisation", "cross_track_rmse_m")})
     return {
