@@ -185,3 +185,20 @@ def test_keyboard_operator_switches_the_car_on_and_presses_the_res_estop():
     assert ops.put("estop")
     ops.apply(world, 2.0)
     assert world.estop_t == 2.0 and [c for _, c in ops.log] == ["asms", "ts", "estop"]
+
+
+@pytest.mark.parametrize("args, where", [
+    (["--mission", "skidpadd"], "--mission"),
+    (["--operator", "joystick"], "--operator"),
+    (["--perception", "lidar"], "--perception"),
+    (["--camera", "no_such_camera"], "--camera"),
+    (["--track", "/no/such/track.csv"], "track file not found"),
+])
+def test_hil_bad_input_is_one_line_before_anything_starts(args, where):
+    from typer.testing import CliRunner
+
+    from fsactors.cli import app
+
+    r = CliRunner().invoke(app, ["hil", *args])
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and where in lines[0], r.stderr

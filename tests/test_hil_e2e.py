@@ -1,7 +1,8 @@
 """Hardware in the loop in two processes (issue 29, Must show): ``fsactors hil`` as the car and
 ``fsactors start --hardware car`` as the AS share nothing but the bus, the GNSS pty and the cone
-link. The skidpad completes on the wall clock (both reports: finished, 4 laps, 0 cones hit);
-killing the AS process mid-run sends the HIL's VCU to emergency on its 100 ms comms-loss
+link. The skidpad completes on the wall clock (both reports: finished, 4 laps, 0 cones hit), the
+EBS test ends in the RES's emergency (the acceleration's run: bench/README.md); killing the AS
+process mid-run sends the HIL's VCU to emergency on its 100 ms comms-loss
 timeout. Modelled perception over the cone link: the camera stream and the detector do not run
 at 10 fps on this shared machine (docs/hil.md, bench/README.md).
 
@@ -108,6 +109,17 @@ class _Pair:
         out = load(self.tmp / "as/report.json"), load(self.tmp / "hil/hil_report.json"), err
         shutil.rmtree(self.tmp, ignore_errors=True)
         return out
+
+
+def test_ebs_test_in_two_processes_ends_in_the_res_emergency():
+    rep, hil, err = _Pair("ebs_test").finish()
+    assert hil is not None and rep is not None, err[-3000:]
+    assert hil["final_vcu_state"] == "emergency" and hil["expected"], hil["emergency"]
+    assert hil["emergency"]["cause"] == "res_estop" and hil["emergency"]["speed_mps"] >= 9.9
+    assert not hil["comms_loss"]["detected"] and hil["cones_hit"] == 0
+    assert rep["completed"] and rep["final_as_state"] == "emergency" and rep["ebs_triggered"]
+    # the car's own estimate of its stopping distance, against the simulator's truth
+    assert abs(rep["stop_distance_m"] - hil["stop_distance_m"]) < 0.5
 
 
 def test_skidpad_in_two_processes_on_the_wall_clock():
