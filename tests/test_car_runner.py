@@ -14,7 +14,7 @@ import pytest
 
 from fsactors.actors.can_gateway import CanGatewayNode
 from fsactors.app.awareness_laps import AwarenessLaps
-from fsactors.app.mission_run import NO_REFEREE, RunOptions, _Monitor, _report
+from fsactors.app.mission_run import NO_REFEREE, RunOptions, _Monitor, _report, past_limit
 from fsactors.hw.canbus import from_can_message, to_can_message
 from fsactors.messages import (
     Ami,
@@ -179,3 +179,8 @@ def test_report_without_a_referee_keeps_its_keys_with_reasons():
         assert rep[key] is None and rep["null_reasons"][key] == NO_REFEREE
     assert rep["localisation"] is None and "ground truth" in rep["null_reasons"]["localisation"]
     assert rep["stop_distance_m"] is None and rep["ebs_triggered"] is False
+
+
+def test_no_time_limit_while_the_car_waits_in_as_off():
+    assert not past_limit(1e6, None, 120.0)  # AS Off for days: still waiting
+    assert not past_limit(200.0, 100.0, 120.0) and past_limit(220.5, 100.0, 120.0)

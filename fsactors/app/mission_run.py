@@ -341,8 +341,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     def until(d: Driver) -> bool:
         if interrupt.signal is not None:
             return stop_after_signal(d)
-        if limit_from_off and monitor.left_off_t is not None \
-                and d.t - monitor.left_off_t > max_time:
+        if limit_from_off and past_limit(d.t, monitor.left_off_t, max_time):
             time_limited["after_s"] = round(d.t - monitor.left_off_t, 3)
             return True
         truth = d.latest.get("sim/truth")
@@ -433,6 +432,12 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
 
 
 ESTOP_WAIT_S = 1.0  # wall s an interrupted run on the car waits for its E-stop request
+
+
+def past_limit(t: float, left_off_t: float | None, limit_s: float) -> bool:
+    """Whether a run without a simulator is past its time limit at run time ``t`` (s): the
+    limit counts from the VCU leaving AS Off (``left_off_t``; None: still in AS Off, no limit)."""
+    return left_off_t is not None and t - left_off_t > limit_s
 
 
 def _check_port_free(port: int) -> None:
