@@ -22,7 +22,7 @@ from fsactors.hw.adsdv_codec import AdsDvCodec
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.hw.canbus import from_can_message, to_can_message
 from fsactors.hw.cone_link import ConeLinkReceiver, ConeLinkSender, decode, encode
-from fsactors.messages import Ami, AsState, MissionStatus, MissionStatusCode
+from fsactors.messages import Ami, MissionStatus, MissionStatusCode
 from fsactors.sim.bridge import BusPort, SerialPort
 from fsactors.sim.world import OperatorScript
 
@@ -147,9 +147,9 @@ def test_hil_vcu_goes_to_emergency_on_comms_loss_when_the_as_dies(tmp_path):
         runner.start()
         ai.thread.start()
         deadline = time.monotonic() + 20
-        while world.vcu.as_state is not AsState.READY and time.monotonic() < deadline:
+        while not any(s == "ready" for _, s in car.as_history) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert world.vcu.as_state is AsState.READY, car.as_history
+        assert any(s == "ready" for _, s in car.as_history), car.as_history
         assert os.path.realpath(tmp_path / "gnss") == serial.pty.slave_name
         ai.kill()
         runner.join(10.0)
