@@ -96,7 +96,8 @@ class HilCar:
     def __init__(self, world: SimWorld, bus: BusPort, serial: SerialPort, *,
                  pcan: SimPcanGps | None = None, camera: Any = None, cones: Any = None,
                  operator: Operator | None = None, limits: HilLimits | None = None,
-                 realtime: Any = None, say: Callable[[str], None] = print):
+                 realtime: Any = None, say: Callable[[str], None] = print,
+                 stop_event: threading.Event | None = None):
         self.world = world
         self.bus = bus
         self.serial = serial
@@ -107,7 +108,7 @@ class HilCar:
         self.limits = limits or HilLimits()
         self.realtime = realtime
         self.say = say
-        self.stop_event = threading.Event()
+        self.stop_event = stop_event or threading.Event()  # set: stop (a signal, a test)
         self.t0: float | None = None  # monotonic s of world time 0 (the AS's first frame)
         self.last_ai_t: float | None = None  # world s of the last AI frame received
         self.emergency: dict[str, Any] | None = None
@@ -122,6 +123,7 @@ class HilCar:
     # --- the loop ------------------------------------------------------------------------------
 
     def run(self) -> dict[str, Any]:
+        """The loop on the calling thread (real-time while it runs); the report."""
         guard = self.realtime.enter("vcu") if self.realtime is not None else None
         if self.realtime is not None:
             self.realtime.companions()
@@ -129,8 +131,11 @@ class HilCar:
             if self._wait_for_as():
                 self._drive(guard)
         finally:
-            if guard is not None:
-                guard.ended = True
+            if guard is not None and guard.realtime:  # the rest is no real-time work
+                try:
+                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
         return self.report()
 
     def _wait_for_as(self) -> bool:

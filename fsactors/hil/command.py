@@ -142,8 +142,7 @@ def run_hil(graph: Any, *, seed: int, out: Path, can_channel: str, can_port: int
         rt.lock_memory()
         car = HilCar(world, bus, serial, camera=stream, cones=cones, operator=ops,
                      limits=HilLimits(wait_s=wait_s, drive_s=graph.spec.max_sim_time_s),
-                     realtime=rt, say=say)
-        car.stop_event = stop
+                     realtime=rt, say=say, stop_event=stop)
         if keyboard:
             threading.Thread(target=_keyboard, args=(ops, stop, say), daemon=True,
                              name="hil-keyboard").start()
