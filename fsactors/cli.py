@@ -15,6 +15,7 @@ import typer
 from typer.core import TyperGroup
 
 from fsactors.app.cli_values import host_port
+from fsactors.app.cluster_commands import app as cluster_app
 from fsactors.app.help_format import PlainCommand
 from fsactors.app.track_commands import app as track_app
 
@@ -454,6 +455,7 @@ def dashboard(
 
 
 app.add_typer(track_app, name="track")
+app.add_typer(cluster_app, name="cluster")
 
 from fsactors.campaign.command import campaign  # noqa: E402 - its module imports typer only
 

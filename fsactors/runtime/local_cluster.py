@@ -72,6 +72,31 @@ def processes_of(marker: str) -> list[psutil.Process]:
     return list(found.values())
 
 
+def ray_start_args(node_ip: str, ray_dir: str | Path, resources: dict[str, float], *,
+                   head_port: int | None = None, join: str | None = None,
+                   num_cpus: int | None = None, object_store_mb: int | None = None,
+                   system_config: dict | None = None) -> list[str]:
+    """``ray start`` arguments of a head (``head_port``) or of a node joining ``join``. The
+    agents' ports are chosen free so that two nodes can share one machine."""
+    args = [f"--node-ip-address={node_ip}", "--disable-usage-stats",
+            f"--resources={json.dumps(resources)}", f"--temp-dir={ray_dir}",
+            f"--dashboard-agent-listen-port={free_port()}",
+            f"--dashboard-agent-grpc-port={free_port()}", f"--metrics-export-port={free_port()}",
+            f"--runtime-env-agent-port={free_port()}", f"--node-manager-port={free_port()}"]
+    if num_cpus is not None:
+        args.append(f"--num-cpus={num_cpus}")
+    if object_store_mb is not None:
+        args.append(f"--object-store-memory={object_store_mb * 1_000_000}")
+    if head_port is not None:
+        args += ["--head", f"--port={head_port}", "--include-dashboard=false",
+                 f"--dashboard-port={free_port()}", f"--ray-client-server-port={free_port()}"]
+        if system_config:
+            args.append(f"--system-config={json.dumps(system_config)}")
+    else:
+        args.append(f"--address={join}")
+    return args
+
+
 class LocalCluster:
     """Ray nodes on 127.0.0.1 under the directory ``tmp`` (short: Ray's socket paths): the first
     node started is the head, with ``system_config``; one CPU and 100 MB of object store each."""
@@ -90,19 +115,9 @@ class LocalCluster:
         """Start a node with the custom ``resources`` (the head if it is the first) and return its
         temp dir once ``ray start`` says it runs (RuntimeError if it fails)."""
         node_dir = f"{self.tmp}/n{len(self.node_dirs)}"
-        args = ["--node-ip-address=127.0.0.1", "--num-cpus=1", "--object-store-memory=100000000",
-                "--disable-usage-stats", f"--resources={json.dumps(resources)}",
-                f"--temp-dir={node_dir}", f"--dashboard-agent-listen-port={free_port()}",
-                f"--dashboard-agent-grpc-port={free_port()}", f"--metrics-export-port={free_port()}",
-                f"--runtime-env-agent-port={free_port()}", f"--node-manager-port={free_port()}"]
-        if self.address is None:
-            port = free_port()
-            args += ["--head", f"--port={port}", "--include-dashboard=false",
-                     f"--dashboard-port={free_port()}", f"--ray-client-server-port={free_port()}"]
-            if self.system_config:
-                args.append(f"--system-config={json.dumps(self.system_config)}")
-        else:
-            args.append(f"--address={self.address}")
+        port = free_port() if self.address is None else None
+        args = ray_start_args("127.0.0.1", node_dir, resources, head_port=port, join=self.address,
+                              num_cpus=1, object_store_mb=100, system_config=self.system_config)
         self.node_dirs.append(node_dir)  # before it starts: stop() finds what a failed start left
         r = subprocess.run([sys.executable, "-c", WRAP, "start", *args], env=self.env,
                            capture_output=True, text=True, timeout=START_TIMEOUT_S)
@@ -118,19 +133,8 @@ class LocalCluster:
         return processes_of(node_dir or self.tmp)
 
     def non_loopback_listeners(self) -> list[str]:
-        """``"pid:name ip:port"`` of every socket of the cluster's processes that listens (TCP) or
-        is bound (UDP) on an address other than loopback: empty when the cluster is on loopback."""
-        out = []
-        for p in self.processes():
-            try:
-                conns = p.net_connections(kind="inet")
-            except (psutil.NoSuchProcess, psutil.AccessDenied):
-                continue
-            for c in conns:
-                listening = c.status == psutil.CONN_LISTEN or c.type == socket.SOCK_DGRAM
-                if listening and c.laddr and not _loopback(c.laddr.ip):
-                    out.append(f"{p.pid}:{p.name()} {c.laddr.ip}:{c.laddr.port}")
-        return sorted(set(out))
+        """The cluster's sockets beyond loopback (:func:`non_loopback_listeners`)."""
+        return non_loopback_listeners(self.processes())
 
     def stop(self) -> list[str]:
         """End every node's processes, the last started first, then anything left that names
@@ -139,6 +143,22 @@ class LocalCluster:
         for node_dir in reversed(self.node_dirs):
             ended += kill(processes_of(node_dir))
         return ended + kill(processes_of(self.tmp), term_first=False)
+
+
+def non_loopback_listeners(procs: list[psutil.Process]) -> list[str]:
+    """``"pid:name ip:port"`` of every socket of ``procs`` that listens (TCP) or is bound (UDP)
+    on an address other than loopback: empty when they keep to loopback."""
+    out = []
+    for p in procs:
+        try:
+            conns = p.net_connections(kind="inet")
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+        for c in conns:
+            listening = c.status == psutil.CONN_LISTEN or c.type == socket.SOCK_DGRAM
+            if listening and c.laddr and not _loopback(c.laddr.ip):
+                out.append(f"{p.pid}:{p.name()} {c.laddr.ip}:{c.laddr.port}")
+    return sorted(set(out))
 
 
 def _loopback(ip: str) -> bool:

@@ -1,6 +1,7 @@
 """The generic Ray actor that hosts a group of nodes, and the Ray cluster helpers.
 
-This module and :mod:`fsactors.runtime.driver` are the only places that import Ray.
+This module, :mod:`fsactors.runtime.driver` and :mod:`fsactors.runtime.cluster_probe` are the only
+places that import Ray.
 """
 
 from __future__ import annotations
