@@ -317,6 +317,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
 
     wall0 = time.perf_counter()
     node_stats: dict[str, Any] = {}
+    clocks: dict[str, Any] | None = None  # each node's clock against the driver's (>= 2 nodes)
     with interrupt:  # a signal while starting aborts the start; while driving, ends the run
         try:
             if not inprocess:
@@ -327,6 +328,12 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
                 except ConnectionError as e:
                     raise RunError(f"cannot reach the Ray cluster: {e}") from None
                 interrupt.install()  # again: ray.init put its own SIGTERM handler (an exit)
+                from fsactors.runtime.cluster_probe import check_run_clocks
+
+                # on the wall clock each host stamps with its own clock: they must agree
+                clocks = check_run_clocks(graph.spec.clock.max_offset_ms)
+                if clocks is not None and clocks["problems"] and run.clock == "wall":
+                    raise RunError(clocks["problems"][0])
             if opts.dashboard:
                 from fsactors.dashboard.server import Dashboard
                 from fsactors.dashboard.health_view import HealthView
@@ -364,6 +371,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     wall = time.perf_counter() - wall0
     track = _sim_track(graph, opts)
     rep = _report(opts, graph, mission, driver, monitor, wall, node_stats, faults, track)
+    rep["clocks"] = clocks
     if interrupt.signal is not None:
         rep["completed"] = False
         rep["interrupted"] = {"signal": interrupt.signal, "t_s": None, **interrupted}

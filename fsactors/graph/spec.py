@@ -124,6 +124,9 @@ class GroupSpec(_Strict):
 class ClockSpec(_Strict):
     mode: Literal["lockstep", "wall"] = "lockstep"
     step_s: float = Field(0.01, gt=0.0, le=0.1)
+    # wall clock over several computers: the most a node's clock may differ from the driver's
+    # (ms) before the run refuses to drive (runtime.clock_check)
+    max_offset_ms: float = Field(5.0, gt=0.0, le=1000.0)
 
 
 class GraphSpec(_Strict):
