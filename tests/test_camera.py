@@ -1,4 +1,5 @@
-"""Camera driver: video files, side-by-side stereo, latest-frame slot, reconnects, ZED guard."""
+"""Camera driver: video files, side-by-side stereo, latest-frame slot, reconnects (the ZED SDK:
+tests/test_zed.py)."""
 
 from __future__ import annotations
 
@@ -14,10 +15,8 @@ from fsactors.hw.camera import (
     CameraError,
     CameraUnavailable,
     OpenCvGrabber,
-    ZedGrabber,
     parse_source,
     split_side_by_side,
-    zed_available,
 )
 from fsactors.hw.stereo import Rectifier, StereoCalibration
 
@@ -200,15 +199,6 @@ def test_driver_rectifies_raw_input():
     assert not np.array_equal(got.left, frame[:, :W])
 
 
-def test_zed_sdk_guarded():
-    ok, why = zed_available()
-    if ok:
-        pytest.skip("pyzed is installed here; the unavailable path cannot be exercised")
-    assert "pyzed" in why or "No module" in why
-    with pytest.raises(CameraUnavailable, match="pyzed"):
-        ZedGrabber()
-
-
 # --- the camera node ---------------------------------------------------------------------------
 
 from fsactors.actors.base import NodeContext  # noqa: E402
@@ -301,6 +291,8 @@ def test_node_rejects_bad_settings():
         sim_node(depth="sdk")
     with pytest.raises(Exception):
         CameraNode("cam", {"source": "sim", "rate_hz": 0})
+    from fsactors.hw.zed import zed_available
+
     if not zed_available()[0]:
         node = CameraNode("cam", {"source": "zed", "depth": "sdk"})
         with pytest.raises(CameraUnavailable):

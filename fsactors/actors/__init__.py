@@ -29,6 +29,7 @@ _BUILTIN: dict[str, str] = {
     "can_gateway": "fsactors.actors.can_gateway:CanGatewayNode",
     "gnss": "fsactors.actors.gnss:GnssNode",
     "pcan_gps": "fsactors.actors.pcan_gps:PcanGpsNode",
+    "zed_imu": "fsactors.actors.zed_imu:ZedImuNode",
     "camera": "fsactors.actors.camera:CameraNode",
     "detector": "fsactors.actors.detector:DetectorNode",
     "tracker": "fsactors.actors.tracker:TrackerNode",

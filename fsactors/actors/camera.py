@@ -4,10 +4,17 @@
 :class:`ParamUpdate` with ``cones_xy``/``cones_color``) and on each timer tick renders the scene
 seen from the latest ``truth`` pose; ``gt`` carries the ground-truth boxes. Frames are stamped
 with the truth's stamp. Otherwise ``source`` is a device index, a video file/URL (``layout``
-side_by_side for a ZED over UVC) or ``"zed"`` (the ZED SDK, with its depth); a capture thread
-keeps the latest frame and the timer emits it, stamped with its capture time on the run clock.
-``depth="sgbm"`` adds an SGBM depth image (``depth_m``); ``"sdk"`` takes the ZED SDK's.
+side_by_side for a ZED over UVC) or ``"zed"`` (the ZED SDK, :mod:`fsactors.hw.zed`); a capture
+thread keeps the latest frame and the timer emits it, stamped with its capture time on the run
+clock (the ZED: the SDK's image timestamp). ``depth="sgbm"`` adds an SGBM depth image
+(``depth_m``); ``"sdk"`` takes the ZED SDK's (otherwise the SDK computes none).
 Every frame starts the trace ``((node name, stamp),)``.
+
+The ZED is opened at configure with the car file's serial, resolution and fps; its factory
+calibration is the stereo geometry of its rectified frames (SGBM, the frame checks) and is
+written to the run folder (``zed_<serial>.yaml``, a camera config). The camera config the
+positioning node reads (``camera``) must agree with it within 1 %, or configure fails naming
+both: point the car file's ``camera.calibration`` at that file.
 """
 
 from __future__ import annotations
@@ -20,8 +27,11 @@ import numpy as np
 from pydantic import Field
 
 from fsactors.actors.base import Input, Node, Params
-from fsactors.hw.camera import CameraDriver, OpenCvGrabber, ZedGrabber
-from fsactors.hw.stereo import StereoDepth, load_camera_config
+import yaml
+
+from fsactors.hw.camera import CameraDriver, CameraError, OpenCvGrabber
+from fsactors.hw.stereo import StereoCalibration, StereoDepth, load_camera_config
+from fsactors.hw.zed import ZedGrabber, calibration_mismatch
 from fsactors.messages import GroundTruthBoxes, StereoFrame, VehicleTruth
 from fsactors.sim.camera import RenderParams, StereoRenderer
 
@@ -55,6 +65,11 @@ class CameraNode(Node):
         cfg = load_camera_config(p.camera)
         self.calib, self.mount = cfg.calibration, cfg.mount
         self.sim = p.source == "sim"
+        zed = None
+        if p.source == "zed":
+            zed = ZedGrabber(p.zed_resolution, p.zed_fps,
+                             p.zed_depth_mode if p.depth == "sdk" else "NONE", p.zed_serial)
+            self.calib = self._factory_calibration(zed, cfg)
         if p.depth == "sdk" and p.source != "zed":
             raise ValueError(f"camera {self.name!r}: depth 'sdk' needs source 'zed', "
                              f"not {p.source!r}")
@@ -77,11 +92,32 @@ class CameraNode(Node):
             else:
                 self._make_renderer()
         else:
-            grabber = (ZedGrabber(p.zed_resolution, p.zed_fps, p.zed_depth_mode, p.zed_serial)
-                       if p.source == "zed" else OpenCvGrabber(p.source, p.layout))
-            # ZED SDK frames come rectified at the SDK's resolution: not checked against the file
-            calib = None if p.source == "zed" else self.calib
-            self.driver = CameraDriver(grabber, calib, loop=p.loop, reconnect_delay_s=p.reconnect_s)
+            grabber = zed or OpenCvGrabber(p.source, p.layout)
+            self.driver = CameraDriver(grabber, self.calib, loop=p.loop,
+                                       reconnect_delay_s=p.reconnect_s)
+
+    def _factory_calibration(self, zed: ZedGrabber, cfg) -> StereoCalibration:
+        """Open the ZED, keep its factory calibration (and write it to the run folder as a
+        camera config); CameraError if the configured camera config disagrees with it."""
+        try:
+            factory = zed.calibration()
+            serial = zed.camera.serial_number()
+        except CameraError:
+            zed.release()
+            raise
+        where = ""
+        if self.ctx.run_dir is not None:
+            path = self.ctx.run_dir / f"zed_{serial}.yaml"
+            path.write_text(yaml.safe_dump({
+                "calibration": factory.model_dump(exclude_none=True),
+                "sgbm": cfg.sgbm.model_dump(), "mount": cfg.mount.model_dump()}, sort_keys=False))
+            where = f" (written to {path})"
+        if diff := calibration_mismatch(cfg.calibration, factory):
+            zed.release()
+            raise CameraError(f"camera {self.name!r}: camera config {self.params.camera!r} differs "
+                              f"from the ZED {serial}'s factory calibration{where}: "
+                              f"{', '.join(diff)}")
+        return factory
 
     def set_cones(self, xy: np.ndarray, color: np.ndarray) -> None:
         """The track's cones in the map frame (N,2 m) and their ConeColor (N,)."""

@@ -14,7 +14,8 @@ from typing import Any, Literal
 
 import can
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
+                      model_validator)
 
 from fsactors.configs import named_config
 from fsactors.graph.spec import ConfigError
@@ -66,9 +67,12 @@ class CameraConfig(_Strict):
 
 
 class ImuConfig(_Strict):
-    """The PCAN-GPS module's mounting: sensor -> body as roll, pitch, yaw (deg, extrinsic
-    x, y, z); the standstill time that calibrates gyro bias and tilt (s)."""
+    """The IMU: ``source`` ``pcan_gps`` (the PCAN-GPS module on the AI CAN bus) or ``zed`` (the
+    ZED 2i's, through its SDK and the camera node); its mounting: sensor -> body as roll,
+    pitch, yaw (deg, extrinsic x, y, z); the standstill time that calibrates gyro bias and tilt
+    (s)."""
 
+    source: Literal["pcan_gps", "zed"] = "pcan_gps"
     mounting_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
     calib_s: float = Field(2.0, gt=0.0, le=60.0)
 
@@ -92,9 +96,29 @@ class CarFile(_Strict):
     imu: ImuConfig = ImuConfig()
     magnetometer: MagnetometerConfig = MagnetometerConfig()
 
-    def overlay(self) -> dict[str, Any]:
-        """The graph values this car sets (merged over ``overlays/car.yaml``)."""
+    @model_validator(mode="after")
+    def _zed_imu_needs_the_zed(self) -> "CarFile":
+        if self.imu.source == "zed" and self.camera.source != "zed":
+            raise ValueError(f"imu.source zed needs camera.source zed, not "
+                             f"{self.camera.source!r}")
+        return self
+
+    def overlay(self, camera_group: str | None = None) -> dict[str, Any]:
+        """The graph values this car sets (merged over ``overlays/car.yaml``). The ZED's IMU is
+        read through the camera node: its node joins ``camera_group`` (ValueError if the graph
+        has no camera)."""
         c, g, cam, imu, mag = self.can, self.gnss, self.camera, self.imu, self.magnetometer
+        imu_params = {"mounting_rpy_deg": list(imu.mounting_rpy_deg), "calib_s": imu.calib_s,
+                      "mag_hard_iron_ut": list(mag.hard_iron_ut),
+                      "mag_soft_iron": [list(r) for r in mag.soft_iron],
+                      "declination_deg": mag.declination_deg}
+        imu_node: dict[str, Any] = {"params": imu_params}
+        if imu.source == "zed":
+            if camera_group is None:
+                raise ValueError("imu.source zed: the ZED's IMU is read through the camera "
+                                 "node, and this mission has none (use pcan_gps)")
+            imu_params["zed_serial"] = cam.serial
+            imu_node.update(kind="zed_imu", group=camera_group, inputs={"can_rx": None})
         return {"nodes": {
             "can_gateway": {"params": {"interface": c.interface, "channel": c.channel,
                                        "bitrate": c.bitrate}},
@@ -103,11 +127,7 @@ class CarFile(_Strict):
             "camera": {"params": {"source": cam.source, "camera": cam.calibration,
                                   "zed_serial": cam.serial, "zed_resolution": cam.resolution,
                                   "zed_fps": cam.fps, "zed_depth_mode": cam.depth_mode}},
-            "imu": {"params": {"mounting_rpy_deg": list(imu.mounting_rpy_deg),
-                               "calib_s": imu.calib_s,
-                               "mag_hard_iron_ut": list(mag.hard_iron_ut),
-                               "mag_soft_iron": [list(r) for r in mag.soft_iron],
-                               "declination_deg": mag.declination_deg}},
+            "imu": imu_node,
         }}
 
 
@@ -130,6 +150,7 @@ def load_car(name_or_path: str | Path = DEFAULT_CAR) -> tuple[CarFile, Path]:
     try:
         return CarFile.model_validate(data if data is not None else {}), path
     except ValidationError as e:
-        raise ConfigError([f"{path}: field '{'.'.join(map(str, err['loc'])) or '(file)'}': "
-                           f"{err['msg'].removeprefix('Value error, ')}"
+        raise ConfigError([f"{path}: " + (f"field '{'.'.join(map(str, err['loc']))}': "
+                                           if err["loc"] else "")
+                           + err["msg"].removeprefix("Value error, ")
                            for err in e.errors()]) from None

@@ -162,8 +162,18 @@ def _apply_car(layered: Layered, name_or_path: str) -> None:
     car file."""
     car, path = load_car(name_or_path)
     nodes = layered.data.get("nodes") or {}
-    for node, spec in car.overlay()["nodes"].items():
+    camera = nodes.get("camera")
+    try:
+        overlay = car.overlay(camera_group=(camera.get("group") or "camera") if camera else None)
+    except ValueError as e:
+        raise ConfigError([f"{path}: {e}"]) from None
+    for node, spec in overlay["nodes"].items():
         if node in nodes:
+            for key in ("kind", "group"):
+                if key in spec:
+                    layered.set(("nodes", node, key), spec[key], Mark(f"car file {path}"))
+            for name, value in spec.get("inputs", {}).items():
+                layered.set(("nodes", node, "inputs", name), value, Mark(f"car file {path}"))
             for name, value in spec["params"].items():
                 layered.set(("nodes", node, "params", name), value, Mark(f"car file {path}"))
 

@@ -1,12 +1,13 @@
 """Camera driver: OpenCV capture (device index, video file, side-by-side stereo stream) or the ZED
-SDK, read on a capture thread into a latest-frame slot.
+SDK (:mod:`fsactors.hw.zed`), read on a capture thread into a latest-frame slot.
 
 A ZED over UVC presents itself as one camera whose frames are ``2W x H``: left eye | right eye,
 unrectified; give the calibration's distortion/rectification to rectify it here. Through the ZED
-SDK (``pyzed``, optional) the pair arrives rectified with a depth image.
+SDK the pair arrives rectified with a depth image.
 
-Frames are stamped with the driver's clock (``time.monotonic`` unless given) at capture; a
-consumer on another clock converts with its own offset.
+Frames are stamped on the grabber's clock: with the time the grabber reports for the image
+(the ZED SDK's exposure time), else when ``grab()`` returned; a consumer on another clock
+converts with its own offset.
 """
 
 from __future__ import annotations
@@ -20,15 +21,7 @@ from typing import Any, Callable, Literal, Protocol
 import cv2
 import numpy as np
 
-from fsactors.hw.stereo import Rectifier, StereoCalibration, sanitize_depth
-
-try:  # the ZED SDK is optional: only on a car with the SDK installed
-    import pyzed.sl as _sl
-
-    _ZED_REASON = ""
-except (ImportError, OSError) as _e:  # OSError: the SDK's shared libraries fail to load
-    _sl = None
-    _ZED_REASON = f"{type(_e).__name__}: {_e}"
+from fsactors.hw.stereo import Rectifier, StereoCalibration
 
 Layout = Literal["mono", "side_by_side"]
 
@@ -53,14 +46,16 @@ class CapturedFrame:
     seq: int
 
 
-Grab = tuple[np.ndarray, np.ndarray | None, np.ndarray | None]
+Grab = tuple[np.ndarray, np.ndarray | None, np.ndarray | None, float | None]
 
 
 class Grabber(Protocol):
-    """A frame source the driver thread polls. ``grab`` returns (left, right, depth) or None when
-    no frame came (end of file if ``is_file``, else a device failure)."""
+    """A frame source the driver thread polls. ``grab`` returns (left, right, depth, image time
+    on ``clock`` or None) or None when no frame came (end of file if ``is_file``, else a device
+    failure)."""
 
     is_file: bool
+    clock: Callable[[], float]
 
     def open(self) -> None: ...
 
@@ -89,7 +84,9 @@ def split_side_by_side(frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 class OpenCvGrabber:
     """``cv2.VideoCapture`` on a device index, a video file or a URL; ``side_by_side`` splits
-    each frame into left | right."""
+    each frame into left | right. OpenCV gives no exposure time: frames are stamped when read."""
+
+    clock = staticmethod(time.monotonic)
 
     def __init__(
         self,
@@ -130,73 +127,13 @@ class OpenCvGrabber:
             frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
         if self.layout == "side_by_side":
             left, right = split_side_by_side(frame)
-            return left, right, None
-        return frame, None, None
+            return left, right, None, None
+        return frame, None, None, None
 
     def release(self) -> None:
         if self._cap is not None:
             self._cap.release()
             self._cap = None
-
-
-def zed_available() -> tuple[bool, str]:
-    """Whether the ZED SDK (``pyzed``) can be used here, and why not."""
-    return _sl is not None, _ZED_REASON
-
-
-class ZedGrabber:
-    """The ZED SDK: rectified left/right and the SDK's depth (``depth_mode`` e.g. NEURAL).
-    Raises :class:`CameraUnavailable` at construction when ``pyzed`` is not importable."""
-
-    is_file = False
-
-    def __init__(self, resolution: str = "HD720", fps: int = 30, depth_mode: str = "NEURAL",
-                 serial: int | None = None):
-        if _sl is None:
-            raise CameraUnavailable(f"ZED SDK (pyzed) is not available here ({_ZED_REASON})")
-        self._init = _sl.InitParameters()
-        self._init.camera_resolution = getattr(_sl.RESOLUTION, resolution)
-        self._init.camera_fps = int(fps)
-        self._init.depth_mode = getattr(_sl.DEPTH_MODE, depth_mode)
-        self._init.coordinate_units = _sl.UNIT.METER
-        if serial is not None:
-            self._init.set_from_serial_number(int(serial))
-        self._cam = _sl.Camera()
-        self._runtime = _sl.RuntimeParameters()
-        self._mats = (_sl.Mat(), _sl.Mat(), _sl.Mat())
-        self._open = False
-
-    def open(self) -> None:
-        err = self._cam.open(self._init)
-        if err != _sl.ERROR_CODE.SUCCESS:
-            raise CameraError(f"ZED open failed: {err}")
-        self._open = True
-
-    def calibration(self) -> StereoCalibration:
-        """The rectified calibration the SDK reports (open first)."""
-        info = self._cam.get_camera_information()
-        conf = getattr(info, "camera_configuration", info)  # SDK 4 nests it, SDK 3 does not
-        cp = conf.calibration_parameters
-        res = getattr(conf, "resolution", None) or info.camera_resolution
-        return StereoCalibration(width=res.width, height=res.height, fx=cp.left_cam.fx,
-                                 fy=cp.left_cam.fy, cx=cp.left_cam.cx, cy=cp.left_cam.cy,
-                                 baseline_m=abs(cp.get_camera_baseline()))
-
-    def grab(self) -> Grab | None:
-        if self._cam.grab(self._runtime) != _sl.ERROR_CODE.SUCCESS:
-            return None
-        left, right, depth = self._mats
-        self._cam.retrieve_image(left, _sl.VIEW.LEFT)
-        self._cam.retrieve_image(right, _sl.VIEW.RIGHT)
-        self._cam.retrieve_measure(depth, _sl.MEASURE.DEPTH)
-        return (np.ascontiguousarray(left.get_data()[:, :, :3]),
-                np.ascontiguousarray(right.get_data()[:, :, :3]),
-                sanitize_depth(depth.get_data()))
-
-    def release(self) -> None:
-        if self._open:
-            self._cam.close()
-            self._open = False
 
 
 class LatestSlot:
@@ -247,14 +184,14 @@ class CameraDriver:
         blocking: bool | None = None,
         loop: bool = False,
         reconnect_delay_s: float = 0.5,
-        clock: Callable[[], float] = time.monotonic,
+        clock: Callable[[], float] | None = None,
     ):
         self.grabber = grabber
         self.calib = calib
         self.blocking = grabber.is_file if blocking is None else blocking
         self.loop = loop
         self.reconnect_delay_s = reconnect_delay_s
-        self.clock = clock
+        self.clock = clock or grabber.clock  # the clock the grabber's image times are on
         raw = calib is not None and calib.needs_rectification
         self._rectifier = Rectifier(calib) if raw else None
         self._slot = LatestSlot()
@@ -332,7 +269,7 @@ class CameraDriver:
                 self.last_error = str(e)
                 self.bad_frames += 1
                 continue
-            t = self.clock()
+            t_read = self.clock()
             if got is None:
                 self.grabber.release()
                 opened = False
@@ -345,7 +282,8 @@ class CameraDriver:
                 self.last_error = "no frame from device; reconnecting"
                 self._stop.wait(self.reconnect_delay_s)
                 continue
-            left, right, depth = got
+            left, right, depth, t_image = got
+            t = t_read if t_image is None else t_image
             why = self._check(left, right)
             if why:
                 self.bad_frames += 1

@@ -97,10 +97,12 @@ class MagCalibration:
     declination_rad: float = 0.0
 
 
-class PcanGpsDecoder:
-    """PCAN-GPS frames in, :class:`ImuBatch` and :class:`MagHeading` out. A sample is complete
-    once its acceleration and both rotation frames have arrived; it is stamped at the last of
-    them. Times in seconds on the caller's clock."""
+class ImuProcessor:
+    """Body-frame IMU samples and map-frame headings from a sensor's own frame: the mounting
+    rotation (sensor -> body), gyro bias and tilt estimated at the first standstill of
+    ``calib_s`` seconds, the magnetometer's heading (hard and soft iron, declination) and the
+    GPS course once moving. Fed by :class:`PcanGpsDecoder` (the PCAN-GPS frames) and the ZED's
+    SDK (:mod:`fsactors.hw.zed_imu`). Times in seconds on the caller's clock."""
 
     def __init__(self, mounting: np.ndarray | None = None, mag: MagCalibration | None = None, *,
                  calib_s: float = 2.0, mag_sigma_rad: float = 0.05,
@@ -118,11 +120,9 @@ class PcanGpsDecoder:
         self.course_sigma_rad = course_sigma_rad
         self.mag_heading, self.course_heading = mag_heading, course_heading
         self.source = source
-        self._db = pcan_gps_db()
         self._rotation = self.mounting  # sensor -> body, tilt included once estimated
         self.gyro_bias = np.zeros(3)  # rad/s, sensor frame
         self.calibrated = False
-        self._parts: dict[int, tuple[float, dict[str, float]]] = {}
         self._stamps: list[float] = []
         self._gyro: list[np.ndarray] = []  # sensor frame, rad/s, bias not removed
         self._accel: list[np.ndarray] = []  # sensor frame, m/s²
@@ -130,58 +130,14 @@ class PcanGpsDecoder:
         self._still_since: float | None = None
         self._still_gyro: list[np.ndarray] = []
         self._still_accel: list[np.ndarray] = []
-        self.counters = dict(frames=0, bad_frames=0, other_frames=0, samples=0, headings=0)
+        self.counters = dict(samples=0, headings=0)
         self.last_error = ""
 
-    # --- input -------------------------------------------------------------------------------
+    # --- input (sensor frame, SI) ------------------------------------------------------------
 
-    def on_frame(self, frame: CanFrame, now: float) -> None:
-        """A frame from the bus, received at ``now`` (s). Never raises."""
-        self.counters["frames"] += 1
-        if frame.is_error_frame or frame.arbitration_id not in DECODED_IDS:
-            self.counters["other_frames"] += 1
-            return
-        values = self._decode(frame)
-        if values is None:
-            return
-        fid = frame.arbitration_id
-        if fid == MAG_ID:
-            self._on_mag(values, now)
-        elif fid == COURSE_ID:
-            self._on_course(values, now)
-        else:
-            self._parts[fid] = (now, values)
-            if len(self._parts) == 3:
-                self._on_sample()
-
-    def _decode(self, frame: CanFrame) -> dict[str, float] | None:
-        msg = self._db.get_message_by_frame_id(frame.arbitration_id)
-        why = ""
-        if len(frame.data) != msg.length:
-            why = f"{msg.name}: DLC {len(frame.data)}, expected {msg.length}"
-        else:
-            values = msg.decode(frame.data, decode_choices=False)
-            for sig in msg.signals:
-                v = float(values[sig.name])
-                if not math.isfinite(v):
-                    why = f"{msg.name}.{sig.name} is {v}"
-                elif sig.minimum is not None and not sig.minimum <= v <= sig.maximum:
-                    why = f"{msg.name}.{sig.name} = {v} outside [{sig.minimum}, {sig.maximum}]"
-                if why:
-                    break
-        if why:
-            self.counters["bad_frames"] += 1
-            self.last_error = why
-            return None
-        return {k: float(v) for k, v in values.items()}
-
-    def _on_sample(self) -> None:
-        t = max(p[0] for p in self._parts.values())
-        a, ra, rb = (self._parts[i][1] for i in (ACCEL_ID, ROT_A_ID, ROT_B_ID))
-        self._parts.clear()
-        accel = np.array([a["Acceleration_X"], a["Acceleration_Y"], a["Acceleration_Z"]]) \
-            * (G0 / 1000.0)
-        gyro = np.radians([ra["Rotation_X"], ra["Rotation_Y"], rb["Rotation_Z"]])
+    def add_sample(self, t: float, gyro_rad_s: np.ndarray, accel_mps2: np.ndarray) -> None:
+        """One IMU sample at ``t``: angular rate (rad/s) and specific force (m/s²)."""
+        gyro, accel = np.asarray(gyro_rad_s, float), np.asarray(accel_mps2, float)
         self._stamps.append(t)
         self._gyro.append(gyro)
         self._accel.append(accel)
@@ -192,19 +148,20 @@ class PcanGpsDecoder:
             if t - self._still_since >= self.calib_s:
                 self._calibrate()
 
-    def _on_mag(self, v: dict[str, float], now: float) -> None:
+    def add_field(self, t: float, raw_ut: np.ndarray) -> None:
+        """One magnetometer reading at ``t`` (µT, uncalibrated)."""
         if not self.mag_heading:
             return
-        raw = np.array([v["MagneticField_X"], v["MagneticField_Y"], v["MagneticField_Z"]])
-        b = self._rotation @ (self.mag.soft_iron @ (raw - self.mag.hard_iron_ut))
-        self._heading(now, yaw_from_field(b, self.mag.declination_rad), self.mag_sigma_rad)
+        b = self._rotation @ (self.mag.soft_iron @ (np.asarray(raw_ut, float) - self.mag.hard_iron_ut))
+        self._heading(t, yaw_from_field(b, self.mag.declination_rad), self.mag_sigma_rad)
 
-    def _on_course(self, v: dict[str, float], now: float) -> None:
-        if not self.course_heading or v["GPS_Speed"] / 3.6 < self.course_min_speed_mps:
+    def add_course(self, t: float, course_deg: float, speed_mps: float) -> None:
+        """The GPS course (deg clockwise from north) at ground speed ``speed_mps``."""
+        if not self.course_heading or speed_mps < self.course_min_speed_mps:
             # slow, the course is noise
             return
-        yaw = math.pi / 2 - math.radians(v["GPS_Course"])  # clockwise from north -> CCW from east
-        self._heading(now, (yaw + math.pi) % (2 * math.pi) - math.pi, self.course_sigma_rad)
+        yaw = math.pi / 2 - math.radians(course_deg)  # clockwise from north -> CCW from east
+        self._heading(t, (yaw + math.pi) % (2 * math.pi) - math.pi, self.course_sigma_rad)
 
     def _heading(self, t: float, yaw: float, sigma: float) -> None:
         self._headings.append(MagHeading(stamp=t, trace=((self.source, t),), yaw=yaw,
@@ -251,6 +208,68 @@ class PcanGpsDecoder:
         return dict(self.counters, calibrated=self.calibrated,
                     gyro_bias_rad_s=[round(float(b), 6) for b in self.gyro_bias],
                     last_error=self.last_error)
+
+
+class PcanGpsDecoder(ImuProcessor):
+    """PCAN-GPS frames in, :class:`ImuBatch` and :class:`MagHeading` out. A sample is complete
+    once its acceleration and both rotation frames have arrived; it is stamped at the last of
+    them."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._db = pcan_gps_db()
+        self._parts: dict[int, tuple[float, dict[str, float]]] = {}
+        self.counters = dict(frames=0, bad_frames=0, other_frames=0, **self.counters)
+
+    def on_frame(self, frame: CanFrame, now: float) -> None:
+        """A frame from the bus, received at ``now`` (s). Never raises."""
+        self.counters["frames"] += 1
+        if frame.is_error_frame or frame.arbitration_id not in DECODED_IDS:
+            self.counters["other_frames"] += 1
+            return
+        values = self._decode(frame)
+        if values is None:
+            return
+        fid = frame.arbitration_id
+        if fid == MAG_ID:
+            self.add_field(now, np.array([values["MagneticField_X"], values["MagneticField_Y"],
+                                          values["MagneticField_Z"]]))
+        elif fid == COURSE_ID:
+            self.add_course(now, values["GPS_Course"], values["GPS_Speed"] / 3.6)
+        else:
+            self._parts[fid] = (now, values)
+            if len(self._parts) == 3:
+                self._on_sample()
+
+    def _decode(self, frame: CanFrame) -> dict[str, float] | None:
+        msg = self._db.get_message_by_frame_id(frame.arbitration_id)
+        why = ""
+        if len(frame.data) != msg.length:
+            why = f"{msg.name}: DLC {len(frame.data)}, expected {msg.length}"
+        else:
+            values = msg.decode(frame.data, decode_choices=False)
+            for sig in msg.signals:
+                v = float(values[sig.name])
+                if not math.isfinite(v):
+                    why = f"{msg.name}.{sig.name} is {v}"
+                elif sig.minimum is not None and not sig.minimum <= v <= sig.maximum:
+                    why = f"{msg.name}.{sig.name} = {v} outside [{sig.minimum}, {sig.maximum}]"
+                if why:
+                    break
+        if why:
+            self.counters["bad_frames"] += 1
+            self.last_error = why
+            return None
+        return {k: float(v) for k, v in values.items()}
+
+    def _on_sample(self) -> None:
+        t = max(p[0] for p in self._parts.values())
+        a, ra, rb = (self._parts[i][1] for i in (ACCEL_ID, ROT_A_ID, ROT_B_ID))
+        self._parts.clear()
+        accel = np.array([a["Acceleration_X"], a["Acceleration_Y"], a["Acceleration_Z"]]) \
+            * (G0 / 1000.0)
+        gyro = np.radians([ra["Rotation_X"], ra["Rotation_Y"], rb["Rotation_Z"]])
+        self.add_sample(t, gyro, accel)
 
 
 class PcanGpsEncoder:

@@ -16,8 +16,11 @@ camera:                    # ZED 2i through its SDK (rectified, factory calibrat
   resolution: HD720
   fps: 30
   depth_mode: NEURAL       # the SDK's depth, when the camera node's depth is "sdk"
-  calibration: zed2i       # cameras/<name>.yaml or a path: rectification of an OpenCV source
-imu:                       # PCAN-GPS on the AI CAN bus
+  # cameras/<name>.yaml or a path: rectification of an OpenCV source; with the ZED it must
+  # agree with the SDK's factory calibration (each run writes it as zed_<serial>.yaml: use it)
+  calibration: zed2i
+imu:
+  source: pcan_gps         # the PCAN-GPS on the AI CAN bus, or zed (the ZED 2i's, via its SDK)
   mounting_rpy_deg: [0.0, 0.0, 0.0]  # sensor -> body: roll, pitch, yaw (extrinsic x, y, z)
   calib_s: 2.0             # standstill at AS Ready that estimates gyro bias and tilt, s
 magnetometer:              # calibrate on site (rotate the car through a full circle)
