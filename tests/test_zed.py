@@ -296,6 +296,7 @@ def test_car_file_selects_the_zed_imu(tmp_path):
     assert (node.kind, node.group, set(node.inputs)) == ("zed_imu", g.spec.nodes["camera"].group,
                                                          {"wheels"})
     assert g.params["imu"].zed_serial == 77 and g.params["imu"].mounting_rpy_deg == (0, 0, 180)
+    assert node.heartbeat_timeout_s == 0.2  # beside the detector in the camera's actor
     assert g.spec.nodes["ekf"].inputs["imu"].source == "imu/imu"
     with pytest.raises(ConfigError, match="has none"):  # inspection: no camera node
         build_graph(GraphRequest(mission="inspection", hardware="car", car=str(car)))

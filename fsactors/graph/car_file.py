@@ -118,7 +118,9 @@ class CarFile(_Strict):
                 raise ValueError("imu.source zed: the ZED's IMU is read through the camera "
                                  "node, and this mission has none (use pcan_gps)")
             imu_params["zed_serial"] = cam.serial
-            imu_node.update(kind="zed_imu", group=camera_group, inputs={"can_rx": None})
+            # the camera's actor also runs the detector: its heartbeat may wait a frame's work
+            imu_node.update(kind="zed_imu", group=camera_group, inputs={"can_rx": None},
+                            heartbeat_timeout_s=0.2)
         return {"nodes": {
             "can_gateway": {"params": {"interface": c.interface, "channel": c.channel,
                                        "bitrate": c.bitrate}},

@@ -169,7 +169,7 @@ def _apply_car(layered: Layered, name_or_path: str) -> None:
         raise ConfigError([f"{path}: {e}"]) from None
     for node, spec in overlay["nodes"].items():
         if node in nodes:
-            for key in ("kind", "group"):
+            for key in ("kind", "group", "heartbeat_timeout_s"):
                 if key in spec:
                     layered.set(("nodes", node, key), spec[key], Mark(f"car file {path}"))
             for name, value in spec.get("inputs", {}).items():
