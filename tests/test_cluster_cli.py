@@ -90,7 +90,8 @@ def test_head_and_join_on_loopback():
         assert f"cluster 127.0.0.1:{port}" in r.stdout
         token = head_dir / "auth_token"
         assert token.stat().st_mode & 0o077 == 0 and len(token.read_text()) == 64
-        assert f"RAY_AUTH_TOKEN_PATH={token} fsactors start --address 127.0.0.1:{port}" in r.stdout
+        assert (f"RAY_AUTH_MODE=token RAY_AUTH_TOKEN_PATH={token} fsactors start --address "
+                f"127.0.0.1:{port}") in r.stdout
         again = _cli("head", "--port", str(free_port()), "--dir", str(head_dir))
         assert again.returncode == 2 and "already runs there" in again.stderr
         r = _cli("join", f"127.0.0.1:{port}", "--token-file", str(token), "--dir", str(pc_dir),

@@ -98,6 +98,11 @@ def test_gateway_on_incar_mission_completes(dual):
     assert run["completed"] and run["final_as_state"] == "finished"
     assert not run["ebs_triggered"] and run["events"] == []
     assert len(run["laps"]) == 1
+    # the clock check ran over both nodes: one machine, one clock (lockstep would not refuse)
+    clocks = run["clocks"]
+    assert set(clocks["nodes"]) == {head, incar} and clocks["bound_ms"] == 5.0
+    assert all(abs(c["clock"]["offset_ms"]) <= c["clock"]["rtt_ms"] / 2 + 0.5
+               for c in clocks["nodes"].values())
 
 
 def test_losing_incar_while_driving_is_a_comms_loss_emergency(dual):

@@ -260,7 +260,7 @@ def stop_node(state_dir: Path) -> list[str]:
 
 def driver_command(state: NodeState) -> str:
     """The shell line that runs a mission on this cluster from this computer."""
-    env = f"RAY_AUTH_TOKEN_PATH={state.token_file}"
+    env = f"RAY_AUTH_MODE=token RAY_AUTH_TOKEN_PATH={state.token_file}"
     if not state.loopback:
         env += f" FSACTORS_RAY_CLUSTER=1 FSACTORS_RAY_NODE_IP={state.node_ip}"
     return f"{env} fsactors start --address {state.address} ..."

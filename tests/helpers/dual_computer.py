@@ -92,7 +92,7 @@ def mission(address: str, out: Path, kill_incar: bool, state: dict) -> dict:
         state["after_kill_wall_s"] = round(time.perf_counter() - state.pop("kill_wall"), 1)
     keep = ("completed", "final_as_state", "ebs_triggered", "estop_request_t_s", "ebs_reaction_ms",
             "emergency_reason", "events", "placement", "sim_time_s", "laps", "stop_distance_m",
-            "as_history", "final_master_state", "wall_time_s", "dataplane")
+            "as_history", "final_master_state", "wall_time_s", "dataplane", "clocks")
     return {**{k: report.get(k) for k in keep}, **state}
 
 
