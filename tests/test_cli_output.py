@@ -15,7 +15,8 @@ from fsactors.graph.loader import list_missions
 from fsactors.sim.scoring import score_run
 
 COMMANDS = ["", "start", "missions", "validate", "explain", "nodes", "health", "replay",
-            "dashboard", "track", "track convert", "track generate"]
+            "dashboard", "track", "track convert", "track generate", "cluster", "cluster head",
+            "cluster join", "cluster status", "cluster stop"]
 
 
 def invoke(args: list[str], **env: str):

@@ -15,6 +15,7 @@ import typer
 from fsactors.app.help_format import PlainCommand
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
+                  short_help="This computer's node of the car's Ray cluster.",
                   help="Start, inspect and stop this computer's node of the car's Ray cluster.")
 
 DIR_OPTION = typer.Option(None, "--dir", metavar="DIR", file_okay=False,
