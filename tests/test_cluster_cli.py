@@ -70,6 +70,25 @@ def test_bad_input_is_one_line_exit_2(tmp_path, args, where):
     assert not (tmp_path / "state").exists()  # nothing written, nothing started
 
 
+def test_a_stale_record_ends_nothing_and_status_says_why(tmp_path):
+    """A record whose PIDs now belong to other processes (PID reuse): stop ends none of them;
+    status of a cluster that is gone is one line."""
+    state = tmp_path / "state"
+    state.mkdir()
+    (state / "auth_token").write_text("t" * 64)
+    me = psutil.Process()
+    (state / "node.json").write_text(json.dumps({
+        "role": "head", "node_ip": "127.0.0.1", "address": f"127.0.0.1:{free_port()}",
+        "resources": {"onboard": 1}, "token_file": str(state / "auth_token"),
+        "ray_dir": str(state / "ray"), "pids": [[me.pid, me.create_time() - 100.0]]}))
+    r = CliRunner().invoke(app, ["cluster", "status", "--dir", str(state)])
+    assert r.exit_code == 2 and r.output.count("\n") == 1
+    assert "cannot query the cluster" in r.output and "Connection refused" in r.output
+    r = CliRunner().invoke(app, ["cluster", "stop", "--dir", str(state)])
+    assert r.exit_code == 0 and "stopped: 0 process(es)" in r.output and me.is_running()
+    assert read_state(state) is None
+
+
 def _cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items()
            if k not in ("RAY_TMPDIR", "RAY_AUTH_TOKEN_PATH", "RAY_ADDRESS")}

@@ -270,9 +270,13 @@ def cluster_report(state: NodeState, timeout_s: float = 60.0) -> dict[str, Any]:
     """Join the cluster as a driver (in a child process, with the node's token) and report its
     nodes, where a task asking for each custom resource lands, and each node's clock against
     this computer's (runtime.clock_check)."""
-    r = subprocess.run([sys.executable, "-m", "fsactors.runtime.cluster_probe", state.address],
-                       env=node_env(state.node_ip, Path(state.token_file)), capture_output=True,
-                       text=True, timeout=timeout_s)
+    try:
+        r = subprocess.run([sys.executable, "-m", "fsactors.runtime.cluster_probe",
+                            state.address], env=node_env(state.node_ip, Path(state.token_file)),
+                           capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise ClusterError(f"the cluster at {state.address} did not answer within "
+                           f"{timeout_s:.0f} s") from None
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
     if r.returncode != 0 or not lines:
         tail = [ln.strip() for ln in r.stderr.splitlines() if ln.strip()]
