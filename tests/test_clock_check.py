@@ -58,11 +58,18 @@ def test_problems_name_each_node_beyond_the_bound():
     assert "10.0.0.2" in problems[0] and "-7.500 ms" in problems[0] and "bound 5 ms" in problems[0]
     assert "chrony" in problems[0] and "\n" not in problems[0]
     assert clock_problems(nodes, bound_ms=8.0) == []
+    nodes["c" * 32] = {"ip": "10.0.0.3", "clock": None, "error": "GetTimeoutError: timed out"}
+    (gone,) = clock_problems(nodes, bound_ms=8.0)
+    assert "10.0.0.3" in gone and "could not be read" in gone and "GetTimeoutError" in gone
 
 
 def _ahead_20ms() -> float:
     """The probes' clock, 20 ms ahead (shipped by value: Ray's workers cannot import tests)."""
     return time.time() + 0.020
+
+
+def _broken_clock() -> float:
+    raise OSError("no clock")
 
 
 @pytest.fixture
@@ -88,6 +95,10 @@ def test_probe_measures_a_node_whose_clock_runs_off(by_value):
     assert c["offset_ms"] == pytest.approx(20.0, abs=c["rtt_ms"] / 2 + 0.5)
     assert c["samples"] == 8 and len(off["problems"]) == 1 and off["bound_ms"] == 5.0
     assert check_run_clocks(5.0) is None  # one node: one clock, nothing to check
+    broken = check_run_clocks(5.0, clock=_broken_clock, min_nodes=1)
+    (n,) = broken["nodes"].values()
+    assert n["clock"] is None and "no clock" in n["error"]
+    assert len(broken["problems"]) == 1 and "could not be read" in broken["problems"][0]
 
 
 @pytest.mark.ray

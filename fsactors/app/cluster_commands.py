@@ -146,7 +146,8 @@ def status(
                         if k not in ("memory", "object_store_memory"))
         c = n.get("clock")
         clock = (f"clock {c['offset_ms']:+.3f} ms (rtt {c['rtt_ms']:.3f} ms)"
-                 + ("  OFF" if abs(c["offset_ms"]) > DEFAULT_BOUND_MS else "")) if c else ""
+                 + ("  OFF" if abs(c["offset_ms"]) > DEFAULT_BOUND_MS else "")) if c \
+            else f"clock not read: {n.get('error', 'no answer')}"
         typer.echo(f"  {nid[:8]} {n.get('ip', '?'):<15} {res}  {clock}")
     for k, nid in rep["placement"].items():
         typer.echo(f"  {k}: task ran on {nid[:8] if nid else 'NO NODE (pending)'}")

@@ -60,8 +60,15 @@ def node_clock(samples: list[ClockSample]) -> dict[str, float]:
 
 
 def clock_problems(nodes: dict[str, dict[str, Any]], bound_ms: float) -> list[str]:
-    """One line per node whose clock is off by more than ``bound_ms``."""
-    return [f"clock of node {n.get('ip', nid)} ({nid[:8]}) is {c['offset_ms']:+.3f} ms off "
-            f"this computer's (bound {bound_ms:g} ms, round trip {c['rtt_ms']:.3f} ms): sync the "
-            "computers' clocks (chrony or linuxptp) before driving"
-            for nid, n in nodes.items() if abs((c := n["clock"])["offset_ms"]) > bound_ms]
+    """One line per node whose clock is off by more than ``bound_ms`` or could not be read
+    (``clock`` None)."""
+    out = []
+    for nid, n in nodes.items():
+        c, where = n["clock"], f"node {n.get('ip', nid)} ({nid[:8]})"
+        if c is None:
+            out.append(f"the clock of {where} could not be read ({n.get('error', 'no answer')})")
+        elif abs(c["offset_ms"]) > bound_ms:
+            out.append(f"clock of {where} is {c['offset_ms']:+.3f} ms off this computer's (bound "
+                       f"{bound_ms:g} ms, round trip {c['rtt_ms']:.3f} ms): sync the computers' "
+                       "clocks (chrony or linuxptp) before driving")
+    return out

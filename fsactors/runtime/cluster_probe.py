@@ -8,6 +8,7 @@ from the environment, as ``fsactors cluster status`` sets them) and prints one J
 from __future__ import annotations
 
 import json
+import re
 import sys
 import time
 from typing import Any, Callable
@@ -32,6 +33,12 @@ class ClockProbe:
         return self.clock()
 
 
+def _last_line(e: Exception) -> str:
+    """What went wrong, in one line: the last line of Ray's error (the cause), no colours."""
+    lines = [ln.strip() for ln in re.sub(r"\x1b\[[0-9;]*m", "", str(e)).splitlines() if ln.strip()]
+    return f"{type(e).__name__}: {lines[-1] if lines else ''}"
+
+
 def alive_nodes() -> list[dict[str, Any]]:
     return [n for n in ray.nodes() if n["Alive"]]
 
@@ -39,17 +46,24 @@ def alive_nodes() -> list[dict[str, Any]]:
 def measure_clocks(samples: int = SAMPLES, clock: Callable[[], float] | None = None
                    ) -> dict[str, dict[str, Any]]:
     """Per alive node (by node id): its ``ip`` and ``clock`` (clock_check.node_clock) against
-    this process's ``time.time``; ``clock`` is the probes' clock (None: their ``time.time``)."""
+    this process's ``time.time``, or ``clock`` None and the ``error`` where its probe did not
+    answer; ``clock`` is the probes' clock (None: their ``time.time``)."""
     nodes = alive_nodes()
     probes = [ClockProbe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
         n["NodeID"], soft=False)).remote(clock) for n in nodes]
+    warm = [p.now.remote() for p in probes]  # each probe started (a new worker process)
+    out = {}
     try:
-        ray.get([p.now.remote() for p in probes], timeout=PROBE_TIMEOUT_S)  # started, warm
-        out = {}
-        for n, p in zip(nodes, probes):
-            got = [sample(lambda: ray.get(p.now.remote(), timeout=PROBE_TIMEOUT_S))
-                   for _ in range(samples)]
-            out[n["NodeID"]] = {"ip": n["NodeManagerAddress"], "clock": node_clock(got)}
+        for n, p, first in zip(nodes, probes, warm):
+            entry: dict[str, Any] = {"ip": n["NodeManagerAddress"], "clock": None}
+            try:
+                ray.get(first, timeout=PROBE_TIMEOUT_S)
+                entry["clock"] = node_clock([
+                    sample(lambda: ray.get(p.now.remote(), timeout=PROBE_TIMEOUT_S))
+                    for _ in range(samples)])
+            except ray.exceptions.RayError as e:  # a node that does not answer has no clock
+                entry["error"] = _last_line(e)
+            out[n["NodeID"]] = entry
         return out
     finally:
         for p in probes:
@@ -100,7 +114,7 @@ def report(address: str) -> dict[str, Any]:
              for n in alive_nodes()}
     clocks = measure_clocks()
     for nid, c in clocks.items():
-        nodes.setdefault(nid, {})["clock"] = c["clock"]
+        nodes.setdefault(nid, {}).update({k: v for k, v in c.items() if k != "ip"})
     return {"address": address, "driver_node": ray.get_runtime_context().get_node_id(),
             "nodes": nodes, "placement": placement_check()}
 
