@@ -111,7 +111,8 @@ def test_wall_run_refuses_to_drive_when_a_clock_is_off(by_value, tmp_path, monke
                         lambda bound_ms: real(bound_ms, clock=_ahead_20ms, min_nodes=1))
     opts = mission_run.RunOptions(mission="acceleration", clock="wall", out=tmp_path,
                                   record=False)
-    with pytest.raises(mission_run.RunError, match=r"clock of node .* \+20\.\d+ ms off .*bound 5 ms"):
+    with pytest.raises(mission_run.RunError,
+                       match=r"clock of node .* \+20\.\d+ ms off .*bound 5 ms"):
         mission_run.run_mission(opts)
     assert not (tmp_path / "report.json").exists()  # it never drove
 

@@ -152,7 +152,8 @@ class ImuProcessor:
         """One magnetometer reading at ``t`` (µT, uncalibrated)."""
         if not self.mag_heading:
             return
-        b = self._rotation @ (self.mag.soft_iron @ (np.asarray(raw_ut, float) - self.mag.hard_iron_ut))
+        raw = np.asarray(raw_ut, float)
+        b = self._rotation @ (self.mag.soft_iron @ (raw - self.mag.hard_iron_ut))
         self._heading(t, yaw_from_field(b, self.mag.declination_rad), self.mag_sigma_rad)
 
     def add_course(self, t: float, course_deg: float, speed_mps: float) -> None:

@@ -31,6 +31,10 @@ from fsactors.hw.camera import CameraError, CameraUnavailable, Grab
 from fsactors.hw.stereo import StereoCalibration, sanitize_depth
 
 
+ImuReading = tuple[float, np.ndarray, np.ndarray]  # t (s), gyro (rad/s), accel (m/s²)
+FieldReading = tuple[float, np.ndarray]  # t (s), magnetic field (µT)
+
+
 def _sdk() -> Any:
     """``pyzed.sl``; CameraUnavailable if it cannot be loaded."""
     try:
@@ -120,8 +124,7 @@ class ZedCamera:
                     np.ascontiguousarray(right.get_data()[:, :, :3]),
                     sanitize_depth(depth.get_data()) if self.depth else None, t_image)
 
-    def sensors(self) -> tuple[tuple[float, np.ndarray, np.ndarray] | None,
-                               tuple[float, np.ndarray] | None]:
+    def sensors(self) -> tuple[ImuReading | None, FieldReading | None]:
         """The newest IMU sample ``(t, gyro rad/s, accel m/s²)`` and magnetometer reading
         ``(t, field µT)`` (t: s since the epoch), each None when unavailable."""
         sl = self.sl
@@ -233,8 +236,8 @@ class ZedImuReader:
         _sdk()
         self.serial, self.period_s = serial, 1.0 / poll_hz
         self.keep = keep
-        self._imu: list[tuple[float, np.ndarray, np.ndarray]] = []
-        self._mag: list[tuple[float, np.ndarray]] = []
+        self._imu: list[ImuReading] = []
+        self._mag: list[FieldReading] = []
         self._last = (None, None)  # the last IMU and magnetometer timestamps taken
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -265,7 +268,7 @@ class ZedImuReader:
                     self.counters["dropped"] += len(q) - self.keep
                     del q[:len(q) - self.keep]
 
-    def take(self) -> tuple[list[tuple[float, np.ndarray, np.ndarray]], list[tuple[float, np.ndarray]]]:
+    def take(self) -> tuple[list[ImuReading], list[FieldReading]]:
         """The IMU samples and magnetometer readings since the last call, oldest first."""
         with self._lock:
             out = (self._imu, self._mag)
