@@ -46,7 +46,7 @@ def test_opencv_reads_the_mjpeg_stream_as_a_side_by_side_camera():
 
         grab = OpenCvGrabber(server.url, "side_by_side")
         grab.open()
-        left, right, _ = grab.grab()
+        left, right, _, _ = grab.grab()
         grab.release()
         assert left.shape == right.shape == (90, 160, 3)
         assert right[..., 2].mean() > 200 and left.mean() < 20
