@@ -18,7 +18,6 @@ white noise of ``bearing_noise_deg``. Covariances are the second moment of this 
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -31,9 +30,9 @@ from fsactors.messages import ConeColor, ConeObservations
 _SWAP = {ConeColor.BLUE: ConeColor.YELLOW, ConeColor.YELLOW: ConeColor.BLUE,
          ConeColor.ORANGE: ConeColor.LARGE_ORANGE, ConeColor.LARGE_ORANGE: ConeColor.ORANGE,
          ConeColor.UNKNOWN: ConeColor.UNKNOWN}
-_SWAP_LUT = np.array([_SWAP[ConeColor(i)] for i in range(len(ConeColor))], np.int64)
-# plain ints: numpy compares and assigns an IntEnum member through a slow generic path
+_SWAP_LIST = [int(_SWAP[ConeColor(i)]) for i in range(len(ConeColor))]
 _BLUE, _UNKNOWN = int(ConeColor.BLUE), int(ConeColor.UNKNOWN)
+TWO_PI = 2 * math.pi
 
 
 class PerceptionParams(BaseModel):
@@ -65,7 +64,15 @@ class PerceptionParams(BaseModel):
 
 
 class ConePerceptionModel:
-    """Draws :class:`ConeObservations` (base_link) of a map-frame cone set for a given pose."""
+    """Draws :class:`ConeObservations` (base_link) of a map-frame cone set for a given pose.
+
+    A frame holds a handful of cones, so past the rotation into the camera frame (numpy over
+    every cone: its BLAS dot product sets the bits the rest builds on) each cone is a few float
+    operations in Python, where numpy's per-call overhead would be most of the cost; only cones
+    in the grid cells around the camera (:meth:`_candidates`) are looked at."""
+
+    #: the cone grid's cell (m); a camera cell's candidates cover its cell grown by the range
+    CELL_M = 2.5
 
     def __init__(self, params: PerceptionParams, cones_xy: np.ndarray, cones_color: np.ndarray,
                  rng: np.random.Generator, sensor: str = "camera"):
@@ -87,17 +94,12 @@ class ConePerceptionModel:
                               1e-3, 1e3)
         self.u_mean = -k * self.u_sigma
         self._a = params.median_abs_error_at_7m_m / math.expm1(7.0 / params.error_growth_m)
-
-    def range_scale(self, d: np.ndarray) -> np.ndarray:
-        """s(d), the range-error scale (m) at true camera range d (m)."""
-        return self._a * np.expm1(np.asarray(d) / self.params.error_growth_m)
-
-    def colour_bias(self, d: np.ndarray, color: np.ndarray) -> np.ndarray:
-        """c(d, colour): the extra range offset (m) of blue cones; 0 for the others."""
-        p = self.params
-        bump = -p.blue_extra_short_m * np.exp(-((np.asarray(d) - p.blue_bias_center_m)
-                                                / p.blue_bias_width_m) ** 2)
-        return np.where(np.asarray(color) == _BLUE, bump, 0.0)
+        self._colors = color.tolist()
+        self._grid: dict[tuple[int, int], list[int]] = {}
+        for i, (qx, qy) in enumerate(xy.tolist()):
+            key = (math.floor(qx / self.CELL_M), math.floor(qy / self.CELL_M))
+            self._grid.setdefault(key, []).append(i)
+        self._cand: dict[tuple[int, int], np.ndarray] = {}
 
     def detect_prob(self, d: np.ndarray) -> np.ndarray:
         """Probability (0..1) that a visible, unoccluded cone at range d (m) is detected."""
@@ -105,15 +107,27 @@ class ConePerceptionModel:
         return p.detect_prob_near / (1.0 + np.exp((np.asarray(d) - p.detect_range_50_m)
                                                   / p.detect_falloff_m))
 
-    @staticmethod
-    @functools.lru_cache(maxsize=64)
-    def _nearer(n: int) -> np.ndarray:
-        """(n, n) bool, [i, j]: cone i is nearer than cone j (in a nearest-first list)."""
-        return np.arange(n)[:, None] < np.arange(n)[None, :]
+    def _candidates(self, cx: float, cy: float) -> np.ndarray:
+        """Indices (rising) of the cones within ``range_max_m`` (a square around it, with a
+        margin far above round-off) of any point of the grid cell of the camera at (cx, cy)."""
+        g = self.CELL_M
+        key = (math.floor(cx / g), math.floor(cy / g))
+        cand = self._cand.get(key)
+        if cand is None:
+            reach = math.ceil((self.params.range_max_m + 1e-3) / g)
+            ix, iy = key
+            cand = np.array(sorted(i for kx in range(ix - reach, ix + reach + 1)
+                                   for ky in range(iy - reach, iy + reach + 1)
+                                   for i in self._grid.get((kx, ky), ())), np.int64)
+            if len(self._cand) > 10_000:
+                self._cand.clear()
+            self._cand[key] = cand
+        return cand
 
-    def visible(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Indices of cones in the field of view and range, with their camera range (m) and
-        bearing (rad, CCW from base_link x), occluded ones removed if enabled."""
+    def _visible(self, x: float, y: float, yaw: float) -> list[tuple[float, int, float]]:
+        """(camera range m, cone index, bearing rad CCW from base_link x) of the cones in the
+        field of view and range, nearest first (ties by index), occluded ones removed if
+        enabled: a cone is hidden when a nearer one (hidden or not) covers its bearing."""
         p = self.params
         c, s = math.cos(yaw), math.sin(yaw)
         cam = np.array([x + c * p.camera_xy[0] - s * p.camera_xy[1],
@@ -121,57 +135,92 @@ class ConePerceptionModel:
         d_map = self.cones_xy - cam
         fwd = d_map @ np.array([c, s])
         left = d_map @ np.array([-s, c])
-        rng_ = np.hypot(fwd, left)
-        brg = np.arctan2(left, fwd)
-        keep = ((rng_ >= p.range_min_m) & (rng_ <= p.range_max_m)
-                & (np.abs(brg) <= math.radians(p.fov_deg) / 2))
-        idx = np.flatnonzero(keep)
-        idx = idx[np.argsort(rng_[idx], kind="stable")]  # nearest first
-        rng_, brg = rng_[idx], brg[idx]
-        if p.occlusion and len(idx) > 1:
-            half = np.arctan2(p.cone_radius_m, rng_)  # angular half-width of each cone
-            sep = np.abs(np.remainder(brg[None, :] - brg[:, None] + np.pi, 2 * np.pi) - np.pi)
-            nearer = self._nearer(len(idx))
-            shown = ~(nearer & (sep < half[:, None])).any(axis=0)  # [i, j]: i hides j
-            idx, rng_, brg = idx[shown], rng_[shown], brg[shown]
-        return idx, rng_, brg
+        cand = self._candidates(float(cam[0]), float(cam[1]))
+        if not len(cand):
+            return []
+        fwd, left = fwd[cand], left[cand]
+        lo, hi, half_fov = p.range_min_m, p.range_max_m, math.radians(p.fov_deg) / 2
+        atan2 = math.atan2
+        seen = []
+        for i, r, f, lf in zip(cand.tolist(), np.hypot(fwd, left).tolist(), fwd.tolist(),
+                               left.tolist()):
+            if lo <= r <= hi:
+                b = atan2(lf, f)
+                if abs(b) <= half_fov:
+                    seen.append((r, i, b))
+        seen.sort()
+        if not p.occlusion or len(seen) < 2:
+            return seen
+        rad, pi = p.cone_radius_m, math.pi
+        front: list[tuple[float, float]] = []  # (bearing, angular half-width) of nearer cones
+        shown = []
+        for e in seen:
+            b = e[2]
+            if not any(abs((b - bi + pi) % TWO_PI - pi) < hi_ for bi, hi_ in front):
+                shown.append(e)
+            front.append((b, atan2(rad, e[0])))
+        return shown
+
+    def visible(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices of cones in the field of view and range, with their camera range (m) and
+        bearing (rad, CCW from base_link x), nearest first, occluded ones removed if enabled."""
+        seen = self._visible(x, y, yaw)
+        return (np.array([e[1] for e in seen], np.int64), np.array([e[0] for e in seen], float),
+                np.array([e[2] for e in seen], float))
 
     def observe(self, x: float, y: float, yaw: float, stamp: float) -> ConeObservations:
         """One frame seen from base_link pose (x, y, yaw) in the map frame at ``stamp`` (s)."""
         if not all(math.isfinite(v) for v in (x, y, yaw, stamp)):
             raise ValueError(f"non-finite pose or stamp: {(x, y, yaw, stamp)}")
         p, g = self.params, self.rng
-        idx, d, brg = self.visible(x, y, yaw)
-        u = g.random((2, len(idx)))  # detection, colour confusion
-        z = g.standard_normal((2, len(idx)))  # range, bearing
-        hit = u[0] < self.detect_prob(d)
-        if hit.all():  # near cones mostly: no copies
-            u = u[1]
-        else:
-            idx, d, brg, u, z = idx[hit], d[hit], brg[hit], u[1, hit], z[:, hit]
-        true_color = self.cones_color[idx]
-        s = self.range_scale(d)
-        bias = self.colour_bias(d, true_color)
-        err = s * (self.u_mean + self.u_sigma * z[0]) + bias
-        d_est = d + np.maximum(err, -0.9 * d)
+        seen = self._visible(x, y, yaw)
+        n = len(seen)
+        (u_det, u_col), (z_rng, z_brg) = g.random((2, n)).tolist(), \
+            g.standard_normal((2, n)).tolist()  # detection, colour confusion; range, bearing
+        exp, cos, sin = math.exp, math.cos, math.sin
+        near, d50, fall = p.detect_prob_near, p.detect_range_50_m, p.detect_falloff_m
+        a, growth, expm1 = self._a, p.error_growth_m, math.expm1
+        u_mean, u_sigma = self.u_mean, self.u_sigma
+        neg_short, center, width = -p.blue_extra_short_m, p.blue_bias_center_m, p.blue_bias_width_m
         sig_b = math.radians(p.bearing_noise_deg)
-        b_est = brg + sig_b * z[1]
-        n = len(idx)
-        xy = np.empty((n, 2))
-        xy[:, 0] = p.camera_xy[0] + d_est * np.cos(b_est)
-        xy[:, 1] = p.camera_xy[1] + d_est * np.sin(b_est)
-        color = np.where(u < p.p_swap + p.p_unknown, _SWAP_LUT[true_color], true_color)
-        color[u < p.p_unknown] = _UNKNOWN
-        # second moment of the error: radial E[e²] = (s·μ + c)² + s²σ², tangential
-        # E[(d + e)²]·σ_b² (the bearing error acts at the estimated range)
-        s_mean, s_var = s * self.u_mean, (s * self.u_sigma) ** 2
-        var_r = (s_mean + bias) ** 2 + s_var
-        var_t = ((d + s_mean + bias) ** 2 + s_var) * sig_b**2 + 1e-6
-        cb, sb = np.cos(brg), np.sin(brg)  # R·diag(var_r, var_t)·Rᵀ, R the ray rotation
-        cb2, sb2 = cb**2, sb**2
-        cov = np.empty((n, 2, 2))
-        cov[:, 0, 0] = var_r * cb2 + var_t * sb2
-        cov[:, 0, 1] = cov[:, 1, 0] = (var_r - var_t) * cb * sb
-        cov[:, 1, 1] = var_r * sb2 + var_t * cb2
-        return ConeObservations(stamp=stamp, trace=((self.sensor, stamp),), xy=xy,
-                                color=color, cov=cov)
+        sig_b2 = sig_b**2
+        cam_x, cam_y = p.camera_xy
+        p_unknown = p.p_unknown
+        p_confused = p.p_swap + p_unknown
+        colors, swap = self._colors, _SWAP_LIST
+        xy, color, cov = [], [], []
+        for (d, i, brg), ud, uc, zr, zb in zip(seen, u_det, u_col, z_rng, z_brg):
+            if ud >= near / (1.0 + exp((d - d50) / fall)):
+                continue
+            true_color = colors[i]
+            s = a * expm1(d / growth)
+            if true_color == _BLUE:
+                q = (d - center) / width
+                bias = neg_short * exp(-(q * q))
+            else:
+                bias = 0.0
+            err = s * (u_mean + u_sigma * zr) + bias
+            d_est = d + max(err, -0.9 * d)
+            b_est = brg + sig_b * zb
+            xy.append((cam_x + d_est * cos(b_est), cam_y + d_est * sin(b_est)))
+            if uc < p_unknown:
+                color.append(_UNKNOWN)
+            else:
+                color.append(swap[true_color] if uc < p_confused else true_color)
+            # second moment of the error: radial E[e²] = (s·μ + c)² + s²σ², tangential
+            # E[(d + e)²]·σ_b² (the bearing error acts at the estimated range)
+            s_mean, s_dev = s * u_mean, s * u_sigma
+            s_var = s_dev * s_dev
+            q = s_mean + bias
+            var_r = q * q + s_var
+            q = d + s_mean + bias
+            var_t = (q * q + s_var) * sig_b2 + 1e-6
+            cb, sb = cos(brg), sin(brg)  # R·diag(var_r, var_t)·Rᵀ, R the ray rotation
+            cb2, sb2 = cb * cb, sb * sb
+            off = (var_r - var_t) * cb * sb
+            cov.append(((var_r * cb2 + var_t * sb2, off), (off, var_r * sb2 + var_t * cb2)))
+        m = len(xy)
+        return ConeObservations(stamp=stamp, trace=((self.sensor, stamp),),
+                                xy=np.array(xy, float).reshape(m, 2),
+                                color=np.array(color, np.int64),
+                                cov=np.array(cov, float).reshape(m, 2, 2))
