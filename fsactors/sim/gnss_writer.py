@@ -10,6 +10,7 @@ direction of motion (CCW from east).
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import struct
@@ -46,11 +47,8 @@ _U4_MAX = 2**32 - 1
 def _ubx_frame(cls: int, msg_id: int, payload: bytes) -> bytes:
     """A UBX frame: sync, class, id, length, payload, 8-bit Fletcher checksum."""
     body = bytes((cls, msg_id)) + len(payload).to_bytes(2, "little") + payload
-    ck_a = ck_b = 0
-    for b in body:
-        ck_a = (ck_a + b) & 0xFF
-        ck_b = (ck_b + ck_a) & 0xFF
-    return b"\xb5\x62" + body + bytes((ck_a, ck_b))
+    # CK_A is the byte sum, CK_B the sum of CK_A's running values, both mod 256
+    return b"\xb5\x62" + body + bytes((sum(body) & 0xFF, sum(itertools.accumulate(body)) & 0xFF))
 
 
 def nav_pvt(lat_deg: float, lon_deg: float, height_m: float, utc: datetime, *, fix: FixType,

@@ -100,6 +100,7 @@ class ConePerceptionModel:
             key = (math.floor(qx / self.CELL_M), math.floor(qy / self.CELL_M))
             self._grid.setdefault(key, []).append(i)
         self._cand: dict[tuple[int, int], np.ndarray] = {}
+        self._vec = np.zeros(2)  # scratch: the camera position, then each rotation row
 
     def detect_prob(self, d: np.ndarray) -> np.ndarray:
         """Probability (0..1) that a visible, unoccluded cone at range d (m) is detected."""
@@ -130,12 +131,16 @@ class ConePerceptionModel:
         enabled: a cone is hidden when a nearer one (hidden or not) covers its bearing."""
         p = self.params
         c, s = math.cos(yaw), math.sin(yaw)
-        cam = np.array([x + c * p.camera_xy[0] - s * p.camera_xy[1],
-                        y + s * p.camera_xy[0] + c * p.camera_xy[1]])
-        d_map = self.cones_xy - cam
-        fwd = d_map @ np.array([c, s])
-        left = d_map @ np.array([-s, c])
-        cand = self._candidates(float(cam[0]), float(cam[1]))
+        cx = x + c * p.camera_xy[0] - s * p.camera_xy[1]
+        cy = y + s * p.camera_xy[0] + c * p.camera_xy[1]
+        v = self._vec
+        v[0], v[1] = cx, cy
+        d_map = self.cones_xy - v
+        v[0], v[1] = c, s
+        fwd = d_map @ v
+        v[0], v[1] = -s, c
+        left = d_map @ v
+        cand = self._candidates(cx, cy)
         if not len(cand):
             return []
         fwd, left = fwd[cand], left[cand]

@@ -20,6 +20,7 @@ import bisect
 import collections
 import itertools
 import math
+import operator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -200,6 +201,17 @@ def load_sensors_config(path: str | Path | None = None) -> SensorsConfig:
 # --- sensors -------------------------------------------------------------------------------------
 
 
+class Columns:
+    """The truth columns a sensor reads (indices into :data:`TRUTH_COLUMNS`): ``get`` takes
+    them from a row as a tuple, ``yaw`` is the yaw's place among them (None: not read)."""
+
+    __slots__ = ("get", "yaw")
+
+    def __init__(self, *cols: int):
+        self.get = operator.itemgetter(*cols) if len(cols) > 1 else lambda row: (row[cols[0]],)
+        self.yaw = cols.index(YAW) if YAW in cols else None
+
+
 class Instants:
     """The instants of one :meth:`SensorSuite.step`: times ``t`` (s, rising) with truth rows
     ``x`` (:data:`TRUTH_COLUMNS`), and the last instant of the step before (``t_prev``,
@@ -212,23 +224,27 @@ class Instants:
         self.t, self.x, self.t_prev, self.x_prev = t, x, t_prev, x_prev
         self.t_eps = [ti + _EPS for ti in t]
 
-    def truth_at(self, ts: float) -> tuple[float, ...]:
-        """The truth row at sample time ``ts``: the row of the first instant ``t`` with
-        ``ts <= t + ε``, linearly interpolated towards the instant before it (none before the
-        first step ever), yaw along the shorter arc."""
+    def truth_at(self, ts: float, cols: Columns) -> tuple[float, ...]:
+        """The truth at sample time ``ts`` in the columns ``cols``: the row of the first
+        instant ``t`` with ``ts <= t + ε``, linearly interpolated towards the instant before
+        it (none before the first step ever), yaw along the shorter arc."""
         i = bisect.bisect_left(self.t_eps, ts)
         t, b = self.t[i], self.x[i]
         if t - ts <= _EPS:
-            return b
+            return cols.get(b)
         if i:
             ta, a = self.t[i - 1], self.x[i - 1]
         elif self.x_prev is not None:
             ta, a = self.t_prev, self.x_prev
         else:
-            return b
-        w = min(max((ts - ta) / (t - ta), 0.0), 1.0)
+            return cols.get(b)
+        w = (ts - ta) / (t - ta)
+        w = 0.0 if 0.0 > w else 1.0 if 1.0 < w else w  # min(max(w, 0), 1), the same float
+        a, b = cols.get(a), cols.get(b)
         out = [ai + w * (bi - ai) for ai, bi in zip(a, b)]
-        out[YAW] = a[YAW] + w * math.remainder(b[YAW] - a[YAW], TWO_PI)
+        if cols.yaw is not None:
+            j = cols.yaw
+            out[j] = a[j] + w * math.remainder(b[j] - a[j], TWO_PI)
         return tuple(out)
 
 
@@ -240,6 +256,7 @@ class _Sensor:
 
     name = ""
     draws = 0
+    columns: Columns
 
     def __init__(self, rate_hz: float, latency_s: float, rng: np.random.Generator):
         self.rate_hz, self.latency_s, self.rng = rate_hz, latency_s, rng
@@ -295,22 +312,23 @@ class _Sensor:
     def sample(self, step: Instants) -> list[Message]:
         """Take the samples due up to the step's last instant and return the messages whose
         dead time has passed by then, oldest first."""
-        rate = self.rate_hz
+        rate, lat, cols, pending = self.rate_hz, self.latency_s, self.columns, self._pending
         for k in self.due(step.t[0], step.t[-1]):
             ts = k / rate
-            msg = self.measure(ts, step.truth_at(ts), self._next_terms())
+            msg = self.measure(ts, step.truth_at(ts, cols), self._next_terms())
             if msg is not None:
-                self._pending.append((ts + self.latency_s, msg))
-        return self.release(step.t[-1])
-
-    def release(self, t: float) -> list[Message]:
+                pending.append((ts + lat, msg))
+        if not pending:
+            return []
+        t = step.t[-1] + _EPS
         out = []
-        while self._pending and self._pending[0][0] <= t + _EPS:
-            out.append(self._pending.popleft()[1])
+        while pending and pending[0][0] <= t:
+            out.append(pending.popleft()[1])
         return out
 
     def measure(self, ts: float, x: tuple[float, ...], terms) -> Message | None:
-        """The sample taken at ``ts`` (s) of truth row ``x`` with its noise ``terms``."""
+        """The sample taken at ``ts`` (s) of the truth ``x`` in :attr:`columns` with its
+        noise ``terms``."""
         raise NotImplementedError
 
 
@@ -320,6 +338,7 @@ class GnssSensor(_Sensor):
 
     name = "gnss"
     draws = 4  # error state east, north, up; speed
+    columns = Columns(X, Y, YAW, V)
     SIGMA_FIELD = {"fixed": "sigma_fixed_m", "float": "sigma_float_m",
                    "standalone": "sigma_standalone_m"}
     FIX = {"fixed": FixType.RTK_FIXED, "float": FixType.RTK_FLOAT,
@@ -355,8 +374,8 @@ class GnssSensor(_Sensor):
         phi = self._phi
         k = math.sqrt(1.0 - phi * phi)
         self._z = [phi * z + k * w for z, w in zip(self._z, n)]  # a recursion: sample by sample
-        yaw = x[YAW]
-        speed = x[V] + p.speed_sigma_mps * n[3]
+        x0, y0, yaw, v = x
+        speed = v + p.speed_sigma_mps * n[3]
         trace = ((self.name, ts),)
         if in_windows(ts, self.silent):  # after the noise draws: the stream stays the same
             self.silenced += 1
@@ -370,8 +389,8 @@ class GnssSensor(_Sensor):
             fix, sigma = self.FIX[mode], getattr(p, self.SIGMA_FIELD[mode])
             c, s = math.cos(yaw), math.sin(yaw)
             ax, ay = p.antenna_xy
-            east = x[X] + c * ax - s * ay + sigma * self._z[0]
-            north = x[Y] + s * ax + c * ay + sigma * self._z[1]
+            east = x0 + c * ax - s * ay + sigma * self._z[0]
+            north = y0 + s * ax + c * ay + sigma * self._z[1]
             up = 2.0 * sigma * self._z[2]
             h_acc = sigma
         if p.output == "serial":
@@ -392,6 +411,7 @@ class ImuSensor(_Sensor):
     samples released by one :meth:`SensorSuite.step` travel as one :class:`ImuBatch`."""
 
     name = "imu"
+    columns = Columns(YAW_RATE, AX, AY)
 
     def __init__(self, p: ImuParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
@@ -412,19 +432,21 @@ class ImuSensor(_Sensor):
             return (bias + self._sigma * draws[:, 6:]).tolist()
         return (self.bias + self._sigma * draws).tolist()
 
-    def measure(self, ts: float, x: tuple[float, ...], e: list[float]) -> None:
-        self._rows.append((ts, e[0], e[1], e[2] + x[YAW_RATE], e[3] + x[AX], e[4] + x[AY],
-                           e[5] + self.p.gravity))
-
     def sample(self, step: Instants) -> list[Message]:
-        super().sample(step)
-        t = step.t[-1] + _EPS
+        rate, g, cols, rows, at = self.rate_hz, self.p.gravity, self.columns, self._rows, \
+            step.truth_at
+        for k in self.due(step.t[0], step.t[-1]):
+            ts = k / rate
+            wz, ax, ay = at(ts, cols)
+            e = self._next_terms()
+            rows.append((ts, e[0], e[1], e[2] + wz, e[3] + ax, e[4] + ay, e[5] + g))
+        t, lat = step.t[-1] + _EPS, self.latency_s
         n = 0
-        while n < len(self._rows) and self._rows[n][0] + self.latency_s <= t:
+        while n < len(rows) and rows[n][0] + lat <= t:
             n += 1
         if n == 0:
             return []
-        rows, self._rows = np.array(self._rows[:n]), self._rows[n:]
+        rows, self._rows = np.array(rows[:n]), rows[n:]
         newest = float(rows[-1, 0])
         return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=rows[:, 0],
                          gyro=rows[:, 1:4], accel=rows[:, 4:7])]
@@ -433,6 +455,7 @@ class ImuSensor(_Sensor):
 class MagSensor(_Sensor):
     name = "mag"
     draws = 1
+    columns = Columns(YAW)
 
     def __init__(self, p: MagParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
@@ -442,18 +465,15 @@ class MagSensor(_Sensor):
         return (self.p.yaw_noise_std * draws[:, 0]).tolist()
 
     def measure(self, ts: float, x: tuple[float, ...], e: float) -> Message:
-        yaw = x[YAW] + self.p.yaw_bias + e
+        yaw = x[0] + self.p.yaw_bias + e
         return MagHeading(stamp=ts, trace=((self.name, ts),),
                           yaw=math.remainder(yaw, TWO_PI), sigma=self.p.yaw_noise_std)
-
-
-def _quantise(v: float, step: float) -> float:
-    return round(v / step) * step if step > 0 else v
 
 
 class WheelSensor(_Sensor):
     name = "wheels"
     draws = 5
+    columns = Columns(STEER, *range(RPM.start, RPM.stop))
 
     def __init__(self, p: WheelParams, rng: np.random.Generator):
         super().__init__(p.rate_hz, p.latency_s, rng)
@@ -465,9 +485,20 @@ class WheelSensor(_Sensor):
     def measure(self, ts: float, x: tuple[float, ...], e: list[float]) -> Message:
         p = self.p
         res, top = p.rpm_resolution, p.rpm_max
-        fl, fr, rl, rr = [min(max(_quantise(r + n, res), 0.0), top)
-                          for r, n in zip(x[RPM], e)]
-        steer = _quantise(x[STEER] + e[4], p.steer_resolution_rad)
+        steer, *rpm = x
+        # v quantised to a step q: round(v / q) * q (q = 0: not quantised)
+        out = []
+        for r, n in zip(rpm, e):
+            r += n
+            if res > 0:
+                r = round(r / res) * res
+            r = 0.0 if 0.0 > r else r  # min(max(r, 0), top), the same float
+            out.append(top if top < r else r)
+        fl, fr, rl, rr = out
+        steer += e[4]
+        q = p.steer_resolution_rad
+        if q > 0:
+            steer = round(steer / q) * q
         return WheelSpeeds(stamp=ts, trace=((self.name, ts),), fl_rpm=fl, fr_rpm=fr, rl_rpm=rl,
                            rr_rpm=rr, steer_rad=steer)
 
@@ -477,6 +508,7 @@ class PerceptionSensor(_Sensor):
     the camera's schedule."""
 
     name = "camera"
+    columns = Columns(X, Y, YAW)
 
     def __init__(self, p: PerceptionParams, cones: tuple[np.ndarray, np.ndarray],
                  rng: np.random.Generator):
@@ -487,7 +519,10 @@ class PerceptionSensor(_Sensor):
         return None
 
     def measure(self, ts: float, x: tuple[float, ...], terms: None) -> Message:
-        return self.model.observe(x[X], x[Y], x[YAW], ts)
+        return self.model.observe(*x, ts)
+
+
+_STAMP_SENSOR = operator.itemgetter(0, 1)
 
 
 class SensorSuite:
@@ -528,7 +563,7 @@ class SensorSuite:
         ``times[-1]``, ordered by stamp (then by sensor, in the order of :attr:`sensors`)."""
         if not times:
             return []
-        if len(truths) != len(times) or any(len(x) != len(TRUTH_COLUMNS) for x in truths):
+        if len(truths) != len(times) or set(map(len, truths)) != {len(TRUTH_COLUMNS)}:
             raise ValueError(f"{len(times)} instants need as many truth rows of "
                              f"{len(TRUTH_COLUMNS)} values, got {[len(x) for x in truths]}")
         if not all(map(math.isfinite, times)):
@@ -536,13 +571,15 @@ class SensorSuite:
         if not all(map(math.isfinite, itertools.chain.from_iterable(truths))):
             raise ValueError(f"truth holds NaN or inf at t={times}: {truths}")
         prev = self._t_prev if self._t_prev is not None else -math.inf
-        if any(b < a for a, b in zip([prev, *times], times)):
+        if not all(map(operator.le, [prev, *times], times)):
             raise ValueError(f"sensor time went backwards: {times} after {self._t_prev}")
         step = Instants(times, truths, self._t_prev, self._x_prev)
         out: list[tuple[float, int, Message]] = []
         for i, s in enumerate(self.sensors):
-            out.extend((m.stamp, i, m) for m in s.sample(step))
+            msgs = s.sample(step)
+            if msgs:
+                out.extend((m.stamp, i, m) for m in msgs)
         self._t_prev, self._x_prev = times[-1], truths[-1]
         if len(out) > 1:
-            out.sort(key=lambda e: e[:2])  # stable: a sensor's own messages keep their order
-        return [m for _, _, m in out]
+            out.sort(key=_STAMP_SENSOR)  # stable: a sensor's own messages keep their order
+        return [e[2] for e in out]

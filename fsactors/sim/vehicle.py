@@ -28,6 +28,14 @@ INTERNAL_HZ = 400.0  # minimum integration rate (Hz)
 SPEED_LIMIT_BAND_RPM = 20.0  # motor rpm below the limit where the torque tapers to 0 (and above: regen)
 BODY_LENGTH_M = 2.0  # footprint used for contact with cones, centred on the wheelbase midpoint
 BODY_WIDTH_M = 1.4
+TWO_PI = 2 * math.pi
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``min(max(x, lo), hi)``, the same float (signed zeros included) without the builtins'
+    call cost: the hot loop below runs a few of these per substep."""
+    x = lo if lo > x else x
+    return hi if hi < x else x
 
 
 @dataclass
@@ -75,6 +83,8 @@ class BicycleModel:
         self.state = state or BicycleState()
         self.internal_hz = internal_hz
         self._ax = 0.0
+        self._req: tuple | None = None  # the last step's requests and what they set (see step)
+        self._held: tuple = ()
 
     def reset(self, x: float, y: float, yaw: float, v: float = 0.0, steer: float = 0.0) -> None:
         """Place the car (base_link pose in the map frame, m / rad)."""
@@ -105,38 +115,48 @@ class BicycleModel:
             raise ValueError(f"dt must be >= 0, got {dt}")
         if dt == 0:
             return self.state
-        n = max(1, math.ceil(dt * self.internal_hz - 1e-9))
-        h = dt / n
         p, s = self.p, self.state
-        steer_target = min(max(steer_request_rad, -p.steer_max), p.steer_max)
-        brake_decel = min(max(brake_pct, 0.0), 100.0) / 100.0 * p.brake_decel_max
-        decel = brake_decel + (p.ebs_decel if ebs_active else 0.0)
+        req = (*req, ebs_active, p, self.internal_hz)
+        if req == self._req:  # the simulator holds the VCU's requests over a step's substeps
+            n, h, steer_target, decel, max_ds, torques, limit = self._held
+        else:
+            n = max(1, math.ceil(dt * self.internal_hz - 1e-9))
+            h = dt / n
+            steer_target = _clip(steer_request_rad, -p.steer_max, p.steer_max)
+            brake_decel = _clip(brake_pct, 0.0, 100.0) / 100.0 * p.brake_decel_max
+            decel = brake_decel + (p.ebs_decel if ebs_active else 0.0)
+            max_ds = p.steer_rate_max * h
+            # each driving axle's motor is a speed controller saturated at its clamped torque:
+            # the force at the contact patch is torque · gain / r, gain tapering from +1 to -1
+            # across the band around the rpm limit
+            torques = () if ebs_active else tuple(
+                _clip(t, 0.0, p.axle_torque_max)
+                for t, axle in ((rear_torque_nm, "rear"), (front_torque_nm, "front"))
+                if axle in p.driven_axles)
+            limit = _clip(motor_speed_max_rpm, 0.0, p.motor_rpm_max)
+            self._req, self._held = req, (n, h, steer_target, decel, max_ds, torques, limit)
         # the substep loop reads its constants from locals (each written as the model's
         # formulas group them, so every substep computes the same floats)
-        max_ds = p.steer_rate_max * h
         rpm_per_mps = 2 * math.pi * p.wheel_radius
         ratio, mass, drag, wheelbase = p.motor_ratio, p.mass, p.drag_coeff, p.wheelbase
         rolling = p.rolling_coeff * G
-        # each driving axle's motor is a speed controller saturated at its clamped torque: the
-        # force at the contact patch is torque · gain / r, gain tapering from +1 to -1 across
-        # the band around the rpm limit
-        torques = [] if ebs_active else [
-            min(max(t, 0.0), p.axle_torque_max)
-            for t, axle in ((rear_torque_nm, "rear"), (front_torque_nm, "front"))
-            if axle in p.driven_axles]
-        limit = min(max(motor_speed_max_rpm, 0.0), p.motor_rpm_max)
         radius = p.wheel_radius
+        tan, cos, sin, remainder = math.tan, math.cos, math.sin, math.remainder
+        neg_ds = -max_ds
         x, y, yaw, v, steer = s.x, s.y, s.yaw, s.v, s.steer
         v0 = v
         for _ in range(n):
             # steering actuator: rate-limited towards the clamped request
             ds = steer_target - steer
-            steer += min(max(ds, -max_ds), max_ds)
+            ds = neg_ds if neg_ds > ds else ds
+            steer += max_ds if max_ds < ds else ds
             # longitudinal
-            motor_rpm = v / rpm_per_mps * 60.0 * ratio
             force = 0.0
             if torques:
-                gain = max(-1.0, min(1.0, (limit - motor_rpm) / SPEED_LIMIT_BAND_RPM))
+                motor_rpm = v / rpm_per_mps * 60.0 * ratio
+                gain = (limit - motor_rpm) / SPEED_LIMIT_BAND_RPM
+                gain = gain if gain < 1.0 else 1.0
+                gain = gain if gain > -1.0 else -1.0
                 for torque in torques:
                     force += torque * gain / radius
             resist = drag * v * v / mass + rolling
@@ -145,13 +165,14 @@ class BicycleModel:
                 v_new = 0.0  # at rest: brakes and resistances hold, nothing reverses
             else:
                 a = a_drive - resist - decel
-                v_new = max(0.0, v + a * h)
+                v_new = v + a * h
+                v_new = v_new if v_new > 0.0 else 0.0
             v_mid = 0.5 * (v + v_new)
-            yaw_rate = v_mid * math.tan(steer) / wheelbase
+            yaw_rate = v_mid * tan(steer) / wheelbase
             yaw_mid = yaw + 0.5 * yaw_rate * h
-            x += v_mid * math.cos(yaw_mid) * h
-            y += v_mid * math.sin(yaw_mid) * h
-            yaw = math.remainder(yaw + yaw_rate * h, 2 * math.pi)
+            x += v_mid * cos(yaw_mid) * h
+            y += v_mid * sin(yaw_mid) * h
+            yaw = remainder(yaw + yaw_rate * h, TWO_PI)
             v = v_new
         s.x, s.y, s.yaw, s.v, s.steer = x, y, yaw, v, steer
         self._ax = (s.v - v0) / dt
@@ -176,13 +197,24 @@ class BicycleModel:
 
     def wheel_rpm(self) -> tuple[float, float, float, float]:
         """Wheel speeds (rpm) fl, fr, rl, rr from the rigid-body velocity at each wheel centre."""
-        p, v, w = self.p, self.state.v, self.yaw_rate
+        return self._wheel_rpm(self.state.v, self.yaw_rate)
+
+    def _wheel_rpm(self, v: float, w: float) -> tuple[float, float, float, float]:
+        p = self.p
         half = 0.5 * p.track
         k = 60.0 / (2 * math.pi * p.wheel_radius)
         rl, rr = (v - w * half) * k, (v + w * half) * k
         fl = math.hypot(v - w * half, w * p.wheelbase) * k
         fr = math.hypot(v + w * half, w * p.wheelbase) * k
-        return fl, fr, max(rl, 0.0), max(rr, 0.0)
+        return fl, fr, 0.0 if 0.0 > rl else rl, 0.0 if 0.0 > rr else rr
+
+    def truth_row(self) -> tuple[float, ...]:
+        """x, y, yaw, v, yaw rate, ax, ay, steer and the wheel speeds fl, fr, rl, rr: the truth
+        in the order of :data:`fsactors.sim.sensors.TRUTH_COLUMNS` (units as the accessors)."""
+        s = self.state
+        v = s.v
+        w = v * math.tan(s.steer) / self.p.wheelbase
+        return (s.x, s.y, s.yaw, v, w, self._ax, v * w, s.steer, *self._wheel_rpm(v, w))
 
     def footprint(self, length: float = BODY_LENGTH_M, width: float = BODY_WIDTH_M) -> np.ndarray:
         """Body rectangle corners (4,2) in the map frame (see :func:`footprint_corners`)."""

@@ -182,12 +182,12 @@ class SimWorld:
             n = max(1, math.ceil(dt * self.physics_hz - 1e-9))
             h = dt / n
             times, truths = [], []
+            motor_rpm_max = max(act.motor_speed_max_rpm)
             for i in range(n):
                 t_sub = self.t + (i + 1) * h
                 pose = (self.car.state.x, self.car.state.y, self.car.state.yaw)
-                self.car.step(h, act.front_torque_nm, act.rear_torque_nm,
-                              max(act.motor_speed_max_rpm), act.brake_pct,
-                              act.steer_request_rad, act.ebs_active)
+                self.car.step(h, act.front_torque_nm, act.rear_torque_nm, motor_rpm_max,
+                              act.brake_pct, act.steer_request_rad, act.ebs_active)
                 if self.jacked:
                     s = self.car.state
                     s.x, s.y, s.yaw = pose
@@ -213,10 +213,10 @@ class SimWorld:
     def _truth_row(self) -> tuple[float, ...]:
         """The car's truth now, as a row of :data:`fsactors.sim.sensors.TRUTH_COLUMNS`."""
         car = self.car
-        s = car.state
         if self.jacked:  # on stands: the wheels turn, the body does not move
+            s = car.state
             return (s.x, s.y, s.yaw, 0.0, 0.0, 0.0, 0.0, s.steer, *car.wheel_rpm())
-        return (s.x, s.y, s.yaw, s.v, car.yaw_rate, car.ax, car.ay, s.steer, *car.wheel_rpm())
+        return car.truth_row()
 
     def _sense(self, times: list[float], truths: list[tuple[float, ...]]) -> list[Message]:
         """The sensors over one step: the truth at each physics substep ``times`` (s)."""
