@@ -6,7 +6,7 @@ this file) at ~8 m/s, stepped at ``--step-hz`` (lockstep), with the default ``fs
 (GNSS as UBX bytes, IMU 400 Hz, magnetometer, wheel speeds, modelled cone perception 30 Hz).
 The clock runs only in the simulator's code (vehicle step, truth, sensors), not in the
 follower that stands in for the AS. Real-time factors are the best of ``--repeats`` runs (the
-machine is shared and noisy).
+machine is shared and noisy); each also per CPU second of the benchmark's thread (``*_cpu``).
 
 ``--base REV`` compares with another commit: this script runs on a temporary git worktree of
 REV and on this tree in turn (``--repeats`` child runs each, interleaved, no camera), and the
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fsactors.sim.sensors import SensorSuite, Truth, load_sensors_config
+from fsactors.sim.sensors import SensorSuite, load_sensors_config
 
 
 def load_track():
@@ -60,6 +60,15 @@ class Follower:
         return math.atan2(2 * self.wheelbase * math.sin(alpha), self.ld)
 
 
+def truth_row(car) -> tuple[float, ...]:
+    """The car's truth as the simulator hands it to the sensors (``SimWorld``); a base commit
+    from before ``BicycleModel.truth_row`` builds it from the accessors as it did."""
+    if hasattr(car, "truth_row"):
+        return car.truth_row()
+    s = car.state
+    return (s.x, s.y, s.yaw, s.v, car.yaw_rate, car.ax, car.ay, s.steer, *car.wheel_rpm())
+
+
 def bench_vehicle(seconds: float, step_hz: float, with_sensors: bool) -> dict[str, float]:
     from fsactors.sim.vehicle import BicycleModel
 
@@ -73,23 +82,19 @@ def bench_vehicle(seconds: float, step_hz: float, with_sensors: bool) -> dict[st
     n = round(seconds * step_hz)
     counts: dict[str, int] = {}
     motor_rpm = 8.0 / (2 * math.pi * car.p.wheel_radius) * 60 * car.p.motor_ratio
-    wall = 0.0
+    wall = cpu = 0.0
     for k in range(1, n + 1):
         s = car.state
         steer = follow.steer(s.x, s.y, s.yaw)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         car.step(dt, 0.0, 150.0, motor_rpm, 0.0, steer, False)
-        if with_sensors:
-            s = car.state
-            truth = Truth(s.x, s.y, s.yaw, s.v, car.yaw_rate, car.ax, car.ay, s.steer,
-                          car.wheel_rpm())
-            out = suite.sample(k * dt, truth)
-            wall += time.perf_counter() - t0
-            for m in out:
-                counts[type(m).__name__] = counts.get(type(m).__name__, 0) + 1
-        else:
-            wall += time.perf_counter() - t0
-    out = {"rtf": seconds / wall, "final_speed_mps": car.state.v, "track": name}
+        out = suite.step([k * dt], [truth_row(car)]) if with_sensors else ()
+        wall += time.perf_counter() - t0
+        cpu += time.thread_time() - c0
+        for m in out:
+            counts[type(m).__name__] = counts.get(type(m).__name__, 0) + 1
+    out = {"rtf": seconds / wall, "rtf_cpu": seconds / cpu, "final_speed_mps": car.state.v,
+           "track": name}
     out.update({f"msgs_{k}": float(v) for k, v in sorted(counts.items())})
     return out
 
@@ -100,12 +105,13 @@ def bench_sensors_alone(seconds: float, step_hz: float) -> dict[str, float]:
     suite = SensorSuite(load_sensors_config(), np.random.default_rng(0),
                         cones=(cones_xy, cones_color))
     dt, n = 1.0 / step_hz, round(seconds * step_hz)
-    t0 = time.perf_counter()
-    for k in range(1, n + 1):
-        x, y = line[k % len(line)]
-        suite.sample(k * dt, Truth(float(x), float(y), 0.1 * k * dt, 8.0, 0.1, 0.0, 0.8, 0.05,
-                                   (400.0, 400.0, 400.0, 400.0)))
-    return {"rtf": seconds / (time.perf_counter() - t0)}
+    rows = [(float(x), float(y), 0.1 * k * dt, 8.0, 0.1, 0.0, 0.8, 0.05, 400.0, 400.0, 400.0,
+             400.0) for k in range(1, n + 1) for x, y in [line[k % len(line)]]]
+    t0, c0 = time.perf_counter(), time.thread_time()
+    for k, row in enumerate(rows, 1):
+        suite.step([k * dt], [row])
+    return {"rtf": seconds / (time.perf_counter() - t0),
+            "rtf_cpu": seconds / (time.thread_time() - c0)}
 
 
 def bench_camera(frames: int) -> dict[str, float | str]:
@@ -137,6 +143,9 @@ def bench_camera(frames: int) -> dict[str, float | str]:
 
 
 RTF_KEYS = ("sensors_alone_rtf", "vehicle_only_rtf", "vehicle_rtf")
+#: the same figures per CPU second of the benchmark's thread (``time.thread_time``): what a
+#: shared machine's load changes least
+KEYS = RTF_KEYS + tuple(f"{k}_cpu" for k in RTF_KEYS)
 
 
 def compare_with_base(args: argparse.Namespace) -> dict[str, float | str] | None:
@@ -157,7 +166,7 @@ def compare_with_base(args: argparse.Namespace) -> dict[str, float | str] | None
         return None
     res: dict[str, float | str] = {"step_hz": args.step_hz, "sim_seconds": args.seconds,
                                    "base": commit}
-    for key in RTF_KEYS:
+    for key in KEYS:
         res[key] = max(r[key] for r in runs["this"])
         res[f"{key}_base"] = max(r[key] for r in runs["base"])
     return res
@@ -181,22 +190,27 @@ def main() -> int:
         ab = compare_with_base(args)
         if ab is None:
             return 2
-        print(f"{'figure':<20} {'base ' + str(ab['base'])[:8]:>14} {'this tree':>10} {'ratio':>6}")
-        for key in RTF_KEYS:
+        print(f"{'figure':<24} {'base ' + str(ab['base'])[:8]:>14} {'this tree':>10} {'ratio':>6}")
+        for key in KEYS:
             a, b = ab[f"{key}_base"], ab[key]
-            print(f"{key:<20} {a:>14.1f} {b:>10.1f} {b / a:>6.2f}")
+            print(f"{key:<24} {a:>14.1f} {b:>10.1f} {b / a:>6.2f}")
         print(f"target vehicle_rtf >= 100x: {'met' if ab['vehicle_rtf'] >= 100 else 'NOT met'}")
         if args.json:
             Path(args.json).write_text(json.dumps(ab, indent=2))
         return 0
     res: dict[str, float | str] = {"step_hz": args.step_hz, "sim_seconds": args.seconds}
-    best = lambda fn: max((fn() for _ in range(args.repeats)), key=lambda r: r["rtf"])  # noqa: E731
-    res["sensors_alone_rtf"] = best(lambda: bench_sensors_alone(args.seconds, args.step_hz))["rtf"]
+
+    def best(key: str, fn) -> dict:
+        """``fn``'s runs: the best of each real-time factor into ``res``; the last run back."""
+        runs = [fn() for _ in range(args.repeats)]
+        res[key] = max(r["rtf"] for r in runs)
+        res[f"{key}_cpu"] = max(r["rtf_cpu"] for r in runs)
+        return runs[-1]
+
+    best("sensors_alone_rtf", lambda: bench_sensors_alone(args.seconds, args.step_hz))
     try:
-        bare = best(lambda: bench_vehicle(args.seconds, args.step_hz, with_sensors=False))
-        full = best(lambda: bench_vehicle(args.seconds, args.step_hz, with_sensors=True))
-        res["vehicle_only_rtf"] = bare["rtf"]
-        res["vehicle_rtf"] = full["rtf"]
+        best("vehicle_only_rtf", lambda: bench_vehicle(args.seconds, args.step_hz, False))
+        full = best("vehicle_rtf", lambda: bench_vehicle(args.seconds, args.step_hz, True))
         res.update({k: v for k, v in full.items() if k.startswith("msgs_") or k == "track"})
         res["final_speed_mps"] = full["final_speed_mps"]
     except ImportError as err:
