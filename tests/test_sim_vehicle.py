@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fsactors.sim.vehicle import BicycleModel, footprint_corners
+from fsactors.sim.vehicle import BicycleModel, BicycleState, footprint_corners
 from fsactors.vehicle import VehicleParams
 
 P = VehicleParams()
@@ -162,3 +162,33 @@ def test_footprint_and_bad_input():
         car.step(-0.01, 0.0, 0.0, 0.0, 0.0, 0.0, False)
     truth = car.truth(3.5)
     assert truth.stamp == 3.5 and truth.trace == (("sim_vehicle", 3.5),) and truth.y == 2.0
+
+
+def test_held_requests_and_truth_row_give_the_same_floats_as_a_fresh_model():
+    """A model that keeps what a held request sets (the simulator's substeps) steps to the same
+    bits as one set up anew each step, through request changes, signed zeros, EBS and a params
+    swap; truth_row is the accessors' values."""
+    rng = np.random.default_rng(3)
+    kept = BicycleModel(P)
+    kept.reset(1.0, 2.0, 0.3)
+    top = 0.0
+    for k in range(600):
+        if k % 4 == 0:
+            req = (float(rng.choice([0.0, -0.0, rng.uniform(-50, 250)])),
+                   float(rng.choice([0.0, rng.uniform(-50, 250)])),
+                   float(rng.choice([-0.0, rng.uniform(-100, 6000)])),
+                   float(rng.choice([0.0, 0.0, 0.0, rng.uniform(-10, 120)])),
+                   float(rng.uniform(-0.6, 0.6)), bool(rng.random() < 0.05))
+            dt = float(rng.choice([0.0025, 0.01, 0.05]))
+        if k == 300:
+            kept.p = VehicleParams(driven_axles=("front", "rear"))
+        fresh = BicycleModel(kept.p, state=BicycleState(**vars(kept.state)))
+        fresh._ax = kept.ax
+        kept.step(dt, *req)
+        fresh.step(dt, *req)
+        assert vars(kept.state) == vars(fresh.state) and kept.ax == fresh.ax
+        s = kept.state
+        row = (s.x, s.y, s.yaw, s.v, kept.yaw_rate, kept.ax, kept.ay, s.steer, *kept.wheel_rpm())
+        assert [v.hex() for v in kept.truth_row()] == [v.hex() for v in row]
+        top = max(top, s.v)
+    assert top > 0.5  # not vacuous: the car drove
