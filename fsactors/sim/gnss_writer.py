@@ -27,6 +27,8 @@ from fsactors.messages import FixType
 
 GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
 GPS_LEAP_S = 18  # GPS − UTC since 2017
+_LEAP = timedelta(seconds=GPS_LEAP_S)
+_CARRIER = {FixType.RTK_FLOAT: 1, FixType.RTK_FIXED: 2}  # NAV-PVT carrSoln
 DEFAULT_UTC0 = datetime(2026, 8, 1, 10, 0, 0, tzinfo=timezone.utc)
 
 _GGA_QUALITY = {FixType.NONE: 0, FixType.STANDALONE: 1, FixType.DGPS: 2, FixType.RTK_FIXED: 4,
@@ -58,11 +60,11 @@ def nav_pvt(lat_deg: float, lon_deg: float, height_m: float, utc: datetime, *, f
     pyubx2's ``UBXMessage("NAV", "NAV-PVT", GET, ...).serialize()``, much faster). ``height_m``
     is ellipsoidal (also sent as hMSL); NONE sends a no-fix report."""
     ok = fix is not FixType.NONE
-    gps = utc + timedelta(seconds=GPS_LEAP_S) - GPS_EPOCH
+    gps = utc + _LEAP - GPS_EPOCH
     itow_ms = round(gps.total_seconds() * 1000) % (7 * 86400 * 1000)
     # a receiver never reports 0 mm (the driver refuses it as no accuracy): 1 mm at the least
     h_acc_mm = min(max(round(h_acc_m * 1000), 1), _U4_MAX) if ok else _U4_MAX
-    carr = {FixType.RTK_FLOAT: 1, FixType.RTK_FIXED: 2}.get(fix, 0)
+    carr = _CARRIER.get(fix, 0)
     flags = int(ok) | int(fix >= FixType.DGPS) << 1 | carr << 6
     valid = 0b0111  # validDate, validTime, fullyResolved
     payload = _PVT.pack(
@@ -120,7 +122,7 @@ class GnssWriter:
                speed_mps: float = 0.0, course_rad: float = 0.0) -> bytes:
         """Bytes of one epoch at run time ``t`` for the position (east, north, up) in metres."""
         utc = self.utc0 + timedelta(milliseconds=round(t * 100) * 10)
-        lat, lon, h = (float(v) for v in self.enu.to_geodetic(east, north, up))
+        lat, lon, h = map(float, self.enu.to_geodetic(east, north, up))
         out = b""
         if "ubx" in self.protocol:
             out += nav_pvt(lat, lon, h, utc, fix=fix, h_acc_m=h_acc_m, num_sv=num_sv,

@@ -69,9 +69,9 @@ class ConePerceptionModel:
     A frame holds a handful of cones, so past the rotation into the camera frame (numpy over
     every cone: its BLAS dot product sets the bits the rest builds on) each cone is a few float
     operations in Python, where numpy's per-call overhead would be most of the cost; only cones
-    in the grid cells around the camera (:meth:`_candidates`) are looked at."""
+    near the camera's grid cell (:meth:`_candidates`) are looked at."""
 
-    #: the cone grid's cell (m); a camera cell's candidates cover its cell grown by the range
+    #: the grid's cell (m): a camera cell's candidates cover the cell grown by the range
     CELL_M = 2.5
 
     def __init__(self, params: PerceptionParams, cones_xy: np.ndarray, cones_color: np.ndarray,
@@ -95,10 +95,6 @@ class ConePerceptionModel:
         self.u_mean = -k * self.u_sigma
         self._a = params.median_abs_error_at_7m_m / math.expm1(7.0 / params.error_growth_m)
         self._colors = color.tolist()
-        self._grid: dict[tuple[int, int], list[int]] = {}
-        for i, (qx, qy) in enumerate(xy.tolist()):
-            key = (math.floor(qx / self.CELL_M), math.floor(qy / self.CELL_M))
-            self._grid.setdefault(key, []).append(i)
         self._cand: dict[tuple[int, int], np.ndarray] = {}
         self._vec = np.zeros(2)  # scratch: the camera position, then each rotation row
 
@@ -109,17 +105,16 @@ class ConePerceptionModel:
                                                   / p.detect_falloff_m))
 
     def _candidates(self, cx: float, cy: float) -> np.ndarray:
-        """Indices (rising) of the cones within ``range_max_m`` (a square around it, with a
-        margin far above round-off) of any point of the grid cell of the camera at (cx, cy)."""
+        """Indices (rising) of the cones that can be within ``range_max_m`` of a camera at
+        (cx, cy): those within range + half a cell (per axis, with a margin far above round-off)
+        of the centre of the camera's grid cell; computed once per cell."""
         g = self.CELL_M
         key = (math.floor(cx / g), math.floor(cy / g))
         cand = self._cand.get(key)
         if cand is None:
-            reach = math.ceil((self.params.range_max_m + 1e-3) / g)
-            ix, iy = key
-            cand = np.array(sorted(i for kx in range(ix - reach, ix + reach + 1)
-                                   for ky in range(iy - reach, iy + reach + 1)
-                                   for i in self._grid.get((kx, ky), ())), np.int64)
+            reach = self.params.range_max_m + 0.5 * g + 1e-3
+            d = np.abs(self.cones_xy - [(key[0] + 0.5) * g, (key[1] + 0.5) * g])
+            cand = np.flatnonzero((d <= reach).all(axis=1))
             if len(self._cand) > 10_000:
                 self._cand.clear()
             self._cand[key] = cand
@@ -175,7 +170,7 @@ class ConePerceptionModel:
 
     def observe(self, x: float, y: float, yaw: float, stamp: float) -> ConeObservations:
         """One frame seen from base_link pose (x, y, yaw) in the map frame at ``stamp`` (s)."""
-        if not all(math.isfinite(v) for v in (x, y, yaw, stamp)):
+        if not all(map(math.isfinite, (x, y, yaw, stamp))):
             raise ValueError(f"non-finite pose or stamp: {(x, y, yaw, stamp)}")
         p, g = self.params, self.rng
         seen = self._visible(x, y, yaw)

@@ -304,7 +304,8 @@ class _Sensor:
         if self._next_k is None:
             self._next_k = math.ceil(t_first * rate - _EPS * rate)
         k0 = k = self._next_k
-        while k / rate <= t + _EPS:
+        t += _EPS
+        while k / rate <= t:
             k += 1
         self._next_k = k
         return range(k0, k)
@@ -377,10 +378,10 @@ class GnssSensor(_Sensor):
         x0, y0, yaw, v = x
         speed = v + p.speed_sigma_mps * n[3]
         trace = ((self.name, ts),)
-        if in_windows(ts, self.silent):  # after the noise draws: the stream stays the same
-            self.silenced += 1
+        if self.silent and in_windows(ts, self.silent):  # after the noise draws: the stream
+            self.silenced += 1  # stays the same
             return None
-        if self.in_dropout(ts):
+        if p.dropouts and self.in_dropout(ts):
             if p.dropout_output == "silent":
                 return None
             fix, h_acc, east, north, up = FixType.NONE, float("inf"), 0.0, 0.0, 0.0
@@ -442,7 +443,9 @@ class ImuSensor(_Sensor):
             rows.append((ts, e[0], e[1], e[2] + wz, e[3] + ax, e[4] + ay, e[5] + g))
         t, lat = step.t[-1] + _EPS, self.latency_s
         n = 0
-        while n < len(rows) and rows[n][0] + lat <= t:
+        for row in rows:
+            if row[0] + lat > t:
+                break
             n += 1
         if n == 0:
             return []
