@@ -296,6 +296,29 @@ def test_a_step_of_many_instants_gives_what_its_instants_one_by_one_give():
                           np.arange(1, 1200) / 400.0)  # the sample at 3.0 s is not out yet
 
 
+def test_skipping_sensors_until_they_wake_changes_nothing():
+    """A step that ends before a sensor's next sample and release skips it (``wake``): steps
+    of irregular length, some far shorter than any sensor's period and some spanning several,
+    give the same messages in the same order as the same suite made to visit every sensor on
+    every step."""
+    cones = (np.array([[x, y] for x in range(2, 60, 3) for y in (-2.0, 2.0)]),
+             np.array([0, 1] * 20))
+    cfg = SensorsConfig(gnss={"dropouts": [(0.7, 0.3)], "latency_s": 0.0},
+                        mag={"rate_hz": 37.0}, perception={"latency_s": 0.0})
+    lazy = SensorSuite(cfg, np.random.default_rng(5), cones=cones)
+    eager = SensorSuite(cfg, np.random.default_rng(5), cones=cones)
+    rng = np.random.default_rng(0)
+    t, a, b, skipped = 0.0, [], [], 0
+    while t < 3.0:
+        t += float(rng.choice([1e-4, 0.0011, 0.01, 0.037]))
+        skipped += sum(s.wake > t + 1e-9 for s in lazy.sensors)
+        for s in eager.sensors:
+            s.wake = -math.inf
+        a += [digest(m) for m in lazy.sample(t, wavy(t))]
+        b += [digest(m) for m in eager.sample(t, wavy(t))]
+    assert a == b and len(a) > 500 and skipped > 500
+
+
 def test_kinematic_wheel_rpm():
     veh = VehicleParams()
     straight = kinematic_wheel_rpm(10.0, 0.0, 0.0, veh)

@@ -217,12 +217,13 @@ class Instants:
     ``x`` (:data:`TRUTH_COLUMNS`), and the last instant of the step before (``t_prev``,
     ``x_prev``; None before the first step)."""
 
-    __slots__ = ("t", "x", "t_eps", "t_prev", "x_prev")
+    __slots__ = ("t", "x", "t_eps", "t_prev", "x_prev", "_spans")
 
     def __init__(self, t: list[float], x: list[tuple[float, ...]], t_prev: float | None,
                  x_prev: tuple[float, ...] | None):
         self.t, self.x, self.t_prev, self.x_prev = t, x, t_prev, x_prev
         self.t_eps = [ti + _EPS for ti in t]
+        self._spans: dict = {}  # (instant, columns) → what interpolating before it needs
 
     def truth_at(self, ts: float, cols: Columns) -> tuple[float, ...]:
         """The truth at sample time ``ts`` in the columns ``cols``: the row of the first
@@ -232,20 +233,23 @@ class Instants:
         t, b = self.t[i], self.x[i]
         if t - ts <= _EPS:
             return cols.get(b)
-        if i:
-            ta, a = self.t[i - 1], self.x[i - 1]
-        elif self.x_prev is not None:
-            ta, a = self.t_prev, self.x_prev
-        else:
-            return cols.get(b)
-        w = (ts - ta) / (t - ta)
+        span = self._spans.get((i, cols))
+        if span is None:
+            if i:
+                ta, a = self.t[i - 1], self.x[i - 1]
+            elif self.x_prev is not None:
+                ta, a = self.t_prev, self.x_prev
+            else:
+                return cols.get(b)
+            a, b = cols.get(a), cols.get(b)
+            diff = [bi - ai for ai, bi in zip(a, b)]
+            if cols.yaw is not None:
+                diff[cols.yaw] = math.remainder(b[cols.yaw] - a[cols.yaw], TWO_PI)
+            span = self._spans[(i, cols)] = (ta, t - ta, a, diff)
+        ta, dt, a, diff = span
+        w = (ts - ta) / dt
         w = 0.0 if 0.0 > w else 1.0 if 1.0 < w else w  # min(max(w, 0), 1), the same float
-        a, b = cols.get(a), cols.get(b)
-        out = [ai + w * (bi - ai) for ai, bi in zip(a, b)]
-        if cols.yaw is not None:
-            j = cols.yaw
-            out[j] = a[j] + w * math.remainder(b[j] - a[j], TWO_PI)
-        return tuple(out)
+        return tuple([ai + w * di for ai, di in zip(a, diff)])
 
 
 class _Sensor:
@@ -260,6 +264,9 @@ class _Sensor:
 
     def __init__(self, rate_hz: float, latency_s: float, rng: np.random.Generator):
         self.rate_hz, self.latency_s, self.rng = rate_hz, latency_s, rng
+        #: run time (s) before which :meth:`sample` has nothing to do: its next sample time or
+        #: its next release, whichever is first (a step ending before it skips the sensor)
+        self.wake = -math.inf
         self._next_k: int | None = None
         self._pending: collections.deque[tuple[float, Message]] = collections.deque()
         self._block = np.zeros(0)
@@ -319,13 +326,17 @@ class _Sensor:
             msg = self.measure(ts, step.truth_at(ts, cols), self._next_terms())
             if msg is not None:
                 pending.append((ts + lat, msg))
-        if not pending:
-            return []
         t = step.t[-1] + _EPS
         out = []
         while pending and pending[0][0] <= t:
             out.append(pending.popleft()[1])
+        self._set_wake(pending[0][0] if pending else math.inf)
         return out
+
+    def _set_wake(self, release: float) -> None:
+        """:attr:`wake` from the next release time (s) and the schedule's next sample."""
+        nxt = self._next_k / self.rate_hz
+        self.wake = release if release < nxt else nxt
 
     def measure(self, ts: float, x: tuple[float, ...], terms) -> Message | None:
         """The sample taken at ``ts`` (s) of the truth ``x`` in :attr:`columns` with its
@@ -447,9 +458,11 @@ class ImuSensor(_Sensor):
             if row[0] + lat > t:
                 break
             n += 1
+        if n:
+            rows, self._rows = np.array(rows[:n]), rows[n:]
+        self._set_wake(self._rows[0][0] + lat if self._rows else math.inf)
         if n == 0:
             return []
-        rows, self._rows = np.array(rows[:n]), rows[n:]
         newest = float(rows[-1, 0])
         return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=rows[:, 0],
                          gyro=rows[:, 1:4], accel=rows[:, 4:7])]
@@ -577,12 +590,17 @@ class SensorSuite:
         if not all(map(operator.le, [prev, *times], times)):
             raise ValueError(f"sensor time went backwards: {times} after {self._t_prev}")
         step = Instants(times, truths, self._t_prev, self._x_prev)
-        out: list[tuple[float, int, Message]] = []
+        released = []  # each sensor's messages, oldest first
+        end = times[-1] + _EPS
         for i, s in enumerate(self.sensors):
+            if s.wake > end:  # no sample due and nothing to release (exactly their tests)
+                continue
             msgs = s.sample(step)
             if msgs:
-                out.extend((m.stamp, i, m) for m in msgs)
+                released.append((i, msgs))
         self._t_prev, self._x_prev = times[-1], truths[-1]
-        if len(out) > 1:
-            out.sort(key=_STAMP_SENSOR)  # stable: a sensor's own messages keep their order
+        if len(released) < 2:
+            return released[0][1] if released else []
+        out = [(m.stamp, i, m) for i, msgs in released for m in msgs]
+        out.sort(key=_STAMP_SENSOR)  # stable: a sensor's own messages keep their order
         return [e[2] for e in out]
