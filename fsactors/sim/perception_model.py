@@ -95,7 +95,7 @@ class ConePerceptionModel:
         self.u_mean = -k * self.u_sigma
         self._a = params.median_abs_error_at_7m_m / math.expm1(7.0 / params.error_growth_m)
         self._colors = color.tolist()
-        self._cand: dict[tuple[int, int], np.ndarray] = {}
+        self._cand: dict[tuple[int, int], tuple[np.ndarray, list[int]]] = {}
         self._vec = np.zeros(2)  # scratch: the camera position, then each rotation row
 
     def detect_prob(self, d: np.ndarray) -> np.ndarray:
@@ -104,17 +104,19 @@ class ConePerceptionModel:
         return p.detect_prob_near / (1.0 + np.exp((np.asarray(d) - p.detect_range_50_m)
                                                   / p.detect_falloff_m))
 
-    def _candidates(self, cx: float, cy: float) -> np.ndarray:
-        """Indices (rising) of the cones that can be within ``range_max_m`` of a camera at
-        (cx, cy): those within range + half a cell (per axis, with a margin far above round-off)
-        of the centre of the camera's grid cell; computed once per cell."""
+    def _candidates(self, cx: float, cy: float) -> tuple[np.ndarray, list[int]]:
+        """Indices (rising, as an array and a list) of the cones that can be within
+        ``range_max_m`` of a camera at (cx, cy): those within range + half a cell (per axis,
+        with a margin far above round-off) of the centre of the camera's grid cell; computed
+        once per cell."""
         g = self.CELL_M
         key = (math.floor(cx / g), math.floor(cy / g))
         cand = self._cand.get(key)
         if cand is None:
             reach = self.params.range_max_m + 0.5 * g + 1e-3
             d = np.abs(self.cones_xy - [(key[0] + 0.5) * g, (key[1] + 0.5) * g])
-            cand = np.flatnonzero((d <= reach).all(axis=1))
+            idx = np.flatnonzero((d <= reach).all(axis=1))
+            cand = (idx, idx.tolist())
             if len(self._cand) > 10_000:
                 self._cand.clear()
             self._cand[key] = cand
@@ -135,14 +137,14 @@ class ConePerceptionModel:
         fwd = d_map @ v
         v[0], v[1] = -s, c
         left = d_map @ v
-        cand = self._candidates(cx, cy)
-        if not len(cand):
+        cand, cand_list = self._candidates(cx, cy)
+        if not cand_list:
             return []
         fwd, left = fwd[cand], left[cand]
         lo, hi, half_fov = p.range_min_m, p.range_max_m, math.radians(p.fov_deg) / 2
         atan2 = math.atan2
         seen = []
-        for i, r, f, lf in zip(cand.tolist(), np.hypot(fwd, left).tolist(), fwd.tolist(),
+        for i, r, f, lf in zip(cand_list, np.hypot(fwd, left).tolist(), fwd.tolist(),
                                left.tolist()):
             if lo <= r <= hi:
                 b = atan2(lf, f)

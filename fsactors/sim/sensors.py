@@ -447,10 +447,16 @@ class ImuSensor(_Sensor):
     def sample(self, step: Instants) -> list[Message]:
         rate, g, cols, rows, at = self.rate_hz, self.p.gravity, self.columns, self._rows, \
             step.truth_at
+        terms = self._terms
         for k in self.due(step.t[0], step.t[-1]):
             ts = k / rate
             wz, ax, ay = at(ts, cols)
-            e = self._next_terms()
+            if self._ti < len(terms):  # _next_terms without the call, within a block
+                e = terms[self._ti]
+                self._ti += 1
+            else:
+                e = self._next_terms()
+                terms = self._terms
             rows.append((ts, e[0], e[1], e[2] + wz, e[3] + ax, e[4] + ay, e[5] + g))
         t, lat = step.t[-1] + _EPS, self.latency_s
         n = 0

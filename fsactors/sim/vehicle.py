@@ -129,10 +129,12 @@ class BicycleModel:
             # each driving axle's motor is a speed controller saturated at its clamped torque:
             # the force at the contact patch is torque · gain / r, gain tapering from +1 to -1
             # across the band around the rpm limit
-            torques = () if ebs_active else tuple(
-                _clip(t, 0.0, p.axle_torque_max)
-                for t, axle in ((rear_torque_nm, "rear"), (front_torque_nm, "front"))
-                if axle in p.driven_axles)
+            torques = []  # rear first: the force sums them in this order
+            if not ebs_active:
+                if "rear" in p.driven_axles:
+                    torques.append(_clip(rear_torque_nm, 0.0, p.axle_torque_max))
+                if "front" in p.driven_axles:
+                    torques.append(_clip(front_torque_nm, 0.0, p.axle_torque_max))
             limit = _clip(motor_speed_max_rpm, 0.0, p.motor_rpm_max)
             self._req, self._held = req, (n, h, steer_target, decel, max_ds, torques, limit)
         # the substep loop reads its constants from locals (each written as the model's
