@@ -134,9 +134,9 @@ class ConePerceptionModel:
         v[0], v[1] = cx, cy
         d_map = self.cones_xy - v
         v[0], v[1] = c, s
-        fwd = d_map @ v
+        fwd = d_map.dot(v)  # the same BLAS call and bits as ``@``, at less dispatch cost
         v[0], v[1] = -s, c
-        left = d_map @ v
+        left = d_map.dot(v)
         cand, cand_list = self._candidates(cx, cy)
         if not cand_list:
             return []
