@@ -172,15 +172,19 @@ def test_held_requests_and_truth_row_give_the_same_floats_as_a_fresh_model():
     kept = BicycleModel(P)
     kept.reset(1.0, 2.0, 0.3)
     top = 0.0
-    for k in range(600):
-        if k % 4 == 0:
-            req = (float(rng.choice([0.0, -0.0, rng.uniform(-50, 250)])),
-                   float(rng.choice([0.0, rng.uniform(-50, 250)])),
-                   float(rng.choice([-0.0, rng.uniform(-100, 6000)])),
-                   float(rng.choice([0.0, 0.0, 0.0, rng.uniform(-10, 120)])),
-                   float(rng.uniform(-0.6, 0.6)), bool(rng.random() < 0.05))
-            dt = float(rng.choice([0.0025, 0.01, 0.05]))
-        if k == 300:
+    draw = [lambda: float(rng.choice([0.0025, 0.01, 0.05])),
+            lambda: float(rng.choice([0.0, -0.0, rng.uniform(-50, 250)])),
+            lambda: float(rng.choice([0.0, rng.uniform(-50, 250)])),
+            lambda: float(rng.choice([-0.0, rng.uniform(-100, 6000)])),
+            lambda: float(rng.choice([0.0, 0.0, 0.0, rng.uniform(-10, 120)])),
+            lambda: float(rng.uniform(-0.6, 0.6)), lambda: bool(rng.random() < 0.05)]
+    args = [f() for f in draw]
+    for k in range(1000):
+        if k % 4 == 0:  # now and then all of them, else one: each must end what was kept
+            for i in (range(len(draw)) if k % 40 == 0 else [int(rng.integers(len(draw)))]):
+                args[i] = draw[i]()
+        dt, *req = args
+        if k == 200:
             kept.p = VehicleParams(driven_axles=("front", "rear"))
         fresh = BicycleModel(kept.p, state=BicycleState(**vars(kept.state)))
         fresh._ax = kept.ax

@@ -83,7 +83,7 @@ class BicycleModel:
         self.state = state or BicycleState()
         self.internal_hz = internal_hz
         self._ax = 0.0
-        self._req: tuple | None = None  # the last step's requests and what they set (see step)
+        self._req: tuple | None = None  # the last step's held requests, what they set (step)
         self._held: tuple = ()
 
     def reset(self, x: float, y: float, yaw: float, v: float = 0.0, steer: float = 0.0) -> None:
@@ -116,16 +116,16 @@ class BicycleModel:
         if dt == 0:
             return self.state
         p, s = self.p, self.state
-        req = (*req, ebs_active, p, self.internal_hz)
-        if req == self._req:  # the simulator holds the VCU's requests over a step's substeps
-            n, h, steer_target, decel, max_ds, torques, limit = self._held
-        else:
+        steer_target = _clip(steer_request_rad, -p.steer_max, p.steer_max)
+        # the rest depends on requests the simulator holds over a step's substeps (and that
+        # most steps repeat): kept from the last call while they stay the same
+        held = (dt, front_torque_nm, rear_torque_nm, motor_speed_max_rpm, brake_pct, ebs_active,
+                p, self.internal_hz)
+        if held != self._req:
             n = max(1, math.ceil(dt * self.internal_hz - 1e-9))
             h = dt / n
-            steer_target = _clip(steer_request_rad, -p.steer_max, p.steer_max)
             brake_decel = _clip(brake_pct, 0.0, 100.0) / 100.0 * p.brake_decel_max
             decel = brake_decel + (p.ebs_decel if ebs_active else 0.0)
-            max_ds = p.steer_rate_max * h
             # each driving axle's motor is a speed controller saturated at its clamped torque:
             # the force at the contact patch is torque · gain / r, gain tapering from +1 to -1
             # across the band around the rpm limit
@@ -135,14 +135,15 @@ class BicycleModel:
                     torques.append(_clip(rear_torque_nm, 0.0, p.axle_torque_max))
                 if "front" in p.driven_axles:
                     torques.append(_clip(front_torque_nm, 0.0, p.axle_torque_max))
-            limit = _clip(motor_speed_max_rpm, 0.0, p.motor_rpm_max)
-            self._req, self._held = req, (n, h, steer_target, decel, max_ds, torques, limit)
-        # the substep loop reads its constants from locals (each written as the model's
-        # formulas group them, so every substep computes the same floats)
-        rpm_per_mps = 2 * math.pi * p.wheel_radius
-        ratio, mass, drag, wheelbase = p.motor_ratio, p.mass, p.drag_coeff, p.wheelbase
-        rolling = p.rolling_coeff * G
-        radius = p.wheel_radius
+            # the substep loop reads its constants from locals (each written as the model's
+            # formulas group them, so every substep computes the same floats)
+            self._req, self._held = held, (
+                n, h, decel, p.steer_rate_max * h, torques,
+                _clip(motor_speed_max_rpm, 0.0, p.motor_rpm_max), 2 * math.pi * p.wheel_radius,
+                p.motor_ratio, p.mass, p.drag_coeff, p.wheelbase, p.rolling_coeff * G,
+                p.wheel_radius)
+        (n, h, decel, max_ds, torques, limit, rpm_per_mps, ratio, mass, drag, wheelbase, rolling,
+         radius) = self._held
         tan, cos, sin, remainder = math.tan, math.cos, math.sin, math.remainder
         neg_ds = -max_ds
         x, y, yaw, v, steer = s.x, s.y, s.yaw, s.v, s.steer
