@@ -25,6 +25,7 @@ from fsactors.hw.adsdv_codec import AdsDvCodec, Vcu2AiStatus
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.hw.canbus import CanBusAdapter, open_bus, run_port
 from fsactors.hw.gnss import GnssParser, SerialGnss
+from fsactors.phaselock import PhaseLock
 from fsactors.messages import (Ami, AsState, CanFrame, CanFrames, MissionStatus, MissionStatusCode,
                                SerialChunk)
 from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
@@ -221,6 +222,140 @@ def test_wall_overlay_applies_to_every_mission(mission):
     assert (gw.channel, gw.udp_port) == (tx.channel, tx.udp_port)
     assert gnss.source == "serial" and gnss.port == tx.gnss_link
     assert gw.cmd_timeout_s == 0.05 and gw.master_timeout_s == 0.03  # the car's, unchanged
+
+
+# --- timers that follow their data (PhaseLock) ---------------------------------------------------
+
+
+def _fire_times(lock: PhaseLock, arrivals: list[float], until: float, dt: float = 1e-4):
+    """Step a clock by ``dt`` to ``until``: trigger at each arrival, fire when due; the firing
+    times and whether a trigger made each."""
+    fires, todo, t = [], sorted(arrivals), 0.0
+    while t < until:
+        while todo and todo[0] <= t + 1e-12:
+            todo.pop(0)
+            lock.trigger()
+        if lock.due(t):
+            fires.append((round(t, 4), lock.fired(t)))
+        t = round(t + dt, 6)
+    return fires
+
+
+def test_a_phase_lock_follows_its_stream_and_keeps_its_period_without_one():
+    p = 0.01
+    # a stream 8 ms after the timer's own phase, with +-1 ms of jitter: every firing after the
+    # first follows an arrival at once
+    arrivals = [0.008 + k * p + (0.001 if k % 3 == 1 else -0.001 if k % 3 == 2 else 0.0)
+                for k in range(50)]
+    fires = _fire_times(PhaseLock(p, 0.0), arrivals, 0.5)
+    assert fires[0] == (0.0, False)
+    assert [round(t, 4) for t, by in fires[1:]] == [round(a, 4) for a in arrivals[:len(fires) - 1]]
+    assert all(by for _, by in fires[1:])
+    # no stream: the nominal period on absolute deadlines
+    plain = _fire_times(PhaseLock(p, 0.0), [], 0.1)
+    assert [t for t, _ in plain] == [round(k * p, 4) for k in range(10)]
+    assert not any(by for _, by in plain)
+
+
+def test_a_phase_lock_catches_a_stream_just_after_its_deadlines_and_fires_a_burst_once():
+    p = 0.01
+    late = [0.0003 + k * p for k in range(40)]  # 0.3 ms after each of its deadlines
+    fires = _fire_times(PhaseLock(p, 0.0), late, 0.4)
+    lag = [round(t - max(a for a in late if a <= t + 1e-9), 4) for t, _ in fires if t >= late[0]]
+    assert lag[-20:] == [0.0] * 20  # locked within a few periods (3/4 of one each time)
+    assert max(lag) <= 0.75 * p
+    # two arrivals 1 ms apart (a burst after a stall): one firing; a stall: no catching up
+    lock = PhaseLock(p, 0.0)
+    assert _fire_times(lock, [0.002, 0.003], 0.019) == [(0.0, False), (0.0075, True)]
+    lock = PhaseLock(p, 0.0)
+    lock.fired(0.0)
+    assert lock.due(0.035) and not lock.fired(0.035) and lock.deadline == pytest.approx(0.045)
+    with pytest.raises(ValueError, match="period"):
+        PhaseLock(0.0, 0.0)
+
+
+WALL_PAIR = """
+clock: {mode: wall}
+nodes:
+  src: {kind: source, group: a, params: {rate_hz: 100}}
+  paced: {kind: paced, group: b, params: {rate_hz: 100}, inputs: {in: src/out}}
+  relay: {kind: relay, group: b, inputs: {in: paced/out}}
+"""
+
+
+def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
+    """Two wall-clock hosts in this process, the consumer's loop started half a period after
+    the producer's: its timer follows the producer's messages (a timer with a phase of its own
+    fired ~5 ms after each), and the triggered node and its producers run first in a turn."""
+    import textwrap
+
+    from fsactors.graph.validate import validate_graph
+    from fsactors.graph.yaml_io import load_merged
+    from fsactors.runtime.host import NodeHost
+    from fsactors.runtime.runs import cleanup_run, make_run
+
+    path = tmp_path / "g.yaml"
+    path.write_text(textwrap.dedent(WALL_PAIR))
+    data, origin = load_merged(path)
+    g = validate_graph(data, path.resolve(), origin)
+    run = make_run(g)
+    hosts = {grp: NodeHost(g, grp, run) for grp in ("a", "b")}
+    lags: list[float] = []
+
+    def seen(topic, msg, step, payload):
+        if topic == "paced/out":
+            lags.append(msg.stamp - msg.trace[0][1])
+
+    where = {grp: h.configure()["address"] for grp, h in hosts.items()}
+    hosts["b"].hooks.on_publish.append(seen)
+    assert [s.name for s in hosts["b"].wall_order()] == ["paced", "relay"]
+    assert hosts["b"].by_name["paced"].triggers == {"in"}
+    threads = []
+    try:
+        for grp, h in hosts.items():
+            h.set_peers(where)
+            threads.append(threading.Thread(target=h.run_wall, daemon=True))
+            threads[-1].start()
+            time.sleep(0.005)
+        time.sleep(1.0)
+    finally:
+        for h in hosts.values():
+            h.stopped = True
+        for t in threads:
+            t.join(2.0)
+        for h in hosts.values():
+            h.shutdown()
+        cleanup_run(run)
+    lock = hosts["b"].by_name["paced"].lock
+    assert len(lags) > 50 and lock.triggered_fires > 0.8 * len(lags)
+    assert sorted(lags)[len(lags) // 2] < 0.002  # the median: the delivery, not half a period
+
+
+def test_a_kick_sends_the_gateway_period_at_once():
+    """CanBusAdapter.kick (a new command): the TX thread sends at once, its phase follows the
+    kicks; without them it keeps its 10 ms deadlines."""
+    from fsactors.hw.can_gateway import GatewayCore
+    from fsactors.hw.canbus import CanBusAdapter
+
+    adapter = CanBusAdapter(GatewayCore(), "virtual", f"kick_test_{os.getpid()}")
+    adapter.start()
+    kicks = []
+    try:
+        time.sleep(0.1)
+        untouched = len(adapter.tx_times)
+        time.sleep(0.005)
+        for _ in range(40):  # 10 ms apart, half a period from the thread's own phase
+            kicks.append(adapter.clock())
+            adapter.kick()
+            time.sleep(0.01)
+    finally:
+        adapter.close()
+    sends = list(adapter.tx_times)
+    assert untouched >= 5
+    kicked = adapter.health()["kicked_periods"]
+    assert kicked >= 30
+    after = [min(s - k for s in sends if s >= k) for k in kicks[5:]]
+    assert sorted(after)[len(after) // 2] < 0.002  # the median kick went out at once
 
 
 # --- end to end ----------------------------------------------------------------------------------

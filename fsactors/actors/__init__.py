@@ -48,6 +48,7 @@ _BUILTIN: dict[str, str] = {
     "frame_source": "fsactors.actors.testing:FrameSourceNode",
     "sink": "fsactors.actors.testing:SinkNode",
     "merge": "fsactors.actors.testing:MergeNode",
+    "paced": "fsactors.actors.testing:PacedNode",
     "pose_source": "fsactors.actors.testing:PoseSourceNode",
 }
 _registered: dict[str, str | type[Node]] = {}

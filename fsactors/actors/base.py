@@ -34,11 +34,15 @@ class Params(BaseModel):
 
 @dataclass(frozen=True)
 class Input:
-    """Declaration of an input port: the message type it accepts and whether it must be wired."""
+    """Declaration of an input port: the message type it accepts and whether it must be wired.
+    ``trigger``: on the wall clock a message on it fires the node's timer (the timer's phase
+    follows this input, :class:`fsactors.phaselock.PhaseLock`); in lockstep every timer already
+    fires after its step's inputs."""
 
     type: type
     required: bool = True
     doc: str = ""
+    trigger: bool = False
 
 
 @dataclass

@@ -112,6 +112,8 @@ class CanGatewayNode(Node):
         if port == "command":
             if self.core.set_command(msg, t):
                 self._cmd = msg
+                if self.adapter is not None:  # on the bus now, not at the TX thread's phase
+                    self.adapter.kick()
         elif port == "mission":
             self.core.set_mission(msg, t)
         elif port == "emergency":

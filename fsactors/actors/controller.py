@@ -54,7 +54,8 @@ class ControllerNode(Node):
     kind = "controller"
     Params = ControllerParams
     inputs = {
-        "state": Input(VehicleState, doc="pose of base_link in the map frame"),
+        # (trigger: on the wall clock a command follows each state at once)
+        "state": Input(VehicleState, trigger=True, doc="pose of base_link in the map frame"),
         "path": Input(Path, required=False, doc="waypoints with speed profile"),
     }
     outputs = {"command": ControlCommand}

@@ -60,7 +60,9 @@ class EkfNode(Node):
     kind = "ekf"
     Params = EkfParams
     inputs = {
-        "imu": Input(ImuBatch, doc="yaw rate measurements; accel x if accel_source=imu"),
+        # (trigger: on the wall clock the state follows each IMU batch, not a phase of its own)
+        "imu": Input(ImuBatch, trigger=True,
+                     doc="yaw rate measurements; accel x if accel_source=imu"),
         "gnss": Input(GnssFix),
         "wheels": Input(WheelSpeeds, doc="rear wheel rpm → speed; measured steering"),
         "heading": Input(MagHeading, required=False),

@@ -146,3 +146,29 @@ class SinkNode(Node):
 
     def health(self) -> dict:
         return {"count": self.count}
+
+
+class PacedParams(Params):
+    rate_hz: float = Field(100.0, gt=0, le=1000)
+
+
+class PacedNode(Node):
+    """A timer at ``rate_hz`` that on the wall clock follows its ``in`` input (a trigger input,
+    as the EKF's IMU): each firing emits the latest input's counter, stamped at the firing and
+    traced to the input's sensor (the latency from it is the trace's age)."""
+
+    kind = "paced"
+    Params = PacedParams
+    inputs = {"in": Input(ControlCommand, trigger=True)}
+    outputs = {"out": ControlCommand}
+
+    def on_configure(self) -> None:
+        self.last: ControlCommand | None = None
+
+    def on_input(self, port: str, msg: Message, now: float) -> None:
+        self.last = msg
+
+    def on_timer(self, now: float) -> None:
+        if self.last is not None:
+            self.emit("out", ControlCommand(stamp=now, trace=merge_traces(self.last),
+                                            steer=self.last.steer))

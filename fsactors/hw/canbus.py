@@ -4,7 +4,11 @@ Opens a bus (any interface python-can has: ``virtual``, ``udp_multicast``, ``soc
 ``pcan``, ``kvaser``, ``vector``, ``gs_usb``, ``ixxat``, ...), feeds every
 received frame to ``core.on_frame`` from a :class:`can.Notifier` thread, and runs its own TX
 thread that calls ``core.tick`` every ``period_s`` (10 ms, on absolute deadlines) and sends the
-frames, never waiting on the dataflow. Send errors are counted and reported to the core; after
+frames, never waiting on the dataflow. :meth:`CanBusAdapter.kick` (a new command) sends the
+period at once instead, so the period's phase follows the commands
+(:class:`~fsactors.phaselock.PhaseLock`: at most one period per 3/4 of ``period_s``, the deadline
+5/4 of it after a kicked one) and a command reaches the bus without waiting for a phase of the
+thread's own. Send errors are counted and reported to the core; after
 ``down_after`` consecutive failed periods the bus is reported down (``core.bus_error(down=True)``)
 until a send succeeds again. A period that fails otherwise (the core raised) is counted in
 ``tx_errors`` and sends the core's E-stop frames instead: the TX thread never dies, since without
@@ -42,6 +46,7 @@ from can.interfaces.udp_multicast.utils import is_msgpack_installed
 from fsactors.hw.adsdv_codec import is_reserved
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.messages import CanFrame
+from fsactors.phaselock import PhaseLock
 
 # interfaces whose bitrate is not an argument (socketcan: `ip link`; the simulated buses: none)
 NO_BITRATE = ("virtual", "udp_multicast", "socketcan")
@@ -159,13 +164,16 @@ class CanBusAdapter:
         self.realtime = realtime
         self.bus = bus if bus is not None else open_bus(interface, channel, bitrate, **bus_kwargs)
         self._stop = threading.Event()
+        self._wake = threading.Event()  # set by kick() and close(): the TX thread's wait ends
+        self._kicked = False
         self._tx_thread: threading.Thread | None = None
         self._notifier: can.Notifier | None = None
         self._lock = threading.Lock()
         self.tx_times: deque[float] = deque(maxlen=20_000)  # clock() at each period's send
-        self.tx_late: deque[float] = deque(maxlen=20_000)  # s each period began after its deadline
+        # s each period began after its deadline (periods the deadline started, not a kick)
+        self.tx_late: deque[float] = deque(maxlen=20_000)
         self._n = dict(tx_frames=0, send_errors=0, overruns=0, refused=0, foreign_rx=0,
-                       tx_errors=0)
+                       tx_errors=0, kicked_periods=0)
         # sent when a period fails: made now, so they need nothing of the core then
         self._estop_frames = core.safe_frames(self.clock())
         self._fail_streak = 0
@@ -185,9 +193,15 @@ class CanBusAdapter:
                 if isinstance(r, threading.Thread) and r.native_id is not None:
                     self.realtime.adopt("can-rx", r.native_id)
 
+    def kick(self) -> None:
+        """A new command is in the core: send the period now (as soon as the phase lock lets)."""
+        self._kicked = True
+        self._wake.set()
+
     def close(self) -> None:
         """Stop both threads and shut the bus down."""
         self._stop.set()
+        self._wake.set()
         if self._tx_thread is not None:
             self._tx_thread.join(timeout=1.0)
         if self._notifier is not None:
@@ -223,19 +237,25 @@ class CanBusAdapter:
 
     def _tx_loop(self) -> None:
         guard = self.realtime.enter("can-tx") if self.realtime is not None else None
-        deadline = self.clock()
+        lock = PhaseLock(self.period_s, self.clock())
         while not self._stop.is_set():
             now = self.clock()
-            if now < deadline:
-                self._stop.wait(deadline - now)
+            if self._kicked:  # (a kick after this read sets _wake again: the next wait sees it)
+                self._kicked = False
+                lock.trigger()
+            if not lock.due(now):
+                self._wake.wait(lock.next_wake() - now)
+                self._wake.clear()
                 continue
             busy0 = time.thread_time()
-            self.tx_late.append(now - deadline)
-            if now - deadline > self.period_s:  # stalled: skip missed periods, do not burst
-                with self._lock:
-                    self._n["overruns"] += 1
-                deadline = now
-            deadline += self.period_s
+            deadline = lock.deadline
+            kicked = lock.fired(now)
+            if kicked:
+                self._count("kicked_periods")
+            if not kicked or now >= deadline:  # the deadline was due: how late the period began
+                self.tx_late.append(max(0.0, now - deadline))
+                if now - deadline > self.period_s:  # stalled: the lock skips the missed periods
+                    self._count("overruns")
             try:
                 self._send_period(now)
             except Exception as e:  # noqa: BLE001 - whatever it was, the bus gets the E-stop

@@ -16,7 +16,11 @@ the hosts that consume it, then builds and sends the heartbeats; it tells the dr
 done every ``done_every`` steps (``DONE``), or at once when no tick is left. No message is
 delivered "whenever it happens to arrive", so the same seed gives the same trace.
 
-Wall mode: messages are delivered as they arrive, timers follow the wall clock.
+Wall mode: messages are delivered as they arrive, timers follow the wall clock. A timer of a
+node with a trigger input (``Input(trigger=True)``: the EKF's IMU, the controller's state) locks
+its phase to that input (:class:`~fsactors.phaselock.PhaseLock`), and those nodes run first in
+each turn of the loop: a sensor's sample becomes a command in one pass, as within a lockstep
+step, not a timer's phase later.
 
 Either way every message is checked as it is delivered (:func:`~fsactors.runtime.inputs.rejection`:
 its stamp within a window of the run clock, its values valid for its type); one that fails never
@@ -27,6 +31,7 @@ nothing up.
 from __future__ import annotations
 
 import collections
+import math
 import os
 import pickle
 import time
@@ -37,6 +42,7 @@ from typing import Any, Callable
 from fsactors import dataplane as dp
 from fsactors.actors.base import NodeContext
 from fsactors.messages import Heartbeat, Lifecycle, LifecycleCommand, Message, ParamUpdate, has_nan
+from fsactors.phaselock import PhaseLock
 from fsactors.graph.spec import HEARTBEAT_INPUT, Graph
 from fsactors.runtime.faults import nanify
 from fsactors.runtime.gcpacer import GcPacer
@@ -143,6 +149,8 @@ class NodeHost:
             slot.fault = faults.get(name)
             for p in routes.inputs[name]:
                 slot.inputs[p.name] = InputQueue(p.name, p.spec, p.control, p.feedback)
+            slot.triggers = frozenset(n for n in slot.inputs
+                                      if n in cls.inputs and cls.inputs[n].trigger)
             slot.fwd_remote, slot.fb_remote = routes.fwd_remote[name], routes.fb_remote[name]
             autostart = ns.autostart if ns.autostart is not None else cls.autostart
             if autostart:
@@ -344,6 +352,8 @@ class NodeHost:
             if not was:
                 slot.activated_at = t
                 slot.next_timer = t
+                if slot.lock is not None:
+                    slot.lock.reset(t)
                 for st in slot.inputs.values():
                     if st.pending is not None:  # hand over the latest message kept while inactive
                         self._call(slot, slot.node.on_input, st.name, st.pending, t)
@@ -392,6 +402,7 @@ class NodeHost:
         if slot.fault is not None:
             self._inject(slot, t)
         node = slot.node
+        lock = slot.lock
         for st in slot.inputs.values():
             limit = None if step is None else (step - 1 if st.feedback else step)
             for msg in st.take(limit, slot):
@@ -408,9 +419,16 @@ class NodeHost:
                     self._call(slot, node.on_params, dict(msg.values))
                 elif node.active:
                     self._call(slot, node.on_input, st.name, msg, t)
+                    if lock is not None and st.name in slot.triggers:
+                        lock.trigger()
                 elif st.spec is not None:
                     st.pending = msg
-        if node.active and slot.period and t + 1e-9 >= slot.next_timer:
+        if lock is not None:  # wall clock: the timer follows its trigger inputs
+            if node.active and lock.due(t):
+                self._call(slot, node.on_timer, t)
+                lock.fired(t)
+            slot.next_timer = lock.next_wake()
+        elif node.active and slot.period and t + 1e-9 >= slot.next_timer:
             self._call(slot, node.on_timer, t)
             slot.next_timer += slot.period
             if slot.next_timer <= t + 1e-9:
@@ -474,8 +492,14 @@ class NodeHost:
     def _wall_loop(self, guard: Any) -> None:
         next_hb = time.time() - self.run.wall_t0
         for s in self.slots:
-            s.next_timer = next_hb
+            # each timer on its period's grid of the run clock (k * period), whichever host it
+            # runs in: the simulator steps at the run-clock instants a lockstep run steps at,
+            # so its sensors' samples are as old at its step as there
+            s.next_timer = math.ceil(next_hb / s.period - 1e-9) * s.period if s.period else next_hb
+            if s.period and s.triggers:
+                s.lock = PhaseLock(s.period, s.next_timer)
         timed = [s for s in self.slots if s.period]
+        order = self.wall_order()
         while not self.stopped:
             now = time.time() - self.run.wall_t0
             # no heartbeat wake-ups for nobody (a graph without a supervisor, not recorded)
@@ -490,7 +514,7 @@ class NodeHost:
             self.pump(wait_ms)
             self.now = now = time.time() - self.run.wall_t0
             self._apply_ops(now)
-            for slot in self.slots:
+            for slot in order:
                 self.run_slot(slot, None, now)
                 self.flush_out()
             if now >= next_hb:
@@ -504,6 +528,23 @@ class NodeHost:
             if guard is not None:
                 guard.period(time.thread_time() - busy0)
         self.hooks.exit()
+
+    def wall_order(self) -> list[Slot]:
+        """The nodes of a turn of the wall loop: first those with a trigger input and the local
+        producers of those inputs (a sensor's sample to a command: their outputs go out before
+        the others' work of the turn, flush_out follows each node), then the rest; each part
+        in the graph's order."""
+        first: set[str] = set()
+        todo = [s.name for s in self.slots if s.triggers]
+        while todo:
+            name = todo.pop()
+            if name not in first:
+                first.add(name)
+                inputs = self.graph.spec.nodes[name].inputs
+                todo += [inputs[i].node for i in self.by_name[name].triggers
+                         if inputs[i].node in self.by_name]
+        return ([s for s in self.slots if s.name in first]
+                + [s for s in self.slots if s.name not in first])
 
     # --- teardown ------------------------------------------------------------------------------
 

@@ -8,6 +8,7 @@ from typing import Any
 
 from fsactors.actors.base import Node
 from fsactors.messages import Heartbeat, Lifecycle
+from fsactors.phaselock import PhaseLock
 from fsactors.runtime.faults import Fault
 from fsactors.runtime.inputs import InputQueue
 
@@ -61,6 +62,8 @@ class Slot:
         self.fb_remote: set[str] = set()
         self.pct_cache = (0.0, 0.0)
         self.replay = False  # outputs come from a recording (replay), the node does not run
+        self.triggers: frozenset[str] = frozenset()  # inputs whose messages fire the timer (wall)
+        self.lock: PhaseLock | None = None  # the timer's phase lock (wall clock, triggers)
 
     def heartbeat(self, t: float) -> Heartbeat:
         """The node's heartbeat at run time ``t`` (s): not ok after new errors or NaN outputs,
