@@ -26,6 +26,7 @@ from fsactors.hw.can_gateway import GatewayCore
 from fsactors.hw.canbus import CanBusAdapter, open_bus, run_port
 from fsactors.hw.gnss import GnssParser, SerialGnss
 from fsactors.phaselock import PhaseLock
+from fsactors.runtime.run_info import DRIVER
 from fsactors.messages import (Ami, AsState, CanFrame, CanFrames, MissionStatus, MissionStatusCode,
                                SerialChunk)
 from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
@@ -356,6 +357,63 @@ def test_a_kick_sends_the_gateway_period_at_once():
     assert kicked >= 30
     after = [min(s - k for s in sends if s >= k) for k in kicks[5:]]
     assert sorted(after)[len(after) // 2] < 0.002  # the median kick went out at once
+
+
+# --- recording off the wall loop ------------------------------------------------------------------
+
+
+class _RecordedHost:
+    """What a HostRecording uses of its host: the run, the graph, the clock, the outlets."""
+
+    def __init__(self, graph, clock: str):
+        from fsactors.runtime.run_info import RunInfo
+
+        self.graph = graph
+        self.run = RunInfo(run_id="r", ipc_dir="", clock=clock, step_s=0.01, record_period_s=0.1,
+                           record_first_id=1001)
+        self.group, self.now, self.sent = "core", 0.0, []
+        self.out = self
+
+    def send(self, to: str, frames: list[bytes]) -> None:
+        self.sent.append((to, threading.current_thread().name, frames))
+
+
+def test_a_wall_host_encodes_its_records_on_a_thread_of_their_own():
+    """On the wall clock the loop hands each period's messages to the encoder thread and sends
+    the batches it has done, in order, at its next turns (the same bytes as in lockstep, where
+    the loop encodes them itself); its end waits for the last and the thread ends."""
+    from fsactors.messages import ControlCommand
+    from fsactors.recording.host_records import HostRecording
+
+    def feed(rec: HostRecording, host: _RecordedHost, turns: list[float]) -> None:
+        for t in turns:
+            host.now = t
+            rec.on_publish("controller/command", ControlCommand(stamp=t, steer=t), -1, None)
+            rec.on_step_done(-1, t, {})
+
+    turns = [round(0.01 * k, 2) for k in range(30)]
+    graph, _ = build_graph(RunOptions(mission="skidpad", clock="wall"))
+    lock_host, wall_host = _RecordedHost(graph, "lockstep"), _RecordedHost(graph, "wall")
+    sync, threaded = HostRecording(lock_host), HostRecording(wall_host)
+    assert sync.encoder_thread is None
+    encoder = threaded.encoder_thread.thread
+    assert encoder.is_alive() and encoder.name == "record-encoder"
+    encoded_on: list[str] = []
+    inner = threaded._encode
+    threaded.encoder_thread._encode = lambda items: encoded_on.append(
+        threading.current_thread().name) or inner(items)
+    feed(sync, lock_host, turns)
+    feed(threaded, wall_host, turns)
+    assert wait_until(lambda: threaded.batches == sync.batches == 3)
+    threaded.on_step_done(-1, 0.3, {})  # the next turn sends what was done
+    sync.send()
+    threaded.send()  # the loop's end
+    assert [f for _, _, f in wall_host.sent] == [f for _, _, f in lock_host.sent]
+    assert len(wall_host.sent) == 4 and {to for to, _, _ in wall_host.sent} == {DRIVER}
+    assert set(encoded_on) == {"record-encoder"}  # none in the loop's thread
+    assert {name for _, name, _ in wall_host.sent} == {threading.current_thread().name}
+    encoder.join(2.0)
+    assert not encoder.is_alive() and threaded.encoder_thread is None
 
 
 # --- end to end ----------------------------------------------------------------------------------
