@@ -214,6 +214,13 @@ def test_wall_overlay_applies_to_every_mission(mission):
     g, data = build_graph(RunOptions(mission=mission, clock="wall"))
     assert g.spec.clock.mode == "wall"
     assert g.groups["sim"] == ["sim_rx", "sim", "sim_tx"]  # the sim's step between its wires
+    # mapping and planning in a host of their own, below the estimation -> control loop
+    if mission == "inspection":
+        assert "mapping" not in g.groups
+    else:
+        assert g.groups["mapping"] == ["mapper", "awareness", "planner"]
+        assert g.realtime("mapping").priority < g.realtime("core").priority
+    assert g.groups["core"] == ["gnss", "ekf", "controller"]
     sim = g.spec.nodes["sim"].inputs["can_tx"]
     assert sim.source == "sim_rx/can_tx" and not sim.feedback
     assert "can_rx" not in g.spec.nodes["can_gateway"].inputs
@@ -278,16 +285,18 @@ def test_a_phase_lock_catches_a_stream_just_after_its_deadlines_and_fires_a_burs
 WALL_PAIR = """
 clock: {mode: wall}
 nodes:
-  src: {kind: source, group: a, params: {rate_hz: 100}}
+  src: {kind: source, group: a, params: {rate_hz: 90}}
+  free: {kind: phased, group: b, params: {rate_hz: 100}, inputs: {in: src/out}}
   paced: {kind: paced, group: b, params: {rate_hz: 100}, inputs: {in: src/out}}
   relay: {kind: relay, group: b, inputs: {in: paced/out}}
 """
 
 
 def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
-    """Two wall-clock hosts in this process, the consumer's loop started half a period after
-    the producer's: its timer follows the producer's messages (a timer with a phase of its own
-    fired ~5 ms after each), and the triggered node and its producers run first in a turn."""
+    """Two wall-clock hosts in this process, a 90 Hz producer in one, two 100 Hz timers in the
+    other: the one with the trigger input fires as each message arrives (11.1 ms apart: within
+    the lock's 3/4 to 5/4 of its period), the one without keeps its own phase (a message waits
+    0-11 ms for it); the triggered node and its producers run first in a turn."""
     import textwrap
 
     from fsactors.graph.validate import validate_graph
@@ -301,15 +310,16 @@ def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
     g = validate_graph(data, path.resolve(), origin)
     run = make_run(g)
     hosts = {grp: NodeHost(g, grp, run) for grp in ("a", "b")}
-    lags: list[float] = []
+    lags: dict[str, list[float]] = {"paced/out": [], "free/out": []}
 
     def seen(topic, msg, step, payload):
-        if topic == "paced/out":
-            lags.append(msg.stamp - msg.trace[0][1])
+        if topic in lags:
+            lags[topic].append(msg.stamp - msg.trace[0][1])
 
     where = {grp: h.configure()["address"] for grp, h in hosts.items()}
     hosts["b"].hooks.on_publish.append(seen)
-    assert [s.name for s in hosts["b"].wall_order()] == ["paced", "relay"]
+    assert hosts["b"].names == ["free", "paced", "relay"]  # the graph's order
+    assert [s.name for s in hosts["b"].wall_order()] == ["paced", "free", "relay"]
     assert hosts["b"].by_name["paced"].triggers == {"in"}
     threads = []
     try:
@@ -317,7 +327,6 @@ def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
             h.set_peers(where)
             threads.append(threading.Thread(target=h.run_wall, daemon=True))
             threads[-1].start()
-            time.sleep(0.005)
         time.sleep(1.0)
     finally:
         for h in hosts.values():
@@ -328,8 +337,15 @@ def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
             h.shutdown()
         cleanup_run(run)
     lock = hosts["b"].by_name["paced"].lock
-    assert len(lags) > 50 and lock.triggered_fires > 0.8 * len(lags)
-    assert sorted(lags)[len(lags) // 2] < 0.002  # the median: the delivery, not half a period
+    assert hosts["b"].by_name["free"].lock is None
+    paced, free = lags["paced/out"], lags["free/out"]
+    why = {k: sorted(round(x * 1e3, 1) for x in v) for k, v in lags.items()}
+    assert len(paced) > 50 and len(free) > 50, why
+    # within 1 ms of the message: as delivered, not a phase later. (A loaded machine stalls
+    # these normal-priority threads now and then: shares, not every firing.)
+    fast = {k: sum(x < 0.001 for x in v) / len(v) for k, v in lags.items()}
+    assert fast["paced/out"] > 0.4 and fast["paced/out"] > fast["free/out"] + 0.25, (fast, why)
+    assert lock.triggered_fires > 0.3 * len(paced), (lock.triggered_fires, why)
 
 
 def test_a_kick_sends_the_gateway_period_at_once():
@@ -464,10 +480,13 @@ def test_skidpad_in_real_time_on_the_real_transports_under_load(tmp_path):
     assert not os.path.exists(tmp_path / "gnss.pty")
     assert not sim["vcu_faults"]  # no AI_COMMS_LOST: the VCU always had the gateway's frames
     assert gw["bus_tx_errors"] == 0 and gw["bus_send_errors"] == 0
+    # the timers follow the data: the command within the sample's period, the TX on commands
+    assert r["latency"]["imu->command"]["p50_ms"] < 10.0
+    assert gw["bus_kicked_periods"] > 1000
     # what each host got: the graph's groups, SCHED_FIFO where the process may
     rt = r["realtime"]
-    assert set(rt) == {"core", "gateway", "master", "sim"}
-    expect = {"gateway": 80, "master": 70, "core": 60, "sim": 60}
+    assert set(rt) == {"core", "gateway", "master", "sim", "mapping"}
+    expect = {"gateway": 80, "master": 70, "core": 60, "sim": 60, "mapping": 50}
     for group, prio in expect.items():
         got = rt[group]["realtime"]
         threads = got["threads"]

@@ -49,6 +49,7 @@ _BUILTIN: dict[str, str] = {
     "sink": "fsactors.actors.testing:SinkNode",
     "merge": "fsactors.actors.testing:MergeNode",
     "paced": "fsactors.actors.testing:PacedNode",
+    "phased": "fsactors.actors.testing:PhasedNode",
     "pose_source": "fsactors.actors.testing:PoseSourceNode",
 }
 _registered: dict[str, str | type[Node]] = {}

@@ -172,3 +172,11 @@ class PacedNode(Node):
         if self.last is not None:
             self.emit("out", ControlCommand(stamp=now, trace=merge_traces(self.last),
                                             steer=self.last.steer))
+
+
+class PhasedNode(PacedNode):
+    """:class:`PacedNode` without the trigger: its timer keeps a phase of its own (the
+    comparison for the phase lock)."""
+
+    kind = "phased"
+    inputs = {"in": Input(ControlCommand)}

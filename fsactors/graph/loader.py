@@ -3,8 +3,9 @@
 
 A mission's graph file (found on the config search path, :mod:`fsactors.configs`) or a given
 graph file, then, each recorded with where it came from: the overlays the options ask for
-(``overlays/vision.yaml``, ``car.yaml`` and ``car_vision.yaml``, ``wall.yaml``), the car file's values (``--car``, with
-``--hardware car``: :mod:`fsactors.graph.car_file`), the simulator's track
+(``overlays/vision.yaml``, ``car.yaml`` and ``car_vision.yaml``, ``wall.yaml`` and
+``wall_mapping.yaml``), the car file's values (``--car``, with ``--hardware car``:
+:mod:`fsactors.graph.car_file`), the simulator's track
 (``--track``), and ``--set node.param=value`` overrides. Mission limits (the planner's speed
 cap, the run's time limit) are in the mission files; the loader adds none of its own.
 """
@@ -118,7 +119,7 @@ def resolve(req: GraphRequest) -> Layered:
     elif req.perception == "vision" and maps_cones:
         overlays.append("vision")
     if req.clock == "wall" and req.hardware == "sim":  # the simulator on the real transports
-        overlays.append("wall")
+        overlays += ["wall", "wall_mapping"] if maps_cones else ["wall"]
     for name in overlays:
         ov = config_path(f"overlays/{name}.yaml")
         if not ov.is_file():
