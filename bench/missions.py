@@ -49,7 +49,11 @@ EUFS CSV, instead of the default 321 m one: ~314 s simulated, ~5 min wall here):
   (``laps_vs_lockstep_pct``, the largest relative difference). ``--load N``: N CPU-bound
   processes (normal priority) beside every wall-clock run. A wall row says what the hosts' time-critical threads got
   (``realtime``: group -> thread -> policy and priority; ``rt_demoted``: threads dropped to
-  normal priority for spinning).
+  normal priority for spinning). ``--repeat N``: every wall-clock run N times (lockstep runs
+  once: the same seed gives the same run); a summary per mission then says in how many runs
+  the car finished clean (completed, AS finished or the mission's expected end, no cone, no
+  off-course excursion, no emergency but the mission's own) and the laps' largest relative
+  difference to lockstep over the runs (the JSON: ``repeat_summary``).
 
 Every run has ``record=False`` (recording every topic to MCAP costs CPU). The machine may be
 shared: the JSON has the load average (1/5/15 min) before and after each run.
@@ -289,6 +293,50 @@ def _laps_vs_lockstep(rows: list[dict[str, Any]]) -> None:
                                      if w and len(w) == len(k) else None)
 
 
+def clean(r: dict[str, Any]) -> bool:
+    """A run that finished as the mission should: completed, its expected final AS state, no
+    cone, no off-course excursion, no emergency but the EBS test's own."""
+    if "error" in r or not r["completed"]:
+        return False
+    end = "emergency" if r["mission"] == "ebs_test" else "finished"
+    return (r["final_as_state"] == end and r["cones_hit"] == 0 and r["off_course"] == 0
+            and (r["mission"] == "ebs_test" or not r["emergency_reason"]))
+
+
+def repeat_summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per mission and perception, the wall-clock runs: how many, how many clean
+    (:func:`clean`), cones and off-course per run, the laps' largest difference to lockstep
+    (%) and the imu -> command p50 / p99 (ms) per run."""
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in rows:
+        if r["clock"] != "wall":
+            continue
+        s = out.setdefault((r["mission"], r["perception"]), {
+            "mission": r["mission"], "perception": r["perception"], "runs": 0, "clean": 0,
+            "cones": [], "off_course": [], "laps_vs_lockstep_pct": [], "imu_p50_ms": [],
+            "imu_p99_ms": [], "ends": []})
+        s["runs"] += 1
+        s["clean"] += clean(r)
+        s["cones"].append(r.get("cones_hit"))
+        s["off_course"].append(r.get("off_course"))
+        s["laps_vs_lockstep_pct"].append(r.get("laps_vs_lockstep_pct"))
+        imu = (r.get("latency_wall") or {}).get("imu->command") or {}
+        s["imu_p50_ms"].append(imu.get("p50_ms"))
+        s["imu_p99_ms"].append(imu.get("p99_ms"))
+        s["ends"].append(r.get("error") or r["final_as_state"] + (
+            f" ({r['emergency_reason']})" if r["emergency_reason"] else ""))
+    return list(out.values())
+
+
+def print_repeat_summary(summary: list[dict[str, Any]]) -> None:
+    for s in summary:
+        laps = [v for v in s["laps_vs_lockstep_pct"] if v is not None]
+        print(f"{s['mission']} ({s['perception']}, wall): clean {s['clean']} of {s['runs']}; "
+              f"cones {s['cones']}, off course {s['off_course']}; laps vs lockstep at most "
+              f"{_fmt(max(laps)) if laps else '-'} % (per run {s['laps_vs_lockstep_pct']}); "
+              f"imu->command p50 {s['imu_p50_ms']} p99 {s['imu_p99_ms']} ms; ends {s['ends']}")
+
+
 def _fmt(v: Any, nd: int = 2) -> str:
     if v is None:
         return "-"
@@ -396,9 +444,12 @@ def main() -> None:
                     help="the clock of the mission runs (both: lockstep, then wall)")
     ap.add_argument("--load", type=int, default=0,
                     help="CPU-bound processes beside every wall-clock run")
+    ap.add_argument("--repeat", type=int, default=1, help="every wall-clock run this many times")
     args = ap.parse_args()
     if args.load < 0:
         ap.error("--load must be >= 0")
+    if args.repeat < 1:
+        ap.error("--repeat must be >= 1")
     missions = [m for m in args.missions.split(",") if m]
     bad = [m for m in missions if m not in MISSIONS]
     if bad:
@@ -415,28 +466,35 @@ def main() -> None:
     for clock in clocks[args.clock]:
         for perception in ("model", "vision") if args.vision_lockstep else ("model",):
             for m in missions:
-                print(f"--- {m} ({clock}, {perception})", flush=True)
                 td = m == "trackdrive"
-                rows.append(run_one(m, args.seed, out, track=track if td else None,
-                                    true_track=short if td else None, perception=perception,
-                                    clock=clock, load=args.load))
+                for k in range(args.repeat if clock == "wall" else 1):
+                    print(f"--- {m} ({clock}, {perception}) {k + 1}", flush=True)
+                    where = out if args.repeat == 1 else out / f"run{k + 1}"
+                    rows.append(run_one(m, args.seed, where, track=track if td else None,
+                                        true_track=short if td else None, perception=perception,
+                                        clock=clock, load=args.load))
     if args.clock == "both":
         _laps_vs_lockstep(rows)
     if not args.no_wall and args.clock == "lockstep":
         for perception in ("model", "vision") if args.vision else ("model",):
-            print(f"--- skidpad wall {perception}", flush=True)
-            rows.append(run_one("skidpad", args.seed, out, clock="wall", perception=perception,
-                                load=args.load))
+            for k in range(args.repeat):
+                print(f"--- skidpad wall {perception} {k + 1}", flush=True)
+                where = out if args.repeat == 1 else out / f"run{k + 1}"
+                rows.append(run_one("skidpad", args.seed, where, clock="wall",
+                                    perception=perception, load=args.load))
     print_table(rows)
     for line in notes(rows):
         print(line)
+    summary = repeat_summary(rows)
+    print_repeat_summary(summary)
     import ray
 
     ray.shutdown()
     if args.json:
         res = {"host": platform.node(), "cpus": os.cpu_count(), "seed": args.seed,
                "short": args.short, "record": False, "targets": TARGETS,
-               "loadavg_end": os.getloadavg(), "runs": rows}
+               "repeat": args.repeat, "loadavg_end": os.getloadavg(), "runs": rows,
+               "repeat_summary": summary}
         Path(args.json).write_text(json.dumps(res, indent=2, default=str))
     if not args.out:  # the runs' reports went to a folder of our own
         shutil.rmtree(out, ignore_errors=True)
