@@ -18,14 +18,20 @@
    (measured in the hosts by bench/hostprobe/recording_probe.py, which every host attaches: the
    hosts encode what their nodes publish, ``RunInfo.record_mcap``), and how long each host's
    batch of records holds its loop up.
-4. ``--concurrent PAIRS``: the skidpad with and without recording run at the same time (two
+4. ``--wall-loop PERIODS``: one host's records on its two paths, in one run, alternating
+   period by period: encoded in the loop (lockstep's path) and handed to the recording's
+   encoder thread (the wall clock's), fed what a core host publishes in a record period (0.1 s:
+   10 states, 10 commands, 3 cone maps of 150, 1 path, 5 fixes, in turns 10 ms apart): the
+   loop's wall time per record period spent on recording (its hooks and the batch's send),
+   p50 / p99 / max (ms), and the encoding's thread CPU per period.
+5. ``--concurrent PAIRS``: the skidpad with and without recording run at the same time (two
    drivers on one Ray), the CPU of each run's stepping loop (driver thread and host processes,
    start-up and shutdown left out) per simulated second: the machine's speed of the moment is
    the same for both, so the pairs agree within a few per cent where alternated runs swing by
    ±10 %.
 
     .venv/bin/python bench/recording.py [--json PATH] [--seconds 60] [--pipeline [--pairs 1]]
-                                        [--concurrent PAIRS]
+                                        [--concurrent PAIRS] [--wall-loop PERIODS]
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -116,6 +123,78 @@ def stream(tmp: Path, seconds: float, camera: bool = True) -> dict[str, float]:
     return {"stream_s": seconds, "messages": len(events), "cpu_s": cpu, "wall_s": wall,
             "cpu_fraction": cpu / seconds, "file_mb": path.stat().st_size / 1e6,
             "mb_per_s": path.stat().st_size / 1e6 / seconds}
+
+
+class _LoopHost:
+    """What a HostRecording uses of its host (run, graph, clock, outlets): the sends kept."""
+
+    def __init__(self, graph, clock: str):
+        from fsactors.runtime.run_info import RunInfo
+
+        self.graph, self.group, self.now, self.sent = graph, "core", 0.0, 0
+        self.run = RunInfo(run_id="bench", ipc_dir="", clock=clock, step_s=0.01,
+                           record_period_s=0.1, record_first_id=1001)
+        self.out = self
+
+    def send(self, to: str, frames: list[bytes]) -> None:
+        self.sent += 1
+
+
+def wall_loop(periods: int) -> dict[str, Any]:
+    """The loop's time per record period on recording, encoded in it or on the encoder thread
+    (see the module docstring), the two alternating period by period."""
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import build_graph
+    from fsactors.recording.host_records import HostRecording
+
+    rng = np.random.default_rng(2)
+    base = {t: msg for t, msg in messages(rng).values()}
+    graph, _ = build_graph(RunOptions(mission="skidpad", clock="wall"))
+    recs = {path: HostRecording(_LoopHost(graph, clock))
+            for path, clock in (("in the loop", "lockstep"), ("encoder thread", "wall"))}
+    cpu = {path: 0.0 for path in recs}
+    for path, rec in recs.items():
+        def timed(items, inner=rec._encode, path=path):
+            c0 = time.thread_time()
+            try:
+                return inner(items)
+            finally:
+                cpu[path] += time.thread_time() - c0
+        rec._encode = timed
+        if rec.encoder_thread is not None:
+            rec.encoder_thread._encode = timed
+    loop_ms: dict[str, list[float]] = {path: [] for path in recs}
+    for k in range(2 * periods):
+        path = list(recs)[k % 2]
+        rec, spent = recs[path], 0.0
+        for turn in range(10):
+            t = (k // 2) * 0.1 + turn * 0.01
+            rec.host.now = t
+            t0 = time.perf_counter()
+            rec.on_publish("ekf/state", m.VehicleState(stamp=t, x=t, y=0.0, yaw=0.1, v=8.0), -1,
+                           None)
+            rec.on_publish("controller/command", m.ControlCommand(stamp=t, steer=0.1), -1, None)
+            if turn % 3 == 0:
+                rec.on_publish("mapper/map", base["mapper/map"], -1, None)
+            if turn % 2 == 0:
+                rec.on_publish("gnss/fix", base["gnss/fix"], -1, None)
+            if turn == 0:
+                rec.on_publish("planner/path", base["planner/path"], -1, None)
+            rec.on_step_done(-1, t, {})
+            spent += time.perf_counter() - t0
+            time.sleep(0.01)  # the loop waits for its next turn: the thread's time to encode
+        loop_ms[path].append(1e3 * spent)
+    for rec in recs.values():
+        rec.send()
+    out: dict[str, Any] = {"periods": periods}
+    for path, v in loop_ms.items():
+        a = np.asarray(v[1:])  # (the first period builds the channels)
+        out[path] = {"loop_ms_p50": round(float(np.percentile(a, 50)), 3),
+                     "loop_ms_p99": round(float(np.percentile(a, 99)), 3),
+                     "loop_ms_max": round(float(a.max()), 3),
+                     "encode_cpu_ms_per_period": round(1e3 * cpu[path] / (periods + 1), 3),
+                     "batches_sent": recs[path].host.sent}
+    return out
 
 
 class TreeCpu:
@@ -376,6 +455,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=400, help="writes per kind for the µs figures")
     ap.add_argument("--pipeline", action="store_true", help="also the full skidpad on Ray")
     ap.add_argument("--pairs", type=int, default=1, help="pipeline: runs with/without")
+    ap.add_argument("--wall-loop", type=int, default=0, metavar="PERIODS",
+                    help="also a host's records encoded in its loop vs on its encoder thread")
     ap.add_argument("--concurrent", type=int, default=0, metavar="PAIRS",
                     help="also PAIRS of skidpads with and without recording run at once")
     args = ap.parse_args()
@@ -385,6 +466,7 @@ def main() -> None:
         st_nocam = stream(Path(d), args.seconds, camera=False)
         pipe = pipeline(Path(d), args.pairs) if args.pipeline else None
         conc = concurrent(Path(d), args.concurrent) if args.concurrent else None
+        loop = wall_loop(args.wall_loop) if args.wall_loop else None
     print(f"{'message kind':<24}{'µs / write':>12}")
     for kind, us in per.items():
         print(f"{kind:<24}{us:>12.1f}")
@@ -419,10 +501,19 @@ def main() -> None:
         print(f"run at once, the recorded run's stepping loop against the plain one's: "
               f"{100 * conc['extra_cpu_fraction']:+.1f} % CPU (median of {conc['pairs']} pairs: "
               f"{', '.join(f'{100 * x:+.1f}' for x in conc['extra_cpu_fraction_per_pair'])})")
+    if loop is not None:
+        print(f"a host's loop per record period on recording ({loop['periods']} periods each, "
+              "alternating):")
+        print("| path | loop ms p50 | p99 | max | encoding CPU ms per period | batches |")
+        print("|---|---|---|---|---|---|")
+        for path in ("in the loop", "encoder thread"):
+            r = loop[path]
+            print(f"| {path} | {r['loop_ms_p50']} | {r['loop_ms_p99']} | {r['loop_ms_max']} | "
+                  f"{r['encode_cpu_ms_per_period']} | {r['batches_sent']} |")
     if args.json:
         args.json.write_text(json.dumps({"us_per_write": per, "stream": st,
                                          "stream_no_camera": st_nocam, "pipeline": pipe,
-                                         "concurrent": conc,
+                                         "concurrent": conc, "wall_loop": loop,
                                          "loadavg": os.getloadavg()}, indent=2))
 
 
