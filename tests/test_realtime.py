@@ -64,7 +64,7 @@ def test_base_and_wall_graphs_give_the_time_critical_groups_fifo():
     got = {n: (s.realtime.policy, s.realtime.priority) for n, s in g.spec.groups.items()
            if s.realtime}
     assert got == {"gateway": ("fifo", 80), "master": ("fifo", 70), "core": ("fifo", 60),
-                   "sim": ("fifo", 60)}
+                   "sim": ("fifo", 60), "mapping": ("fifo", 50)}
     assert g.realtime("gateway").lock_memory and g.realtime("gateway").cpus is None
     lock, _ = build_graph(RunOptions(mission="skidpad"))
     assert lock.realtime("sim") is None and lock.realtime("gateway").priority == 80
