@@ -25,6 +25,8 @@ from fsactors.hw.adsdv_codec import AdsDvCodec, Vcu2AiStatus
 from fsactors.hw.can_gateway import GatewayCore
 from fsactors.hw.canbus import CanBusAdapter, open_bus, run_port
 from fsactors.hw.gnss import GnssParser, SerialGnss
+from fsactors.phaselock import PhaseLock
+from fsactors.runtime.run_info import DRIVER
 from fsactors.messages import (Ami, AsState, CanFrame, CanFrames, MissionStatus, MissionStatusCode,
                                SerialChunk)
 from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
@@ -212,6 +214,13 @@ def test_wall_overlay_applies_to_every_mission(mission):
     g, data = build_graph(RunOptions(mission=mission, clock="wall"))
     assert g.spec.clock.mode == "wall"
     assert g.groups["sim"] == ["sim_rx", "sim", "sim_tx"]  # the sim's step between its wires
+    # mapping and planning in a host of their own, below the estimation -> control loop
+    if mission == "inspection":
+        assert "mapping" not in g.groups
+    else:
+        assert g.groups["mapping"] == ["mapper", "awareness", "planner"]
+        assert g.realtime("mapping").priority < g.realtime("core").priority
+    assert g.groups["core"] == ["gnss", "ekf", "controller"]
     sim = g.spec.nodes["sim"].inputs["can_tx"]
     assert sim.source == "sim_rx/can_tx" and not sim.feedback
     assert "can_rx" not in g.spec.nodes["can_gateway"].inputs
@@ -221,6 +230,206 @@ def test_wall_overlay_applies_to_every_mission(mission):
     assert (gw.channel, gw.udp_port) == (tx.channel, tx.udp_port)
     assert gnss.source == "serial" and gnss.port == tx.gnss_link
     assert gw.cmd_timeout_s == 0.05 and gw.master_timeout_s == 0.03  # the car's, unchanged
+
+
+# --- timers that follow their data (PhaseLock) ---------------------------------------------------
+
+
+def _fire_times(lock: PhaseLock, arrivals: list[float], until: float, dt: float = 1e-4):
+    """Step a clock by ``dt`` to ``until``: trigger at each arrival, fire when due; the firing
+    times and whether a trigger made each."""
+    fires, todo, t = [], sorted(arrivals), 0.0
+    while t < until:
+        while todo and todo[0] <= t + 1e-12:
+            todo.pop(0)
+            lock.trigger()
+        if lock.due(t):
+            fires.append((round(t, 4), lock.fired(t)))
+        t = round(t + dt, 6)
+    return fires
+
+
+def test_a_phase_lock_follows_its_stream_and_keeps_its_period_without_one():
+    p = 0.01
+    # a stream 8 ms after the timer's own phase, with +-1 ms of jitter: every firing after the
+    # first follows an arrival at once
+    arrivals = [0.008 + k * p + (0.001 if k % 3 == 1 else -0.001 if k % 3 == 2 else 0.0)
+                for k in range(50)]
+    fires = _fire_times(PhaseLock(p, 0.0), arrivals, 0.5)
+    assert fires[0] == (0.0, False)
+    assert [round(t, 4) for t, by in fires[1:]] == [round(a, 4) for a in arrivals[:len(fires) - 1]]
+    assert all(by for _, by in fires[1:])
+    # no stream: the nominal period on absolute deadlines
+    plain = _fire_times(PhaseLock(p, 0.0), [], 0.1)
+    assert [t for t, _ in plain] == [round(k * p, 4) for k in range(10)]
+    assert not any(by for _, by in plain)
+
+
+def test_a_phase_lock_catches_a_stream_just_after_its_deadlines_and_fires_a_burst_once():
+    p = 0.01
+    late = [0.0003 + k * p for k in range(40)]  # 0.3 ms after each of its deadlines
+    fires = _fire_times(PhaseLock(p, 0.0), late, 0.4)
+    lag = [round(t - max(a for a in late if a <= t + 1e-9), 4) for t, _ in fires if t >= late[0]]
+    assert lag[-20:] == [0.0] * 20  # locked within a few periods (3/4 of one each time)
+    assert max(lag) <= 0.75 * p
+    # two arrivals 1 ms apart (a burst after a stall): one firing; a stall: no catching up
+    lock = PhaseLock(p, 0.0)
+    assert _fire_times(lock, [0.002, 0.003], 0.019) == [(0.0, False), (0.0075, True)]
+    lock = PhaseLock(p, 0.0)
+    lock.fired(0.0)
+    assert lock.due(0.035) and not lock.fired(0.035) and lock.deadline == pytest.approx(0.045)
+    with pytest.raises(ValueError, match="period"):
+        PhaseLock(0.0, 0.0)
+
+
+WALL_PAIR = """
+clock: {mode: wall}
+nodes:
+  src: {kind: source, group: a, params: {rate_hz: 90}}
+  free: {kind: phased, group: b, params: {rate_hz: 100}, inputs: {in: src/out}}
+  paced: {kind: paced, group: b, params: {rate_hz: 100}, inputs: {in: src/out}}
+  relay: {kind: relay, group: b, inputs: {in: paced/out}}
+"""
+
+
+def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
+    """Two wall-clock hosts in this process, a 90 Hz producer in one, two 100 Hz timers in the
+    other: the one with the trigger input fires as each message arrives (11.1 ms apart: within
+    the lock's 3/4 to 5/4 of its period), the one without keeps its own phase (a message waits
+    0-11 ms for it); the triggered node and its producers run first in a turn."""
+    import textwrap
+
+    from fsactors.graph.validate import validate_graph
+    from fsactors.graph.yaml_io import load_merged
+    from fsactors.runtime.host import NodeHost
+    from fsactors.runtime.runs import cleanup_run, make_run
+
+    path = tmp_path / "g.yaml"
+    path.write_text(textwrap.dedent(WALL_PAIR))
+    data, origin = load_merged(path)
+    g = validate_graph(data, path.resolve(), origin)
+    run = make_run(g)
+    hosts = {grp: NodeHost(g, grp, run) for grp in ("a", "b")}
+    lags: dict[str, list[float]] = {"paced/out": [], "free/out": []}
+
+    def seen(topic, msg, step, payload):
+        if topic in lags:
+            lags[topic].append(msg.stamp - msg.trace[0][1])
+
+    where = {grp: h.configure()["address"] for grp, h in hosts.items()}
+    hosts["b"].hooks.on_publish.append(seen)
+    assert hosts["b"].names == ["free", "paced", "relay"]  # the graph's order
+    assert [s.name for s in hosts["b"].wall_order()] == ["paced", "free", "relay"]
+    assert hosts["b"].by_name["paced"].triggers == {"in"}
+    threads = []
+    try:
+        for grp, h in hosts.items():
+            h.set_peers(where)
+            threads.append(threading.Thread(target=h.run_wall, daemon=True))
+            threads[-1].start()
+        time.sleep(1.0)
+    finally:
+        for h in hosts.values():
+            h.stopped = True
+        for t in threads:
+            t.join(2.0)
+        for h in hosts.values():
+            h.shutdown()
+        cleanup_run(run)
+    lock = hosts["b"].by_name["paced"].lock
+    assert hosts["b"].by_name["free"].lock is None
+    paced, free = lags["paced/out"], lags["free/out"]
+    why = {k: sorted(round(x * 1e3, 1) for x in v) for k, v in lags.items()}
+    assert len(paced) > 50 and len(free) > 50, why
+    # within 1 ms of the message: as delivered, not a phase later. (A loaded machine stalls
+    # these normal-priority threads now and then: shares, not every firing.)
+    fast = {k: sum(x < 0.001 for x in v) / len(v) for k, v in lags.items()}
+    assert fast["paced/out"] > 0.4 and fast["paced/out"] > fast["free/out"] + 0.25, (fast, why)
+    assert lock.triggered_fires > 0.3 * len(paced), (lock.triggered_fires, why)
+
+
+def test_a_kick_sends_the_gateway_period_at_once():
+    """CanBusAdapter.kick (a new command): the TX thread sends at once, its phase follows the
+    kicks; without them it keeps its 10 ms deadlines."""
+    from fsactors.hw.can_gateway import GatewayCore
+    from fsactors.hw.canbus import CanBusAdapter
+
+    adapter = CanBusAdapter(GatewayCore(), "virtual", f"kick_test_{os.getpid()}")
+    adapter.start()
+    kicks = []
+    try:
+        time.sleep(0.1)
+        untouched = len(adapter.tx_times)
+        time.sleep(0.005)
+        for _ in range(40):  # 10 ms apart, half a period from the thread's own phase
+            kicks.append(adapter.clock())
+            adapter.kick()
+            time.sleep(0.01)
+    finally:
+        adapter.close()
+    sends = list(adapter.tx_times)
+    assert untouched >= 5
+    kicked = adapter.health()["kicked_periods"]
+    assert kicked >= 30
+    after = [min(s - k for s in sends if s >= k) for k in kicks[5:]]
+    assert sorted(after)[len(after) // 2] < 0.002  # the median kick went out at once
+
+
+# --- recording off the wall loop ------------------------------------------------------------------
+
+
+class _RecordedHost:
+    """What a HostRecording uses of its host: the run, the graph, the clock, the outlets."""
+
+    def __init__(self, graph, clock: str):
+        from fsactors.runtime.run_info import RunInfo
+
+        self.graph = graph
+        self.run = RunInfo(run_id="r", ipc_dir="", clock=clock, step_s=0.01, record_period_s=0.1,
+                           record_first_id=1001)
+        self.group, self.now, self.sent = "core", 0.0, []
+        self.out = self
+
+    def send(self, to: str, frames: list[bytes]) -> None:
+        self.sent.append((to, threading.current_thread().name, frames))
+
+
+def test_a_wall_host_encodes_its_records_on_a_thread_of_their_own():
+    """On the wall clock the loop hands each period's messages to the encoder thread and sends
+    the batches it has done, in order, at its next turns (the same bytes as in lockstep, where
+    the loop encodes them itself); its end waits for the last and the thread ends."""
+    from fsactors.messages import ControlCommand
+    from fsactors.recording.host_records import HostRecording
+
+    def feed(rec: HostRecording, host: _RecordedHost, turns: list[float]) -> None:
+        for t in turns:
+            host.now = t
+            rec.on_publish("controller/command", ControlCommand(stamp=t, steer=t), -1, None)
+            rec.on_step_done(-1, t, {})
+
+    turns = [round(0.01 * k, 2) for k in range(30)]
+    graph, _ = build_graph(RunOptions(mission="skidpad", clock="wall"))
+    lock_host, wall_host = _RecordedHost(graph, "lockstep"), _RecordedHost(graph, "wall")
+    sync, threaded = HostRecording(lock_host), HostRecording(wall_host)
+    assert sync.encoder_thread is None
+    encoder = threaded.encoder_thread.thread
+    assert encoder.is_alive() and encoder.name == "record-encoder"
+    encoded_on: list[str] = []
+    inner = threaded._encode
+    threaded.encoder_thread._encode = lambda items: encoded_on.append(
+        threading.current_thread().name) or inner(items)
+    feed(sync, lock_host, turns)
+    feed(threaded, wall_host, turns)
+    assert wait_until(lambda: threaded.batches == sync.batches == 3)
+    threaded.on_step_done(-1, 0.3, {})  # the next turn sends what was done
+    sync.send()
+    threaded.send()  # the loop's end
+    assert [f for _, _, f in wall_host.sent] == [f for _, _, f in lock_host.sent]
+    assert len(wall_host.sent) == 4 and {to for to, _, _ in wall_host.sent} == {DRIVER}
+    assert set(encoded_on) == {"record-encoder"}  # none in the loop's thread
+    assert {name for _, name, _ in wall_host.sent} == {threading.current_thread().name}
+    encoder.join(2.0)
+    assert not encoder.is_alive() and threaded.encoder_thread is None
 
 
 # --- end to end ----------------------------------------------------------------------------------
@@ -271,10 +480,13 @@ def test_skidpad_in_real_time_on_the_real_transports_under_load(tmp_path):
     assert not os.path.exists(tmp_path / "gnss.pty")
     assert not sim["vcu_faults"]  # no AI_COMMS_LOST: the VCU always had the gateway's frames
     assert gw["bus_tx_errors"] == 0 and gw["bus_send_errors"] == 0
+    # the timers follow the data: the command within the sample's period, the TX on commands
+    assert r["latency"]["imu->command"]["p50_ms"] < 10.0
+    assert gw["bus_kicked_periods"] > 1000
     # what each host got: the graph's groups, SCHED_FIFO where the process may
     rt = r["realtime"]
-    assert set(rt) == {"core", "gateway", "master", "sim"}
-    expect = {"gateway": 80, "master": 70, "core": 60, "sim": 60}
+    assert set(rt) == {"core", "gateway", "master", "sim", "mapping"}
+    expect = {"gateway": 80, "master": 70, "core": 60, "sim": 60, "mapping": 50}
     for group, prio in expect.items():
         got = rt[group]["realtime"]
         threads = got["threads"]
