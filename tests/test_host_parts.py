@@ -19,10 +19,12 @@ from fsactors.graph.spec import InputSpec
 from fsactors.graph.validate import validate_graph
 from fsactors.graph.yaml_io import load_merged
 from fsactors.runtime.gate import LockstepGate
+from fsactors.runtime.host import NodeHost
 from fsactors.runtime.inprocess import InProcess
 from fsactors.runtime.inputs import InputQueue
 from fsactors.runtime.routing import Routes
 from fsactors.runtime.run_info import DRIVER
+from fsactors.runtime.runs import cleanup_run, make_run
 from tests.test_runtime import CHAIN
 
 PACKAGE = Path(__file__).resolve().parent.parent / "fsactors"
@@ -53,6 +55,69 @@ def test_routes_say_who_gets_each_topic_and_whose_ends_each_node_waits_for(graph
     # delivery order: the class's inputs, then the control inputs; the collector's own last
     assert [p.name for p in c.inputs["m"]] == ["a", "b", "lifecycle", "params"]
     assert [(p.name, p.control, p.feedback) for p in c.inputs["sup"]][-1] == ("heartbeat", False, True)
+
+
+def test_a_lockstep_host_sends_a_peer_once_the_peer_can_run_a_node_more(tmp_path):
+    """After the last producer that a prefix of the peer's nodes waits on over forward edges:
+    a peer whose first node takes the host's first source hears after it, one whose first node
+    takes the second source only after that; feedback inputs wait for the end of the step."""
+    p = tmp_path / "g.yaml"
+    p.write_text(textwrap.dedent("""
+    clock: {mode: lockstep, step_s: 0.01}
+    nodes:
+      s1: {kind: source, group: a, params: {rate_hz: 100}}
+      s2: {kind: source, group: a, params: {rate_hz: 100}}
+      r1: {kind: relay, group: b, inputs: {in: s1/out}}
+      r2: {kind: relay, group: b, inputs: {in: s2/out}}
+      r3: {kind: relay, group: c, inputs: {in: s2/out}}
+      r4: {kind: relay, group: c, inputs: {in: s1/out}}
+      m: {kind: merge, group: c, inputs: {a: r2/out, b: {from: m/out, feedback: true}}}
+      back: {kind: relay, group: a, inputs: {in: {from: m/out, feedback: true}}}
+    """))
+    data, origin = load_merged(p)
+    g = validate_graph(data, p.resolve(), origin)
+    assert g.groups["a"] == ["back", "s1", "s2"] and g.groups["c"] == ["r3", "r4", "m"]
+    a, b, c = (Routes.build(g, grp).flush_after for grp in "abc")
+    assert a == {"s1": {"b"}, "s2": {"b", "c"}}
+    assert b == {"r2": {"c"}}
+    assert c == {}  # back takes m over a feedback edge: the end of the step's batch
+
+    class Sent:  # the host's outlets, recording what goes where
+        def __init__(self):
+            self.to: list[tuple[str, bytes, int]] = []
+
+        def send(self, host, parts):
+            self.to.append((host, parts[0], len(parts)))
+
+        def retry_in_ms(self):
+            return None
+
+        def flush(self):
+            pass
+
+        def close(self):
+            pass
+
+    run = make_run(g, record=("s1/out",))
+    host = NodeHost(g, "a", run)
+    try:
+        host.configure()
+        host.out.close()
+        host.out = sent = Sent()
+        host.ticks.extend([(0, 0.0), (1, 0.01)])
+        # s1 lets b run r1, s2 lets b run r2 and c run r3 and r4; the driver's s1/out waits
+        # for the steps done, which go every done_every steps while ticks are left
+        host.do_step(*host.ticks.popleft())
+        assert [(h, k) for h, k, _ in sent.to] == [("b", b"R"), ("b", b"R"), ("c", b"R")]
+        sent.to.clear()
+        host.gate.end("m", 0)  # what back waits for (feedback: step 0 for step 1)
+        host.do_step(*host.ticks.popleft())  # no tick left: steps done to the driver at once
+        assert [(h, k) for h, k, _ in sent.to] == [("b", b"R"), ("b", b"R"), ("c", b"R"),
+                                                   (DRIVER, b"K")]
+        assert sent.to[-1][2] == 3 + 3 * 2  # with the two steps' s1/out (topic, step, payload)
+    finally:
+        host.shutdown()
+        cleanup_run(run)
 
 
 def test_routes_send_the_driver_what_it_records(graph):

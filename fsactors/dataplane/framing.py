@@ -3,7 +3,8 @@
 Wire messages: a list of parts ``[kind, ...]`` with kind ``R`` a host's batch for another host,
 records ``D`` data (topic, step, message) and ``E`` end of a node's step (node, step) in the
 order they were made; ``B`` a host's batch for the driver, (topic, step, payload)*; ``T`` ticks
-(step, t)*; ``K`` steps done (host, pickled [(step, info)]); ``M`` a host's MCAP records
+(step, t)*; ``K`` steps done (host, pickled [(step, info)], then what the host sends the driver
+of them, (topic, step, payload)* as in ``B``); ``M`` a host's MCAP records
 (summary, records); ``C`` control (pickled dict). The parts travel as *one* frame
 (:func:`pack_parts`: a count, the lengths, then the parts), because libzmq and pyzmq cost a few
 microseconds per frame of a multipart message (bench/README.md, data plane).

@@ -241,7 +241,9 @@ class Driver(DriverInbox):
                 self.on_data(parts[i], parts[i + 1], parts[i + 2])
         elif kind == b"M":  # a host's MCAP records (summary, records)
             self.on_records(parts[1], parts[2])
-        elif kind == b"K":  # steps a host has done: [(step, info)]
+        elif kind == b"K":  # steps a host has done: [(step, info)], then what it sent of them
+            for i in range(3, len(parts), 3):
+                self.on_data(parts[i], parts[i + 1], parts[i + 2])
             group = parts[1].decode()
             for step, info in pickle.loads(parts[2]):
                 if step >= self.step:

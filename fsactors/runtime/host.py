@@ -11,10 +11,19 @@ queue up, and the END markers alone pace the steps); the host runs its nodes in 
 topological order. Before a node runs step ``k`` the host waits for ``END(k, u)`` from every
 remote upstream ``u`` (forward edges) and ``END(k-1, u)`` for feedback edges; every data message
 carries the producer's step, so a node consumes exactly the messages of steps ``≤ k`` (forward) or
-``≤ k-1`` (feedback), in per-producer FIFO order. After each node the host sends ``END(k, node)`` to
-the hosts that consume it, then builds and sends the heartbeats; it tells the driver its steps
-done every ``done_every`` steps (``DONE``), or at once when no tick is left. No message is
-delivered "whenever it happens to arrive", so the same seed gives the same trace.
+``≤ k-1`` (feedback), in per-producer FIFO order. After each node the host queues ``END(k, node)``
+for the hosts that consume it, then builds the heartbeats; it tells the driver its steps done
+every ``done_every`` steps (``DONE``), or at once when no tick is left. No message is delivered
+"whenever it happens to arrive", so the same seed gives the same trace.
+
+Sends in lockstep: a send wakes the receiver, and on a loaded machine every wake-up is a trip
+through the scheduler, so a host sends each peer as few batches a step as the peer can use
+(bench/README.md, simspeed.py): after the turn of a node that lets the peer run a node more of
+the step (``Routes.flush_after``), at the end of the step (what is left: feedback ENDs, the
+heartbeats) and, so that no host ever waits holding what another needs, before it waits for an
+input. The driver's messages (the recorded topics, the thinned heartbeats) go with ``DONE``,
+which the driver needs before it takes them into account anyway. A ``crash`` or ``hang`` fault
+first sends what is pending, as the host would have before it died.
 
 Wall mode: messages are delivered as they arrive, timers follow the wall clock.
 
@@ -31,6 +40,7 @@ import os
 import pickle
 import time
 import traceback
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any, Callable
 
@@ -77,10 +87,12 @@ class NodeHost:
         self._done: list[tuple[int, dict[str, Any]]] = []  # steps done, not yet told the driver
         self.local_subs: dict[str, list[tuple[Slot, str]]] = {}  # topic -> local (slot, input)
         self.hb_local: list[Slot] = []  # local heartbeat collectors
-        # frames (topic, step, payload)* for the driver, sent as one batch after each node's turn
+        # frames (topic, step, payload)* for the driver, sent as one batch: with DONE (lockstep),
+        # after each node's turn (wall clock)
         self._to_driver: list[bytes] = []
         # per remote host: records (b"D", topic, step, payload) and (b"E", node, step), sent as
-        # one batch after each node's turn
+        # one batch: when the peer can use them (lockstep, module docstring), after each node's
+        # turn (wall clock)
         self.to_hosts: dict[str, list[bytes]] = {}
         self._driver_hb = HeartbeatThinner(run.driver_heartbeat_period_s)
         self.recorded: dict[int, list[tuple[str, Message]]] = {}
@@ -184,7 +196,8 @@ class NodeHost:
 
     def publish(self, topic: str, msg: Message, step: int) -> None:
         """Deliver ``msg`` to the local subscribers of ``topic`` and queue it for the remote
-        ones (sent at the next :meth:`flush_out`), then call the ``on_publish`` hooks."""
+        ones (sent by :meth:`send_peers` and with DONE in lockstep, by :meth:`flush_out` on the
+        wall clock), then call the ``on_publish`` hooks."""
         for slot, inp in self.local_subs.get(topic, ()):
             slot.inputs[inp].push((step, msg), slot)
         hosts = self.routes.remote_hosts.get(topic)
@@ -212,8 +225,8 @@ class NodeHost:
     def flush_out(self) -> None:
         """Send what was published since the last flush, one batch per receiver (driver: ``B``
         then (topic, step, payload)*; host: ``R`` then its records in order). After each node's
-        turn: a crash of a later node loses none of an earlier one's messages, and the host
-        downstream starts before this one has built its heartbeats."""
+        turn on the wall clock: a crash of a later node loses none of an earlier one's messages,
+        and the host downstream starts before this one has built its heartbeats."""
         if self._to_driver:
             self.out.send(DRIVER, [b"B", *self._to_driver])
             self._to_driver = []
@@ -301,18 +314,23 @@ class NodeHost:
         self.step, self.now = step, t
         self._apply_ops(t)
         gate = self.gate
+        flush_after = self.routes.flush_after
         for slot in self.slots:
-            while not gate.ready(slot.fwd_remote, slot.fb_remote, step) and not self.stopped:
-                self.pump(100)
+            if not gate.ready(slot.fwd_remote, slot.fb_remote, step):
+                self.send_peers()  # never wait holding what a peer may need to get here
+                while not gate.ready(slot.fwd_remote, slot.fb_remote, step) and not self.stopped:
+                    self.pump(100)
             if self.stopped:
                 return
             self.run_slot(slot, step, t)
             targets = self.routes.end_targets.get(slot.name)
             if targets:
                 self._send_end(slot.name, step, targets)
-            self.flush_out()
+            peers = flush_after.get(slot.name)
+            if peers:
+                self.send_peers(peers)
         self.publish_heartbeats(step, t)
-        self.flush_out()
+        self.send_peers()
         info: dict[str, Any] = {}
         for hook in self.hooks.on_step_done:
             hook(step, t, info)
@@ -320,12 +338,30 @@ class NodeHost:
         if not self.ticks or (step + 1) % self.run.done_every == 0:
             self._send_done()
 
+    def send_peers(self, hosts: Collection[str] | None = None) -> None:
+        """Send ``hosts`` (None: every host) what is pending for them, one ``R`` batch each
+        (lockstep; a dead host's records are dropped)."""
+        pending, dead = self.to_hosts, self.gate.dead_groups
+        for h in (list(pending) if hosts is None else hosts):
+            records = pending.pop(h, None)
+            if records and h not in dead:
+                self.out.send(h, [b"R", *records])
+
     def _send_done(self) -> None:
-        """Tell the driver which steps are done: every ``done_every`` steps, or at once when no
-        tick is left (the host waits for the driver then)."""
+        """Tell the driver which steps are done, with what it gets of them (``K``: the group,
+        the pickled steps, then (topic, step, payload)*): every ``done_every`` steps, or at once
+        when no tick is left (the host waits for the driver then)."""
         if self._done:
-            self.out.send(DRIVER, [b"K", self.group.encode(), pickle.dumps(self._done)])
-            self._done = []
+            self.out.send(DRIVER, [b"K", self.group.encode(), pickle.dumps(self._done),
+                                   *self._to_driver])
+            self._done, self._to_driver = [], []
+
+    def _send_pending(self) -> None:
+        """Send everything pending now (a fault is about to stop this host)."""
+        self.send_peers()
+        if self._to_driver:
+            self.out.send(DRIVER, [b"B", *self._to_driver])
+            self._to_driver = []
 
     # --- node execution ------------------------------------------------------------------------
 
@@ -370,6 +406,8 @@ class NodeHost:
         if f is None or t + 1e-9 < f.at_s:
             return
         slot.fault = None
+        if f.kind in ("crash", "hang"):
+            self._send_pending()
         if f.kind == "crash":
             self.hooks.exit()  # a flight recorder's last write: up to this step
             os._exit(17)

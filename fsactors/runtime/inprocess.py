@@ -145,7 +145,9 @@ class InProcessDriver(DriverInbox):
                 self.on_data(parts[i], parts[i + 1], parts[i + 2])
         elif kind == b"M":  # MCAP records (summary, records)
             self.on_records(parts[1], parts[2])
-        elif kind == b"K":  # steps done: [(step, info)]
+        elif kind == b"K":  # steps done: [(step, info)], then (topic, step, payload) triples
+            for i in range(3, len(parts), 3):
+                self.on_data(parts[i], parts[i + 1], parts[i + 2])
             for step, info in pickle.loads(parts[2]):
                 self._step_trace[step] = list(info.get("trace", ()))
 

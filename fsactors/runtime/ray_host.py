@@ -12,6 +12,7 @@ import os
 import secrets
 import shutil
 import socket
+import sys
 import tempfile
 import threading
 import time
@@ -28,6 +29,12 @@ from fsactors.runtime.host import NodeHost
 from fsactors.runtime.run_info import RunInfo
 
 LOCAL_RESOURCES = {"onboard": 1000.0, "incar": 1000.0}
+# A lockstep host's interpreter switch interval (s). Ray's main thread takes the GIL every 10 ms
+# to check for signals; at Python's default 5 ms it forces the host's loop off the GIL whenever
+# the loop has run that long, and on a loaded machine each such handover waits for the kernel
+# to run both threads in turn, in the middle of a step. At this interval it takes the GIL while
+# the loop waits for its inputs, as the loop does several times a step.
+LOCKSTEP_SWITCH_INTERVAL_S = 0.05
 RAY_EXIT_WAIT_S = 2.0  # the most a process waits at exit for the Ray processes it started
 # Loss of a node (killed or frozen) is noticed within seconds instead of the tens of seconds of
 # Ray's default health checks (measured.md).
@@ -170,6 +177,7 @@ class HostActor:
                 if self.run.clock == "wall":
                     self.host.run_wall()
                 else:
+                    sys.setswitchinterval(LOCKSTEP_SWITCH_INTERVAL_S)
                     self.host.run_lockstep()
             except Exception as e:  # noqa: BLE001 - reported through serve()
                 self._error = f"{type(e).__name__}: {e}"

@@ -36,6 +36,8 @@ class Routes:
     local_subs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)  # topic -> (node, input)
     remote_hosts: dict[str, set[str]] = field(default_factory=dict)  # topic -> hosts that want it
     end_targets: dict[str, set[str]] = field(default_factory=dict)  # node -> hosts to send END to
+    # lockstep: node -> hosts to send what is pending for them after its turn (see flush_points)
+    flush_after: dict[str, set[str]] = field(default_factory=dict)
     hb_targets: set[str] = field(default_factory=set)  # hosts collecting this one's heartbeats
 
     @classmethod
@@ -75,6 +77,7 @@ class Routes:
                     r.remote_hosts.setdefault(topic, set()).add(graph.group_of(sub_node))
                     r.end_targets.setdefault(producer, set()).add(graph.group_of(sub_node))
         r.hb_targets.update(graph.group_of(c) for c in every_collector if c not in local)
+        r.flush_after = flush_points(graph, group)
         if record == "all" or heartbeats_to_driver:
             r.hb_targets.add(DRIVER)
         for name in names:
@@ -83,3 +86,28 @@ class Routes:
                 if record == "all" or topic in record or topic in driver_topics:
                     r.remote_hosts.setdefault(topic, set()).add(DRIVER)
         return r
+
+
+def flush_points(graph: Graph, group: str) -> dict[str, set[str]]:
+    """Node of ``group`` → the other hosts that can run a node more of a step once it has run:
+    a lockstep host sends a peer its pending records only then (and at the end of the step,
+    and before it waits), one batch instead of one per node turn.
+
+    A host runs its nodes in order, so its node ``b_i`` runs step k once ``b_1 .. b_i`` have
+    their forward inputs of k: the producers here that ``b_1 .. b_i`` take over forward edges
+    must all have run, the last of them (in this host's order) being the point. Feedback inputs
+    (step k - 1) and heartbeats are needed next step: the end-of-step batch carries them."""
+    names = list(graph.groups[group])
+    pos = {n: i for i, n in enumerate(names)}
+    out: dict[str, set[str]] = {}
+    for other, nodes in graph.groups.items():
+        if other == group:
+            continue
+        reach = -1  # the last producer here that the nodes so far wait on
+        for node in nodes:
+            for ispec in graph.spec.nodes[node].inputs.values():
+                if not ispec.feedback and ispec.node in pos:
+                    reach = max(reach, pos[ispec.node])
+            if reach >= 0:
+                out.setdefault(names[reach], set()).add(other)
+    return out
