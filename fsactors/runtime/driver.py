@@ -4,7 +4,8 @@ Ray does placement (custom resources ``onboard``/``incar``), lifecycle calls, de
 and restarts; messages never travel through Ray (see :mod:`fsactors.dataplane.transport`).
 
 In lockstep the driver keeps every live host ``TICK``-ed up to ``window`` steps ahead and
-completes step k once each host has reported it done (``DONE``, in batches). A host
+completes step k once each host has reported it done (``DONE``, in batches, which carry what the
+driver gets of those steps: the recorded topics, the heartbeats it shows). A host
 whose actor died (noticed through its pending ``serve`` call) or that stays silent past
 ``hang_timeout_s`` of wall time (then killed) is declared dead to the others, so the step
 completes and simulated time goes on without it: the AS then sees the failure the way the car
