@@ -78,8 +78,8 @@ def test_a_lockstep_host_sends_a_peer_once_the_peer_can_run_a_node_more(tmp_path
     g = validate_graph(data, p.resolve(), origin)
     assert g.groups["a"] == ["back", "s1", "s2"] and g.groups["c"] == ["r3", "r4", "m"]
     a, b, c = (Routes.build(g, grp).flush_after for grp in "abc")
-    assert a == {"s1": {"b"}, "s2": {"b", "c"}}
-    assert b == {"r2": {"c"}}
+    assert a == {"s1": ("b",), "s2": ("b", "c")}
+    assert b == {"r2": ("c",)}
     assert c == {}  # back takes m over a feedback edge: the end of the step's batch
 
     class Sent:  # the host's outlets, recording what goes where

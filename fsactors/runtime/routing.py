@@ -36,8 +36,9 @@ class Routes:
     local_subs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)  # topic -> (node, input)
     remote_hosts: dict[str, set[str]] = field(default_factory=dict)  # topic -> hosts that want it
     end_targets: dict[str, set[str]] = field(default_factory=dict)  # node -> hosts to send END to
-    # lockstep: node -> hosts to send what is pending for them after its turn (see flush_points)
-    flush_after: dict[str, set[str]] = field(default_factory=dict)
+    # lockstep: node -> hosts to send what is pending for them after its turn, in name order
+    # (see flush_points)
+    flush_after: dict[str, tuple[str, ...]] = field(default_factory=dict)
     hb_targets: set[str] = field(default_factory=set)  # hosts collecting this one's heartbeats
 
     @classmethod
@@ -88,7 +89,7 @@ class Routes:
         return r
 
 
-def flush_points(graph: Graph, group: str) -> dict[str, set[str]]:
+def flush_points(graph: Graph, group: str) -> dict[str, tuple[str, ...]]:
     """Node of ``group`` → the other hosts that can run a node more of a step once it has run:
     a lockstep host sends a peer its pending records only then (and at the end of the step,
     and before it waits), one batch instead of one per node turn.
@@ -110,4 +111,4 @@ def flush_points(graph: Graph, group: str) -> dict[str, set[str]]:
                     reach = max(reach, pos[ispec.node])
             if reach >= 0:
                 out.setdefault(names[reach], set()).add(other)
-    return out
+    return {node: tuple(sorted(hosts)) for node, hosts in out.items()}
