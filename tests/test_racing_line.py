@@ -67,18 +67,6 @@ def test_one_sided_stretch_offsets_by_half_width():
     assert not _crosses(line.xy, left, True)
 
 
-def test_open_end_pairs_with_the_point_abeam_of_it():
-    """The shorter boundary's last cone pairs with the reference point beside it (the line's
-    last pair on the last cones seen); only the points past it are offsets."""
-    x = np.arange(0.0, 13.0, 3.0)
-    left = np.column_stack([x, np.full(len(x), 1.5)])
-    xr = np.arange(0.0, 10.0, 3.0)
-    right = np.column_stack([xr, -1.5 - 0.1 * xr])  # widening: offsets take the median width
-    line = racing_line(left, right, closed=False)
-    past = np.arange(0.0, 12.0 + 1e-9, 0.5) > xr[-1] + 0.25
-    assert line.n_offset == np.count_nonzero(past)
-
-
 def test_hairpin_does_not_pair_across():
     # Up the x=0 leg, a tight 180° left turn (centre radius 3 m), back down x=-6.
     up = np.column_stack([np.zeros(60), np.linspace(-30, 0, 60)])

@@ -3,8 +3,7 @@
 Each boundary is an independent 2-D cubic spline through its ordered cones (chord-length
 parametrisation, periodic when the circuit is closed), densely resampled. Points of the boundary
 with more cones are paired with the nearest point of the other one; a pair is rejected when it is much
-wider than the track, ends on an open end of the other boundary (unless that end lies abeam of
-it), or its connecting segment
+wider than the track, ends on an open end of the other boundary, or its connecting segment
 crosses a boundary (the hairpin case: it would pair across the hairpin). Where no pair is valid
 (one-sided stretches) the reference boundary is offset inwards by half the track width. The
 midpoints are smoothed, resampled into waypoints and checked: the line never crosses a cone
@@ -219,12 +218,7 @@ def _midpoints(
     partner = other[j]
     valid = dist <= 2.5 * params.track_width
     if not closed:
-        # past an open end of the other boundary every reference point's nearest is that end,
-        # at a slant: the end pairs only with the reference point abeam of it (within half a
-        # waypoint spacing), which places the line's last pair on the last cones seen
-        end = (j == 0) | (j == len(other) - 1)
-        along = (partner[:, 0] - ref[:, 0]) * normal[:, 1] - (partner[:, 1] - ref[:, 1]) * normal[:, 0]
-        valid &= ~end | (np.abs(along) <= 0.5 * params.spacing)
+        valid &= (j > 0) & (j < len(other) - 1)
     # The partner must be near a real cone (not on a spline bridging missing cones) ...
     if len(other_cones) >= 2:
         step = other_cones[1:] - other_cones[:-1]
