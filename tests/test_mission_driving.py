@@ -336,31 +336,3 @@ def test_final_stop_on_the_global_line_brakes_within_reach_and_ends_away_from_th
     k = int(np.argmin(d))
     s_rest = s[np.flatnonzero(path.speed == 0.0)[0]] - s[k]
     assert 15.0**2 / (2 * 6.0) <= s_rest <= planner.params.stop_within_m + 1.5
-
-
-def test_a_discovery_line_bending_tighter_than_the_rules_allow_is_not_braked_for():
-    """FSE22 (development set), autocross: the discovery line ends where the freshest cones are
-    (5-7 m ahead), and its last metres bent at radii under 1 m (a one-sided pair, a far look
-    placed short), so every frame the profile braked towards 1.4-3 m/s there and the car drove
-    the lap at 5-7 m/s against the oracle's 6-10. No FS track turns tighter than the rules'
-    hairpin (centre-line radius 3 m): the profile takes the line's curvature bounded by it."""
-    from fsactors.planning.racing_line import local_racing_line
-
-    planner, _ = _nodes("autocross")
-    planner.activate()
-    xs = np.arange(0.0, 12.0, 3.0)
-    left = np.column_stack([xs, np.full(len(xs), 1.8)])
-    right = np.column_stack([xs, np.full(len(xs), -1.8)])
-    right[-1] += [-0.5, 1.3]  # the last yellow cone mapped short and into the lane
-    tb = TrackBoundaries(stamp=1.0, left=left, right=right)
-    line = local_racing_line(left, right, (1.0, 0.0, 0.0), planner.params.horizon,
-                             params=planner.local_line_params)
-    assert np.abs(line.curvature).max() > 1.0 / planner.params.min_corner_radius  # the kink
-    planner.on_input("state", VehicleState(stamp=1.0, x=1.0, v=8.0), 1.0)
-    planner.on_input("boundaries", tb, 1.0)
-    planner.on_timer(1.05)
-    (_, path), = planner.drain()
-    v_rule = math.sqrt(planner.params.a_lat_max * planner.params.min_corner_radius)
-    assert path.speed.min() == pytest.approx(v_rule) and path.preview_speed.min() >= v_rule
-    assert path.speed[0] > 8.0  # from the car's speed it can still slow to v_rule by the end
-    assert np.array_equal(path.curvature, line.curvature)  # the path keeps its own geometry

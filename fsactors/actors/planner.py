@@ -273,32 +273,15 @@ class PlannerNode(Node):
         if len(line.xy) < 2:
             return self._start_straight()
         stop_s = self._stop_s(line.xy, phase.stop)
-        kappa = self._track_curvature(line.curvature)
         if stop_s is not None:
-            speed = speed_profile(line.xy, self.limits, kappa=kappa, stop_s=stop_s).speed
+            speed = speed_profile(line.xy, self.limits, kappa=line.curvature, stop_s=stop_s).speed
             preview = np.zeros(0)
         else:  # the end is the sensing horizon: the bound ramps down to it, the preview not
-            speed = speed_profile(line.xy, self.limits, kappa=kappa,
+            speed = speed_profile(line.xy, self.limits, kappa=line.curvature,
                                   v_end=self._horizon_speed(line)).speed
-            preview = speed_profile(line.xy, self.limits, kappa=kappa).speed
+            preview = speed_profile(line.xy, self.limits, kappa=line.curvature).speed
         return Path(stamp=0.0, xy=line.xy, speed=speed, curvature=line.curvature,
                     preview_speed=preview, mode="local", closed=False)
-
-    def _track_curvature(self, kappa: np.ndarray) -> np.ndarray:
-        """A discovery line's curvature (1/m) as its speed profile takes it: bounded by the
-        tightest corner the rules allow (``min_corner_radius``), then averaged over the
-        profile's ``rate_window`` (the controller drives a kink as a bend spread over about its
-        lookahead). A line that turns tighter is bending at its freshly mapped end (offset
-        midpoints, a one-sided pair, a cut before a crossing), not with the track, and braking
-        for that phantom corner (its curvature, and its steering rate where it flips sign) at
-        every frame kept the discovery lap well under the oracle's speed."""
-        k_max = 1.0 / self.params.min_corner_radius
-        kappa = np.minimum(np.maximum(kappa, -k_max), k_max)
-        half = int(round(0.5 * self.limits.rate_window / self.params.spacing))
-        if half < 1 or len(kappa) <= 2 * half:
-            return kappa
-        padded = np.concatenate([np.full(half, kappa[0]), kappa, np.full(half, kappa[-1])])
-        return np.convolve(padded, np.full(2 * half + 1, 1.0 / (2 * half + 1)), mode="valid")
 
     def _horizon_speed(self, line) -> float:
         """The speed (m/s) a discovery line may end at: ``local_end_speed`` at the sensing
@@ -320,8 +303,7 @@ class PlannerNode(Node):
             self.far_rejected += 1
             return v_end
         self.far_used += 1
-        far_speed = speed_profile(far.xy, self.limits, kappa=self._track_curvature(far.curvature),
-                                  v_end=v_end).speed
+        far_speed = speed_profile(far.xy, self.limits, kappa=far.curvature, v_end=v_end).speed
         return max(v_end, float(np.interp(s_end, far.s, far_speed)))
 
     def on_timer(self, now: float) -> None:
