@@ -123,9 +123,9 @@ def test_a_ghost_that_pinches_the_lane_at_the_chains_end_is_dropped():
     """Generated layout 3, seed 3 (autocross): a far look mapped a second yellow cone 1.5 m
     beside the last one, 1.2 m into the lane; the hairpin retry chained it as the nearest cone
     in its wide sector, and the discovery line hooked into the blue cones (off course). The
-    ghost goes, whatever its support; the blue cone facing it, which it also pinches, stays
-    (its chain runs straight on, the ghost's turns 53 degrees); an end cone that keeps the
-    lane wide stays."""
+    ghost (seen twice, the cone before it a dozen times) goes; the blue cone facing it, which
+    it also pinches, stays (seen as often as the ghost: it lies on its chain's course, the
+    ghost 1.2 m off it); a well-seen end cone stays."""
     xy, col = _lane()
     ghost = len(xy)
     xy = np.vstack([xy, xy[-1] + [0.9, 1.2]])
@@ -138,10 +138,7 @@ def test_a_ghost_that_pinches_the_lane_at_the_chains_end_is_dropped():
         kept = drop_lane_intrusions(xy, order, support=sup)
         assert kept.left.tolist() == order.left.tolist()
         assert kept.right.tolist() == order.right[:-1].tolist()
-    on_course = np.vstack([xy[:-1], xy[-2] + [2.5, 0.9]])  # 0.9 m in, along the lane: stays
-    order_c = order_cones(on_course, col, (-2.0, 0.0, 0.0))
-    assert order_c.right[-1] == ghost
-    assert _chains(drop_lane_intrusions(on_course, order_c)) == _chains(order_c)
+    assert _chains(drop_lane_intrusions(xy, order, support=np.full(len(xy), 12))) == _chains(order)
     wide = np.vstack([xy[:-1], xy[-2] + [0.9, 0.3]])  # an end cone that keeps the lane 3.3 m
     order = order_cones(wide, col, (-2.0, 0.0, 0.0))
     assert order.right[-1] == ghost
