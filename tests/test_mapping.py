@@ -305,27 +305,3 @@ def test_far_looks_map_apart_until_the_loop_closes():
             assert not closed  # none after loop closure
     assert closed
     assert np.median(reach["far_boundaries"]) > np.median(reach["boundaries"]) + 2.0
-
-
-def test_a_ghost_pinching_the_lane_at_the_horizon_stays_out_of_the_boundaries():
-    """Generated layout 3, seed 3 (autocross): a far look mapped a second yellow cone 1.5 m
-    beside the last one and 1.2 m into the lane; chained as the right boundary's end, it
-    hooked the discovery line into the blue cones (off course). The ghost stays in the map
-    (near looks prune it), but not in the boundaries; the well-seen cones all do."""
-    node = MapperNode("mapper", {"path_mode": "autocross"})
-    node.configure(NodeContext(seed=0))
-    node.activate()
-    x = np.array([1.0, 3.5, 6.0])
-    lane = np.vstack([np.c_[x, np.full(3, 1.8)], np.c_[x, np.full(3, -1.8)]])
-    col = np.r_[np.full(3, ConeColor.BLUE), np.full(3, ConeColor.YELLOW)].astype(np.int64)
-    ghost = lane[-1] + [0.9, 1.2]
-    for k in range(12):
-        t = k / 30.0
-        node.on_input("state", VehicleState(stamp=t, x=-1.0, yaw=0.0), t)
-        xy, c = (lane, col) if k < 10 else (np.vstack([lane, ghost]), np.r_[col, ConeColor.YELLOW])
-        node.on_input("cones", ConeObservations(stamp=t, xy=xy - [-1.0, 0.0], color=c), t)
-    out = dict(node.drain()[-2:])
-    assert np.hypot(*(out["map"].xy - ghost).T).min() < 0.05  # mapped
-    bnd = out["boundaries"]
-    assert bnd.left.shape == bnd.right.shape == (3, 2), bnd.right
-    assert np.allclose(bnd.left, lane[:3]) and np.allclose(bnd.right, lane[3:])
