@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.spatial import cKDTree
 
-from fsactors.mapping.ordering import SEARCH_AREAS, drop_lane_intrusions, order_cones
+from fsactors.mapping.ordering import SEARCH_AREAS, order_cones
 from fsactors.mapping.synthetic import hairpin_oval, random_circuit
 from fsactors.sim.track_formats import load_track
 from fsactors.sim.tracks import acceleration, generate, skidpad
@@ -106,65 +105,6 @@ def test_ordering_time_grows_no_worse_than_n_log_n():
         times[n_per_side] = (time.process_time() - t0) / 5
     # 4x the cones: O(n log n) is ~4.8x, O(n²) would be 16x
     assert times[400] / times[100] < 9.0, times
-
-
-def _lane(n: int = 7, spacing: float = 4.5, half: float = 1.8):
-    """A straight lane along +x from the origin: blue at y = +half, yellow at -half."""
-    x = spacing * np.arange(n)
-    xy = np.vstack([np.c_[x, np.full(n, half)], np.c_[x, np.full(n, -half)]])
-    return xy, np.r_[np.full(n, ConeColor.BLUE), np.full(n, ConeColor.YELLOW)].astype(np.int64)
-
-
-def _chains(order) -> tuple[list, list]:
-    return order.left.tolist(), order.right.tolist()
-
-
-def test_a_ghost_that_pinches_the_lane_at_the_chains_end_is_dropped():
-    """Generated layout 3, seed 3 (autocross): a far look mapped a second yellow cone 1.5 m
-    beside the last one, 1.2 m into the lane; the hairpin retry chained it as the nearest cone
-    in its wide sector, and the discovery line hooked into the blue cones (off course). The
-    ghost (seen twice, the cone before it a dozen times) goes; the blue cone facing it, which
-    it also pinches, stays (seen as often as the ghost: it lies on its chain's course, the
-    ghost 1.2 m off it); a well-seen end cone stays."""
-    xy, col = _lane()
-    ghost = len(xy)
-    xy = np.vstack([xy, xy[-1] + [0.9, 1.2]])
-    col = np.r_[col, ConeColor.YELLOW]
-    order = order_cones(xy, col, (-2.0, 0.0, 0.0), include_start=True)
-    assert order.right[-1] == ghost  # the failure: chained
-    support = np.full(len(xy), 12)
-    support[ghost] = support[order.left[-1]] = 2
-    for sup in (support, None):
-        kept = drop_lane_intrusions(xy, order, support=sup)
-        assert kept.left.tolist() == order.left.tolist()
-        assert kept.right.tolist() == order.right[:-1].tolist()
-    assert _chains(drop_lane_intrusions(xy, order, support=np.full(len(xy), 12))) == _chains(order)
-    wide = np.vstack([xy[:-1], xy[-2] + [0.9, 0.3]])  # an end cone that keeps the lane 3.3 m
-    order = order_cones(wide, col, (-2.0, 0.0, 0.0))
-    assert order.right[-1] == ghost
-    assert _chains(drop_lane_intrusions(wide, order, support=support)) == _chains(order)
-
-
-@pytest.mark.parametrize("track", [*(load_track(p) for p in DEV_SET),
-                                   *(generate(s, "autocross") for s in (3, 100, 101))],
-                         ids=lambda t: t.name)
-def test_real_lanes_lose_no_cone_to_the_intrusion_check(track):
-    """The development set and generated layouts mapped part way round (the cones up to a
-    quarter, half and three quarters of the lap), with 0.15 m of map noise: no end cone
-    pinches, whatever its support (the narrowest real lane, 2.7 m, narrows gradually)."""
-    line = track.centerline
-    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(line, axis=0).T))]
-    start = int(np.argmin(np.hypot(*(line - track.start_pose[:2]).T)))
-    along = (s[cKDTree(line).query(track.cones_xy)[1]] - s[start]) % s[-1]
-    for seed in (0, 1):
-        rng = np.random.default_rng(seed)
-        xy = track.cones_xy + rng.normal(0.0, 0.15, track.cones_xy.shape)
-        for part in (0.25, 0.5, 0.75):
-            seen = along < part * s[-1]
-            order = order_cones(xy[seen], track.cones_color[seen], track.start_pose,
-                                include_start=True)
-            assert len(order.left) > 5 and not order.loop_closed
-            assert _chains(drop_lane_intrusions(xy[seen], order)) == _chains(order)
 
 
 def test_include_start_leads_each_boundary_with_its_orange_start_cone():

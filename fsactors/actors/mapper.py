@@ -16,8 +16,7 @@ from fsactors.configs import data_file
 from fsactors.mapping.alignment import (Alignment, LayoutLines, align_from_prior, align_layout,
                                         align_to_lines, skidpad_lines)
 from fsactors.mapping.cone_map import ConeMapper
-from fsactors.mapping.ordering import (SEARCH_AREAS, Ordering, SearchArea, drop_lane_intrusions,
-                                       order_cones)
+from fsactors.mapping.ordering import SEARCH_AREAS, SearchArea, order_cones
 from fsactors.messages import (ConeMap, ConeObservations, ParamUpdate, TrackBoundaries,
                                VehicleState, merge_traces)
 from fsactors.missions import PathMode, path_modes
@@ -172,15 +171,10 @@ class MapperNode(Node):
         if self.far is not None and not self._loop_closed:
             self.far.insert(msg.xy, msg.color, pose, cov)  # the same frame: valid if it got here
             far = self.far.snapshot()
-            order = self._order(far.xy, far.color, far.n_obs, self.far.reference)
+            order = order_cones(far.xy, far.color, self.far.reference, self.area,
+                                include_start=True)
             self.emit("far_boundaries", TrackBoundaries(
                 stamp=msg.stamp, trace=trace, left=far.xy[order.left], right=far.xy[order.right]))
-
-    def _order(self, xy: np.ndarray, color: np.ndarray, n_obs: np.ndarray, ref) -> Ordering:
-        """The boundary chains of mapped cones, without the far looks' ghosts that pinch the
-        lane at their ends (see :func:`drop_lane_intrusions`)."""
-        order = order_cones(xy, color, ref, self.area, include_start=True)
-        return drop_lane_intrusions(xy, order, self.area, n_obs)
 
     def _ordered(self, snap) -> tuple[np.ndarray, np.ndarray]:
         """The left and right boundaries (N,2 each, map frame): after loop closure from the
@@ -188,11 +182,12 @@ class MapperNode(Node):
         ref, confirm = self.mapper.reference, self.params.confirm_range_m
         if self._loop_closed and confirm is not None:
             near = np.flatnonzero(snap.nearest <= confirm)
-            order = self._order(snap.xy[near], snap.color[near], snap.n_obs[near], ref)
+            order = order_cones(snap.xy[near], snap.color[near], ref, self.area,
+                                include_start=True)
             if order.loop_closed:
                 return snap.xy[near[order.left]], snap.xy[near[order.right]]
             self.unconfirmed_orderings += 1
-        order = self._order(snap.xy, snap.color, snap.n_obs, ref)
+        order = order_cones(snap.xy, snap.color, ref, self.area, include_start=True)
         self._loop_closed |= order.loop_closed
         return snap.xy[order.left], snap.xy[order.right]
 

@@ -19,11 +19,6 @@ clutter beside the track, are ignored.
 ``bench/estimation.py`` measures the share of correct boundary segments on random circuits and
 hairpin ovals with missing cones and noise (``ordering_correct_pct``).
 
-A cone at the end of a chain that sticks into the lane, narrowing it below ``lane_min`` where
-the cone before keeps it wider, is dropped from its chain (:func:`drop_lane_intrusions`): a
-far, badly ranged look maps a second cone inside the lane until near looks prune it, and the
-hairpin retry's wide sector chains it as the nearest cone beside the last one.
-
 Each cone's neighbours of its own colour within the plain search area's reach come from one
 batched KD-tree ball query (cKDTree on all cones, built once), nearest first; a step scans the
 nearest few in plain Python, and only the retries' larger areas query the tree again. Ordering
@@ -62,10 +57,6 @@ class SearchArea:
     # colour-unknown cones take a side where they form a lane this wide (m; FS: at least 3 m)
     width_min: float = 2.5
     width_max: float = 6.5
-    # a chain's end cone that narrows the lane below the rules' minimum width (3 m) and to under
-    # this share of the width at the cone before it is a ghost (see drop_lane_intrusions)
-    lane_min: float = 3.0
-    intrusion_ratio: float = 0.8
 
 
 SEARCH_AREAS: dict[str, SearchArea] = {
@@ -319,57 +310,3 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
     (left, right), (seed_l, seed_r) = chains, seeds
     return Ordering(np.asarray(seed_l + left.cones, np.int64),
                     np.asarray(seed_r + right.cones, np.int64), left.closed, right.closed)
-
-
-def _distance_to_polyline(p: np.ndarray, line: np.ndarray, closed: bool) -> np.ndarray:
-    """Distance (m) of each point ``p`` (N,2) to the polyline ``line`` (M,2, M ≥ 2)."""
-    a = line if closed and len(line) > 2 else line[:-1]
-    b = np.roll(line, -1, axis=0) if closed and len(line) > 2 else line[1:]
-    ab = b - a
-    t = ((p[:, None, :] - a) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=1), 1e-12)
-    foot = a + np.clip(t, 0.0, 1.0)[:, :, None] * ab
-    return np.hypot(*(p[:, None, :] - foot).transpose(2, 0, 1)).min(axis=1)
-
-
-def _kink(xy: np.ndarray, chain: np.ndarray) -> float:
-    """How far (m) the last cone of ``chain`` (≥ 3 cones) lies off the line of the two before."""
-    a, b, p = xy[chain[-3]], xy[chain[-2]], xy[chain[-1]]
-    ab, ap = b - a, p - a
-    return abs(float(ab[0] * ap[1] - ab[1] * ap[0])) / max(float(np.hypot(*ab)), 1e-9)
-
-
-def drop_lane_intrusions(xy: np.ndarray, order: Ordering, area: SearchArea | None = None,
-                         support: np.ndarray | None = None, max_drops: int = 2) -> Ordering:
-    """``order`` without the ghosts at the ends of open chains: an end cone that pinches the
-    lane, closer than ``area.lane_min`` to the other boundary's chain and than
-    ``area.intrusion_ratio`` times the cone before it (FS lanes are at least 3 m wide and
-    change width gradually), and that was seen fewer times than it (``support`` (N,): the
-    mapper's observation counts; None: not checked). A far look's range error maps such a
-    cone at the sensing horizon, where the search's hairpin retry chains it as the nearest
-    cone beside the last one, until near looks prune it. A ghost also pinches the lane at the
-    other side's end cone facing it, so one cone goes at a time, the least seen first, then
-    the one farther off its chain's course, and the ends are checked again, at most
-    ``max_drops`` times. Only the ends: inside a chain the cones have been seen from near."""
-    area = area or SearchArea()
-    xy = np.asarray(xy, float).reshape(-1, 2)
-    chains = [order.left, order.right]
-    closed = (order.left_closed, order.right_closed)
-    for _ in range(max_drops):
-        worst: tuple[float, float, int] | None = None  # (support, -kink, chain)
-        for k in (0, 1):
-            mine, other = chains[k], chains[1 - k]
-            if closed[k] or len(mine) < 3 or len(other) < 2:
-                continue
-            d = _distance_to_polyline(xy[mine[-2:]], xy[other], closed[1 - k])
-            if not (d[1] < area.lane_min and d[1] < area.intrusion_ratio * d[0]):
-                continue
-            seen = 0.0 if support is None else float(support[mine[-1]])
-            if support is not None and seen >= float(support[mine[-2]]):
-                continue
-            key = (seen, -_kink(xy, mine), k)
-            worst = key if worst is None or key < worst else worst
-        if worst is None:
-            break
-        k = worst[2]
-        chains[k] = chains[k][:-1]
-    return Ordering(chains[0], chains[1], order.left_closed, order.right_closed)
