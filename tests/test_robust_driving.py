@@ -150,8 +150,8 @@ def _mission(mission: str, track: str, seed: int, max_s: float = 150.0) -> dict:
 
 
 MISSIONS = {"generated3_s3": ("autocross", "generated:3", 3)}
-if (SHARED / "pacsim_FSE24.yaml").is_file():
-    MISSIONS["FSE24_s1"] = ("autocross", str(SHARED / "pacsim_FSE24.yaml"), 1)
+if (SHARED / "pacsim_FSS22_V1.yaml").is_file():
+    MISSIONS["FSS22_V1_s0"] = ("autocross", str(SHARED / "pacsim_FSS22_V1.yaml"), 0)
 
 
 @pytest.fixture(scope="module")
@@ -196,7 +196,7 @@ def test_autocross_seed_3_keeps_to_the_lane_past_a_ghost_at_the_horizon(drives):
     """``fsactors start --mission autocross --seed 3``: near (65, -45) a far look mapped a
     yellow cone 1.2 m into the lane at the sensing horizon, the ordering chained it and the
     discovery line hooked into the blue cones (off course, cross-track error 2.9 m). With the
-    map's strays removed: one clean lap, no slower."""
+    ghost dropped from the chain's end: one clean lap, no slower."""
     from fsactors.messages import AsState
 
     row = drives.result("generated3_s3")
@@ -206,18 +206,17 @@ def test_autocross_seed_3_keeps_to_the_lane_past_a_ghost_at_the_horizon(drives):
 
 
 @pytest.mark.slow
-@takes(lambda: [k for k in ["FSE24_s1"] if k in MISSIONS])
-def test_autocross_fse24_keeps_no_stray_cone_in_its_boundaries(drives):
-    """pacsim_FSE24 (development set), seed 1: far looks' strays 2-3 m from any real cone,
+@takes(lambda: [k for k in ["FSS22_V1_s0"] if k in MISSIONS])
+def test_autocross_fss22_keeps_no_stray_cone_in_its_boundaries(drives):
+    """pacsim_FSS22_V1 (development set), seed 0: far looks' strays 2-3 m from any real cone,
     passed at wide bearings and so never pruned as far-only ghosts, were chained into the
-    boundaries (a blue one inside a hairpin's island) and the line led into the island:
-    8 cones, emergency. With the strays removed from the map (missed by most frames whose
-    reliable view held them): one clean lap."""
-    if "FSE24_s1" not in MISSIONS:
+    boundaries; the car finished with 9 cones hit and once off course. With the strays removed
+    from the map (missed by most frames whose reliable view held them): one clean lap."""
+    if "FSS22_V1_s0" not in MISSIONS:
         pytest.skip("the development set (../shared/tracks) is not beside the repository")
     from fsactors.messages import AsState
 
-    row = drives.result("FSE24_s1")
+    row = drives.result("FSS22_V1_s0")
     assert row["state"] is AsState.FINISHED and row["finished"]
     assert len(row["laps"]) == 1, row["laps"]
     assert row["cones_hit"] == 0 and row["off_course"] == 0, row["penalties"]
