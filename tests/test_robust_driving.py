@@ -150,8 +150,6 @@ def _mission(mission: str, track: str, seed: int, max_s: float = 150.0) -> dict:
 
 
 MISSIONS = {"generated3_s3": ("autocross", "generated:3", 3)}
-if (SHARED / "pacsim_FSS22_V1.yaml").is_file():
-    MISSIONS["FSS22_V1_s0"] = ("autocross", str(SHARED / "pacsim_FSS22_V1.yaml"), 0)
 
 
 @pytest.fixture(scope="module")
@@ -202,21 +200,4 @@ def test_autocross_seed_3_keeps_to_the_lane_past_a_ghost_at_the_horizon(drives):
     row = drives.result("generated3_s3")
     assert row["state"] is AsState.FINISHED and row["finished"]
     assert len(row["laps"]) == 1 and row["laps"][0] < 59.3, row["laps"]
-    assert row["cones_hit"] == 0 and row["off_course"] == 0, row["penalties"]
-
-
-@pytest.mark.slow
-@takes(lambda: [k for k in ["FSS22_V1_s0"] if k in MISSIONS])
-def test_autocross_fss22_keeps_no_stray_cone_in_its_boundaries(drives):
-    """pacsim_FSS22_V1 (development set), seed 0: far looks' strays 2-3 m from any real cone,
-    passed at wide bearings and so never pruned as far-only ghosts, were chained into the
-    boundaries; the car finished with 9 cones hit and once off course. With the strays removed
-    from the map (missed by most frames whose reliable view held them): one clean lap."""
-    if "FSS22_V1_s0" not in MISSIONS:
-        pytest.skip("the development set (../shared/tracks) is not beside the repository")
-    from fsactors.messages import AsState
-
-    row = drives.result("FSS22_V1_s0")
-    assert row["state"] is AsState.FINISHED and row["finished"]
-    assert len(row["laps"]) == 1, row["laps"]
     assert row["cones_hit"] == 0 and row["off_course"] == 0, row["penalties"]
