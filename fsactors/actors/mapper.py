@@ -264,7 +264,7 @@ class MapperNode(Node):
     def health(self) -> dict[str, Any]:
         return {"cones": self.mapper.count(),
                 "rejected_obs": self.mapper.rejected, "merged": self.mapper.merged,
-                "pruned": self.mapper.pruned, "strays": self.mapper.strays, "capped_obs": self.mapper.capped,
+                "pruned": self.mapper.pruned, "capped_obs": self.mapper.capped,
                 "evicted": self.mapper.evicted,
                 "frames_without_state": self.frames_without_state, "bad_frames": self.bad_frames,
                 "loop_closed": self._loop_closed, "aligned": self.alignment is not None,
