@@ -24,7 +24,6 @@ sys.path.insert(0, str(Path(__file__).parent / "helpers"))
 from cone_map_reference import ReferenceConeMapper  # noqa: E402
 
 NO_CAPS = dict(max_obs=10**6, max_new=10**6, max_candidates=10**6, max_cones=10**6)
-OLD = dict(stray_looks=0)  # the reference predates the stray cones' removal
 
 
 def skidpad_poses():
@@ -67,7 +66,7 @@ def test_same_maps_as_the_old_algorithm_on_normal_laps(case):
         (cones, col), poses = circuit_cones(circ), list(lap_poses(circ, 2))
     model, rng = PerceptionErrorModel(max_range=12.0), np.random.default_rng(4)
     frames = [(*model.observe(cones, col, p, rng)[:3], p) for p in poses]
-    new, ref = ConeMapper(**kw, **OLD), ReferenceConeMapper(**kw)
+    new, ref = ConeMapper(**kw), ReferenceConeMapper(**kw)
     feed([new, ref], frames)
     assert_same_map(new, ref)
     assert new.merged > 0 or case == "circuit_cov_all_looks"  # the test exercises merging
@@ -83,8 +82,8 @@ def circuit_map():
     poses = list(lap_poses(circ, 2))
     model, rng = PerceptionErrorModel(), np.random.default_rng(0)
     frames = [(*model.observe(cones, col, p, rng)[:3], p) for p in poses]
-    maps = {"reference": ReferenceConeMapper(), "uncapped": ConeMapper(**NO_CAPS, **OLD),
-            "capped": ConeMapper(**OLD), "small": ConeMapper(max_cones=400, **OLD)}
+    maps = {"reference": ReferenceConeMapper(), "uncapped": ConeMapper(**NO_CAPS),
+            "capped": ConeMapper(), "small": ConeMapper(max_cones=400)}
     feed(list(maps.values()), frames)
     assert 190 <= maps["capped"].count() <= 215
     return cones, col, poses, maps
@@ -166,7 +165,7 @@ def test_a_full_map_reuses_removed_slots_then_evicts_weak_cones():
     unconfirmed cones' (fewest looks, oldest first); never one slot for two cones, never a
     confirmed cone or one matched in the frame."""
     m = ConeMapper(max_cones=12, max_new=32, min_obs=2, merge_m=0.0, cone_per_m=0.0,
-                   prune_misses=0, stray_looks=0)
+                   prune_misses=0)
     row = np.column_stack([np.full(10, 3.0), np.arange(10) - 4.5])  # 1 m apart, 3 m ahead
     m.insert(row, np.zeros(10, np.int64), (0.0, 0.0, 0.0))
     m.insert(row[:4], np.zeros(4, np.int64), (0.0, 0.0, 0.0))  # cones 0-3 confirmed

@@ -154,35 +154,6 @@ def test_a_ghost_seen_only_from_far_is_pruned_when_the_car_gets_near():
     assert snap.xy[0] == pytest.approx([8.0, 0.0])
 
 
-@pytest.mark.parametrize("rule", ["strays", "off"])
-def test_a_stray_beside_the_lane_is_removed_when_the_view_keeps_missing_it(rule):
-    """A far cone's short-ranged looks map a stray 2.7 m outside the lane, seen twice from 7 m
-    (the issue-24 case chained into a hairpin's boundary). The car passes it at a wide bearing,
-    never within the far-only ghost test's near view (5 m, 50 deg), but the frames whose view
-    from the camera held it miss it: removed. The real cones, each missed in every third
-    frame, stay. Without the stray rule it stays."""
-    kw = {"stray_looks": 0} if rule == "off" else {}
-    m = ConeMapper(view_x_m=0.75, **kw)
-    stray = np.array([9.5, -4.2])
-    real = np.array([(x, y) for x in range(0, 30, 5) for y in (1.5, -1.5)], float)
-    for x in (3.0, 3.25):
-        m.insert(np.array([stray - (x, 0.0)]), [1], (x, 0.0, 0.0))
-    assert len(m.snapshot().xy) == 1
-    for k, x in enumerate(np.arange(3.5, 12.0, 0.25)):  # then only the real cones, 0.25 m a frame
-        rel = real - (x, 0.0)
-        d = np.hypot(*rel.T)
-        shown = (d <= 8.0) & (rel[:, 0] > 0.5 * d) & ((np.arange(len(real)) + k) % 3 != 0)
-        m.insert(rel[shown], (real[shown, 1] < 0).astype(int), (x, 0.0, 0.0))
-    snap = m.snapshot()
-    near_stray = np.hypot(*(snap.xy - stray).T).min()
-    if rule == "off":
-        assert m.strays == 0 and near_stray < 0.1
-        return
-    assert m.strays == 1 and near_stray > 2.0
-    seen = real[(real[:, 0] > 3.0) & (real[:, 0] < 20.0)]
-    assert cKDTree(snap.xy).query(seen)[0].max() < 0.05  # every real cone ahead kept
-
-
 def test_two_cones_seen_in_one_frame_stay_two_cones():
     """The big orange pairs at the timing line stand 1 m apart: seen along the ray from 6 m they
     fall inside each other's gates, but two observations in one frame are two cones (they used

@@ -43,9 +43,6 @@ class MapperParams(Params):
     max_obs: int = Field(300, ge=1, le=10000)
     max_new: int = Field(32, ge=1, le=1000)
     max_cones: int = Field(2000, ge=10, le=100000)
-    # m: the camera ahead of base_link (the simulated one's perception.camera_xy): stray cones
-    # are those missed in most frames whose view, seen from there, held them (cone_map)
-    view_x_m: float = Field(0.75, ge=-5.0, le=5.0)
     # m: once the loop is closed, the boundaries are ordered from the cones seen from within
     # this distance (every cone of a closed lap has been passed; one seen only from farther is a
     # range-biased ghost or duplicate, and a single one kinks the global line); all cones while
@@ -130,7 +127,7 @@ class MapperNode(Node):
         return ConeMapper(p.radial0, p.radial_per_m, p.lateral0, p.lateral_per_m,
                           max_range=max_range, use_cov=p.use_cov,
                           near_window_m=p.near_window_m, min_obs=p.min_obs, max_obs=p.max_obs,
-                          max_new=p.max_new, max_cones=p.max_cones, view_x_m=p.view_x_m)
+                          max_new=p.max_new, max_cones=p.max_cones)
 
     def set_layout(self, xy: np.ndarray, color: np.ndarray, left: np.ndarray,
                    right: np.ndarray) -> None:

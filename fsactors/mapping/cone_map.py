@@ -30,13 +30,6 @@ averaged.
   range at 8 m starts a second cone that near looks never join) is removed after
   ``prune_misses`` frames in a row in which it lay in the near view (``prune_range_m``, within
   ``prune_half_fov_deg`` of the heading) and nothing matched it. Cones seen from near are kept.
-* Strays: the short tail of a farther cone's looks (range errors of 2-3 m happen) maps a cone
-  2-3 m from any real one, seen a few times from 6-8 m, often beside the lane where the car
-  passes it at a wide bearing, never inside the near view above. A cone never seen from within
-  ``stray_near_m`` is removed once, over ``stray_looks`` or more frames whose reliable view
-  held it (``stray_range_m`` from the sensor, ``view_x_m`` ahead of base_link, within
-  ``stray_half_fov_deg`` of the heading), fewer than ``stray_hit_share`` of them matched it: a
-  real cone there is detected in nearly every frame.
 * Neighbours: which cones are near a point (the gate's candidates, the cones seen together, the
   merge and prune candidates) is decided on a grid of ``cell_m`` cells: the cones whose cell is
   within ``ceil(radius / cell_m)`` cells of the point's, as the hash grid this map used as its
@@ -98,10 +91,7 @@ class ConeMapper:
                  prune_range_m: tuple[float, float] = (1.5, 5.0), prune_half_fov_deg: float = 50.0,
                  prune_misses: int = 6, apart_frames: int = 3, max_obs: int = 300,
                  max_new: int = 32, max_candidates: int = 16, max_cones: int = 2000,
-                 max_looks: int = 1024, view_x_m: float = 0.0,
-                 stray_range_m: tuple[float, float] = (3.0, 7.0),
-                 stray_half_fov_deg: float = 55.0, stray_looks: int = 4,
-                 stray_hit_share: float = 0.5, stray_near_m: float = 4.0):
+                 max_looks: int = 1024):
         for name, cap in (("max_obs", max_obs), ("max_new", max_new),
                           ("max_candidates", max_candidates), ("max_cones", max_cones),
                           ("max_looks", max_looks)):
@@ -116,11 +106,6 @@ class ConeMapper:
         self.prune_range_m, self.prune_misses = prune_range_m, prune_misses
         self.prune_cos = math.cos(math.radians(prune_half_fov_deg))
         self.pruned = 0  # ghost cones removed
-        self.view_x_m, self.stray_range_m = view_x_m, stray_range_m
-        self.stray_cos = math.cos(math.radians(stray_half_fov_deg))
-        self.stray_looks, self.stray_hit_share = stray_looks, stray_hit_share
-        self.stray_near_m = stray_near_m
-        self.strays = 0  # stray cones removed (missed in most frames that should have seen them)
         self.cell_m = cell_m
         self.near_window_m = near_window_m
         self.max_obs, self.max_new = max_obs, max_new
@@ -135,8 +120,6 @@ class ConeMapper:
         self._votes = np.zeros((capacity, N_CLASSES), np.int64)
         self._dmin = np.full(capacity, np.inf)
         self._miss = np.zeros(capacity, np.int64)
-        self._in_view = np.zeros(capacity, np.int64)  # frames in the reliable view (strays)
-        self._hits = np.zeros(capacity, np.int64)  # ... and of those, the ones that matched it
         self._n = 0
         # the frames in which two cones (a pair key) were matched together, sorted by key; the
         # pairs of a removed cone are dropped at the next count (``_dead``)
@@ -206,7 +189,6 @@ class ConeMapper:
         self._note_apart(seen, pos)
         self._merge_near(seen, pos)
         self._prune((x, y, c, s), self._visible, pos if self.merged == merged else self.xy)
-        self._drop_strays((x, y, c, s), self._visible)
         return assigned
 
     def _nearest(self, mask: np.ndarray, d: np.ndarray, cap: int) -> np.ndarray:
@@ -285,7 +267,6 @@ class ConeMapper:
             self.evicted += len(weak)
             out += weak.tolist()
         self._miss[out[fresh:]] = 0
-        self._in_view[out[fresh:]] = self._hits[out[fresh:]] = 0
         return np.sort(np.array(out, np.int64))
 
     def _start_cones(self, slots: np.ndarray, looks: np.ndarray, color: np.ndarray) -> None:
@@ -318,32 +299,6 @@ class ConeMapper:
         for k in j[self._miss[j] >= self.prune_misses].tolist():
             self._remove(k)
             self.pruned += 1
-
-    def _drop_strays(self, pose: tuple[float, float, float, float], seen: np.ndarray) -> None:
-        """Remove the strays: cones never seen from within ``stray_near_m`` that, in the frames
-        in which they lay in the sensor's reliable view (``stray_range_m`` from the sensor,
-        ``view_x_m`` ahead of base_link, within ``stray_half_fov_deg`` of the heading), were
-        matched in fewer than ``stray_hit_share`` of them, after ``stray_looks`` such frames.
-        ``pose`` = (x, y, cos yaw, sin yaw); ``seen``: the cones matched in this frame."""
-        if self.stray_looks <= 0:
-            return
-        x, y, c, s = pose
-        lo, hi = self.stray_range_m
-        n = self._n
-        j = np.flatnonzero((self._wsum[:n] > 0) & (self._dmin[:n] > self.stray_near_m))
-        if not len(j):
-            return
-        rel = self.xy[j] - (x + c * self.view_x_m, y + s * self.view_x_m)
-        d = np.hypot(rel[:, 0], rel[:, 1])
-        j = j[(lo <= d) & (d <= hi) & (c * rel[:, 0] + s * rel[:, 1] >= self.stray_cos * d)]
-        hit = np.zeros(n, bool)
-        hit[seen] = True
-        self._in_view[j] += 1
-        self._hits[j] += hit[j]
-        looks, hits = self._in_view[j], self._hits[j]
-        for k in j[(looks >= self.stray_looks) & (hits < self.stray_hit_share * looks)].tolist():
-            self._remove(k)
-            self.strays += 1
 
     def _kept(self) -> np.ndarray:
         """Mask (N,) of the cones seen at least ``min_obs`` times."""
@@ -511,8 +466,6 @@ class ConeMapper:
             self._votes = np.concatenate([self._votes, np.zeros((grow, N_CLASSES), np.int64)])
             self._dmin = np.concatenate([self._dmin, np.full(grow, np.inf)])
             self._miss = np.concatenate([self._miss, np.zeros(grow, np.int64)])
-            self._in_view = np.concatenate([self._in_view, np.zeros(grow, np.int64)])
-            self._hits = np.concatenate([self._hits, np.zeros(grow, np.int64)])
         self._obs.append(NO_OBS)
         self._n += 1
         return self._n - 1
