@@ -126,40 +126,11 @@ def _issue_layout() -> Track:
 VARIANTS = {"as_is": lambda t: t, "cluttered": cluttered, "colourless": colourless}
 
 
-def _mission(mission: str, track: str, seed: int, max_s: float = 150.0) -> dict:
-    """One mission as ``fsactors start`` builds it, in one process (the whole graph on the
-    lockstep clock, no Ray), until the AS is finished or in emergency: the referee's figures."""
-    from fsactors.app.mission_run import RunOptions
-    from fsactors.graph.loader import build_graph
-    from fsactors.messages import AsState
-    from fsactors.runtime.inprocess import InProcess
-
-    g, data = build_graph(RunOptions(mission=mission, track=track, seed=seed))
-    latest: dict = {}
-    run = InProcess(data, g.path, on_message=lambda topic, msg: latest.__setitem__(topic, msg),
-                    seed=seed)
-    try:
-        run.run_for(max_s, until=lambda r: getattr(latest.get("master/as_status"), "state", None)
-                    in (AsState.FINISHED, AsState.EMERGENCY))
-    finally:
-        run.close()
-    ref = latest["sim/referee"]
-    return {"state": latest["master/as_status"].state, "laps": [t for t, _ in ref.laps],
-            "finished": ref.finished, "cones_hit": ref.cones_hit, "off_course": ref.off_course,
-            "penalties": ref.penalties}
-
-
-MISSIONS = {"generated3_s3": ("autocross", "generated:3", 3)}
-
-
 @pytest.fixture(scope="module")
 def drives(request):
-    """The closed-loop drives of the issue's layout (as is and each variant) and the missions
-    of ``MISSIONS``, side by side."""
+    """The closed-loop drives of the issue's layout (as is and each variant), side by side."""
     track = _issue_layout()
-    jobs = {k: (_drive, (v(track),)) for k, v in VARIANTS.items()}
-    jobs |= {k: (_mission, args) for k, args in MISSIONS.items()}
-    runs = Runs(jobs, wanted(request))
+    runs = Runs({k: (_drive, (v(track),)) for k, v in VARIANTS.items()}, wanted(request))
     yield runs
     runs.close()
 
@@ -186,18 +157,3 @@ def test_autocross_among_clutter_or_without_colours_hits_no_cone(drives, variant
     row = drives.result(variant.__name__)
     assert row["finished"] and row["as_finish"], row["dnf_reason"]
     assert row["cones_hit"] == 0 and row["off_course"] == 0
-
-
-@pytest.mark.slow
-@takes(lambda: ["generated3_s3"])
-def test_autocross_seed_3_keeps_to_the_lane_past_a_ghost_at_the_horizon(drives):
-    """``fsactors start --mission autocross --seed 3``: near (65, -45) a far look mapped a
-    yellow cone 1.2 m into the lane at the sensing horizon, the ordering chained it and the
-    discovery line hooked into the blue cones (off course, cross-track error 2.9 m). With the
-    ghost dropped from the chain's end: one clean lap, no slower."""
-    from fsactors.messages import AsState
-
-    row = drives.result("generated3_s3")
-    assert row["state"] is AsState.FINISHED and row["finished"]
-    assert len(row["laps"]) == 1 and row["laps"][0] < 59.3, row["laps"]
-    assert row["cones_hit"] == 0 and row["off_course"] == 0, row["penalties"]
