@@ -11,13 +11,16 @@ EUFS CSV, instead of the default 321 m one: ~314 s simulated, ~5 min wall here):
 
 - completed, the VCU's final AS state, laps (s), cones hit, off-course excursions;
 - lap times against the *oracle*: the planner's own speed-profile solver
-  (``oracle_lap_time``) on the true centre line with the planner's limits (``v_max`` of the
-  mission, ``a_lat_max``, ``a_accel``, ``a_brake``, wheelbase, steering angle and rate).
+  (``oracle_lap_time``) on the true centre line with the planner's limits
+  (``fsactors.actors.planner.speed_limits``: ``v_max`` of the mission, ``a_lat_max``,
+  ``a_accel``, ``a_brake``, wheelbase, steering angle and rate, the curvature bound and window,
+  and the car's drive envelope: what its axles' torque gives at each speed).
   ``lap_time_ratio_discovery``: lap 1 of autocross/trackdrive against a standing start
   (``v_start=0``) at the timing line; ``lap_time_ratio_global``: mean of trackdrive laps 2..10
   against the flying lap (closed, periodic). Skidpad: mean timed lap (laps 2 and 4) against
   ``2πR / v``, R = 9.125 m, v = min(v_max, sqrt(a_lat_max R)). Acceleration: against 75 m from a
-  standing start at ``a_accel`` capped at ``v_max``. Targets: discovery ≤ 1.30, global ≤ 1.10.
+  standing start under the drive envelope capped at ``v_max``. Targets: discovery ≤ 1.30,
+  global ≤ 1.10.
   Bias: the referee times the *body centre* (wheelbase midpoint) across the gate, and every
   run starts behind it (generated circuits: rear axle 6 m before the line, so the centre has a
   5.2 m run-up and ~6.5 m/s at the line; acceleration: 1.6 m run-up; skidpad: 14.2 m of entry
@@ -187,7 +190,7 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
     ``load``: CPU-bound processes beside a wall-clock run."""
     from fsactors.app.mission_run import RunError, RunOptions, run_mission
     from fsactors.graph.loader import build_graph
-    from fsactors.planning.speed_profile import SpeedLimits
+    from fsactors.actors.planner import speed_limits
     from fsactors.sim.scenario import resolve_track
 
     opts = RunOptions(mission=mission, track=track, seed=seed, clock=clock, perception=perception,
@@ -248,11 +251,7 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         row["stop_distance_m"] = rep["stop_distance_m"]
     graph, _ = build_graph(opts)
     if mission in ("acceleration", "skidpad", "autocross", "trackdrive"):
-        p = graph.params["planner"]
-        car = graph.vehicle
-        lim = SpeedLimits(v_max=p.v_max, a_lat_max=p.a_lat_max, a_accel=p.a_accel,
-                          a_brake=p.a_brake, wheelbase=car.wheelbase, steer_max=p.steer_max,
-                          steer_rate_max=p.steer_rate_max)
+        lim = speed_limits(graph.params["planner"], graph.vehicle)
         sim = graph.params["sim"]
         orc = oracles(true_track or resolve_track(sim.track, sim.mission, seed), mission, lim)
         row["oracle_s"] = {k: round(v, 3) for k, v in orc.items()}

@@ -104,7 +104,13 @@ def test_acceleration_stops_inside_zone():
     assert 110.0 < x_end < 140.0  # exit zone 75 + [35, 65] m: stopped near its middle
     assert np.abs(traj[:, 2]).max() < 0.05
     finish = np.argmax(traj[:, 1] >= 75.0)
-    assert 6.5 < traj[finish, 0] < 8.5  # 75 m standing start at <= 4 m/s² (6.1 s ideal)
+    # the profile is the car's drive envelope (the axles' torque less drag and rolling), which
+    # the model here applies as commanded: the car never asks for more, and does 75 m from rest
+    # in the envelope's time (8.50 s)
+    t, v = traj[:, 0], traj[:, 3]
+    drive = planner.limits.drive
+    assert np.all(np.diff(v) / np.diff(t) <= drive.accel(v[:-1]) + 0.1)
+    assert 8.5 < traj[finish, 0] < 8.7
     with pytest.raises(ValueError):
         acceleration_path((0, 0), (1, 0), length=75.0, stop_s=60.0)
 
@@ -157,7 +163,8 @@ def test_nodes_contract_and_bad_input():
     tb = TrackBoundaries(stamp=1.0, trace=(("camera", 0.9),),
                          left=np.column_stack([xs, np.full(len(xs), 1.5)]),
                          right=np.column_stack([xs, np.full(len(xs), -1.5)]))
-    planner.on_input("state", VehicleState(stamp=1.0, trace=(("gnss", 0.95),), x=2.0), 1.0)
+    planner.on_input("state", VehicleState(stamp=1.0, trace=(("gnss", 0.95),), x=2.0, v=3.0),
+                     1.0)
     planner.on_input("state", VehicleState(stamp=1.0, x=float("nan")), 1.0)  # rejected
     planner.on_input("boundaries", tb, 1.0)
     planner.on_input("awareness", MapAwareness(stamp=1.0), 1.0)
@@ -169,6 +176,9 @@ def test_nodes_contract_and_bad_input():
     # the line's end is its sensing horizon: there the speed of the rules' tightest corner
     assert path.speed[-1] == pytest.approx(math.sqrt(planner.params.a_lat_max * 3.0))
     assert path.speed.max() > 5.0 and path.preview_speed[-1] > path.speed[-1]
+    # a receding horizon runs ahead of the car (the controller previews no faster than the
+    # bound where the car is)
+    assert path.speed[0] > 5.0
     assert planner.health()["rejected_inputs"] == 1
     ctrl.activate()
     ctrl.on_timer(2.0)  # no state, no path: a stop command

@@ -12,8 +12,10 @@ a stop point ``v² / (2 stop_decel)`` ahead (at most ``stop_within_m``, braking 
 is fixed in the map and the profile ends there. A local line's end is its sensing horizon: the
 profile slows to ``local_end_speed`` there (the rules' tightest corner, so whatever lies beyond
 can be taken), and the path also carries the profile without that ramp (``preview_speed``) for
-the controller's preview, since the horizon moves on with the car. Inspection publishes nothing
-(the controller generates its commands).
+the controller's preview, since the horizon moves on with the car. Fixed paths, stops and the
+start straight start at the car's speed where the car is on it (a fixed path: when it is
+built), so they ask no more acceleration than the car's drive envelope gives from there.
+Inspection publishes nothing (the controller generates its commands).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from fsactors.planning.missions import (
     stop_s_in_zone,
 )
 from fsactors.planning.racing_line import LineParams, local_racing_line, racing_line
-from fsactors.planning.speed_profile import SpeedLimits, speed_profile
+from fsactors.planning.speed_profile import DriveLimit, SpeedLimits, speed_profile
 from fsactors.vehicle import VehicleParams
 
 _V = VehicleParams()
@@ -50,7 +52,9 @@ class PlannerParams(Params):
     path_mode: path_modes(*(m for m in PathMode if m is not PathMode.CUSTOM)) = PathMode.TRACKDRIVE
     v_max: float = Field(15.0, gt=0.0, le=40.0)  # m/s
     a_lat_max: float = Field(_V.lat_accel_max, gt=0.0, le=30.0)  # m/s²
-    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
+    # m/s²: caps the car's own envelope (its axles' torque less drag and rolling resistance,
+    # fsactors.planning.speed_profile.DriveLimit), which the profile never exceeds
+    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     # the steering the speed profile plans with (rad, rad/s), within the car's: a limit of its
     # own, like the accelerations above (default: the ADS-DV's)
@@ -77,6 +81,10 @@ class PlannerParams(Params):
     # FS rules track layout: hairpins of at least 9 m outside diameter on a track at least 3 m
     # wide, so a centre-line radius of at least 4.5 - 1.5 = 3 m
     min_corner_radius: float = Field(3.0, gt=0.0, le=100.0)  # m
+    # m: the profile's limits take the line's curvature averaged over this window (the
+    # controller drives a kink as a bend spread over about its lookahead) and bounded by the
+    # tightest corner above: a line that bends tighter does so at its freshly mapped end
+    profile_curvature_window: float = Field(2.0, ge=0.0, le=20.0)
     total_laps: int = Field(10, ge=1, le=100)
     skidpad_entry: float = Field(15.0, ge=1.0, le=50.0)  # m from start to the centre point
     accel_length: float = Field(75.0, ge=10.0, le=200.0)  # m start to finish line
@@ -88,6 +96,15 @@ class PlannerParams(Params):
     start_straight_m: float = Field(8.0, ge=0.0, le=30.0)  # m
     start_speed: float = Field(3.0, gt=0.0, le=10.0)  # m/s
     rate_hz: float = Field(10.0, gt=0.0, le=100.0)
+
+
+def speed_limits(p: PlannerParams, car: VehicleParams) -> SpeedLimits:
+    """The limits the planner's profiles (and the benchmarks' oracles) are solved with: its
+    own, on ``car``'s drive envelope."""
+    return SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase, p.steer_max,
+                       p.steer_rate_max, drive=DriveLimit.of(car),
+                       kappa_max=1.0 / p.min_corner_radius,
+                       curvature_window=p.profile_curvature_window)
 
 
 class PlannerNode(Node):
@@ -105,8 +122,7 @@ class PlannerNode(Node):
 
     def on_configure(self) -> None:
         p, car = self.params, self.ctx.vehicle
-        self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase,
-                                  p.steer_max, p.steer_rate_max)
+        self.limits = speed_limits(p, car)
         self.line_params = LineParams(spacing=p.spacing, track_width=p.track_width,
                                       loop_wavelength=p.global_line_wavelength_m)
         self.local_line_params = dataclasses.replace(self.line_params,
@@ -212,11 +228,21 @@ class PlannerNode(Node):
         xy = np.array([st.x, st.y]) + np.outer(np.arange(0.0, left + 1e-9, p.spacing), u)
         kappa = np.zeros(len(xy))
         limits = dataclasses.replace(self.limits, v_max=min(p.start_speed, p.v_max))
-        prof = speed_profile(xy, limits, kappa=kappa, stop_s=float(left))
+        prof = self._from_car(xy, kappa, limits, stop_s=float(left))
         return Path(stamp=0.0, xy=xy, speed=prof.speed, curvature=kappa, mode="local",
                     closed=False)
 
     # --- planning ------------------------------------------------------------------------------
+
+    def _from_car(self, xy: np.ndarray, kappa: np.ndarray, limits: SpeedLimits | None = None,
+                  **kw: Any):
+        """The speed profile of the open path ``xy`` starting at the car's speed where the car
+        is on it (so it asks no more than the drive envelope from there, not the speed of a
+        car that was never behind it)."""
+        st = self.state
+        s_car, _, _ = project(xy, arc_length(xy), np.array([st.x, st.y]), 0, len(xy), False)
+        return speed_profile(xy, limits or self.limits, kappa=kappa, v_start=st.v,
+                             s_start=s_car, **kw)
 
     def _stop_s(self, xy: np.ndarray, stop: bool) -> float | None:
         if not stop:
@@ -244,7 +270,7 @@ class PlannerNode(Node):
         if phase.mode == "fixed":
             if self.fixed is None:
                 f = self._fixed_path()
-                prof = speed_profile(f.xy, self.limits, kappa=f.curvature, stop_s=f.stop_s)
+                prof = self._from_car(f.xy, f.curvature, stop_s=f.stop_s)
                 self.fixed = Path(stamp=0.0, xy=f.xy, speed=prof.speed, curvature=f.curvature,
                                   mode="global", closed=False)
             return self.fixed
@@ -266,17 +292,18 @@ class PlannerNode(Node):
                 return g
             xy, kappa = _unroll(g.xy, g.curvature, st)
             return Path(stamp=0.0, xy=xy, curvature=kappa, mode="global", closed=False,
-                        speed=speed_profile(xy, self.limits, kappa=kappa,
-                                            stop_s=self._stop_s(xy, True)).speed)
+                        speed=self._from_car(xy, kappa, stop_s=self._stop_s(xy, True)).speed)
         line = local_racing_line(b.left, b.right, (st.x, st.y, st.yaw), p.horizon,
                                  params=self.local_line_params, wrap=b.loop_closed)
         if len(line.xy) < 2:
             return self._start_straight()
         stop_s = self._stop_s(line.xy, phase.stop)
         if stop_s is not None:
-            speed = speed_profile(line.xy, self.limits, kappa=line.curvature, stop_s=stop_s).speed
+            speed = self._from_car(line.xy, line.curvature, stop_s=stop_s).speed
             preview = np.zeros(0)
-        else:  # the end is the sensing horizon: the bound ramps down to it, the preview not
+        else:  # the end is the sensing horizon: the bound ramps down to it, the preview not.
+            # Not from the car's speed: the controller holds the car to the bound at its place
+            # and previews no faster than that (see messages.Path), so the line must run ahead
             speed = speed_profile(line.xy, self.limits, kappa=line.curvature,
                                   v_end=self._horizon_speed(line)).speed
             preview = speed_profile(line.xy, self.limits, kappa=line.curvature).speed

@@ -1,6 +1,10 @@
 """Speed profile on a waypoint path, and the lap-time integral (the oracle).
 
-Per waypoint the target speed is the smallest of
+The limits are taken from the path's curvature as the car drives it: bounded by ``kappa_max``
+(no FS track turns tighter than the rules' hairpin, so a line that does is bending at its
+freshly mapped end, not with the track) and averaged over ``curvature_window`` metres (a
+tracking controller drives a kink as a bend spread over about its lookahead). Per waypoint the
+target speed is then the smallest of
 
 * ``v_max``;
 * the lateral-acceleration limit ``sqrt(a_lat_max / |κ|)``;
@@ -9,9 +13,12 @@ Per waypoint the target speed is the smallest of
   |dδ/ds|``. ``dδ/ds`` is taken over ``rate_window`` metres: a tracking controller spreads a
   curvature step (skidpad circle to circle) over about its lookahead, not over one waypoint;
 
-then a forward pass (``v² ≤ v_prev² + 2 a_accel ds``) and a backward pass (``v² ≤ v_next² +
-2 a_brake ds``). A closed path is solved as a loop (the passes start at the slowest point, which
-no pass can change). An optional stop: speed 0 from arc length ``stop_s`` on (stop zones, end of
+then a forward pass (``v² ≤ v_prev² + 2 a ds``) and a backward pass (``v² ≤ v_next² +
+2 a_brake ds``). Forward, ``a`` is ``a_accel`` or, with a :class:`DriveLimit`, the least of
+``a_accel`` and what the car's drivetrain gives at that speed (the axles' torque limit at the
+wheels less drag and rolling resistance), so the profile is one the car can follow at full
+torque, not one it falls behind on every straight. A closed path is solved as a loop (the
+passes start at the slowest point, which no pass can change). An optional stop: speed 0 from arc length ``stop_s`` on (stop zones, end of
 a local horizon). Speeds in m/s, accelerations m/s², lengths m.
 """
 
@@ -23,11 +30,49 @@ from dataclasses import dataclass
 import numpy as np
 
 from fsactors.planning.geometry import arc_length, as_points, curvature
+from fsactors.vehicle import VehicleParams
+
+G = 9.81  # m/s²
+
+
+@dataclass(frozen=True)
+class DriveLimit:
+    """The car's forward acceleration at full torque (m/s²) at speed ``v`` (m/s):
+    ``a(v) = (force − drag v²) / mass − rolling``, 0 from ``v_top`` on (the motors' speed
+    limit). ``force``: N at the contact patches, ``drag``: N/(m/s)², ``rolling``: m/s²."""
+
+    force: float
+    mass: float
+    drag: float = 0.0
+    rolling: float = 0.0
+    v_top: float = math.inf
+
+    def __post_init__(self) -> None:
+        vals = (self.force, self.mass, self.drag, self.rolling)
+        if not all(np.isfinite(vals)) or self.force <= 0 or self.mass <= 0 or min(vals) < 0:
+            raise ValueError(f"DriveLimit: force, mass > 0 and drag, rolling >= 0, got {vals}")
+        if self.force / self.mass <= self.rolling or not self.v_top > 0:
+            raise ValueError("DriveLimit: the car cannot move (force under its rolling "
+                             "resistance, or v_top <= 0)")
+
+    @classmethod
+    def of(cls, car: VehicleParams) -> DriveLimit:
+        """The envelope of the simulated car (fsactors.sim.vehicle): each driven axle's torque
+        limit at the wheel radius, the same drag and rolling resistance, the motors' top
+        speed."""
+        return cls(car.axle_torque_max * len(car.driven_axles) / car.wheel_radius, car.mass,
+                   car.drag_coeff, car.rolling_coeff * G, car.v_max_drivetrain)
+
+    def accel(self, v):
+        """Acceleration (m/s²) at full torque at speed ``v`` (m/s, scalar or array)."""
+        a = (self.force - self.drag * np.square(v)) / self.mass - self.rolling
+        return np.where(np.asarray(v) < self.v_top, a, 0.0)
 
 
 @dataclass(frozen=True)
 class SpeedLimits:
-    """Vehicle and comfort limits for the profile (ADS-DV defaults)."""
+    """Vehicle and comfort limits for the profile (ADS-DV defaults). ``drive``: the car's
+    acceleration envelope (None: ``a_accel`` at every speed); ``a_accel`` caps it."""
 
     v_max: float = 15.0
     a_lat_max: float = 9.81
@@ -37,6 +82,9 @@ class SpeedLimits:
     steer_max: float = 0.3665
     steer_rate_max: float = 1.0472
     rate_window: float = 2.0
+    drive: DriveLimit | None = None
+    kappa_max: float = math.inf  # 1/m
+    curvature_window: float = 0.0  # m (0: each waypoint's own curvature)
 
     def __post_init__(self) -> None:
         for name in ("v_max", "a_lat_max", "a_accel", "a_brake", "wheelbase", "steer_max",
@@ -44,6 +92,10 @@ class SpeedLimits:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"SpeedLimits.{name} must be finite and > 0, got {value}")
+        if not self.kappa_max > 0 or not (np.isfinite(self.curvature_window)
+                                          and self.curvature_window >= 0):
+            raise ValueError(f"SpeedLimits: kappa_max must be > 0 and curvature_window >= 0, got "
+                             f"{self.kappa_max}, {self.curvature_window}")
 
 
 @dataclass(frozen=True)
@@ -53,6 +105,29 @@ class Profile:
     s: np.ndarray
     speed: np.ndarray
     limit: np.ndarray
+
+
+def planning_curvature(s: np.ndarray, kappa: np.ndarray, lim: SpeedLimits, closed: bool,
+                       total: float) -> np.ndarray:
+    """The curvature (N,) 1/m the profile's limits are taken from: ``kappa`` at arc lengths
+    ``s`` (N,) clipped to ``±kappa_max``, then its mean over ``curvature_window`` m centred on
+    each waypoint (the heading change across the window over its length; an open path's window
+    stops at its ends). ``total``: a closed path's loop length."""
+    kappa = np.minimum(np.maximum(kappa, -lim.kappa_max), lim.kappa_max)
+    h = 0.5 * lim.curvature_window
+    if h <= 0 or len(s) < 3:
+        return kappa
+    if closed:
+        ss, kk = np.concatenate([s - total, s, s + total, [s[0] + 2 * total]]), np.tile(kappa, 3)
+        kk = np.append(kk, kappa[0])
+        lo, hi = s - h, s + h
+    else:
+        ss, kk = s, kappa
+        lo, hi = np.maximum(s - h, s[0]), np.minimum(s + h, s[-1])
+    heading = np.concatenate([[0.0], np.cumsum(0.5 * (kk[1:] + kk[:-1]) * np.diff(ss))])
+    span = hi - lo
+    mean = (np.interp(hi, ss, heading) - np.interp(lo, ss, heading)) / np.maximum(span, 1e-9)
+    return np.where(span > 1e-9, mean, kappa)
 
 
 def _steer_rate_limit(s, kappa, lim: SpeedLimits, closed: bool, total: float) -> np.ndarray:
@@ -82,6 +157,30 @@ def _forward(v: np.ndarray, ds: np.ndarray, a: float) -> None:
     v[:] = vs
 
 
+def _forward_drive(v: np.ndarray, ds: np.ndarray, a: float, drive: DriveLimit) -> None:
+    """:func:`_forward` under the drive envelope as well: ``u = v²`` obeys ``du/ds = 2 (A −
+    B u)`` at full torque (``A = force/mass − rolling``, ``B = drag/mass``), whose step over
+    ``ds`` is exact: ``u₁ = u∞ + (u₀ − u∞) e^(−2 B ds)``, ``u∞ = A / B``."""
+    A, B = drive.force / drive.mass - drive.rolling, drive.drag / drive.mass
+    decay = np.exp(-2.0 * B * ds).tolist()
+    vs, steps = v.tolist(), ds.tolist()
+    u_inf = A / B if B > 0 else math.inf
+    for i in range(1, len(vs)):
+        u0 = vs[i - 1] ** 2
+        u1 = (u_inf + (u0 - u_inf) * decay[i - 1]) if B > 0 else u0 + 2.0 * A * steps[i - 1]
+        cap = math.sqrt(max(min(u0 + 2.0 * a * steps[i - 1], u1), 0.0))
+        if vs[i] > cap:
+            vs[i] = cap
+    v[:] = vs
+
+
+def _accelerate(v: np.ndarray, ds: np.ndarray, limits: SpeedLimits) -> None:
+    if limits.drive is None:
+        _forward(v, ds, limits.a_accel)
+    else:
+        _forward_drive(v, ds, limits.a_accel, limits.drive)
+
+
 def speed_profile(
     xy: np.ndarray,
     limits: SpeedLimits = SpeedLimits(),
@@ -90,9 +189,12 @@ def speed_profile(
     v_start: float | None = None,
     stop_s: float | None = None,
     v_end: float | None = None,
+    s_start: float = 0.0,
 ) -> Profile:
     """Target speeds on the waypoints ``xy`` (N,2). ``kappa`` (N,) defaults to the polyline's
-    curvature. ``v_start`` pins the first speed (open paths: standing start = 0); ``stop_s``
+    curvature (the limits take it through :func:`planning_curvature`). ``v_start`` caps the
+    speed at the first waypoint at or past arc length ``s_start`` (the car's place on the path:
+    its speed there; a standing start = 0), and the profile accelerates from it; ``stop_s``
     makes the speed 0 from that arc length on; ``v_end`` caps the last speed of an open path
     (the end of a local horizon)."""
     xy = as_points(xy, "path")
@@ -105,9 +207,11 @@ def speed_profile(
     s = arc_length(xy)
     ds = s[1:] - s[:-1]
     total = s[-1] + (float(np.hypot(*(xy[0] - xy[-1]))) if closed else 0.0)
+    kappa = planning_curvature(s, kappa, limits, closed, total)
     with np.errstate(divide="ignore"):
         v_lat = np.sqrt(limits.a_lat_max / np.abs(kappa))
-    limit = np.minimum(limits.v_max, v_lat)
+    v_top = limits.v_max if limits.drive is None else min(limits.v_max, limits.drive.v_top)
+    limit = np.minimum(v_top, v_lat)
     if n >= 2:
         limit = np.minimum(limit, _steer_rate_limit(s, kappa, limits, closed, total))
     if stop_s is not None:
@@ -116,19 +220,20 @@ def speed_profile(
         limit[-1] = min(limit[-1], max(v_end, 0.0))
     v = limit.copy()
     if v_start is not None:
-        v[0] = min(v[0], max(v_start, 0.0))
+        k = min(int(np.searchsorted(s, s_start - 1e-9)), n - 1)
+        v[k] = min(v[k], max(v_start, 0.0))
     if closed and n >= 2:
         k = int(np.argmin(v))
         ds_loop = np.append(ds, total - s[-1])  # ds_loop[i] = distance from i to i+1 (mod n)
         order = np.roll(np.arange(n), -k)
         vv = np.append(v[order], v[k])
         step = np.append(ds_loop[order], 0.0)
-        _forward(vv, step, limits.a_accel)
+        _accelerate(vv, step, limits)
         vb = vv[::-1].copy()
         _forward(vb, step[:-1][::-1], limits.a_brake)
         v[order] = vb[::-1][:-1]
     else:
-        _forward(v, ds, limits.a_accel)
+        _accelerate(v, ds, limits)
         vb = v[::-1].copy()
         _forward(vb, ds[::-1], limits.a_brake)
         v = vb[::-1]
