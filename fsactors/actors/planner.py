@@ -12,10 +12,10 @@ a stop point ``v² / (2 stop_decel)`` ahead (at most ``stop_within_m``, braking 
 is fixed in the map and the profile ends there. A local line's end is its sensing horizon: the
 profile slows to ``local_end_speed`` there (the rules' tightest corner, so whatever lies beyond
 can be taken), and the path also carries the profile without that ramp (``preview_speed``) for
-the controller's preview, since the horizon moves on with the car. Fixed paths, stops and the
-start straight start at the car's speed where the car is on it (a fixed path: when it is
-built), so they ask no more acceleration than the car's drive envelope gives from there.
-Inspection publishes nothing (the controller generates its commands).
+the controller's preview, since the horizon moves on with the car. A fixed path's profile is a
+standing start at its first waypoint (the start pose; FS rules: skidpad and acceleration start
+at rest), so the car at full torque follows it from the start. Inspection publishes nothing
+(the controller generates its commands).
 """
 
 from __future__ import annotations
@@ -228,21 +228,11 @@ class PlannerNode(Node):
         xy = np.array([st.x, st.y]) + np.outer(np.arange(0.0, left + 1e-9, p.spacing), u)
         kappa = np.zeros(len(xy))
         limits = dataclasses.replace(self.limits, v_max=min(p.start_speed, p.v_max))
-        prof = self._from_car(xy, kappa, limits, stop_s=float(left))
+        prof = speed_profile(xy, limits, kappa=kappa, stop_s=float(left))
         return Path(stamp=0.0, xy=xy, speed=prof.speed, curvature=kappa, mode="local",
                     closed=False)
 
     # --- planning ------------------------------------------------------------------------------
-
-    def _from_car(self, xy: np.ndarray, kappa: np.ndarray, limits: SpeedLimits | None = None,
-                  **kw: Any):
-        """The speed profile of the open path ``xy`` starting at the car's speed where the car
-        is on it (so it asks no more than the drive envelope from there, not the speed of a
-        car that was never behind it)."""
-        st = self.state
-        s_car, _, _ = project(xy, arc_length(xy), np.array([st.x, st.y]), 0, len(xy), False)
-        return speed_profile(xy, limits or self.limits, kappa=kappa, v_start=st.v,
-                             s_start=s_car, **kw)
 
     def _stop_s(self, xy: np.ndarray, stop: bool) -> float | None:
         if not stop:
@@ -270,7 +260,8 @@ class PlannerNode(Node):
         if phase.mode == "fixed":
             if self.fixed is None:
                 f = self._fixed_path()
-                prof = self._from_car(f.xy, f.curvature, stop_s=f.stop_s)
+                prof = speed_profile(f.xy, self.limits, kappa=f.curvature, stop_s=f.stop_s,
+                                     v_start=0.0)
                 self.fixed = Path(stamp=0.0, xy=f.xy, speed=prof.speed, curvature=f.curvature,
                                   mode="global", closed=False)
             return self.fixed
@@ -292,18 +283,17 @@ class PlannerNode(Node):
                 return g
             xy, kappa = _unroll(g.xy, g.curvature, st)
             return Path(stamp=0.0, xy=xy, curvature=kappa, mode="global", closed=False,
-                        speed=self._from_car(xy, kappa, stop_s=self._stop_s(xy, True)).speed)
+                        speed=speed_profile(xy, self.limits, kappa=kappa,
+                                            stop_s=self._stop_s(xy, True)).speed)
         line = local_racing_line(b.left, b.right, (st.x, st.y, st.yaw), p.horizon,
                                  params=self.local_line_params, wrap=b.loop_closed)
         if len(line.xy) < 2:
             return self._start_straight()
         stop_s = self._stop_s(line.xy, phase.stop)
         if stop_s is not None:
-            speed = self._from_car(line.xy, line.curvature, stop_s=stop_s).speed
+            speed = speed_profile(line.xy, self.limits, kappa=line.curvature, stop_s=stop_s).speed
             preview = np.zeros(0)
-        else:  # the end is the sensing horizon: the bound ramps down to it, the preview not.
-            # Not from the car's speed: the controller holds the car to the bound at its place
-            # and previews no faster than that (see messages.Path), so the line must run ahead
+        else:  # the end is the sensing horizon: the bound ramps down to it, the preview not
             speed = speed_profile(line.xy, self.limits, kappa=line.curvature,
                                   v_end=self._horizon_speed(line)).speed
             preview = speed_profile(line.xy, self.limits, kappa=line.curvature).speed

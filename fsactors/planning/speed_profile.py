@@ -189,12 +189,10 @@ def speed_profile(
     v_start: float | None = None,
     stop_s: float | None = None,
     v_end: float | None = None,
-    s_start: float = 0.0,
 ) -> Profile:
     """Target speeds on the waypoints ``xy`` (N,2). ``kappa`` (N,) defaults to the polyline's
-    curvature (the limits take it through :func:`planning_curvature`). ``v_start`` caps the
-    speed at the first waypoint at or past arc length ``s_start`` (the car's place on the path:
-    its speed there; a standing start = 0), and the profile accelerates from it; ``stop_s``
+    curvature (the limits take it through :func:`planning_curvature`). ``v_start`` pins the
+    first speed (open paths: standing start = 0); ``stop_s``
     makes the speed 0 from that arc length on; ``v_end`` caps the last speed of an open path
     (the end of a local horizon)."""
     xy = as_points(xy, "path")
@@ -220,8 +218,7 @@ def speed_profile(
         limit[-1] = min(limit[-1], max(v_end, 0.0))
     v = limit.copy()
     if v_start is not None:
-        k = min(int(np.searchsorted(s, s_start - 1e-9)), n - 1)
-        v[k] = min(v[k], max(v_start, 0.0))
+        v[0] = min(v[0], max(v_start, 0.0))
     if closed and n >= 2:
         k = int(np.argmin(v))
         ds_loop = np.append(ds, total - s[-1])  # ds_loop[i] = distance from i to i+1 (mod n)
