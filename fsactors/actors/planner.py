@@ -12,9 +12,7 @@ a stop point ``v² / (2 stop_decel)`` ahead (at most ``stop_within_m``, braking 
 is fixed in the map and the profile ends there. A local line's end is its sensing horizon: the
 profile slows to ``local_end_speed`` there (the rules' tightest corner, so whatever lies beyond
 can be taken), and the path also carries the profile without that ramp (``preview_speed``) for
-the controller's preview, since the horizon moves on with the car. A fixed path's profile is a
-standing start at its first waypoint (the start pose; FS rules: skidpad and acceleration start
-at rest), so the car at full torque follows it from the start. Inspection publishes nothing
+the controller's preview, since the horizon moves on with the car. Inspection publishes nothing
 (the controller generates its commands).
 """
 
@@ -260,8 +258,7 @@ class PlannerNode(Node):
         if phase.mode == "fixed":
             if self.fixed is None:
                 f = self._fixed_path()
-                prof = speed_profile(f.xy, self.limits, kappa=f.curvature, stop_s=f.stop_s,
-                                     v_start=0.0)
+                prof = speed_profile(f.xy, self.limits, kappa=f.curvature, stop_s=f.stop_s)
                 self.fixed = Path(stamp=0.0, xy=f.xy, speed=prof.speed, curvature=f.curvature,
                                   mode="global", closed=False)
             return self.fixed
