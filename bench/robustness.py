@@ -1,9 +1,11 @@
 """Robustness benchmark: every mission on every layout and seed it is judged on, each a real
-mission through ``run_mission`` (the path of ``fsactors start``: the whole graph on Ray, lockstep
-clock, ``record=False``), with penalties and lap times against the oracle.
+mission through ``run_mission`` (the path of ``fsactors start``: lockstep clock, no recording)
+on the campaign runner (``fsactors.campaign``: each run a Ray task, its graph in that task's
+process, ``runtime="inprocess"``, the same message trace as the actors'), with penalties and
+lap times against the oracle.
 
     .venv/bin/python bench/robustness.py --json PATH [--tracks DIR] [--only SUBSTRING]
-        [--limit N] [--jobs N] [--resume] [--list] [--out DIR]
+        [--quick] [--limit N] [--jobs N] [--resume] [--list] [--out DIR]
 
 The combinations (``--list`` prints them), each named ``CATEGORY/MISSION/TRACK/PERCEPTION/sSEED``:
 
@@ -17,6 +19,9 @@ The combinations (``--list`` prints them), each named ``CATEGORY/MISSION/TRACK/P
 - ``vision``: the rule skidpad and ``VISION_AUTOCROSS`` with ``--perception vision`` ×
   ``VISION_SEEDS``.
 
+``--quick``: a subset (``QUICK``): the rule missions × 5 seeds, the development layouts as
+autocross × 1 seed, 5 generated autocross layouts × 1 noise seed.
+
 Per run: finished (the report's ``completed``), final AS state, DNF and emergency reasons, laps
 (s), cones hit, off course (with the report's positions), cross-track RMSE (m, truth vs. the true
 centre line while v > 1 m/s), the oracle times (``bench/missions.oracles``: the planner's
@@ -26,8 +31,9 @@ between the same gate crossings (``discovery_runup``: like for like; ``lap_ratio
 against a standing start at the line, favourable), ``lap_ratio_later_max`` = the slowest of
 trackdrive's laps 2.. / the flying lap (``global``), ``lap_ratio_skidpad`` = mean timed lap /
 ``timed_lap_runup``, ``lap_ratio_acceleration`` = run / ``run_runup``; ``wall_s``: the run's
-wall time here (graph, Ray actors, stepping, report and plots; Ray itself is started before
-the first run). A run that raises is recorded with its ``error``.
+wall time in its task (graph, stepping, report and plots; Ray itself is started before the
+first run). A run that raises, dies or overruns ``RUN_TIMEOUT_S`` is recorded with its
+``error``.
 
 Totals (also per category under ``by_category``): ``runs``, ``all_finished``, ``cones_hit_total``,
 ``off_course_total``, ``lap_ratio_discovery_max`` and ``lap_ratio_later_max`` (over the circuit
@@ -38,16 +44,14 @@ what it missed.
 
 The JSON is rewritten after every run, so an interrupted benchmark keeps what it measured;
 ``--resume`` keeps the runs already in it (retrying those that errored) and runs the rest.
-Ray is started once, in its own ``RAY_TMPDIR`` (removed at the end); ``--jobs N``: N worker
-processes run the missions, each a driver of that one Ray.
+Ray is started once, in its own ``RAY_TMPDIR`` (removed at the end); ``--jobs N``: N runs at
+once (default: one per CPU).
 """
 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import json
-import multiprocessing as mp
 import os
 import platform
 import shutil
@@ -61,7 +65,7 @@ from typing import Any
 
 import numpy as np
 
-from missions import _fmt, run_one  # bench/missions.py: one mission run and its oracle ratios
+from missions import _fmt, oracles  # bench/missions.py: the oracle lap times
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED_TRACKS = ROOT.parent / "shared" / "tracks"
@@ -75,6 +79,10 @@ LAYOUT_SEEDS = (0, 1, 2)
 VISION_SEEDS = (0, 1, 2)
 VISION_AUTOCROSS = "generated:100"
 CATEGORIES = ("rule", "generated", "layout", "vision")
+RUN_TIMEOUT_S = 1800.0  # s of wall time a run may take (a trackdrive under load: ~10 min)
+# --quick: (category, mission) -> the seeds run; generated: the layouts' seeds (noise seed 0)
+QUICK = {("rule", "skidpad"): range(5), ("rule", "acceleration"): range(5),
+         ("layout", "autocross"): (0,), ("generated", "autocross"): range(100, 105)}
 # ratios to the oracle (see the module docstring); skidpad mean timed lap and acceleration run (s)
 # no slower than the stack's before this benchmark (6.1-6.5 s, 7.44 s)
 TARGETS = {"lap_ratio_discovery": 1.15, "lap_ratio_later_max": 1.05,
@@ -99,6 +107,13 @@ class Combo:
     @property
     def name(self) -> str:
         return f"{self.category}/{self.mission}/{self.label}/{self.perception}/s{self.seed}"
+
+    def run(self):
+        """The campaign's run of this combination (in process: lockstep, its own graph)."""
+        from fsactors.campaign.expand import Run
+
+        return Run(self.mission, self.track, self.label, self.seed, self.perception,
+                   runtime="inprocess")
 
 
 def layout_files(dirs: list[Path]) -> list[tuple[Path, str]]:
@@ -138,6 +153,19 @@ def combos(layouts: list[tuple[Path, str]]) -> list[Combo]:
             for m, t in (("skidpad", "skidpad"), ("autocross", VISION_AUTOCROSS))
             for s in VISION_SEEDS]
     return out
+
+
+def quick(runs: list[Combo]) -> list[Combo]:
+    """The ``--quick`` subset of ``runs`` (see ``QUICK``)."""
+    def keep(c: Combo) -> bool:
+        seeds = QUICK.get((c.category, c.mission))
+        if seeds is None or c.perception != "model":
+            return False
+        if c.category == "generated":
+            return c.seed == 0 and int(c.track.partition(":")[2]) in seeds
+        return c.seed in seeds
+
+    return [c for c in runs if keep(c)]
 
 
 def _ratio(t: float | None, oracle: dict[str, float], key: str) -> float | None:
@@ -224,51 +252,77 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "failures": [{"name": r["name"], "problems": p} for r in rows if (p := problems(r))]}
 
 
-def run_combo(c: Combo, out_root: str) -> dict[str, Any]:
-    """Run one combination (on the Ray this process is connected to) and return its row; its
-    report stays under ``out_root``."""
-    out = Path(out_root) / c.name.replace("/", "__").replace(":", "-")
-    t0 = time.perf_counter()
+def bench_row(run, report: dict[str, Any], row: dict[str, Any]) -> dict[str, Any]:
+    """The figures :func:`result_row` reads, from a campaign row (``row``: its status and
+    reason) and the run's report (empty when it gave none), with the oracle times."""
+    if row["status"] != "ok" or not report:
+        return {"error": row["reason"] or "no report"}
+    laps = [lap["time_s"] for lap in report["laps"]]
+    timed = [lap["time_s"] for lap in report["laps"] if lap["timed"]]
+    out = {"completed": report["completed"], "final_as_state": report["final_as_state"],
+           "dnf_reason": report.get("dnf_reason", ""),
+           "emergency_reason": report["emergency_reason"], "laps_s": laps,
+           "cones_hit": report["cones_hit"], "off_course": report["off_course"],
+           "cross_track_rmse_m": report["cross_track_rmse_m"],
+           "sim_time_s": report["sim_time_s"], "wall_time_s": report["wall_time_s"],
+           "realtime_factor": report["realtime_factor"], "peak_rss_mib": None}
+    if run.mission in ("acceleration", "skidpad", "autocross", "trackdrive"):
+        out["oracle_s"] = {k: round(v, 3) for k, v in oracle_times(run).items()}
+    if run.mission == "skidpad":
+        out["mean_timed_lap_s"] = float(np.mean(timed)) if len(timed) == 2 else None
+    return out
+
+
+def oracle_times(run) -> dict[str, float]:
+    """The oracle times of ``run`` (``bench/missions.oracles``) with the planner's limits of
+    its graph on the car's drive envelope, on the true track of its mission and seed."""
+    from fsactors.actors.planner import speed_limits
+    from fsactors.app.mission_run import RunOptions
+    from fsactors.graph.loader import build_graph
+    from fsactors.sim.scenario import resolve_track
+
+    graph, _ = build_graph(RunOptions(mission=run.mission, track=run.track, seed=run.seed,
+                                      perception=run.perception))
+    sim = graph.params["sim"]
+    lim = speed_limits(graph.params["planner"], graph.vehicle)
+    return oracles(resolve_track(sim.track, sim.mission, run.seed), run.mission, lim)
+
+
+def robust_task(run, settings) -> dict[str, Any]:
+    """A campaign task: the run (``fsactors.campaign.runner.execute``), then its bench figures
+    under ``bench`` (a crash computing them is the run's error, not the benchmark's end)."""
+    from fsactors.campaign.runner import execute
+
+    row = execute(run, settings)
+    folder = Path(settings.out) / run.folder
+    report_file = folder / "report.json"
+    report = json.loads(report_file.read_text()) if report_file.is_file() else {}
     try:
-        row = run_one(c.mission, c.seed, out, track=c.track, perception=c.perception)
-    except Exception as e:  # a crashed run is one of the benchmark's results, not its end
-        row = {"error": f"{type(e).__name__}: {e}"}
-    wall = time.perf_counter() - t0
-    report = out / f"{c.mission}_lockstep_{c.perception}" / "report.json"
-    rep = json.loads(report.read_text()) if report.is_file() else None
-    return result_row(c, row, rep, wall)
+        row["bench"] = bench_row(run, report, row)
+    except Exception as e:  # noqa: BLE001 - reported per run
+        row["bench"] = {"error": f"{type(e).__name__}: {e}"}
+    row["bench_report"] = {k: report.get(k, []) for k in ("cones_hit_xy", "penalties")}
+    return row
 
 
-def start_ray(root: str) -> str:
-    """Start the benchmark's one local Ray, in its own temp dir (and token) under ``root``;
-    returns its address, which the ``--jobs`` workers join (they inherit the environment)."""
-    import ray
-
+def start_ray(root: str) -> None:
+    """Start the benchmark's one local Ray (on loopback), in its own temp dir (and token) under
+    ``root``; its workers import bench/ (this script's modules) like this process."""
     from fsactors.runtime.ray_host import init_ray, prepare_ray_env
 
     tmp = tempfile.mkdtemp(prefix="ray-", dir=root)
     os.environ["RAY_TMPDIR"] = tmp
     os.environ["RAY_AUTH_TOKEN_PATH"] = str(Path(tmp) / "auth_token")
+    here = str(Path(__file__).resolve().parent)
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        p for p in (here, os.environ.get("PYTHONPATH", "")) if p)
     prepare_ray_env(tmp)
     init_ray()
-    return ray.get_runtime_context().gcs_address
 
 
 def _shutdown_ray() -> None:
     if "ray" in sys.modules:
         sys.modules["ray"].shutdown()
-
-
-def _worker_init(address: str) -> None:
-    """A ``--jobs`` worker joins the benchmark's Ray (its runs' actors are named per run) and
-    leaves it when it exits (pool workers leave through multiprocessing's exit, which runs its
-    finalizers, not atexit)."""
-    from multiprocessing.util import Finalize
-
-    from fsactors.runtime.ray_host import init_ray
-
-    init_ray(address=address)
-    Finalize(None, _shutdown_ray, exitpriority=10)
 
 
 class Results:
@@ -328,12 +382,13 @@ def main() -> None:
     ap.add_argument("--tracks", type=Path, help="another folder of track files (any format)")
     ap.add_argument("--only", help="run only the combinations whose name contains this")
     ap.add_argument("--limit", type=int, help="run at most this many combinations")
-    ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (worker processes)")
+    ap.add_argument("--jobs", type=int, help="runs at once (default: one per CPU)")
+    ap.add_argument("--quick", action="store_true", help="only the QUICK subset")
     ap.add_argument("--resume", action="store_true", help="skip the runs already in --json")
     ap.add_argument("--list", action="store_true", help="print the combinations, run nothing")
     ap.add_argument("--out", help="keep the runs' report.json here (default: a temp folder)")
     args = ap.parse_args()
-    if args.jobs < 1 or (args.limit is not None and args.limit < 0):
+    if (args.jobs is not None and args.jobs < 1) or (args.limit is not None and args.limit < 0):
         ap.error("--jobs must be >= 1 and --limit >= 0")
     if args.resume and not args.json:
         ap.error("--resume needs --json")
@@ -344,6 +399,8 @@ def main() -> None:
         chosen = combos(layout_files(dirs + ([args.tracks] if args.tracks else [])))
     except LayoutError as e:
         ap.exit(2, f"robustness: {e}\n")
+    if args.quick:
+        chosen = quick(chosen)
     if args.only:
         chosen = [c for c in chosen if args.only in c.name]
     try:
@@ -372,21 +429,27 @@ def main() -> None:
         results.add(row)
         print("  ".join(table_row(row)), flush=True)
 
+    from fsactors.campaign.runner import Journal, Runner, RunSettings
+
+    by_id = {c.run().id: c for c in todo}
+
+    def progress(prog) -> None:
+        row = prog.last
+        if row is None or row["run_id"] not in by_id or row["run_id"] in seen:
+            return
+        seen.add(row["run_id"])
+        c = by_id[row["run_id"]]
+        bench = row.get("bench") or {"error": row["reason"] or "no row"}
+        record(result_row(c, bench, row.get("bench_report"), row["wall_s"]))
+
+    seen: set[str] = set()
     try:
-        address = start_ray(tmp_root)
-        if args.jobs == 1:
-            for c in todo:
-                record(run_combo(c, out_root))
-        else:
-            with cf.ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn"),
-                                        initializer=_worker_init, initargs=(address,)) as pool:
-                futures = {pool.submit(run_combo, c, out_root): c for c in todo}
-                for f in cf.as_completed(futures):
-                    try:
-                        record(f.result())
-                    except Exception as e:  # the worker died (run_combo itself catches)
-                        record(result_row(futures[f], {"error": f"{type(e).__name__}: {e}"},
-                                          None, 0.0))
+        start_ray(tmp_root)
+        Path(out_root).mkdir(parents=True, exist_ok=True)
+        runner = Runner([c.run() for c in todo], RunSettings(out_root, record="none"),
+                        Journal(Path(out_root) / "results.jsonl"), timeout_s=RUN_TIMEOUT_S,
+                        jobs=args.jobs, task=robust_task, on_progress=progress)
+        runner.run()
     finally:
         _shutdown_ray()
         shutil.rmtree(tmp_root, ignore_errors=True)

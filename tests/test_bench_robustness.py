@@ -163,15 +163,39 @@ def test_cli_lists_and_rejects_bad_folder(extra, tmp_path):
     assert out.returncode == 2 and "cannot read" in out.stderr and not out.stdout
 
 
-def test_parallel_workers_join_the_one_ray(ray_cluster):
-    """--jobs: every worker process joins the benchmark's Ray (a worker that cannot would
-    break the pool), in the benchmark's RAY_TMPDIR."""
-    import concurrent.futures as cf
-    import multiprocessing as mp
-    import os
+def test_quick_subset(extra):
+    runs = rb.quick(rb.combos(rb.layout_files([extra])))
+    by = {cat: [c.name for c in runs if c.category == cat] for cat in rb.CATEGORIES}
+    assert len(by["rule"]) == 2 * 5 and "rule/acceleration/acceleration/model/s4" in by["rule"]
+    assert by["generated"] == [f"generated/autocross/generated:{g}/model/s0"
+                               for g in range(100, 105)]
+    # circuits as autocross, seed 0 (the skidpad file: a layout of another mission)
+    assert by["layout"] == ["layout/autocross/club_a.csv/model/s0",
+                            "layout/autocross/club_b.yaml/model/s0"]
+    assert by["vision"] == []
 
-    address = ray_cluster.get_runtime_context().gcs_address
-    with cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn"),
-                                initializer=rb._worker_init, initargs=(address,)) as pool:
-        dirs = set(pool.map(os.getenv, ["RAY_TMPDIR"] * 4, chunksize=1))
-    assert dirs == {os.environ["RAY_TMPDIR"]}
+
+def _report(laps, completed=True, **extra):
+    """The report.json keys bench_row reads."""
+    return {"completed": completed, "final_as_state": "finished", "dnf_reason": "",
+            "emergency_reason": "", "laps": [{"time_s": t, "timed": k} for t, k in laps],
+            "cones_hit": 1, "off_course": 0, "cross_track_rmse_m": 0.3, "sim_time_s": 40.0,
+            "wall_time_s": 12.0, "realtime_factor": 3.3, **extra}
+
+
+def test_campaign_rows_become_bench_rows(monkeypatch):
+    """A run on the campaign runner: its report and the oracle give result_row's figures; a
+    run that failed (crash, timeout, lost worker) is the benchmark's error row."""
+    monkeypatch.setattr(rb, "oracle_times", lambda run: {"timed_lap": 6.0, "timed_lap_runup": 6.1})
+    c = rb.Combo("rule", "skidpad", "skidpad", "skidpad", 3)
+    run = c.run()
+    assert run.runtime == "inprocess" and run.id == "skidpad/skidpad/model/s3"
+    ok = {"status": "ok", "reason": ""}
+    bench = rb.bench_row(run, _report([(8.0, False), (6.2, True), (6.4, True), (5.0, False)]), ok)
+    assert bench["laps_s"] == [8.0, 6.2, 6.4, 5.0]
+    assert bench["mean_timed_lap_s"] == pytest.approx(6.3)
+    row = rb.result_row(c, bench, {"cones_hit_xy": [[1.0, 2.0]], "penalties": []}, 30.0)
+    assert row["skidpad_timed_lap_s"] == 6.3 and row["lap_ratio_skidpad"] == round(6.3 / 6.1, 3)
+    assert rb.problems(row) == ["1 cone(s) hit at [[1.0, 2.0]]"]
+    failed = rb.bench_row(run, {}, {"status": "failed", "reason": "timeout: still running"})
+    assert rb.result_row(c, failed, None, 1800.0)["error"] == "timeout: still running"
