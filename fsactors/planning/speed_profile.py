@@ -18,8 +18,9 @@ then a forward pass (``v² ≤ v_prev² + 2 a ds``) and a backward pass (``v² �
 ``a_accel`` and what the car's drivetrain gives at that speed (the axles' torque limit at the
 wheels less drag and rolling resistance), so the profile is one the car can follow at full
 torque, not one it falls behind on every straight. A closed path is solved as a loop (the
-passes start at the slowest point, which no pass can change). An optional stop: speed 0 from arc length ``stop_s`` on (stop zones, end of
-a local horizon). Speeds in m/s, accelerations m/s², lengths m.
+passes start at the slowest point, which no pass can change). An optional stop: speed 0 from
+arc length ``stop_s`` on (stop zones, end of a local horizon). Speeds in m/s, accelerations
+m/s², lengths m.
 """
 
 from __future__ import annotations
@@ -192,9 +193,8 @@ def speed_profile(
 ) -> Profile:
     """Target speeds on the waypoints ``xy`` (N,2). ``kappa`` (N,) defaults to the polyline's
     curvature (the limits take it through :func:`planning_curvature`). ``v_start`` pins the
-    first speed (open paths: standing start = 0); ``stop_s``
-    makes the speed 0 from that arc length on; ``v_end`` caps the last speed of an open path
-    (the end of a local horizon)."""
+    first speed (open paths: standing start = 0); ``stop_s`` makes the speed 0 from that arc
+    length on; ``v_end`` caps the last speed of an open path (the end of a local horizon)."""
     xy = as_points(xy, "path")
     n = len(xy)
     if n == 0:
