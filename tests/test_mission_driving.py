@@ -287,7 +287,9 @@ def test_discovery_end_speed_rises_where_far_looks_show_the_track_going_on():
     assert strayed.speed[-1] == pytest.approx(v_corner) and health["far_rejected"] == 1
     stale, _ = end_speed(dataclasses.replace(far, stamp=0.2))
     closed, _ = end_speed(far, loop_closed=True)
-    assert stale.speed[-1] == pytest.approx(v_corner) and closed.speed[-1] == pytest.approx(v_corner)
+    # (closed: the far looks are not used; the wrapped line may end slower than the corner
+    # speed, as fast as the drive envelope gets the car there)
+    assert stale.speed[-1] == pytest.approx(v_corner) and closed.speed[-1] <= v_corner + 1e-9
 
 
 def test_preview_does_not_brake_for_a_receding_horizon():

@@ -79,10 +79,12 @@ class PlannerParams(Params):
     # FS rules track layout: hairpins of at least 9 m outside diameter on a track at least 3 m
     # wide, so a centre-line radius of at least 4.5 - 1.5 = 3 m
     min_corner_radius: float = Field(3.0, gt=0.0, le=100.0)  # m
-    # m: the profile's limits take the line's curvature averaged over this window (the
+    # m: with a window, the profile's limits take the line's curvature averaged over it (the
     # controller drives a kink as a bend spread over about its lookahead) and bounded by the
-    # tightest corner above: a line that bends tighter does so at its freshly mapped end
-    profile_curvature_window: float = Field(2.0, ge=0.0, le=20.0)
+    # tightest corner above (a line that bends tighter does so at its freshly mapped end).
+    # 0: the line's own curvature; 2 m made the discovery laps faster but the short discovery
+    # line then leads the car into cones on more layouts (bench/README.md), so it is off
+    profile_curvature_window: float = Field(0.0, ge=0.0, le=20.0)
     total_laps: int = Field(10, ge=1, le=100)
     skidpad_entry: float = Field(15.0, ge=1.0, le=50.0)  # m from start to the centre point
     accel_length: float = Field(75.0, ge=10.0, le=200.0)  # m start to finish line
@@ -101,7 +103,8 @@ def speed_limits(p: PlannerParams, car: VehicleParams) -> SpeedLimits:
     own, on ``car``'s drive envelope."""
     return SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase, p.steer_max,
                        p.steer_rate_max, drive=DriveLimit.of(car),
-                       kappa_max=1.0 / p.min_corner_radius,
+                       kappa_max=(1.0 / p.min_corner_radius if p.profile_curvature_window > 0
+                                  else math.inf),
                        curvature_window=p.profile_curvature_window)
 
 
