@@ -157,7 +157,8 @@ def test_nodes_contract_and_bad_input():
     tb = TrackBoundaries(stamp=1.0, trace=(("camera", 0.9),),
                          left=np.column_stack([xs, np.full(len(xs), 1.5)]),
                          right=np.column_stack([xs, np.full(len(xs), -1.5)]))
-    planner.on_input("state", VehicleState(stamp=1.0, trace=(("gnss", 0.95),), x=2.0), 1.0)
+    planner.on_input("state", VehicleState(stamp=1.0, trace=(("gnss", 0.95),), x=2.0, v=3.0),
+                     1.0)
     planner.on_input("state", VehicleState(stamp=1.0, x=float("nan")), 1.0)  # rejected
     planner.on_input("boundaries", tb, 1.0)
     planner.on_input("awareness", MapAwareness(stamp=1.0), 1.0)
@@ -169,6 +170,9 @@ def test_nodes_contract_and_bad_input():
     # the line's end is its sensing horizon: there the speed of the rules' tightest corner
     assert path.speed[-1] == pytest.approx(math.sqrt(planner.params.a_lat_max * 3.0))
     assert path.speed.max() > 5.0 and path.preview_speed[-1] > path.speed[-1]
+    # a receding horizon runs ahead of the car (the controller previews no faster than the
+    # bound where the car is)
+    assert path.speed[0] > 5.0
     assert planner.health()["rejected_inputs"] == 1
     ctrl.activate()
     ctrl.on_timer(2.0)  # no state, no path: a stop command
@@ -283,7 +287,9 @@ def test_discovery_end_speed_rises_where_far_looks_show_the_track_going_on():
     assert strayed.speed[-1] == pytest.approx(v_corner) and health["far_rejected"] == 1
     stale, _ = end_speed(dataclasses.replace(far, stamp=0.2))
     closed, _ = end_speed(far, loop_closed=True)
-    assert stale.speed[-1] == pytest.approx(v_corner) and closed.speed[-1] == pytest.approx(v_corner)
+    # (closed: the far looks are not used; the wrapped line may end slower than the corner
+    # speed, as fast as the drive envelope gets the car there)
+    assert stale.speed[-1] == pytest.approx(v_corner) and closed.speed[-1] <= v_corner + 1e-9
 
 
 def test_preview_does_not_brake_for_a_receding_horizon():

@@ -40,7 +40,7 @@ from fsactors.planning.missions import (
     stop_s_in_zone,
 )
 from fsactors.planning.racing_line import LineParams, local_racing_line, racing_line
-from fsactors.planning.speed_profile import SpeedLimits, speed_profile
+from fsactors.planning.speed_profile import DriveLimit, SpeedLimits, speed_profile
 from fsactors.vehicle import VehicleParams
 
 _V = VehicleParams()
@@ -50,7 +50,9 @@ class PlannerParams(Params):
     path_mode: path_modes(*(m for m in PathMode if m is not PathMode.CUSTOM)) = PathMode.TRACKDRIVE
     v_max: float = Field(15.0, gt=0.0, le=40.0)  # m/s
     a_lat_max: float = Field(_V.lat_accel_max, gt=0.0, le=30.0)  # m/s²
-    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
+    # m/s²: caps the car's own envelope (its axles' torque less drag and rolling resistance,
+    # fsactors.planning.speed_profile.DriveLimit), which the profile never exceeds
+    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     # the steering the speed profile plans with (rad, rad/s), within the car's: a limit of its
     # own, like the accelerations above (default: the ADS-DV's)
@@ -77,6 +79,12 @@ class PlannerParams(Params):
     # FS rules track layout: hairpins of at least 9 m outside diameter on a track at least 3 m
     # wide, so a centre-line radius of at least 4.5 - 1.5 = 3 m
     min_corner_radius: float = Field(3.0, gt=0.0, le=100.0)  # m
+    # m: with a window, the profile's limits take the line's curvature averaged over it (the
+    # controller drives a kink as a bend spread over about its lookahead) and bounded by the
+    # tightest corner above (a line that bends tighter does so at its freshly mapped end).
+    # 0: the line's own curvature; 2 m made the discovery laps faster but the short discovery
+    # line then leads the car into cones on more layouts (bench/README.md), so it is off
+    profile_curvature_window: float = Field(0.0, ge=0.0, le=20.0)
     total_laps: int = Field(10, ge=1, le=100)
     skidpad_entry: float = Field(15.0, ge=1.0, le=50.0)  # m from start to the centre point
     accel_length: float = Field(75.0, ge=10.0, le=200.0)  # m start to finish line
@@ -88,6 +96,16 @@ class PlannerParams(Params):
     start_straight_m: float = Field(8.0, ge=0.0, le=30.0)  # m
     start_speed: float = Field(3.0, gt=0.0, le=10.0)  # m/s
     rate_hz: float = Field(10.0, gt=0.0, le=100.0)
+
+
+def speed_limits(p: PlannerParams, car: VehicleParams) -> SpeedLimits:
+    """The limits the planner's profiles (and the benchmarks' oracles) are solved with: its
+    own, on ``car``'s drive envelope."""
+    return SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase, p.steer_max,
+                       p.steer_rate_max, drive=DriveLimit.of(car),
+                       kappa_max=(1.0 / p.min_corner_radius if p.profile_curvature_window > 0
+                                  else math.inf),
+                       curvature_window=p.profile_curvature_window)
 
 
 class PlannerNode(Node):
@@ -105,8 +123,7 @@ class PlannerNode(Node):
 
     def on_configure(self) -> None:
         p, car = self.params, self.ctx.vehicle
-        self.limits = SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase,
-                                  p.steer_max, p.steer_rate_max)
+        self.limits = speed_limits(p, car)
         self.line_params = LineParams(spacing=p.spacing, track_width=p.track_width,
                                       loop_wavelength=p.global_line_wavelength_m)
         self.local_line_params = dataclasses.replace(self.line_params,
