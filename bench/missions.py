@@ -255,7 +255,7 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         row["stop_distance_m"] = rep["stop_distance_m"]
     graph, _ = build_graph(opts)
     if mission in ("acceleration", "skidpad", "autocross", "trackdrive"):
-        lim = speed_limits(graph.params["planner"], graph.vehicle)
+        lim = speed_limits(graph.params["planner"], graph.vehicle, envelope=True)
         sim = graph.params["sim"]
         orc = oracles(true_track or resolve_track(sim.track, sim.mission, seed), mission, lim)
         row["oracle_s"] = {k: round(v, 3) for k, v in orc.items()}

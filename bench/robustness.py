@@ -283,7 +283,7 @@ def oracle_times(run) -> dict[str, float]:
     graph, _ = build_graph(RunOptions(mission=run.mission, track=run.track, seed=run.seed,
                                       perception=run.perception))
     sim = graph.params["sim"]
-    lim = speed_limits(graph.params["planner"], graph.vehicle)
+    lim = speed_limits(graph.params["planner"], graph.vehicle, envelope=True)
     return oracles(resolve_track(sim.track, sim.mission, run.seed), run.mission, lim)
 
 

@@ -50,9 +50,12 @@ class PlannerParams(Params):
     path_mode: path_modes(*(m for m in PathMode if m is not PathMode.CUSTOM)) = PathMode.TRACKDRIVE
     v_max: float = Field(15.0, gt=0.0, le=40.0)  # m/s
     a_lat_max: float = Field(_V.lat_accel_max, gt=0.0, le=30.0)  # m/s²
-    # m/s²: caps the car's own envelope (its axles' torque less drag and rolling resistance,
-    # fsactors.planning.speed_profile.DriveLimit), which the profile never exceeds
-    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)
+    a_accel: float = Field(_V.accel_max, gt=0.0, le=20.0)  # m/s²
+    # plan on the car's own drive envelope as well (its axles' torque less drag and rolling
+    # resistance, fsactors.planning.speed_profile.DriveLimit), capped by a_accel. Off: with
+    # today's short discovery line the slower profile led the car into cones on more real
+    # layouts than it saved (bench/README.md); the benchmarks' oracle always uses it
+    drive_envelope: bool = False
     a_brake: float = Field(_V.decel_max, gt=0.0, le=20.0)  # m/s²
     # the steering the speed profile plans with (rad, rad/s), within the car's: a limit of its
     # own, like the accelerations above (default: the ADS-DV's)
@@ -98,11 +101,14 @@ class PlannerParams(Params):
     rate_hz: float = Field(10.0, gt=0.0, le=100.0)
 
 
-def speed_limits(p: PlannerParams, car: VehicleParams) -> SpeedLimits:
-    """The limits the planner's profiles (and the benchmarks' oracles) are solved with: its
-    own, on ``car``'s drive envelope."""
+def speed_limits(p: PlannerParams, car: VehicleParams,
+                 envelope: bool | None = None) -> SpeedLimits:
+    """The limits the planner's profiles are solved with: its own, on ``car``'s drive envelope
+    where ``envelope`` (default: ``p.drive_envelope``). The benchmarks' oracle passes True: the
+    fastest lap the car can drive."""
+    use = p.drive_envelope if envelope is None else envelope
     return SpeedLimits(p.v_max, p.a_lat_max, p.a_accel, p.a_brake, car.wheelbase, p.steer_max,
-                       p.steer_rate_max, drive=DriveLimit.of(car),
+                       p.steer_rate_max, drive=DriveLimit.of(car) if use else None,
                        kappa_max=(1.0 / p.min_corner_radius if p.profile_curvature_window > 0
                                   else math.inf),
                        curvature_window=p.profile_curvature_window)
