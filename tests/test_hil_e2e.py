@@ -25,6 +25,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+from fsactors.runtime.local_cluster import kill, processes_of
+
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).parents[1]
 CLI = [sys.executable, "-m", "fsactors.cli"]
@@ -94,14 +96,7 @@ class _Pair:
                     p.kill()
                     p.wait()
         self._reader.join(5)
-        left = [q for q in psutil.process_iter(["cmdline"])
-                if any(str(self.tmp) in a for a in (q.info["cmdline"] or ()))]
-        for q in left:
-            try:
-                q.kill()
-            except psutil.NoSuchProcess:
-                pass
-        psutil.wait_procs(left, timeout=10)
+        kill(processes_of(str(self.tmp)), term_first=False)  # whatever either process left
 
         def load(p: Path):
             return json.loads(p.read_text()) if p.is_file() else None

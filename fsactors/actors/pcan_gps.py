@@ -77,16 +77,27 @@ class PcanGpsNode(Node):
 
     def on_input(self, port: str, msg: Any, now: float) -> None:
         if port == "wheels":
-            still = max(msg.fl_rpm, msg.fr_rpm, msg.rl_rpm, msg.rr_rpm) < self.params.standstill_rpm
-            self.core.set_standstill(still, msg.stamp)
+            note_standstill(self, msg)
             return
         for frame in msg.frames:
             self.core.on_frame(frame, frame.timestamp if frame.timestamp else msg.stamp)
-        batch = self.core.take_imu()
-        if batch is not None:
-            self.emit("imu", batch)
-        for h in self.core.take_headings():
-            self.emit("heading", h)
+        emit_ready(self)
 
     def health(self) -> dict[str, Any]:
         return self.core.health()
+
+
+def note_standstill(node: Node, msg: WheelSpeeds) -> None:
+    """Tell ``node.core`` (an IMU processor) whether all four wheels are under the node's
+    ``standstill_rpm``."""
+    still = max(msg.fl_rpm, msg.fr_rpm, msg.rl_rpm, msg.rr_rpm) < node.params.standstill_rpm
+    node.core.set_standstill(still, msg.stamp)
+
+
+def emit_ready(node: Node) -> None:
+    """Publish what ``node.core`` has ready: its ImuBatch (``imu``) and headings (``heading``)."""
+    batch = node.core.take_imu()
+    if batch is not None:
+        node.emit("imu", batch)
+    for h in node.core.take_headings():
+        node.emit("heading", h)

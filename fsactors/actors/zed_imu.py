@@ -19,7 +19,7 @@ from pydantic import Field
 from scipy.spatial.transform import Rotation
 
 from fsactors.actors.base import Input, Node
-from fsactors.actors.pcan_gps import PcanGpsParams
+from fsactors.actors.pcan_gps import PcanGpsParams, emit_ready, note_standstill
 from fsactors.hw.pcan_gps import ImuProcessor, MagCalibration
 from fsactors.hw.zed import ZedImuReader
 from fsactors.messages import ImuBatch, MagHeading, WheelSpeeds
@@ -58,8 +58,7 @@ class ZedImuNode(Node):
         self.reader.stop()
 
     def on_input(self, port: str, msg: WheelSpeeds, now: float) -> None:
-        still = max(msg.fl_rpm, msg.fr_rpm, msg.rl_rpm, msg.rr_rpm) < self.params.standstill_rpm
-        self.core.set_standstill(still, msg.stamp)
+        note_standstill(self, msg)
 
     def on_timer(self, now: float) -> None:
         imu, mag = self.reader.take()
@@ -68,11 +67,7 @@ class ZedImuNode(Node):
             self.core.add_sample(t + shift, gyro, accel)
         for t, b in mag:
             self.core.add_field(t + shift, b)
-        batch = self.core.take_imu()
-        if batch is not None:
-            self.emit("imu", batch)
-        for h in self.core.take_headings():
-            self.emit("heading", h)
+        emit_ready(self)
 
     def health(self) -> dict[str, Any]:
         return {**self.core.health(), **self.reader.counters,
