@@ -19,7 +19,7 @@ from pydantic import Field, field_validator
 from scipy.spatial.transform import Rotation
 
 from fsactors.actors.base import Input, Node, Params
-from fsactors.hw.pcan_gps import MagCalibration, PcanGpsDecoder
+from fsactors.hw.pcan_gps import ImuProcessor, MagCalibration, PcanGpsDecoder
 from fsactors.messages import CanFrames, ImuBatch, MagHeading, WheelSpeeds
 
 Vec3 = tuple[float, float, float]
@@ -64,16 +64,7 @@ class PcanGpsNode(Node):
     outputs = {"imu": ImuBatch, "heading": MagHeading}
 
     def on_configure(self) -> None:
-        p = self.params
-        mounting = Rotation.from_euler("xyz", p.mounting_rpy_deg, degrees=True).as_matrix()
-        soft = np.array(p.mag_soft_iron, float)
-        self.core = PcanGpsDecoder(
-            mounting, MagCalibration(np.array(p.mag_hard_iron_ut, float), soft,
-                                     math.radians(p.declination_deg)),
-            calib_s=p.calib_s, mag_sigma_rad=math.radians(p.mag_sigma_deg),
-            course_min_speed_mps=p.course_min_speed_mps,
-            course_sigma_rad=math.radians(p.course_sigma_deg), mag_heading=p.mag_heading,
-            course_heading=p.course_heading, source=self.name)
+        self.core = imu_processor(PcanGpsDecoder, self.params, self.name)
 
     def on_input(self, port: str, msg: Any, now: float) -> None:
         if port == "wheels":
@@ -85,6 +76,21 @@ class PcanGpsNode(Node):
 
     def health(self) -> dict[str, Any]:
         return self.core.health()
+
+
+def imu_processor(cls: type[ImuProcessor], p: PcanGpsParams, source: str,
+                  **overrides: Any) -> ImuProcessor:
+    """``cls`` set up from an IMU node's parameters: mounting, magnetometer calibration and
+    heading sources (``overrides`` replace keyword arguments)."""
+    mounting = Rotation.from_euler("xyz", p.mounting_rpy_deg, degrees=True).as_matrix()
+    mag = MagCalibration(np.array(p.mag_hard_iron_ut, float), np.array(p.mag_soft_iron, float),
+                         math.radians(p.declination_deg))
+    kwargs: dict[str, Any] = dict(
+        calib_s=p.calib_s, mag_sigma_rad=math.radians(p.mag_sigma_deg),
+        course_min_speed_mps=p.course_min_speed_mps,
+        course_sigma_rad=math.radians(p.course_sigma_deg), mag_heading=p.mag_heading,
+        course_heading=p.course_heading, source=source)
+    return cls(mounting, mag, **{**kwargs, **overrides})
 
 
 def note_standstill(node: Node, msg: WheelSpeeds) -> None:

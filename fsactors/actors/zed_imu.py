@@ -11,16 +11,13 @@ new samples on, each stamped with the SDK's sample time converted to the run clo
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
-import numpy as np
 from pydantic import Field
-from scipy.spatial.transform import Rotation
 
 from fsactors.actors.base import Input, Node
-from fsactors.actors.pcan_gps import PcanGpsParams, emit_ready, note_standstill
-from fsactors.hw.pcan_gps import ImuProcessor, MagCalibration
+from fsactors.actors.pcan_gps import PcanGpsParams, emit_ready, imu_processor, note_standstill
+from fsactors.hw.pcan_gps import ImuProcessor
 from fsactors.hw.zed import ZedImuReader
 from fsactors.messages import ImuBatch, MagHeading, WheelSpeeds
 
@@ -42,13 +39,7 @@ class ZedImuNode(Node):
 
     def on_configure(self) -> None:
         p = self.params
-        mounting = Rotation.from_euler("xyz", p.mounting_rpy_deg, degrees=True).as_matrix()
-        self.core = ImuProcessor(
-            mounting, MagCalibration(np.array(p.mag_hard_iron_ut, float),
-                                     np.array(p.mag_soft_iron, float),
-                                     math.radians(p.declination_deg)),
-            calib_s=p.calib_s, mag_sigma_rad=math.radians(p.mag_sigma_deg),
-            mag_heading=p.mag_heading, course_heading=False, source=self.name)
+        self.core = imu_processor(ImuProcessor, p, self.name, course_heading=False)
         self.reader = ZedImuReader(p.zed_serial, p.poll_hz)
 
     def on_activate(self) -> None:
