@@ -96,7 +96,12 @@ class ConePerceptionModel:
         self._a = params.median_abs_error_at_7m_m / math.expm1(7.0 / params.error_growth_m)
         self._colors = color.tolist()
         self._cand: dict[tuple[int, int], tuple[np.ndarray, list[int]]] = {}
-        self._vec = np.zeros(2)  # scratch: the camera position, then each rotation row
+        # the cones as complex x + iy: one subtraction of the camera's position is a
+        # contiguous array minus a scalar (the same floats as the (N,2) rows minus (x, y),
+        # at a fraction of the broadcast's cost); the rows are a view of the difference
+        self._cones_c = xy.copy().view(complex).reshape(-1)
+        self._vec = np.zeros(2)  # scratch: a rotation row
+        self._fwd, self._left = np.empty(len(xy)), np.empty(len(xy))  # scratch: the rotation
 
     def detect_prob(self, d: np.ndarray) -> np.ndarray:
         """Probability (0..1) that a visible, unoccluded cone at range d (m) is detected."""
@@ -130,16 +135,15 @@ class ConePerceptionModel:
         c, s = math.cos(yaw), math.sin(yaw)
         cx = x + c * p.camera_xy[0] - s * p.camera_xy[1]
         cy = y + s * p.camera_xy[0] + c * p.camera_xy[1]
-        v = self._vec
-        v[0], v[1] = cx, cy
-        d_map = self.cones_xy - v
-        v[0], v[1] = c, s
-        fwd = d_map.dot(v)  # the same BLAS call and bits as ``@``, at less dispatch cost
-        v[0], v[1] = -s, c
-        left = d_map.dot(v)
         cand, cand_list = self._candidates(cx, cy)
         if not cand_list:
             return []
+        v, fwd, left = self._vec, self._fwd, self._left
+        d_map = (self._cones_c - complex(cx, cy)).view(float).reshape(-1, 2)
+        v[0], v[1] = c, s
+        d_map.dot(v, out=fwd)  # the same BLAS call and bits as ``@``, at less dispatch cost
+        v[0], v[1] = -s, c
+        d_map.dot(v, out=left)
         fwd, left = fwd[cand], left[cand]
         lo, hi, half_fov = p.range_min_m, p.range_max_m, math.radians(p.fov_deg) / 2
         atan2 = math.atan2
@@ -158,7 +162,10 @@ class ConePerceptionModel:
         shown = []
         for e in seen:
             b = e[2]
-            if not any(abs((b - bi + pi) % TWO_PI - pi) < hi_ for bi, hi_ in front):
+            for bi, half in front:  # a loop, not any(): a generator costs more than it tests
+                if abs((b - bi + pi) % TWO_PI - pi) < half:
+                    break
+            else:
                 shown.append(e)
             front.append((b, atan2(rad, e[0])))
         return shown
@@ -190,7 +197,7 @@ class ConePerceptionModel:
         p_unknown = p.p_unknown
         p_confused = p.p_swap + p_unknown
         colors, swap = self._colors, _SWAP_LIST
-        xy, color, cov = [], [], []
+        xy, color, cov = [], [], []  # flat: x, y per cone; cov row-major per cone
         for (d, i, brg), ud, uc, zr, zb in zip(seen, u_det, u_col, z_rng, z_brg):
             if ud >= near / (1.0 + exp((d - d50) / fall)):
                 continue
@@ -204,7 +211,7 @@ class ConePerceptionModel:
             err = s * (u_mean + u_sigma * zr) + bias
             d_est = d + max(err, -0.9 * d)
             b_est = brg + sig_b * zb
-            xy.append((cam_x + d_est * cos(b_est), cam_y + d_est * sin(b_est)))
+            xy += (cam_x + d_est * cos(b_est), cam_y + d_est * sin(b_est))
             if uc < p_unknown:
                 color.append(_UNKNOWN)
             else:
@@ -220,8 +227,9 @@ class ConePerceptionModel:
             cb, sb = cos(brg), sin(brg)  # R·diag(var_r, var_t)·Rᵀ, R the ray rotation
             cb2, sb2 = cb * cb, sb * sb
             off = (var_r - var_t) * cb * sb
-            cov.append(((var_r * cb2 + var_t * sb2, off), (off, var_r * sb2 + var_t * cb2)))
-        m = len(xy)
+            cov += (var_r * cb2 + var_t * sb2, off, off, var_r * sb2 + var_t * cb2)
+        m = len(color)
+        # flat lists: numpy reads them several times faster than nested ones
         return ConeObservations(stamp=stamp, trace=((self.sensor, stamp),),
                                 xy=np.array(xy, float).reshape(m, 2),
                                 color=np.array(color, np.int64),

@@ -222,34 +222,45 @@ class Instants:
     def __init__(self, t: list[float], x: list[tuple[float, ...]], t_prev: float | None,
                  x_prev: tuple[float, ...] | None):
         self.t, self.x, self.t_prev, self.x_prev = t, x, t_prev, x_prev
-        self.t_eps = [ti + _EPS for ti in t]
-        self._spans: dict = {}  # (instant, columns) → what interpolating before it needs
+        self.t_eps = [ti + _EPS for ti in t] if len(t) > 1 else [t[0] + _EPS]
+        self._spans: dict = {}  # instant → what interpolating before it needs
+
+    def span(self, i: int) -> tuple | None:
+        """What interpolating between instant ``i`` and the one before it needs: (time of the
+        one before s, the time between them s, its row, the row's change to instant ``i``, yaw
+        along the shorter arc); None before the first step ever. Computed once per step."""
+        span = self._spans.get(i, False)
+        if span is False:
+            if i:
+                ta, a = self.t[i - 1], self.x[i - 1]
+            elif self.x_prev is not None:
+                ta, a = self.t_prev, self.x_prev
+            else:
+                self._spans[i] = None
+                return None
+            b = self.x[i]
+            diff = [bi - ai for ai, bi in zip(a, b)]
+            diff[YAW] = math.remainder(b[YAW] - a[YAW], TWO_PI)
+            span = self._spans[i] = (ta, self.t[i] - ta, a, diff)
+        return span
 
     def truth_at(self, ts: float, cols: Columns) -> tuple[float, ...]:
         """The truth at sample time ``ts`` in the columns ``cols``: the row of the first
         instant ``t`` with ``ts <= t + ε``, linearly interpolated towards the instant before
         it (none before the first step ever), yaw along the shorter arc."""
         i = bisect.bisect_left(self.t_eps, ts)
-        t, b = self.t[i], self.x[i]
-        if t - ts <= _EPS:
-            return cols.get(b)
-        span = self._spans.get((i, cols))
+        if self.t[i] - ts <= _EPS:
+            return cols.get(self.x[i])
+        span = self.span(i)
         if span is None:
-            if i:
-                ta, a = self.t[i - 1], self.x[i - 1]
-            elif self.x_prev is not None:
-                ta, a = self.t_prev, self.x_prev
-            else:
-                return cols.get(b)
-            a, b = cols.get(a), cols.get(b)
-            diff = [bi - ai for ai, bi in zip(a, b)]
-            if cols.yaw is not None:
-                diff[cols.yaw] = math.remainder(b[cols.yaw] - a[cols.yaw], TWO_PI)
-            span = self._spans[(i, cols)] = (ta, t - ta, a, diff)
+            return cols.get(self.x[i])
         ta, dt, a, diff = span
         w = (ts - ta) / dt
         w = 0.0 if 0.0 > w else 1.0 if 1.0 < w else w  # min(max(w, 0), 1), the same float
-        return tuple([ai + w * di for ai, di in zip(a, diff)])
+        out = []
+        for ai, di in zip(cols.get(a), cols.get(diff)):  # a loop: cheaper than a comprehension
+            out.append(ai + w * di)
+        return tuple(out)
 
 
 class _Sensor:
@@ -445,12 +456,23 @@ class ImuSensor(_Sensor):
         return (self.bias + self._sigma * draws).tolist()
 
     def sample(self, step: Instants) -> list[Message]:
-        rate, g, cols, rows, at = self.rate_hz, self.p.gravity, self.columns, self._rows, \
-            step.truth_at
+        rate, g, rows = self.rate_hz, self.p.gravity, self._rows
+        times, xs, t_eps = step.t, step.x, step.t_eps
         terms = self._terms
-        for k in self.due(step.t[0], step.t[-1]):
+        # Instants.truth_at for the three columns, written out: a 400 Hz sensor's hot path
+        for k in self.due(times[0], times[-1]):
             ts = k / rate
-            wz, ax, ay = at(ts, cols)
+            i = bisect.bisect_left(t_eps, ts) if len(t_eps) > 1 else 0
+            b = xs[i]
+            span = None if times[i] - ts <= _EPS else step.span(i)
+            if span is None:
+                wz, ax, ay = b[YAW_RATE], b[AX], b[AY]
+            else:
+                ta, dt, a, d = span
+                w = (ts - ta) / dt
+                w = 0.0 if 0.0 > w else 1.0 if 1.0 < w else w
+                wz, ax, ay = (a[YAW_RATE] + w * d[YAW_RATE], a[AX] + w * d[AX],
+                              a[AY] + w * d[AY])
             if self._ti < len(terms):  # _next_terms without the call, within a block
                 e = terms[self._ti]
                 self._ti += 1
@@ -458,20 +480,24 @@ class ImuSensor(_Sensor):
                 e = self._next_terms()
                 terms = self._terms
             rows.append((ts, e[0], e[1], e[2] + wz, e[3] + ax, e[4] + ay, e[5] + g))
-        t, lat = step.t[-1] + _EPS, self.latency_s
+        t, lat = times[-1] + _EPS, self.latency_s
         n = 0
         for row in rows:
             if row[0] + lat > t:
                 break
             n += 1
-        if n:
-            rows, self._rows = np.array(rows[:n]), rows[n:]
-        self._set_wake(self._rows[0][0] + lat if self._rows else math.inf)
         if n == 0:
+            self._set_wake(rows[0][0] + lat if rows else math.inf)
             return []
-        newest = float(rows[-1, 0])
-        return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=rows[:, 0],
-                         gyro=rows[:, 1:4], accel=rows[:, 4:7])]
+        newest = rows[n - 1][0]
+        flat = []
+        for row in rows[:n]:  # one flat list: numpy reads it faster than nested rows
+            flat.extend(row)
+        del rows[:n]
+        self._set_wake(rows[0][0] + lat if rows else math.inf)
+        arr = np.array(flat).reshape(n, 7)
+        return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=arr[:, 0],
+                         gyro=arr[:, 1:4], accel=arr[:, 4:7])]
 
 
 class MagSensor(_Sensor):
@@ -544,7 +570,7 @@ class PerceptionSensor(_Sensor):
         return self.model.observe(*x, ts)
 
 
-_STAMP_SENSOR = operator.itemgetter(0, 1)
+_STAMP = operator.attrgetter("stamp")
 
 
 class SensorSuite:
@@ -585,6 +611,45 @@ class SensorSuite:
         ``times[-1]``, ordered by stamp (then by sensor, in the order of :attr:`sensors`)."""
         if not times:
             return []
+        if not self._plausible(times, truths):
+            self._check(times, truths)
+        step = Instants(times, truths, self._t_prev, self._x_prev)
+        released = []  # each sensor's messages, oldest first
+        end = times[-1] + _EPS
+        for s in self.sensors:
+            if s.wake > end:  # no sample due and nothing to release (exactly their tests)
+                continue
+            msgs = s.sample(step)
+            if msgs:
+                released.append(msgs)
+        self._t_prev, self._x_prev = times[-1], truths[-1]
+        if len(released) < 2:
+            return released[0] if released else []
+        out = []
+        for msgs in released:
+            out += msgs
+        out.sort(key=_STAMP)  # stable: equal stamps keep the sensors' order, and their own
+        return out
+
+    def _plausible(self, times: list[float], truths: list[tuple[float, ...]]) -> bool:
+        """True if :meth:`_check` would pass, tested with fewer calls: a sum of floats is
+        finite only if each of them is, and rising times are finite between finite ends
+        (False may still pass :meth:`_check`: a finite sum can overflow)."""
+        if len(truths) != len(times):
+            return False
+        cols, total = len(TRUTH_COLUMNS), 0.0
+        for x in truths:
+            if len(x) != cols:
+                return False
+            total += sum(x)
+        t0, t1 = times[0], times[-1]
+        prev = self._t_prev if self._t_prev is not None else t0
+        return (math.isfinite(total) and math.isfinite(t0) and math.isfinite(t1)
+                and prev <= t0 and (len(times) == 1 or all(map(operator.le, times, times[1:]))))
+
+    def _check(self, times: list[float], truths: list[tuple[float, ...]]) -> None:
+        """Raise ValueError (naming what is wrong) unless there is a row of every truth column
+        per instant, all finite, and the times are finite and rise from the last call's."""
         if len(truths) != len(times) or set(map(len, truths)) != {len(TRUTH_COLUMNS)}:
             raise ValueError(f"{len(times)} instants need as many truth rows of "
                              f"{len(TRUTH_COLUMNS)} values, got {[len(x) for x in truths]}")
@@ -595,18 +660,3 @@ class SensorSuite:
         prev = self._t_prev if self._t_prev is not None else -math.inf
         if not all(map(operator.le, [prev, *times], times)):
             raise ValueError(f"sensor time went backwards: {times} after {self._t_prev}")
-        step = Instants(times, truths, self._t_prev, self._x_prev)
-        released = []  # each sensor's messages, oldest first
-        end = times[-1] + _EPS
-        for i, s in enumerate(self.sensors):
-            if s.wake > end:  # no sample due and nothing to release (exactly their tests)
-                continue
-            msgs = s.sample(step)
-            if msgs:
-                released.append((i, msgs))
-        self._t_prev, self._x_prev = times[-1], truths[-1]
-        if len(released) < 2:
-            return released[0][1] if released else []
-        out = [(m.stamp, i, m) for i, msgs in released for m in msgs]
-        out.sort(key=_STAMP_SENSOR)  # stable: a sensor's own messages keep their order
-        return [e[2] for e in out]
