@@ -332,12 +332,21 @@ class _Sensor:
         """Take the samples due up to the step's last instant and return the messages whose
         dead time has passed by then, oldest first."""
         rate, lat, cols, pending = self.rate_hz, self.latency_s, self.columns, self._pending
-        for k in self.due(step.t[0], step.t[-1]):
+        times = step.t
+        for k in self.due(times[0], times[-1]):
             ts = k / rate
-            msg = self.measure(ts, step.truth_at(ts, cols), self._next_terms())
+            if self._ti < len(self._terms):  # _next_terms without the call, within a block
+                terms = self._terms[self._ti]
+                self._ti += 1
+            else:
+                terms = self._next_terms()
+            msg = self.measure(ts, step.truth_at(ts, cols), terms)
             if msg is not None:
                 pending.append((ts + lat, msg))
-        t = step.t[-1] + _EPS
+        if not pending:
+            self.wake = self._next_k / rate
+            return []
+        t = times[-1] + _EPS
         out = []
         while pending and pending[0][0] <= t:
             out.append(pending.popleft()[1])
@@ -445,7 +454,8 @@ class ImuSensor(_Sensor):
         self._sigma = np.repeat([p.gyro_noise_std, p.accel_noise_std], 3)
         # per sample: a bias step (with a random walk), then the white noise
         self.draws = 12 if self._rw.any() else 6
-        self._rows: list[tuple[float, ...]] = []  # taken, not yet released: (ts, gyro, accel)
+        self._stamps: list[float] = []  # the samples taken, not yet released (s)
+        self._flat: list[float] = []  # their ts, gyro, accel: 7 values a sample
 
     def prepare(self, draws: np.ndarray) -> list:
         """bias + σ·noise of each sample (the bias walked sample by sample: a running sum)."""
@@ -456,7 +466,7 @@ class ImuSensor(_Sensor):
         return (self.bias + self._sigma * draws).tolist()
 
     def sample(self, step: Instants) -> list[Message]:
-        rate, g, rows = self.rate_hz, self.p.gravity, self._rows
+        rate, g, stamps, flat = self.rate_hz, self.p.gravity, self._stamps, self._flat
         times, xs, t_eps = step.t, step.x, step.t_eps
         terms = self._terms
         # Instants.truth_at for the three columns, written out: a 400 Hz sensor's hot path
@@ -479,23 +489,23 @@ class ImuSensor(_Sensor):
             else:
                 e = self._next_terms()
                 terms = self._terms
-            rows.append((ts, e[0], e[1], e[2] + wz, e[3] + ax, e[4] + ay, e[5] + g))
+            stamps.append(ts)
+            flat += (ts, e[0], e[1], e[2] + wz, e[3] + ax, e[4] + ay, e[5] + g)
         t, lat = times[-1] + _EPS, self.latency_s
         n = 0
-        for row in rows:
-            if row[0] + lat > t:
+        for ts in stamps:
+            if ts + lat > t:
                 break
             n += 1
         if n == 0:
-            self._set_wake(rows[0][0] + lat if rows else math.inf)
+            self._set_wake(stamps[0] + lat if stamps else math.inf)
             return []
-        newest = rows[n - 1][0]
-        flat = []
-        for row in rows[:n]:  # one flat list: numpy reads it faster than nested rows
-            flat.extend(row)
-        del rows[:n]
-        self._set_wake(rows[0][0] + lat if rows else math.inf)
-        arr = np.array(flat).reshape(n, 7)
+        newest = stamps[n - 1]
+        del stamps[:n]
+        self._set_wake(stamps[0] + lat if stamps else math.inf)
+        # one flat list: numpy reads it several times faster than nested rows
+        arr = np.array(flat[:7 * n]).reshape(n, 7)
+        del flat[:7 * n]
         return [ImuBatch(stamp=newest, trace=((self.name, newest),), stamps=arr[:, 0],
                          gyro=arr[:, 1:4], accel=arr[:, 4:7])]
 
@@ -533,16 +543,18 @@ class WheelSensor(_Sensor):
     def measure(self, ts: float, x: tuple[float, ...], e: list[float]) -> Message:
         p = self.p
         res, top = p.rpm_resolution, p.rpm_max
-        steer, *rpm = x
-        # v quantised to a step q: round(v / q) * q (q = 0: not quantised)
-        out = []
-        for r, n in zip(rpm, e):
-            r += n
-            if res > 0:
-                r = round(r / res) * res
-            r = 0.0 if 0.0 > r else r  # min(max(r, 0), top), the same float
-            out.append(top if top < r else r)
-        fl, fr, rl, rr = out
+        steer, fl, fr, rl, rr = x
+        # the four wheels written out (a loop costs more than its work); v quantised to a
+        # step q: round(v / q) * q (q = 0: not quantised); then min(max(v, 0), top), the
+        # same float without the builtins' calls
+        fl, fr, rl, rr = fl + e[0], fr + e[1], rl + e[2], rr + e[3]
+        if res > 0:
+            fl, fr = round(fl / res) * res, round(fr / res) * res
+            rl, rr = round(rl / res) * res, round(rr / res) * res
+        fl = 0.0 if 0.0 > fl else top if top < fl else fl
+        fr = 0.0 if 0.0 > fr else top if top < fr else fr
+        rl = 0.0 if 0.0 > rl else top if top < rl else rl
+        rr = 0.0 if 0.0 > rr else top if top < rr else rr
         steer += e[4]
         q = p.steer_resolution_rad
         if q > 0:
