@@ -101,6 +101,25 @@ def test_first_call_starts_at_the_next_tick_and_time_cannot_go_back():
         suite.sample(5.4, Truth(0.0, 0.0, 0.0, wheel_rpm=(0.0, float("inf"), 0.0, 0.0)))
 
 
+def test_a_bad_step_of_several_instants_is_refused_by_what_is_wrong():
+    """The quick test of a step's input (a sum of the truth, the ends of the times) lets no
+    bad step through, names what is wrong, and refuses nothing that is only large."""
+    suite = SensorSuite(config({"imu", "wheels"}), np.random.default_rng(0))
+    row = Truth(1.0, 2.0, 0.3, v=5.0, wheel_rpm=(300.0, 301.0, 299.0, 300.5)).row()
+    assert suite.step([0.0025, 0.005], [row, row])
+    bad = {"backwards": ([0.009, 0.0075, 0.01], [row] * 3),
+           "finite": ([0.0075, float("nan"), 0.01], [row] * 3),
+           "NaN": ([0.0075, 0.01], [row, (*row[:5], float("-inf"), *row[6:])]),
+           "as many truth rows": ([0.0075, 0.01], [row, row[:-1]])}
+    for why, (times, rows) in bad.items():
+        with pytest.raises(ValueError, match=why):
+            suite.step(times, rows)
+    with pytest.raises(ValueError, match="backwards"):
+        suite.step([0.004], [row])  # before the last accepted instant
+    huge = (1e308, 1e308, *row[2:])  # finite, though its sum is not
+    assert [type(m) for m in suite.step([0.0075, 0.01], [row, huge])] == [ImuBatch]
+
+
 def test_samples_measure_truth_interpolated_to_their_time():
     cfg = config({"gnss"}, gnss={"sigma_fixed_m": 1e-9, "speed_sigma_mps": 0.0,
                                  "output": "fix", "latency_s": 0.0})

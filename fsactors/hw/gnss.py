@@ -35,7 +35,7 @@ WGS84_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
 
 def _xp(*values):
     """``math`` for scalars (fast), ``numpy`` for arrays; the formulas below work with both."""
-    return math if all(np.ndim(v) == 0 for v in values) else np
+    return math if all(type(v) is float or np.ndim(v) == 0 for v in values) else np
 
 
 def geodetic_to_ecef(lat_deg, lon_deg, h_m):

@@ -384,6 +384,7 @@ class GnssSensor(_Sensor):
         self._z = self.normals(3).tolist()  # unit-variance error state (east, north, up)
         self._phi = math.exp(-1.0 / (p.rate_hz * p.correlation_time_s)) \
             if p.correlation_time_s > 0 else 0.0
+        self._k = math.sqrt(1.0 - self._phi * self._phi)  # the innovation's weight
         self.silent: list[tuple[float, float]] = []  # (t_start, duration) s
         self.silenced = 0  # samples not sent
 
@@ -403,9 +404,9 @@ class GnssSensor(_Sensor):
 
     def measure(self, ts: float, x: tuple[float, ...], n: list[float]) -> Message | None:
         p = self.p
-        phi = self._phi
-        k = math.sqrt(1.0 - phi * phi)
-        self._z = [phi * z + k * w for z, w in zip(self._z, n)]  # a recursion: sample by sample
+        phi, k, (z0, z1, z2) = self._phi, self._k, self._z
+        # a recursion: sample by sample
+        self._z = [phi * z0 + k * n[0], phi * z1 + k * n[1], phi * z2 + k * n[2]]
         x0, y0, yaw, v = x
         speed = v + p.speed_sigma_mps * n[3]
         trace = ((self.name, ts),)
