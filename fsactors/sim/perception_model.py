@@ -95,6 +95,13 @@ class ConePerceptionModel:
         self.u_mean = -k * self.u_sigma
         self._a = params.median_abs_error_at_7m_m / math.expm1(7.0 / params.error_growth_m)
         self._colors = color.tolist()
+        sig_b = math.radians(params.bearing_noise_deg)
+        #: what :meth:`observe` reads of the parameters, once
+        self._consts = (params.detect_prob_near, params.detect_range_50_m,
+                        params.detect_falloff_m, self._a, params.error_growth_m, self.u_mean,
+                        self.u_sigma, -params.blue_extra_short_m, params.blue_bias_center_m,
+                        params.blue_bias_width_m, sig_b, sig_b**2, *params.camera_xy,
+                        params.p_unknown, params.p_swap + params.p_unknown)
         self._cand: dict[tuple[int, int], tuple[np.ndarray, list[int]]] = {}
         # the cones as complex x + iy: one subtraction of the camera's position is a
         # contiguous array minus a scalar (the same floats as the (N,2) rows minus (x, y),
@@ -181,21 +188,14 @@ class ConePerceptionModel:
         """One frame seen from base_link pose (x, y, yaw) in the map frame at ``stamp`` (s)."""
         if not all(map(math.isfinite, (x, y, yaw, stamp))):
             raise ValueError(f"non-finite pose or stamp: {(x, y, yaw, stamp)}")
-        p, g = self.params, self.rng
+        g = self.rng
         seen = self._visible(x, y, yaw)
         n = len(seen)
         (u_det, u_col), (z_rng, z_brg) = g.random((2, n)).tolist(), \
             g.standard_normal((2, n)).tolist()  # detection, colour confusion; range, bearing
-        exp, cos, sin = math.exp, math.cos, math.sin
-        near, d50, fall = p.detect_prob_near, p.detect_range_50_m, p.detect_falloff_m
-        a, growth, expm1 = self._a, p.error_growth_m, math.expm1
-        u_mean, u_sigma = self.u_mean, self.u_sigma
-        neg_short, center, width = -p.blue_extra_short_m, p.blue_bias_center_m, p.blue_bias_width_m
-        sig_b = math.radians(p.bearing_noise_deg)
-        sig_b2 = sig_b**2
-        cam_x, cam_y = p.camera_xy
-        p_unknown = p.p_unknown
-        p_confused = p.p_swap + p_unknown
+        exp, cos, sin, expm1 = math.exp, math.cos, math.sin, math.expm1
+        (near, d50, fall, a, growth, u_mean, u_sigma, neg_short, center, width, sig_b, sig_b2,
+         cam_x, cam_y, p_unknown, p_confused) = self._consts
         colors, swap = self._colors, _SWAP_LIST
         xy, color, cov = [], [], []  # flat: x, y per cone; cov row-major per cone
         for (d, i, brg), ud, uc, zr, zb in zip(seen, u_det, u_col, z_rng, z_brg):
@@ -209,7 +209,8 @@ class ConePerceptionModel:
             else:
                 bias = 0.0
             err = s * (u_mean + u_sigma * zr) + bias
-            d_est = d + max(err, -0.9 * d)
+            lo = -0.9 * d
+            d_est = d + (lo if lo > err else err)  # max(err, lo), the same float
             b_est = brg + sig_b * zb
             xy += (cam_x + d_est * cos(b_est), cam_y + d_est * sin(b_est))
             if uc < p_unknown:
