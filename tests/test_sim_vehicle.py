@@ -158,6 +158,9 @@ def test_footprint_and_bad_input():
     assert np.allclose(footprint_corners(0, 0, 0, 2.0, 4.0, 2.0)[0], [3.0, 1.0])
     with pytest.raises(ValueError):
         car.step(0.01, 0.0, float("nan"), 0.0, 0.0, 0.0, False)
+    with pytest.raises(ValueError, match="non-finite"):
+        car.step(0.01, 1e308, 1e308, float("-inf"), 0.0, 0.0, False)
+    car.step(0.01, 1e308, 1e308, 0.0, 0.0, 0.0, False)  # large, finite: their sum is not
     with pytest.raises(ValueError):
         car.step(-0.01, 0.0, 0.0, 0.0, 0.0, 0.0, False)
     truth = car.truth(3.5)

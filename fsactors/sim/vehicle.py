@@ -109,7 +109,8 @@ class BicycleModel:
         acts only if ``"front"`` is in ``driven_axles``. ``motor_speed_max_rpm`` is the motor-speed
         limit of both axles. ``brake_pct`` in [0, 100]. Non-finite requests raise ValueError."""
         req = (dt, front_torque_nm, rear_torque_nm, motor_speed_max_rpm, brake_pct, steer_request_rad)
-        if not all(map(math.isfinite, req)):
+        # a finite sum means every request is finite: one call in the common case
+        if not math.isfinite(sum(req)) and not all(map(math.isfinite, req)):
             raise ValueError(f"non-finite vehicle request: {req}")
         if dt < 0:
             raise ValueError(f"dt must be >= 0, got {dt}")
