@@ -95,6 +95,9 @@ class ConePerceptionModel:
         self.u_mean = -k * self.u_sigma
         self._a = params.median_abs_error_at_7m_m / math.expm1(7.0 / params.error_growth_m)
         self._colors = color.tolist()
+        #: what :meth:`_visible` reads of the parameters, once
+        self._view = (*params.camera_xy, params.range_min_m, params.range_max_m,
+                      math.radians(params.fov_deg) / 2, params.occlusion, params.cone_radius_m)
         sig_b = math.radians(params.bearing_noise_deg)
         #: what :meth:`observe` reads of the parameters, once
         self._consts = (params.detect_prob_near, params.detect_range_50_m,
@@ -138,10 +141,10 @@ class ConePerceptionModel:
         """(camera range m, cone index, bearing rad CCW from base_link x) of the cones in the
         field of view and range, nearest first (ties by index), occluded ones removed if
         enabled: a cone is hidden when a nearer one (hidden or not) covers its bearing."""
-        p = self.params
+        cam_x, cam_y, lo, hi, half_fov, occlusion, rad = self._view
         c, s = math.cos(yaw), math.sin(yaw)
-        cx = x + c * p.camera_xy[0] - s * p.camera_xy[1]
-        cy = y + s * p.camera_xy[0] + c * p.camera_xy[1]
+        cx = x + c * cam_x - s * cam_y
+        cy = y + s * cam_x + c * cam_y
         cand, cand_list = self._candidates(cx, cy)
         if not cand_list:
             return []
@@ -152,7 +155,6 @@ class ConePerceptionModel:
         v[0], v[1] = -s, c
         d_map.dot(v, out=left)
         fwd, left = fwd[cand], left[cand]
-        lo, hi, half_fov = p.range_min_m, p.range_max_m, math.radians(p.fov_deg) / 2
         atan2 = math.atan2
         seen = []
         for i, r, f, lf in zip(cand_list, np.hypot(fwd, left).tolist(), fwd.tolist(),
@@ -162,9 +164,9 @@ class ConePerceptionModel:
                 if abs(b) <= half_fov:
                     seen.append((r, i, b))
         seen.sort()
-        if not p.occlusion or len(seen) < 2:
+        if not occlusion or len(seen) < 2:
             return seen
-        rad, pi = p.cone_radius_m, math.pi
+        pi = math.pi
         front: list[tuple[float, float]] = []  # (bearing, angular half-width) of nearer cones
         shown = []
         for e in seen:
