@@ -201,24 +201,22 @@ class BicycleModel:
 
     def wheel_rpm(self) -> tuple[float, float, float, float]:
         """Wheel speeds (rpm) fl, fr, rl, rr from the rigid-body velocity at each wheel centre."""
-        return self._wheel_rpm(self.state.v, self.yaw_rate)
-
-    def _wheel_rpm(self, v: float, w: float) -> tuple[float, float, float, float]:
-        p = self.p
-        half = 0.5 * p.track
-        k = 60.0 / (2 * math.pi * p.wheel_radius)
-        rl, rr = (v - w * half) * k, (v + w * half) * k
-        fl = math.hypot(v - w * half, w * p.wheelbase) * k
-        fr = math.hypot(v + w * half, w * p.wheelbase) * k
-        return fl, fr, 0.0 if 0.0 > rl else rl, 0.0 if 0.0 > rr else rr
+        return self.truth_row()[8:]
 
     def truth_row(self) -> tuple[float, ...]:
         """x, y, yaw, v, yaw rate, ax, ay, steer and the wheel speeds fl, fr, rl, rr: the truth
-        in the order of :data:`fsactors.sim.sensors.TRUTH_COLUMNS` (units as the accessors)."""
-        s = self.state
+        in the order of :data:`fsactors.sim.sensors.TRUTH_COLUMNS` (units as the accessors).
+        The simulator reads it at every physics substep: one function, each term once."""
+        s, p = self.state, self.p
         v = s.v
-        w = v * math.tan(s.steer) / self.p.wheelbase
-        return (s.x, s.y, s.yaw, v, w, self._ax, v * w, s.steer, *self._wheel_rpm(v, w))
+        wheelbase = p.wheelbase
+        w = v * math.tan(s.steer) / wheelbase
+        half = 0.5 * p.track
+        k = 60.0 / (2 * math.pi * p.wheel_radius)
+        v_left, v_right, v_lat = v - w * half, v + w * half, w * wheelbase
+        rl, rr = v_left * k, v_right * k
+        return (s.x, s.y, s.yaw, v, w, self._ax, v * w, s.steer, math.hypot(v_left, v_lat) * k,
+                math.hypot(v_right, v_lat) * k, 0.0 if 0.0 > rl else rl, 0.0 if 0.0 > rr else rr)
 
     def footprint(self, length: float = BODY_LENGTH_M, width: float = BODY_WIDTH_M) -> np.ndarray:
         """Body rectangle corners (4,2) in the map frame (see :func:`footprint_corners`)."""
