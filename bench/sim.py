@@ -7,6 +7,9 @@ this file) at ~8 m/s, stepped at ``--step-hz`` (lockstep), with the default ``fs
 The clock runs only in the simulator's code (vehicle step, truth, sensors), not in the
 follower that stands in for the AS. Real-time factors are the best of ``--repeats`` runs (the
 machine is shared and noisy); each also per CPU second of the benchmark's thread (``*_cpu``).
+``--per-sensor`` adds the CPU µs per step of ``SensorSuite.step`` with one sensor on
+(``step_us_<sensor>``; ``none``: the step's own cost, ``all``: every sensor; best of the runs) on
+the truth of the vehicle's drive.
 
 ``--base REV`` compares with another commit: this script runs on a temporary git worktree of
 REV and on this tree in turn (``--repeats`` child runs each, interleaved, no camera), and the
@@ -14,7 +17,7 @@ table gets a column per tree and their ratio; the JSON has each figure as ``NAME
 ``NAME_base``.
 
     .venv/bin/python bench/sim.py [--json PATH] [--seconds S] [--repeats N] [--step-hz HZ]
-                                  [--frames N] [--base REV]
+                                  [--frames N] [--base REV] [--per-sensor]
 """
 
 from __future__ import annotations
@@ -114,6 +117,40 @@ def bench_sensors_alone(seconds: float, step_hz: float) -> dict[str, float]:
             "rtf_cpu": seconds / (time.thread_time() - c0)}
 
 
+SENSORS = ("gnss", "imu", "mag", "wheels", "perception")
+STEP_KEYS = tuple(f"step_us_{k}" for k in (*SENSORS, "none", "all"))
+
+
+def bench_per_sensor(seconds: float, step_hz: float) -> dict[str, float]:
+    """CPU µs per step of ``SensorSuite.step`` with one sensor on (and with none, and all) on
+    the truth rows of the vehicle's drive, recorded first."""
+    from fsactors.sim.vehicle import BicycleModel
+
+    _, cones_xy, cones_color, line, start = load_track()
+    car = BicycleModel()
+    car.reset(*start)
+    follow = Follower(line, car.p.wheelbase)
+    dt, n = 1.0 / step_hz, round(seconds * step_hz)
+    motor_rpm = 8.0 / (2 * math.pi * car.p.wheel_radius) * 60 * car.p.motor_ratio
+    rows = []
+    for _ in range(n):
+        s = car.state
+        car.step(dt, 0.0, 150.0, motor_rpm, 0.0, follow.steer(s.x, s.y, s.yaw), False)
+        rows.append(truth_row(car))
+    cfg = load_sensors_config()
+    out = {}
+    for key in STEP_KEYS:
+        on = key.removeprefix("step_us_")
+        only = cfg.model_copy(update={name: getattr(cfg, name).model_copy(
+            update={"enabled": on in (name, "all")}) for name in SENSORS})
+        suite = SensorSuite(only, np.random.default_rng(0), cones=(cones_xy, cones_color))
+        c0 = time.thread_time()
+        for k, row in enumerate(rows, 1):
+            suite.step([k * dt], [row])
+        out[key] = (time.thread_time() - c0) / n * 1e6
+    return out
+
+
 def bench_camera(frames: int) -> dict[str, float | str]:
     try:
         from fsactors.hw.stereo import load_camera_config
@@ -154,7 +191,7 @@ def compare_with_base(args: argparse.Namespace) -> dict[str, float | str] | None
     from abtree import ROOT, BaseTreeError, base_tree, run_in
 
     child = ["--seconds", str(args.seconds), "--step-hz", str(args.step_hz), "--repeats", "1",
-             "--frames", "0"]
+             "--frames", "0", *(["--per-sensor"] if args.per_sensor else [])]
     runs: dict[str, list[dict]] = {"base": [], "this": []}
     try:
         with base_tree(args.base) as (tree, commit):
@@ -169,6 +206,9 @@ def compare_with_base(args: argparse.Namespace) -> dict[str, float | str] | None
     for key in KEYS:
         res[key] = max(r[key] for r in runs["this"])
         res[f"{key}_base"] = max(r[key] for r in runs["base"])
+    for key in STEP_KEYS if args.per_sensor else ():
+        res[key] = min(r[key] for r in runs["this"])
+        res[f"{key}_base"] = min(r[key] for r in runs["base"])
     return res
 
 
@@ -181,6 +221,8 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=20, help="rendered camera frames (0: none)")
     ap.add_argument("--base", metavar="REV", help="compare with this commit (e.g. "
                     "1f0220d, the code before issue 27's work)")
+    ap.add_argument("--per-sensor", action="store_true",
+                    help="also the CPU µs per step with one sensor on")
     args = ap.parse_args()
     if args.seconds <= 0 or args.repeats < 1 or args.step_hz <= 0 or args.frames < 0:
         print("--seconds and --step-hz must be > 0, --repeats >= 1, --frames >= 0",
@@ -191,7 +233,7 @@ def main() -> int:
         if ab is None:
             return 2
         print(f"{'figure':<24} {'base ' + str(ab['base'])[:8]:>14} {'this tree':>10} {'ratio':>6}")
-        for key in KEYS:
+        for key in KEYS + (STEP_KEYS if args.per_sensor else ()):
             a, b = ab[f"{key}_base"], ab[key]
             print(f"{key:<24} {a:>14.1f} {b:>10.1f} {b / a:>6.2f}")
         print(f"target vehicle_rtf >= 100x: {'met' if ab['vehicle_rtf'] >= 100 else 'NOT met'}")
@@ -215,6 +257,9 @@ def main() -> int:
         res["final_speed_mps"] = full["final_speed_mps"]
     except ImportError as err:
         res["vehicle_error"] = f"fsactors.sim.vehicle missing: {err}"
+    if args.per_sensor:
+        runs = [bench_per_sensor(args.seconds, args.step_hz) for _ in range(args.repeats)]
+        res.update({key: min(r[key] for r in runs) for key in STEP_KEYS})
     if args.frames:
         res.update(bench_camera(args.frames))
     width = max(map(len, res))
