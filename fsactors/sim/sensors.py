@@ -239,7 +239,7 @@ class Instants:
                 self._spans[i] = None
                 return None
             b = self.x[i]
-            diff = [bi - ai for ai, bi in zip(a, b)]
+            diff = list(map(operator.sub, b, a))
             diff[YAW] = math.remainder(b[YAW] - a[YAW], TWO_PI)
             span = self._spans[i] = (ta, self.t[i] - ta, a, diff)
         return span
