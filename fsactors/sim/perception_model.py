@@ -108,8 +108,11 @@ class ConePerceptionModel:
         self._cand: dict[tuple[int, int], tuple[np.ndarray, list[int]]] = {}
         # the cones as complex x + iy: one subtraction of the camera's position is a
         # contiguous array minus a scalar (the same floats as the (N,2) rows minus (x, y),
-        # at a fraction of the broadcast's cost); the rows are a view of the difference
+        # at a fraction of the broadcast's cost), into a scratch array whose (N,2) view the
+        # rotation reads
         self._cones_c = xy.copy().view(complex).reshape(-1)
+        self._d_c = np.empty_like(self._cones_c)
+        self._d_map = self._d_c.view(float).reshape(-1, 2)
         self._vec = np.zeros(2)  # scratch: a rotation row
         self._fwd, self._left = np.empty(len(xy)), np.empty(len(xy))  # scratch: the rotation
 
@@ -149,7 +152,8 @@ class ConePerceptionModel:
         if not cand_list:
             return []
         v, fwd, left = self._vec, self._fwd, self._left
-        d_map = (self._cones_c - complex(cx, cy)).view(float).reshape(-1, 2)
+        np.subtract(self._cones_c, complex(cx, cy), out=self._d_c)
+        d_map = self._d_map
         v[0], v[1] = c, s
         d_map.dot(v, out=fwd)  # the same BLAS call and bits as ``@``, at less dispatch cost
         v[0], v[1] = -s, c
