@@ -203,13 +203,12 @@ def load_sensors_config(path: str | Path | None = None) -> SensorsConfig:
 
 class Columns:
     """The truth columns a sensor reads (indices into :data:`TRUTH_COLUMNS`): ``get`` takes
-    them from a row as a tuple, ``yaw`` is the yaw's place among them (None: not read)."""
+    them from a row as a tuple."""
 
-    __slots__ = ("get", "yaw")
+    __slots__ = ("get",)
 
     def __init__(self, *cols: int):
         self.get = operator.itemgetter(*cols) if len(cols) > 1 else lambda row: (row[cols[0]],)
-        self.yaw = cols.index(YAW) if YAW in cols else None
 
 
 class Instants:
@@ -222,13 +221,15 @@ class Instants:
     def __init__(self, t: list[float], x: list[tuple[float, ...]], t_prev: float | None,
                  x_prev: tuple[float, ...] | None):
         self.t, self.x, self.t_prev, self.x_prev = t, x, t_prev, x_prev
+        # (one instant, the usual call, without a comprehension's frame)
         self.t_eps = [ti + _EPS for ti in t] if len(t) > 1 else [t[0] + _EPS]
         self._spans: dict = {}  # instant → what interpolating before it needs
 
     def span(self, i: int) -> tuple | None:
-        """What interpolating between instant ``i`` and the one before it needs: (time of the
-        one before s, the time between them s, its row, the row's change to instant ``i``, yaw
-        along the shorter arc); None before the first step ever. Computed once per step."""
+        """What interpolating between instant ``i`` and the one before it needs: (that one's
+        time s, the time from it to instant ``i`` s, its truth row, the row's change to instant
+        ``i`` with the yaw's along the shorter arc); None before the first step ever. Computed
+        once per step."""
         span = self._spans.get(i, False)
         if span is False:
             if i:
