@@ -81,6 +81,8 @@ def test_base_and_wall_graphs_give_the_time_critical_groups_fifo():
     ({"cpus": []}, "cpus"),
     ({"max_duty": 1.0}, "max_duty"),
     ({"nice": 5}, "nice"),
+    ({"fallback_nice": -1}, "fallback_nice"),
+    ({"fallback_nice": 20}, "fallback_nice"),
 ])
 def test_a_bad_realtime_setting_is_one_validation_line(bad, field):
     g, data = build_graph(RunOptions(mission="skidpad", clock="wall"))
@@ -162,6 +164,56 @@ def test_refused_policy_runs_at_normal_priority_with_one_warning(monkeypatch):
     assert "normal priority" in warned[0] and rt._watcher is None  # nothing to watch
     assert set(rt.report()["threads"]) == {"loop", f"can-tx:{guards[1].tid}",
                                            f"can-tx:{guards[2].tid}"}
+
+
+def test_a_bulk_group_refused_real_time_yields_the_cpu_at_its_fallback_nice():
+    """In a child (a nice value cannot be lowered again without the right): every thread of
+    the process, those before and one started after, at the group's nice; the policy's one
+    warning; a group without a fallback keeps nice 0."""
+    code = textwrap.dedent("""
+        import json, os, threading
+        from fsactors.graph.spec import RealtimeSpec
+        from fsactors.runtime import realtime as rt_mod
+
+        def refuse(*a):
+            raise PermissionError(1, "Operation not permitted")
+        rt_mod.os.sched_setscheduler = refuse
+        stop = threading.Event()
+        before = threading.Thread(target=stop.wait); before.start()
+        warned = []
+        plain = rt_mod.RealtimeThreads(RealtimeSpec(priority=60), "core", warn=warned.append)
+        plain.enter("loop")
+        nice0 = os.getpriority(os.PRIO_PROCESS, before.native_id)
+        rt = rt_mod.RealtimeThreads(RealtimeSpec(priority=50, fallback_nice=10), "mapping",
+                                    warn=warned.append)
+        g = rt.enter("loop")
+        after = threading.Thread(target=stop.wait); after.start()
+        nices = {os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")}
+        stop.set()
+        print(json.dumps({"nice0": nice0, "nices": sorted(nices), "policy": g.policy,
+                          "warned": warned, "report_nice": rt.report()["nice"]}))
+    """)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=60)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["nice0"] == os.getpriority(os.PRIO_PROCESS, 0)  # no fallback: left alone
+    assert out["nices"] == [10] and out["report_nice"] == 10 and out["policy"] == "other"
+    assert len(out["warned"]) == 2 and all("refused" in w for w in out["warned"])
+
+
+def test_the_wall_mapping_host_yields_without_real_time_and_answers_to_the_path_deadline():
+    g, _ = build_graph(RunOptions(mission="skidpad", clock="wall"))
+    nice = {n: s.realtime.fallback_nice for n, s in g.spec.groups.items() if s.realtime}
+    assert nice == {"gateway": 0, "master": 0, "core": 0, "sim": 0, "mapping": 10}
+    hb = {n: s.heartbeat_timeout_s for n, s in g.spec.nodes.items()}
+    assert hb["mapper"] == hb["awareness"] == hb["planner"] == 1.0
+    assert g.params["controller"].max_path_age == 1.0  # what bounds a slow mapping host
+    assert g.spec.nodes["controller"].inputs["path"].deadline_s == 1.0
+    assert hb["ekf"] == hb["controller"] == hb["can_gateway"] == 0.03
+    lock, _ = build_graph(RunOptions(mission="skidpad"))
+    assert lock.spec.nodes["mapper"].heartbeat_timeout_s == 0.03
 
 
 def test_cpus_not_on_this_machine_are_one_warning():

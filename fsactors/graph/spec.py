@@ -89,7 +89,10 @@ class RealtimeSpec(_Strict):
     may run on (None: any); ``lock_memory``: ``mlockall`` of the host's process, so a page-out
     never stalls them. A thread that keeps more than ``max_duty`` of a core busy over
     ``duty_window_s`` (a spin) drops to normal priority with a warning; a period busier than
-    ``budget_s`` (thread CPU time) counts as an overrun."""
+    ``budget_s`` (thread CPU time) counts as an overrun. ``fallback_nice``: the nice value every
+    thread of the host's process takes where the policy is refused (no right to real time): a
+    bulk group then yields the CPU to the control path's hosts at nice 0 (a process may raise
+    its own nice without any right)."""
 
     policy: Literal["fifo", "rr"] = "fifo"
     priority: int = Field(50, ge=1, le=99)
@@ -99,6 +102,7 @@ class RealtimeSpec(_Strict):
     # a spin keeps a core fully busy; the default leaves room for a heavy loop (core, autocross)
     max_duty: float = Field(0.9, gt=0.0, lt=1.0)
     duty_window_s: float = Field(0.5, ge=0.1, le=10.0)
+    fallback_nice: int = Field(0, ge=0, le=19)
 
     @field_validator("cpus")
     @classmethod

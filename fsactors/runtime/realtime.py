@@ -10,7 +10,10 @@ process that maps a large shared-memory store does not fault it all in). Policie
 SCHED_RESET_ON_FORK: a thread that a real-time thread starts begins at normal priority.
 
 Where the process may not (no CAP_SYS_NICE, RLIMIT_RTPRIO too low) the thread keeps its normal
-priority and the host logs one warning; :meth:`report` says what every thread got.
+priority and the host logs one warning; :meth:`report` says what every thread got. A bulk group's
+``fallback_nice`` then raises the nice value of every thread of its process (:meth:`yield_cpu`:
+no right needed), so that at normal priority the control path's hosts, at nice 0, get the CPU
+before it.
 
 The GIL has no priority inheritance: a normal-priority thread of the same process that holds it
 and is preempted by the load stalls every real-time thread behind it for as long as the load
@@ -123,6 +126,7 @@ class RealtimeThreads:
         self._warned: set[str] = set()
         self.guards: list[ThreadGuard] = []
         self.memory = "not asked"
+        self.nice = 0  # the nice value yield_cpu gave the process's threads (0: left alone)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._watcher: threading.Thread | None = None
@@ -234,7 +238,27 @@ class RealtimeThreads:
             self.guards.append(g)
         if g.realtime:
             self._start_watcher()
+        elif spec.fallback_nice:
+            self.yield_cpu(spec.fallback_nice)
         return g
+
+    def yield_cpu(self, nice: int) -> None:
+        """Raise every thread of the process to nice value ``nice`` (Linux: per thread; threads
+        started later inherit their creator's), once; a thread already nicer keeps its value."""
+        if self.nice >= nice:
+            return
+        try:
+            tids = [int(t) for t in os.listdir("/proc/self/task")]
+        except OSError:  # no procfs: the calling thread only
+            tids = [threading.get_native_id()]
+        for tid in tids:
+            try:
+                if os.getpriority(os.PRIO_PROCESS, tid) < nice:
+                    os.setpriority(os.PRIO_PROCESS, tid, nice)
+            except OSError:
+                continue  # ended meanwhile
+        self.nice = nice
+        log.info("realtime: %s: every thread at nice %d (no real-time policy)", self.where, nice)
 
     # --- the spin watcher -------------------------------------------------------------------------
 
@@ -306,6 +330,7 @@ class RealtimeThreads:
         with self._lock:
             guards = list(self.guards)
         return {"asked": self.spec.model_dump(), "pid": os.getpid(), "memory": self.memory,
+                "nice": self.nice,
                 "threads": {f"{g.role}" if sum(h.role == g.role for h in guards) == 1
                             else f"{g.role}:{g.tid}": g.report() for g in guards},
                 "warnings": list(self.warnings)}
