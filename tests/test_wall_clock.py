@@ -387,6 +387,43 @@ def test_a_node_activated_on_the_wall_clock_keeps_the_timer_phase_lockstep_gives
         cleanup_run(run)
 
 
+def test_a_wall_host_takes_everything_waiting_after_a_stall_in_one_turn(tmp_path):
+    """A peer's 20 separate sends while this host's loop was kept off the CPU: its next turn
+    sees all of them (the newest included), not one frame per peer and turn."""
+    import textwrap
+
+    from fsactors.graph.validate import validate_graph
+    from fsactors.graph.yaml_io import load_merged
+    from fsactors.runtime.host import NodeHost
+    from fsactors.runtime.runs import cleanup_run, make_run
+
+    path = tmp_path / "g.yaml"
+    path.write_text(textwrap.dedent(WALL_PAIR))
+    data, origin = load_merged(path)
+    g = validate_graph(data, path.resolve(), origin)
+    run = make_run(g)
+    hosts = {grp: NodeHost(g, grp, run) for grp in ("a", "b")}
+    try:
+        where = {grp: h.configure()["address"] for grp, h in hosts.items()}
+        for h in hosts.values():
+            h.set_peers(where)
+        a, b = hosts["a"], hosts["b"]
+        src = a.by_name["src"]
+        for k in range(20):
+            src.next_timer = 0.0
+            a.run_slot(src, None, 0.01 * k)
+            a.flush_out()  # one frame each
+        time.sleep(0.05)
+        b.receive(100)
+        got = [m.stamp for _, m in b.by_name["free"].inputs["in"].buf]
+        assert got == pytest.approx([0.01 * k for k in range(20)])
+        b.receive(0)  # nothing left: returns at once
+    finally:
+        for h in hosts.values():
+            h.shutdown()
+        cleanup_run(run)
+
+
 def test_a_kick_sends_the_gateway_period_at_once():
     """CanBusAdapter.kick (a new command): the TX thread sends at once, its phase follows the
     kicks; without them it keeps its 10 ms deadlines."""

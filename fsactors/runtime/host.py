@@ -67,6 +67,9 @@ from fsactors.runtime.slot import Slot
 from fsactors.runtime.tracing import Tracer
 
 
+DRAIN_MAX = 256  # receives without waiting after a wall loop's wait (peers keep sending)
+
+
 class NodeHost:
     """Hosts the nodes of one group of a validated graph."""
 
@@ -559,7 +562,7 @@ class NodeHost:
                 wait_ms = max(0.0, (min(due) - (time.time() - self.run.wall_t0)) * 1e3) \
                     if due else 200.0
             busy0 = time.thread_time()
-            self.pump(wait_ms)
+            self.receive(wait_ms)
             self.now = now = time.time() - self.run.wall_t0
             self._apply_ops(now)
             for slot in order:
@@ -576,6 +579,16 @@ class NodeHost:
             if guard is not None:
                 guard.period(time.thread_time() - busy0)
         self.hooks.exit()
+
+    def receive(self, timeout_ms: float) -> None:
+        """Wall clock: wait up to ``timeout_ms`` for a message, then take everything already
+        waiting, not one frame per peer (``pump``): after this loop was kept off the CPU, the
+        peers' messages of that whole time are queued, and the turn must see the newest (a
+        supervisor judging heartbeats by the first of them would find its peers silent)."""
+        if self.pump(timeout_ms):
+            for _ in range(DRAIN_MAX):
+                if not self.pump(0):
+                    break
 
     def wall_order(self) -> list[Slot]:
         """The nodes of a turn of the wall loop: first those with a trigger input and the local
