@@ -348,45 +348,6 @@ def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
     assert lock.triggered_fires > 0.3 * len(paced), (lock.triggered_fires, why)
 
 
-@pytest.mark.parametrize("mode", ["wall", "lockstep"])
-def test_a_node_activated_on_the_wall_clock_keeps_the_timer_phase_lockstep_gives_it(
-        tmp_path, mode):
-    """Lockstep activates a node at the step after its lifecycle command's (a feedback edge) and
-    fires its timer from there; on the wall clock the command arrives some ms later, run to run
-    differently: the timer takes the lockstep phase from the command's stamp, not the arrival.
-    A triggered node's lock starts at the arrival (it follows its data anyway); lockstep keeps
-    the activation step."""
-    import textwrap
-
-    from fsactors.graph.validate import validate_graph
-    from fsactors.graph.yaml_io import load_merged
-    from fsactors.runtime.host import NodeHost
-    from fsactors.runtime.runs import cleanup_run, make_run
-
-    path = tmp_path / "g.yaml"
-    path.write_text(textwrap.dedent(WALL_PAIR).replace("mode: wall", f"mode: {mode}"))
-    data, origin = load_merged(path)
-    g = validate_graph(data, path.resolve(), origin)
-    run = make_run(g)
-    host = NodeHost(g, "b", run)
-    try:
-        host.configure()
-        free, paced = host.by_name["free"], host.by_name["paced"]
-        paced.lock = PhaseLock(0.01, 0.0)
-        for slot in (free, paced):
-            slot.node.deactivate()
-            host._set_active(slot, True, 1.2345, decided=1.2031)
-            assert slot.node.active and slot.activated_at == 1.2345
-        assert free.next_timer == pytest.approx(1.21 if mode == "wall" else 1.2345)
-        assert paced.lock.deadline == 1.2345
-        free.node.deactivate()
-        host._set_active(free, True, 2.5)  # the driver's lifecycle call: no stamp
-        assert free.next_timer == 2.5
-    finally:
-        host.shutdown()
-        cleanup_run(run)
-
-
 def test_a_wall_host_takes_everything_waiting_after_a_stall_in_one_turn(tmp_path):
     """A peer's 20 separate sends while this host's loop was kept off the CPU: its next turn
     sees all of them (the newest included), not one frame per peer and turn."""

@@ -384,23 +384,13 @@ class NodeHost:
             if node in self.by_name:
                 self._set_active(self.by_name[node], action == "activate", t)
 
-    def _set_active(self, slot: Slot, active: bool, t: float,
-                    decided: float | None = None) -> None:
-        """(De)activate ``slot`` at run time ``t``; ``decided``: the stamp of the lifecycle
-        command (the step its sender decided in)."""
+    def _set_active(self, slot: Slot, active: bool, t: float) -> None:
         was = slot.node.active
         if active:
             slot.node.activate()
             if not was:
                 slot.activated_at = t
                 slot.next_timer = t
-                if decided is not None and slot.lock is None and self.run.clock == "wall":
-                    # the timer's phase as in lockstep: the step after the sender's (a
-                    # feedback edge), not the instant the command happened to arrive, so
-                    # the node meets the sensors' frames at the same point of its period
-                    # in every run (a late arrival fires at once, then keeps the phase)
-                    step = self.run.step_s
-                    slot.next_timer = (math.floor(decided / step + 1e-9) + 1) * step
                 if slot.lock is not None:
                     slot.lock.reset(t)
                 for st in slot.inputs.values():
@@ -465,7 +455,7 @@ class NodeHost:
                 st.count += 1
                 st.last_rx = t
                 if st.name == "lifecycle" and isinstance(msg, LifecycleCommand):
-                    self._set_active(slot, msg.active, t, msg.stamp)
+                    self._set_active(slot, msg.active, t)
                 elif st.name == "params" and isinstance(msg, ParamUpdate):
                     self._call(slot, node.on_params, dict(msg.values))
                 elif node.active:
