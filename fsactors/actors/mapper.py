@@ -9,14 +9,16 @@ import math
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from fsactors.actors.base import Input, Node, Params
 from fsactors.configs import data_file
-from fsactors.mapping.alignment import (Alignment, LayoutLines, align_from_prior, align_layout,
-                                        align_to_lines, skidpad_lines)
+from fsactors.mapping.alignment import (LINE_SEEN_WITHIN_M, Alignment, LayoutLines,
+                                        align_from_prior, align_layout, align_to_lines,
+                                        cones_from_looks, skidpad_lines)
 from fsactors.mapping.cone_map import ConeMapper
 from fsactors.mapping.ordering import SEARCH_AREAS, SearchArea, order_cones
+from fsactors.mapping.range_calibration import RangeCalibration
 from fsactors.messages import (ConeMap, ConeObservations, ParamUpdate, TrackBoundaries,
                                VehicleState, merge_traces)
 from fsactors.missions import PathMode, path_modes
@@ -27,6 +29,8 @@ SKIDPAD_CENTRES = np.array([[0.0, -9.125], [0.0, 9.125]])
 
 
 POSE_HISTORY = 200  # vehicle states kept to place late frames (2 s of the 100 Hz EKF)
+LOOK_FRAMES = 1200  # frames of single looks kept for the layout's line fit (40 s at 30 Hz)
+LOOK_MARGIN_M = 1.0  # m: looks kept from beyond the fit's range (it cuts by the cone's range)
 
 class MapperParams(Params):
     path_mode: path_modes(*(m for m in PathMode if m is not PathMode.INSPECTION)) = PathMode.TRACKDRIVE
@@ -68,6 +72,19 @@ class MapperParams(Params):
     # the aligned layout is handed to awareness and planner (output ``layout``) until the car
     # has moved this far from where mapping started; after that it is frozen for the run
     layout_freeze_m: float = Field(1.0, ge=0.0, le=1000.0)
+    # the cone source's calibrated range error (fsactors.mapping.range_calibration): colour name
+    # or "default" -> rows (range m, mean error m, sd m), ranges from ``camera_xy`` (base_link,
+    # m). With it the skidpad's line fit takes the single looks seen from within its range,
+    # corrected by it, per cone (see alignment.cones_from_looks); {}: the map's cones
+    range_calibration: dict[str, tuple[tuple[float, float, float], ...]] = {}
+    camera_xy: tuple[float, float] = (0.75, 0.0)
+
+    @field_validator("range_calibration")
+    @classmethod
+    def _calibration_valid(cls, v):
+        if v:
+            RangeCalibration.of(dict(v))  # ValueError: one clear line at the graph's load
+        return v
 
 
 class MapperNode(Node):
@@ -105,6 +122,9 @@ class MapperNode(Node):
         self.failed_alignments = 0
         self.alignment_error: str | None = None  # why the latest alignment failed
         self._lines: LayoutLines | None = None
+        self._calibration = (RangeCalibration.of(dict(p.range_calibration), p.camera_xy)
+                             if p.range_calibration else None)
+        self._looks: collections.deque = collections.deque(maxlen=LOOK_FRAMES)
         self.unconfirmed_orderings = 0  # closed-loop frames ordered from all cones (see _ordered)
         if p.layout_path:
             try:
@@ -149,6 +169,8 @@ class MapperNode(Node):
         except ValueError:
             self.bad_frames += 1
             return
+        if self._lines is not None and self._calibration is not None and not self._layout_frozen:
+            self._keep_looks(msg, pose)
         snap = self.mapper.snapshot()
         trace = merge_traces(msg, st)
         self.emit("map", ConeMap(stamp=msg.stamp, trace=trace, xy=snap.xy, color=snap.color,
@@ -188,6 +210,33 @@ class MapperNode(Node):
         self._loop_closed |= order.loop_closed
         return snap.xy[order.left], snap.xy[order.right]
 
+    def _keep_looks(self, msg: ConeObservations, pose: tuple[float, float, float]) -> None:
+        """The frame's looks corrected for the range bias, in the map frame, with the camera's
+        position and the colours, for the layout's line fit (those seen from near it: the fit
+        cuts them by the range they were taken from, see alignment.cones_from_looks)."""
+        cal = self._calibration
+        xy = cal.correct(msg.xy, msg.color)
+        near = np.hypot(*(xy - cal.camera_xy).T) <= LINE_SEEN_WITHIN_M + LOOK_MARGIN_M
+        if not near.any():
+            return
+        x, y, yaw = pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        b = np.vstack([xy[near], cal.camera_xy])
+        m = np.c_[x + c * b[:, 0] - s * b[:, 1], y + s * b[:, 0] + c * b[:, 1]]
+        self._looks.append((m[:-1], np.repeat(m[-1:], len(m) - 1, axis=0), msg.color[near]))
+
+    def _line_cones(self, snap) -> tuple[np.ndarray, np.ndarray | None]:
+        """The cones for the line fit and the ranges they were seen from: with a range
+        calibration each cone placed again from its corrected looks (cones without a look from
+        near left out), else the map's cones and their nearest ranges."""
+        if self._calibration is None:
+            return snap.xy, snap.nearest
+        if not self._looks:
+            return snap.xy[:0], None
+        looks, cams, color = (np.concatenate(a) for a in zip(*self._looks))
+        xy, has = cones_from_looks(snap.xy, looks, cams, color, self._calibration.variance)
+        return xy[has], None
+
     def _pose_at(self, t: float) -> tuple[float, float, float]:
         """The vehicle pose (x, y, yaw) at stamp ``t`` (s): interpolated between the states
         around it, so a frame that arrives late (perception latency: 0.1 s is 1.5 m at 15 m/s,
@@ -208,7 +257,8 @@ class MapperNode(Node):
         xy, color, _, _ = self._layout
         try:
             if self.params.align_method == "prior" and self._lines is not None:
-                self.alignment = align_to_lines(snap.xy, self._lines, *self._prior(), snap.nearest)
+                xy, seen_from = self._line_cones(snap)
+                self.alignment = align_to_lines(xy, self._lines, *self._prior(), seen_from)
             elif self.params.align_method == "prior" and self._layout_start is not None:
                 A0, t0 = self._prior()
                 self.alignment = align_from_prior(snap.xy, snap.color, xy, color, A0, t0)

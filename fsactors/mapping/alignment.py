@@ -57,6 +57,8 @@ LINE_MIN_CONES = 6
 # m: only cones seen from within this range are fitted (the far looks are range-biased, seen
 # short and scattered by a metre and more, and a few of them snap the fit onto the wrong ring)
 LINE_SEEN_WITHIN_M = 4.5
+# m: a look belongs to its nearest mapped cone within this (the map's gate at the fitted range)
+LOOK_GATE_M = 0.75
 LAYOUT_LINES_MEDIAN_M = 0.3  # a layout's median cone offset from the rule lines it is fitted to
 
 
@@ -344,6 +346,35 @@ def skidpad_lines(layout_xy: np.ndarray, layout_start: tuple[float, float, float
     ends = np.hstack([back(segs[:, :2]), back(segs[:, 2:])])
     centres = back(np.array([[0.0, -SKIDPAD_R_CENTER], [0.0, SKIDPAD_R_CENTER]]))
     return LayoutLines(np.c_[back(circles[:, :2]), circles[:, 2]], ends, R.T @ [1.0, 0.0], centres)
+
+
+def cones_from_looks(cones_xy: np.ndarray, looks_xy: np.ndarray, looks_from: np.ndarray,
+                     looks_color: np.ndarray, variance, within_m: float = LINE_SEEN_WITHIN_M,
+                     gate_m: float = LOOK_GATE_M) -> tuple[np.ndarray, np.ndarray]:
+    """Each mapped cone (M,2, map frame) placed again from single looks (N,2, map frame, each
+    corrected for the camera's range bias, seen from the camera positions ``looks_from`` (N,2)
+    as colours ``looks_color`` (N,)): the weighted mean of the looks whose nearest cone it is
+    within ``gate_m`` and that were taken from within ``within_m`` of it, weights the inverse of
+    ``variance(range (K,), colour (K,))`` (m²) at that range. Ranges are the cone's from the
+    camera, not the looks' own: a look's seen range carries its error, and weighting or cutting
+    by it favours the looks that came out short (as a map's near window does, which a rigid fit
+    reads as a shift). Returns the positions (M,2) and which cones had a look (M,)."""
+    cones = np.asarray(cones_xy, float).reshape(-1, 2)
+    looks = np.asarray(looks_xy, float).reshape(-1, 2)
+    out, has = cones.copy(), np.zeros(len(cones), bool)
+    if not len(cones) or not len(looks):
+        return out, has
+    d, j = cKDTree(cones).query(looks, distance_upper_bound=gate_m)
+    ok = np.flatnonzero(np.isfinite(d))
+    r = np.hypot(*(cones[j[ok]] - np.asarray(looks_from, float).reshape(-1, 2)[ok]).T)
+    near = r <= within_m
+    ok, r = ok[near], r[near]
+    w = 1.0 / variance(r, np.asarray(looks_color).reshape(-1)[ok])
+    wsum = np.bincount(j[ok], w, len(cones))
+    has = wsum > 0
+    for k in range(2):
+        out[has, k] = np.bincount(j[ok], w * looks[ok, k], len(cones))[has] / wsum[has]
+    return out, has
 
 
 def align_to_lines(obs_xy: np.ndarray, lines: LayoutLines, A0: np.ndarray, t0: np.ndarray,

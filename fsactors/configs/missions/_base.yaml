@@ -59,6 +59,19 @@ nodes:
     group: core
     critical: true
     heartbeat_timeout_s: 0.03
+    params:
+      # the modelled perception's range error (sim/cones; fsactors.sim.perception_model with
+      # configs/sensors.yaml), calibrated as a team calibrates its camera: (range m, mean
+      # error m, sd m), blue cones seen shorter around 3 m (tests/test_range_calibration.py
+      # checks it against the model). Another cone source brings its own (the vision overlays)
+      range_calibration:
+        default: [[0, 0.0, 0.0], [1, -0.033, 0.039], [2, -0.072, 0.086], [3, -0.121, 0.144],
+                  [4, -0.18, 0.214], [5, -0.253, 0.3], [6, -0.341, 0.406], [7, -0.449, 0.534],
+                  [8, -0.582, 0.691], [10, -0.94, 1.117], [12, -1.474, 1.752], [15, -2.808, 3.336]]
+        blue: [[0, -0.003, 0.0], [1, -0.058, 0.039], [1.5, -0.107, 0.061], [2, -0.169, 0.086],
+               [2.5, -0.23, 0.113], [3, -0.271, 0.144], [3.5, -0.283, 0.177], [4, -0.276, 0.214],
+               [4.5, -0.27, 0.255], [5, -0.278, 0.3], [6, -0.344, 0.406], [7, -0.45, 0.534],
+               [8, -0.582, 0.691], [10, -0.94, 1.117], [12, -1.474, 1.752], [15, -2.808, 3.336]]
     inputs:
       cones: {from: sim/cones, policy: queue, depth: 8}
       state: ekf/state

@@ -25,5 +25,6 @@ nodes:
     group: perception
     inputs: {tracked: tracker/tracked}
   mapper:
+    params: {range_calibration: null}  # the modelled perception's calibration is not this camera's
     inputs:
       cones: {from: positioning/cones, policy: queue, depth: 8}
