@@ -27,7 +27,9 @@ skidpad spaces its rings and lanes otherwise, and colours them otherwise), so a 
 fit of the project's own file onto such cones locks on the wrong neighbours.
 :func:`skidpad_lines` places the rule's circles and lane edges on a layout file's own cones, and
 :func:`align_to_lines` fits the mapped cones onto them, colours aside (trimmed point-to-line
-ICP from guesses around the start-pose prior).
+ICP from guesses around the start-pose prior). The cones it fits are best placed again from
+single looks corrected for the camera's range bias (:func:`cones_from_looks`): a map's cones are
+all seen short along the entry, which the fit reads as a shift of the circles.
 """
 
 from __future__ import annotations
