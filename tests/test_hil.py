@@ -169,6 +169,33 @@ def test_hil_vcu_goes_to_emergency_on_comms_loss_when_the_as_dies(tmp_path):
     assert 80.0 <= cl["after_ms"] <= 130.0, cl
     assert result["emergency"]["cause"] == "comms_loss" and result["as_on_bus"]
     assert result["bus"]["rx_frames"] > 0 and result["gnss"]["bytes_written"] > 0
+    # where the car was: the ground truth at 10 Hz of world time, from the AS's first frame
+    path = np.array(result["path"]["rows"])
+    assert result["path"]["fields"][0] == "t_s" and len(path) >= 5
+    gaps = np.diff(path[:, 0])  # each the period, or the first step after it (a late one)
+    assert path[0, 0] < 0.05 and np.all(gaps >= 0.099)
+    assert np.all(gaps <= 0.1 + result["max_step_gap_ms"] / 1e3 + 0.002)
+    assert np.allclose(path[:, 1:3], path[0, 1:3])  # it never moved: no Go
+
+
+def test_the_stream_culls_only_cones_the_renderer_would_not_draw(monkeypatch):
+    import fsactors.sim.camera as sim_camera
+    from fsactors.hil.camera_stream import StreamConfig, _renderer, in_view
+
+    monkeypatch.setattr(sim_camera, "_CONE_SHADE_SD", 0.0)  # no per-cone draw: same pixels
+    renderer, xy, color = _renderer(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
+    renderer._noise = None
+    kept = []
+    for x, y, yaw in ((-15.0, 0.3, 0.05), (0.0, 0.0, 0.0), (9.1, -9.1, -1.57), (-6.0, 3.0, 2.5)):
+        c, s = np.cos(yaw), np.sin(yaw)
+        d = xy - (x, y)
+        base = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+        k = in_view(renderer, base)
+        all_left, all_right, _ = renderer.render(base, color, car_pose_map=(x, y, yaw))
+        left, right, _ = renderer.render(base[k], color[k], car_pose_map=(x, y, yaw))
+        assert np.array_equal(left, all_left) and np.array_equal(right, all_right)
+        kept.append(k.mean())
+    assert 0.05 < min(kept) < 0.5  # it does drop cones (on the circles most), never all
 
 
 def test_keyboard_operator_switches_the_car_on_and_presses_the_res_estop():

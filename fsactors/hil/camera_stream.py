@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 POSE_FIELDS = 6  # t, x, y, yaw, v, yaw_rate
+CULL_MARGIN_M = 1.0  # the view cull keeps cones this far outside the frustum (cone, baseline)
 LATENCY_EMA = 0.2  # weight of the latest frame in the latency estimate
 
 
@@ -109,6 +110,19 @@ def _renderer(cfg: StreamConfig):
     return r, xy, color
 
 
+def in_view(renderer, xy_base: np.ndarray) -> np.ndarray:
+    """Which cones (base_link, m) the renderer may draw: within its range of the left camera,
+    ahead of it and inside its horizontal field of view, each widened by ``CULL_MARGIN_M`` (a
+    cone's size, the right eye's offset). The renderer projects every cone it is given (the
+    most of its time on a track's hundreds); those it would cull anyway are dropped here."""
+    m, c = renderer.mount, renderer.calib
+    d = xy_base - (m.x, m.y)
+    tan_half = max(c.cx, c.width - c.cx) / c.fx
+    return ((np.hypot(d[:, 0], d[:, 1]) <= renderer.params.max_range_m)
+            & (d[:, 0] > -CULL_MARGIN_M)
+            & (np.abs(d[:, 1]) <= np.maximum(d[:, 0], 0.0) * tan_half + CULL_MARGIN_M))
+
+
 def _serve(cfg: StreamConfig, shared, stop, conn) -> None:
     import cv2
 
@@ -147,7 +161,9 @@ def _serve(cfg: StreamConfig, shared, stop, conn) -> None:
             c, s = math.cos(yaw), math.sin(yaw)
             d = cones_xy - [x, y]
             xy_base = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
-            left, right, _ = renderer.render(xy_base, cones_color, car_pose_map=(x, y, yaw))
+            seen_now = in_view(renderer, xy_base)
+            left, right, _ = renderer.render(xy_base[seen_now], cones_color[seen_now],
+                                             car_pose_map=(x, y, yaw))
             ok, jpeg = cv2.imencode(".jpg", np.hstack([left, right]),
                                     [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
             if not ok:

@@ -34,6 +34,7 @@ from fsactors.sim.world import MISSION_AMI, SimWorld
 PCAN_GPS_IDS = frozenset(range(PCAN_GPS_ID_RANGE[0], PCAN_GPS_ID_RANGE[1] + 1))
 AS_NAMES = {s: s.name.lower() for s in AsState}
 AT_REST_MPS = 0.01  # the car's speed (m/s) below which it stands
+PATH_PERIOD_S = 0.1  # world s between the ground-truth poses kept for the report
 
 
 @dataclass
@@ -119,6 +120,7 @@ class HilCar:
         self.end_reason = ""
         # the VCU's faults when the run was over (an AS that then exits adds AI_COMMS_LOST)
         self.faults_at_end: list[str] | None = None
+        self.path: list[tuple[float, ...]] = []  # ground truth: world s, x, y (m), yaw (rad), v (m/s)
 
     # --- the loop ------------------------------------------------------------------------------
 
@@ -219,8 +221,11 @@ class HilCar:
             self.say(f"hil: t={t:7.2f} s  VCU {AS_NAMES[state]}")
         if state is AsState.EMERGENCY and self.emergency is None:
             self._on_emergency(t)
+        tr = out.truth
+        if not self.path or t >= self.path[-1][0] + PATH_PERIOD_S:
+            self.path.append((round(t, 3), round(tr.x, 3), round(tr.y, 3), round(tr.yaw, 4),
+                              round(tr.v, 3)))
         if self.camera is not None:
-            tr = out.truth
             self.camera.pose(self.t0 + t, tr.x, tr.y, tr.yaw, tr.v, tr.yaw_rate)
 
     def _on_emergency(self, t: float) -> None:
@@ -263,6 +268,7 @@ class HilCar:
     def report(self) -> dict[str, Any]:
         w = self.world
         ref = w.referee.status() if w.referee is not None else None
+        laps = w.referee.summary()["laps"] if w.referee is not None else []
         comms = self.emergency is not None and self.emergency["cause"] == "comms_loss"
         return {
             "mission": w.mission,
@@ -277,8 +283,11 @@ class HilCar:
             "emergency": self.emergency,
             "comms_loss": {"detected": comms, "timeout_ms": round(w.vcu.comms_timeout_s * 1e3, 1),
                            "after_ms": self.emergency["since_last_ai_frame_ms"] if comms else None},
-            "laps": [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
-                     for i, (t, timed) in enumerate(ref.laps)] if ref is not None else [],
+            # end_s: world s; circle: the skidpad circle the referee saw the lap on
+            "laps": [{"index": i + 1, "time_s": round(lap["time_s"], 3), "timed": lap["timed"],
+                      "end_s": round(lap["end_s"], 3),
+                      **({"circle": lap["circle"]} if "circle" in lap else {})}
+                     for i, lap in enumerate(laps)],
             "cones_hit": ref.cones_hit if ref is not None else 0,
             "cones_hit_xy": [[round(x, 2), round(y, 2)] for x, y in ref.hit_xy]
             if ref is not None else [],
@@ -298,6 +307,8 @@ class HilCar:
             "operator": [list(c) for c in self.operator.log] if self.operator else None,
             "cone_link": {"sent": self.cones.sent, "errors": self.cones.errors}
             if self.cones is not None else None,
+            "path": {"fields": ["t_s", "x_m", "y_m", "yaw_rad", "v_mps"],
+                     "rows": [list(r) for r in self.path]},
         }
 
 
