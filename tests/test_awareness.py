@@ -119,6 +119,29 @@ def test_skidpad_circles_crossings_and_timed_laps():
     assert tr2.update(9.125, 4.0, 0.0).out_of_track  # 4 m from the centre: inside the inner ring
 
 
+def test_skidpad_crossings_follow_a_layout_that_moves_or_comes_late():
+    """Vision may place the circles late or wrong on the entry lane: the crossings are those of
+    the path driven against the circles as the latest layout has them, so the lap count never
+    runs a circle out of step with where the car really crossed."""
+    lay, pts = skidpad_path()
+    rc, lc = np.asarray(lay.right_center), np.asarray(lay.left_center)
+    n_entry = 36  # the entry lane's points: the central line is at y = 0
+    short = np.array([0.0, -6.0])  # a first alignment 6 m short of the true line
+    tr = MapAwarenessTracker("skidpad")
+    tr.set_skidpad(rc + short, lc + short)
+    drive(tr, pts[:n_entry - 8])  # to y = -4: past the misplaced line
+    assert tr.state.central_crossings == 1
+    tr.set_skidpad(rc, lc)  # the refined layout: the line is ahead of the car again
+    assert tr.state.central_crossings == 0 and tr.state.skidpad_circle == ""
+    states = drive(tr, pts[n_entry - 8:-1])
+    assert states[-1][6] == 5 and states[-1][2]  # entry, right x2, left x2, exit: as on the road
+    late = MapAwarenessTracker("skidpad")  # no layout until the car is on the right circle
+    drive(late, pts[:n_entry + 10])
+    assert late.state.central_crossings == 0
+    late.set_skidpad(rc, lc)
+    assert late.state.central_crossings == 1 and late.state.skidpad_circle == "right"
+
+
 def test_node_emits_awareness_with_trace():
     circ = random_circuit(9)
     node = AwarenessNode("aw", {"path_mode": "autocross"})

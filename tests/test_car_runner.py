@@ -152,6 +152,15 @@ def test_skidpad_laps_from_map_awareness():
     assert [lap["end_s"] for lap in got] == [13.0, 18.5, 24.0, 29.0]
 
 
+def test_skidpad_lap_one_starts_at_the_crossing_a_moved_layout_keeps():
+    laps = AwarenessLaps()
+    laps.on_awareness(_aw(7.0, 1, central_crossings=1))  # on a line placed short of the true one
+    laps.on_awareness(_aw(7.5, 0, central_crossings=0))  # the refined layout: not crossed yet
+    for t, n in ((8.0, 1), (14.0, 2)):
+        laps.on_awareness(_aw(t, n, central_crossings=n, laps_completed=n - 1))
+    assert [(lap["time_s"], lap["end_s"]) for lap in laps.laps()] == [(6.0, 14.0)]
+
+
 def test_loop_laps_start_at_the_first_motion():
     laps = AwarenessLaps()
     laps.on_awareness(_aw(1.0, 0))

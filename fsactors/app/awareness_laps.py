@@ -29,6 +29,8 @@ class AwarenessLaps:
             self.moved_t = stamp
 
     def on_awareness(self, msg: MapAwareness) -> None:
+        if not self._count and not msg.central_crossings and msg.lap_kind != "timed":
+            self._start_t = None  # (again) before the first counted lap: a layout moved the line
         if self._start_t is None and msg.laps_completed == self._count and (
                 msg.central_crossings >= 1 or msg.lap_kind == "timed"):
             self._start_t = msg.stamp  # on the first counted lap

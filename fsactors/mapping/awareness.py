@@ -169,6 +169,7 @@ class MapAwarenessTracker:
         self._skid: tuple[np.ndarray, np.ndarray] | None = None
         self._prev: np.ndarray | None = None
         self._crossings = 0
+        self._skid_path: list[np.ndarray] = []  # skidpad: every pose since the start (map, m)
 
     # --- geometry --------------------------------------------------------------------------------
 
@@ -194,7 +195,14 @@ class MapAwarenessTracker:
             self._bounds = (np.asarray(left, float), np.asarray(right, float), closed)
 
     def set_skidpad(self, right_center, left_center) -> None:
+        """The circle centres (map, m). The central crossings are counted again on the path
+        driven so far: a layout that comes (or moves) after the car passed the line counts
+        the crossings that the car made of the line as the layout now places it, not those of
+        a line it no longer has."""
         self._skid = (np.asarray(right_center, float), np.asarray(left_center, float))
+        if self.start_pose is not None and len(self._skid_path) > 1:
+            self._crossings = self._central_crossings(np.asarray(self._skid_path))
+            self._skidpad_state(self._skid_path[-1])
 
     # --- update ----------------------------------------------------------------------------------
 
@@ -291,17 +299,44 @@ class MapAwarenessTracker:
                      for line in (left, right)]
         return Gate(b + reach[0] * n, b - reach[1] * n, f)
 
-    def _skidpad_step(self, a: np.ndarray, b: np.ndarray) -> None:
-        if self._skid is None or self.start_pose is None:
-            return
+    def _central_line(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(end, end, entry direction) of the central section the crossings are counted on."""
         rc, lc = self._skid
-        st = self.state
         yaw = self.start_pose[2]
-        entry = np.array([math.cos(yaw), math.sin(yaw)])
         mid, e = 0.5 * (rc + lc), (lc - rc) / np.hypot(*(lc - rc))
         w = self.central_halfwidth_m
-        if (b - a) @ entry > 0 and _segments_intersect(a, b, mid - w * e, mid + w * e):
+        return mid - w * e, mid + w * e, np.array([math.cos(yaw), math.sin(yaw)])
+
+    def _central_crossings(self, path: np.ndarray) -> int:
+        """Forward crossings of the central section by the moves of ``path`` (N,2)."""
+        c, d, entry = self._central_line()
+        a, r = path[:-1], np.diff(path, axis=0)
+        s = d - c
+        den = r[:, 0] * s[1] - r[:, 1] * s[0]
+        ok = np.abs(den) >= 1e-12
+        den = np.where(ok, den, 1.0)
+        q = c - a
+        t = (q[:, 0] * s[1] - q[:, 1] * s[0]) / den
+        u = (q[:, 0] * r[:, 1] - q[:, 1] * r[:, 0]) / den
+        return int(np.count_nonzero(ok & (t > 0.0) & (t <= 1.0) & (u >= 0.0) & (u <= 1.0)
+                                    & (r @ entry > 0)))
+
+    def _skidpad_step(self, a: np.ndarray, b: np.ndarray) -> None:
+        if self.start_pose is None:
+            return
+        if not self._skid_path:
+            self._skid_path.append(a)
+        self._skid_path.append(b)
+        if self._skid is None:
+            return
+        c, d, entry = self._central_line()
+        if (b - a) @ entry > 0 and _segments_intersect(a, b, c, d):
             self._crossings += 1
+        self._skidpad_state(b)
+
+    def _skidpad_state(self, b: np.ndarray) -> None:
+        st, mid = self.state, 0.5 * sum(self._skid)
+        entry = self._central_line()[2]
         n = self._crossings
         st.central_crossings = n
         st.skidpad_circle = "" if n == 0 else "right" if n <= 2 else "left" if n <= 4 else "exit"
