@@ -176,6 +176,7 @@ def test_hil_vcu_goes_to_emergency_on_comms_loss_when_the_as_dies(tmp_path):
     assert path[0, 0] < 0.05 and np.all(gaps >= 0.099)
     assert np.all(gaps <= 0.1 + result["max_step_gap_ms"] / 1e3 + 0.002)
     assert np.allclose(path[:, 1:3], path[0, 1:3])  # it never moved: no Go
+    assert result["line_crossings"] == [[]]  # the skidpad's one timing line, never crossed
 
 
 def test_the_stream_culls_only_cones_the_renderer_would_not_draw(monkeypatch):
@@ -196,6 +197,19 @@ def test_the_stream_culls_only_cones_the_renderer_would_not_draw(monkeypatch):
         assert np.array_equal(left, all_left) and np.array_equal(right, all_right)
         kept.append(k.mean())
     assert 0.05 < min(kept) < 0.5  # it does drop cones (on the circles most), never all
+
+
+def test_line_crossings_say_where_the_car_crossed_the_timing_line():
+    from fsactors.hil.car import line_crossings
+
+    gate = (np.array([0.0, 1.5]), np.array([0.0, -1.5]))  # the skidpad's, crossed along +x
+    wb = 1.5
+    rows = [(0.1 * k, -3.0 + 0.5 * k - 0.75, 0.5, 0.0, 5.0) for k in range(12)]  # at y = 0.5
+    rows += [(2.0 + 0.1 * k, 3.0 - 0.5 * k - 0.75, 0.0, np.pi, 5.0) for k in range(12)]  # back
+    rows += [(4.0 + 0.1 * k, -3.0 + 0.5 * k - 0.75, 3.2, 0.0, 5.0) for k in range(12)]  # wide
+    got = line_crossings(rows, gate, wb)
+    assert [(c["offset_m"], c["in_gate"]) for c in got] == [(0.5, True), (3.2, False)]
+    assert abs(got[0]["t_s"] - 0.6) < 1e-9 and abs(got[1]["t_s"] - 4.6) < 1e-9
 
 
 def test_keyboard_operator_switches_the_car_on_and_presses_the_res_estop():

@@ -24,10 +24,14 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+import numpy as np
+
 from fsactors.hw.pcan_gps import PCAN_GPS_ID_RANGE
 from fsactors.messages import AsState, ConeObservations, ImuBatch, MagHeading, SerialChunk
 from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
+from fsactors.sim import tracks as T
 from fsactors.sim.pcan_gps import SimPcanGps
+from fsactors.sim.referee import GATE_MARGIN_M
 from fsactors.sim.vcu import PERIOD_S
 from fsactors.sim.world import MISSION_AMI, SimWorld
 
@@ -35,6 +39,7 @@ PCAN_GPS_IDS = frozenset(range(PCAN_GPS_ID_RANGE[0], PCAN_GPS_ID_RANGE[1] + 1))
 AS_NAMES = {s: s.name.lower() for s in AsState}
 AT_REST_MPS = 0.01  # the car's speed (m/s) below which it stands
 PATH_PERIOD_S = 0.1  # world s between the ground-truth poses kept for the report
+LINE_REACH_M = 10.0  # crossings of a timing line this far from its centre are reported
 
 
 @dataclass
@@ -309,7 +314,36 @@ class HilCar:
             if self.cones is not None else None,
             "path": {"fields": ["t_s", "x_m", "y_m", "yaw_rad", "v_mps"],
                      "rows": [list(r) for r in self.path]},
+            "line_crossings": [line_crossings(self.path, g, w.referee.wheelbase)
+                               for g in w.track.gates] if w.referee is not None else [],
         }
+
+
+def line_crossings(path: list[tuple[float, ...]], gate, wheelbase: float,
+                   reach_m: float = LINE_REACH_M) -> list[dict[str, Any]]:
+    """Where the car crossed a timing line (``gate``: its two posts, map m) forwards, as the
+    referee judges it (the point half a wheelbase ahead of base_link), from the path's rows
+    (world s, x, y, yaw, ...): each crossing within ``reach_m`` of the line's centre with its
+    time (world s, interpolated), its offset along the line from the centre (m, + towards the
+    left post) and whether it was within the posts and the referee's margin, where a
+    crossing counts. A car that leaves the lane at the line crosses it outside."""
+    p1, p2 = (np.asarray(g, float) for g in gate)
+    mid, half = 0.5 * (p1 + p2), 0.5 * float(np.hypot(*(p1 - p2)))
+    axis = (p1 - p2) / (2.0 * half)
+    fwd = T.gate_forward(gate)
+    rows = np.asarray(path, float).reshape(-1, 5)
+    t, yaw = rows[:, 0], rows[:, 3]
+    c = rows[:, 1:3] + 0.5 * wheelbase * np.column_stack([np.cos(yaw), np.sin(yaw)]) - mid
+    ahead = c @ fwd
+    out = []
+    for k in np.flatnonzero((ahead[:-1] < 0.0) & (ahead[1:] >= 0.0)):
+        w = -ahead[k] / (ahead[k + 1] - ahead[k])
+        off = float(((1 - w) * c[k] + w * c[k + 1]) @ axis)
+        if abs(off) <= reach_m:
+            out.append({"t_s": round(float((1 - w) * t[k] + w * t[k + 1]), 3),
+                        "offset_m": round(off, 2),
+                        "in_gate": abs(off) <= half + GATE_MARGIN_M})
+    return out
 
 
 def own_ids() -> frozenset[int]:
