@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from fsactors.hil.camera_stream import CameraStream, StreamConfig, _renderer, in_view
+from fsactors.hil.camera_stream import CameraStream, StreamConfig, in_view, renderer_for
 from fsactors.hw.camera import OpenCvGrabber
 from fsactors.perception.backends import ConeNetDetector
 
@@ -90,7 +90,7 @@ def _base(xy: np.ndarray, pose) -> np.ndarray:
 
 def render_costs() -> dict:
     """CPU ms a stereo frame, the whole track given to the renderer vs the view cull."""
-    renderer, xy, color = _renderer(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
+    renderer, xy, color = renderer_for(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
     cpu = {"all": [], "culled": []}
     for pose in _poses():
         base = _base(xy, pose)
@@ -111,7 +111,7 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def detector_costs() -> list[dict]:
     """Per detector input size: CPU and wall ms a left image, recall within 10 and 20 m."""
-    renderer, xy, color = _renderer(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
+    renderer, xy, color = renderer_for(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
     frames = []
     for pose in _poses():
         left, _, truth = renderer.render(_base(xy, pose), color, car_pose_map=pose, stereo=False)

@@ -181,10 +181,10 @@ def test_hil_vcu_goes_to_emergency_on_comms_loss_when_the_as_dies(tmp_path):
 
 def test_the_stream_culls_only_cones_the_renderer_would_not_draw(monkeypatch):
     import fsactors.sim.camera as sim_camera
-    from fsactors.hil.camera_stream import StreamConfig, _renderer, in_view
+    from fsactors.hil.camera_stream import StreamConfig, in_view, renderer_for
 
     monkeypatch.setattr(sim_camera, "_CONE_SHADE_SD", 0.0)  # no per-cone draw: same pixels
-    renderer, xy, color = _renderer(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
+    renderer, xy, color = renderer_for(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
     renderer._noise = None
     kept = []
     for x, y, yaw in ((-15.0, 0.3, 0.05), (0.0, 0.0, 0.0), (9.1, -9.1, -1.57), (-6.0, 3.0, 2.5)):

@@ -1,10 +1,12 @@
 """Hardware in the loop in two processes (issue 29, Must show): ``fsactors hil`` as the car and
 ``fsactors start --hardware car`` as the AS share nothing but the bus, the GNSS pty and the cone
-link. The skidpad completes on the wall clock (both reports: finished, 4 laps, 0 cones hit), the
-EBS test ends in the RES's emergency (the acceleration's run: bench/README.md); killing the AS
-process mid-run sends the HIL's VCU to emergency on its 100 ms comms-loss
-timeout. Modelled perception over the cone link: the camera stream and the detector do not run
-at 10 fps on this shared machine (docs/hil.md, bench/README.md).
+link or the camera stream. With modelled perception over the cone link: the skidpad completes
+on the wall clock (both reports: finished, 4 laps, 0 cones hit), the EBS test ends in the RES's
+emergency, and killing the AS process mid-run sends the HIL's VCU to emergency on its 100 ms
+comms-loss timeout. With vision (the camera stream at 640x360 per eye, the detector, tracker and
+positioning beside the AS): skidpad, acceleration and the EBS test, where this machine can
+stream and detect at 10 fps now (measured first; skipped, with the figures, where it cannot:
+bench/README.md).
 
 Every process is started here and ended by its PID (the AS's Ray processes: by the run's
 RAY_TMPDIR, as tests/test_dual_computer.py does)."""
@@ -22,6 +24,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 
@@ -33,10 +36,14 @@ CLI = [sys.executable, "-m", "fsactors.cli"]
 DEADLINE_S = 420
 
 
-def _car_file(tmp: Path, can_port: int, cone_port: int) -> Path:
-    text = (ROOT / "fsactors/configs/cars/hil_model.yaml").read_text()
-    text = text.replace("udp_port: 43130", f"udp_port: {can_port}")
-    text = text.replace("cone_link_port: 43131", f"cone_link_port: {cone_port}")
+def _car_file(tmp: Path, perception: str, port: int) -> Path:
+    """The car file of ``perception`` (model: hil_model.yaml, vision: hil.yaml) on ``port``
+    (CAN), ``port + 1`` (cone link, camera stream) and a GNSS link in ``tmp``."""
+    name = "hil_model" if perception == "model" else "hil"
+    text = (ROOT / f"fsactors/configs/cars/{name}.yaml").read_text()
+    text = text.replace("udp_port: 43130", f"udp_port: {port}")
+    text = text.replace("cone_link_port: 43131", f"cone_link_port: {port + 1}")
+    text = text.replace("127.0.0.1:8764", f"127.0.0.1:{port + 1}")
     text = text.replace("/tmp/fsactors-hil/gnss", str(tmp / "gnss"))
     path = tmp / "car.yaml"
     path.write_text(text)
@@ -44,17 +51,20 @@ def _car_file(tmp: Path, can_port: int, cone_port: int) -> Path:
 
 
 class _Pair:
-    """The HIL and the AS of one run, on ports of their own."""
+    """The HIL and the AS of one run, on ports of their own; ``perception``: model (the cone
+    link) or vision (the camera stream)."""
 
-    def __init__(self, mission: str):
+    def __init__(self, mission: str, perception: str = "model"):
         self.tmp = Path(tempfile.mkdtemp(prefix="fsa-hil-", dir="/tmp"))  # short: Ray's sockets
         port = 44000 + os.getpid() % 5000 * 2
-        self.car = _car_file(self.tmp, port, port + 1)
+        self.car = _car_file(self.tmp, perception, port)
         env = {**os.environ, "PYTHONPATH": str(ROOT), "RAY_TMPDIR": str(self.tmp / "ray")}
         (self.tmp / "ray").mkdir()
+        link = ["--cone-port", str(port + 1)] if perception == "model" else \
+            ["--camera-port", str(port + 1)]
         self.hil = subprocess.Popen(
-            [*CLI, "hil", "--mission", mission, "--perception", "model", "--out",
-             str(self.tmp / "hil"), "--can-port", str(port), "--cone-port", str(port + 1),
+            [*CLI, "hil", "--mission", mission, "--perception", perception, "--out",
+             str(self.tmp / "hil"), "--can-port", str(port), *link,
              "--gnss-link", str(self.tmp / "gnss"), "--wait", "300"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
         self.lines: list[str] = []
@@ -152,3 +162,65 @@ def test_killing_the_as_mid_run_is_a_comms_loss_emergency():
         (hil["emergency"], hil["as_history"])
     assert "AI_COMMS_LOST" in hil["vcu_faults"]
     assert hil["comms_loss"]["after_ms"] <= 130.0  # its 100 ms timeout, a few 10 ms cycles
+
+
+# --- vision: the camera stream, detector, tracker and positioning beside the AS -------------------
+
+VISION_FRAME_MS = 120.0  # one frame's render, encode, decode and detection, one after another
+VISION_PROBE_FRAMES = 8
+
+
+def _vision_frame_ms() -> float:
+    """Wall ms of one frame of the vision path here and now, its stages one after another (the
+    median of a few skidpad frames): the stream renders and encodes it (hil.camera_stream), the
+    camera node decodes it, the detector runs on its left image. At 10 fps the two processes
+    have 2 x 100 ms of the machine's two cores a frame, less the AS's share and a margin."""
+    import cv2
+
+    from fsactors.hil.camera_stream import StreamConfig, in_view, renderer_for
+    from fsactors.perception.backends import ConeNetDetector
+
+    renderer, xy, color = renderer_for(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
+    detector = ConeNetDetector()
+    took = []
+    for i in range(VISION_PROBE_FRAMES + 1):
+        t0 = time.perf_counter()
+        base = xy - (-15.0 + i, 0.0)
+        k = in_view(renderer, base)
+        left, right, _ = renderer.render(base[k], color[k], car_pose_map=(-15.0 + i, 0.0, 0.0))
+        jpeg = cv2.imencode(".jpg", np.hstack([left, right]), [cv2.IMWRITE_JPEG_QUALITY, 85])[1]
+        frame = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
+        detector.detect(np.ascontiguousarray(frame[:, :frame.shape[1] // 2]))
+        took.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(took[1:]))  # the first one warms the detector up
+
+
+@pytest.fixture(scope="module")
+def vision_capacity():
+    ms = _vision_frame_ms()
+    if ms > VISION_FRAME_MS:
+        pytest.skip(f"this machine cannot stream and detect at 10 fps now: a frame took {ms:.0f} "
+                    f"ms wall (render, encode, decode, detect; load average "
+                    f"{os.getloadavg()[0]:.1f}), the vision HIL needs <= {VISION_FRAME_MS:.0f}")
+    return ms
+
+
+@pytest.mark.parametrize("mission", ["skidpad", "acceleration", "ebs_test"])
+def test_vision_missions_in_two_processes(mission, vision_capacity):
+    rep, hil, err = _Pair(mission, "vision").finish()
+    assert hil is not None and rep is not None, err[-3000:]
+    cam = hil["camera"]
+    assert cam["fps"] >= 10.0 and cam["width"] == 1280 and cam["height"] == 360, cam
+    assert rep["nodes"]["detector"]["health"]["frames"] > 0
+    assert rep["latency"]["camera->command"]["n"] > 0
+    assert hil["cones_hit"] == 0 and not hil["dnf"], (hil["dnf_reason"], hil["cones_hit_xy"])
+    assert rep["completed"], (rep["final_as_state"], rep["emergency_reason"])
+    if mission == "ebs_test":
+        assert hil["final_vcu_state"] == "emergency" and hil["emergency"]["cause"] == "res_estop"
+        assert rep["final_as_state"] == "emergency" and rep["ebs_triggered"]
+        return
+    laps = {"skidpad": 4, "acceleration": 1}[mission]
+    assert hil["finished"] and hil["referee_finished"] and len(hil["laps"]) == laps, hil["laps"]
+    assert rep["final_as_state"] == "finished" and len(rep["laps"]) == laps
+    for a, b in zip(rep["laps"], hil["laps"]):  # the car's own laps are the referee's
+        assert abs(a["time_s"] - b["time_s"]) < 0.3 and a["timed"] == b["timed"], (a, b)

@@ -94,7 +94,7 @@ class CameraStream:
         return stats
 
 
-def _renderer(cfg: StreamConfig):
+def renderer_for(cfg: StreamConfig):
     """(renderer, cones_xy, cones_color) as the camera node's simulated source builds them."""
     from fsactors.hw.stereo import load_camera_config
     from fsactors.sim.camera import StereoRenderer
@@ -129,7 +129,7 @@ def _serve(cfg: StreamConfig, shared, stop, conn) -> None:
     from fsactors.hil.mjpeg import MjpegServer
 
     try:
-        renderer, cones_xy, cones_color = _renderer(cfg)
+        renderer, cones_xy, cones_color = renderer_for(cfg)
         server = MjpegServer(cfg.port).start()
     except Exception as e:  # noqa: BLE001 - reported to the parent as one line
         conn.send(("error", f"{type(e).__name__}: {e}"))

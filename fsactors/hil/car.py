@@ -125,7 +125,8 @@ class HilCar:
         self.end_reason = ""
         # the VCU's faults when the run was over (an AS that then exits adds AI_COMMS_LOST)
         self.faults_at_end: list[str] | None = None
-        self.path: list[tuple[float, ...]] = []  # ground truth: world s, x, y (m), yaw (rad), v (m/s)
+        # the ground truth every PATH_PERIOD_S: world s, x, y (m), yaw (rad), v (m/s)
+        self.path: list[tuple[float, ...]] = []
 
     # --- the loop ------------------------------------------------------------------------------
 
