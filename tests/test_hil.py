@@ -169,6 +169,47 @@ def test_hil_vcu_goes_to_emergency_on_comms_loss_when_the_as_dies(tmp_path):
     assert 80.0 <= cl["after_ms"] <= 130.0, cl
     assert result["emergency"]["cause"] == "comms_loss" and result["as_on_bus"]
     assert result["bus"]["rx_frames"] > 0 and result["gnss"]["bytes_written"] > 0
+    # where the car was: the ground truth at 10 Hz of world time, from the AS's first frame
+    path = np.array(result["path"]["rows"])
+    assert result["path"]["fields"][0] == "t_s" and len(path) >= 5
+    gaps = np.diff(path[:, 0])  # each the period, or the first step after it (a late one)
+    assert path[0, 0] < 0.05 and np.all(gaps >= 0.099)
+    assert np.all(gaps <= 0.1 + result["max_step_gap_ms"] / 1e3 + 0.002)
+    assert np.allclose(path[:, 1:3], path[0, 1:3])  # it never moved: no Go
+    assert result["line_crossings"] == [[]]  # the skidpad's one timing line, never crossed
+
+
+def test_the_stream_culls_only_cones_the_renderer_would_not_draw(monkeypatch):
+    import fsactors.sim.camera as sim_camera
+    from fsactors.hil.camera_stream import StreamConfig, in_view, renderer_for
+
+    monkeypatch.setattr(sim_camera, "_CONE_SHADE_SD", 0.0)  # no per-cone draw: same pixels
+    renderer, xy, color = renderer_for(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 15))
+    renderer._noise = None
+    kept = []
+    for x, y, yaw in ((-15.0, 0.3, 0.05), (0.0, 0.0, 0.0), (9.1, -9.1, -1.57), (-6.0, 3.0, 2.5)):
+        c, s = np.cos(yaw), np.sin(yaw)
+        d = xy - (x, y)
+        base = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+        k = in_view(renderer, base)
+        all_left, all_right, _ = renderer.render(base, color, car_pose_map=(x, y, yaw))
+        left, right, _ = renderer.render(base[k], color[k], car_pose_map=(x, y, yaw))
+        assert np.array_equal(left, all_left) and np.array_equal(right, all_right)
+        kept.append(k.mean())
+    assert 0.05 < min(kept) < 0.5  # it does drop cones (on the circles most), never all
+
+
+def test_line_crossings_say_where_the_car_crossed_the_timing_line():
+    from fsactors.hil.car import line_crossings
+
+    gate = (np.array([0.0, 1.5]), np.array([0.0, -1.5]))  # the skidpad's, crossed along +x
+    wb = 1.5
+    rows = [(0.1 * k, -3.0 + 0.5 * k - 0.75, 0.5, 0.0, 5.0) for k in range(12)]  # at y = 0.5
+    rows += [(2.0 + 0.1 * k, 3.0 - 0.5 * k - 0.75, 0.0, np.pi, 5.0) for k in range(12)]  # back
+    rows += [(4.0 + 0.1 * k, -3.0 + 0.5 * k - 0.75, 3.2, 0.0, 5.0) for k in range(12)]  # wide
+    got = line_crossings(rows, gate, wb)
+    assert [(c["offset_m"], c["in_gate"]) for c in got] == [(0.5, True), (3.2, False)]
+    assert abs(got[0]["t_s"] - 0.6) < 1e-9 and abs(got[1]["t_s"] - 4.6) < 1e-9
 
 
 def test_keyboard_operator_switches_the_car_on_and_presses_the_res_estop():

@@ -24,16 +24,22 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+import numpy as np
+
 from fsactors.hw.pcan_gps import PCAN_GPS_ID_RANGE
 from fsactors.messages import AsState, ConeObservations, ImuBatch, MagHeading, SerialChunk
 from fsactors.sim.bridge import VCU_TX_IDS, BusPort, SerialPort
+from fsactors.sim import tracks as T
 from fsactors.sim.pcan_gps import SimPcanGps
+from fsactors.sim.referee import GATE_MARGIN_M
 from fsactors.sim.vcu import PERIOD_S
 from fsactors.sim.world import MISSION_AMI, SimWorld
 
 PCAN_GPS_IDS = frozenset(range(PCAN_GPS_ID_RANGE[0], PCAN_GPS_ID_RANGE[1] + 1))
 AS_NAMES = {s: s.name.lower() for s in AsState}
 AT_REST_MPS = 0.01  # the car's speed (m/s) below which it stands
+PATH_PERIOD_S = 0.1  # world s between the ground-truth poses kept for the report
+LINE_REACH_M = 10.0  # crossings of a timing line this far from its centre are reported
 
 
 @dataclass
@@ -119,6 +125,8 @@ class HilCar:
         self.end_reason = ""
         # the VCU's faults when the run was over (an AS that then exits adds AI_COMMS_LOST)
         self.faults_at_end: list[str] | None = None
+        # the ground truth every PATH_PERIOD_S: world s, x, y (m), yaw (rad), v (m/s)
+        self.path: list[tuple[float, ...]] = []
 
     # --- the loop ------------------------------------------------------------------------------
 
@@ -219,8 +227,11 @@ class HilCar:
             self.say(f"hil: t={t:7.2f} s  VCU {AS_NAMES[state]}")
         if state is AsState.EMERGENCY and self.emergency is None:
             self._on_emergency(t)
+        tr = out.truth
+        if not self.path or t >= self.path[-1][0] + PATH_PERIOD_S:
+            self.path.append((round(t, 3), round(tr.x, 3), round(tr.y, 3), round(tr.yaw, 4),
+                              round(tr.v, 3)))
         if self.camera is not None:
-            tr = out.truth
             self.camera.pose(self.t0 + t, tr.x, tr.y, tr.yaw, tr.v, tr.yaw_rate)
 
     def _on_emergency(self, t: float) -> None:
@@ -263,6 +274,7 @@ class HilCar:
     def report(self) -> dict[str, Any]:
         w = self.world
         ref = w.referee.status() if w.referee is not None else None
+        laps = w.referee.summary()["laps"] if w.referee is not None else []
         comms = self.emergency is not None and self.emergency["cause"] == "comms_loss"
         return {
             "mission": w.mission,
@@ -277,8 +289,11 @@ class HilCar:
             "emergency": self.emergency,
             "comms_loss": {"detected": comms, "timeout_ms": round(w.vcu.comms_timeout_s * 1e3, 1),
                            "after_ms": self.emergency["since_last_ai_frame_ms"] if comms else None},
-            "laps": [{"index": i + 1, "time_s": round(t, 3), "timed": timed}
-                     for i, (t, timed) in enumerate(ref.laps)] if ref is not None else [],
+            # end_s: world s; circle: the skidpad circle the referee saw the lap on
+            "laps": [{"index": i + 1, "time_s": round(lap["time_s"], 3), "timed": lap["timed"],
+                      "end_s": round(lap["end_s"], 3),
+                      **({"circle": lap["circle"]} if "circle" in lap else {})}
+                     for i, lap in enumerate(laps)],
             "cones_hit": ref.cones_hit if ref is not None else 0,
             "cones_hit_xy": [[round(x, 2), round(y, 2)] for x, y in ref.hit_xy]
             if ref is not None else [],
@@ -298,7 +313,38 @@ class HilCar:
             "operator": [list(c) for c in self.operator.log] if self.operator else None,
             "cone_link": {"sent": self.cones.sent, "errors": self.cones.errors}
             if self.cones is not None else None,
+            "path": {"fields": ["t_s", "x_m", "y_m", "yaw_rad", "v_mps"],
+                     "rows": [list(r) for r in self.path]},
+            "line_crossings": [line_crossings(self.path, g, w.referee.wheelbase)
+                               for g in w.track.gates] if w.referee is not None else [],
         }
+
+
+def line_crossings(path: list[tuple[float, ...]], gate, wheelbase: float,
+                   reach_m: float = LINE_REACH_M) -> list[dict[str, Any]]:
+    """Where the car crossed a timing line (``gate``: its two posts, map m) forwards, as the
+    referee judges it (the point half a wheelbase ahead of base_link), from the path's rows
+    (world s, x, y, yaw, ...): each crossing within ``reach_m`` of the line's centre with its
+    time (world s, interpolated), its offset along the line from the centre (m, + towards the
+    left post) and whether it was within the posts and the referee's margin, where a
+    crossing counts. A car that leaves the lane at the line crosses it outside."""
+    p1, p2 = (np.asarray(g, float) for g in gate)
+    mid, half = 0.5 * (p1 + p2), 0.5 * float(np.hypot(*(p1 - p2)))
+    axis = (p1 - p2) / (2.0 * half)
+    fwd = T.gate_forward(gate)
+    rows = np.asarray(path, float).reshape(-1, 5)
+    t, yaw = rows[:, 0], rows[:, 3]
+    c = rows[:, 1:3] + 0.5 * wheelbase * np.column_stack([np.cos(yaw), np.sin(yaw)]) - mid
+    ahead = c @ fwd
+    out = []
+    for k in np.flatnonzero((ahead[:-1] < 0.0) & (ahead[1:] >= 0.0)):
+        w = -ahead[k] / (ahead[k + 1] - ahead[k])
+        off = float(((1 - w) * c[k] + w * c[k + 1]) @ axis)
+        if abs(off) <= reach_m:
+            out.append({"t_s": round(float((1 - w) * t[k] + w * t[k + 1]), 3),
+                        "offset_m": round(off, 2),
+                        "in_gate": abs(off) <= half + GATE_MARGIN_M})
+    return out
 
 
 def own_ids() -> frozenset[int]:
