@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fsactors.mapping.ordering import SEARCH_AREAS, order_cones
+from fsactors.mapping.ordering import SEARCH_AREAS, _crossings, order_cones
 from fsactors.mapping.synthetic import hairpin_oval, random_circuit
 from fsactors.sim.track_formats import load_track
 from fsactors.sim.tracks import acceleration, generate, skidpad
@@ -73,6 +73,48 @@ def test_one_sided_visibility_and_no_orange_start():
     assert len(got) >= 0.95 * len(present)
     assert sum(b == present[(present.index(a) + 1) % len(present)]
                for a, b in zip(got, got[1:])) >= 0.97 * (len(got) - 1)
+
+
+def test_a_retry_step_does_not_cross_the_other_boundary():
+    """A straight lane seen to 20 m on its left and 25 m on its right, and beyond the right edge
+    the blue edge of a neighbouring stretch: the left chain's hairpin sector finds that stretch's
+    cone across the lane (nearer than any true next cone), a step across the right boundary; it
+    stops at its last seen cone instead of chaining the neighbour backwards."""
+    blue = np.column_stack([np.arange(0.0, 20.1, 5.0), np.full(5, 1.5)])
+    yellow = np.column_stack([np.arange(0.0, 25.1, 5.0), np.full(6, -1.5)])
+    beyond = np.column_stack([np.arange(2.5, 25.1, 5.0), np.full(5, -5.0)])
+    xy = np.vstack([blue, yellow, beyond])
+    col = np.r_[np.full(5, ConeColor.BLUE), np.full(6, ConeColor.YELLOW),
+                np.full(5, ConeColor.BLUE)]
+    res = order_cones(xy, col, (-2.0, 0.0, 0.0))
+    np.testing.assert_array_equal(res.left, np.arange(5))
+    np.testing.assert_array_equal(res.right, np.arange(5, 11))
+    _same_as_reference(xy, col, (-2.0, 0.0, 0.0))
+
+
+def test_chains_do_not_cross_on_the_development_set_seen_from_the_driven_line():
+    """Each development-set layout as the discovery lap maps it (every cone within 11 m and the
+    camera's 55 degrees of a point of the driven centre line so far, 0.1 m noise): the two
+    boundary chains cross each other in none but a few of the partial maps (chaining a
+    neighbouring stretch's cone across the lane made them cross)."""
+    rng = np.random.default_rng(0)
+    maps = crossed = 0
+    for path in DEV_SET:
+        track = load_track(path)
+        line = track.centerline
+        heading = np.diff(line, axis=0)
+        yaw = np.arctan2(heading[:, 1], heading[:, 0])
+        rel = track.cones_xy[:, None, :] - line[None, :-1, :]
+        bearing = (np.arctan2(rel[..., 1], rel[..., 0]) - yaw + np.pi) % (2 * np.pi) - np.pi
+        seen = (np.hypot(rel[..., 0], rel[..., 1]) <= 11.0) & (np.abs(bearing) <= np.radians(55))
+        for n in range(10, len(yaw), 15):
+            keep = np.flatnonzero(seen[:, :n].any(axis=1))
+            xy = track.cones_xy[keep] + rng.normal(0.0, 0.1, (len(keep), 2))
+            res = order_cones(xy, track.cones_color[keep], track.start_pose)
+            maps += 1
+            crossed += bool(len(res.left) > 1 and len(res.right) > 1 and _crossings(
+                *(np.hstack([xy[c[:-1]], xy[c[1:]]]) for c in (res.left, res.right))).any())
+    assert crossed <= 0.01 * maps
 
 
 def test_acceleration_straight_with_search_area_per_mission():

@@ -12,6 +12,13 @@ sector (hairpin). A chain that still stops is resumed along the other boundary's
 closes its loop when, after ``min_loop_m`` of travel, its first cone is the nearest cone in the
 area.
 
+A retry or resume step can reach a cone of our colour that belongs to a neighbouring stretch
+(compact layouts, where the next true cone is not yet mapped): across the lane, or beyond the
+gap between two stretches. So the chains are built twice when the first chaining has such a
+step: the second time each side's retry and resume steps must keep to the lane the other side's
+first chain shows (:class:`_Fence`: never cross its steps, and a cone beside its nearby steps
+lies within ``width_max`` of them). Steps the plain area finds are never fenced.
+
 Colour-unknown cones first get a side from the lane's geometry where a walk across the lane's
 triangles reaches them (:func:`fsactors.mapping.sides.assign_sides`); the rest, such as colourless
 clutter beside the track, are ignored.
@@ -136,11 +143,12 @@ class _Chainer:
         self.near = (_Neighbours(xy, color, self.tree, area.length / math.cos(area.half_angle))
                      if len(xy) else None)
 
-    def first(self, k, p, u, length, half_angle, want, used, sector=False):
+    def first(self, k, p, u, length, half_angle, want, used, sector=False, fence=None):
         """The nearest unused cone of colour ``want`` in the triangle with apex at ``p`` (cone
         ``k``, or None for a point that is no cone) along the unit vector ``u``, ``length``
         deep, or in the circular sector of radius ``length``: (index, dx, dy, distance from
-        ``p``), or None if there is none."""
+        ``p``), or None if there is none. ``fence``: a :class:`_Fence` the step from ``p`` to the
+        cone must keep to."""
         if self.near is None:
             return None
         r = length if sector else length / math.cos(half_angle)
@@ -153,9 +161,10 @@ class _Chainer:
             fwd = dx * ux + dy * uy
             lat = abs(dx * -uy + dy * ux)
             if sector:
-                if d > 0.1 and math.atan2(lat, fwd) <= half_angle:
-                    return j, dx, dy, d
-            elif 0.1 < fwd <= length and lat <= fwd * tan:
+                inside = d > 0.1 and math.atan2(lat, fwd) <= half_angle
+            else:
+                inside = 0.1 < fwd <= length and lat <= fwd * tan
+            if inside and (fence is None or not fence.blocks(p, dx, dy)):
                 return j, dx, dy, d
         return None
 
@@ -190,8 +199,10 @@ class _Chainer:
             yield v, a.length * a.long_factor, a.long_half_angle, False
         yield u, a.length * a.wide_factor, a.wide_angle, True
 
-    def extend(self, st: "_Chain") -> None:
-        """Grow a chain with search areas until none holds a cone or the loop closes."""
+    def extend(self, st: "_Chain", fence=None) -> None:
+        """Grow a chain with search areas until none holds a cone or the loop closes. A step
+        found by a retry (any area after the plain one) must keep to ``fence`` (a
+        :class:`_Fence`); each step's retry flag goes into ``st.retried``."""
         a = self.area
         while not st.closed:
             p = self.xy[st.cones[-1]] if st.cones else st.p0
@@ -199,10 +210,12 @@ class _Chainer:
             if first_ok:
                 st.used[st.cones[0]] = False  # the first cone may close the loop
             last = st.cones[-1] if st.cones else None
-            nxt = None
-            for u, length, half_angle, sector in self._attempts(p, st.u, st.turn, st.want,
-                                                                bool(st.cones)):
-                nxt = self.first(last, p, u, length, half_angle, st.want, st.used, sector)
+            nxt, retry = None, False
+            for i, (u, length, half_angle, sector) in enumerate(
+                    self._attempts(p, st.u, st.turn, st.want, bool(st.cones))):
+                retry = i > 0 or not st.cones
+                nxt = self.first(last, p, u, length, half_angle, st.want, st.used, sector,
+                                 fence if retry else None)
                 if nxt is not None:
                     break
             if first_ok:
@@ -212,12 +225,13 @@ class _Chainer:
             if first_ok and nxt[0] == st.cones[0]:
                 st.closed = True
                 return
-            st.append(*nxt)
+            st.append(*nxt, retried=retry)
 
-    def resume(self, st: "_Chain", guide: np.ndarray, max_steps: int = 8) -> bool:
+    def resume(self, st: "_Chain", guide: np.ndarray, max_steps: int = 8, fence=None) -> bool:
         """Restart a stopped chain along the other boundary's chain ``guide``: walk the guide
         from its cone nearest the chain's end, and take the nearest unused cone of our colour
-        within ``guide_radius`` of a guide cone and ahead of the end. True if one was found."""
+        within ``guide_radius`` of a guide cone and ahead of the end whose step keeps to
+        ``fence`` (a :class:`_Fence`). True if one was found."""
         if not st.cones or len(guide) < 2:
             return False
         p = self.xy[st.cones[-1]]
@@ -230,11 +244,14 @@ class _Chainer:
             idx = np.asarray(self.tree.query_ball_point(g, self.area.guide_radius), np.int64)
             idx = idx[(self.color[idx] == st.want) & ~st.used[idx]] if len(idx) else idx
             idx = idx[(self.xy[idx] - p) @ u > 0.5] if len(idx) else idx
+            if fence is not None and len(idx):
+                idx = idx[[not fence.blocks(p, *(self.xy[j] - p)) for j in idx.tolist()]]
             if len(idx):
                 st.u = u
                 j = int(idx[np.argmin(np.hypot(*(self.xy[idx] - g).T))])
                 step = self.xy[j] - p
-                st.append(j, float(step[0]), float(step[1]), float(np.hypot(*step)))
+                st.append(j, float(step[0]), float(step[1]), float(np.hypot(*step)),
+                          retried=True)
                 return True
         return False
 
@@ -249,9 +266,11 @@ class _Chain:
     travelled: float = 0.0
     closed: bool = False
     turn: float = 0.0  # heading change between the last two segments, rad
+    retried: list = field(default_factory=list)  # per cone: reached by a retry or resume step
 
-    def append(self, j: int, dx: float, dy: float, n: float) -> None:
-        """Add cone ``j``, ``(dx, dy)`` from the chain's last cone, ``n`` m away."""
+    def append(self, j: int, dx: float, dy: float, n: float, retried: bool = False) -> None:
+        """Add cone ``j``, ``(dx, dy)`` from the chain's last cone, ``n`` m away; ``retried``:
+        found by a retry area or a resume, not the plain search area."""
         if self.cones:
             ux, uy = dx / max(n, 1e-9), dy / max(n, 1e-9)
             vx, vy = float(self.u[0]), float(self.u[1])
@@ -260,7 +279,107 @@ class _Chain:
             self.travelled += n
             self.u = np.array([ux, uy])
         self.cones.append(int(j))
+        self.retried.append(bool(retried))
         self.used[j] = True
+
+
+def _segments(xy: np.ndarray, st: _Chain) -> tuple[np.ndarray, np.ndarray]:
+    """A chain's steps as segments (M, 4) = (x0, y0, x1, y1), and whether each was a retry's."""
+    c = np.asarray(st.cones, np.int64)
+    return np.hstack([xy[c[:-1]], xy[c[1:]]]).reshape(-1, 4), np.asarray(st.retried[1:], bool)
+
+
+def _crossings(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) bool: segment ``a[i]`` properly crosses ``b[j]`` (rows x0, y0, x1, y1)."""
+    def side(s, px, py):  # sign of the turn from segment s to the points, (len(s), n)
+        return np.sign((s[:, 2:3] - s[:, 0:1]) * (py - s[:, 1:2])
+                       - (s[:, 3:4] - s[:, 1:2]) * (px - s[:, 0:1]))
+    ab = side(a, b[None, :, 0], b[None, :, 1]) * side(a, b[None, :, 2], b[None, :, 3])
+    ba = side(b, a[None, :, 0], a[None, :, 1]) * side(b, a[None, :, 2], a[None, :, 3])
+    return (ab < 0) & (ba < 0).T
+
+
+def _beside(line: np.ndarray, plain: np.ndarray, q: np.ndarray) -> float:
+    """Distance (m) from point ``q`` to the polyline ``line`` (K >= 2, 2), less half the length
+    of the nearest segment where that is not ``plain`` (K - 1,) (a retry's step may skip a cone
+    and cut a corner: a hairpin's inner edge without its apex cone); 0 where the nearest point
+    is one of the polyline's two ends (``q`` lies beyond it, not beside it)."""
+    a, d = line[:-1], np.diff(line, axis=0)
+    t = ((q - a) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12)
+    dist = np.hypot(*(a + np.clip(t, 0.0, 1.0)[:, None] * d - q).T)
+    k = int(np.argmin(dist))
+    beyond = (k == 0 and t[0] <= 0.0) or (k == len(d) - 1 and t[-1] >= 1.0)
+    if beyond:
+        return 0.0
+    return float(dist[k]) - (0.0 if plain[k] else 0.5 * float(np.hypot(*d[k])))
+
+
+@dataclass(frozen=True)
+class _Fence:
+    """What a side's retry and resume steps must keep to, from the first chaining of the other
+    side: its steps (``segments`` (M, 4), never crossed), its cones in order (``line``
+    (K, 2)) and which of its steps the plain search area found (``plain`` (K - 1,)). The steps of the other side nearest the chain's end (from the cone before its
+    nearest to ``ahead`` cones after it) are the lane's far edge there: a step's cone beside
+    them must lie within ``width`` m of them (a neighbouring stretch's cone of our colour lies
+    beyond, on the far side of the other boundary or of the gap between the stretches); one
+    beyond their ends is no evidence either way (the other side's chain lags, or bends)."""
+
+    segments: np.ndarray
+    line: np.ndarray
+    plain: np.ndarray
+    width: float
+    ahead: int = 3
+
+    def blocks(self, p: np.ndarray, dx: float, dy: float) -> bool:
+        q = np.array([p[0] + dx, p[1] + dy])
+        if len(self.segments) and _crossings(np.r_[p[:2], q][None], self.segments).any():
+            return True
+        i = int(np.argmin(np.hypot(*(self.line - p[:2]).T)))
+        lo = max(i - 1, 0)
+        near = self.line[lo: i + self.ahead + 1]
+        if len(near) < 2:
+            return False
+        return _beside(near, self.plain[lo: lo + len(near) - 1], q) > self.width
+
+
+def _fences(xy: np.ndarray, left: _Chain, right: _Chain, width: float) -> tuple | None:
+    """Each side's :class:`_Fence` from the first chaining: the other side's steps, less its
+    retry steps that cross one of this side's (of two crossing retry steps, neither can tell
+    which is the lane's), and its cones; None when every retry step of either side keeps to its
+    fence (chaining again would change nothing)."""
+    (sl, rl), (sr, rr) = _segments(xy, left), _segments(xy, right)
+    if not (len(sl) and len(sr)):
+        return None
+    x = _crossings(sl, sr)
+    fences = (_Fence(sr[~(rr & x.any(axis=0))], xy[right.cones], ~rr, width),
+              _Fence(sl[~(rl & x.any(axis=1))], xy[left.cones], ~rl, width))
+    for st, fence, retried in ((left, fences[0], rl), (right, fences[1], rr)):
+        for k in np.flatnonzero(retried):
+            a, b = xy[st.cones[k]], xy[st.cones[k + 1]]
+            if fence.blocks(a, *(b - a)):
+                return fences
+    return None
+
+
+def _chain_both(ch: _Chainer, starts: list, u0: np.ndarray,
+                fences: tuple = (None, None)) -> list[_Chain]:
+    """The left (blue) and right (yellow) chains from their start points, each resumed along
+    the other while one progresses; ``fences``: what each side's retry and resume steps must
+    keep to (:class:`_Fence`)."""
+    chains = []
+    for want, p0, fence in zip((ConeColor.BLUE, ConeColor.YELLOW), starts, fences):
+        st = _Chain(int(want), p0, u0.copy(), np.zeros(len(ch.xy), bool))
+        ch.extend(st, fence)
+        chains.append(st)
+    for _ in range(len(ch.xy)):  # each resume adds a cone, so this terminates
+        progressed = False
+        for (st, other), fence in zip(((chains[0], chains[1]), (chains[1], chains[0])), fences):
+            if not st.closed and ch.resume(st, np.asarray(other.cones, np.int64), fence=fence):
+                ch.extend(st, fence)
+                progressed = True
+        if not progressed:
+            break
+    return chains
 
 
 def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, float, float],
@@ -285,8 +404,8 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
     u0 = np.array([math.cos(yaw0), math.sin(yaw0)])
     orange = np.flatnonzero(np.isin(color, ORANGES)
                             & (np.hypot(xy[:, 0] - x0, xy[:, 1] - y0) <= area.start_radius))
-    chains, seeds = [], []
-    for want, side in ((ConeColor.BLUE, 1.0), (ConeColor.YELLOW, -1.0)):
+    starts, seeds = [], []
+    for side in (1.0, -1.0):
         p0 = np.array([x0, y0], float)
         seed: list[int] = []
         if len(orange):
@@ -295,18 +414,12 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
             if len(mine):
                 seed = [int(mine[np.argmin(np.hypot(*(xy[mine] - p0).T))])]
                 p0 = xy[seed[0]]
+        starts.append(p0)
         seeds.append(seed if include_start else [])
-        st = _Chain(int(want), p0, u0.copy(), np.zeros(len(xy), bool))
-        ch.extend(st)
-        chains.append(st)
-    for _ in range(len(xy)):  # each resume adds a cone, so this terminates
-        progressed = False
-        for st, other in ((chains[0], chains[1]), (chains[1], chains[0])):
-            if not st.closed and ch.resume(st, np.asarray(other.cones, np.int64)):
-                ch.extend(st)
-                progressed = True
-        if not progressed:
-            break
+    chains = _chain_both(ch, starts, u0)
+    fences = _fences(xy, *chains, area.width_max)
+    if fences is not None:  # a retry step left the lane: chain again, fenced
+        chains = _chain_both(ch, starts, u0, fences)
     (left, right), (seed_l, seed_r) = chains, seeds
     return Ordering(np.asarray(seed_l + left.cones, np.int64),
                     np.asarray(seed_r + right.cones, np.int64), left.closed, right.closed)

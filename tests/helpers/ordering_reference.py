@@ -1,7 +1,8 @@
 """Cone ordering as it was before the per-colour neighbour lists (commit 1f0220d: one KD-tree ball
 query and a dozen array operations per search area): the reference that tests/test_ordering.py
-compares fsactors.mapping.ordering.order_cones against. Kept verbatim apart from this docstring;
-do not "optimise" it."""
+compares fsactors.mapping.ordering.order_cones against. Kept verbatim apart from this docstring
+and the fences (a retry or resume step keeps to the lane the other boundary's first chaining
+shows: the second chaining that :func:`fsactors.mapping.ordering._fences` asks for); do not "optimise" it."""
 from __future__ import annotations
 
 import math
@@ -10,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fsactors.mapping.ordering import _fences
 from fsactors.mapping.sides import assign_sides
 from fsactors.messages import ConeColor
 
@@ -68,9 +70,10 @@ class _Chainer:
         self.xy, self.color, self.area = xy, color, area
         self.tree = cKDTree(xy) if len(xy) else None
 
-    def candidates(self, p, u, length, half_angle, want, used, sector=False):
+    def candidates(self, p, u, length, half_angle, want, used, sector=False, fence=None):
         """Indices of unused cones of colour ``want`` in the triangle at ``p`` along ``u``
-        (``length`` deep), or in the circular sector of radius ``length``; nearest first."""
+        (``length`` deep), or in the circular sector of radius ``length``, whose step from
+        ``p`` keeps to ``fence``; nearest first."""
         if self.tree is None:
             return []
         r = length if sector else length / math.cos(half_angle)
@@ -86,7 +89,13 @@ class _Chainer:
             ok = (dist > 0.1) & (np.arctan2(lat, fwd) <= half_angle)
         else:
             ok = (fwd > 0.1) & (fwd <= length) & (lat <= fwd * math.tan(half_angle))
+        if fence is not None:
+            ok &= ~self.crossing(p, idx, fence)
         return list(idx[ok][np.argsort(dist[ok])])
+
+    def crossing(self, p, idx, fence):
+        """Per cone of ``idx``: whether ``fence`` blocks the step from ``p`` to it."""
+        return np.array([fence.blocks(p, *(self.xy[j] - p)) for j in idx], bool)
 
     def opposite_direction(self, p, u, want):
         """Local direction of the other boundary near ``p`` (principal axis of its cones within
@@ -119,7 +128,7 @@ class _Chainer:
             yield v, a.length * a.long_factor, a.long_half_angle, False
         yield u, a.length * a.wide_factor, a.wide_angle, True
 
-    def extend(self, st: "_Chain") -> None:
+    def extend(self, st: "_Chain", fence=None) -> None:
         """Grow a chain with search areas until none holds a cone or the loop closes."""
         a = self.area
         while not st.closed:
@@ -128,8 +137,10 @@ class _Chainer:
             if first_ok:
                 st.used[st.cones[0]] = False  # the first cone may close the loop
             nxt = None
-            for area in self._attempts(p, st.u, st.turn, st.want, bool(st.cones)):
-                c = self.candidates(p, *area[:3], st.want, st.used, sector=area[3])
+            for i, area in enumerate(self._attempts(p, st.u, st.turn, st.want, bool(st.cones))):
+                retry = i > 0 or not st.cones
+                c = self.candidates(p, *area[:3], st.want, st.used, sector=area[3],
+                                    fence=fence if retry else None)
                 if c:
                     nxt = c[0]
                     break
@@ -140,9 +151,9 @@ class _Chainer:
             if first_ok and nxt == st.cones[0]:
                 st.closed = True
                 return
-            st.append(nxt, self.xy)
+            st.append(nxt, self.xy, retry)
 
-    def resume(self, st: "_Chain", guide: np.ndarray, max_steps: int = 8) -> bool:
+    def resume(self, st: "_Chain", guide: np.ndarray, max_steps: int = 8, fence=None) -> bool:
         """Restart a stopped chain along the other boundary's chain ``guide``: walk the guide
         from its cone nearest the chain's end, and take the nearest unused cone of our colour
         within ``guide_radius`` of a guide cone and ahead of the end. True if one was found."""
@@ -158,9 +169,11 @@ class _Chainer:
             idx = np.asarray(self.tree.query_ball_point(g, self.area.guide_radius), np.int64)
             idx = idx[(self.color[idx] == st.want) & ~st.used[idx]] if len(idx) else idx
             idx = idx[(self.xy[idx] - p) @ u > 0.5] if len(idx) else idx
+            if fence is not None:
+                idx = idx[~self.crossing(p, idx, fence)]
             if len(idx):
                 st.u = u
-                st.append(int(idx[np.argmin(np.hypot(*(self.xy[idx] - g).T))]), self.xy)
+                st.append(int(idx[np.argmin(np.hypot(*(self.xy[idx] - g).T))]), self.xy, True)
                 return True
         return False
 
@@ -175,8 +188,9 @@ class _Chain:
     travelled: float = 0.0
     closed: bool = False
     turn: float = 0.0  # heading change between the last two segments, rad
+    retried: list = field(default_factory=list)
 
-    def append(self, j: int, xy: np.ndarray) -> None:
+    def append(self, j: int, xy: np.ndarray, retried: bool = False) -> None:
         if self.cones:
             step = xy[j] - xy[self.cones[-1]]
             n = float(np.hypot(*step))
@@ -186,7 +200,25 @@ class _Chain:
             self.travelled += n
             self.u = u
         self.cones.append(int(j))
+        self.retried.append(retried)
         self.used[j] = True
+
+
+def _chain_both(ch, starts, u0, fences=(None, None)):
+    chains = []
+    for want, p0, fence in zip((ConeColor.BLUE, ConeColor.YELLOW), starts, fences):
+        st = _Chain(int(want), p0, u0.copy(), np.zeros(len(ch.xy), bool))
+        ch.extend(st, fence)
+        chains.append(st)
+    for _ in range(len(ch.xy)):  # each resume adds a cone, so this terminates
+        progressed = False
+        for (st, other), fence in zip(((chains[0], chains[1]), (chains[1], chains[0])), fences):
+            if not st.closed and ch.resume(st, np.asarray(other.cones, np.int64), fence=fence):
+                ch.extend(st, fence)
+                progressed = True
+        if not progressed:
+            break
+    return chains
 
 
 def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, float, float],
@@ -211,8 +243,8 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
     u0 = np.array([math.cos(yaw0), math.sin(yaw0)])
     orange = np.flatnonzero(np.isin(color, ORANGES)
                             & (np.hypot(xy[:, 0] - x0, xy[:, 1] - y0) <= area.start_radius))
-    chains, seeds = [], []
-    for want, side in ((ConeColor.BLUE, 1.0), (ConeColor.YELLOW, -1.0)):
+    starts, seeds = [], []
+    for side in (1.0, -1.0):
         p0 = np.array([x0, y0], float)
         seed: list[int] = []
         if len(orange):
@@ -221,18 +253,12 @@ def order_cones(xy: np.ndarray, color: np.ndarray, start_pose: tuple[float, floa
             if len(mine):
                 seed = [int(mine[np.argmin(np.hypot(*(xy[mine] - p0).T))])]
                 p0 = xy[seed[0]]
+        starts.append(p0)
         seeds.append(seed if include_start else [])
-        st = _Chain(int(want), p0, u0.copy(), np.zeros(len(xy), bool))
-        ch.extend(st)
-        chains.append(st)
-    for _ in range(len(xy)):  # each resume adds a cone, so this terminates
-        progressed = False
-        for st, other in ((chains[0], chains[1]), (chains[1], chains[0])):
-            if not st.closed and ch.resume(st, np.asarray(other.cones, np.int64)):
-                ch.extend(st)
-                progressed = True
-        if not progressed:
-            break
+    chains = _chain_both(ch, starts, u0)
+    fences = _fences(xy, *chains, area.width_max)
+    if fences is not None:
+        chains = _chain_both(ch, starts, u0, fences)
     (left, right), (seed_l, seed_r) = chains, seeds
     return Ordering(np.asarray(seed_l + left.cones, np.int64),
                     np.asarray(seed_r + right.cones, np.int64), left.closed, right.closed)
