@@ -92,6 +92,23 @@ def test_a_retry_step_does_not_cross_the_other_boundary():
     _same_as_reference(xy, col, (-2.0, 0.0, 0.0))
 
 
+def test_a_retry_step_does_not_leave_the_lane_for_a_stretch_beside_it():
+    """The lane's left edge seen to 20 m, its right edge to 40 m, and 4 m beyond the left edge
+    the blue edge of a neighbouring stretch (back to back with it, as on compact layouts): the
+    long area finds that stretch's cone 7 m beside the right edge (wider than any lane); the
+    left chain stops at its last seen cone instead."""
+    blue = np.column_stack([np.arange(0.0, 20.1, 5.0), np.full(5, 1.5)])
+    yellow = np.column_stack([np.arange(0.0, 40.1, 5.0), np.full(9, -1.5)])
+    beside = np.column_stack([np.arange(22.5, 40.1, 5.0), np.full(4, 5.5)])
+    xy = np.vstack([blue, yellow, beside])
+    col = np.r_[np.full(5, ConeColor.BLUE), np.full(9, ConeColor.YELLOW),
+                np.full(4, ConeColor.BLUE)]
+    res = order_cones(xy, col, (-2.0, 0.0, 0.0))
+    np.testing.assert_array_equal(res.left, np.arange(5))
+    np.testing.assert_array_equal(res.right, np.arange(5, 14))
+    _same_as_reference(xy, col, (-2.0, 0.0, 0.0))
+
+
 def test_chains_do_not_cross_on_the_development_set_seen_from_the_driven_line():
     """Each development-set layout as the discovery lap maps it (every cone within 11 m and the
     camera's 55 degrees of a point of the driven centre line so far, 0.1 m noise): the two
