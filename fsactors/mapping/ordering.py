@@ -300,18 +300,17 @@ def _crossings(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _beside(line: np.ndarray, plain: np.ndarray, q: np.ndarray) -> float:
-    """Distance (m) from point ``q`` to the polyline ``line`` (K >= 2, 2), less half the length
-    of the nearest segment where that is not ``plain`` (K - 1,) (a retry's step may skip a cone
-    and cut a corner: a hairpin's inner edge without its apex cone); 0 where the nearest point
-    is one of the polyline's two ends (``q`` lies beyond it, not beside it)."""
+    """Distance (m) from point ``q`` to the nearest segment of the polyline ``line`` (K >= 2, 2)
+    that the plain search area found (``plain`` (K - 1,)) and that ``q`` lies beside (its foot
+    on the segment); 0 where there is none (``q`` beyond the line's ends or a bend, or beside a
+    retry's step only: that may cut a corner, as a hairpin's inner edge without its apex cone,
+    or join the wrong cones)."""
     a, d = line[:-1], np.diff(line, axis=0)
     t = ((q - a) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12)
-    dist = np.hypot(*(a + np.clip(t, 0.0, 1.0)[:, None] * d - q).T)
-    k = int(np.argmin(dist))
-    beyond = (k == 0 and t[0] <= 0.0) or (k == len(d) - 1 and t[-1] >= 1.0)
-    if beyond:
+    ok = plain & (t >= 0.0) & (t <= 1.0)
+    if not ok.any():
         return 0.0
-    return float(dist[k]) - (0.0 if plain[k] else 0.5 * float(np.hypot(*d[k])))
+    return float(np.hypot(*(a[ok] + t[ok, None] * d[ok] - q).T).min())
 
 
 @dataclass(frozen=True)
