@@ -316,12 +316,13 @@ def _beside(line: np.ndarray, plain: np.ndarray, q: np.ndarray) -> float:
 @dataclass(frozen=True)
 class _Fence:
     """What a side's retry and resume steps must keep to, from the first chaining of the other
-    side: its steps (``segments`` (M, 4), never crossed), its cones in order (``line``
-    (K, 2)) and which of its steps the plain search area found (``plain`` (K - 1,)). The steps of the other side nearest the chain's end (from the cone before its
-    nearest to ``ahead`` cones after it) are the lane's far edge there: a step's cone beside
-    them must lie within ``width`` m of them (a neighbouring stretch's cone of our colour lies
-    beyond, on the far side of the other boundary or of the gap between the stretches); one
-    beyond their ends is no evidence either way (the other side's chain lags, or bends)."""
+    side: its steps (``segments`` (M, 4), never crossed), its cones in order (``line`` (K, 2))
+    and which of its steps the plain search area found (``plain`` (K - 1,)). The other side's
+    steps nearest the chain's end (from the cone before its nearest to ``ahead`` cones after
+    it) are the lane's far edge there: a cone beside one of their plain steps must lie within
+    ``width`` m of it (a neighbouring stretch's cone of our colour lies beyond, on the far side
+    of the other boundary or of the gap between the stretches); a cone beside none (beyond
+    their ends: the other chain lags or bends) is no evidence either way (:func:`_beside`)."""
 
     segments: np.ndarray
     line: np.ndarray

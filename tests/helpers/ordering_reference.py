@@ -2,7 +2,8 @@
 query and a dozen array operations per search area): the reference that tests/test_ordering.py
 compares fsactors.mapping.ordering.order_cones against. Kept verbatim apart from this docstring
 and the fences (a retry or resume step keeps to the lane the other boundary's first chaining
-shows: the second chaining that :func:`fsactors.mapping.ordering._fences` asks for); do not "optimise" it."""
+shows: the second chaining that :func:`fsactors.mapping.ordering._fences` asks for); do not
+"optimise" it."""
 from __future__ import annotations
 
 import math
