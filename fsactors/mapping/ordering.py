@@ -300,17 +300,18 @@ def _crossings(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _beside(line: np.ndarray, plain: np.ndarray, q: np.ndarray) -> float:
-    """Distance (m) from point ``q`` to the nearest segment of the polyline ``line`` (K >= 2, 2)
-    that the plain search area found (``plain`` (K - 1,)) and that ``q`` lies beside (its foot
-    on the segment); 0 where there is none (``q`` beyond the line's ends or a bend, or beside a
-    retry's step only: that may cut a corner, as a hairpin's inner edge without its apex cone,
-    or join the wrong cones)."""
+    """Distance (m) from point ``q`` to the polyline ``line`` (K >= 2, 2), less half the length
+    of the nearest segment where that is not ``plain`` (K - 1,) (a retry's step may skip a cone
+    and cut a corner: a hairpin's inner edge without its apex cone); 0 where the nearest point
+    is one of the polyline's two ends (``q`` lies beyond it, not beside it)."""
     a, d = line[:-1], np.diff(line, axis=0)
     t = ((q - a) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12)
-    ok = plain & (t >= 0.0) & (t <= 1.0)
-    if not ok.any():
+    dist = np.hypot(*(a + np.clip(t, 0.0, 1.0)[:, None] * d - q).T)
+    k = int(np.argmin(dist))
+    beyond = (k == 0 and t[0] <= 0.0) or (k == len(d) - 1 and t[-1] >= 1.0)
+    if beyond:
         return 0.0
-    return float(np.hypot(*(a[ok] + t[ok, None] * d[ok] - q).T).min())
+    return float(dist[k]) - (0.0 if plain[k] else 0.5 * float(np.hypot(*d[k])))
 
 
 @dataclass(frozen=True)
@@ -319,10 +320,11 @@ class _Fence:
     side: its steps (``segments`` (M, 4), never crossed), its cones in order (``line`` (K, 2))
     and which of its steps the plain search area found (``plain`` (K - 1,)). The other side's
     steps nearest the chain's end (from the cone before its nearest to ``ahead`` cones after
-    it) are the lane's far edge there: a cone beside one of their plain steps must lie within
-    ``width`` m of it (a neighbouring stretch's cone of our colour lies beyond, on the far side
-    of the other boundary or of the gap between the stretches); a cone beside none (beyond
-    their ends: the other chain lags or bends) is no evidence either way (:func:`_beside`)."""
+    it) are the lane's far edge there: a cone beside them must lie within ``width`` m of them
+    (a neighbouring stretch's cone of our colour lies beyond, on the far side of the other
+    boundary or of the gap between the stretches), with half a retry step's length more (it
+    may skip a cone: :func:`_beside`); a cone beyond their ends is no evidence either way (the
+    other side's chain lags, or bends)."""
 
     segments: np.ndarray
     line: np.ndarray
