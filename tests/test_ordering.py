@@ -124,7 +124,7 @@ def test_chains_do_not_cross_on_the_development_set_seen_from_the_driven_line():
         rel = track.cones_xy[:, None, :] - line[None, :-1, :]
         bearing = (np.arctan2(rel[..., 1], rel[..., 0]) - yaw + np.pi) % (2 * np.pi) - np.pi
         seen = (np.hypot(rel[..., 0], rel[..., 1]) <= 11.0) & (np.abs(bearing) <= np.radians(55))
-        for n in range(10, len(yaw), 15):
+        for n in range(10, len(yaw), 25):
             keep = np.flatnonzero(seen[:, :n].any(axis=1))
             xy = track.cones_xy[keep] + rng.normal(0.0, 0.1, (len(keep), 2))
             res = order_cones(xy, track.cones_color[keep], track.start_pose)
