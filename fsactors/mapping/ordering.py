@@ -17,7 +17,8 @@ A retry or resume step can reach a cone of our colour that belongs to a neighbou
 gap between two stretches. So the chains are built twice when the first chaining has such a
 step: the second time each side's retry and resume steps must keep to the lane the other side's
 first chain shows (:class:`_Fence`: never cross its steps, and a cone beside its nearby steps
-lies within ``width_max`` of them). Steps the plain area finds are never fenced.
+lies within ``width_max`` of them, half a retry step's length more beside a retry's step).
+Steps the plain area finds are never fenced.
 
 Colour-unknown cones first get a side from the lane's geometry where a walk across the lane's
 triangles reaches them (:func:`fsactors.mapping.sides.assign_sides`); the rest, such as colourless
