@@ -52,8 +52,15 @@ def test_chain_delivers_every_message_in_order(tmp_path):
 
 
 def test_lockstep_is_deterministic_and_seed_changes_noise(tmp_path):
+    """Same seed, same trace, also with the groups of the graph's loop in one host (b and c
+    wait on each other: runtime.layout); another seed, another trace."""
     g, data = graph(tmp_path, CHAIN)
-    runs = [run_graph(g, data, sim_time_s=0.5, trace=True, seed=s) for s in (7, 7, 8)]
+    runs = [run_graph(g, data, sim_time_s=0.5, trace=True, seed=s, lockstep_hosts=hosts)
+            for s, hosts in ((7, "groups"), (7, "loop"), (8, "groups"))]
+    assert {gr: i["nodes"] for gr, i in runs[1].host_info.items()} == {
+        "a": ["src", "r1"], "b+c": ["r2", "m", "sink"]}
+    assert runs[1].placement.keys() == {"a", "b", "c"}
+    assert runs[0].trace == runs[1].trace  # the groups that published, too
     t1, t2, t3 = ([(step, topic, stamp, dig) for step, _, topic, stamp, dig in r.trace] for r in runs)
     assert len(t1) > 200
     assert t1 == t2

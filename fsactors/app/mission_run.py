@@ -52,6 +52,7 @@ AS_NAMES = {AsState.OFF: "off", AsState.READY: "ready", AsState.DRIVING: "drivin
 
 
 RUNTIMES = ("actors", "inprocess")
+LOCKSTEP_HOSTS = ("loop", "groups")  # RunOptions.lockstep_hosts
 
 
 class RunError(Exception):
@@ -80,6 +81,9 @@ class RunOptions(GraphRequest):
     # "actors": one Ray actor per group; "inprocess": the whole graph in this process, the
     # same message trace (fsactors.runtime.inprocess; lockstep, no dashboard)
     runtime: str = "actors"
+    # lockstep on Ray: "loop", the groups of each cycle of the graph in one host (one process,
+    # fsactors.runtime.layout); "groups", one host per group as on the car
+    lockstep_hosts: str = "loop"
 
 
 class _Monitor:
@@ -254,6 +258,9 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
         raise RunError(problems[0])
     if opts.runtime not in RUNTIMES:
         raise RunError(f"--runtime: must be one of {', '.join(RUNTIMES)}, not {opts.runtime!r}")
+    if opts.lockstep_hosts not in LOCKSTEP_HOSTS:
+        raise RunError(f"lockstep_hosts: must be one of {', '.join(LOCKSTEP_HOSTS)}, "
+                       f"not {opts.lockstep_hosts!r}")
     inprocess = opts.runtime == "inprocess"
     if inprocess and (graph.spec.clock.mode != "lockstep" or opts.dashboard or opts.address):
         raise RunError("--runtime inprocess: runs the lockstep clock, without --dashboard "
@@ -277,7 +284,7 @@ def run_mission(opts: RunOptions, progress: Callable[[dict[str, Any]], None] | N
     run = make_run(graph, seed=opts.seed, faults=faults, trace=opts.trace,
                    record=tuple(t for t in watched if t.partition("/")[0] in graph.spec.nodes),
                    record_mcap=opts.record or opts.foxglove_port is not None,
-                   heartbeats_to_driver=opts.dashboard,
+                   heartbeats_to_driver=opts.dashboard, lockstep_hosts=opts.lockstep_hosts,
                    run_dir=str(out.resolve()))
     max_time = opts.max_time_s or graph.spec.max_sim_time_s
     # a car may wait in AS Off for as long as its team needs: without a simulator the limit

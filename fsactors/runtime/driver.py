@@ -29,7 +29,9 @@ from fsactors.graph.spec import Graph
 from fsactors.messages import Message
 from fsactors import dataplane as dp
 from fsactors.runtime.faults import Fault
+from fsactors.graph.validate import validate_graph
 from fsactors.runtime.inbox import DriverInbox
+from fsactors.runtime.layout import hosted_data, loop_hosts
 from fsactors.runtime.run_info import DRIVER, RunInfo
 from fsactors.recording.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray
@@ -83,8 +85,12 @@ class Driver(DriverInbox):
                  on_message: Callable[[str, int, Message], None] | None = None,
                  window: int = TICK_WINDOW, on_drained: Callable[[bool], None] | None = None,
                  on_records: Callable[[bytes, bytes], None] | None = None):
-        self.graph = graph
+        self.graph = graph  # the actor layout: the trace's and the placement's groups
         self.graph_data = graph_data
+        # the graph the hosts run: the actor layout, or (run.lockstep_hosts "loop") its loops'
+        # groups merged, one host each (start()); host name -> the layout's groups it runs
+        self.hosting = graph
+        self.host_groups: dict[str, tuple[str, ...]] = {g: (g,) for g in graph.groups}
         self.run = run
         self.hang_timeout_s = hang_timeout_s
         self.restart_policy = restart_policy or (lambda group, t: False)
@@ -124,8 +130,29 @@ class Driver(DriverInbox):
 
     # --- setup ---------------------------------------------------------------------------------
 
+    def _layout(self) -> None:
+        """Merge the groups of the graph's loops into one host each (``run.lockstep_hosts``
+        "loop", lockstep, not the car's data plane tried on one machine) where a live Ray node
+        offers their resources together."""
+        run = self.run
+        if run.clock != "lockstep" or run.lockstep_hosts != "loop" or run.tcp == "all":
+            return
+        offers = [n["Resources"] for n in ray.nodes() if n["Alive"]]
+
+        def fits(resources: dict[str, float]) -> bool:
+            return any(all(o.get(k, 0.0) >= v * RESOURCE_SCALE for k, v in resources.items())
+                       for o in offers)
+
+        hosts = loop_hosts(self.graph, run.faults, fits)
+        if len(hosts) == len(self.graph.groups):
+            return
+        self.graph_data = hosted_data(self.graph_data, self.graph, hosts)
+        self.hosting = validate_graph(self.graph_data, self.graph.path)
+        self.host_groups = hosts
+        log.info("lockstep hosts: %s", ", ".join(hosts))
+
     def _actor(self, group: str, run: RunInfo) -> Any:
-        res = {k: v * RESOURCE_SCALE for k, v in self.graph.resources(group).items()}
+        res = {k: v * RESOURCE_SCALE for k, v in self.hosting.resources(group).items()}
         if run.record_mcap:
             if self.on_records is None:
                 raise ValueError("run.record_mcap needs an on_records to take the records")
@@ -160,7 +187,8 @@ class Driver(DriverInbox):
         self.out = dp.open_outlets(self.run.transport, self.run.ipc_dir, self.run.token.encode(),
                                    tcp_everywhere=self.run.tcp == "all")
         self.where[DRIVER] = dp.PeerAddress(dp.machine_id(), tcp)
-        res = {group: self._actor(group, self.run) for group in self.graph.groups}
+        self._layout()
+        res = {group: self._actor(group, self.run) for group in self.hosting.groups}
         infos = ray.get([a.configure.remote() for a in res.values()], timeout=300)
         self.where.update((g, info["address"]) for g, info in zip(res, infos))
         self.out.set_peers(self.where)
@@ -222,8 +250,9 @@ class Driver(DriverInbox):
                                   for g, a in sorted(self.where.items())}}
 
     def placement(self) -> dict[str, str]:
-        """Group → Ray node id it runs on."""
-        return {g: h.info.get("node_id", "") for g, h in self.hosts.items()}
+        """Group (of the actor layout) → Ray node id it runs on."""
+        return {g: h.info.get("node_id", "") for host, h in self.hosts.items()
+                for g in self.host_groups[host]}
 
     # --- messages ------------------------------------------------------------------------------
 
@@ -302,7 +331,7 @@ class Driver(DriverInbox):
         self.stats.events.append(Event(self.t, self.step, group, what, detail))
         log.warning("host %s %s at t=%.3f %s", group, what, self.t, detail)
         for f in self.run.faults:
-            if f.node in self.graph.groups[group] and f.at_s <= self.t + 1e-9:
+            if f.node in self.hosting.groups[group] and f.at_s <= self.t + 1e-9:
                 self._fired.add(f)
         self._control({"op": "dead", "group": group})
 
@@ -348,7 +377,8 @@ class Driver(DriverInbox):
         for g, h in list(self.hosts.items()):
             if h.alive or h.restarts < 0:
                 continue
-            max_r = self.graph.spec.groups.get(g).max_restarts if g in self.graph.spec.groups else 3
+            groups = self.hosting.spec.groups
+            max_r = groups[g].max_restarts if g in groups else 3
             if not self.restart_policy(g, self.t):
                 continue
             if h.restarts >= max_r:
@@ -406,12 +436,25 @@ class Driver(DriverInbox):
                     started = now
         self.pump(0)
         self._done.pop(k, None)
-        traces = self._step_trace.pop(k, {})
-        for group in sorted(traces):  # hosts answer in any order: canonical order
-            self.trace.extend((k, group, *entry) for entry in traces[group])
+        self._add_trace(k, self._step_trace.pop(k, {}))
         self.stats.steps += 1
         self._restart_dead()
         self.step += 1
+
+    def _add_trace(self, k: int, traces: dict[str, Any]) -> None:
+        """Step ``k``'s trace entries, host → its entries in publishing order, in canonical
+        order: by the actor layout's group of the publisher (hosts answer in any order, a
+        merged host for several groups), each group's in its publishing order."""
+        by_group: dict[str, list[tuple]] = {}
+        group_of = self.graph.group_of
+        for host, entries in traces.items():
+            if len(self.host_groups.get(host, ())) == 1:
+                by_group.setdefault(host, []).extend(entries)
+                continue
+            for entry in entries:
+                by_group.setdefault(group_of(entry[0].partition("/")[0]), []).append(entry)
+        for group in sorted(by_group):
+            self.trace.extend((k, group, *entry) for entry in by_group[group])
 
     def run_lockstep(self, until: Callable[["Driver"], bool], max_sim_time_s: float,
                      progress: Callable[["Driver"], None] | None = None) -> None:
@@ -454,7 +497,7 @@ class Driver(DriverInbox):
 
     def lifecycle(self, node: str, action: str) -> None:
         """activate / deactivate a node (applied at the host's next step boundary)."""
-        h = self.hosts[self.graph.group_of(node)]
+        h = self.hosts[self.hosting.group_of(node)]
         ray.get(h.actor.lifecycle.remote(node, action), timeout=30)
 
     def host_stats(self) -> dict[str, Any]:

@@ -35,6 +35,9 @@ class RunInfo:
     heartbeats_to_driver: bool = False  # the driver shows them (dashboard); always with "all"
     record_period_s: float = 0.1  # run-clock s between a recording host's batches of records
     done_every: int = 4  # lockstep: steps a host reports done together (driver.Driver.window)
+    # lockstep on Ray: "groups", one host per group; "loop", the groups of each cycle of the
+    # graph in one host where they fit on one Ray node (fsactors.runtime.layout)
+    lockstep_hosts: str = "groups"
     transport: str = field(default_factory=dp.default_transport)  # a name in dp.transports()
     # TCP between hosts on different machines ("machines", set by the driver for a cluster
     # that spans more than one), between every two ("all": FSACTORS_DATAPLANE_TCP=all, to try
