@@ -1,18 +1,21 @@
-"""Lockstep placement without Ray (fsactors.runtime.layout): which groups share a host, and the
-graph those hosts run."""
+"""Lockstep on Ray, without Ray: which groups share a host (fsactors.runtime.layout), the graph
+those hosts run, and when the driver hands on what the hosts reported."""
 
 from __future__ import annotations
 
+import pickle
 import textwrap
 
 import pytest
 
+from fsactors import dataplane as dp
 from fsactors.app.mission_run import RunOptions
 from fsactors.graph.loader import build_graph
 from fsactors.graph.validate import validate_graph
 from fsactors.graph.yaml_io import load_merged
 from fsactors.runtime.faults import Fault
 from fsactors.runtime.layout import cycles, group_edges, hosted_data, loop_hosts
+from fsactors.runtime.runs import cleanup_run, make_run
 from tests.test_runtime import CHAIN
 
 LOOP = "core+gateway+master+sim"
@@ -72,3 +75,33 @@ def test_a_process_fault_keeps_its_group_alone_a_nan_does_not(skidpad):
         "gateway+master+sim": ("sim", "master", "gateway"), "core": ("core",)}
     assert loop_hosts(g, [Fault("can_gateway", "hang", 1.0)])["gateway"] == ("gateway",)
     assert loop_hosts(g, [Fault("ekf", "nan", 1.0)]) == loop_hosts(g)
+
+
+def test_the_driver_hands_on_a_steps_messages_once_the_step_is_complete(chain):
+    """Whatever the hosts batch with DONE, ``on_message`` sees step k's messages (host by host
+    in name order) when k is complete, and nothing of later steps."""
+    from fsactors.messages import Heartbeat
+    from fsactors.runtime.driver import Driver
+
+    g, data = chain
+    run = make_run(g)
+    seen: list[tuple[str, int]] = []
+    d = Driver(g, data, run, on_message=lambda topic, step, msg: seen.append((topic, step)))
+    d.out = dp.open_outlets(run.transport, run.ipc_dir, run.token.encode())
+    try:
+        def done(host: str, steps: list[int], topic: str) -> list[bytes]:
+            frames = [f for k in steps for f in (topic.encode(), dp.pack_step(k),
+                                                 d.codec.dumps(Heartbeat(stamp=k * 0.01, node=topic)))]
+            return [b"K", host.encode(), pickle.dumps([(k, {}) for k in steps]), *frames]
+
+        d._dispatch(done("c", [0, 1], "m/out"))
+        d._dispatch(done("a", [0], "r1/out"))
+        assert seen == []
+        d.step_once()  # (no hosts: complete at once)
+        assert seen == [("r1/out", 0), ("m/out", 0)]
+        d.step_once()
+        assert seen[2:] == [("m/out", 1)]
+    finally:
+        d.out.close()
+        d.inbox.close()
+        cleanup_run(run)

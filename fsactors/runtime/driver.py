@@ -5,7 +5,11 @@ and restarts; messages never travel through Ray (see :mod:`fsactors.dataplane.tr
 
 In lockstep the driver keeps every live host ``TICK``-ed up to ``window`` steps ahead and
 completes step k once each host has reported it done (``DONE``, in batches, which carry what the
-driver gets of those steps: the recorded topics, the heartbeats it shows). A host
+driver gets of those steps: the recorded topics, the heartbeats it shows); what a host sent of
+step k reaches ``on_message`` once k is complete, so the driver's view at step k is the same
+however the hosts batched their reports. The groups of the graph's loops may share a host
+(``run.lockstep_hosts``, :mod:`fsactors.runtime.layout`); the trace and the placement are still
+per group. A host
 whose actor died (noticed through its pending ``serve`` call) or that stays silent past
 ``hang_timeout_s`` of wall time (then killed) is declared dead to the others, so the step
 completes and simulated time goes on without it: the AS then sees the failure the way the car
@@ -31,7 +35,7 @@ from fsactors import dataplane as dp
 from fsactors.runtime.faults import Fault
 from fsactors.graph.validate import validate_graph
 from fsactors.runtime.inbox import DriverInbox
-from fsactors.runtime.layout import hosted_data, loop_hosts
+from fsactors.runtime.layout import PROCESS_FAULTS, hosted_data, loop_hosts
 from fsactors.runtime.run_info import DRIVER, RunInfo
 from fsactors.recording.mcap_records import encoder_ids
 from fsactors.runtime.ray_host import HostActor, init_ray
@@ -72,7 +76,12 @@ class DriverStats:
     events: list[Event] = field(default_factory=list)
 
 
-TICK_WINDOW = 8  # lockstep: steps the hosts may run ahead of the driver
+# lockstep: steps the hosts may run ahead of the driver. Each half window costs a host one
+# wake-up each way (ticks in, DONE out), and a host with no tick left waits for the driver to be
+# scheduled; a host that dies rejoins at the first step not yet ticked, so a run that injects a
+# crash or a hang keeps the shorter window (its restarted host misses fewer steps).
+TICK_WINDOW = 32
+FAULT_TICK_WINDOW = 8
 STATS_PERIOD_S = 1.0  # wall s between the driver's requests for each host's node stats
 
 
@@ -83,7 +92,7 @@ class Driver(DriverInbox):
                  hang_timeout_s: float = 5.0,
                  restart_policy: Callable[[str, float], bool] | None = None,
                  on_message: Callable[[str, int, Message], None] | None = None,
-                 window: int = TICK_WINDOW, on_drained: Callable[[bool], None] | None = None,
+                 window: int | None = None, on_drained: Callable[[bool], None] | None = None,
                  on_records: Callable[[bytes, bytes], None] | None = None):
         self.graph = graph  # the actor layout: the trace's and the placement's groups
         self.graph_data = graph_data
@@ -117,6 +126,9 @@ class Driver(DriverInbox):
         self.codec = dp.Codec()
         self._done: dict[int, set[str]] = {}  # step -> hosts that finished it
         self._step_trace: dict[int, dict[str, Any]] = {}
+        # step -> host -> the (topic, step, payload) frames of that step it sent with DONE,
+        # taken in once the step is complete (step_once)
+        self._held: dict[int, dict[str, list[bytes]]] = {}
         self.next_tick = 0  # the next step to send a TICK for
         # each host's latest node stats (HostActor.stats), kept for the report when it dies,
         # and the request for the next ones
@@ -124,6 +136,9 @@ class Driver(DriverInbox):
         self.last_inbox: dict[str, dict[str, int]] = {}  # group -> its inbox's counters
         self._stats_asked: dict[str, Any] = {}
         self._stats_due = 0.0
+        if window is None:
+            window = (FAULT_TICK_WINDOW if any(f.kind in PROCESS_FAULTS for f in run.faults)
+                      else TICK_WINDOW)
         self.window = window
         self.last_realtime: dict[str, Any] = {}  # the latest realtime(), for the report
         run.done_every = max(1, window // 2)  # the hosts report steps done in half windows
@@ -272,9 +287,13 @@ class Driver(DriverInbox):
         elif kind == b"M":  # a host's MCAP records (summary, records)
             self.on_records(parts[1], parts[2])
         elif kind == b"K":  # steps a host has done: [(step, info)], then what it sent of them
-            for i in range(3, len(parts), 3):
-                self.on_data(parts[i], parts[i + 1], parts[i + 2])
             group = parts[1].decode()
+            for i in range(3, len(parts), 3):
+                step = dp.unpack_step(parts[i + 1])
+                if step < self.step:  # (a step done without it: a host declared dead)
+                    self.on_data(parts[i], parts[i + 1], parts[i + 2])
+                else:
+                    self._held.setdefault(step, {}).setdefault(group, []).extend(parts[i:i + 3])
             for step, info in pickle.loads(parts[2]):
                 if step >= self.step:
                     self._done.setdefault(step, set()).add(group)
@@ -436,10 +455,23 @@ class Driver(DriverInbox):
                     started = now
         self.pump(0)
         self._done.pop(k, None)
+        self._take_held(k)
         self._add_trace(k, self._step_trace.pop(k, {}))
         self.stats.steps += 1
         self._restart_dead()
         self.step += 1
+
+    def _take_held(self, k: int) -> None:
+        """What the hosts sent of step ``k`` (recorded topics, heartbeats), now that it is
+        complete, host by host in name order: ``on_message`` and ``until`` see the steps up to
+        ``k`` and nothing of later ones, however the hosts batched their reports, as in the
+        in-process runtime."""
+        held = self._held.pop(k, None)
+        if held:
+            for host in sorted(held):
+                frames = held[host]
+                for i in range(0, len(frames), 3):
+                    self.on_data(frames[i], frames[i + 1], frames[i + 2])
 
     def _add_trace(self, k: int, traces: dict[str, Any]) -> None:
         """Step ``k``'s trace entries, host → its entries in publishing order, in canonical
