@@ -127,14 +127,24 @@ def run_inprocess(mission: str, sim_s: float) -> dict:
 # --- the comparison ------------------------------------------------------------------------------
 
 
+ATTEMPTS = 2  # a child's tries: on a loaded machine a local Ray may time out at its start
+
+
 def child_run(tree: Path, mode: str, mission: str, sim_s: float) -> dict:
-    """One mission in a child process on ``tree``, with its own Ray temp folder."""
-    ray_tmp = Path(tempfile.mkdtemp(prefix="fsr-", dir="/tmp"))  # short: Ray's socket paths
-    try:
-        return run_in(tree, Path(__file__), ["--child", mode, mission, "--sim-seconds",
-                                             str(sim_s)], env={"RAY_TMPDIR": str(ray_tmp)})
-    finally:
-        shutil.rmtree(ray_tmp, ignore_errors=True)
+    """One mission in a child process on ``tree``, with its own Ray temp folder; tried again
+    if it fails, up to ``ATTEMPTS`` times (the last try's error is raised)."""
+    for attempt in range(1, ATTEMPTS + 1):
+        ray_tmp = Path(tempfile.mkdtemp(prefix="fsr-", dir="/tmp"))  # short: Ray's socket paths
+        try:
+            return run_in(tree, Path(__file__), ["--child", mode, mission, "--sim-seconds",
+                                                 str(sim_s)], env={"RAY_TMPDIR": str(ray_tmp)})
+        except RuntimeError as err:
+            if attempt == ATTEMPTS:
+                raise
+            print(f"{mission} {mode} on {tree.name}: {str(err)[-160:]}; trying again", flush=True)
+        finally:
+            shutil.rmtree(ray_tmp, ignore_errors=True)
+    raise ValueError("ATTEMPTS must be at least 1")
 
 
 def headline(runs: list[dict]) -> float:
