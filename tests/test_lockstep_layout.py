@@ -105,3 +105,11 @@ def test_the_driver_hands_on_a_steps_messages_once_the_step_is_complete(chain):
         d.out.close()
         d.inbox.close()
         cleanup_run(run)
+
+
+def test_a_mission_run_names_an_unknown_hosts_layout_in_one_line(tmp_path):
+    from fsactors.app.mission_run import RunError, run_mission
+
+    with pytest.raises(RunError, match="lockstep_hosts: must be one of loop, groups, not 'one'"):
+        run_mission(RunOptions(mission="skidpad", lockstep_hosts="one", out=tmp_path / "run"))
+    assert not (tmp_path / "run").exists()
