@@ -62,16 +62,18 @@ def test_live_dashboard_lists_actors_and_shows_the_fault(tmp_path):
         browser.get(f"http://127.0.0.1:{port}/")
         wait = WebDriverWait(browser, 120, poll_frequency=0.2,
                              ignored_exceptions=(StaleElementReferenceException,))
-        groups = {"sim", "core", "master", "gateway"}
+        # lockstep hosts the loop's groups in one actor; the EKF's crash keeps core apart
+        hosts = {"core", "gateway+master+sim"}
         wait.until(lambda b: {e.get_attribute("data-actor")
-                              for e in b.find_elements(By.CSS_SELECTOR, "[data-actor]")} == groups)
+                              for e in b.find_elements(By.CSS_SELECTOR, "[data-actor]")} == hosts)
         # the state API may answer only after the driver's own view (slow start under load);
         # under load a request may also time out (None): ask again
         wait.until(lambda b: ((_health(port) or {}).get("run") or {}).get("actors_source")
                    == "ray_state_api")
         snap = wait.until(lambda b: _health(port))
-        assert {a["name"] for a in snap["actors"]} == groups
-        assert {a["computer"] for a in snap["actors"] if a["name"] == "gateway"} == {"incar"}
+        assert {a["name"] for a in snap["actors"]} == hosts
+        assert {a["computer"] for a in snap["actors"]
+                if "gateway" in a["name"].split("+")} == {"incar"}
         wait.until(lambda b: "status-ok" in b.find_element(  # green once the heartbeats flow
             By.CSS_SELECTOR, '[data-node="ekf"]').get_attribute("class"))
         table = subprocess.run([sys.executable, "-m", "fsactors.cli", "health", "--address",

@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from fsactors.runtime.driver import TICK_WINDOW
 from fsactors.runtime.interrupt import RETRY_S, Interrupt
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -147,7 +148,9 @@ def test_a_signal_stops_a_driving_run_cleanly(sig, case):
         stop = report["interrupted"]
         assert stop["signal"] == sig.name and not report["completed"]
         assert stop["stopped_after_s"] < STOP_S
-        assert report["sim_time_s"] - 0.1 <= stop["t_s"] <= report["sim_time_s"]
+        # the hosts may have run up to a tick window of 10 ms steps past the driver's view
+        ahead_s = TICK_WINDOW * 0.01 + 0.02
+        assert report["sim_time_s"] - ahead_s <= stop["t_s"] <= report["sim_time_s"]
         assert report["final_master_state"] in ("driving", "emergency")
         if case == "car_like":  # the AS asked for the E-stop, and the gateway sent it
             assert stop["estop_asked_t_s"] == stop["t_s"]

@@ -67,8 +67,9 @@ class HealthView:
         self._actors = sorted(best.values(), key=lambda a: a["name"])
         return self._actors
 
-    def _computer(self, group: str) -> str:
-        res = self.driver.graph.resources(group)
+    def _computer(self, host: str) -> str:
+        """The computer a host's actor needs (a merged lockstep host: its groups' union)."""
+        res = self.driver.hosting.resources(host)
         return "incar" if res.get("incar") else "onboard"
 
     def snapshot(self) -> dict[str, Any]:
