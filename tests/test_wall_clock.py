@@ -292,24 +292,31 @@ nodes:
 """
 
 
-def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
-    """Two wall-clock hosts in this process, a 90 Hz producer in one, two 100 Hz timers in the
-    other: the one with the trigger input fires as each message arrives (11.1 ms apart: within
-    the lock's 3/4 to 5/4 of its period), the one without keeps its own phase (a message waits
-    0-11 ms for it); the triggered node and its producers run first in a turn."""
+def _wall_pair(tmp_path):
+    """The two hosts of WALL_PAIR, not yet configured, and their run (for cleanup_run)."""
     import textwrap
 
     from fsactors.graph.validate import validate_graph
     from fsactors.graph.yaml_io import load_merged
     from fsactors.runtime.host import NodeHost
-    from fsactors.runtime.runs import cleanup_run, make_run
+    from fsactors.runtime.runs import make_run
 
     path = tmp_path / "g.yaml"
     path.write_text(textwrap.dedent(WALL_PAIR))
     data, origin = load_merged(path)
     g = validate_graph(data, path.resolve(), origin)
     run = make_run(g)
-    hosts = {grp: NodeHost(g, grp, run) for grp in ("a", "b")}
+    return run, {grp: NodeHost(g, grp, run) for grp in ("a", "b")}
+
+
+def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
+    """Two wall-clock hosts in this process, a 90 Hz producer in one, two 100 Hz timers in the
+    other: the one with the trigger input fires as each message arrives (11.1 ms apart: within
+    the lock's 3/4 to 5/4 of its period), the one without keeps its own phase (a message waits
+    0-11 ms for it); the triggered node and its producers run first in a turn."""
+    from fsactors.runtime.runs import cleanup_run
+
+    run, hosts = _wall_pair(tmp_path)
     lags: dict[str, list[float]] = {"paced/out": [], "free/out": []}
 
     def seen(topic, msg, step, payload):
@@ -351,19 +358,9 @@ def test_a_wall_host_fires_a_triggered_timer_as_its_data_arrives(tmp_path):
 def test_a_wall_host_takes_everything_waiting_after_a_stall_in_one_turn(tmp_path):
     """A peer's 20 separate sends while this host's loop was kept off the CPU: its next turn
     sees all of them (the newest included), not one frame per peer and turn."""
-    import textwrap
+    from fsactors.runtime.runs import cleanup_run
 
-    from fsactors.graph.validate import validate_graph
-    from fsactors.graph.yaml_io import load_merged
-    from fsactors.runtime.host import NodeHost
-    from fsactors.runtime.runs import cleanup_run, make_run
-
-    path = tmp_path / "g.yaml"
-    path.write_text(textwrap.dedent(WALL_PAIR))
-    data, origin = load_merged(path)
-    g = validate_graph(data, path.resolve(), origin)
-    run = make_run(g)
-    hosts = {grp: NodeHost(g, grp, run) for grp in ("a", "b")}
+    run, hosts = _wall_pair(tmp_path)
     try:
         where = {grp: h.configure()["address"] for grp, h in hosts.items()}
         for h in hosts.values():
