@@ -50,7 +50,11 @@ EUFS CSV, instead of the default 321 m one: ~314 s simulated, ~5 min wall here):
 - ``--clock wall``: every mission on the wall clock instead (the car's watchdogs unchanged);
   ``both``: lockstep, then wall, with each wall lap against the same lap in lockstep
   (``laps_vs_lockstep_pct``, the largest relative difference). ``--load N``: N CPU-bound
-  processes (normal priority) beside every wall-clock run. A wall row says what the hosts' time-critical threads got
+  processes (normal priority, one session of their own, as another program's would be) beside
+  every wall-clock run; the bench itself runs in a session of its own as ``fsactors start``
+  does (``fsactors.runtime.session``; ``--shared-session``: the caller's), and a wall row says
+  the run's and the hosts' autogroups and the load's (``session``, ``host_autogroups``,
+  ``load_autogroup``). A wall row says what the hosts' time-critical threads got
   (``realtime``: group -> thread -> policy and priority; ``rt_demoted``: threads dropped to
   normal priority for spinning). ``--repeat N``: every wall-clock run N times (lockstep runs
   once: the same seed gives the same run); a summary per mission then says in how many runs
@@ -182,9 +186,34 @@ def oracles(track: Any, mission: str, lim: Any) -> dict[str, float]:
             "global": oracle_lap_time(line, lim, closed=True)}
 
 
-def _spin() -> None:
-    while True:
-        pass
+# the load: N spinning processes of one session of their own, as another program started beside
+# the run would be (one autogroup: runtime/session.py)
+SPIN = "import os, sys\nfor _ in range(int(sys.argv[1]) - 1):\n    if not os.fork():\n        break\nwhile True:\n    pass\n"
+
+
+def start_load(n: int) -> Any:
+    """``n`` CPU-bound processes (normal priority) in one new session; None for 0."""
+    import subprocess
+    import sys
+
+    return subprocess.Popen([sys.executable, "-c", SPIN, str(n)],
+                            start_new_session=True) if n else None
+
+
+def stop_load(load: Any) -> None:
+    """End the load's processes: its session's process group, which only they are in."""
+    import signal
+
+    if load is not None:
+        os.killpg(load.pid, signal.SIGKILL)
+        load.wait(5)
+
+
+def _autogroup(pid: int) -> str | None:
+    try:
+        return Path(f"/proc/{pid}/autogroup").read_text().strip()
+    except OSError:
+        return None
 
 
 def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock: str = "lockstep",
@@ -201,17 +230,15 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
                       record=False, out=out / f"{mission}_{clock}_{perception}")
     row: dict[str, Any] = {"mission": mission, "clock": clock, "perception": perception,
                            "track": track or "default", "load_before": os.getloadavg()}
-    wake = None
-    spinners = []
+    wake = spinners = None
     if clock == "wall":  # the bare timer's wake-up lateness during the same run
         ctx = mp.get_context("spawn")
         stop, q = ctx.Event(), ctx.Queue()
         wake = ctx.Process(target=wakeup_loop, args=(stop, q), daemon=True)
         wake.start()
-        spinners = [ctx.Process(target=_spin, daemon=True) for _ in range(load)]
-        for sp in spinners:
-            sp.start()
+        spinners = start_load(load)
         row["load_processes"] = load
+        row["load_autogroup"] = _autogroup(spinners.pid) if spinners is not None else None
     try:
         with PeakRss(exclude={wake.pid} if wake else None) as mem:
             rep = run_mission(opts)
@@ -219,9 +246,7 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         row["error"] = str(e)
         return row
     finally:
-        for sp in spinners:
-            sp.terminate()
-            sp.join(5)
+        stop_load(spinners)
         if wake is not None:
             stop.set()
             late = np.asarray(q.get(timeout=60)) * 1e3
@@ -248,6 +273,11 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
                            for g, th in got.items()}
         row["rt_demoted"] = [f"{g}/{n}: {t['demoted']}" for g, th in got.items()
                              for n, t in th.items() if t["demoted"]]
+        row["session"] = rep["session"]
+        row["host_autogroups"] = sorted({(h.get("session") or {}).get("autogroup") or "-"
+                                         for h in rep["realtime"].values()})
+        row["rt_refused"] = sorted({t["refused"] for th in got.values() for t in th.values()
+                                    if t["refused"]})
     if mission == "ebs_test":
         row["estop_t_s"] = next((t for t, s in rep["as_history"] if s == "emergency"), None)
         row["estop_request_t_s"] = rep["estop_request_t_s"]
@@ -419,7 +449,13 @@ def notes(rows: list[dict[str, Any]]) -> list[str]:
         if "realtime" in r:
             got = ", ".join(f"{g} {'/'.join(sorted(set(th.values())))}"
                             for g, th in r["realtime"].items() if th)
-            line = f"{name}: load {r.get('load_processes', 0)} processes; real time: {got or 'none'}"
+            line = (f"{name}: load {r.get('load_processes', 0)} processes "
+                    f"({r.get('load_autogroup') or 'no autogroup'}); run "
+                    f"{(r.get('session') or {}).get('autogroup') or 'no autogroup'}, hosts "
+                    f"{', '.join(r.get('host_autogroups') or []) or '-'}; "
+                    f"real time: {got or 'none'}")
+            if r.get("rt_refused"):
+                line += f" (refused: {'; '.join(r['rt_refused'])})"
             if r.get("rt_demoted"):
                 line += f"; DEMOTED: {'; '.join(r['rt_demoted'])}"
             if "laps_vs_lockstep_pct" in r:
@@ -444,6 +480,8 @@ def main() -> None:
     ap.add_argument("--load", type=int, default=0,
                     help="CPU-bound processes beside every wall-clock run")
     ap.add_argument("--repeat", type=int, default=1, help="every wall-clock run this many times")
+    ap.add_argument("--shared-session", action="store_true",
+                    help="run in the caller's session, not one of its own as fsactors start does")
     args = ap.parse_args()
     if args.load < 0:
         ap.error("--load must be >= 0")
@@ -453,6 +491,10 @@ def main() -> None:
     bad = [m for m in missions if m not in MISSIONS]
     if bad:
         ap.error(f"unknown mission(s) {bad}; choose from {','.join(MISSIONS)}")
+    if not args.shared_session:  # as the command does, before Ray starts
+        from fsactors.runtime.session import own_session
+
+        own_session()
     out = Path(args.out or tempfile.mkdtemp(prefix="fsa-bench-missions-"))
     track = short = None
     if args.short and "trackdrive" in missions:

@@ -221,7 +221,9 @@ def _run(opts: RunOptions, quiet: bool, as_json: bool = False) -> None:
     from fsactors.app.mission_run import RunError, run_mission
     from fsactors.recording.layout import LAYOUT_FILE
     from fsactors.runtime.ray_host import init_ray
+    from fsactors.runtime.session import own_session
 
+    own_session()  # before Ray starts: a CPU share of the run's own (runtime/session.py)
     console = Console(stderr=True)
     tty = console.is_terminal
     last = [-1e9]

@@ -24,6 +24,7 @@ from fsactors.messages import AsState, Message
 from fsactors.missions import get_mission
 from fsactors.runtime.faults import Fault
 from fsactors.runtime.interrupt import Interrupt
+from fsactors.runtime.session import describe as describe_session
 
 if TYPE_CHECKING:
     from fsactors.runtime.driver import Driver
@@ -614,6 +615,7 @@ def _report(opts: RunOptions, graph: Graph, mission, driver: Driver, mon: _Monit
         "placement": driver.placement(),
         "dataplane": driver.dataplane(),
         "realtime": driver.last_realtime,
+        "session": describe_session(),
     }
 
 

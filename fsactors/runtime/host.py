@@ -63,6 +63,7 @@ from fsactors.runtime.inputs import InputQueue, rejection
 from fsactors.runtime.realtime import RealtimeThreads
 from fsactors.runtime.routing import Routes
 from fsactors.runtime.run_info import DRIVER, HB_PREFIX, RunInfo
+from fsactors.runtime.session import describe as describe_session
 from fsactors.runtime.slot import Slot
 from fsactors.runtime.tracing import Tracer
 
@@ -618,9 +619,11 @@ class NodeHost:
 
     def realtime_report(self) -> dict[str, Any]:
         """What this host's time-critical threads got (``realtime``: None when its group asks
-        for nothing or the clock is lockstep) and the GC pauses of its wall loop."""
+        for nothing or the clock is lockstep), the GC pauses of its wall loop and its session (the
+        kernel's autogroup: runtime/session.py)."""
         return {"pid": os.getpid(), "realtime": self.rt.report() if self.rt is not None else None,
-                "gc": self.gc.report() if self.run.clock == "wall" else None}
+                "gc": self.gc.report() if self.run.clock == "wall" else None,
+                "session": describe_session()}
 
     def stats(self) -> dict[str, Any]:
         """Per-node counters for the driver and the dashboard."""
