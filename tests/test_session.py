@@ -99,3 +99,41 @@ def test_a_session_leader_keeps_its_session_and_does_not_fork():
     finally:
         p.kill()
         p.wait(10)
+
+
+def test_ctrl_c_at_a_terminal_stops_the_run_in_its_own_session(tmp_path):
+    """An interactive shell on a pseudo-terminal runs the command as its foreground job; the
+    terminal's Ctrl-C (SIGINT to that job's process group) reaches the run in its own session."""
+    import pty
+    import select
+
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    pid, fd = pty.fork()
+    if pid == 0:  # the shell, as a terminal runs it (session leader, job control on)
+        os.environ["PYTHONPATH"] = str(ROOT)
+        os.execvp("bash", ["bash", "--norc", "--noprofile", "-i"])
+    seen = b""
+
+    def read_until(marker: bytes, timeout: float = 30.0) -> bytes:
+        nonlocal seen
+        deadline = time.monotonic() + timeout
+        while marker not in seen and time.monotonic() < deadline:
+            if select.select([fd], [], [], 0.1)[0]:
+                try:
+                    seen += os.read(fd, 4096)
+                except OSError:  # the shell is gone
+                    break
+        return seen
+
+    try:
+        # (what is read back starts with the terminal's echo of the command line)
+        os.write(fd, f"{sys.executable} {script} 7; echo ended-$?\n".encode())
+        assert b'"how": "own: a new session' in read_until(b'"autogroup"'), seen
+        os.write(fd, b"\x03")  # Ctrl-C
+        assert b'{"signal": "SIGINT"}' in read_until(b'{"signal"'), seen
+        assert b"ended-7" in read_until(b"ended-7"), seen  # the shell got the run's status
+    finally:
+        os.write(fd, b"exit\n")
+        os.close(fd)
+        os.waitpid(pid, 0)

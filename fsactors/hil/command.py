@@ -87,6 +87,9 @@ def hil(
         except (ConfigError, ValueError, OSError) as e:
             _fail(f"--camera {camera}: {getattr(e, 'problems', [e])[0]}")
     out = out or Path("runs") / time.strftime("hil-%Y%m%d-%H%M%S")
+    from fsactors.runtime.session import own_session
+
+    own_session()  # the car's CPU share apart from the AS's (runtime/session.py)
     say = (lambda s: None) if quiet else (lambda s: typer.echo(s, err=True))
     report = run_hil(graph, seed=seed, out=out, can_channel=can_channel, can_port=can_port,
                      gnss_link=gnss_link, camera=camera if perception == "vision" else None,
@@ -111,6 +114,7 @@ def run_hil(graph: Any, *, seed: int, out: Path, can_channel: str, can_port: int
     from fsactors.hw.cone_link import ConeLinkSender
     from fsactors.missions import get_mission
     from fsactors.runtime.realtime import RealtimeThreads
+    from fsactors.runtime.session import describe as describe_session
     from fsactors.sim.bridge import BusPort, SerialPort
     from fsactors.sim.world import OperatorScript
 
@@ -164,6 +168,7 @@ def run_hil(graph: Any, *, seed: int, out: Path, can_channel: str, can_port: int
     report["seed"] = seed
     report["camera"] = cam_stats or None
     report["realtime"] = rt.report()
+    report["session"] = describe_session()
     (out / "hil_report.json").write_text(json.dumps(report, indent=2))
     say(f"hil: {out / 'hil_report.json'}")
     return report
