@@ -37,8 +37,9 @@ EUFS CSV, instead of the default 321 m one: ~314 s simulated, ~5 min wall here):
   ``as_history``; ``ebs_reaction_ms`` is only set for an injected fault) and stop distance (m);
   real-time factor (simulated s per wall s of the stepping), wall time (s, Ray start included
   for the first run), peak memory: the largest sum of RSS (MiB) of this process and all its
-  descendants (raylet, GCS, Ray workers), sampled every 0.2 s (shared pages count once per
-  process, so it overstates).
+  descendants (raylet, GCS, Ray workers; not the load), sampled every 0.2 s (shared pages count
+  once per process, so it overstates); ``cpu_cores``: the CPU time of the same processes during
+  the run over its wall time (what share of the cores the run took).
 - latency: the report's sensor → command percentiles are on the run clock, which in lockstep
   is simulated time quantised by the 10 ms step: labelled "simulated". Wall latency: skidpad
   with ``clock="wall"`` (model perception), imu → command p50/p99 (ms, targets: p50 ≤ 2 ms, p99
@@ -92,23 +93,40 @@ TARGETS = {"discovery": 1.30, "global": 1.10, "wall_imu_p50_ms": 2.0,
 
 
 class PeakRss:
-    """Largest sum of RSS (MiB) over this process and its descendants, sampled every
-    ``period`` s on a background thread while the ``with`` block runs."""
+    """Largest sum of RSS (MiB) over this process and its descendants in its session (not the
+    load's), sampled every ``period`` s on a background thread while the ``with`` block runs;
+    also the CPU time (s) those processes used meanwhile (``cpu_s``: each one's last reading
+    less its first; a process that ends between samples loses its last ``period``)."""
 
     def __init__(self, period: float = 0.2, exclude: set[int] | None = None):
         self.period, self.exclude, self.peak_mib = period, exclude or set(), 0.0
         self._stop = threading.Event()
+        self._cpu: dict[int, tuple[float, float]] = {}  # pid -> (first, last) CPU s
+        self._sampled = False
+
+    @property
+    def cpu_s(self) -> float:
+        return sum(last - first for first, last in self._cpu.values())
 
     def sample(self) -> float:
         me = psutil.Process()
+        sid = os.getsid(0)
         total = 0
         for p in [me] + me.children(recursive=True):
             if p.pid in self.exclude:
                 continue
             try:
+                if os.getsid(p.pid) != sid:
+                    continue
                 total += p.memory_info().rss
-            except psutil.Error:  # gone between listing and reading
-                pass
+                t = p.cpu_times()
+            except (psutil.Error, OSError):  # gone between listing and reading
+                continue
+            cpu = t.user + t.system
+            # a process there at the first sample counts from it; one started since, from 0
+            first = self._cpu.get(p.pid, (0.0 if self._sampled else cpu, 0.0))[0]
+            self._cpu[p.pid] = (first, cpu)
+        self._sampled = True
         return total / 2**20
 
     def _loop(self) -> None:
@@ -124,6 +142,7 @@ class PeakRss:
     def __exit__(self, *exc: Any) -> None:
         self._stop.set()
         self._thread.join()
+        self.sample()
 
 
 def wakeup_loop(stop: Any, out: Any, period: float = 0.01) -> None:
@@ -265,6 +284,8 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         "loc_p50_m": loc.get("p50_m"), "loc_p99_m": loc.get("p99_m"), "loc_max_m": loc.get("max_m"),
         "sim_time_s": rep["sim_time_s"], "wall_time_s": rep["wall_time_s"],
         "realtime_factor": rep["realtime_factor"], "peak_rss_mib": round(mem.peak_mib, 1),
+        "cpu_s": round(mem.cpu_s, 1),
+        "cpu_cores": round(mem.cpu_s / max(rep["wall_time_s"], 1e-9), 2),
         "latency_" + ("simulated" if clock == "lockstep" else "wall"): rep["latency"],
     })
     if clock == "wall":
@@ -343,7 +364,7 @@ def repeat_summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         s = out.setdefault((r["mission"], r["perception"]), {
             "mission": r["mission"], "perception": r["perception"], "runs": 0, "clean": 0,
             "cones": [], "off_course": [], "laps_vs_lockstep_pct": [], "imu_p50_ms": [],
-            "imu_p99_ms": [], "ends": []})
+            "imu_p99_ms": [], "cpu_cores": [], "ends": []})
         s["runs"] += 1
         s["clean"] += clean(r)
         s["cones"].append(r.get("cones_hit"))
@@ -352,6 +373,7 @@ def repeat_summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         imu = (r.get("latency_wall") or {}).get("imu->command") or {}
         s["imu_p50_ms"].append(imu.get("p50_ms"))
         s["imu_p99_ms"].append(imu.get("p99_ms"))
+        s["cpu_cores"].append(r.get("cpu_cores"))
         s["ends"].append(r.get("error") or r["final_as_state"] + (
             f" ({r['emergency_reason']})" if r["emergency_reason"] else ""))
     return list(out.values())
@@ -363,7 +385,8 @@ def print_repeat_summary(summary: list[dict[str, Any]]) -> None:
         print(f"{s['mission']} ({s['perception']}, wall): clean {s['clean']} of {s['runs']}; "
               f"cones {s['cones']}, off course {s['off_course']}; laps vs lockstep at most "
               f"{_fmt(max(laps)) if laps else '-'} % (per run {s['laps_vs_lockstep_pct']}); "
-              f"imu->command p50 {s['imu_p50_ms']} p99 {s['imu_p99_ms']} ms; ends {s['ends']}")
+              f"imu->command p50 {s['imu_p50_ms']} p99 {s['imu_p99_ms']} ms; CPU cores "
+              f"{s['cpu_cores']}; ends {s['ends']}")
 
 
 def _fmt(v: Any, nd: int = 2) -> str:
@@ -453,7 +476,8 @@ def notes(rows: list[dict[str, Any]]) -> list[str]:
                     f"({r.get('load_autogroup') or 'no autogroup'}); run "
                     f"{(r.get('session') or {}).get('autogroup') or 'no autogroup'}, hosts "
                     f"{', '.join(r.get('host_autogroups') or []) or '-'}; "
-                    f"real time: {got or 'none'}")
+                    f"real time: {got or 'none'}; the run's processes used "
+                    f"{_fmt(r.get('cpu_cores'))} cores")
             if r.get("rt_refused"):
                 line += f" (refused: {'; '.join(r['rt_refused'])})"
             if r.get("rt_demoted"):
