@@ -70,6 +70,7 @@ shared: the JSON has the load average (1/5/15 min) before and after each run.
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import math
 import multiprocessing as mp
@@ -103,10 +104,19 @@ class PeakRss:
         self._stop = threading.Event()
         self._cpu: dict[int, tuple[float, float]] = {}  # pid -> (first, last) CPU s
         self._sampled = False
+        self._names: dict[int, str] = {}
 
     @property
     def cpu_s(self) -> float:
         return sum(last - first for first, last in self._cpu.values())
+
+    def cpu_by_process(self) -> dict[str, float]:
+        """CPU s per kind of process (this one "driver", Ray's daemons and workers by their
+        process title), largest first."""
+        out: dict[str, float] = collections.Counter()
+        for pid, (first, last) in self._cpu.items():
+            out[self._names.get(pid, "?")] += last - first
+        return {k: round(v, 2) for k, v in sorted(out.items(), key=lambda kv: -kv[1])}
 
     def sample(self) -> float:
         me = psutil.Process()
@@ -123,6 +133,13 @@ class PeakRss:
             except (psutil.Error, OSError):  # gone between listing and reading
                 continue
             cpu = t.user + t.system
+            if p.pid not in self._names:
+                try:
+                    title = " ".join(p.cmdline()) or p.name()
+                except psutil.Error:
+                    title = "?"
+                self._names[p.pid] = ("driver" if p.pid == me.pid
+                                      else os.path.basename(title.split()[0])[:40])
             # a process there at the first sample counts from it; one started since, from 0
             first = self._cpu.get(p.pid, (0.0 if self._sampled else cpu, 0.0))[0]
             self._cpu[p.pid] = (first, cpu)
@@ -284,7 +301,7 @@ def run_one(mission: str, seed: int, out: Path, track: str | None = None, clock:
         "loc_p50_m": loc.get("p50_m"), "loc_p99_m": loc.get("p99_m"), "loc_max_m": loc.get("max_m"),
         "sim_time_s": rep["sim_time_s"], "wall_time_s": rep["wall_time_s"],
         "realtime_factor": rep["realtime_factor"], "peak_rss_mib": round(mem.peak_mib, 1),
-        "cpu_s": round(mem.cpu_s, 1),
+        "cpu_s": round(mem.cpu_s, 1), "cpu_s_by_process": mem.cpu_by_process(),
         "cpu_cores": round(mem.cpu_s / max(rep["wall_time_s"], 1e-9), 2),
         "latency_" + ("simulated" if clock == "lockstep" else "wall"): rep["latency"],
     })
