@@ -1,8 +1,8 @@
 """A session of the run's own, so that the kernel's autogroup scheduling gives the run a CPU share
 of its own (Linux).
 
-With autogroup scheduling on (``/proc/sys/kernel/sched_autogroup_enabled`` 1, the default of
-most distributions' kernels), the scheduler shares the CPU first between *sessions* and only
+With autogroup scheduling on (``/proc/sys/kernel/sched_autogroup_enabled`` 1: on by default
+where the kernel is built with it, as on this project's VM), the scheduler shares the CPU first between *sessions* and only
 then between the threads inside each: every program a terminal's shell starts shares that
 shell's session, so the run (its Ray daemons and hosts) would share one share with whatever else
 was started there, and a process without real-time rights can only reorder threads inside its
@@ -16,7 +16,7 @@ foreground process group only. So the command forks: the child makes the new ses
 the parent stays in the terminal's foreground, forwards SIGINT and SIGTERM to the child (SIGHUP,
 the terminal gone, as SIGTERM: a clean stop), and exits with the child's status. The child asks
 the kernel for SIGTERM should the parent die first (``PR_SET_PDEATHSIG``), so a killed parent
-does not leave the run behind.
+does not leave the run behind. (Ctrl-Z stops only the waiting parent: the run goes on.)
 """
 
 from __future__ import annotations
