@@ -26,6 +26,7 @@ from mcap.reader import make_reader
 
 from fsactors.runtime.driver import TICK_WINDOW
 from fsactors.runtime.interrupt import RETRY_S, Interrupt
+from fsactors.runtime.session import autogroup_on
 
 ROOT = Path(__file__).resolve().parent.parent
 # the run stops, its recording closed, within STOP_S of the signal (the bound); the
@@ -145,6 +146,9 @@ def test_a_signal_stops_a_driving_run_cleanly(sig, case):
         assert proc.returncode == (128 + sig.value if case == "cli" else 0)
 
         report = json.loads((out / "report.json").read_text())
+        if case == "cli" and autogroup_on():  # the command's run in a session of its own
+            assert report["session"]["how"].startswith("own: a new session")
+            assert report["session"]["sid"] != proc.pid and report["session"]["leader"]
         stop = report["interrupted"]
         assert stop["signal"] == sig.name and not report["completed"]
         assert stop["stopped_after_s"] < STOP_S
