@@ -216,7 +216,7 @@ def _plot(track, mon: _Monitor, out: Path, report: dict[str, Any]) -> None:
     plot_report(out / "report.png", track.cones_xy, track.cones_color,
                 cmap.xy if cmap is not None else None, cmap.color if cmap is not None else None,
                 path, traj[:, 1:3], traj[:, 3], est_xy, distance, loc_err, cross, title=title,
-                hit_xy=np.asarray(report["cones_hit_xy"], float).reshape(-1, 2),
+                hit_xy=np.asarray(report["cones_hit_xy"] or [], float).reshape(-1, 2),
                 steering_rad=np.asarray(mon.steering, float), laps=laps)
 
 
