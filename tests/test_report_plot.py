@@ -119,3 +119,13 @@ def test_speed_and_steering_against_distance_with_lap_marks_and_laps_overlaid():
         report_figure(**args, steering_rad=np.zeros(3))
     with pytest.raises(ValueError, match="lap bounds"):
         report_figure(**args, laps=[(5.0, 1.0, "backwards")])
+
+
+def test_a_mission_without_a_referee_gets_its_report_figure(tmp_path):
+    """Inspection's simulator has no referee (``cones_hit_xy`` None): its run still ends with a
+    report and a figure (the figure once raised on the missing hits and failed the run)."""
+    from fsactors.app.mission_run import RunOptions, run_mission
+
+    r = run_mission(RunOptions(mission="inspection", runtime="inprocess", record=False,
+                               max_time_s=1.0, out=tmp_path))
+    assert r["cones_hit_xy"] is None and (tmp_path / "report.png").stat().st_size > 10_000
