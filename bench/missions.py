@@ -362,11 +362,12 @@ def _laps_vs_lockstep(rows: list[dict[str, Any]]) -> None:
 
 def clean(r: dict[str, Any]) -> bool:
     """A run that finished as the mission should: completed, its expected final AS state, no
-    cone, no off-course excursion, no emergency but the EBS test's own."""
+    cone, no off-course excursion (None: a mission without a referee, inspection), no
+    emergency but the EBS test's own."""
     if "error" in r or not r["completed"]:
         return False
     end = "emergency" if r["mission"] == "ebs_test" else "finished"
-    return (r["final_as_state"] == end and r["cones_hit"] == 0 and r["off_course"] == 0
+    return (r["final_as_state"] == end and not r["cones_hit"] and not r["off_course"]
             and (r["mission"] == "ebs_test" or not r["emergency_reason"]))
 
 
