@@ -217,34 +217,76 @@ def test_node_latlon_fixes_become_local_enu():
         EnuFrame(float("nan"), 0.0)
 
 
-def test_predict_and_update_are_filterpys_to_the_last_bit():
-    """The filter's own predict/update (no inspection copies, 1x1 inverse by division) give
-    exactly what filterpy's ExtendedKalmanFilter gives, for scalar and 2-D measurements."""
+def test_gnss_update_is_filterpys_to_the_last_bit():
+    """The 2-D update (no inspection copies) gives exactly what filterpy's
+    ExtendedKalmanFilter gives."""
     from filterpy.kalman import ExtendedKalmanFilter
 
     from fsactors.estimation.ekf import _BicycleEkf
 
-    class FilterpyBicycle(ExtendedKalmanFilter):  # filterpy's predict and update as they are
-        def predict_x(self, u=(0.0, 0.0, 0.0)):
-            self.x = propagate(self.x, *u, 1.53)
-
     rng = np.random.default_rng(11)
-    ours, ref = _BicycleEkf(1.53), FilterpyBicycle(dim_x=4, dim_z=2)
+    ours, ref = _BicycleEkf(), ExtendedKalmanFilter(dim_x=4, dim_z=2)
     A = rng.normal(size=(4, 4))
     ours.x, ref.x = np.array([1.0, -2.0, 0.3, 7.0]), np.array([1.0, -2.0, 0.3, 7.0])
     ours.P, ref.P = A @ A.T + np.eye(4), A @ A.T + np.eye(4)
+    H, R = np.eye(2, 4), np.eye(2) * 0.04
     for k in range(50):
-        ours.F = ref.F = jacobian(ours.x, 0.01, 0.1, 1.53)
-        ours.Q = ref.Q = np.diag(rng.uniform(1e-6, 1e-3, 4))
+        z = ours.x[:2] + rng.normal(0, 0.2, 2)
         for f in (ours, ref):
-            f.predict(u=(0.01, 0.5, 0.1))
-        if k % 2:
-            H, R, z = np.eye(2, 4), np.eye(2) * 0.04, ours.x[:2] + rng.normal(0, 0.2, 2)
-        else:
-            H, R, z = np.array([[0.0, 0.0, 0.0, 0.07]]), np.array([[1e-4]]), np.array([0.5])
-        for f in (ours, ref):
-            f.update(z, lambda _x, H=H: H, lambda s, H=H: H @ s, R=R)
+            f.update(z, lambda _x: H, lambda s: H @ s, R=R)
         assert np.array_equal(ours.x, ref.x) and np.array_equal(ours.P, ref.P), k
+
+
+def test_the_written_out_filter_agrees_with_filterpys():
+    """BicycleEkf's prediction and scalar updates (on floats) against filterpy's
+    ExtendedKalmanFilter with the same F, Q, H and R, over a random drive of every sensor:
+    the same state and covariance to rounding, the same gate decisions."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    rng = np.random.default_rng(7)
+    ekf = BicycleEkf(gate_prob=0.999999)
+    l, n = ekf.wheelbase, ekf.noise
+    ekf.initialize(0.0, 1.0, -2.0, 0.3, 7.0, pos_sigma=0.3, yaw_sigma=0.1, v_sigma=0.5)
+    ref = ExtendedKalmanFilter(dim_x=4, dim_z=1)
+    ref.x, ref.P = ekf.x, ekf.P
+    ref.predict_x = lambda u: setattr(ref, "x", propagate(ref.x, *u, l))
+    t = 0.0
+    for k in range(400):
+        accel, steer = rng.uniform(-3, 3), rng.uniform(-0.3, 0.3)
+        ekf.set_inputs(accel=accel, steer=steer)
+        dt = float(rng.uniform(0.001, 0.02))  # one prediction step (max_step_s)
+        t += dt
+        ref.F = jacobian(ref.x, dt, steer, l)
+        ref.Q = np.diag([n.q_pos**2, n.q_pos**2, n.q_yaw**2, n.q_v**2]) * (dt / 0.1)
+        ref.predict(u=(dt, accel, steer))
+        sensor = ("yaw_rate", "speed", "heading", "gnss")[k % 4]
+        if sensor == "yaw_rate":
+            c = math.tan(steer) / l
+            r = n.r_yaw_rate**2 + (ekf.x[3] / (l * math.cos(steer) ** 2) * n.r_steer) ** 2
+            H, R, z = np.array([[0.0, 0.0, 0.0, c]]), np.array([[r]]), ref.x[3] * c + 0.01
+            ok = ekf.update_yaw_rate(t, float(z))
+        elif sensor == "speed":
+            H, R, z = np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([[n.r_v**2]]), ref.x[3] + 0.02
+            rpm = z / (2 * math.pi * ekf.wheel_radius) * 60
+            ok = ekf.update_wheels(t, rpm, rpm, steer)
+            z = (rpm + rpm) / 2 * 2 * math.pi / 60 * ekf.wheel_radius
+        elif sensor == "heading":
+            H, R = np.array([[0.0, 0.0, 1.0, 0.0]]), np.array([[0.05**2]])
+            z = wrap_angle(ref.x[2] + 0.03)
+            ok = ekf.update_heading(t, z, 0.05)
+        else:
+            H, R = np.eye(2, 4), np.eye(2) * 0.1**2
+            z = ref.x[:2] + rng.normal(0, 0.1, 2)
+            ok = ekf.update_gnss(t, *z, 0.1)
+        assert ok, (k, sensor)
+        ref.update(np.atleast_1d(z), lambda _x, H=H: H, lambda s, H=H: H @ s, R=R,
+                   residual=lambda a, b: wrap_angle(a - b) if sensor == "heading" else a - b)
+        ref.x[2] = wrap_angle(ref.x[2])
+        ref.P = 0.5 * (ref.P + ref.P.T)
+        assert np.allclose(ekf.x, ref.x, rtol=1e-9, atol=1e-12), (k, sensor)
+        assert np.allclose(ekf.P, ref.P, rtol=1e-7, atol=1e-15), (k, sensor)
+        assert np.array_equal(ekf.P, ekf.P.T)
+    assert sum(ekf.counters.accepted.values()) == 400 and not ekf.counters.gated
 
 
 # --- no input can freeze or blow up the filter ------------------------------------------------

@@ -41,7 +41,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy import linalg
-from scipy.linalg import lapack
 from scipy.stats import chi2
 
 PAPER_STEP_S = 0.1
@@ -89,42 +88,86 @@ class EkfCounters:
     invalid: Counter = field(default_factory=Counter)
 
 
+def _propagated(x: float, y: float, yaw: float, v: float, dt: float, accel: float,
+                steer: float, wheelbase: float) -> tuple[float, float, float, float]:
+    """The bicycle propagation of one state over ``dt`` s, on floats."""
+    return (x + dt * v * math.cos(yaw), y + dt * v * math.sin(yaw),
+            wrap_angle(yaw + dt * v * math.tan(steer) / wheelbase), v + dt * accel)
+
+
+def _jacobian_terms(yaw: float, v: float, dt: float, steer: float,
+                    wheelbase: float) -> tuple[float, float, float, float, float]:
+    """The five entries of :func:`jacobian` that are not 0 or 1: ∂x/∂yaw, ∂x/∂v, ∂y/∂yaw,
+    ∂y/∂v, ∂yaw/∂v."""
+    return (-dt * v * math.sin(yaw), dt * math.cos(yaw), dt * v * math.cos(yaw),
+            dt * math.sin(yaw), dt * math.tan(steer) / wheelbase)
+
+
 def propagate(state: np.ndarray, dt: float, accel: float, steer: float,
               wheelbase: float) -> np.ndarray:
     """The bicycle propagation over ``dt`` s (yaw CCW from +x), yaw wrapped."""
-    x, y, yaw, v = state
-    return np.array([x + dt * v * math.cos(yaw), y + dt * v * math.sin(yaw),
-                     wrap_angle(yaw + dt * v * math.tan(steer) / wheelbase), v + dt * accel])
+    return np.array(_propagated(*map(float, state), dt, accel, steer, wheelbase))
 
 
 def jacobian(state: np.ndarray, dt: float, steer: float, wheelbase: float) -> np.ndarray:
     """∂propagate/∂state, including the yaw column the paper's A omits."""
-    _, _, yaw, v = state
-    return np.array([[1.0, 0.0, -dt * v * math.sin(yaw), dt * math.cos(yaw)],
-                     [0.0, 1.0, dt * v * math.cos(yaw), dt * math.sin(yaw)],
-                     [0.0, 0.0, 1.0, dt * math.tan(steer) / wheelbase],
+    a, b, c, d, e = _jacobian_terms(float(state[2]), float(state[3]), dt, steer, wheelbase)
+    return np.array([[1.0, 0.0, a, b], [0.0, 1.0, c, d], [0.0, 0.0, 1.0, e],
                      [0.0, 0.0, 0.0, 1.0]])
 
 
+Cov = tuple[tuple[float, float, float, float], ...]  # a symmetric 4x4 covariance, row by row
+
+
+def _predicted_cov(P: Cov, a: float, b: float, c: float, d: float, e: float,
+                   q: tuple[float, float, float, float]) -> Cov:
+    """``F P Fᵀ + diag(q)`` for the bicycle Jacobian ``F`` of :func:`_jacobian_terms`, written
+    out: ``F`` is the identity but for five entries, so the product is ~30 multiplications
+    (upper triangle, mirrored: exactly symmetric)."""
+    (p00, p01, p02, p03), (_, p11, p12, p13), (_, _, p22, p23), (_, _, _, p33) = P
+    m00, m01 = p00 + a * p02 + b * p03, p01 + a * p12 + b * p13  # M = F P (the rows needed)
+    m02, m03 = p02 + a * p22 + b * p23, p03 + a * p23 + b * p33
+    m11, m12, m13 = p11 + c * p12 + d * p13, p12 + c * p22 + d * p23, p13 + c * p23 + d * p33
+    m22, m23 = p22 + e * p23, p23 + e * p33
+    n00, n01, n02 = m00 + a * m02 + b * m03 + q[0], m01 + c * m02 + d * m03, m02 + e * m03
+    n11, n12, n22 = m11 + c * m12 + d * m13 + q[1], m12 + e * m13, m22 + e * m23 + q[2]
+    return ((n00, n01, n02, m03), (n01, n11, n12, m13), (n02, n12, n22, m23),
+            (m03, m13, m23, p33 + q[3]))
+
+
+def _positive_definite(P: Cov) -> bool:
+    """Whether the Cholesky factorisation of ``P`` succeeds (every pivot positive; NaN fails)."""
+    (p00, p01, p02, p03), (_, p11, p12, p13), (_, _, p22, p23), (_, _, _, p33) = P
+    if not p00 > 0.0:
+        return False
+    l00 = math.sqrt(p00)
+    l10, l20, l30 = p01 / l00, p02 / l00, p03 / l00
+    d1 = p11 - l10 * l10
+    if not d1 > 0.0:
+        return False
+    l11 = math.sqrt(d1)
+    l21, l31 = (p12 - l20 * l10) / l11, (p13 - l30 * l10) / l11
+    d2 = p22 - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return False
+    l32 = (p23 - l30 * l20 - l31 * l21) / math.sqrt(d2)
+    return p33 - l30 * l30 - l31 * l31 - l32 * l32 > 0.0
+
+
+def _symmetric(P: np.ndarray) -> Cov:
+    """A covariance array as :data:`Cov`, symmetrised."""
+    return tuple(map(tuple, (0.5 * (P + P.T)).tolist()))
+
+
 class _BicycleEkf(ExtendedKalmanFilter):
-    """filterpy's EKF with the bicycle propagation as its state transition.
+    """filterpy's EKF update for the 2-D GNSS fixes: filterpy's equations, operation for
+    operation (so the same results to the last bit), without the copies it keeps for
+    inspection (priors, posteriors, ``z``), which nothing here reads. The prediction and the
+    scalar measurements are :class:`BicycleEkf`'s own, written out on floats (tested against
+    filterpy's)."""
 
-    ``predict`` and ``update`` are filterpy's equations, operation for operation (so the same
-    results to the last bit), without the copies it keeps for inspection (priors, posteriors,
-    ``z``), which nothing here reads. ``update`` takes the 2-D GNSS fixes; scalar measurements
-    go through :meth:`BicycleEkf._update_scalar`."""
-
-    def __init__(self, wheelbase: float):
+    def __init__(self):
         super().__init__(dim_x=4, dim_z=2)
-        self.wheelbase = wheelbase
-
-    def predict_x(self, u=(0.0, 0.0, 0.0)):
-        dt, accel, steer = u
-        self.x = propagate(self.x, dt, accel, steer, self.wheelbase)
-
-    def predict(self, u=(0.0, 0.0, 0.0)):
-        self.predict_x(u)
-        self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
 
     def update(self, z, HJacobian, Hx, R, residual=np.subtract):
         H = HJacobian(self.x)
@@ -165,9 +208,13 @@ class BicycleEkf:
         self.gnss_regate_n = gnss_regate_n
         self.p_floor = p_floor
         self._gate = {m: chi2.ppf(gate_prob, m) for m in (1, 2)}
-        self._kf = _BicycleEkf(wheelbase)
-        self._eye = np.eye(4)
-        self._q: dict[float, np.ndarray] = {}  # Q per prediction step dt (s), of self.noise
+        self._wheelbase = wheelbase
+        # the state (x, y, yaw, v) and its covariance on floats: a step's prediction and
+        # scalar update are a few dozen float operations, far cheaper than numpy calls on 4x4
+        self._x: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._P: Cov = tuple(tuple(float(i == j) for j in range(4)) for i in range(4))
+        self._gnss_kf = _BicycleEkf()  # the 2-D update's workspace
+        self._q: dict[float, tuple[float, ...]] = {}  # Q's diagonal per prediction step dt (s)
         self.counters = EkfCounters()
         self.t: float | None = None  # filter time (s); None until initialised
         self.accel = 0.0  # m/s², held input
@@ -187,20 +234,20 @@ class BicycleEkf:
 
     @property
     def x(self) -> np.ndarray:
-        return self._kf.x.copy()
+        return np.array(self._x)
 
     @property
     def P(self) -> np.ndarray:
-        return self._kf.P.copy()
+        return np.array(self._P)
 
     @property
     def wheelbase(self) -> float:
-        return self._kf.wheelbase
+        return self._wheelbase
 
     @property
     def yaw_rate(self) -> float:
         """Model yaw rate v·tan(δ)/l (rad/s) at the current state and steering."""
-        return float(self._kf.x[3] * math.tan(self.steer) / self.wheelbase)
+        return self._x[3] * math.tan(self.steer) / self.wheelbase
 
     def gnss_age_s(self, now: float | None = None) -> float:
         """Seconds since the last accepted GNSS fix (inf before the first, or with no ``now``
@@ -220,8 +267,10 @@ class BicycleEkf:
         """Set the state at time ``t``; an unknown yaw gets a ±π prior."""
         if yaw is None:
             yaw, yaw_sigma = 0.0, math.pi
-        self._kf.x = np.array([x, y, wrap_angle(yaw), v], float)
-        self._kf.P = np.diag([pos_sigma**2, pos_sigma**2, yaw_sigma**2, v_sigma**2])
+        self._x = (float(x), float(y), wrap_angle(float(yaw)), float(v))
+        diag = (pos_sigma**2, pos_sigma**2, yaw_sigma**2, v_sigma**2)
+        self._P = tuple(tuple(float(diag[i]) if i == j else 0.0 for j in range(4))
+                        for i in range(4))
         self.t = float(t)
 
     def set_inputs(self, accel: float | None = None, steer: float | None = None) -> None:
@@ -253,33 +302,35 @@ class BicycleEkf:
         if t - self.t > self.max_gap_s:
             self.reset(f"prediction of {t - self.t:.3g} s > max_gap_s {self.max_gap_s:g} s")
             return False
-        kf, n = self._kf, self.noise
+        n, l, accel, steer = self.noise, self._wheelbase, self.accel, self.steer
+        x, P = self._x, self._P
         while t - self.t > 1e-12:
             dt = min(self.max_step_s, t - self.t)
-            kf.F = jacobian(kf.x, dt, self.steer, self.wheelbase)
-            Q = self._q.get(dt)
-            if Q is None:
-                Q = np.diag([n.q_pos**2, n.q_pos**2, n.q_yaw**2, n.q_v**2]) * (dt / PAPER_STEP_S)
-                self._q[dt] = Q
-            kf.Q = Q
-            kf.predict(u=(dt, self.accel, self.steer))
-            kf.P = 0.5 * (kf.P + kf.P.T)  # F P Fᵀ + Q stays PD; only symmetrise
+            q = self._q.get(dt)
+            if q is None:
+                q = tuple(v * (dt / PAPER_STEP_S)
+                          for v in (n.q_pos**2, n.q_pos**2, n.q_yaw**2, n.q_v**2))
+                self._q[dt] = q
+            # F at the state before the step; F P Fᵀ + Q stays PD
+            P = _predicted_cov(P, *_jacobian_terms(x[2], x[3], dt, steer, l), q)
+            x = _propagated(*x, dt, accel, steer, l)
             self.t += dt
         self.t = float(t)
-        if not -self.v_max <= kf.x[3] <= self.v_max:
-            kf.x[3] = min(max(kf.x[3], -self.v_max), self.v_max)
+        if not -self.v_max <= x[3] <= self.v_max:
+            x = (*x[:3], min(max(x[3], -self.v_max), self.v_max))
+        self._x, self._P = x, P
         return True
 
     def predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """State and covariance propagated to ``t`` (at most ``max_gap_s`` ahead) without
         changing the filter."""
-        saved = (self._kf.x.copy(), self._kf.P.copy(), self.t, self.resets, self.last_reset)
+        saved = (self._x, self._P, self.t, self.resets, self.last_reset)  # (immutable)
         try:
             if self.t is not None and math.isfinite(t):
                 self.predict_to(min(max(t, self.t), self.t + self.max_gap_s))
-            return self._kf.x.copy(), self._kf.P.copy()
+            return np.array(self._x), np.array(self._P)
         finally:
-            self._kf.x, self._kf.P, self.t, self.resets, self.last_reset = saved
+            self._x, self._P, self.t, self.resets, self.last_reset = saved
 
     # --- measurements --------------------------------------------------------------------------
 
@@ -301,8 +352,8 @@ class BicycleEkf:
             self.counters.accepted["gnss"] += 1
             return True
         gated_before = self.counters.gated["gnss"]
-        ok = self._update("gnss", t, np.array([east, north]), np.eye(2, 4), lambda s: s[:2],
-                          np.eye(2) * sigma**2, force=self._gnss_rejects >= self.gnss_regate_n)
+        ok = self._update_position(t, east, north, sigma**2,
+                                   force=self._gnss_rejects >= self.gnss_regate_n)
         if ok:
             self._gnss_accepted(t)
             self._gnss_rejects = 0
@@ -328,9 +379,7 @@ class BicycleEkf:
             self._yaw_hint = float(yaw)
             return True
         s = sigma if sigma is not None and math.isfinite(sigma) and sigma > 0 else self.noise.r_yaw
-        H = np.array([[0.0, 0.0, 1.0, 0.0]])
-        return self._update("heading", t, np.array([yaw]), H, lambda s_: s_[2:3],
-                            np.array([[s * s]]), angle=True)
+        return self._update_scalar("heading", t, float(yaw), 2, 1.0, s * s, angle=True)
 
     def update_wheels(self, t: float, rl_rpm: float, rr_rpm: float,
                       steer: float | None = None) -> bool:
@@ -350,9 +399,7 @@ class BicycleEkf:
         if not self.predict_to(t):
             return False
         self.set_inputs(steer=steer)
-        H = np.array([[0.0, 0.0, 0.0, 1.0]])
-        return self._update("speed", t, np.array([v]), H, lambda s: s[3:4],
-                            np.array([[self.noise.r_v**2]]))
+        return self._update_scalar("speed", t, v, 3, 1.0, self.noise.r_v**2)
 
     def update_yaw_rate(self, t: float, omega: float) -> bool:
         """IMU yaw rate (rad/s) against ``h(x) = v·tan(δ)/l`` with the held steering δ; R adds
@@ -364,50 +411,72 @@ class BicycleEkf:
             return True
         l, d = self.wheelbase, self.steer
         k = math.tan(d) / l
-        v = self._kf.x[3]
+        v = self._x[3]
         r = self.noise.r_yaw_rate**2 + (v / (l * math.cos(d) ** 2) * self.noise.r_steer) ** 2
-        H = np.array([[0.0, 0.0, 0.0, k]])
-        return self._update("yaw_rate", t, np.array([omega]), H, lambda s: np.array([s[3] * k]),
-                            np.array([[r]]))
+        return self._update_scalar("yaw_rate", t, float(omega), 3, k, r)
 
     # --- machinery -----------------------------------------------------------------------------
 
-    def _update(self, sensor: str, t: float, z: np.ndarray, H: np.ndarray, hx,
-                R: np.ndarray, angle: bool = False, force: bool = False) -> bool:
+    def _update_position(self, t: float, east: float, north: float, r: float,
+                         force: bool) -> bool:
+        """The GNSS fix (map frame, m; variance ``r`` m² per axis): ``H = [I₂ 0]``, gated on
+        its Mahalanobis distance, then filterpy's update."""
+        if t < self.t:
+            self.counters.stale["gnss"] += 1
+            return False
+        if not self.predict_to(t):  # a gap past max_gap_s: the filter was reset
+            return False
+        x, P = self._x, self._P
+        y0, y1 = east - x[0], north - x[1]
+        s00, s01, s11 = P[0][0] + r, P[0][1], P[1][1] + r
+        det = s00 * s11 - s01 * s01
+        d2 = (s11 * y0 * y0 - 2.0 * s01 * y0 * y1 + s00 * y1 * y1) / det if det > 0 else math.nan
+        if not self._gated("gnss", d2, 2, force):
+            return False
+        kf, H = self._gnss_kf, np.eye(2, 4)
+        kf.x, kf.P = np.array(x), np.array(P)
+        kf.update(np.array([east, north]), lambda _x: H, lambda s: s[:2], R=np.eye(2) * r)
+        self._x, self._P = tuple(kf.x.tolist()), _symmetric(kf.P)
+        self._accept("gnss")
+        return True
+
+    def _update_scalar(self, sensor: str, t: float, z: float, j: int, c: float, r: float,
+                       angle: bool = False, force: bool = False) -> bool:
+        """A scalar measurement ``z = c·x[j]`` (variance ``r``) at ``t`` s: filterpy's equations
+        (gain, Joseph-form covariance ``(I−khᵀ) P (I−khᵀ)ᵀ + r kkᵀ``) written out for
+        ``h = c·e_j``, S computed once for the gate and the gain. The IMU's 400 Hz yaw rate
+        comes this way."""
         if t < self.t:
             self.counters.stale[sensor] += 1
             return False
         if not self.predict_to(t):  # a gap past max_gap_s: the filter was reset
             return False
-        kf = self._kf
-        y = z - hx(kf.x)
+        x, P = self._x, self._P
+        y = z - x[j] * c
         if angle:
             y = wrap_angle(y)
-        if len(z) == 1:
-            return self._update_scalar(sensor, float(y[0]), H[0], float(R[0, 0]), force)
-        S = H @ kf.P @ H.T + R
-        d2 = float(y @ np.linalg.solve(S, y))
-        if not self._gated(sensor, d2, len(z), force):
-            return False
-        residual = (lambda a, b: wrap_angle(a - b)) if angle else np.subtract
-        kf.update(z, lambda _x: H, hx, R=R, residual=residual)
-        self._accept(sensor)
-        return True
-
-    def _update_scalar(self, sensor: str, y: float, h: np.ndarray, r: float,
-                       force: bool) -> bool:
-        """A scalar measurement (innovation ``y``, row ``h`` of H, variance ``r``): filterpy's
-        equations (gain, Joseph-form covariance) on vectors, S computed once for the gate and
-        the gain. The IMU's 400 Hz yaw rate comes this way."""
-        kf = self._kf
-        pht = kf.P @ h
-        s = float(h @ pht) + r
+        q0, q1, q2, q3 = P[j]  # row j = column j
+        qj = P[j][j]
+        s = c * c * qj + r
         if not self._gated(sensor, y * y / s, 1, force):
             return False
-        k = pht / s
-        kf.x = kf.x + k * y
-        i_kh = self._eye - np.multiply.outer(k, h)  # (np.outer's product, one call)
-        kf.P = i_kh @ kf.P @ i_kh.T + r * np.multiply.outer(k, k)
+        k0, k1, k2, k3 = c * q0 / s, c * q1 / s, c * q2 / s, c * q3 / s
+        g0, g1, g2, g3 = c * k0, c * k1, c * k2, c * k3  # (I − khᵀ) = I − g e_jᵀ
+        a0, a1, a2, a3 = q0 - g0 * qj, q1 - g1 * qj, q2 - g2 * qj, q3 - g3 * qj  # its P's col j
+        (p00, p01, p02, p03), (_, p11, p12, p13), (_, _, p22, p23), (_, _, _, p33) = P
+        n00 = p00 - g0 * q0 - a0 * g0 + r * k0 * k0
+        n01 = p01 - g0 * q1 - a0 * g1 + r * k0 * k1
+        n02 = p02 - g0 * q2 - a0 * g2 + r * k0 * k2
+        n03 = p03 - g0 * q3 - a0 * g3 + r * k0 * k3
+        n11 = p11 - g1 * q1 - a1 * g1 + r * k1 * k1
+        n12 = p12 - g1 * q2 - a1 * g2 + r * k1 * k2
+        n13 = p13 - g1 * q3 - a1 * g3 + r * k1 * k3
+        n22 = p22 - g2 * q2 - a2 * g2 + r * k2 * k2
+        n23 = p23 - g2 * q3 - a2 * g3 + r * k2 * k3
+        n33 = p33 - g3 * q3 - a3 * g3 + r * k3 * k3
+        self._x = (x[0] + k0 * y, x[1] + k1 * y, x[2] + k2 * y, x[3] + k3 * y)
+        self._P = ((n00, n01, n02, n03), (n01, n11, n12, n13), (n02, n12, n22, n23),
+                   (n03, n13, n23, n33))
         self._accept(sensor)
         return True
 
@@ -423,18 +492,17 @@ class BicycleEkf:
         return True
 
     def _accept(self, sensor: str) -> None:
-        self._kf.x[2] = wrap_angle(self._kf.x[2])
+        x = self._x
+        self._x = (x[0], x[1], wrap_angle(x[2]), x[3])
         self._condition()
         self.counters.accepted[sensor] += 1
 
     def _condition(self) -> None:
-        """Keep P symmetric positive definite (symmetrise; eigenvalue floor if Cholesky fails:
-        LAPACK's potrf, as numpy's cholesky, without its Python wrapper)."""
-        P = 0.5 * (self._kf.P + self._kf.P.T)
-        if lapack.dpotrf(P)[1] != 0:
-            w, V = np.linalg.eigh(P)
-            P = (V * np.maximum(w, self.p_floor)) @ V.T
-        self._kf.P = P
+        """Keep P positive definite (P is symmetric by construction): an eigenvalue floor
+        where its Cholesky factorisation fails."""
+        if not _positive_definite(self._P):
+            w, V = np.linalg.eigh(np.array(self._P))
+            self._P = _symmetric((V * np.maximum(w, self.p_floor)) @ V.T)
 
     def health(self, now: float | None = None) -> dict:
         """Counters and GNSS status, JSON-able."""
