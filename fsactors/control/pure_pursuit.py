@@ -75,6 +75,11 @@ class PurePursuit:
         self._total = 0.0
         self._closed = False
         self._seg = 0
+        # of the current path, for every compute: its waypoints and arc lengths with the first
+        # point again at the end on a closed path (at ``_total``), its median spacing (m)
+        self._pts = np.zeros((0, 2))
+        self._sp = np.zeros(0)
+        self._step = 1e-3
 
     def set_path(self, xy: np.ndarray, closed: bool) -> None:
         """Use a new path (N,2, N ≥ 2). The same waypoints again keep the progress."""
@@ -88,6 +93,9 @@ class PurePursuit:
         self._xy, self._closed = xy, closed
         self._s = arc_length(xy)
         self._total = self._s[-1] + (float(np.hypot(*(xy[0] - xy[-1]))) if closed else 0.0)
+        self._pts = np.vstack([xy, xy[:1]]) if closed else xy
+        self._sp = np.append(self._s, self._total) if closed else self._s
+        self._step = max(float(np.median(np.diff(self._s))), 1e-3)
         self._seg = -1  # search the whole path once
 
     def lookahead(self, v: float, v_target: float) -> float:
@@ -97,16 +105,12 @@ class PurePursuit:
         return float(np.clip(p.k_error * abs(v_target - v), p.l_low, p.l_high))
 
     def _point_at(self, s: float) -> np.ndarray:
-        xy, ss = self._xy, self._s
+        pts, sp = self._pts, self._sp
         if self._closed:
             s = s % self._total
-            pts = np.vstack([xy, xy[:1]])
-            sp = np.append(ss, self._total)
-        else:
-            pts, sp = xy, ss
-            if s > sp[-1]:
-                d = pts[-1] - pts[-2]
-                return pts[-1] + d / max(np.hypot(*d), 1e-12) * (s - sp[-1])
+        elif s > sp[-1]:
+            d = pts[-1] - pts[-2]
+            return pts[-1] + d / max(np.hypot(*d), 1e-12) * (s - sp[-1])
         return np.array([np.interp(s, sp, pts[:, 0]), np.interp(s, sp, pts[:, 1])])
 
     def speed_at(self, speed: np.ndarray, s):
@@ -116,8 +120,7 @@ class PurePursuit:
 
     def _interp(self, values: np.ndarray, s):
         if self._closed:
-            return np.interp(np.asarray(s) % self._total, np.append(self._s, self._total),
-                             np.append(values, values[0]))
+            return np.interp(np.asarray(s) % self._total, self._sp, np.append(values, values[0]))
         return np.interp(s, self._s, values)
 
     def _closest(self, p: np.ndarray) -> float:
@@ -125,8 +128,7 @@ class PurePursuit:
         if self._seg < 0:
             lo, hi = 0, n if self._closed else n - 1
         else:
-            step = max(float(np.median(np.diff(self._s))), 1e-3)
-            lo, hi = self._seg, self._seg + int(self.p.search_m / step) + 2
+            lo, hi = self._seg, self._seg + int(self.p.search_m / self._step) + 2
             if not self._closed:
                 hi = min(hi, n - 1)
         s, _, seg = project(self._xy, self._s, p, lo, hi, self._closed)
