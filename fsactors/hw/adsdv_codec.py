@@ -338,6 +338,15 @@ def _packer(m: cantools.db.Message) -> _Packer | None:
         return None
 
 
+CODEC_CACHE = 1024  # entries of each of a codec's caches (emptied when full)
+
+
+def _remember(cache: dict, key: Any, value: Any) -> None:
+    if len(cache) >= CODEC_CACHE:
+        cache.clear()
+    cache[key] = value
+
+
 def load_dbc(path: str | Path = DBC_PATH, *, unsigned_flags: bool = False) -> cantools.db.Database:
     """Load a DBC (latin-1, as the official files need). ``unsigned_flags`` rewrites the signed
     1-bit flags of the 2025/2026 official files (``1@1-``) as unsigned."""
@@ -390,6 +399,11 @@ class AdsDvCodec:
         self._packers = {fid: p for fid, m in self._by_id.items() if (p := _packer(m)) is not None}
         self._pack_by_name = {p.name: p for p in self._packers.values()}
         self._sendable = frozenset(fid for fid in self._by_id if self.may_send(fid))
+        # what was encoded and decoded lately: a bus repeats most frames unchanged every
+        # period (status, limits), and messages are immutable, so the same input gives the
+        # same frame data or message again
+        self._encoded: dict[AdsDvMessage, tuple[int, bytes]] = {}
+        self._decoded: dict[tuple[int, bytes], AdsDvMessage] = {}
 
     def may_send(self, frame_id: int) -> bool:
         """True if this side may transmit ``frame_id``."""
@@ -423,6 +437,17 @@ class AdsDvCodec:
 
     def encode(self, msg: AdsDvMessage, stamp: float = 0.0) -> CanFrame:
         """Encode a typed message (physical units) into a frame stamped ``stamp`` (run clock)."""
+        try:
+            hit = self._encoded.get(msg)
+        except TypeError:  # a field of the wrong type: _encode says which
+            return self._encode(msg, stamp)
+        if hit is None:
+            frame = self._encode(msg, stamp)
+            _remember(self._encoded, msg, (frame.arbitration_id, frame.data))
+            return frame
+        return CanFrame(arbitration_id=hit[0], data=hit[1], timestamp=stamp)
+
+    def _encode(self, msg: AdsDvMessage, stamp: float) -> CanFrame:
         layout = _LAYOUTS[type(msg).NAME]
         p = self._pack_by_name.get(layout.cls.NAME)
         if p is not None and p.frame_id in self._sendable:
@@ -443,6 +468,16 @@ class AdsDvCodec:
 
     def decode(self, frame: CanFrame) -> AdsDvMessage:
         """Decode a frame of the interface into its typed message."""
+        if frame.is_error_frame:
+            return self._decode(frame)
+        key = (frame.arbitration_id, bytes(frame.data))
+        msg = self._decoded.get(key)
+        if msg is None:
+            msg = self._decode(frame)
+            _remember(self._decoded, key, msg)
+        return msg
+
+    def _decode(self, frame: CanFrame) -> AdsDvMessage:
         m = self._by_id.get(frame.arbitration_id)
         if m is None:
             raise UnknownFrameError(f"ID 0x{frame.arbitration_id:03X} is not an AI/VCU message")
