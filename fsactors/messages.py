@@ -197,12 +197,14 @@ class ImuBatch(Message):
         if self.stamps.shape != (n,) or self.gyro.shape != (n, 3) or self.accel.shape != (n, 3):
             return (f"shapes stamps {self.stamps.shape}, gyro {self.gyro.shape}, accel "
                     f"{self.accel.shape}: expected (N,), (N, 3), (N, 3)")
+        # a step's few samples: compared as Python floats, cheaper than numpy reductions
         for name, (lo, hi) in ImuSample.LIMITS.items():  # NaN fails the comparison too
-            v = getattr(self, name)
-            if n and not (v.min() >= lo and v.max() <= hi):
-                bad = v[~((v >= lo) & (v <= hi))][0]
-                return f"{name} {float(bad)!r} outside [{lo:g}, {hi:g}]"
-        if n and not (np.diff(self.stamps).min(initial=0.0) >= 0.0 and self.stamps[-1] == self.stamp):
+            for row in getattr(self, name).tolist():
+                for x in row:
+                    if not lo <= x <= hi:
+                        return f"{name} {float(x)!r} outside [{lo:g}, {hi:g}]"
+        st = self.stamps.tolist()
+        if n and not (all(a <= b for a, b in zip(st, st[1:])) and st[-1] == self.stamp):
             return "stamps must rise, the newest equal to stamp"
         return ""
 
@@ -653,3 +655,44 @@ def has_nan(msg: Any) -> bool:
         if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size and np.isnan(v).any():
             return True
     return False
+
+
+# --- construction ------------------------------------------------------------------------------
+
+_FACTORY = object()  # "not given" for a field with a default factory
+
+
+def _direct_init(cls: type) -> Any:
+    """An ``__init__`` for the frozen dataclass ``cls`` with the signature and defaults of the
+    one ``dataclasses`` writes, which stores the fields in the instance's ``__dict__`` at once
+    instead of one ``object.__setattr__`` per field (a :class:`Heartbeat`'s 16 fields: half the
+    time). Every message of a run is built this way, thousands per simulated second."""
+    names, params, factories, env = [], [], [], {"_FACTORY": _FACTORY}
+    for f in dataclasses.fields(cls):
+        names.append(f.name)
+        if f.default is not dataclasses.MISSING:
+            env[f"_d_{f.name}"] = f.default
+            params.append(f"{f.name}=_d_{f.name}")
+        elif f.default_factory is not dataclasses.MISSING:
+            env[f"_f_{f.name}"] = f.default_factory
+            params.append(f"{f.name}=_FACTORY")
+            factories.append(f"    if {f.name} is _FACTORY:\n        {f.name} = _f_{f.name}()\n")
+        else:
+            params.append(f.name)
+    src = (f"def __init__(self, {', '.join(params)}):\n" + "".join(factories)
+           + "    self.__dict__.update({" + ", ".join(f"{n!r}: {n}" for n in names) + "})\n")
+    exec(src, env)  # noqa: S102 - source built above from the class's own field names
+    init = env["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    return init
+
+
+def _message_classes(root: type) -> list[type]:
+    out = [root]
+    for sub in root.__subclasses__():
+        out += _message_classes(sub)
+    return out
+
+
+for _cls in (*_message_classes(Message), CanFrame):  # (every class here: plain fields only)
+    _cls.__init__ = _direct_init(_cls)
