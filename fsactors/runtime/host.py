@@ -445,6 +445,8 @@ class NodeHost:
         node = slot.node
         lock = slot.lock
         for st in slot.inputs.values():
+            if not st.buf:  # (most inputs, most steps)
+                continue
             limit = None if step is None else (step - 1 if st.feedback else step)
             for msg in st.take(limit, slot):
                 why = rejection(msg, t)

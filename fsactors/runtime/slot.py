@@ -4,6 +4,7 @@ heartbeat and stats built from them."""
 from __future__ import annotations
 
 import collections
+import math
 from typing import Any
 
 from fsactors.actors.base import Node
@@ -72,20 +73,28 @@ class Slot:
         if self.proc_ms and (self.hb_seq % 10 == 1):
             self.pct_cache = percentiles(self.proc_ms, (0.50, 0.99))
         ages, stale = [], []
+        node = self.node
+        lifecycle = node.lifecycle
+        active = lifecycle is Lifecycle.ACTIVE  # (node.active)
         for st in self.inputs.values():
-            if st.spec is None or st.control:
+            spec = st.spec
+            if spec is None or st.control:
                 continue
             ref = st.last_rx if st.last_rx is not None else self.activated_at
-            age = (t - ref) if ref is not None else float("inf")
+            if ref is None:
+                ages.append((st.name, math.inf))
+                continue
+            age = t - ref
             ages.append((st.name, round(age, 6)))
-            if st.spec.deadline_s and self.node.active and ref is not None and age > st.spec.deadline_s:
+            if spec.deadline_s and active and age > spec.deadline_s:
                 stale.append(st.name)
-        new_faults = (self.errors, self.nan_outputs) != self.faults_seen
-        self.faults_seen = (self.errors, self.nan_outputs)
-        extra = tuple(sorted(node_health(self.node).items()))
+        faults = (self.errors, self.nan_outputs)
+        new_faults = faults != self.faults_seen
+        self.faults_seen = faults
+        extra = tuple(sorted(node_health(node).items()))
         return Heartbeat(
-            stamp=t, node=self.name, seq=self.hb_seq, lifecycle=self.node.lifecycle,
-            ok=not new_faults and not stale and self.node.lifecycle is not Lifecycle.FAILED,
+            stamp=t, node=self.name, seq=self.hb_seq, lifecycle=lifecycle,
+            ok=not new_faults and not stale and lifecycle is not Lifecycle.FAILED,
             proc_p50_ms=self.pct_cache[0], proc_p99_ms=self.pct_cache[1], drops=self.drops,
             errors=self.errors, nan_outputs=self.nan_outputs, last_error=self.last_error,
             rejected=self.rejected, last_rejected=self.last_rejected,
