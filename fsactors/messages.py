@@ -197,14 +197,12 @@ class ImuBatch(Message):
         if self.stamps.shape != (n,) or self.gyro.shape != (n, 3) or self.accel.shape != (n, 3):
             return (f"shapes stamps {self.stamps.shape}, gyro {self.gyro.shape}, accel "
                     f"{self.accel.shape}: expected (N,), (N, 3), (N, 3)")
-        # a step's few samples: compared as Python floats, cheaper than numpy reductions
         for name, (lo, hi) in ImuSample.LIMITS.items():  # NaN fails the comparison too
-            for row in getattr(self, name).tolist():
-                for x in row:
-                    if not lo <= x <= hi:
-                        return f"{name} {float(x)!r} outside [{lo:g}, {hi:g}]"
-        st = self.stamps.tolist()
-        if n and not (all(a <= b for a, b in zip(st, st[1:])) and st[-1] == self.stamp):
+            v = getattr(self, name)
+            if n and not (v.min() >= lo and v.max() <= hi):
+                bad = v[~((v >= lo) & (v <= hi))][0]
+                return f"{name} {float(bad)!r} outside [{lo:g}, {hi:g}]"
+        if n and not (np.diff(self.stamps).min(initial=0.0) >= 0.0 and self.stamps[-1] == self.stamp):
             return "stamps must rise, the newest equal to stamp"
         return ""
 
