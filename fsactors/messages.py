@@ -653,3 +653,44 @@ def has_nan(msg: Any) -> bool:
         if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size and np.isnan(v).any():
             return True
     return False
+
+
+# --- construction ------------------------------------------------------------------------------
+
+_FACTORY = object()  # "not given" for a field with a default factory
+
+
+def _direct_init(cls: type) -> Any:
+    """An ``__init__`` for the frozen dataclass ``cls`` with the signature and defaults of the
+    one ``dataclasses`` writes, which stores the fields in the instance's ``__dict__`` at once
+    instead of one ``object.__setattr__`` per field (a :class:`Heartbeat`'s 16 fields: half the
+    time). Every message of a run is built this way, thousands per simulated second."""
+    names, params, factories, env = [], [], [], {"_FACTORY": _FACTORY}
+    for f in dataclasses.fields(cls):
+        names.append(f.name)
+        if f.default is not dataclasses.MISSING:
+            env[f"_d_{f.name}"] = f.default
+            params.append(f"{f.name}=_d_{f.name}")
+        elif f.default_factory is not dataclasses.MISSING:
+            env[f"_f_{f.name}"] = f.default_factory
+            params.append(f"{f.name}=_FACTORY")
+            factories.append(f"    if {f.name} is _FACTORY:\n        {f.name} = _f_{f.name}()\n")
+        else:
+            params.append(f.name)
+    src = (f"def __init__(self, {', '.join(params)}):\n" + "".join(factories)
+           + "    self.__dict__.update({" + ", ".join(f"{n!r}: {n}" for n in names) + "})\n")
+    exec(src, env)  # noqa: S102 - source built above from the class's own field names
+    init = env["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    return init
+
+
+def _message_classes(root: type) -> list[type]:
+    out = [root]
+    for sub in root.__subclasses__():
+        out += _message_classes(sub)
+    return out
+
+
+for _cls in (*_message_classes(Message), CanFrame):  # (every class here: plain fields only)
+    _cls.__init__ = _direct_init(_cls)
