@@ -109,6 +109,37 @@ def test_a_retry_step_does_not_leave_the_lane_for_a_stretch_beside_it():
     _same_as_reference(xy, col, (-2.0, 0.0, 0.0))
 
 
+# pacsim_FSE24, noise seed 1, the discovery lap's map at 16 s (rounded to 0.1 m): the lane turns
+# 70 degrees right within three cones; (29.4, -6.9) is a stray mapped from far looks
+FSE24_BLUE = [[4.0, 1.8], [5.6, 2.1], [6.3, 2.0], [8.4, 2.3], [12.6, 2.6], [16.6, 2.4], [19.1, 1.8],
+              [21.5, 1.1], [24.1, -0.2], [24.7, -2.0], [24.9, -3.9], [25.3, -5.6], [26.2, -7.5],
+              [29.4, -6.9], [26.5, -7.7], [29.1, -8.8]]
+FSE24_YELLOW = [[4.6, -2.1], [6.2, -2.0], [7.0, -2.0], [9.4, -2.0], [11.4, -2.1], [13.3, -1.9],
+                [16.1, -1.8], [18.7, -1.9], [20.0, -2.9], [19.9, -4.6], [21.2, -7.4],
+                [22.6, -10.0], [24.0, -11.1]]
+FSE24_ORANGE = [[5.3, 2.0], [5.7, -1.8], [7.0, 2.0], [7.8, -2.0], [7.2, 2.2]]
+
+
+def test_a_tight_corners_near_cone_comes_before_a_long_step_past_it():
+    """Issue 24 (pacsim_FSE24, noise seed 1: 11 cones hit, emergency): at (24.1, -0.2) the next
+    cone lies 1.9 m away but 45 degrees off the chain's heading, just outside the plain area;
+    the long area then reached a stray 8.5 m on and the chain came back through the corner's
+    cones in reverse, so the discovery line ran along the yellow edge. The near sector takes
+    the corner's cones in order."""
+    xy = np.array(FSE24_BLUE + FSE24_YELLOW + FSE24_ORANGE)
+    col = np.r_[np.full(len(FSE24_BLUE), ConeColor.BLUE), np.full(len(FSE24_YELLOW), ConeColor.YELLOW),
+                np.full(len(FSE24_ORANGE), ConeColor.ORANGE)]
+    res = order_cones(xy, col, (0.0, 0.0, 0.0), include_start=True)
+    left = xy[res.left].tolist()
+    at = left.index([24.1, -0.2])
+    assert left[at + 1: at + 5] == [[24.7, -2.0], [24.9, -3.9], [25.3, -5.6], [26.2, -7.5]], left
+    # every step of either chain goes on along the lane: none returns towards the start
+    for chain in (res.left, res.right):
+        x = np.hypot(*(xy[chain] - xy[chain][0]).T)
+        assert (np.diff(x) > -1.0).all(), xy[chain].tolist()
+    _same_as_reference(xy, col, (0.0, 0.0, 0.0))
+
+
 def test_chains_do_not_cross_on_the_development_set_seen_from_the_driven_line():
     """Each development-set layout as the discovery lap maps it (every cone within 11 m and the
     camera's 55 degrees of a point of the driven centre line so far, 0.1 m noise): the two

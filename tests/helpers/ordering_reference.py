@@ -29,6 +29,10 @@ class SearchArea:
     long_half_angle: float = math.radians(25.0)
     wide_angle: float = math.radians(110.0)  # (iii) hairpin: a circular sector this wide
     wide_factor: float = 1.3  # and this deep (relative to length)
+    # a near cone beside the heading (a tight corner's next cone, just outside the plain area)
+    # before the longer areas reach past it: a sector this deep (relative to length), this wide
+    near_factor: float = 0.5
+    near_half_angle: float = math.radians(70.0)
     min_loop_m: float = 30.0
     start_half_angle: float = math.radians(85.0)  # first cone: a sector beside/ahead of start
     start_radius: float = 10.0  # orange start cones are looked for this near the start pose
@@ -118,6 +122,7 @@ class _Chainer:
             yield u, a.length * a.long_factor, a.start_half_angle, True
             return
         yield u, a.length, a.half_angle, False
+        yield u, a.length * a.near_factor, a.near_half_angle, True
         bend = abs(turn) > a.long_half_angle / 2
         if bend:  # constant-curvature guess: the next chord turns as much as the last one did
             yield _rotate(u, turn), a.length, a.half_angle, False
