@@ -110,7 +110,7 @@ def test_a_retry_step_does_not_leave_the_lane_for_a_stretch_beside_it():
 
 
 # pacsim_FSE24, noise seed 1, the discovery lap's map at 16 s (rounded to 0.1 m): the lane turns
-# 70 degrees right within three cones; (29.4, -6.9) is a stray mapped from far looks
+# right by about 50 degrees within four cones; (29.4, -6.9) is a stray mapped from far looks
 FSE24_BLUE = [[4.0, 1.8], [5.6, 2.1], [6.3, 2.0], [8.4, 2.3], [12.6, 2.6], [16.6, 2.4], [19.1, 1.8],
               [21.5, 1.1], [24.1, -0.2], [24.7, -2.0], [24.9, -3.9], [25.3, -5.6], [26.2, -7.5],
               [29.4, -6.9], [26.5, -7.7], [29.1, -8.8]]
