@@ -1,9 +1,14 @@
 """Regulated pure pursuit: steering towards a target point a lookahead ahead on the path.
 
 The closest point is searched forward only from the previous one (so a self-crossing path, the
-skidpad figure-eight, keeps its progress), within ``search_m`` metres. The target point lies the
-lookahead ``l`` further along the path (interpolated; an open path is extended along its last
-segment). With ``α`` the bearing of the target in base_link (rear axle) and ``d`` its distance,
+skidpad figure-eight, keeps its progress), within ``search_m`` metres. A new path (the skidpad's
+layout placed again while the car drives it) continues that progress, from its point whose
+stretch ``match_m`` behind and ahead lies best on the last path's stretch around the car: at the
+skidpad's centre, where the entry, both circles and the exit meet with one heading, only that
+stretch tells them apart (the nearest point alone puts a car a metre off the line on the closing
+arc of the right circle, and so on the left one next). The target point lies the lookahead ``l``
+further along the path (interpolated; an open path is extended along its last segment). With
+``α`` the bearing of the target in base_link (rear axle) and ``d`` its distance,
 ``δ = atan2(2 W sin α, d)`` (the paper's formula; ``d`` equals ``l`` on the path, and using the
 true distance makes a circle an exact fixed point), clamped to the steer limit.
 
@@ -29,6 +34,10 @@ import numpy as np
 
 from fsactors.planning.geometry import arc_length, project
 
+MATCH_STEP_M = 0.5  # m between the points of the stretches matched on a new path
+MATCH_FIT_M = 2.0  # m RMS: a new path none of whose stretches lies this near does not continue
+MATCH_BACK_M = 2.0  # m: the search on a continued path starts this far before the best match
+
 
 @dataclass(frozen=True)
 class PursuitParams:
@@ -44,6 +53,7 @@ class PursuitParams:
     l_low: float = 2.5
     l_high: float = 6.0
     search_m: float = 6.0
+    match_m: float = 8.0  # a new path: the stretch behind and ahead of the car matched to the old
 
     def __post_init__(self) -> None:
         if self.mode not in ("speed", "speed_error"):
@@ -75,6 +85,8 @@ class PurePursuit:
         self._total = 0.0
         self._closed = False
         self._seg = 0
+        self._s_car: float | None = None  # m, the car's progress along the path
+        self._before: tuple[np.ndarray, np.ndarray] | None = None  # the last path's stretch
 
     def set_path(self, xy: np.ndarray, closed: bool) -> None:
         """Use a new path (N,2, N ≥ 2). The same waypoints again keep the progress."""
@@ -85,16 +97,46 @@ class PurePursuit:
             np.array_equal(self._xy, xy)
         ):
             return
+        self._before = None
+        if self._xy is not None and self._s_car is not None:  # the stretch around the car
+            offsets = np.arange(-self.p.match_m, self.p.match_m + 1e-9, MATCH_STEP_M)
+            self._before = (offsets, self._points_at(self._s_car + offsets))
         self._xy, self._closed = xy, closed
         self._s = arc_length(xy)
         self._total = self._s[-1] + (float(np.hypot(*(xy[0] - xy[-1]))) if closed else 0.0)
         self._seg = -1  # search the whole path once
+        self._s_car = None
 
     def lookahead(self, v: float, v_target: float) -> float:
         p = self.p
         if p.mode == "speed":
             return float(np.clip(v * p.t_lookahead, p.l_min, p.l_max))
         return float(np.clip(p.k_error * abs(v_target - v), p.l_low, p.l_high))
+
+    def _points_at(self, s: np.ndarray) -> np.ndarray:
+        """Points (..., 2) at arc lengths ``s`` (m): wrapped on a closed path, held at the ends
+        of an open one."""
+        if self._closed:
+            sp, pts = np.append(self._s, self._total), np.vstack([self._xy, self._xy[:1]])
+            s = np.mod(s, self._total)
+        else:
+            sp, pts = self._s, self._xy
+        return np.stack([np.interp(s, sp, pts[:, 0]), np.interp(s, sp, pts[:, 1])], axis=-1)
+
+    def _continued(self) -> int:
+        """The segment to search a new path forward from: where the stretch around the car on
+        the last path lies best on it (a little before, as the search runs forward only); -1
+        (search it whole) where no stretch of it lies within ``MATCH_FIT_M`` (RMS) of that one."""
+        offsets, before = self._before
+        after = self._points_at(self._s[:, None] + offsets)  # (N, K, 2)
+        cost = ((after - before) ** 2).sum(axis=-1).mean(axis=-1)
+        best = int(np.argmin(cost))
+        if cost[best] > MATCH_FIT_M**2:
+            return -1
+        s = self._s[best] - MATCH_BACK_M
+        if self._closed:
+            s %= self._total
+        return max(int(np.searchsorted(self._s, s, side="right")) - 1, 0)
 
     def _point_at(self, s: float) -> np.ndarray:
         xy, ss = self._xy, self._s
@@ -122,6 +164,9 @@ class PurePursuit:
 
     def _closest(self, p: np.ndarray) -> float:
         n = len(self._xy)
+        if self._seg < 0 and self._before is not None:
+            self._seg = self._continued()
+            self._before = None
         if self._seg < 0:
             lo, hi = 0, n if self._closed else n - 1
         else:
@@ -131,6 +176,7 @@ class PurePursuit:
                 hi = min(hi, n - 1)
         s, _, seg = project(self._xy, self._s, p, lo, hi, self._closed)
         self._seg = seg
+        self._s_car = s
         return s
 
     def compute(
