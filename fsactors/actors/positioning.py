@@ -29,6 +29,9 @@ class PositioningParams(Params):
     surface_offset_m: float = Field(0.08, ge=0.0, le=0.5)
     min_depth_m: float = Field(0.5, gt=0.0)
     max_depth_m: float = Field(30.0, gt=0.0, le=200.0)
+    # fused: drop a box whose height disagrees with its stereo depth (ConePositioner); None: keep
+    consistency_sigma: float | None = Field(4.0, gt=0.0)
+    consistency_fraction: float = Field(0.5, gt=0.0, le=10.0)
 
 
 class PositioningNode(Node):
@@ -53,7 +56,9 @@ class PositioningNode(Node):
                 PinholeCamera.from_config(calib, self.mount), calib.baseline_m, p.depth_source,
                 p.disparity_sigma_px, p.box_sigma_px, p.pixel_sigma_px,
                 surface_offset_m=p.surface_offset_m, min_depth_m=p.min_depth_m,
-                max_depth_m=p.max_depth_m)
+                max_depth_m=p.max_depth_m, consistency_sigma=p.consistency_sigma,
+                consistency_fraction=p.consistency_fraction,
+                image_wh=None if 0 in size else size)
         return self._by_size[size]
 
     def on_input(self, port: str, msg: TrackedDetections, now: float) -> None:

@@ -89,6 +89,14 @@ class ConePositioner:
     surface_offset_m: float = 0.08
     min_depth_m: float = 0.5
     max_depth_m: float = 40.0
+    # fused: a box whose height is not the one its stereo depth implies, by more than this many
+    # σ of the height (box and disparity errors) and this fraction of it, is not one whole cone
+    # (a false detection, a cone cut off, a wrong match): dropped. None: no check
+    consistency_sigma: float | None = 4.0
+    consistency_fraction: float = 0.5
+    # (W, H) px of the image: the size depth of a box touching its border (a cone cut off by
+    # it looks smaller, so farther) is not used. None: not checked
+    image_wh: tuple[int, int] | None = None
 
     def size_depth(self, boxes: np.ndarray, classes: np.ndarray) -> np.ndarray:
         """Depth (N,) m implied by the box heights and the cone heights of their classes."""
@@ -97,6 +105,15 @@ class ConePositioner:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(h > 0, self.camera.K[1, 1] * CONE_HEIGHT_M[cls]
                             * math.cos(self.camera.pitch) / h, np.nan)
+
+    def _consistent(self, h, z_st, var_st, z_sz) -> np.ndarray:
+        """Whether each box height h (px) is the one its stereo depth z_st (m, variance var_st)
+        implies, within ``consistency_sigma`` σ and ``consistency_fraction`` of it."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h_st = h * z_sz / z_st  # the height of that cone at the stereo depth
+            sigma = np.sqrt(self.box_sigma_px ** 2 + var_st * (h_st / z_st) ** 2)
+            return np.abs(h - h_st) <= np.maximum(self.consistency_sigma * sigma,
+                                                  self.consistency_fraction * h_st)
 
     def locate(self, boxes: np.ndarray, depth_m: np.ndarray | None,
                classes: np.ndarray) -> Positions:
@@ -109,6 +126,11 @@ class ConePositioner:
         if len(z_st) != n:
             raise ValueError(f"{n} boxes but {len(z_st)} depths")
         z_sz = self.size_depth(boxes, classes)
+        if self.image_wh is not None:
+            w, hh = self.image_wh
+            cut = (boxes[:, 0] <= 0) | (boxes[:, 1] <= 0) | (boxes[:, 2] >= w - 1) \
+                | (boxes[:, 3] >= hh - 1)
+            z_sz = np.where(cut, np.nan, z_sz)
         var_st = (z_st ** 2 * self.disparity_sigma_px / (fx * self.baseline_m)) ** 2
         h = boxes[:, 3] - boxes[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -125,6 +147,8 @@ class ConePositioner:
             with np.errstate(divide="ignore", invalid="ignore"):
                 z = (np.nan_to_num(z_st) * w_st + np.nan_to_num(z_sz) * w_sz) / wsum
                 var = 1.0 / wsum
+            if self.consistency_sigma is not None:
+                z[ok_st & ok_sz & ~self._consistent(h, z_st, var_st, z_sz)] = np.nan
         valid = np.isfinite(boxes).all(axis=1) & np.isfinite(z) & (z >= self.min_depth_m) \
             & (z <= self.max_depth_m)
         z_safe = np.where(valid, z, 1.0)
