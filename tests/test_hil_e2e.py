@@ -205,15 +205,7 @@ def vision_capacity():
     return ms
 
 
-# The vision skidpad in two processes is a known failure (issue 29 open): the same tree's
-# lockstep vision skidpad is clean, but over the stream the car takes the wrong circle or
-# touches the circles' cones. Strict, so a run that passes says the mark must go.
-VISION_SKIDPAD_KNOWN = pytest.mark.xfail(
-    strict=True, reason="vision HIL skidpad: wrong circle / cones hit over the camera stream")
-
-
-@pytest.mark.parametrize("mission", [pytest.param("skidpad", marks=VISION_SKIDPAD_KNOWN),
-                                     "acceleration", "ebs_test"])
+@pytest.mark.parametrize("mission", ["skidpad", "acceleration", "ebs_test"])
 def test_vision_missions_in_two_processes(mission, vision_capacity):
     rep, hil, err = _Pair(mission, "vision").finish()
     assert hil is not None and rep is not None, err[-3000:]
