@@ -43,6 +43,8 @@ def test_a_new_skidpad_layout_near_the_centre_keeps_the_section(lateral):
                 pp.compute(*_pose(old, s, lateral), 8.0, speed)
             pose = _pose(old, s_old, lateral)
             assert _section(old, pp.compute(*pose, 8.0, speed).s) == _section(old, s_old)
+            if k == 2:  # a path in between that the car never drove on
+                pp.set_path(old.xy + 0.1, False)
             pp.set_path(new.xy, False)
             s_new = pp.compute(*pose, 8.0, np.full(len(new.xy), 8.0)).s
             assert _section(new, s_new) == _section(old, s_old), (k, ds, s_old, s_new)

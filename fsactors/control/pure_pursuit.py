@@ -97,10 +97,10 @@ class PurePursuit:
             np.array_equal(self._xy, xy)
         ):
             return
-        self._before = None
         if self._xy is not None and self._s_car is not None:  # the stretch around the car
             offsets = np.arange(-self.p.match_m, self.p.match_m + 1e-9, MATCH_STEP_M)
             self._before = (offsets, self._points_at(self._s_car + offsets))
+        # else the stretch of a path before this one, not yet driven on, still says where the car is
         self._xy, self._closed = xy, closed
         self._s = arc_length(xy)
         self._total = self._s[-1] + (float(np.hypot(*(xy[0] - xy[-1]))) if closed else 0.0)
