@@ -54,11 +54,14 @@ def _runs(f: dict[str, str]) -> dict[str, dict]:
         **{f"controller_{k}": {**skid, "faults": (f"controller:{k}@{MOVING_AT_S}",)}
            for k in ("hang", "nan")},
         "gateway_crash": {**skid, "faults": (f"can_gateway:crash@{MOVING_AT_S}",)},
-        "crash_in_ready": {**skid, "faults": ("ekf:crash@3.0", "master:crash@4.0")},
-        **{f"trace{i}": {**skid, "seed": seed, "max_time_s": 11.0, "trace": True}
-           for i, seed in enumerate(TRACE_SEEDS)},
-        "replay_rec": {**skid, "max_time_s": 10.5, "record": True},
-        "skidpad_file_pacsim": {**skid, "track": f["skidpad_pacsim"], "seed": 3},
+        # the first trace run is recorded too: the replay test replays it, and its trace must
+        # still be the unrecorded same-seed run's
+        **{f"trace{i}": {**skid, "seed": seed, "max_time_s": 11.0, "trace": True,
+                         "record": i == 0} for i, seed in enumerate(TRACE_SEEDS)},
+        # one full skidpad for the crashes in Ready and the track file: the restarts are over
+        # before the car moves, and the file's checks are a clean run's
+        "skidpad_file_pacsim": {**skid, "track": f["skidpad_pacsim"], "seed": 3,
+                                "faults": ("ekf:crash@3.0", "master:crash@4.0")},
         "acceleration_rule layout": {"mission": "acceleration", "seed": 1},
         "acceleration_moved file": {"mission": "acceleration", "track": f["acceleration"], "seed": 1},
         "autocross": {"mission": "autocross", "seed": 0},
@@ -206,12 +209,13 @@ def test_gateway_crash_trips_the_vcu_comms_loss(missions):
     assert 90.0 <= r["ebs_reaction_ms"] <= 130.0
 
 
-@takes(lambda: ["crash_in_ready"])
+@takes(lambda: ["skidpad_file_pacsim"])
 def test_crash_in_ready_restarts_and_the_mission_completes(missions):
-    # the EKF's and the master's hosts each crash in Ready (one run for both: a full skidpad
-    # each is 30 s of the suite): each is restarted, the restarted master rejoins the VCU's
-    # READY and takes its Go (no fresh 5 s hold), and the mission completes
-    r = missions.report("crash_in_ready")
+    # the EKF's and the master's hosts each crash in Ready (one run for both, the track file
+    # test's: a full skidpad each is 30 s of the suite): each is restarted, the restarted
+    # master rejoins the VCU's READY and takes its Go (no fresh 5 s hold), and the mission
+    # completes
+    r = missions.report("skidpad_file_pacsim")
     assert [(e["group"], e["what"]) for e in r["events"]] == [
         ("core", "died"), ("core", "restarted"), ("master", "died"), ("master", "restarted")]
     assert r["final_as_state"] == "finished"
@@ -266,12 +270,12 @@ def test_same_seed_same_trace_other_seed_other_noise(missions):
     assert [e[3] for e in imu(a)] != [e[3] for e in imu(c)]  # ...other noise
 
 
-@takes(lambda: ["replay_rec"])
+@takes(lambda: ["trace0"])
 def test_replay_reproduces_a_recorded_run_and_shows_a_change(missions, tmp_path):
     from fsactors.recording.replay import replay
 
-    missions.report("replay_rec")
-    rec = missions.out("replay_rec") / "run.mcap"
+    missions.report("trace0")
+    rec = missions.out("trace0") / "run.mcap"
     same = replay(rec, ("sim",), tmp_path / "same")
     assert same.identical
     for topic in ("gnss/fix", "ekf/state", "planner/path", "controller/command", "can_gateway/can_tx"):
