@@ -80,6 +80,17 @@ def test_dual_computer_stays_on_loopback(dual):
     assert listeners == [], f"the cluster listens beyond 127.0.0.1 (None: not checked): {listeners}"
 
 
+def test_placement_on_two_node_cluster(dual):
+    """A head with {onboard} and a second node with {incar}: the gateway group lands on incar,
+    and the messages the relay there sends come back to the head."""
+    assert dual["ok"], f"{dual.get('error')}\n{dual.get('traceback')}\n{dual['_stderr'][-3000:]}"
+    small = dual["small_graph"]
+    assert dual["incar_node"] != dual["head_node"]
+    assert small["placement"]["gateway"] == dual["incar_node"]
+    assert small["placement"]["core"] == dual["head_node"]
+    assert small["count"] > 10
+
+
 def test_gateway_on_incar_mission_completes(dual):
     assert dual["ok"], f"{dual.get('error')}\n{dual.get('traceback')}\n{dual['_stderr'][-3000:]}"
     assert dual["_rc"] == 0

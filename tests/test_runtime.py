@@ -3,9 +3,6 @@ lockstep determinism, faults seen by the driver."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -247,18 +244,6 @@ def test_hang_is_detected_by_timeout(tmp_path):
         runs.cleanup_run(run)
     assert [(e.group, e.what) for e in d.stats.events] == [("c", "hung")]
     assert d.stats.steps == 31
-
-
-def test_placement_on_two_node_cluster(tmp_path):
-    """A head with {onboard} and a second node with {incar}: the gateway group lands on incar."""
-    script = Path(__file__).parent / "helpers" / "two_node_placement.py"
-    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=240)
-    assert r.returncode == 0, r.stderr[-3000:]
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert out["incar_node"] != out["onboard_node"]
-    assert out["placement"]["gateway"] == out["incar_node"]
-    assert out["placement"]["core"] == out["onboard_node"]
-    assert out["count"] > 10
 
 
 def test_wall_clock_delivers_on_arrival(tmp_path):

@@ -2,6 +2,8 @@
 with {"incar": 1}), then (1) an acceleration run to completion and (2) an acceleration run in which
 the incar node is killed while driving. Prints one JSON line with what both runs reported. The
 data plane runs as between two machines (TCP between every two hosts, FSACTORS_DATAPLANE_TCP).
+Before the runs, a three-node graph with a relay in the gateway group shows where ``run_graph``
+places groups by their resources.
 
 Own process (it needs its own Ray); own temp dir (argv[1], or a fresh one under /tmp). Every process
 it started is ended by PID and the temp dir removed, whatever happens. Never ``ray stop``.
@@ -69,6 +71,32 @@ def start_cluster() -> str:
     return CLUSTER.address
 
 
+SMALL_GRAPH = """
+groups:
+  gateway: {resources: {incar: 1}}
+nodes:
+  src: {kind: source, group: core}
+  gw: {kind: relay, group: gateway, inputs: {in: src/out}}
+  back: {kind: sink, group: core, inputs: {in: gw/out}}
+"""
+
+
+def small_graph(out: Path) -> dict:
+    """A source and a sink on the head, a relay in the gateway group between them: where
+    ``run_graph`` placed each group, and how many messages came back from incar."""
+    from fsactors.graph.validate import validate_graph
+    from fsactors.graph.yaml_io import load_merged
+    from fsactors.runtime.runs import run_graph
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "g.yaml"
+    path.write_text(SMALL_GRAPH)
+    data, origin = load_merged(path)
+    res = run_graph(validate_graph(data, path.resolve(), origin), data, sim_time_s=0.3,
+                    record=("back/seen",))
+    return {"placement": res.placement, "count": res.counts.get("back/seen", 0)}
+
+
 def mission(address: str, out: Path, kill_incar: bool, state: dict) -> dict:
     from fsactors.app.mission_run import RunOptions, run_mission
 
@@ -111,6 +139,8 @@ def main() -> dict:
                  "driver_node": ray.get_runtime_context().get_node_id()}
     if len(head) != 1 or len(incar) != 1:
         raise RuntimeError(f"expected one onboard and one incar node: {nodes}")
+    res["small_graph"] = small_graph(Path(tmp) / "small")
+    log(f"small graph: placed {res['small_graph']['placement']}")
     log("run 1: acceleration to completion")
     res["run1"] = mission(address, Path(tmp) / "run1", kill_incar=False, state={})
     log(f"run 1: {res['run1']['final_as_state']} in {res['run1']['wall_s']} s")
