@@ -23,6 +23,7 @@ gnss: {port: /dev/ttyUSB3, baud: 38400, antenna_xy_m: [0.4, -0.1]}
 camera: {source: zed, serial: 12345, resolution: HD1080, fps: 15, depth_mode: ULTRA}
 imu: {mounting_rpy_deg: [0.0, 0.0, 90.0], calib_s: 3.0}
 magnetometer: {hard_iron_ut: [1.0, 2.0, 3.0], declination_deg: 3.5}
+detector: {input_w: 480, input_h: 288}
 """
 
 
@@ -62,6 +63,7 @@ def test_car_file_values_reach_the_drivers(tmp_path):
     cam = p["camera"]
     assert (cam.zed_serial, cam.zed_resolution, cam.zed_fps, cam.zed_depth_mode) == (
         12345, "HD1080", 15, "ULTRA")
+    assert (p["detector"].input_w, p["detector"].input_h) == (480, 288)
     imu = p["imu"]
     assert imu.mounting_rpy_deg == (0.0, 0.0, 90.0) and imu.calib_s == 3.0
     assert imu.mag_hard_iron_ut == (1.0, 2.0, 3.0) and imu.declination_deg == 3.5
@@ -77,6 +79,7 @@ def test_car_file_values_reach_the_drivers(tmp_path):
     ("name: x\ngnss: {port: /dev/ttyACM0, speed: 3}\n", "gnss.speed"),
     ("name: x\ngnss: {port: /dev/ttyACM0}\nperception: {source: lidar}\n", "perception.source"),
     ("name: x\ncan: {udp_port: 0}\ngnss: {port: /dev/ttyACM0}\n", "can.udp_port"),
+    ("name: x\ngnss: {port: /dev/ttyACM0}\ndetector: {input_w: 300}\n", "detector.input_w"),
 ])
 def test_bad_car_file_is_one_line_naming_the_field(tmp_path, text, field):
     car = tmp_path / "bad.yaml"

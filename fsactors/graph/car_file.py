@@ -98,6 +98,14 @@ class PerceptionConfig(_Strict):
     cone_link_port: int = Field(43131, ge=1, le=65535)
 
 
+class DetectorConfig(_Strict):
+    """The cone detector's input size (px, multiples of 32): what the car's computer detects
+    in a frame's time beside the rest of the AS (a smaller input finds fewer far cones)."""
+
+    input_w: int = Field(640, ge=32, le=4096, multiple_of=32)
+    input_h: int = Field(384, ge=32, le=4096, multiple_of=32)
+
+
 class CarFile(_Strict):
     """One physical car."""
 
@@ -106,6 +114,7 @@ class CarFile(_Strict):
     gnss: GnssConfig
     camera: CameraConfig = CameraConfig()
     perception: PerceptionConfig = PerceptionConfig()
+    detector: DetectorConfig = DetectorConfig()
     imu: ImuConfig = ImuConfig()
     magnetometer: MagnetometerConfig = MagnetometerConfig()
 
@@ -143,6 +152,8 @@ class CarFile(_Strict):
             "camera": {"params": {"source": cam.source, "camera": cam.calibration,
                                   "zed_serial": cam.serial, "zed_resolution": cam.resolution,
                                   "zed_fps": cam.fps, "zed_depth_mode": cam.depth_mode}},
+            "detector": {"params": {"input_w": self.detector.input_w,
+                                    "input_h": self.detector.input_h}},
             "cone_link": {"params": {"port": self.perception.cone_link_port}},
             "imu": imu_node,
         }}

@@ -55,7 +55,7 @@ def hil(
                                     "(cameras/NAME.yaml: resolution, intrinsics)"),
     camera_port: int = typer.Option(DEFAULT_CAMERA_PORT, min=1, max=65535, metavar="PORT",
                                     help="the MJPEG stream's port on 127.0.0.1"),
-    camera_fps: float = typer.Option(15.0, min=1.0, max=60.0, metavar="FPS",
+    camera_fps: float = typer.Option(12.0, min=1.0, max=60.0, metavar="FPS",
                                      help="frames per second the stream is rendered at"),
     operator: str = typer.Option("script", metavar="script|keyboard",
                                  help="script: the mission's operator script (ASMS, TS, Go, "

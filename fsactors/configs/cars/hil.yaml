@@ -14,6 +14,9 @@ gnss:
 camera:                    # the MJPEG stream of side-by-side pairs (--camera-port)
   source: http://127.0.0.1:8764/stream.mjpg
   calibration: zed2i_360p  # what the stream renders (--camera)
+detector:                  # this host also renders the stream: the detector's smaller input
+  input_w: 320             # keeps the vision pipeline at the stream's rate on two cores
+  input_h: 192
 imu:                       # the simulated PCAN-GPS is mounted level, axes on the body's
   mounting_rpy_deg: [0.0, 0.0, 0.0]
   calib_s: 2.0
