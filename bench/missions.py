@@ -536,7 +536,7 @@ def main() -> None:
     if not args.shared_session:  # as the command does, before Ray starts
         from fsactors.runtime.session import own_session
 
-        own_session()
+        own_session(program=True)
     out = Path(args.out or tempfile.mkdtemp(prefix="fsa-bench-missions-"))
     track = short = None
     if args.short and "trackdrive" in missions:

@@ -24,7 +24,7 @@ pytestmark = pytest.mark.skipif(not autogroup_on(), reason="no autogroup schedul
 CHILD = textwrap.dedent("""
     import json, os, signal, sys, time
     from fsactors.runtime.session import own_session
-    got = own_session()
+    got = own_session(program=sys.argv[2:3] != ["inside"])  # "inside": as a test's CLI runner
     got["pid"], got["ppid"] = os.getpid(), os.getppid()
     def stop(sig, _):
         print(json.dumps({"signal": signal.Signals(sig).name}), flush=True)
@@ -36,9 +36,9 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def _start(code: int = 0, **popen) -> tuple[subprocess.Popen, dict]:
+def _start(code: int = 0, as_: str = "program", **popen) -> tuple[subprocess.Popen, dict]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    p = subprocess.Popen([sys.executable, "-c", CHILD, str(code)], stdout=subprocess.PIPE,
+    p = subprocess.Popen([sys.executable, "-c", CHILD, str(code), as_], stdout=subprocess.PIPE,
                          text=True, env=env, **popen)
     return p, json.loads(p.stdout.readline())
 
@@ -99,6 +99,24 @@ def test_a_session_leader_keeps_its_session_and_does_not_fork():
     finally:
         p.kill()
         p.wait(10)
+
+
+def test_a_caller_that_runs_the_command_inside_its_own_process_keeps_its_session():
+    p, got = _start(as_="inside")
+    try:
+        assert got["how"].startswith("kept: called inside another program")
+        assert got["pid"] == p.pid and got["sid"] == describe()["sid"]  # not forked
+    finally:
+        p.kill()
+        p.wait(10)
+
+
+def test_only_the_command_itself_counts_as_the_program(monkeypatch):
+    from fsactors.runtime import session
+
+    assert not session.started_as_command()  # pytest's process
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/fsactors", "start"])
+    assert session.started_as_command()
 
 
 def test_ctrl_c_at_a_terminal_stops_the_run_in_its_own_session(tmp_path):

@@ -59,12 +59,27 @@ def describe() -> dict[str, Any]:
             "how": _how}
 
 
-def own_session() -> dict[str, Any]:
+def started_as_command() -> bool:
+    """Whether this process is the ``fsactors`` command itself (its console script or
+    ``python -m fsactors.cli``), not a program that calls the command's code in its own process
+    (a test's CLI runner, a notebook): forking one of those would run the rest of the caller
+    twice, the parent's copy waiting on the child's."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    if spec is not None and spec.name == "fsactors.cli":
+        return True
+    return os.path.basename(sys.argv[0] if sys.argv else "") == "fsactors"
+
+
+def own_session(program: bool | None = None) -> dict[str, Any]:
     """Put this process in a session of its own (see the module docstring); returns
-    :func:`describe` of the process that goes on with the run. Call it before any thread or
-    Ray starts: the parent never returns (it exits with the child's status)."""
+    :func:`describe` of the process that goes on with the run. ``program``: whether this
+    process is the program that owns it (None: :func:`started_as_command`); any other caller
+    keeps its session. Call it before any thread or Ray starts: the parent never returns (it
+    exits with the child's status)."""
     global _how
-    if not autogroup_on():
+    if not (started_as_command() if program is None else program):
+        _how = "kept: called inside another program (its session is the caller's)"
+    elif not autogroup_on():
         _how = "kept: no autogroup scheduling on this kernel"
     elif os.getsid(0) == os.getpid():
         _how = "own: already a session leader"
