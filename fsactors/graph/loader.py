@@ -118,7 +118,8 @@ def resolve(req: GraphRequest) -> Layered:
     if req.hardware == "car":  # a car perceives by what its car file says, whatever --perception
         car, car_file = load_car(req.car or DEFAULT_CAR)
         cones = "car_vision" if car.perception.source == "camera" else "car_cone_link"
-        overlays += ["car", cones] if maps_cones else ["car"]
+        # the car is on the wall clock: its mapping host apart from the control path, as below
+        overlays += ["car", cones, "wall_mapping"] if maps_cones else ["car"]
     elif req.perception == "vision" and maps_cones:
         overlays.append("vision")
     if req.clock == "wall" and req.hardware == "sim":  # the simulator on the real transports
