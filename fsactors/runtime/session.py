@@ -95,12 +95,17 @@ def _fork_session() -> str:
     for stream in (sys.stdout, sys.stderr):  # not written twice by parent and child
         stream.flush()
     parent = os.getpid()
+    # held until the parent forwards them: a Ctrl-C between the fork and the parent's handlers
+    # would otherwise end the parent alone and leave the run without its caller's signals
+    signal.pthread_sigmask(signal.SIG_BLOCK, FORWARDED)
     try:
         child = os.fork()
     except OSError as e:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED)
         return f"kept: could not fork ({e.strerror or e}): the run shares its caller's CPU share"
     if child:
         _forward_and_exit(child)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED)  # (a child starts with none pending)
     os.setsid()  # a forked child leads no group: this cannot be refused
     try:
         libc = ctypes.CDLL(None, use_errno=True)
@@ -122,6 +127,7 @@ def _forward_and_exit(child: int) -> None:
 
     for sig, to in FORWARDED.items():
         signal.signal(sig, lambda _s, _f, to=to: forward(to))
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED)  # those held since the fork: now
     _, status = os.waitpid(child, 0)  # (PEP 475: resumed after each forwarded signal)
     code = os.waitstatus_to_exitcode(status)
     if code < 0:  # ended by a signal: end by the same one, as the shell expects
