@@ -179,11 +179,13 @@ def _vision_frame_ms() -> float:
     have 2 x 100 ms of the machine's two cores a frame, less the AS's share and a margin."""
     import cv2
 
+    from fsactors.graph.car_file import load_car
     from fsactors.hil.camera_stream import StreamConfig, in_view, renderer_for
     from fsactors.perception.backends import ConeNetDetector
 
     renderer, xy, color = renderer_for(StreamConfig("skidpad", "skidpad", 0, "zed2i_360p", 12))
-    detector = ConeNetDetector(input_wh=(320, 192))  # the HIL car file's
+    det = load_car("hil")[0].detector  # the input size the HIL car's detector runs at
+    detector = ConeNetDetector(input_wh=(det.input_w, det.input_h))
     took = []
     for i in range(VISION_PROBE_FRAMES + 1):
         t0 = time.perf_counter()
